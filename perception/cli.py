@@ -1,0 +1,93 @@
+"""``stereotrav disparity``: the matcher (ours or OpenCV's) on one pair, written to disk."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from . import disparity as fmt
+from .errors import PerceptionError
+
+
+def read_image(path: str | Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
+    """Read an image with OpenCV, raising :class:`~perception.errors.InputError` if it cannot."""
+    from .errors import InputError
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"image not found: {p}")
+    img = cv2.imread(str(p), flags)
+    if img is None:
+        raise InputError(f"OpenCV cannot decode image: {p}")
+    if img.dtype == np.uint16 and img.ndim == 2:
+        img = (img >> 8).astype(np.uint8)
+    return img
+
+
+def write_disparity(disp: np.ndarray, out: str | Path) -> Path:
+    """Write a fixed-point map as ``.npy`` (float32, NaN = none) or ``.png`` (KITTI uint16)."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix == ".npy":
+        np.save(out, fmt.to_float(disp))
+    elif out.suffix == ".png":
+        cv2.imwrite(str(out), fmt.to_kitti_png16(disp))
+    else:
+        from .errors import InputError
+
+        raise InputError(f"output must end in .npy or .png, got {out.name}")
+    return out
+
+
+def preview_image(disp: np.ndarray, max_disparity: float | None = None) -> np.ndarray:
+    """Colour-mapped BGR picture of a fixed-point map (black = no disparity)."""
+    d = fmt.to_float(disp)
+    ok = np.isfinite(d)
+    top = max_disparity or (float(np.nanmax(d)) if ok.any() else 1.0)
+    scaled = np.zeros(d.shape, np.uint8)
+    scaled[ok] = np.clip(d[ok] / max(top, 1e-6) * 255, 0, 255).astype(np.uint8)
+    img = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)
+    img[~ok] = 0
+    return img
+
+
+def _cmd_disparity(args: argparse.Namespace) -> int:
+    from .baselines import match_opencv
+    from .stereo import StereoMatcher, StereoParams
+
+    try:
+        left = read_image(args.left)
+        right = read_image(args.right)
+        if args.method == "kostavelis":
+            params = StereoParams(
+                min_disparity=args.min_disparity, disparity_range=args.disparity_range
+            )
+            disp = StereoMatcher(params).match(left, right)
+        else:
+            disp = match_opencv(left, right, args.method, args.disparity_range, args.min_disparity)
+        out = write_disparity(disp, args.output)
+        print(f"wrote {out} ({fmt.valid_mask(disp).mean():.1%} of pixels have a disparity)")
+        if args.preview:
+            prev = out.with_name(out.stem + "_preview.png")
+            cv2.imwrite(str(prev), preview_image(disp, args.min_disparity + args.disparity_range))
+            print(f"wrote {prev}")
+    except PerceptionError as exc:
+        print(f"stereotrav disparity: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("disparity", help="compute a disparity map for one rectified pair")
+    p.add_argument("left", help="left (reference) rectified image, any format OpenCV reads")
+    p.add_argument("right", help="right rectified image")
+    p.add_argument("-o", "--output", required=True, help="OUT.npy (float32, NaN=none) or OUT.png (KITTI uint16)")
+    p.add_argument("--disparity-range", type=int, default=64, help="number of disparities (default 64)")
+    p.add_argument("--min-disparity", type=int, default=0, help="smallest disparity (default 0)")
+    p.add_argument("--method", choices=("kostavelis", "sgbm", "bm"), default="kostavelis")
+    p.add_argument("--preview", action="store_true", help="also write a colour-mapped PNG")
+    p.set_defaults(func=_cmd_disparity)

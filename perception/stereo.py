@@ -1,0 +1,310 @@
+"""The fixed-point local stereo matcher of Kostavelis et al. (TAROS 2011).
+
+Pipeline, all in integer arithmetic with OpenCV's integer filters:
+
+1. **Enhancement** -- each image has its Laplacian-of-Gaussian response superimposed
+   (``I - gain * LoG(I)``, saturated to uint8), which strengthens texture before matching.
+2. **Cost** -- per disparity ``d`` the absolute difference ``|L(x) - R(x - d)|`` (uint8, optionally
+   truncated), **aggregated** with a Gaussian-weighted window: a binomial kernel built from
+   OpenCV's exact integer 3- and 5-tap Gaussian passes (weights sum to a power of two).
+3. **Winner-takes-all** kept as a running minimum over disparity slices, so memory stays at a
+   handful of images whatever the disparity range (no cost volume is stored).
+4. **Certainty** -- ``cert = |SAD(d*) - mean_d SAD(d)|``, valid where ``cert / SAD(d*) >=
+   certainty_threshold`` (0.30 in the paper), tested with integers.
+5. **Left-right consistency** -- the right-referenced winners come from the same slices shifted
+   by ``d`` (no second cost computation).
+6. **Sub-pixel** -- parabola through the costs at ``d* - 1, d*, d* + 1``, rounded into the
+   :mod:`perception.disparity` fixed-point format (int16, ``DPP`` = 16 per pixel).
+
+The parameters use ROS ``stereo_image_proc`` names where one applies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import cv2
+import numpy as np
+
+from . import disparity as fmt
+from .errors import InputError
+
+__all__ = ["StereoParams", "StereoMatcher", "compute_disparity", "prepare_pair"]
+
+
+@dataclass(frozen=True)
+class StereoParams:
+    """Parameters of the Kostavelis matcher (frozen; validated on construction).
+
+    Attributes
+    ----------
+    min_disparity : int
+        Smallest disparity searched, pixels (>= 0).
+    disparity_range : int
+        Number of disparities searched: ``min_disparity .. min_disparity + disparity_range - 1``.
+    correlation_window_size : int
+        Side of the Gaussian-weighted aggregation window (odd, >= 3): a binomial kernel of that
+        many taps per axis.
+    certainty_threshold : float
+        Minimum ``|SAD(d*) - mean SAD| / SAD(d*)`` for a pixel to be kept (paper: 0.30).
+    lr_tolerance : int
+        Largest left-right disagreement kept, in whole pixels; negative disables the check.
+    log_gain : int
+        Weight of the LoG response superimposed on the images (0 disables enhancement).
+    prefilter_size : int
+        Size of the Gaussian (3 or 5) the Laplacian is taken of.
+    cost_truncation : int
+        Absolute differences are clipped at this value before aggregation (255: no clipping).
+    subpixel : bool
+        Parabola refinement into fractional disparity steps; False gives whole pixels.
+    speckle_size : int
+        Connected regions of at most this many pixels that differ from their surroundings by
+        more than ``speckle_range`` are removed (0 disables), as in ROS.
+    speckle_range : int
+        Largest disparity difference, pixels, inside one speckle region.
+    """
+
+    min_disparity: int = 0
+    disparity_range: int = 64
+    correlation_window_size: int = 9
+    certainty_threshold: float = 0.30
+    lr_tolerance: int = 1
+    log_gain: int = 1
+    prefilter_size: int = 5
+    enhance_shift: int = 0
+    cost_truncation: int = 255
+    subpixel: bool = True
+    speckle_size: int = 0
+    speckle_range: int = 2
+
+    def __post_init__(self) -> None:
+        def need(cond: bool, name: str, msg: str) -> None:
+            if not cond:
+                raise InputError(f"StereoParams.{name}={getattr(self, name)!r}: {msg}")
+
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type in ("int", int) and not isinstance(value, (int, np.integer)):
+                raise InputError(f"StereoParams.{f.name} must be an integer, got {value!r}")
+            if isinstance(value, bool) and f.type not in ("bool", bool):
+                raise InputError(f"StereoParams.{f.name} must be a number, got {value!r}")
+        need(self.min_disparity >= 0, "min_disparity", "must be >= 0")
+        need(self.disparity_range >= 2, "disparity_range", "must be >= 2")
+        need(
+            (self.min_disparity + self.disparity_range) * fmt.DPP <= np.iinfo(np.int16).max,
+            "disparity_range", f"disparities above {fmt.MAX_DISPARITY_PX:.0f} px do not fit int16",
+        )
+        w = self.correlation_window_size
+        need(w >= 3, "correlation_window_size", "must be >= 3")
+        need(w % 2 == 1, "correlation_window_size", "must be odd")
+        need(0.0 <= self.certainty_threshold <= 10.0, "certainty_threshold", "must be in [0, 10]")
+        need(0 <= self.log_gain <= 8, "log_gain", "must be in 0..8")
+        need(self.prefilter_size in (3, 5), "prefilter_size", "must be 3 or 5")
+        need(1 <= self.cost_truncation <= 255, "cost_truncation", "must be in 1..255")
+        need(self.speckle_size >= 0, "speckle_size", "must be >= 0")
+        need(self.speckle_range >= 0, "speckle_range", "must be >= 0")
+
+    @property
+    def max_disparity(self) -> int:
+        """Largest disparity searched, pixels."""
+        return self.min_disparity + self.disparity_range - 1
+
+
+def _binomial_passes(window: int) -> list[int]:
+    """OpenCV Gaussian kernel sizes (5 and 3, each exactly binomial) whose convolution is the
+    binomial kernel with ``window`` taps: taps add as ``1 + sum(k - 1)``."""
+    fives, rest = divmod(window - 1, 4)
+    return [5] * fives + ([3] if rest else [])
+
+
+def prepare_pair(left: np.ndarray, right: np.ndarray, params: StereoParams) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a stereo pair and return it as two contiguous grey uint8 images."""
+    out = []
+    for name, img in (("left", left), ("right", right)):
+        if not isinstance(img, np.ndarray):
+            raise InputError(f"{name} image must be a numpy array, got {type(img).__name__}")
+        if img.dtype != np.uint8:
+            raise InputError(f"{name} image must be 8-bit (uint8), got {img.dtype}")
+        if img.ndim == 3 and img.shape[2] == 1:
+            img = img[:, :, 0]
+        if img.ndim == 3:
+            if img.shape[2] == 3:
+                img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            elif img.shape[2] == 4:
+                img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)
+            else:
+                raise InputError(f"{name} image has {img.shape[2]} channels; expected 1, 3 or 4")
+        elif img.ndim != 2:
+            raise InputError(f"{name} image must be 2-D grey or 3-D colour, got shape {img.shape}")
+        out.append(np.ascontiguousarray(img))
+    if out[0].shape != out[1].shape:
+        raise InputError(f"left and right images differ in size: {out[0].shape} vs {out[1].shape}")
+    rows, cols = out[0].shape
+    if params.max_disparity >= cols:
+        raise InputError(
+            f"disparities up to {params.max_disparity} px do not fit an image {cols} px wide"
+        )
+    if rows < params.correlation_window_size or cols < params.correlation_window_size:
+        raise InputError(f"image {cols}x{rows} is smaller than the correlation window")
+    return out[0], out[1]
+
+
+class StereoMatcher:
+    """Reusable matcher: holds the parameters and scratch buffers for one image size.
+
+    ``match(left, right)`` returns the fixed-point disparity of the left image (int16, ``DPP``
+    per pixel, ``INVALID`` where rejected). Keep one instance per camera to reuse buffers.
+    """
+
+    def __init__(self, params: StereoParams | None = None) -> None:
+        self.params = params or StereoParams()
+        self._passes = _binomial_passes(self.params.correlation_window_size)
+        self._shape: tuple[int, int] | None = None
+
+    # -- buffers ---------------------------------------------------------------------------
+    def _ensure_buffers(self, shape: tuple[int, int]) -> None:
+        if self._shape == shape:
+            return
+        rows, cols = shape
+        n = self.params.disparity_range
+        idx_dtype = np.uint8 if n <= 256 else np.uint16
+        self._ad = np.empty(shape, np.uint8)
+        self._agg = [np.empty(shape, np.uint8) for _ in range(2)]  # C(d-1), C(d), swapped each slice
+        self._tmp = np.empty(shape, np.uint8)
+        self._best = np.empty(shape, np.uint8)
+        self._best_r = np.empty(shape, np.uint8)
+        self._idx = np.empty(shape, idx_dtype)
+        self._idx_r = np.empty(shape, idx_dtype)
+        self._zeros = np.zeros(shape, idx_dtype)
+        self._cm = np.empty(shape, np.uint8)
+        self._cp = np.empty(shape, np.uint8)
+        self._mask = [np.empty(shape, np.uint8), np.empty(shape, np.uint8)]
+        self._mask_r = np.empty(shape, np.uint8)
+        self._sum = np.empty(shape, np.uint16 if n * 255 <= 65535 else np.uint32)
+        self._cols = np.arange(cols, dtype=np.int32)[None, :]
+        self._rows_idx = np.arange(rows)[:, None]
+        self._shape = shape
+
+    # -- stages ----------------------------------------------------------------------------
+    def enhance(self, img: np.ndarray) -> np.ndarray:
+        """Superimpose the (integer) Laplacian-of-Gaussian response on a grey uint8 image."""
+        gain = self.params.log_gain
+        if gain == 0:
+            return img
+        k = self.params.prefilter_size
+        smooth = cv2.GaussianBlur(img, (k, k), 0)
+        lap = cv2.Laplacian(smooth, cv2.CV_16S, ksize=1)
+        if gain != 1:
+            lap = cv2.multiply(lap, gain)
+        # I - gain * LoG sharpens texture; scale by 2^-shift about mid-grey so that strong
+        # edges are not clipped, then saturate back to uint8.
+        e = img.astype(np.int16) - lap
+        shift = self.params.enhance_shift
+        if shift:
+            e = (e + (1 << (shift - 1))) >> shift
+            e += 128 - (128 >> shift)
+        return e.clip(0, 255).astype(np.uint8)
+
+    def _aggregate(self, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+        passes = self._passes
+        cur = src
+        for i, k in enumerate(passes):
+            out = dst if (len(passes) - i) % 2 == 1 else self._tmp
+            cv2.GaussianBlur(cur, (k, k), 0, dst=out, borderType=cv2.BORDER_REPLICATE)
+            cur = out
+        return dst
+
+    def match(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        p = self.params
+        left, right = prepare_pair(left, right, p)
+        rows, cols = left.shape
+        self._ensure_buffers((rows, cols))
+        le = self.enhance(left)
+        re = self.enhance(right)
+        dmin, n = p.min_disparity, p.disparity_range
+        dmax = dmin + n - 1
+        # Right image padded on the left so that R(x - d) is a plain view for every d.
+        rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
+        # Truncating the absolute difference at T and stretching it by 255 // T in one table
+        # look-up keeps fractional precision through the uint8 aggregation passes.
+        trunc = p.cost_truncation
+        lut = None
+        if trunc < 255:
+            lut = (np.minimum(np.arange(256), trunc) * (255 // trunc)).astype(np.uint8)
+
+        ad, best, best_r = self._ad, self._best, self._best_r
+        idx, idx_r, zeros = self._idx, self._idx_r, self._zeros
+        cm, cp, ssum = self._cm, self._cp, self._sum
+        mask_prev, mask_cur = self._mask
+        mask_r = self._mask_r
+        best.fill(255)
+        best_r.fill(255)
+        idx.fill(0)
+        idx_r.fill(0)
+        ssum.fill(0)
+        cm.fill(255)
+        cp.fill(255)
+        mask_prev.fill(0)
+        agg_prev, agg_cur = self._agg
+
+        for k in range(n):
+            d = dmin + k
+            cv2.absdiff(le, rpad[:, dmax - d: dmax - d + cols], dst=ad)
+            if lut is not None:
+                cv2.LUT(ad, lut, dst=ad)
+            c = self._aggregate(ad, agg_cur)
+            np.add(ssum, c, out=ssum)
+            # Left-referenced running minimum (strict: ties keep the smaller disparity).
+            cv2.compare(c, best, cv2.CMP_LT, dst=mask_cur)
+            cv2.min(c, best, dst=best)
+            cv2.add(zeros, k, dst=idx, mask=mask_cur)
+            if k > 0:
+                cv2.copyTo(agg_prev, mask_cur, cm)      # cost at d*-1 for new winners
+                cv2.copyTo(c, mask_prev, cp)            # cost at d*+1 for last slice's winners
+            # Right-referenced: right pixel xr matches left pixel xr + d.
+            w = cols - d
+            if w > 0:
+                cs, br, mr = c[:, d:], best_r[:, :w], mask_r[:, :w]
+                cv2.compare(cs, br, cv2.CMP_LT, dst=mr)
+                cv2.min(cs, br, dst=br)
+                cv2.add(zeros[:, :w], k, dst=idx_r[:, :w], mask=mr)
+            agg_prev, agg_cur = agg_cur, agg_prev
+            mask_prev, mask_cur = mask_cur, mask_prev
+
+        return self._finish(idx, idx_r, best, cm, cp, ssum, rows, cols)
+
+    def _finish(self, idx, idx_r, best, cm, cp, ssum, rows, cols) -> np.ndarray:
+        p = self.params
+        n, dmin = p.disparity_range, p.min_disparity
+        d_int = idx.astype(np.int32) + dmin
+        c0 = best.astype(np.int32)
+        # Certainty with integers: (mean - c0) / c0 >= t  <=>  1000*S >= (1000 + 1000 t) * n * c0.
+        t_milli = int(round(p.certainty_threshold * 1000))
+        ok = ssum.astype(np.int64) * 1000 >= (1000 + t_milli) * n * c0.astype(np.int64)
+        # The match x - d* must lie inside the right image.
+        ok &= self._cols >= d_int
+        if p.lr_tolerance >= 0:
+            xr = np.clip(self._cols - d_int, 0, cols - 1)
+            d_r = np.take_along_axis(idx_r, xr, axis=1).astype(np.int32) + dmin
+            ok &= np.abs(d_int - d_r) <= p.lr_tolerance
+        disp = d_int * fmt.DPP
+        if p.subpixel:
+            cmi = cm.astype(np.int32)
+            cpi = cp.astype(np.int32)
+            den = cmi + cpi - 2 * c0
+            num = (fmt.DPP // 2) * (cmi - cpi)
+            inner = (idx > 0) & (idx < n - 1) & (den > 0)
+            safe = np.where(inner, den, 1)
+            # round(num / den) with integers, symmetric about zero
+            off = np.where(num >= 0, (2 * num + safe) // (2 * safe), -((-2 * num + safe) // (2 * safe)))
+            off = np.clip(off, -(fmt.DPP // 2), fmt.DPP // 2)
+            disp = disp + np.where(inner, off, 0)
+        out = np.where(ok, disp, fmt.INVALID).astype(fmt.DTYPE)
+        if p.speckle_size > 0:
+            cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
+        return out
+
+
+def compute_disparity(left: np.ndarray, right: np.ndarray, params: StereoParams | None = None) -> np.ndarray:
+    """One-shot convenience around :class:`StereoMatcher` (allocates buffers each call)."""
+    return StereoMatcher(params).match(left, right)

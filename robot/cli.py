@@ -1,0 +1,68 @@
+"""The ``stereotrav`` command: one entry point, subcommands contributed by each package.
+
+Each provider module named in :data:`COMMAND_PROVIDERS` has ``register(subparsers)`` adding its
+subcommands (each sets ``func(args) -> int``). Benchmarks are named in :data:`BENCH_TARGETS`
+as ``"module:function"`` taking ``argv`` and returning an exit code; they are imported only
+when run, so a missing optional dependency only affects its own target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+#: Modules that contribute subcommands, in help order.
+COMMAND_PROVIDERS: tuple[str, ...] = (
+    "perception.cli",
+)
+
+#: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
+BENCH_TARGETS: dict[str, str] = {
+    "stereo": "perception.bench:bench_stereo",
+}
+
+
+def _load(ref: str):
+    module, _, attr = ref.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    targets = list(BENCH_TARGETS) if args.target == "all" else [args.target]
+    rc = 0
+    for name in targets:
+        print(f"== bench {name} ==", flush=True)
+        rc = max(rc, int(_load(BENCH_TARGETS[name])(list(args.bench_args)) or 0))
+    return rc
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="stereotrav",
+        description="Stereo traversability for ground robots: perception, training, robot loop.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for provider in COMMAND_PROVIDERS:
+        importlib.import_module(provider).register(sub)
+    bench = sub.add_parser("bench", help="run a benchmark (prints ratios against baselines)")
+    bench.add_argument("target", choices=[*BENCH_TARGETS, "all"], help="what to benchmark")
+    bench.add_argument("bench_args", nargs=argparse.REMAINDER, help="arguments for the target")
+    bench.set_defaults(func=_run_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("stereotrav: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
