@@ -81,7 +81,35 @@ def _cmd_disparity(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    """The perception demo on the bundled real OAK-D pair: disparity and pictures."""
+    import time
+    from importlib import resources
+
+    from .stereo import StereoMatcher, StereoParams
+
+    base = resources.files("perception") / "data"
+    left = cv2.imdecode(np.frombuffer((base / "living_room_left.png").read_bytes(), np.uint8), 0)
+    right = cv2.imdecode(np.frombuffer((base / "living_room_right.png").read_bytes(), np.uint8), 0)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    matcher = StereoMatcher(StereoParams(disparity_range=96))
+    t0 = time.perf_counter()
+    disp = matcher.match(left, right)
+    ms = (time.perf_counter() - t0) * 1e3
+    write_disparity(disp, out / "disparity.png")
+    cv2.imwrite(str(out / "disparity_preview.png"), preview_image(disp, 96))
+    cv2.imwrite(str(out / "left.png"), left)
+    print(f"demo: bundled OAK-D pair {left.shape[1]}x{left.shape[0]}, 96 disparities, "
+          f"{ms:.0f} ms, {fmt.valid_mask(disp).mean():.1%} of pixels matched")
+    print(f"demo: wrote {out}/disparity.png, disparity_preview.png, left.png")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
+    d = sub.add_parser("demo", help="perception demo on the bundled real stereo pair")
+    d.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    d.set_defaults(func=_cmd_demo)
     p = sub.add_parser("disparity", help="compute a disparity map for one rectified pair")
     p.add_argument("left", help="left (reference) rectified image, any format OpenCV reads")
     p.add_argument("right", help="right rectified image")

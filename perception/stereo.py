@@ -3,10 +3,12 @@
 Pipeline, all in integer arithmetic with OpenCV's integer filters:
 
 1. **Enhancement** -- each image has its Laplacian-of-Gaussian response superimposed
-   (``I - gain * LoG(I)``, saturated to uint8), which strengthens texture before matching.
-2. **Cost** -- per disparity ``d`` the absolute difference ``|L(x) - R(x - d)|`` (uint8, optionally
-   truncated), **aggregated** with a Gaussian-weighted window: a binomial kernel built from
-   OpenCV's exact integer 3- and 5-tap Gaussian passes (weights sum to a power of two).
+   (``I - gain * LoG(I)``, computed in int16 with 4 fractional bits, saturated to uint8), which
+   strengthens texture before matching.
+2. **Cost** -- per disparity ``d`` the absolute difference ``|L(x) - R(x - d)|`` truncated at
+   ``cost_truncation`` and stretched by ``2**cost_doublings`` (uint8, so the averaging keeps
+   fractional bits), **aggregated** with a Gaussian-weighted window: a binomial kernel built from
+   OpenCV's bit-exact integer 3- and 5-tap Gaussian passes (weights sum to a power of two).
 3. **Winner-takes-all** kept as a running minimum over disparity slices, so memory stays at a
    handful of images whatever the disparity range (no cost volume is stored).
 4. **Certainty** -- ``cert = |SAD(d*) - mean_d SAD(d)|``, valid where ``cert / SAD(d*) >=
@@ -22,12 +24,18 @@ The parameters use ROS ``stereo_image_proc`` names where one applies.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from fractions import Fraction
 
 import cv2
 import numpy as np
 
 from . import disparity as fmt
 from .errors import InputError
+
+#: Cost given to candidates whose match falls outside the right image (never the winner).
+BORDER_COST = 255
+#: Index read by the left-right check where the match falls outside the right image.
+LR_BORDER = 255
 
 __all__ = ["StereoParams", "StereoMatcher", "compute_disparity", "prepare_pair"]
 
@@ -54,7 +62,11 @@ class StereoParams:
     prefilter_size : int
         Size of the Gaussian (3 or 5) the Laplacian is taken of.
     cost_truncation : int
-        Absolute differences are clipped at this value before aggregation (255: no clipping).
+        Absolute differences are clipped at this value before aggregation (255: no clipping);
+        clipping makes occlusions and specular spots cost a bounded amount.
+    cost_doublings : int
+        The clipped difference is multiplied by ``2**cost_doublings`` (must stay <= 255), which
+        gives the uint8 aggregation that many fractional bits.
     subpixel : bool
         Parabola refinement into fractional disparity steps; False gives whole pixels.
     speckle_size : int
@@ -66,16 +78,16 @@ class StereoParams:
 
     min_disparity: int = 0
     disparity_range: int = 64
-    correlation_window_size: int = 9
+    correlation_window_size: int = 11
     certainty_threshold: float = 0.30
     lr_tolerance: int = 1
-    log_gain: int = 1
-    prefilter_size: int = 5
-    enhance_shift: int = 0
-    cost_truncation: int = 255
+    log_gain: int = 6
+    prefilter_size: int = 3
+    cost_truncation: int = 63
+    cost_doublings: int = 2
     subpixel: bool = True
-    speckle_size: int = 0
-    speckle_range: int = 2
+    speckle_size: int = 100
+    speckle_range: int = 4
 
     def __post_init__(self) -> None:
         def need(cond: bool, name: str, msg: str) -> None:
@@ -101,6 +113,12 @@ class StereoParams:
         need(0 <= self.log_gain <= 8, "log_gain", "must be in 0..8")
         need(self.prefilter_size in (3, 5), "prefilter_size", "must be 3 or 5")
         need(1 <= self.cost_truncation <= 255, "cost_truncation", "must be in 1..255")
+        need(0 <= self.cost_doublings <= 7, "cost_doublings", "must be in 0..7")
+        need(
+            self.cost_truncation << self.cost_doublings <= 255, "cost_truncation",
+            "times 2**cost_doublings must fit uint8 (<= 255)",
+        )
+        need(self.disparity_range <= 256, "disparity_range", "must be <= 256")
         need(self.speckle_size >= 0, "speckle_size", "must be >= 0")
         need(self.speckle_range >= 0, "speckle_range", "must be >= 0")
 
@@ -167,22 +185,23 @@ class StereoMatcher:
             return
         rows, cols = shape
         n = self.params.disparity_range
-        idx_dtype = np.uint8 if n <= 256 else np.uint16
+        idx_dtype = np.uint8  # disparity_range <= 256
+        cd = np.uint8
         self._ad = np.empty(shape, np.uint8)
-        self._agg = [np.empty(shape, np.uint8) for _ in range(2)]  # C(d-1), C(d), swapped each slice
-        self._tmp = np.empty(shape, np.uint8)
-        self._best = np.empty(shape, np.uint8)
-        self._best_r = np.empty(shape, np.uint8)
+        self._agg = [np.empty(shape, cd) for _ in range(2)]  # C(d-1), C(d), swapped each slice
+        self._tmp = np.empty(shape, cd)
+        self._best = np.empty(shape, cd)
+        self._best_r = np.empty(shape, cd)
         self._idx = np.empty(shape, idx_dtype)
         self._idx_r = np.empty(shape, idx_dtype)
         self._zeros = np.zeros(shape, idx_dtype)
-        self._cm = np.empty(shape, np.uint8)
-        self._cp = np.empty(shape, np.uint8)
+        self._cm = np.empty(shape, cd)
+        self._cp = np.empty(shape, cd)
         self._mask = [np.empty(shape, np.uint8), np.empty(shape, np.uint8)]
         self._mask_r = np.empty(shape, np.uint8)
-        self._sum = np.empty(shape, np.uint16 if n * 255 <= 65535 else np.uint32)
-        self._cols = np.arange(cols, dtype=np.int32)[None, :]
-        self._rows_idx = np.arange(rows)[:, None]
+        self._sum = np.empty(shape, np.uint16)  # sum over d of truncated, scaled |L - R|
+        self._colsf = np.repeat(np.arange(cols, dtype=np.float32)[None, :], rows, axis=0)
+        self._rowsf = np.repeat(np.arange(rows, dtype=np.float32)[:, None], cols, axis=1)
         self._shape = shape
 
     # -- stages ----------------------------------------------------------------------------
@@ -192,27 +211,27 @@ class StereoMatcher:
         if gain == 0:
             return img
         k = self.params.prefilter_size
-        smooth = cv2.GaussianBlur(img, (k, k), 0)
-        lap = cv2.Laplacian(smooth, cv2.CV_16S, ksize=1)
-        if gain != 1:
-            lap = cv2.multiply(lap, gain)
-        # I - gain * LoG sharpens texture; scale by 2^-shift about mid-grey so that strong
-        # edges are not clipped, then saturate back to uint8.
-        e = img.astype(np.int16) - lap
-        shift = self.params.enhance_shift
-        if shift:
-            e = (e + (1 << (shift - 1))) >> shift
-            e += 128 - (128 >> shift)
-        return e.clip(0, 255).astype(np.uint8)
+        # Work with 4 extra fractional bits: rounding the smoothed image to whole grey levels
+        # before the Laplacian would feed (gain x) quantisation noise into every cost.
+        i16 = img.astype(np.int16) << 4
+        smooth = cv2.GaussianBlur(i16, (k, k), 0, borderType=cv2.BORDER_REPLICATE)
+        lap = cv2.Laplacian(smooth, cv2.CV_16S, ksize=1, borderType=cv2.BORDER_REPLICATE)
+        # I - gain * LoG sharpens texture (saturating int16 arithmetic), then round back to
+        # whole grey levels and saturate to uint8.
+        e = cv2.subtract(i16, cv2.multiply(lap, gain) if gain != 1 else lap)
+        e = (e + (1 << 3)) >> 4
+        return np.clip(e, 0, 255, out=e).astype(np.uint8)
 
-    def _aggregate(self, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    def _aggregate(self, src: np.ndarray, dst: np.ndarray, tmp: np.ndarray | None = None) -> np.ndarray:
+        """Binomial-weighted window sum (normalised) of ``src`` into ``dst`` (same dtype)."""
         passes = self._passes
+        tmp = self._tmp if tmp is None else tmp
         cur = src
         for i, k in enumerate(passes):
-            out = dst if (len(passes) - i) % 2 == 1 else self._tmp
-            cv2.GaussianBlur(cur, (k, k), 0, dst=out, borderType=cv2.BORDER_REPLICATE)
-            cur = out
-        return dst
+            # Alternate buffers so that the last pass lands in dst.
+            out = dst if (len(passes) - i) % 2 == 1 else tmp
+            cur = cv2.GaussianBlur(cur, (k, k), 0, dst=out, borderType=cv2.BORDER_REPLICATE)
+        return cur
 
     def match(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         p = self.params
@@ -225,12 +244,10 @@ class StereoMatcher:
         dmax = dmin + n - 1
         # Right image padded on the left so that R(x - d) is a plain view for every d.
         rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
-        # Truncating the absolute difference at T and stretching it by 255 // T in one table
-        # look-up keeps fractional precision through the uint8 aggregation passes.
+        # |L - R| is truncated at T and stretched by a power of two (saturating uint8 adds), so
+        # the integer Gaussian passes keep fractional bits; costs are in units of 1/scale.
         trunc = p.cost_truncation
-        lut = None
-        if trunc < 255:
-            lut = (np.minimum(np.arange(256), trunc) * (255 // trunc)).astype(np.uint8)
+        doublings = p.cost_doublings
 
         ad, best, best_r = self._ad, self._best, self._best_r
         idx, idx_r, zeros = self._idx, self._idx_r, self._zeros
@@ -250,10 +267,21 @@ class StereoMatcher:
         for k in range(n):
             d = dmin + k
             cv2.absdiff(le, rpad[:, dmax - d: dmax - d + cols], dst=ad)
-            if lut is not None:
-                cv2.LUT(ad, lut, dst=ad)
+            if trunc < 255:
+                cv2.min(ad, trunc, dst=ad)
+            for _ in range(doublings):
+                cv2.add(ad, ad, dst=ad)
+            # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
+            # aggregating once afterwards saves a wide accumulator per slice.
+            if d > 0:
+                # Left pixels x < d have no partner in the right image at this disparity:
+                # they count for nothing in the mean and can never win.
+                ad[:, :d] = 0
+                np.add(ssum, ad, out=ssum)
+                ad[:, :d] = BORDER_COST
+            else:
+                np.add(ssum, ad, out=ssum)
             c = self._aggregate(ad, agg_cur)
-            np.add(ssum, c, out=ssum)
             # Left-referenced running minimum (strict: ties keep the smaller disparity).
             cv2.compare(c, best, cv2.CMP_LT, dst=mask_cur)
             cv2.min(c, best, dst=best)
@@ -271,35 +299,59 @@ class StereoMatcher:
             agg_prev, agg_cur = agg_cur, agg_prev
             mask_prev, mask_cur = mask_cur, mask_prev
 
-        return self._finish(idx, idx_r, best, cm, cp, ssum, rows, cols)
+        mean_sum = self._aggregate(ssum, np.empty_like(ssum), np.empty_like(ssum))  # sum_d SAD(d)
+        return self._finish(idx, idx_r, best, cm, cp, mean_sum, rows, cols)
 
     def _finish(self, idx, idx_r, best, cm, cp, ssum, rows, cols) -> np.ndarray:
+        """Certainty test, left-right check and sub-pixel refinement, in integer arithmetic."""
         p = self.params
         n, dmin = p.disparity_range, p.min_disparity
-        d_int = idx.astype(np.int32) + dmin
-        c0 = best.astype(np.int32)
-        # Certainty with integers: (mean - c0) / c0 >= t  <=>  1000*S >= (1000 + 1000 t) * n * c0.
-        t_milli = int(round(p.certainty_threshold * 1000))
-        ok = ssum.astype(np.int64) * 1000 >= (1000 + t_milli) * n * c0.astype(np.int64)
-        # The match x - d* must lie inside the right image.
-        ok &= self._cols >= d_int
+        # Certainty: (mean - c0) / c0 >= t  <=>  S * q >= (q + r) * n * c0 with t = r / q in
+        # lowest terms and S = sum_d SAD(d) over the candidates inside the right image.
+        t = Fraction(p.certainty_threshold).limit_denominator(1000)
+        q, r = t.denominator, t.numerator
+        lhs = cv2.multiply(ssum.astype(np.int32), q, dtype=cv2.CV_32S)
+        rhs = cv2.multiply(best.astype(np.int32), (q + r) * n, dtype=cv2.CV_32S)
+        ok = cv2.compare(lhs, rhs, cv2.CMP_GE)
+        # cert = 0 (all candidates equal, e.g. a blank wall) is never certain, also when c0 = 0.
+        s32 = ssum.astype(np.int32)
+        c0n = cv2.multiply(best.astype(np.int32), n, dtype=cv2.CV_32S)
+        ok = cv2.bitwise_and(ok, cv2.compare(s32, c0n, cv2.CMP_GT))
+        # Columns left of the full range see fewer candidates: redo them with their own count.
+        edge = min(cols, dmin + n - 1)
+        if edge > 0:
+            n_valid = np.clip(np.arange(edge) - dmin + 1, 0, n)[None, :]
+            c0e = best[:, :edge].astype(np.int32) * n_valid
+            se = s32[:, :edge]
+            ok[:, :edge] = np.where(
+                (se * q >= (q + r) * c0e) & (se > c0e) & (n_valid > 0), 255, 0,
+            )
+        # Left-right check: the right-referenced winner at x - d* must agree. Pixels whose
+        # match falls outside the right image read the border value and fail.
         if p.lr_tolerance >= 0:
-            xr = np.clip(self._cols - d_int, 0, cols - 1)
-            d_r = np.take_along_axis(idx_r, xr, axis=1).astype(np.int32) + dmin
-            ok &= np.abs(d_int - d_r) <= p.lr_tolerance
-        disp = d_int * fmt.DPP
+            mapx = cv2.subtract(self._colsf, idx.astype(np.float32) + float(dmin))
+            back = cv2.remap(idx_r, mapx, self._rowsf, cv2.INTER_NEAREST,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=LR_BORDER)
+            lr_ok = cv2.compare(cv2.absdiff(idx, back), p.lr_tolerance, cv2.CMP_LE)
+            ok = cv2.bitwise_and(ok, lr_ok)
+        else:
+            ok = cv2.bitwise_and(ok, cv2.compare(self._colsf, idx.astype(np.float32) + dmin, cv2.CMP_GE))
+        disp = (idx.astype(np.int16) + dmin) * fmt.DPP
         if p.subpixel:
-            cmi = cm.astype(np.int32)
-            cpi = cp.astype(np.int32)
+            # Parabola through (d*-1, d*, d*+1): offset = (cm - cp) / (2 (cm + cp - 2 c0)), in
+            # DPP steps; cv2.divide rounds to nearest and gives 0 where the curvature is 0.
+            c0 = best.astype(np.int16)
+            cmi = cm.astype(np.int16)
+            cpi = cp.astype(np.int16)
             den = cmi + cpi - 2 * c0
-            num = (fmt.DPP // 2) * (cmi - cpi)
-            inner = (idx > 0) & (idx < n - 1) & (den > 0)
-            safe = np.where(inner, den, 1)
-            # round(num / den) with integers, symmetric about zero
-            off = np.where(num >= 0, (2 * num + safe) // (2 * safe), -((-2 * num + safe) // (2 * safe)))
-            off = np.clip(off, -(fmt.DPP // 2), fmt.DPP // 2)
-            disp = disp + np.where(inner, off, 0)
-        out = np.where(ok, disp, fmt.INVALID).astype(fmt.DTYPE)
+            num = (cmi - cpi) * (fmt.DPP // 2)
+            off = cv2.divide(num, den)
+            np.clip(off, -(fmt.DPP // 2), fmt.DPP // 2, out=off)
+            # No neighbour on one side at the ends of the range: keep the whole pixel.
+            off[(idx == 0) | (idx == n - 1)] = 0
+            disp += off
+        out = np.full((rows, cols), fmt.INVALID, fmt.DTYPE)
+        cv2.copyTo(disp, ok, out)
         if p.speckle_size > 0:
             cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
         return out

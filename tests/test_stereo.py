@@ -1,0 +1,149 @@
+"""The Kostavelis fixed-point matcher: accuracy on real ground truth, properties on synthetic
+shifts, and every validation error."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from perception import disparity as fmt
+from perception.baselines import match_opencv
+from perception.bench import accuracy
+from perception.errors import InputError
+from perception.stereo import StereoMatcher, StereoParams, compute_disparity
+
+
+def test_motorcycle_coverage_and_bad2_versus_stereobm(motorcycle):
+    left, right, gt = motorcycle
+    ours = accuracy(compute_disparity(left, right, StereoParams(disparity_range=64)), gt)
+    bm = accuracy(match_opencv(left, right, "bm", 64), gt)
+    assert ours["coverage"] >= 0.80, ours
+    assert ours["bad2"] <= bm["bad2"], (ours, bm)
+
+
+def _texture(rng, shape, smooth=1.0):
+    noise = rng.integers(0, 256, shape).astype(np.float32)
+    img = cv2.GaussianBlur(noise, (0, 0), smooth)
+    img = (img - img.min()) / (img.max() - img.min()) * 230 + 10
+    return img
+
+
+def _shift(img, d):
+    """Right view of a fronto-parallel plane at disparity d: x_right = x_left - d."""
+    m = np.float32([[1, 0, -d], [0, 1, 0]])
+    return cv2.warpAffine(img, m, (img.shape[1], img.shape[0]), flags=cv2.INTER_CUBIC,
+                          borderMode=cv2.BORDER_REFLECT)
+
+
+@pytest.mark.parametrize("d_true", [0.0, 7.0, 12.5, 20.25, 33.75, 47.0])
+def test_constant_shift_recovered_within_quarter_pixel(d_true):
+    rng = np.random.default_rng(int(d_true * 4))
+    left_f = _texture(rng, (120, 200))
+    right_f = _shift(left_f, d_true)
+    left = np.clip(left_f, 0, 255).astype(np.uint8)
+    right = np.clip(right_f, 0, 255).astype(np.uint8)
+    disp = compute_disparity(left, right, StereoParams(disparity_range=64))
+    d = fmt.to_float(disp)
+    inner = d[10:-10, 70:-10]  # away from the borders the shift leaves
+    valid = np.isfinite(inner)
+    assert valid.mean() > 0.9
+    assert np.median(np.abs(inner[valid] - d_true)) <= 0.25
+    assert np.mean(np.abs(inner[valid] - d_true) <= 0.25) > 0.8
+
+
+def test_untextured_area_is_rejected_by_certainty():
+    rng = np.random.default_rng(3)
+    left = np.clip(_texture(rng, (100, 200)), 0, 255).astype(np.uint8)
+    left[:, 100:] = 128  # a flat wall: every disparity matches equally well
+    right = np.clip(_shift(left.astype(np.float32), 9.0), 0, 255).astype(np.uint8)
+    d = fmt.to_float(compute_disparity(left, right, StereoParams(disparity_range=32)))
+    flat = d[10:-10, 145:-10]  # farther than the search range from the textured part
+    textured = d[10:-10, 50:90]
+    assert np.isfinite(flat).mean() < 0.02
+    assert np.isfinite(textured).mean() > 0.9
+
+
+def test_certainty_threshold_is_monotone(motorcycle):
+    left, right, _ = motorcycle
+    left, right = left[:200, :400], right[:200, :400]
+    cov = [
+        fmt.valid_mask(compute_disparity(left, right, StereoParams(certainty_threshold=t,
+                                                                   speckle_size=0))).mean()
+        for t in (0.0, 0.3, 1.0)
+    ]
+    assert cov[0] > cov[1] > cov[2]
+
+
+def test_colour_input_is_converted_once_and_matches_grey():
+    rng = np.random.default_rng(5)
+    grey = np.clip(_texture(rng, (80, 160)), 0, 255).astype(np.uint8)
+    right = np.clip(_shift(grey.astype(np.float32), 5.0), 0, 255).astype(np.uint8)
+    bgr_l, bgr_r = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), cv2.cvtColor(right, cv2.COLOR_GRAY2BGR)
+    p = StereoParams(disparity_range=16)
+    np.testing.assert_array_equal(compute_disparity(bgr_l, bgr_r, p), compute_disparity(grey, right, p))
+
+
+def test_matcher_reuses_buffers_across_sizes():
+    rng = np.random.default_rng(8)
+    m = StereoMatcher(StereoParams(disparity_range=16))
+    for shape in ((60, 100), (80, 120), (60, 100)):
+        left = np.clip(_texture(rng, shape), 0, 255).astype(np.uint8)
+        right = np.clip(_shift(left.astype(np.float32), 4.0), 0, 255).astype(np.uint8)
+        out = m.match(left, right)
+        assert out.shape == shape and out.dtype == np.int16
+
+
+# -- validation -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"correlation_window_size": 8}, "odd"),
+    ({"correlation_window_size": 1}, ">= 3"),
+    ({"disparity_range": 1}, ">= 2"),
+    ({"disparity_range": 300}, "<= 256"),
+    ({"min_disparity": -4}, ">= 0"),
+    ({"min_disparity": 2040, "disparity_range": 16}, "int16"),
+    ({"certainty_threshold": -0.1}, r"\[0, 10\]"),
+    ({"prefilter_size": 7}, "3 or 5"),
+    ({"cost_truncation": 0}, "1..255"),
+    ({"cost_truncation": 100, "cost_doublings": 2}, "fit uint8"),
+    ({"log_gain": 9}, "0..8"),
+    ({"speckle_size": -1}, ">= 0"),
+    ({"disparity_range": 64.0}, "integer"),
+])
+def test_bad_parameters_are_named(kwargs, match):
+    with pytest.raises(InputError, match=match) as exc:
+        StereoParams(**kwargs)
+    assert next(iter(kwargs)) in str(exc.value) or "StereoParams" in str(exc.value)
+
+
+def test_images_of_different_size_are_refused():
+    with pytest.raises(InputError, match="differ in size"):
+        compute_disparity(np.zeros((50, 100), np.uint8), np.zeros((50, 101), np.uint8))
+
+
+def test_wrong_dtype_is_refused():
+    with pytest.raises(InputError, match="uint8"):
+        compute_disparity(np.zeros((50, 100), np.uint16), np.zeros((50, 100), np.uint16))
+
+
+def test_wrong_channel_count_is_refused():
+    with pytest.raises(InputError, match="channels"):
+        compute_disparity(np.zeros((50, 100, 2), np.uint8), np.zeros((50, 100, 2), np.uint8))
+
+
+def test_non_array_is_refused():
+    with pytest.raises(InputError, match="numpy array"):
+        compute_disparity([[0]], np.zeros((50, 100), np.uint8))
+
+
+def test_range_too_large_for_width_is_refused():
+    with pytest.raises(InputError, match="do not fit an image 60 px wide"):
+        compute_disparity(np.zeros((50, 60), np.uint8), np.zeros((50, 60), np.uint8),
+                          StereoParams(disparity_range=64))
+
+
+def test_image_smaller_than_window_is_refused():
+    with pytest.raises(InputError, match="smaller than the correlation window"):
+        compute_disparity(np.zeros((5, 100), np.uint8), np.zeros((5, 100), np.uint8),
+                          StereoParams(disparity_range=16))
