@@ -6,7 +6,7 @@ Pipeline, all in integer arithmetic with OpenCV's integer filters:
    (``I - gain * LoG(I)``, computed in int16 with 4 fractional bits, saturated to uint8), which
    strengthens texture before matching.
 2. **Cost** -- per disparity ``d`` the absolute difference ``|L(x) - R(x - d)|`` truncated at
-   ``cost_truncation`` and stretched by ``2**cost_doublings`` (uint8, so the averaging keeps
+   ``255 >> cost_doublings`` and stretched by ``2**cost_doublings`` (uint8, so the averaging keeps
    fractional bits), **aggregated** with a Gaussian-weighted window: a binomial kernel built from
    OpenCV's bit-exact integer 3- and 5-tap Gaussian passes (weights sum to a power of two).
 3. **Winner-takes-all** kept as a running minimum over disparity slices, so memory stays at a
@@ -61,12 +61,10 @@ class StereoParams:
         Weight of the LoG response superimposed on the images (0 disables enhancement).
     prefilter_size : int
         Size of the Gaussian (3 or 5) the Laplacian is taken of.
-    cost_truncation : int
-        Absolute differences are clipped at this value before aggregation (255: no clipping);
-        clipping makes occlusions and specular spots cost a bounded amount.
     cost_doublings : int
-        The clipped difference is multiplied by ``2**cost_doublings`` (must stay <= 255), which
-        gives the uint8 aggregation that many fractional bits.
+        ``k``: the absolute difference is multiplied by ``2**k`` with uint8 saturation, which
+        truncates it at ``255 >> k`` (bounded cost for occlusions and specular spots) and
+        gives the uint8 aggregation ``k`` fractional bits. 0 = plain SAD.
     subpixel : bool
         Parabola refinement into fractional disparity steps; False gives whole pixels.
     speckle_size : int
@@ -83,7 +81,6 @@ class StereoParams:
     lr_tolerance: int = 1
     log_gain: int = 6
     prefilter_size: int = 3
-    cost_truncation: int = 63
     cost_doublings: int = 2
     subpixel: bool = True
     speckle_size: int = 100
@@ -112,15 +109,15 @@ class StereoParams:
         need(0.0 <= self.certainty_threshold <= 10.0, "certainty_threshold", "must be in [0, 10]")
         need(0 <= self.log_gain <= 8, "log_gain", "must be in 0..8")
         need(self.prefilter_size in (3, 5), "prefilter_size", "must be 3 or 5")
-        need(1 <= self.cost_truncation <= 255, "cost_truncation", "must be in 1..255")
-        need(0 <= self.cost_doublings <= 7, "cost_doublings", "must be in 0..7")
-        need(
-            self.cost_truncation << self.cost_doublings <= 255, "cost_truncation",
-            "times 2**cost_doublings must fit uint8 (<= 255)",
-        )
+        need(0 <= self.cost_doublings <= 4, "cost_doublings", "must be in 0..4")
         need(self.disparity_range <= 256, "disparity_range", "must be <= 256")
         need(self.speckle_size >= 0, "speckle_size", "must be >= 0")
         need(self.speckle_range >= 0, "speckle_range", "must be >= 0")
+
+    @property
+    def cost_truncation(self) -> int:
+        """Absolute difference (grey levels) above which the cost saturates."""
+        return 255 >> self.cost_doublings
 
     @property
     def max_disparity(self) -> int:
@@ -230,7 +227,10 @@ class StereoMatcher:
         for i, k in enumerate(passes):
             # Alternate buffers so that the last pass lands in dst.
             out = dst if (len(passes) - i) % 2 == 1 else tmp
-            cur = cv2.GaussianBlur(cur, (k, k), 0, dst=out, borderType=cv2.BORDER_REPLICATE)
+            if k < 0:
+                cur = cv2.blur(cur, (-k, -k), dst=out, borderType=cv2.BORDER_REPLICATE)
+            else:
+                cur = cv2.GaussianBlur(cur, (k, k), 0, dst=out, borderType=cv2.BORDER_REPLICATE)
         return cur
 
     def match(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
@@ -244,9 +244,8 @@ class StereoMatcher:
         dmax = dmin + n - 1
         # Right image padded on the left so that R(x - d) is a plain view for every d.
         rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
-        # |L - R| is truncated at T and stretched by a power of two (saturating uint8 adds), so
-        # the integer Gaussian passes keep fractional bits; costs are in units of 1/scale.
-        trunc = p.cost_truncation
+        # |L - R| is stretched by 2^k with saturation (which truncates it at 255 >> k), so the
+        # integer Gaussian passes keep k fractional bits.
         doublings = p.cost_doublings
 
         ad, best, best_r = self._ad, self._best, self._best_r
@@ -267,8 +266,8 @@ class StereoMatcher:
         for k in range(n):
             d = dmin + k
             cv2.absdiff(le, rpad[:, dmax - d: dmax - d + cols], dst=ad)
-            if trunc < 255:
-                cv2.min(ad, trunc, dst=ad)
+            # Saturating doublings: min(|L - R| * 2^k, 255) truncates at cost_truncation and
+            # stretches in the same operation.
             for _ in range(doublings):
                 cv2.add(ad, ad, dst=ad)
             # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
