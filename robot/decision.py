@@ -1,0 +1,148 @@
+"""Stop/go with hysteresis, and the detour state machine the loop drives.
+
+Pure and clocked by the caller. One bad frame stops at once; ``resume_frames`` good frames in a
+row are needed to go again. When the way stays blocked for ``blocked_timeout_s`` the decider asks
+for a detour: turn toward the freest heading, drive a short way while it stays clear, then hand
+the pattern back to the base.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+
+class Mode(enum.Enum):
+    STOPPED = "stopped"      # motors stopped, waiting for good frames (or blocked)
+    SEARCHING = "searching"  # the base runs its search pattern (GO sent)
+    TURNING = "turning"      # detour: host turns toward the freest heading (DRIVE)
+    BYPASSING = "bypassing"  # detour: host drives ahead past the obstacle (DRIVE)
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class DecisionParams:
+    resume_frames: int = 3
+    blocked_timeout_s: float = 1.5
+    turn_rate_radps: float = 0.6
+    heading_tolerance_rad: float = 0.12
+    bypass_distance_m: float = 0.6
+    bypass_speed_mps: float = 0.15
+    max_turn_s: float = 6.0
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """What the loop knows at one decision step."""
+
+    now: float
+    healthy: bool                 # camera, ground, link all ok
+    traversable: bool             # classifier (and, when available, fused map) says go
+    best_heading_rad: float | None = None   # freest heading, + = left (counter-clockwise)
+    free_ahead_m: float | None = None       # free distance straight ahead
+    odometry_xy: tuple[float, float] = (0.0, 0.0)
+    pattern_done: bool = False
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Command:
+    """What to send: ``kind`` in stop, go, drive, none; drive carries (v, w)."""
+
+    kind: str
+    v_mps: float = 0.0
+    w_radps: float = 0.0
+    reason: str = ""
+
+
+@dataclass
+class StopGoDecider:
+    params: DecisionParams = field(default_factory=DecisionParams)
+
+    def __post_init__(self) -> None:
+        self.mode = Mode.STOPPED
+        self.good_streak = 0
+        self.blocked_since: float | None = None
+        self.turn_started: float | None = None
+        self.bypass_start: tuple[float, float] | None = None
+        self.turn_target: float = 0.0
+        self.turned: float = 0.0
+        self._last_t: float | None = None
+        self.stops = 0
+        self.detours = 0
+
+    def _stop(self, inp: Inputs, reason: str) -> Command:
+        if self.mode not in (Mode.STOPPED,):
+            self.stops += 1
+        self.mode = Mode.STOPPED
+        self.good_streak = 0
+        return Command("stop", reason=reason)
+
+    def step(self, inp: Inputs) -> Command:
+        p = self.params
+        dt = 0.0 if self._last_t is None else max(0.0, inp.now - self._last_t)
+        self._last_t = inp.now
+        if inp.pattern_done:
+            self.mode = Mode.DONE
+            return Command("stop", reason="pattern done")
+        if not inp.healthy:
+            # Unhealthy inputs always stop, and never count as "blocked by an obstacle".
+            self.blocked_since = None
+            return self._stop(inp, inp.reason or "unhealthy input")
+
+        if self.mode in (Mode.TURNING, Mode.BYPASSING):
+            return self._detour(inp, dt)
+
+        if not inp.traversable:
+            if self.blocked_since is None or self.mode is not Mode.STOPPED:
+                self.blocked_since = inp.now
+            cmd = self._stop(inp, inp.reason or "obstacle ahead")
+            if inp.now - self.blocked_since >= p.blocked_timeout_s and inp.best_heading_rad is not None:
+                return self._start_turn(inp)
+            return cmd
+
+        self.blocked_since = None
+        if self.mode is Mode.SEARCHING:
+            return Command("none")
+        self.good_streak += 1
+        if self.good_streak >= p.resume_frames:
+            self.mode = Mode.SEARCHING
+            return Command("go", reason="clear")
+        return Command("stop", reason=f"clear {self.good_streak}/{p.resume_frames}")
+
+    def _start_turn(self, inp: Inputs) -> Command:
+        self.mode = Mode.TURNING
+        self.detours += 1
+        self.turn_started = inp.now
+        self.turn_target = float(inp.best_heading_rad or 0.0)
+        self.turned = 0.0
+        return self._turn_cmd("turn toward freest heading")
+
+    def _turn_cmd(self, reason: str) -> Command:
+        sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0
+        return Command("drive", 0.0, sign * self.params.turn_rate_radps, reason=reason)
+
+    def _detour(self, inp: Inputs, dt: float) -> Command:
+        p = self.params
+        if self.mode is Mode.TURNING:
+            self.turned += dt * p.turn_rate_radps * (1 if self.turn_target >= 0 else -1)
+            facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
+            if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
+                self.mode = Mode.BYPASSING
+                self.bypass_start = inp.odometry_xy
+                return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
+            if inp.now - (self.turn_started or inp.now) > p.max_turn_s and not inp.traversable:
+                # Keep turning the same way: an enclosed corner is escaped by rotating.
+                self.turn_target = self.turned + (0.8 if self.turn_target >= 0 else -0.8)
+                self.turn_started = inp.now
+            return self._turn_cmd("turning")
+        # BYPASSING
+        if not inp.traversable:
+            self.blocked_since = inp.now
+            return self._start_turn(inp) if inp.best_heading_rad is not None else self._stop(inp, "blocked during bypass")
+        sx, sy = self.bypass_start or inp.odometry_xy
+        ox, oy = inp.odometry_xy
+        if ((ox - sx) ** 2 + (oy - sy) ** 2) ** 0.5 >= p.bypass_distance_m:
+            self.mode = Mode.SEARCHING
+            return Command("go", reason="rejoin pattern")
+        return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")

@@ -1,0 +1,75 @@
+"""Stop/go hysteresis, stream health and the detour state machine (pure, clocked by the test)."""
+
+from robot.decision import DecisionParams, Inputs, Mode, StopGoDecider
+from robot.health import StreamHealth
+
+
+def _go(t, **kw):
+    return Inputs(now=t, healthy=True, traversable=True, **kw)
+
+
+def test_one_bad_frame_stops_several_good_resume():
+    d = StopGoDecider(DecisionParams(resume_frames=3, blocked_timeout_s=100))
+    kinds = [d.step(_go(0.1 * i)).kind for i in range(4)]
+    assert kinds == ["stop", "stop", "go", "none"]
+    assert d.step(Inputs(now=0.5, healthy=True, traversable=False)).kind == "stop"
+    assert d.mode is Mode.STOPPED
+    kinds = [d.step(_go(0.6 + 0.1 * i)).kind for i in range(3)]
+    assert kinds == ["stop", "stop", "go"]
+    assert d.stops == 1
+
+
+def test_unhealthy_input_always_stops_and_never_detours():
+    d = StopGoDecider(DecisionParams(resume_frames=1, blocked_timeout_s=0.2))
+    assert d.step(_go(0.0)).kind == "go"
+    for i in range(10):
+        cmd = d.step(Inputs(now=0.1 * (i + 1), healthy=False, traversable=False,
+                            best_heading_rad=1.0, reason="camera: stale"))
+        assert cmd.kind == "stop" and "camera" in cmd.reason
+    assert d.detours == 0
+
+
+def test_blocked_long_enough_turns_then_bypasses_then_rejoins():
+    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.5, turn_rate_radps=1.0,
+                       heading_tolerance_rad=0.05, bypass_distance_m=0.5)
+    d = StopGoDecider(p)
+    d.step(_go(0.0))
+    t = 0.0
+    for _ in range(5):
+        t += 0.1
+        cmd = d.step(Inputs(now=t, healthy=True, traversable=False, best_heading_rad=0.4))
+        assert cmd.kind == "stop"
+    t += 0.1
+    cmd = d.step(Inputs(now=t, healthy=True, traversable=False, best_heading_rad=0.4))
+    assert cmd.kind == "drive" and cmd.w_radps > 0 and cmd.v_mps == 0
+    assert d.mode is Mode.TURNING and d.detours == 1
+    for _ in range(4):  # 0.4 rad at 1 rad/s
+        t += 0.1
+        cmd = d.step(Inputs(now=t, healthy=True, traversable=True, best_heading_rad=0.0))
+    assert d.mode is Mode.BYPASSING and cmd.kind == "drive" and cmd.v_mps > 0
+    cmd = d.step(_go(t + 0.1, odometry_xy=(0.2, 0.0)))
+    assert cmd.kind == "drive"
+    cmd = d.step(_go(t + 0.2, odometry_xy=(0.55, 0.0)))
+    assert cmd.kind == "go" and d.mode is Mode.SEARCHING
+
+
+def test_pattern_done_stops():
+    d = StopGoDecider()
+    assert d.step(Inputs(now=0, healthy=True, traversable=True, pattern_done=True)).kind == "stop"
+    assert d.mode is Mode.DONE
+
+
+def test_stream_health_alive_rate_valid():
+    h = StreamHealth("camera", timeout_s=0.2, expected_hz=10)
+    assert not h.ok(0.0) and "nothing valid" in h.why_not(0.0)
+    for i in range(5):
+        h.update(0.1 * i)
+    assert h.ok(0.45)
+    assert not h.ok(0.7) and "stale" in h.why_not(0.7)
+    h.update(0.5)
+    h.update(0.55, valid=False)
+    assert not h.ok(0.56) and "invalid" in h.why_not(0.56)
+    slow = StreamHealth("ground", timeout_s=5, expected_hz=10)
+    for i in range(5):
+        slow.update(1.0 * i)
+    assert not slow.freq_ok(4.0) and "rate" in slow.why_not(4.0)
