@@ -51,8 +51,10 @@ class StereoParams:
     disparity_range : int
         Number of disparities searched: ``min_disparity .. min_disparity + disparity_range - 1``.
     correlation_window_size : int
-        Side of the Gaussian-weighted aggregation window (odd, >= 3): a binomial kernel of that
-        many taps per axis.
+        Side of the Gaussian-weighted aggregation window (odd, >= 3), in taps per axis.
+    aggregation : str
+        Integer Gaussian used for the window: ``"box"`` (three box passes, a quadratic
+        B-spline; fastest) or ``"binomial"`` (OpenCV's bit-exact binomial 5- and 3-tap passes).
     certainty_threshold : float
         Minimum ``|SAD(d*) - mean SAD| / SAD(d*)`` for a pixel to be kept (paper: 0.30).
     lr_tolerance : int
@@ -76,7 +78,8 @@ class StereoParams:
 
     min_disparity: int = 0
     disparity_range: int = 64
-    correlation_window_size: int = 11
+    correlation_window_size: int = 9
+    aggregation: str = "box"
     certainty_threshold: float = 0.30
     lr_tolerance: int = 1
     log_gain: int = 6
@@ -106,6 +109,7 @@ class StereoParams:
         w = self.correlation_window_size
         need(w >= 3, "correlation_window_size", "must be >= 3")
         need(w % 2 == 1, "correlation_window_size", "must be odd")
+        need(self.aggregation in AGGREGATIONS, "aggregation", f"must be one of {sorted(AGGREGATIONS)}")
         need(0.0 <= self.certainty_threshold <= 10.0, "certainty_threshold", "must be in [0, 10]")
         need(0 <= self.log_gain <= 8, "log_gain", "must be in 0..8")
         need(self.prefilter_size in (3, 5), "prefilter_size", "must be 3 or 5")
@@ -130,6 +134,19 @@ def _binomial_passes(window: int) -> list[int]:
     binomial kernel with ``window`` taps: taps add as ``1 + sum(k - 1)``."""
     fives, rest = divmod(window - 1, 4)
     return [5] * fives + ([3] if rest else [])
+
+
+def _box_passes(window: int) -> list[int]:
+    """Three (or fewer) odd box sizes, as equal as possible, whose convolution has ``window``
+    taps: a quadratic B-spline, the classic integer approximation of a Gaussian (for 9 taps
+    ``[1, 3, 6, 8, 9, 8, 6, 3, 1] / 45``)."""
+    half = (window - 1) // 2  # sum of box radii
+    count = min(3, half)
+    radii = [half // count + (1 if i < half % count else 0) for i in range(count)]
+    return [-(2 * r + 1) for r in radii]  # negative = box pass
+
+
+AGGREGATIONS = {"box": _box_passes, "binomial": _binomial_passes}
 
 
 def prepare_pair(left: np.ndarray, right: np.ndarray, params: StereoParams) -> tuple[np.ndarray, np.ndarray]:
@@ -173,7 +190,7 @@ class StereoMatcher:
 
     def __init__(self, params: StereoParams | None = None) -> None:
         self.params = params or StereoParams()
-        self._passes = _binomial_passes(self.params.correlation_window_size)
+        self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
         self._shape: tuple[int, int] | None = None
 
     # -- buffers ---------------------------------------------------------------------------

@@ -75,6 +75,20 @@ def test_certainty_threshold_is_monotone(motorcycle):
     assert cov[0] > cov[1] > cov[2]
 
 
+@pytest.mark.parametrize("aggregation", ["box", "binomial"])
+@pytest.mark.parametrize("window", [3, 5, 7, 9, 11, 15])
+def test_aggregation_kernels_have_the_window_size_and_unit_gain(aggregation, window):
+    m = StereoMatcher(StereoParams(correlation_window_size=window, aggregation=aggregation))
+    impulse = np.zeros((41, 41), np.uint8)
+    impulse[20, 20] = 255 - 255 % 45  # divisible by every normalisation used, so no rounding
+    out = m._aggregate(impulse.copy(), np.empty_like(impulse), np.empty_like(impulse)).astype(int)
+    rows = np.flatnonzero(out.sum(axis=1))
+    assert rows[-1] - rows[0] + 1 <= window          # support no wider than the window
+    assert out[20, 20] == out.max()                  # centre-weighted
+    np.testing.assert_array_equal(out, out.T)        # separable and symmetric
+    assert abs(out.sum() - impulse.sum()) <= 0.1 * impulse.sum()
+
+
 def test_colour_input_is_converted_once_and_matches_grey():
     rng = np.random.default_rng(5)
     grey = np.clip(_texture(rng, (80, 160)), 0, 255).astype(np.uint8)
@@ -106,6 +120,7 @@ def test_matcher_reuses_buffers_across_sizes():
     ({"certainty_threshold": -0.1}, r"\[0, 10\]"),
     ({"prefilter_size": 7}, "3 or 5"),
     ({"cost_doublings": 5}, "0..4"),
+    ({"aggregation": "mean"}, "one of"),
     ({"log_gain": 9}, "0..8"),
     ({"speckle_size": -1}, ">= 0"),
     ({"disparity_range": 64.0}, "integer"),
