@@ -91,3 +91,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", choices=("kostavelis", "sgbm", "bm"), default="kostavelis")
     p.add_argument("--preview", action="store_true", help="also write a colour-mapped PNG")
     p.set_defaults(func=_cmd_disparity)
+    from .analyze import register as register_analyze
+
+    register_analyze(sub)

@@ -1,0 +1,282 @@
+"""``stereotrav analyze``: matcher + terrain stages on one pair, with pictures and JSON.
+
+Runs :class:`~perception.stereo.StereoMatcher` and :class:`~perception.terrain.TerrainAnalyzer`
+on a rectified pair and writes the figures of Kostavelis et al. (Fig. 5/6) that a person reads
+faster than numbers: the reference image with obstacle pixels in red (below-ground pixels in
+magenta, ground in faint green), the sparse disparity map, the v-disparity image with the ground
+line and its tolerance band, and the per-row feature histogram, plus a side-by-side summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .calibration import StereoCalibration
+from .errors import InputError, PerceptionError
+from .terrain import (
+    FeatureSpec,
+    TerrainAnalyzer,
+    TerrainResult,
+    compute_features,
+    label_pixels,
+    offline_mask,
+    LABEL_GROUND,
+    LABEL_NEGATIVE,
+    LABEL_OBSTACLE,
+)
+
+__all__ = ["PairAnalysis", "analyze_pair", "load_calibration_file", "render_figures", "register"]
+
+
+def load_calibration_file(path: str | Path) -> StereoCalibration:
+    """Load a calibration with the camera package's loaders when present, else our JSON."""
+    try:
+        from .calibration_io import load_calibration  # type: ignore[attr-defined]
+    except ImportError:
+        return StereoCalibration.load_json(path)
+    return load_calibration(path)
+
+
+@dataclass(frozen=True)
+class PairAnalysis:
+    """One pair's matcher output and terrain result."""
+
+    left: np.ndarray
+    disp: np.ndarray
+    result: TerrainResult
+    match_ms: float
+    calibration: StereoCalibration | None
+
+    def to_json(self) -> dict[str, Any]:
+        r = self.result
+        ground = r.ground.to_dict()
+        if r.ground and self.calibration is not None:
+            cal = self.calibration
+            if cal.size != (self.disp.shape[1], self.disp.shape[0]):
+                cal = cal.scaled(self.disp.shape[1], self.disp.shape[0])
+            h, p = r.ground.camera_pose(cal)
+            ground["camera_height_m"] = round(h, 4)
+            ground["camera_pitch_deg"] = round(math.degrees(p), 3)
+        return {
+            "ground": ground,
+            "obstacle_fraction": r.obstacle_fraction,
+            "valid_fraction": r.valid_fraction,
+            "features": [float(x) for x in r.features],
+            "feature_spec": {**r.spec.to_dict(), "digest": r.spec.digest()},
+            "image_size": [int(self.disp.shape[1]), int(self.disp.shape[0])],
+            "timings_ms": {"match": self.match_ms, **r.timings_ms},
+        }
+
+
+def analyze_pair(
+    left: np.ndarray,
+    right: np.ndarray,
+    spec: FeatureSpec,
+    calibration: StereoCalibration | None = None,
+    *,
+    min_disparity: int | None = None,
+) -> PairAnalysis:
+    """Match a rectified pair and analyse its terrain (one frame: no tracking prior)."""
+    from .stereo import StereoMatcher, StereoParams, prepare_pair
+
+    params = StereoParams(
+        min_disparity=spec.min_disparity if min_disparity is None else min_disparity,
+        disparity_range=spec.disparity_range,
+    )
+    left_g, right_g = prepare_pair(left, right, params)
+    if calibration is not None:
+        calibration.check_image_size(left_g.shape[1], left_g.shape[0])
+    t0 = time.perf_counter()
+    disp = StereoMatcher(params).match(left_g, right_g)
+    match_ms = (time.perf_counter() - t0) * 1e3
+    result = TerrainAnalyzer(spec, calibration, track=False).analyze(disp)
+    return PairAnalysis(left_g, disp, result, match_ms, calibration)
+
+
+# ---------------------------------------------------------------------------------------------
+# Pictures
+# ---------------------------------------------------------------------------------------------
+
+_RED, _MAGENTA, _GREEN, _YELLOW = (0, 0, 255), (255, 0, 255), (0, 200, 0), (0, 220, 255)
+
+
+def _obstacle_picture(left: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    img = cv2.cvtColor(left, cv2.COLOR_GRAY2BGR)
+    out = img.copy()
+    for lab, colour, alpha in (
+        (LABEL_GROUND, _GREEN, 0.25), (LABEL_OBSTACLE, _RED, 0.75), (LABEL_NEGATIVE, _MAGENTA, 0.75),
+    ):
+        sel = labels == lab
+        if sel.any():
+            out[sel] = (img[sel] * (1 - alpha) + np.array(colour) * alpha).astype(np.uint8)
+    return out
+
+
+def _vdisparity_picture(pa: PairAnalysis, scale: int) -> np.ndarray:
+    r = pa.result
+    vd = r.vdisp.astype(np.float32)
+    rows, nb = vd.shape
+    # Log counts, saturated at the 99.5th percentile of the occupied cells so faint lines show.
+    lg = np.log1p(vd)
+    occupied = lg[lg > 0]
+    top = float(np.percentile(occupied, 99.5)) if occupied.size else 1.0
+    grey = np.clip(lg / max(top, 1e-6) * 255, 0, 255).astype(np.uint8)
+    img = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    img = cv2.resize(img, (nb * scale, rows), interpolation=cv2.INTER_NEAREST)
+    if r.ground:
+        spec = r.spec
+
+        def x_of(d: np.ndarray) -> np.ndarray:
+            return ((d - spec.min_disparity) * spec.bins_per_px + 0.5) * scale
+
+        vs = np.arange(rows, dtype=np.float64)
+        g = r.ground.disparity_at(vs)
+        lo, hi = r.band
+        for d, colour, thick in ((g, _GREEN, 2), (lo, _YELLOW, 1), (hi, _YELLOW, 1)):
+            ok = np.isfinite(d) & (d >= spec.min_disparity - 1)
+            pts = np.stack([x_of(d[ok]), vs[ok]], axis=1).round().astype(np.int32)
+            if len(pts) >= 2:
+                cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, colour, thick, cv2.LINE_AA)
+    label = "v-disparity" + ("" if r.ground else " (no ground)")
+    cv2.putText(img, label, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, _YELLOW, 1, cv2.LINE_AA)
+    return img
+
+
+def _calib_for(pa: PairAnalysis) -> StereoCalibration | None:
+    cal = pa.calibration
+    if cal is not None and cal.size != (pa.disp.shape[1], pa.disp.shape[0]):
+        cal = cal.scaled(pa.disp.shape[1], pa.disp.shape[0])
+    return cal
+
+
+def _feature_picture(pa: PairAnalysis, width: int = 200) -> np.ndarray:
+    r = pa.result
+    rows = r.vdisp.shape[0]
+    # The paper's per-row histogram (counts outside the band per scanline), whatever the spec.
+    per_row_spec = FeatureSpec(
+        form="rows", bins=rows, tolerance_px=r.spec.tolerance_px,
+        disparity_range=r.spec.disparity_range, min_disparity=r.spec.min_disparity,
+        normalise="none", bins_per_px=r.spec.bins_per_px, roughness_m=r.spec.roughness_m,
+    )
+    x = compute_features(r.vdisp, r.ground, per_row_spec, pa.disp.shape[1], calibration=_calib_for(pa))
+    img = np.full((rows, width, 3), 255, np.uint8)
+    top = max(float(x.max()), 1.0)
+    lengths = np.round(x / top * (width - 1)).astype(int)
+    for v in np.flatnonzero(lengths):
+        img[v, : lengths[v]] = (60, 60, 200)
+    cv2.putText(img, f"off-band per row (max {int(top)})", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.38,
+                (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def render_figures(pa: PairAnalysis, out_dir: str | Path, stem: str) -> dict[str, Path]:
+    """Write the pictures of one analysis; returns ``name -> path``."""
+    from .cli import preview_image
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    r = pa.result
+    labels = label_pixels(
+        pa.disp, r.ground, r.spec.tolerance_px, roughness_m=r.spec.roughness_m,
+        calibration=_calib_for(pa),
+    )
+    pics = {
+        "obstacles": _obstacle_picture(pa.left, labels),
+        "disparity": preview_image(pa.disp, r.spec.min_disparity + r.spec.disparity_range),
+        "vdisparity": _vdisparity_picture(pa, scale=3),
+        "features": _feature_picture(pa),
+    }
+    pics["summary"] = np.hstack([pics["obstacles"], pics["disparity"], pics["vdisparity"], pics["features"]])
+    paths = {}
+    for name, img in pics.items():
+        p = out / f"{stem}_{name}.png"
+        if not cv2.imwrite(str(p), img):
+            raise InputError(f"cannot write {p}")
+        paths[name] = p
+    return paths
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------------------------
+
+
+def _stem(path: str) -> str:
+    name = Path(path).stem
+    for suffix in ("_left", "-left", "_l", "left"):
+        if name.endswith(suffix) and len(name) > len(suffix):
+            return name[: -len(suffix)].rstrip("_-")
+    return name
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from .cli import read_image
+
+    try:
+        spec = FeatureSpec(
+            form=args.form, bins=args.bins if args.bins else 32, tolerance_px=args.tolerance,
+            disparity_range=args.disparity_range, min_disparity=args.min_disparity,
+            normalise="none" if args.form == "rows" else "area", roughness_m=args.roughness,
+        ) if args.form == "binned" else None
+        left = read_image(args.left)
+        right = read_image(args.right)
+        if spec is None:
+            spec = FeatureSpec(
+                form="rows", bins=left.shape[0], tolerance_px=args.tolerance,
+                disparity_range=args.disparity_range, min_disparity=args.min_disparity,
+                normalise="none", roughness_m=args.roughness,
+            )
+        calib = load_calibration_file(args.calib) if args.calib else None
+        if spec.roughness_m is not None and calib is None:
+            raise InputError("--roughness needs --calib (metres are converted with the calibration)")
+        pa = analyze_pair(left, right, spec, calib)
+        report = pa.to_json()
+        if args.output:
+            paths = render_figures(pa, args.output, _stem(args.left))
+            jpath = Path(args.output) / f"{_stem(args.left)}.json"
+            jpath.write_text(json.dumps(report, indent=1))
+            report["files"] = {k: str(v) for k, v in paths.items()}
+        if args.json:
+            print(json.dumps(report))
+        else:
+            g = pa.result.ground
+            line = (f"ground d = {g.slope:.4f} * v + {g.intercept:.2f} (score {g.score:.2f})"
+                    if g else f"no ground: {g.reason}")
+            print(f"{line}; obstacles {report['obstacle_fraction']:.1%} of pixels with a disparity;"
+                  f" terrain {pa.result.timings_ms['total']:.1f} ms, match {pa.match_ms:.0f} ms")
+            for k, p in report.get("files", {}).items():
+                print(f"wrote {p}")
+    except PerceptionError as exc:
+        print(f"stereotrav analyze: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "analyze", help="v-disparity terrain analysis of one rectified pair (pictures + JSON)"
+    )
+    p.add_argument("left", help="left (reference) rectified image")
+    p.add_argument("right", help="right rectified image")
+    p.add_argument("--calib", help="calibration file (fx/f, cx, cy, baseline, width, height)")
+    p.add_argument("-o", "--output", metavar="DIR", help="write the pictures and JSON here")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--disparity-range", type=int, default=64, help="number of disparities (default 64)")
+    p.add_argument("--min-disparity", type=int, default=0, help="smallest disparity (default 0)")
+    p.add_argument("--tolerance", type=float, default=2.0, help="band half-width, px of disparity (default 2)")
+    p.add_argument("--roughness", type=float, default=None,
+                   help="also allow steps up/down of this many metres (needs --calib)")
+    p.add_argument("--form", choices=("binned", "rows"), default="binned",
+                   help="feature form in the JSON (default binned: 32 strips, area-normalised)")
+    p.add_argument("--bins", type=int, default=0, help="strips for the binned form (default 32)")
+    p.set_defaults(func=_cmd_analyze)

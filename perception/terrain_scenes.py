@@ -1,0 +1,200 @@
+"""Analytic stereo scenes for checking the terrain stages: a flat floor, boxes and pits.
+
+:func:`render_scene` ray-casts a pinhole camera at a known height and pitch over a planar
+floor with axis-aligned boxes standing on it and rectangular pits cut into it, and returns the
+exact fixed-point disparity map, per-pixel labels (the simulator's codes: 0 none, 1 ground,
+2 obstacle, 3 negative obstacle) and the true ground line ``d = slope * v + intercept``. A
+texture mask (pixels a matcher would find), Gaussian disparity noise and gross outliers can be
+added. Tests and ``stereotrav bench terrain`` use it; it needs no rendering library.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import disparity as fmt
+from .calibration import StereoCalibration
+from .errors import InputError
+
+__all__ = ["Box", "Pit", "Scene", "RenderedScene", "render_scene", "default_scene"]
+
+
+@dataclass(frozen=True)
+class Box:
+    """A box standing on the floor: ``x`` (lateral, m, right positive) and ``z`` (forward, m)
+    extents ``(lo, hi)`` and its ``height`` (m)."""
+
+    x: tuple[float, float]
+    z: tuple[float, float]
+    height: float
+
+
+@dataclass(frozen=True)
+class Pit:
+    """A rectangular hole in the floor with vertical walls, ``depth`` metres deep."""
+
+    x: tuple[float, float]
+    z: tuple[float, float]
+    depth: float
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Camera pose over the floor plus what stands on it or is cut into it."""
+
+    calibration: StereoCalibration
+    height_m: float = 0.5
+    pitch_deg: float = 10.0
+    boxes: tuple[Box, ...] = ()
+    pits: tuple[Pit, ...] = ()
+    wall_z: float | None = None  # a fronto-parallel wall this far ahead (m), or none
+
+    @property
+    def true_line(self) -> tuple[float, float]:
+        """``(slope, intercept)`` of the floor in v-disparity, pixels of disparity."""
+        c = self.calibration
+        p = math.radians(self.pitch_deg)
+        k = c.baseline / self.height_m
+        return (k * math.cos(p), k * (c.f * math.sin(p) - c.cy * math.cos(p)))
+
+
+@dataclass(frozen=True)
+class RenderedScene:
+    disp: np.ndarray  # (rows, cols) int16 fixed point
+    labels: np.ndarray  # (rows, cols) uint8: 0 none, 1 ground, 2 obstacle, 3 negative
+    true_disp: np.ndarray = field(repr=False)  # (rows, cols) float64, inf-free, NaN = none
+    height_above_ground: np.ndarray = field(repr=False)  # (rows, cols) metres (+ up, - down)
+
+
+def _slab(o: float, dvec: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0 = (lo - o) / dvec
+        t1 = (hi - o) / dvec
+    tmin, tmax = np.minimum(t0, t1), np.maximum(t0, t1)
+    par = dvec == 0
+    inside = (o >= lo) & (o <= hi)
+    tmin = np.where(par, -np.inf if inside else np.inf, tmin)
+    tmax = np.where(par, np.inf if inside else -np.inf, tmax)
+    return tmin, tmax
+
+
+def render_scene(
+    scene: Scene,
+    *,
+    texture_fraction: float = 1.0,
+    noise_px: float = 0.0,
+    outlier_fraction: float = 0.0,
+    rng: int | np.random.Generator | None = 0,
+) -> RenderedScene:
+    """Ray-cast ``scene`` into a disparity map at the calibration's size.
+
+    Parameters
+    ----------
+    texture_fraction : float
+        Fraction of pixels (chosen at random) that carry a disparity, as a sparse matcher.
+    noise_px : float
+        Standard deviation of Gaussian noise added to the disparity, pixels.
+    outlier_fraction : float
+        Fraction of the textured pixels replaced by a uniformly random disparity.
+    rng : int or Generator
+        Seed or generator for the texture, noise and outliers.
+
+    Returns
+    -------
+    RenderedScene
+        ``labels`` are the truth of each pixel's surface, for the textured pixels (0 elsewhere);
+        outliers keep the label of the surface they replace.
+    """
+    if not 0 <= texture_fraction <= 1 or noise_px < 0 or not 0 <= outlier_fraction <= 1:
+        raise InputError("texture_fraction and outlier_fraction in [0, 1], noise_px >= 0")
+    rng = np.random.default_rng(rng)
+    c = scene.calibration
+    rows, cols = c.height, c.width
+    u, v = np.meshgrid(np.arange(cols, dtype=np.float64), np.arange(rows, dtype=np.float64))
+    rx, ry = (u - c.cx) / c.f, (v - c.cy) / c.f
+    p = math.radians(scene.pitch_deg)
+    # World: x right, y up, z forward; camera at (0, h, 0); ray parameter t = camera depth.
+    dx = rx
+    dy = -ry * math.cos(p) - math.sin(p)
+    dz = -ry * math.sin(p) + math.cos(p)
+    h = scene.height_m
+    big = np.inf
+    t_best = np.full((rows, cols), big)
+    label = np.zeros((rows, cols), np.uint8)
+    hag = np.full((rows, cols), np.nan)
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_floor = np.where(dy < 0, -h / dy, big)
+    with np.errstate(invalid="ignore"):
+        xf, zf = dx * t_floor, dz * t_floor
+    in_pit = np.zeros((rows, cols), bool)
+    for pit in scene.pits:
+        in_pit |= (xf >= pit.x[0]) & (xf <= pit.x[1]) & (zf >= pit.z[0]) & (zf <= pit.z[1])
+    floor_ok = np.isfinite(t_floor) & ~in_pit
+    t_best = np.where(floor_ok, t_floor, t_best)
+    label[floor_ok] = 1
+    hag[floor_ok] = 0.0
+
+    for pit in scene.pits:
+        # Inside the pit: a box from -depth to 0 seen from inside (nearest exit is the hit).
+        tx0, tx1 = _slab(0.0, dx, pit.x[0], pit.x[1])
+        ty0, ty1 = _slab(h, dy, -pit.depth, 0.0)
+        tz0, tz1 = _slab(0.0, dz, pit.z[0], pit.z[1])
+        t_exit = np.minimum(np.minimum(tx1, ty1), tz1)
+        t_enter = np.maximum(np.maximum(tx0, ty0), tz0)
+        hit = in_pit & (t_exit >= t_enter) & (t_exit > 0) & (t_exit < t_best)
+        t_best = np.where(hit, t_exit, t_best)
+        label[hit] = 3
+        hag[hit] = h + dy[hit] * t_exit[hit]
+
+    for box in scene.boxes:
+        tx0, tx1 = _slab(0.0, dx, box.x[0], box.x[1])
+        ty0, ty1 = _slab(h, dy, 0.0, box.height)
+        tz0, tz1 = _slab(0.0, dz, box.z[0], box.z[1])
+        t_in = np.maximum(np.maximum(tx0, ty0), tz0)
+        t_out = np.minimum(np.minimum(tx1, ty1), tz1)
+        hit = (t_in <= t_out) & (t_in > 0) & (t_in < t_best)
+        t_best = np.where(hit, t_in, t_best)
+        label[hit] = 2
+        hag[hit] = h + dy[hit] * t_in[hit]
+
+    if scene.wall_z is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_wall = np.where(dz > 0, scene.wall_z / dz, big)
+        hit = (t_wall > 0) & (t_wall < t_best)
+        t_best = np.where(hit, t_wall, t_best)
+        label[hit] = 2
+        hag[hit] = h + dy[hit] * t_wall[hit]
+
+    # The camera's z axis is the ray's depth because the ray has unit z in camera coordinates.
+    with np.errstate(divide="ignore"):
+        d_true = np.where(np.isfinite(t_best), c.f * c.baseline / t_best, np.nan)
+    d = d_true.copy()
+    textured = rng.random((rows, cols)) < texture_fraction
+    textured &= np.isfinite(d)
+    if noise_px > 0:
+        d = d + rng.normal(0.0, noise_px, d.shape)
+    if outlier_fraction > 0:
+        out = textured & (rng.random((rows, cols)) < outlier_fraction)
+        finite = d_true[np.isfinite(d_true)]
+        top = float(finite.max()) if finite.size else 1.0
+        d[out] = rng.uniform(0.0, top, int(out.sum()))
+    d[~textured] = np.nan
+    label[~textured] = 0
+    return RenderedScene(fmt.from_float(d, min_valid=0.0), label, d_true, hag)
+
+
+def default_scene(width: int = 640, height: int = 400) -> Scene:
+    """A small robot's view: camera 0.5 m up, pitched 10 degrees down, two boxes and a pit."""
+    s = width / 640.0
+    calib = StereoCalibration(
+        f=400.0 * s, cx=width / 2.0, cy=height / 2.0, baseline=0.1, width=width, height=height
+    )
+    return Scene(
+        calibration=calib, height_m=0.5, pitch_deg=10.0,
+        boxes=(Box(x=(-0.9, -0.4), z=(1.6, 2.0), height=0.45), Box(x=(0.3, 0.7), z=(2.4, 2.8), height=0.6)),
+        pits=(Pit(x=(-0.2, 0.3), z=(1.1, 1.4), depth=0.3),),
+    )
