@@ -16,11 +16,13 @@ from collections.abc import Sequence
 #: Modules that contribute subcommands, in help order.
 COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.cli",
+    "models.cli",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
 BENCH_TARGETS: dict[str, str] = {
     "stereo": "perception.bench:bench_stereo",
+    "model": "models.bench:bench_model",
 }
 
 

@@ -1,0 +1,243 @@
+"""``stereotrav train`` and ``stereotrav evaluate``: the classifier's command-line front end.
+
+``train`` computes features for a labelled folder (cached), prints the paper's Table 1 for all
+four classifiers beside ours (leave-one-out and stratified k-fold, confusion matrices, the
+misclassified scenes), optionally a nested grid search, then fits the chosen classifier on the
+whole folder and exports it to ONNX with its metadata. ``evaluate`` runs an exported model with
+the runtime (onnxruntime) over another labelled folder: accuracy, confusion matrix, error rate
+by obstacle distance around the labelling threshold and by scene attributes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ModelError
+
+
+def _add_feature_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("features")
+    g.add_argument("--data", required=True, type=Path,
+                   help="labelled folder: labels.csv, calibration.json, scenes/<id>_left|right.png")
+    g.add_argument("--workers", type=int, default=None,
+                   help="feature worker processes (default: CPU count, at most 4)")
+    g.add_argument("--cache", type=Path, default=None,
+                   help="feature cache root (default $STEREOTRAV_CACHE or ~/.cache/stereotrav)")
+    g.add_argument("--no-cache", action="store_true", help="recompute features, write no cache")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _features(args: argparse.Namespace, spec: Any, stereo_params: dict[str, Any] | None = None):
+    from .dataset import build_features
+
+    ds = build_features(
+        args.data, spec, stereo_params=stereo_params, cache_dir=args.cache,
+        use_cache=not args.no_cache, workers=args.workers, progress=not args.no_progress,
+    )
+    n_t = int((ds.y == 1).sum())
+    print(
+        f"features: {len(ds)} scenes ({n_t} traversable, {len(ds) - n_t} non-traversable) x "
+        f"{ds.X.shape[1]} features from {ds.root}; {ds.cache_hits} cached, {ds.computed} computed "
+        f"in {ds.elapsed_s:.1f} s"
+    )
+    return ds
+
+
+def _load_spec(path: Path | None) -> Any:
+    from perception.terrain import DEFAULT_SPEC, FeatureSpec
+
+    if path is None:
+        return DEFAULT_SPEC
+    try:
+        return FeatureSpec.from_dict(json.loads(path.read_text()))
+    except (OSError, ValueError) as exc:
+        raise ModelError(f"cannot read feature spec {path}: {exc}") from exc
+
+
+def _analysis(ds: Any, pred: np.ndarray, decision: np.ndarray, threshold_m: float) -> list[str]:
+    from . import report
+
+    out = [report.format_rows(
+        f"errors by obstacle distance (label threshold {threshold_m:.2f} m)",
+        report.by_distance(ds.distance_m, ds.y, pred, threshold_m),
+    )]
+    for col in ("obstacle_kind", "ground_kind", "texture"):
+        if col in ds.columns and len(set(ds.columns[col])) > 1:
+            out.append(report.format_rows(f"errors by {col}",
+                                          report.by_column(ds.columns[col], ds.y, pred)))
+    wrong = report.misclassified(ds.scene_ids, ds.y, pred, decision, ds.distance_m, ds.columns)
+    out.append("misclassified scenes (nearest the boundary first):" if wrong
+               else "misclassified scenes: none")
+    out.extend(wrong)
+    return out
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from . import train
+    from .export import export_model
+
+    try:
+        spec = _load_spec(args.spec)
+        ds = _features(args, spec)
+        train.check_training_set(ds.X, ds.y)
+        threshold_m = ds.threshold_m if ds.threshold_m is not None else 0.5
+        schemes = {"auto": ("loo", "kfold") if len(ds) <= 2000 else ("kfold",),
+                   "both": ("loo", "kfold"), "loo": ("loo",), "kfold": ("kfold",),
+                   "none": ()}[args.validate]
+        validation: dict[str, Any] = {}
+        report_doc: dict[str, Any] = {"dataset": ds.provenance(), "spec": ds.spec}
+        if schemes:
+            results = train.validate_all(ds.X, ds.y, schemes=schemes, folds=args.folds,
+                                         seed=args.seed, scaler=args.scaler, n_jobs=args.jobs)
+            print()
+            print(train.format_table1(results, ds.y, title=f"validation on {ds.root}"))
+            chosen = results[args.classifier]
+            first = chosen[schemes[0]]
+            print(f"\n{args.classifier} {first.scheme}: held-out predictions")
+            print("\n".join(_analysis(ds, first.y_pred, first.decision, threshold_m)))
+            validation = {
+                "dataset": ds.provenance(),
+                "scaler": args.scaler,
+                "chosen": {s: r.summary() for s, r in chosen.items()},
+                "table1": {name: {r.scheme: round(100 * r.accuracy, 2) for r in res.values()}
+                           for name, res in results.items()},
+                "paper_table1": train.PAPER_TABLE1,
+            }
+            report_doc["validation"] = {n: {s: r.summary() for s, r in res.items()}
+                                        for n, res in results.items()}
+            report_doc["misclassified"] = {
+                n: [ds.scene_ids[i] for i in np.flatnonzero(res[schemes[0]].y_pred != ds.y)]
+                for n, res in results.items()
+            }
+        if args.grid:
+            grid = [train.grid_search(n, ds.X, ds.y, seed=args.seed, scaler=args.scaler,
+                                      n_jobs=args.jobs) for n in train.CLASSIFIERS]
+            print()
+            print(train.format_grid(grid))
+            validation["grid_search"] = {g.classifier: {"nested_accuracy": round(g.nested_accuracy, 4),
+                                                        "best_params": g.best_params} for g in grid}
+            report_doc["grid_search"] = [g.summary() for g in grid]
+        pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler)
+        stereo = None
+        try:
+            from .dataset import PipelineExtractor
+
+            ext = PipelineExtractor(spec, None, None)
+            stereo = {k: getattr(ext.stereo_params, k) for k in sorted(vars(ext.stereo_params))}
+        except Exception:  # noqa: BLE001 - informational only
+            stereo = None
+        out = export_model(
+            pipe, args.out, spec=spec, X_train=ds.X, y_train=ds.y, classifier=args.classifier,
+            validation=validation, decision_threshold=args.decision_threshold,
+            label_threshold_m=threshold_m, stereo_params=stereo, training_set=ds.provenance(),
+        )
+        print(f"\nwrote {out} ({out.stat().st_size} bytes): {args.classifier}, "
+              f"trained on all {len(ds)} scenes, checked against scikit-learn")
+        if args.report:
+            args.report.parent.mkdir(parents=True, exist_ok=True)
+            args.report.write_text(json.dumps(report_doc, indent=2, default=str) + "\n")
+            print(f"wrote {args.report}")
+    except ModelError as exc:
+        print(f"stereotrav train: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # perception's own errors (bad spec, calibration) are typed too
+        from perception.errors import PerceptionError
+
+        if isinstance(exc, PerceptionError):
+            print(f"stereotrav train: {exc}", file=sys.stderr)
+            return 2
+        raise
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from . import report
+    from .runtime import TraversabilityClassifier, read_model_info
+
+    try:
+        info = read_model_info(args.model)
+        if args.spec is not None:
+            spec: Any = _load_spec(args.spec)
+        else:
+            from perception.terrain import FeatureSpec
+
+            spec = FeatureSpec.from_dict(info.feature_spec)
+        clf = TraversabilityClassifier.load(args.model, spec)
+        stereo = info.metadata.get("stereo_params")
+        ds = _features(args, spec, stereo if isinstance(stereo, dict) else None)
+        decision = clf.decision_function(ds.X)
+        threshold = clf.decision_threshold if args.decision_threshold is None else args.decision_threshold
+        pred = (decision > threshold).astype(np.int64)
+        acc = float((pred == ds.y).mean())
+        threshold_m = ds.threshold_m if ds.threshold_m is not None else (
+            info.metadata.get("label_threshold_m") or 0.5)
+        print(f"\nmodel {args.model}: {info.classifier}, trained on "
+              f"{info.metadata.get('training_set', {}).get('n', '?')} scenes "
+              f"(digest {info.metadata.get('training_set_digest', '?')})")
+        print(f"accuracy on {ds.root}: {100 * acc:.2f} % ({int((pred == ds.y).sum())}/{len(ds)}), "
+              f"decision threshold {threshold:+.3f}")
+        cm = report.confusion(ds.y, pred)
+        print(report.format_confusion(cm))
+        print("\n".join(_analysis(ds, pred, decision, float(threshold_m))))
+        if args.json:
+            doc = {
+                "model": str(args.model), "data": ds.provenance(), "accuracy": acc,
+                "confusion": cm, "decision_threshold": threshold,
+                "by_distance": report.by_distance(ds.distance_m, ds.y, pred, float(threshold_m)),
+                "misclassified": [ds.scene_ids[i] for i in np.flatnonzero(pred != ds.y)],
+            }
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(doc, indent=2, default=str) + "\n")
+            print(f"wrote {args.json}")
+    except ModelError as exc:
+        print(f"stereotrav evaluate: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:
+        from perception.errors import PerceptionError
+
+        if isinstance(exc, PerceptionError):
+            print(f"stereotrav evaluate: {exc}", file=sys.stderr)
+            return 2
+        raise
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from .train import CLASSIFIERS, SCALERS
+
+    p = sub.add_parser("train", help="validate the four classifiers and export one to ONNX")
+    _add_feature_arguments(p)
+    p.add_argument("--classifier", choices=CLASSIFIERS, default="poly",
+                   help="classifier to export (default poly: degree 2, C=100, gamma=0.1)")
+    p.add_argument("--out", required=True, type=Path, help="MODEL.onnx to write")
+    p.add_argument("--spec", type=Path, default=None,
+                   help="FeatureSpec JSON (default: perception.terrain.DEFAULT_SPEC)")
+    p.add_argument("--validate", choices=("auto", "both", "loo", "kfold", "none"), default="auto",
+                   help="validation schemes (auto: LOO and k-fold up to 2000 scenes, else k-fold)")
+    p.add_argument("--folds", type=int, default=10, help="k of stratified k-fold (default 10)")
+    p.add_argument("--scaler", choices=SCALERS, default="standard",
+                   help="feature scaling in front of the classifier (default standard)")
+    p.add_argument("--grid", action="store_true",
+                   help="also run a nested grid search over C/gamma/k (reported separately)")
+    p.add_argument("--decision-threshold", type=float, default=0.0,
+                   help="decision above which the runtime says traversable (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the k-fold shuffles")
+    p.add_argument("--jobs", type=int, default=1, help="parallel fits during validation")
+    p.add_argument("--report", type=Path, default=None, help="also write figures as JSON")
+    p.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser("evaluate", help="run an exported model (onnxruntime) over a labelled folder")
+    e.add_argument("--model", required=True, type=Path, help="MODEL.onnx")
+    _add_feature_arguments(e)
+    e.add_argument("--spec", type=Path, default=None,
+                   help="feature spec perception is configured with (default: the model's own)")
+    e.add_argument("--decision-threshold", type=float, default=None,
+                   help="override the model's decision threshold")
+    e.add_argument("--json", type=Path, default=None, help="also write figures as JSON")
+    e.set_defaults(func=_cmd_evaluate)
