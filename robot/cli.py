@@ -16,6 +16,7 @@ from collections.abc import Sequence
 #: Modules that contribute subcommands, in help order.
 COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.cli",
+    "robot.sim.cli",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
