@@ -169,14 +169,22 @@ def eyes(cfg: RigConfig, pose: CameraPose) -> tuple[np.ndarray, np.ndarray]:
     return c + 0.5 * cfg.baseline * left_axis, c - 0.5 * cfg.baseline * left_axis
 
 
-def backproject(cfg: RigConfig, view: RawView) -> np.ndarray:
-    """World points ``(H, W, 3)`` of every pixel of ``view`` (inf where no depth)."""
+def backproject(cfg: RigConfig, view: RawView, select: np.ndarray | None = None) -> np.ndarray:
+    """World points of the pixels of ``view``: ``(H, W, 3)``, or ``(K, 3)`` for the ``K``
+    pixels where the boolean ``select`` (H, W) is true (non-finite where there is no depth)."""
     cal = cfg.calibration()
-    u = (np.arange(cfg.width, dtype=np.float32) - cal.cx) / cal.f
-    v = (np.arange(cfg.height, dtype=np.float32) - cal.cy) / cal.f
-    rays = (view.forward[None, None, :] + u[None, :, None] * view.right[None, None, :]
-            + v[:, None, None] * view.down[None, None, :])
-    return view.eye[None, None, :] + view.depth[..., None] * rays
+    if select is None:
+        select = np.ones(view.depth.shape, bool)
+        shape: tuple[int, ...] = (*view.depth.shape, 3)
+    else:
+        shape = (int(np.count_nonzero(select)), 3)
+    v, u = np.nonzero(select)
+    un = ((u - cal.cx) / cal.f)[:, None]
+    vn = ((v - cal.cy) / cal.f)[:, None]
+    rays = view.forward[None, :] + un * view.right[None, :] + vn * view.down[None, :]
+    with np.errstate(invalid="ignore"):
+        pts = view.eye[None, :] + view.depth[v, u][:, None] * rays
+    return pts.reshape(shape)
 
 
 def sensor_images(cfg: RigConfig, left_rgb: np.ndarray, right_rgb: np.ndarray,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -34,13 +35,39 @@ PYBULLET_OBJECTS: dict[str, str] = {
 }
 
 
+@lru_cache(maxsize=None)
+def object_extent(model: str) -> tuple[float, float, float]:
+    """Native axis-aligned size ``(x, y, z)`` in metres of a ``pybullet_data`` model.
+
+    Measured once per process in a throw-away private client, so scene drawing knows an
+    object's footprint before any world is built (a table is wider than it is tall).
+    """
+    import pybullet as p
+    import pybullet_data
+
+    if model not in PYBULLET_OBJECTS:
+        raise SceneError(f"unknown object model {model!r}")
+    client = p.connect(p.DIRECT)
+    try:
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
+        bid = p.loadURDF(model, [0, 0, 0], [0, 0, 0, 1], useFixedBase=True,
+                         physicsClientId=client)
+        boxes = [p.getAABB(bid, j, physicsClientId=client)
+                 for j in range(-1, p.getNumJoints(bid, physicsClientId=client))]
+    finally:
+        p.disconnect(physicsClientId=client)
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
+    return tuple(float(v) for v in np.maximum(hi - lo, 1e-3))  # type: ignore[return-value]
+
+
 @dataclass(frozen=True)
 class ObstacleSpec:
     """One obstacle standing on the ground.
 
     ``size`` is ``(length_x, width_y, height)`` in metres for box-like kinds, ``(d, d, h)``
-    for cylinders (``d`` the diameter), and the target ``(_, _, height)`` for an object model,
-    which is scaled so that its height matches. ``x, y`` is the footprint centre, ``yaw`` the
+    for cylinders (``d`` the diameter), and the scaled size of an object model (scaled
+    uniformly so that its height matches ``size[2]``). ``x, y`` is the footprint centre, ``yaw`` the
     rotation about z. ``model`` is the ``pybullet_data`` file for kind ``object``.
     """
 
@@ -255,12 +282,11 @@ def random_obstacle(
     else:
         model = str(rng.choice(list(PYBULLET_OBJECTS)))
         h = height(0.12, 0.8)
-        size = (h, h, h)
+        ex = object_extent(model)
+        size = (ex[0] * h / ex[2], ex[1] * h / ex[2], h)
         tint = (1.0, 1.0, 1.0, 1.0)
     # For a yawed box the nearest footprint corner reaches forward of the centre by this much.
     reach = 0.5 * (abs(size[0] * math.cos(yaw)) + abs(size[1] * math.sin(yaw)))
-    if kind == "object":
-        reach = 0.5 * size[0]
     return ObstacleSpec(kind=kind, x=float(x + reach), y=float(y), yaw=yaw, size=size,
                         texture=tex, rgba=tint, model=model, role=role)
 

@@ -1,4 +1,4 @@
-"""Contact sheets of a dataset folder: colour views with the mask tinted in and the label."""
+"""Contact sheets of a dataset folder: colour views, mask outlines, label and distance."""
 
 from __future__ import annotations
 
@@ -11,24 +11,26 @@ import numpy as np
 from .dataset import read_labels
 from .errors import DatasetError
 
-#: Overlay colours (BGR) per mask class: ground green, obstacle red, negative magenta.
+#: Outline colours (BGR) per mask class: obstacle red, negative obstacle magenta.
 _TINT = {1: (60, 170, 60), 2: (40, 40, 230), 3: (220, 40, 220)}
 
 
-def tile(folder: Path, row: dict[str, str], width: int = 320, overlay: float = 0.35) -> np.ndarray:
-    """One labelled tile: colour view, mask tinted in, label and distance printed."""
+def tile(folder: Path, row: dict[str, str], width: int = 320) -> np.ndarray:
+    """One labelled tile: colour view, obstacle/hole outlines from the mask, label, distance."""
     sid = row["scene_id"]
     color = cv2.imread(str(folder / "scenes" / f"{sid}_color.png"), cv2.IMREAD_COLOR)
     mask = cv2.imread(str(folder / "scenes" / f"{sid}_mask.png"), cv2.IMREAD_UNCHANGED)
     if color is None or mask is None:
         raise DatasetError(f"scene {sid}: colour or mask image missing in {folder}")
-    out = color.astype(np.float32)
-    for cls, bgr in _TINT.items():
-        sel = mask == cls
-        out[sel] = (1 - overlay) * out[sel] + overlay * np.array(bgr, np.float32)
-    out = out.astype(np.uint8)
-    scale = width / out.shape[1]
-    out = cv2.resize(out, (width, int(round(out.shape[0] * scale))), interpolation=cv2.INTER_AREA)
+    scale = width / color.shape[1]
+    size = (width, int(round(color.shape[0] * scale)))
+    out = cv2.resize(color, size, interpolation=cv2.INTER_AREA)
+    small = cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
+    # Outlines only, so the picture itself stays visible.
+    for cls in (2, 3):
+        contours, _ = cv2.findContours((small == cls).astype(np.uint8), cv2.RETR_EXTERNAL,
+                                       cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(out, contours, -1, _TINT[cls], 1, cv2.LINE_AA)
     nontrav = row["label"] != "traversable"
     dist = f"{float(row['distance_m']):.2f} m" if row.get("distance_m") else "clear"
     text = f"{sid} {'STOP' if nontrav else 'GO'} {dist} {row.get('obstacle_kind', '')}"

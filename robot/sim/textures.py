@@ -40,7 +40,7 @@ TEXTURES: dict[str, TextureInfo] = {
     "dirt": TextureInfo("dirt", 1.2, (0.72, 0.55, 0.38)),
     "brick": TextureInfo("brick", 1.4, (0.85, 0.50, 0.38)),
     "pavers": TextureInfo("pavers", 1.4, (0.70, 0.68, 0.66)),
-    "wood": TextureInfo("wood", 1.6, (0.80, 0.58, 0.36)),
+    "wood": TextureInfo("wood", 1.1, (0.80, 0.58, 0.36)),
     "concrete": TextureInfo("concrete", 1.0, (0.70, 0.70, 0.68)),
     "plaster": TextureInfo("plaster", 1.0, (0.92, 0.90, 0.86)),
     "cardboard": TextureInfo("cardboard", 0.6, (0.78, 0.62, 0.42)),

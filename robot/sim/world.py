@@ -306,6 +306,7 @@ class SimWorld:
                           physicsClientId=self.client)
 
     def _native_aabb(self, model: str) -> tuple[np.ndarray, np.ndarray]:
+        """Native AABB of a model, loaded once per process (ids are per client; sizes are not)."""
         if model not in PYBULLET_OBJECTS:
             raise SceneError(f"unknown object model {model!r}")
         if model not in _NATIVE_AABB:
@@ -440,7 +441,7 @@ class SimWorld:
         obstacle_ids = np.array(self.obstacle_ids + self.room_ids, np.int32)
         mask[np.isin(seg, obstacle_ids)] = MASK_OBSTACLE
         if self.scene.holes and ground.any():
-            pts = rigmod.backproject(self.rig, view)[ground]
+            pts = rigmod.backproject(self.rig, view, ground)
             low = pts[:, 2] < self.terrain.height(pts[:, 0], pts[:, 1]) - NEGATIVE_DEPTH_M
             idx = np.flatnonzero(ground.ravel())[low]
             mask.ravel()[idx] = MASK_NEGATIVE

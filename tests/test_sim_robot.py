@@ -1,0 +1,131 @@
+"""The drivable robot in the simulated world, and the ``sim://`` camera backend."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import numpy as np
+import pytest
+
+from perception.camera import open_camera, register_backend
+from perception.camera.base import StereoSource
+from perception.errors import CameraDisconnected, CameraError
+from robot.sim.body import BodyConfig
+from robot.sim.camera import open_sim_camera
+from robot.sim.errors import SceneError
+from robot.sim.rig import RigConfig
+from robot.sim.scene import ObstacleSpec, SceneSpec
+from robot.sim.world import SimWorld
+from robot.sim.worlds import build_world
+
+TINY = RigConfig(width=96, height=60)
+
+
+def test_driven_straight_at_a_wall_reports_a_collision():
+    wall = ObstacleSpec("wall", 1.05, 0.0, 0.0, (0.1, 2.0, 0.8))  # near face at x = 1.0
+    with SimWorld(SceneSpec(obstacles=(wall,)), TINY, robot=True) as w:
+        assert w.contacts() == []
+        hit_at = None
+        for k in range(80):
+            w.step(0.05, 0.5, 0.0)
+            if hit_at is None and w.contacts():
+                hit_at = k
+        assert hit_at is not None, "no contact while driving into the wall"
+        contacts = w.contacts()
+        assert contacts and contacts[0].kind == "wall" and contacts[0].normal_force > 0
+        pose, odom = w.pose(), w.odometry()
+    half = BodyConfig().length / 2
+    assert pose.x == pytest.approx(1.0 - half, abs=0.02)  # stopped at the wall
+    assert odom.x > pose.x + 0.5  # the wheels kept turning: odometry overshoots
+
+
+def test_driven_in_a_circle_returns_near_start_by_odometry():
+    v, wz = 0.3, 0.6
+    period = 2 * math.pi / wz
+    with SimWorld(SceneSpec(), TINY, robot=True) as w:
+        dt = 0.05
+        for _ in range(int(round(period / dt))):
+            w.step(dt, v, wz)
+        odom, pose = w.odometry(), w.pose()
+        radius = v / wz
+    # The acceleration ramp makes the circle lag a little; far less than its 1 m diameter.
+    assert math.hypot(odom.x, odom.y) < 0.1 * 2 * radius
+    assert math.hypot(pose.x - odom.x, pose.y - odom.y) < 0.02  # nothing blocked it
+
+
+def test_acceleration_limits_and_command_validation():
+    cfg = BodyConfig(max_accel=0.5, max_v=0.8)
+    with SimWorld(SceneSpec(), TINY, robot=cfg) as w:
+        w.step(0.2, 5.0, 0.0)
+        v, _ = w.velocity()
+        assert v == pytest.approx(0.5 * 0.2, abs=0.01)
+        for _ in range(20):
+            w.step(0.2, 5.0, 0.0)
+        assert w.velocity()[0] == pytest.approx(0.8)  # clipped to max_v
+        with pytest.raises(SceneError):
+            w.step(0.1, float("nan"), 0.0)
+        with pytest.raises(SceneError):
+            w.step(-1.0, 0.1, 0.0)
+    with SimWorld(SceneSpec(), TINY) as w, pytest.raises(SceneError):
+        w.step(0.1, 0.1, 0.0)  # no robot in this world
+
+
+def test_worlds_have_private_clients_and_coexist():
+    a = build_world(1, "arena", rig=TINY)
+    b = build_world(2, "outdoor", rig=TINY)
+    try:
+        assert a.client != b.client
+        a.step(0.5, 0.4, 0.0)
+        assert a.pose().x > 0.05 and b.pose().x == pytest.approx(0.0, abs=1e-3)
+        ra = a.render_stereo()
+        a.close()
+        rb = b.render_stereo()  # still works after the other world is gone
+        assert ra.left.shape == rb.left.shape == (60, 96)
+        assert not np.array_equal(ra.color, rb.color)
+    finally:
+        a.close()
+        b.close()
+
+
+def test_robot_carries_the_rig():
+    with build_world(3, "arena", rig=TINY) as w:
+        before = w.camera_pose().position.copy()
+        w.step(1.0, 0.5, 0.0)
+        after = w.camera_pose().position
+        moved = w.pose().x
+    assert moved > 0.2
+    assert after[0] - before[0] == pytest.approx(moved, abs=0.02)
+    assert after[2] == pytest.approx(TINY.mount_height, abs=1e-6)
+
+
+def test_sim_camera_backend_frames_and_errors():
+    cam = open_sim_camera(urlsplit("sim://?seed=4&world=arena&width=96&height=60&advance=1"))
+    assert isinstance(cam, StereoSource)
+    info = cam.camera_info
+    assert info.backend == "sim" and info.calibration.size == (96, 60) and info.has_color
+    cam.world.body.command(0.5, 0.0)
+    f1 = cam.read()
+    f2 = cam.read()
+    assert f1.left.shape == (60, 96) and f1.color.shape == (60, 96, 3)
+    assert f2.seq == f1.seq + 1 and f2.device_time > f1.device_time
+    assert f2.meta["pose"][0] > f1.meta["pose"][0]  # advance=1 drove the robot
+    cam.close()
+    cam.close()
+    with pytest.raises(CameraDisconnected):
+        cam.read()
+    for bad in ("sim://?seed=x", "sim://?colour=1", "sim://?world=moon", "sim://host/path"):
+        with pytest.raises(CameraError):
+            open_sim_camera(urlsplit(bad))
+
+
+def test_sim_scheme_through_open_camera_and_entry_point():
+    data = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    ref = data["project"]["entry-points"]["stereotrav.cameras"]["sim"]
+    assert ref == "robot.sim.camera:open_sim_camera"
+    register_backend("sim", ref)  # what the installed entry point resolves to
+    with open_camera("sim://?seed=1&world=indoor&width=96&height=60") as cam:
+        frame = cam.read()
+        assert frame is not None and frame.left.dtype == np.uint8
