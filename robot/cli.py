@@ -17,6 +17,7 @@ from collections.abc import Sequence
 COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.cli",
     "models.cli",
+    "robot.sim.cli",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
