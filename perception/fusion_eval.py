@@ -1,0 +1,416 @@
+"""Measuring the colour/depth fusion: per-pixel scores against sim ground truth, and its benchmark.
+
+``stereotrav fusion-eval DIR`` runs matcher -> :class:`perception.terrain.TerrainAnalyzer` ->
+:func:`perception.fusion.fuse` on every scene of a dataset in the sim layout (contract 1:
+``labels.csv``, ``calibration.json``, ``scenes/<id>_{left,right,color,mask,disp}.png``) and
+scores, per pixel, the obstacle class of the fused map and of the depth-only obstacle image
+against ``_mask.png`` (obstacle = codes 2 and 3; only pixels whose code is 1, 2 or 3 count, so
+sky and the void beyond the terrain are left out). Both maps come from the same disparity and
+ground line, so the difference is the fusion alone. Scenes without a mask (a folder of real
+``<name>_left.png``/``_right.png`` pairs) get overlays only.
+
+``stereotrav bench fusion`` times one fusion step at 640x400 on one thread against OpenCV's
+StereoBM on the same frame size (the stereo baseline of the field notes), measured in the same
+run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from . import disparity as fmt
+from .calibration import StereoCalibration
+from .errors import InputError, PerceptionError
+from .fusion import FusionParams, Traversability, TraversabilityFuser, fuse, overlay
+
+__all__ = ["Counts", "score", "depth_only_classes", "evaluate", "bench_fusion", "register"]
+
+MATCHERS = ("sgbm", "bm", "kostavelis", "gt")
+
+
+@dataclass
+class Counts:
+    """Pixel confusion counts for the obstacle class."""
+
+    tp: int = 0
+    fp: int = 0
+    fn: int = 0
+    tn: int = 0
+
+    def __iadd__(self, other: Counts) -> Counts:
+        self.tp += other.tp
+        self.fp += other.fp
+        self.fn += other.fn
+        self.tn += other.tn
+        return self
+
+    @property
+    def precision(self) -> float:
+        return self.tp / (self.tp + self.fp) if self.tp + self.fp else 0.0
+
+    @property
+    def recall(self) -> float:
+        return self.tp / (self.tp + self.fn) if self.tp + self.fn else 0.0
+
+    @property
+    def f1(self) -> float:
+        p, r = self.precision, self.recall
+        return 2 * p * r / (p + r) if p + r else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"tp": self.tp, "fp": self.fp, "fn": self.fn, "tn": self.tn,
+                "precision": round(self.precision, 4), "recall": round(self.recall, 4),
+                "f1": round(self.f1, 4)}
+
+
+def score(pred_obstacle: np.ndarray, gt_mask: np.ndarray) -> Counts:
+    """Per-pixel obstacle counts.
+
+    Parameters
+    ----------
+    pred_obstacle : ndarray, bool, shape (rows, cols)
+    gt_mask : ndarray, uint8, shape (rows, cols)
+        Sim codes: 0 none/sky (ignored), 1 ground, 2 obstacle, 3 negative obstacle.
+    """
+    if pred_obstacle.shape != gt_mask.shape:
+        raise InputError(f"prediction {pred_obstacle.shape} and mask {gt_mask.shape} differ")
+    considered = (gt_mask >= 1) & (gt_mask <= 3)
+    gt = (gt_mask == 2) | (gt_mask == 3)
+    p = pred_obstacle & considered
+    return Counts(tp=int((p & gt).sum()), fp=int((p & ~gt).sum()),
+                  fn=int((~p & gt & considered).sum()), tn=int((~p & ~gt & considered).sum()))
+
+
+def depth_only_classes(disp: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
+    """The depth-only obstacle image as a class map (no disparity = UNKNOWN)."""
+    out = np.full(disp.shape, Traversability.TRAVERSABLE, np.uint8)
+    out[obstacle] = Traversability.OBSTACLE
+    out[~fmt.valid_mask(disp)] = Traversability.UNKNOWN
+    return out
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    img = img.copy()
+    cv2.putText(img, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(img, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def _read(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
+    img = cv2.imread(str(path), flags)
+    if img is None:
+        raise InputError(f"cannot read image {path}")
+    return img
+
+
+def _disparity(method: str, left: np.ndarray, right: np.ndarray, disparity_range: int,
+               gt_path: Path | None) -> np.ndarray:
+    if method == "gt":
+        if gt_path is None or not gt_path.is_file():
+            raise InputError("matcher 'gt' needs <id>_disp.png ground truth")
+        return fmt.from_kitti_png16(_read(gt_path))
+    if method == "kostavelis":
+        from .stereo import StereoMatcher, StereoParams
+
+        return StereoMatcher(StereoParams(disparity_range=disparity_range)).match(left, right)
+    from .baselines import match_opencv
+
+    return match_opencv(left, right, method, disparity_range)
+
+
+def _scenes(root: Path) -> list[tuple[str, dict[str, str]]]:
+    """(scene id, labels.csv row or {}) for a sim dataset or a folder of pairs."""
+    labels = root / "labels.csv"
+    if labels.is_file():
+        with labels.open(newline="") as fh:
+            return [(row["scene_id"], row) for row in csv.DictReader(fh)]
+    folder = root / "scenes" if (root / "scenes").is_dir() else root
+    ids = sorted(p.name[: -len("_left.png")] for p in folder.glob("*_left.png"))
+    if not ids:
+        raise InputError(f"{root}: no labels.csv and no *_left.png pairs")
+    return [(i, {}) for i in ids]
+
+
+def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
+             matcher: str = "sgbm", disparity_range: int | None = None,
+             params: FusionParams | None = None, tolerance_px: float | None = None,
+             overlay_dir: str | Path | None = None, limit: int | None = None,
+             group_by: str = "ground_kind") -> dict[str, Any]:
+    """Score fused vs depth-only on every scene of ``root``.
+
+    Parameters
+    ----------
+    root : path
+        Sim dataset (contract 1) or a folder of ``<name>_left.png``/``_right.png`` pairs.
+    calibration : StereoCalibration, optional
+        Defaults to ``root/calibration.json``.
+    matcher : str
+        ``"sgbm"``, ``"bm"``, ``"kostavelis"`` or ``"gt"`` (the dataset's true disparity).
+    disparity_range : int, optional
+        Defaults to the terrain spec's range.
+    params : FusionParams, optional
+    tolerance_px : float, optional
+        Ground band of the depth-only obstacle image (default: the terrain spec's).
+    overlay_dir : path, optional
+        Write ``<id>_fusion.png`` (fused | depth-only | truth) there.
+    limit : int, optional
+        Only the first ``limit`` scenes.
+    group_by : str
+        ``labels.csv`` column the table is grouped by.
+
+    Returns
+    -------
+    dict
+        ``{"groups": {name: {"n": scenes, "fused": Counts, "depth": Counts, ...}}, "scenes": [...]}``
+        with Counts as dicts.
+    """
+    from dataclasses import replace
+
+    from .terrain import DEFAULT_SPEC, TerrainAnalyzer
+
+    root = Path(root)
+    if matcher not in MATCHERS:
+        raise InputError(f"matcher must be one of {', '.join(MATCHERS)}, got {matcher!r}")
+    if calibration is None:
+        calibration = StereoCalibration.load_json(root / "calibration.json")
+    spec = DEFAULT_SPEC
+    if disparity_range is not None:
+        spec = replace(spec, disparity_range=int(disparity_range))
+    if tolerance_px is not None:
+        spec = replace(spec, tolerance_px=float(tolerance_px))
+    folder = root / "scenes" if (root / "scenes").is_dir() else root
+    out_dir = Path(overlay_dir) if overlay_dir else None
+    if out_dir:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    groups: dict[str, dict[str, Any]] = {}
+    rows: list[dict[str, Any]] = []
+    fusion_ms: list[float] = []
+    for n, (sid, meta) in enumerate(_scenes(root)):
+        if limit is not None and n >= limit:
+            break
+        left = _read(folder / f"{sid}_left.png", cv2.IMREAD_GRAYSCALE)
+        right = _read(folder / f"{sid}_right.png", cv2.IMREAD_GRAYSCALE)
+        cpath = folder / f"{sid}_color.png"
+        ref = _read(cpath, cv2.IMREAD_COLOR) if cpath.is_file() else left
+        disp = _disparity(matcher, left, right, spec.disparity_range, folder / f"{sid}_disp.png")
+        # Each scene is an independent frame: no tracking across scenes.
+        terrain = TerrainAnalyzer(spec, calibration, track=False).analyze(disp)
+        fuser = TraversabilityFuser(params, calibration)
+        res = fuser.fuse(ref, disp, terrain.ground, terrain.obstacle)
+        fusion_ms.append(res.timings_ms.get("total", 0.0))
+        depth_cls = depth_only_classes(disp, terrain.obstacle)
+        mpath = folder / f"{sid}_mask.png"
+        row: dict[str, Any] = {"scene_id": sid, "ground": bool(terrain.ground),
+                               "colour": res.ground_colour.source,
+                               "unknown": round(res.fractions()["unknown"], 4)}
+        if res.steering is not None:
+            row["best_heading_rad"] = round(res.steering.best_heading_rad, 3)
+            row["free_ahead_m"] = round(res.steering.free_ahead_m, 2)
+        panels = [_label(overlay(ref, res.classes), f"fused  {sid}"),
+                  _label(overlay(ref, depth_cls), "depth only")]
+        if mpath.is_file():
+            mask = _read(mpath, cv2.IMREAD_UNCHANGED)
+            if mask.ndim == 3:
+                mask = mask[..., 0]
+            cf, cd = score(res.obstacle, mask), score(terrain.obstacle, mask)
+            key = meta.get(group_by, "") or "all"
+            g = groups.setdefault(key, {"n": 0, "fused": Counts(), "depth": Counts()})
+            g["n"] += 1
+            g["fused"] += cf
+            g["depth"] += cd
+            row.update({group_by: key, "fused_f1": round(cf.f1, 4), "depth_f1": round(cd.f1, 4),
+                        "fused_p": round(cf.precision, 4), "fused_r": round(cf.recall, 4),
+                        "depth_p": round(cd.precision, 4), "depth_r": round(cd.recall, 4)})
+            truth = np.where((mask == 2) | (mask == 3), Traversability.OBSTACLE,
+                             np.where(mask == 1, Traversability.TRAVERSABLE,
+                                      Traversability.UNKNOWN)).astype(np.uint8)
+            panels.append(_label(overlay(ref, truth), "truth"))
+        rows.append(row)
+        if out_dir:
+            cv2.imwrite(str(out_dir / f"{sid}_fusion.png"), np.hstack(panels))
+    total = {"n": 0, "fused": Counts(), "depth": Counts()}
+    for g in groups.values():
+        total["n"] += g["n"]
+        total["fused"] += g["fused"]
+        total["depth"] += g["depth"]
+    if groups:
+        groups["ALL"] = total
+    return {
+        "matcher": matcher, "spec": spec.describe(),
+        "params": (params or FusionParams()).to_dict(),
+        "fusion_ms_median": round(float(np.median(fusion_ms)), 2) if fusion_ms else None,
+        "groups": {k: {"n": v["n"], "fused": v["fused"].to_dict(), "depth": v["depth"].to_dict()}
+                   for k, v in groups.items()},
+        "scenes": rows,
+    }
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """Markdown table of the groups: precision / recall / F1, fused vs depth-only."""
+    lines = ["| group | scenes | depth P | depth R | depth F1 | fused P | fused R | fused F1 | dF1 |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name, g in report["groups"].items():
+        d, f = g["depth"], g["fused"]
+        lines.append(
+            f"| {name} | {g['n']} | {d['precision']:.3f} | {d['recall']:.3f} | {d['f1']:.3f} | "
+            f"{f['precision']:.3f} | {f['recall']:.3f} | {f['f1']:.3f} | "
+            f"{(f['f1'] - d['f1']) * 100:+.1f} |")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- benchmark
+
+
+def _machine() -> str:
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import os
+
+    return f"{model}; {os.cpu_count()} logical cores; OpenCV {cv2.__version__}; numpy {np.__version__}"
+
+
+def _bench_scene(rows: int = 400, cols: int = 640, seed: int = 0):
+    """A textured ground plane, rough by +-1.5 px, with two coloured boxes (a benchmark input)."""
+    rng = np.random.default_rng(seed)
+    cal = StereoCalibration(f=450.0, cx=cols / 2, cy=rows / 2 - 20, baseline=0.075,
+                            width=cols, height=rows)
+    h = 0.5
+    slope, intercept = cal.baseline / h, -cal.baseline * cal.cy / h
+    v = np.arange(rows, dtype=np.float64)[:, None]
+    g = np.broadcast_to(slope * v + intercept, (rows, cols))
+    bumps = cv2.resize(rng.normal(size=(rows // 20, cols // 20)), (cols, rows),
+                       interpolation=cv2.INTER_CUBIC)
+    d = np.where(g > 0.5, g + 1.5 * bumps, np.nan)
+    img = np.empty((rows, cols, 3), np.float64)
+    img[:] = (60, 110, 90)
+    for u0, u1, z, bh, bgr in ((200, 300, 3.0, 0.25, (40, 40, 200)),
+                               (420, 470, 5.0, 0.3, (180, 60, 60))):
+        r0 = int(cal.cy + cal.f * (h - bh) / z)
+        r1 = int(cal.cy + cal.f * h / z)
+        d[r0:r1, u0:u1] = cal.f * cal.baseline / z
+        img[r0:r1, u0:u1] = bgr
+    img += rng.normal(0, 12, (rows, cols, 1))
+    disp = fmt.from_float(d)
+    dpx = fmt.to_float(disp)
+    with np.errstate(invalid="ignore"):
+        obstacle = np.isfinite(dpx) & (np.abs(dpx - g) > 1.0)
+
+    class _Line:
+        found, reason = True, ""
+
+    line = _Line()
+    line.slope, line.intercept = slope, intercept
+    return np.clip(img, 0, 255).astype(np.uint8), disp, line, obstacle, cal
+
+
+def bench_fusion(argv: list[str]) -> int:
+    """``stereotrav bench fusion [--repeat N] [--image L.png --color C.png ...]``."""
+    ap = argparse.ArgumentParser(prog="stereotrav bench fusion")
+    ap.add_argument("--repeat", type=int, default=30, help="timed runs per variant (default 30)")
+    ap.add_argument("--threads", type=int, default=1, help="cv2.setNumThreads (default 1)")
+    args = ap.parse_args(argv)
+    cv2.setNumThreads(args.threads)
+    img, disp, line, obstacle, cal = _bench_scene()
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    right = np.roll(grey, -8, axis=1)
+    bm = cv2.StereoBM_create(numDisparities=64, blockSize=15)
+
+    def timed(fn) -> list[float]:
+        fn()
+        out = []
+        for _ in range(max(args.repeat, 1)):
+            t = time.perf_counter()
+            fn()
+            out.append((time.perf_counter() - t) * 1e3)
+        return out
+
+    print(f"machine: {_machine()}; cv2 threads {cv2.getNumThreads()}")
+    print(f"input: synthetic 640x400 BGR + int16 disparity + obstacle image; {args.repeat} runs")
+    base = float(np.median(timed(lambda: bm.compute(grey, right))))
+    print(f"baseline StereoBM 640x400/64 block 15: median {base:.2f} ms")
+    stages: dict[str, list[float]] = {}
+    results = {}
+    for name, params in (("watershed (default)", FusionParams()),
+                         ("grid", FusionParams(segmentation="grid")),
+                         ("slic", FusionParams(segmentation="slic")),
+                         ("watershed, full resolution", FusionParams(downsample=1, cell_px=20))):
+        reps = args.repeat if "slic" not in name and "full" not in name else max(args.repeat // 3, 3)
+        ts = []
+        fuse(img, disp, line, obstacle, cal, params)
+        for _ in range(reps):
+            r = fuse(img, disp, line, obstacle, cal, params)
+            ts.append(r.timings_ms["total"])
+            if name.startswith("watershed (default)"):
+                for k, v in r.timings_ms.items():
+                    stages.setdefault(k, []).append(v)
+        med = float(np.median(ts))
+        results[name] = med
+        print(f"fusion step [{name}]: median {med:.2f} ms, p90 {np.percentile(ts, 90):.2f} ms, "
+              f"ratio to StereoBM {med / base:.2f}")
+    print("default stages (median ms): "
+          + ", ".join(f"{k} {np.median(v):.2f}" for k, v in stages.items()))
+    ok = results["watershed (default)"] <= 30.0
+    print(f"budget 30 ms at 640x400 on one thread: {'met' if ok else 'NOT met'}")
+    return 0
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def _cmd_fusion_eval(args: argparse.Namespace) -> int:
+    try:
+        cal = StereoCalibration.load_json(args.calibration) if args.calibration else None
+        params = FusionParams.from_dict(json.loads(args.params)) if args.params else None
+        report = evaluate(args.dataset, calibration=cal, matcher=args.matcher,
+                          disparity_range=args.disparity_range, params=params,
+                          tolerance_px=args.tolerance_px, overlay_dir=args.overlays,
+                          limit=args.limit, group_by=args.group_by)
+    except (PerceptionError, json.JSONDecodeError) as exc:
+        print(f"stereotrav fusion-eval: {exc}", file=sys.stderr)
+        return 2
+    if report["groups"]:
+        print(format_table(report))
+    else:
+        for row in report["scenes"]:
+            print(json.dumps(row))
+    print(f"fusion step median {report['fusion_ms_median']} ms; matcher {report['matcher']}; "
+          f"{report['spec']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fusion-eval",
+                       help="score the colour/depth fusion map against sim ground truth")
+    p.add_argument("dataset", help="sim dataset folder (labels.csv, scenes/) or folder of pairs")
+    p.add_argument("--calibration", help="calibration JSON (default DATASET/calibration.json)")
+    p.add_argument("--matcher", choices=MATCHERS, default="sgbm",
+                   help="disparity source (default sgbm; gt = the dataset's true disparity)")
+    p.add_argument("--disparity-range", type=int, default=None)
+    p.add_argument("--tolerance-px", type=float, default=None,
+                   help="ground band of the depth-only obstacle image (default: terrain spec)")
+    p.add_argument("--params", help="FusionParams overrides as JSON, e.g. '{\"colour_floor\": 0.3}'")
+    p.add_argument("--overlays", help="write <id>_fusion.png panels into this folder")
+    p.add_argument("--limit", type=int, default=None, help="only the first N scenes")
+    p.add_argument("--group-by", default="ground_kind", help="labels.csv column for the table")
+    p.add_argument("--json", help="write the full report here")
+    p.set_defaults(func=_cmd_fusion_eval)
