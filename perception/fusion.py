@@ -12,8 +12,10 @@ the ground's colour separates them:
    default), and per region the obstacle density ``delta_i`` = obstacle pixels / pixels with
    a disparity.
 3. **Score** per pixel ``tau_i = delta_i * ||c_i - c||``, with the colour distance in Lab
-   units divided by ``colour_scale`` and clipped to 1, so ``tau`` is in ``[0, 1]`` and
-   comparable with a plain density. ``colour_floor`` > 0 keeps a little of the depth
+   units divided by a scale and clipped to 1, so ``tau`` is in ``[0, 1]`` and comparable
+   with a plain density. The scale is ``colour_scale`` or ``spread_k`` times the ground
+   seeds' own spread, whichever is larger: a textured ground (parquet, gravel) varies more
+   than a painted floor, and its own variation must not read as "not ground". ``colour_floor`` > 0 keeps a little of the depth
    evidence for obstacles painted like the ground (0 is the paper's product).
 4. **Classification** with a threshold that grows with distance,
    ``threshold_m(z) = threshold + threshold_per_m * z`` (clipped at ``threshold_max``):
@@ -105,7 +107,10 @@ class FusionParams:
         ``"ab"`` (the paper), ``"Lab"``, ``"L"``, or ``"auto"`` (``"ab"`` for colour input
         with chroma, ``"L"`` for grey input).
     colour_scale : float
-        Lab distance at which the colour term saturates at 1.
+        Lab distance at which the colour term saturates at 1 (its floor; see ``spread_k``).
+    spread_k : float
+        The saturation distance is at least ``spread_k`` times the seeds' robust spread
+        (half the 16-84 % range, summed over channels in quadrature); 0 disables.
     colour_floor : float
         Colour term for a pixel of exactly the ground colour (0 = the paper's product).
     pixel_colour : bool
@@ -132,6 +137,7 @@ class FusionParams:
     colour_max_age: int = 15
     appearance: str = "auto"
     colour_scale: float = 12.0
+    spread_k: float = 0.0
     colour_floor: float = 0.0
     pixel_colour: bool = True
     threshold: float = 0.2
@@ -165,6 +171,8 @@ class FusionParams:
             raise bad("appearance", f"must be one of {', '.join(APPEARANCES)}")
         if not self.colour_scale > 0:
             raise bad("colour_scale", "must be positive")
+        if not self.spread_k >= 0:
+            raise bad("spread_k", "must be >= 0")
         if not 0 <= self.colour_floor <= 1:
             raise bad("colour_floor", "must be in [0, 1]")
         if not (0 <= self.threshold <= self.threshold_max) or self.threshold_per_m < 0:
@@ -205,6 +213,9 @@ class GroundColour:
         ``"none"``.
     age : int
         Frames since the last measurement.
+    spread : float
+        Robust spread of the seeds (Lab units): half the 16-84 % range per channel, combined
+        in quadrature.
     """
 
     value: tuple[float, ...]
@@ -212,6 +223,7 @@ class GroundColour:
     n_seeds: int
     source: str
     age: int = 0
+    spread: float = 0.0
 
     def __bool__(self) -> bool:
         return self.source != "none"
@@ -230,6 +242,7 @@ class GroundColourTracker:
 
     def reset(self) -> None:
         self._value: np.ndarray | None = None
+        self._spread = 0.0
         self._channels = ""
         self._age = 0
 
@@ -238,13 +251,14 @@ class GroundColourTracker:
         if measured.source == "measured":
             new = np.asarray(measured.value, np.float64)
             if self._value is None or self._channels != measured.channels:
-                self._value = new
+                self._value, self._spread = new, measured.spread
             else:
                 self._value = (1 - self.alpha) * self._value + self.alpha * new
+                self._spread = (1 - self.alpha) * self._spread + self.alpha * measured.spread
             self._channels = measured.channels
             self._age = 0
             return GroundColour(tuple(float(x) for x in self._value), self._channels,
-                                measured.n_seeds, "measured", 0)
+                                measured.n_seeds, "measured", 0, float(self._spread))
         if self._value is None:
             return NO_COLOUR
         self._age += 1
@@ -252,7 +266,7 @@ class GroundColourTracker:
             self.reset()
             return NO_COLOUR
         return GroundColour(tuple(float(x) for x in self._value), self._channels, 0,
-                            "tracked", self._age)
+                            "tracked", self._age, float(self._spread))
 
 
 @dataclass(frozen=True)
@@ -344,6 +358,7 @@ class FusionResult:
             "ground_colour": {
                 "channels": gc.channels, "value": [round(x, 2) for x in gc.value],
                 "source": gc.source, "n_seeds": gc.n_seeds, "age": gc.age,
+                "spread": round(gc.spread, 2),
             },
             "n_regions": int(self.labels.max()) + 1 if self.labels.size else 0,
             "steering": self.steering.to_dict() if self.steering else None,
@@ -402,17 +417,19 @@ def _appearance(image_small: np.ndarray, mode: str, grey_input: bool) -> tuple[n
     return out, mode
 
 
-def _trimmed_mean(values: np.ndarray, trim: float) -> np.ndarray:
-    """Per-column mean of ``values`` (N, C) after dropping ``trim`` of each tail."""
+def _trimmed_mean(values: np.ndarray, trim: float) -> tuple[np.ndarray, float]:
+    """Per-column mean of ``values`` (N, C) after dropping ``trim`` of each tail, and spread."""
+    q16, q84 = np.quantile(values, [0.16, 0.84], axis=0)
+    spread = float(np.sqrt((((q84 - q16) / 2) ** 2).sum()))
     if trim <= 0 or len(values) < 5:
-        return values.mean(axis=0)
+        return values.mean(axis=0), spread
     lo, hi = np.quantile(values, [trim, 1 - trim], axis=0)
     out = np.empty(values.shape[1])
     for ch in range(values.shape[1]):
         v = values[:, ch]
         sel = v[(v >= lo[ch]) & (v <= hi[ch])]
         out[ch] = sel.mean() if sel.size else np.median(v)
-    return out
+    return out, spread
 
 
 def _ground_disparity_rows(ground: GroundLineLike, rows_small: int, k: int) -> np.ndarray:
@@ -452,8 +469,8 @@ def ground_colour(appearance: np.ndarray, disp_px: np.ndarray, obstacle_small: n
     n = int(seeds.sum())
     if n < params.min_seed_pixels:
         return NO_COLOUR
-    value = _trimmed_mean(appearance[seeds].astype(np.float64), params.seed_trim)
-    return GroundColour(tuple(float(x) for x in value), channels, n, "measured", 0)
+    value, spread = _trimmed_mean(appearance[seeds].astype(np.float64), params.seed_trim)
+    return GroundColour(tuple(float(x) for x in value), channels, n, "measured", 0, spread)
 
 
 def steering_summary(classes_small: np.ndarray, depth_m: np.ndarray, ground_depth_rows: np.ndarray,
@@ -651,7 +668,8 @@ def fuse(image: np.ndarray, disp: np.ndarray, ground: GroundLineLike, obstacle: 
                               for ch in range(appearance.shape[2])], axis=1)
             means /= np.maximum(npx / (k * k), 1)[:, None]
             dist = np.sqrt(((means - ref) ** 2).sum(axis=1))[labels]
-        term = np.minimum(dist / np.float32(p.colour_scale), 1.0)
+        scale = max(p.colour_scale, p.spread_k * colour.spread)
+        term = np.minimum(dist / np.float32(scale), 1.0)
         term = np.float32(p.colour_floor) + np.float32(1 - p.colour_floor) * term
     else:
         term = np.ones((hs, ws), np.float32)  # no colour known: depth density alone

@@ -1,0 +1,80 @@
+"""Scoring and the fusion-eval tool on a tiny dataset written in the sim layout (contract 1)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from perception import disparity as fmt
+from perception.errors import InputError
+from perception.fusion_eval import Counts, evaluate, format_table, score
+
+from fusion_scenes import scene
+
+
+def test_score_counts_only_ground_and_obstacle_pixels():
+    mask = np.array([[0, 1, 1, 2, 2, 3]], np.uint8)
+    pred = np.array([[True, True, False, True, False, True]])
+    c = score(pred, mask)
+    assert (c.tp, c.fp, c.fn, c.tn) == (2, 1, 1, 1)
+    assert c.precision == pytest.approx(2 / 3) and c.recall == pytest.approx(2 / 3)
+    assert c.f1 == pytest.approx(2 / 3)
+    with pytest.raises(InputError):
+        score(pred[:, :3], mask)
+
+
+def test_counts_add_and_empty_are_zero_not_nan():
+    total = Counts()
+    assert total.f1 == 0.0 and total.precision == 0.0
+    total += Counts(tp=3, fp=1)
+    total += Counts(fn=3)
+    assert total.to_dict()["precision"] == 0.75 and total.recall == 0.5
+
+
+def _write_dataset(root, scenes):
+    (root / "scenes").mkdir(parents=True)
+    rows = []
+    cal = None
+    for i, kw in enumerate(scenes):
+        img, disp, _, gt, cal = scene(**kw, seed=i)
+        sid = f"s{i:03d}"
+        grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        cv2.imwrite(str(root / "scenes" / f"{sid}_left.png"), grey)
+        cv2.imwrite(str(root / "scenes" / f"{sid}_right.png"), grey)  # unused with matcher gt
+        cv2.imwrite(str(root / "scenes" / f"{sid}_color.png"), img)
+        cv2.imwrite(str(root / "scenes" / f"{sid}_disp.png"), fmt.to_kitti_png16(disp))
+        mask = np.where(fmt.valid_mask(disp), 1, 0).astype(np.uint8)
+        mask[gt] = 2
+        cv2.imwrite(str(root / "scenes" / f"{sid}_mask.png"), mask)
+        rows.append({"scene_id": sid, "label": "non-traversable", "distance_m": "3.0",
+                     "obstacle_kind": "box", "ground_kind": "rough" if kw.get("rough_px") else "flat"})
+    (root / "calibration.json").write_text(json.dumps(cal.to_dict()))
+    with (root / "labels.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def test_evaluate_on_sim_layout_fused_beats_depth_on_rough_ground(tmp_path):
+    pytest.importorskip("perception.terrain")
+    box = (200, 300, 3.0, 0.25, (40, 40, 200))
+    _write_dataset(tmp_path, [dict(boxes=[box], rough_px=1.5), dict(boxes=[box])])
+    report = evaluate(tmp_path, matcher="gt", overlay_dir=tmp_path / "ov", tolerance_px=1.0)
+    groups = report["groups"]
+    assert set(groups) == {"rough", "flat", "ALL"} and groups["ALL"]["n"] == 2
+    assert groups["rough"]["fused"]["f1"] > groups["rough"]["depth"]["f1"] + 0.2
+    assert groups["flat"]["fused"]["f1"] >= groups["flat"]["depth"]["f1"] - 0.05
+    assert (tmp_path / "ov" / "s000_fusion.png").is_file()
+    table = format_table(report)
+    assert "| rough | 1 |" in table
+    json.dumps(report)
+
+
+def test_evaluate_rejects_unknown_matcher(tmp_path):
+    pytest.importorskip("perception.terrain")
+    with pytest.raises(InputError, match="matcher"):
+        evaluate(tmp_path, matcher="magic")
