@@ -34,7 +34,8 @@ from .calibration import StereoCalibration
 from .errors import InputError, PerceptionError
 from .fusion import FusionParams, Traversability, TraversabilityFuser, fuse, overlay
 
-__all__ = ["Counts", "score", "depth_only_classes", "evaluate", "bench_fusion", "register"]
+__all__ = ["Counts", "score", "depth_only_classes", "evaluate", "bench_fusion", "register",
+           "fusion_report"]
 
 MATCHERS = ("sgbm", "bm", "kostavelis", "gt")
 
@@ -98,6 +99,44 @@ def depth_only_classes(disp: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
     out[obstacle] = Traversability.OBSTACLE
     out[~fmt.valid_mask(disp)] = Traversability.UNKNOWN
     return out
+
+
+def fusion_report(reference: np.ndarray, disp: np.ndarray, terrain_result: Any,
+                  calibration: StereoCalibration | None = None, out_dir: str | Path | None = None,
+                  stem: str = "pair", params: FusionParams | None = None,
+                  ) -> tuple[dict[str, Any], dict[str, Path]]:
+    """Fuse one analysed frame and (optionally) write its overlay: the hook ``analyze`` calls.
+
+    Parameters
+    ----------
+    reference : ndarray, uint8, shape (rows, cols, 3) or (rows, cols)
+        Colour (or grey) left image registered to ``disp``.
+    disp : ndarray, int16, shape (rows, cols)
+    terrain_result : perception.terrain.TerrainResult
+        Supplies ``ground`` and ``obstacle``.
+    calibration : StereoCalibration, optional
+    out_dir : path, optional
+        Where ``<stem>_fusion.png`` (the overlay) goes.
+    stem : str
+    params : FusionParams, optional
+
+    Returns
+    -------
+    summary : dict
+        :meth:`FusionResult.to_dict` (JSON-able).
+    files : dict
+        ``"fusion" -> path`` when written.
+    """
+    res = fuse(reference, disp, terrain_result.ground, terrain_result.obstacle, calibration, params)
+    files: dict[str, Path] = {}
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"{stem}_fusion.png"
+        if not cv2.imwrite(str(path), overlay(reference, res.classes)):
+            raise InputError(f"cannot write {path}")
+        files["fusion"] = path
+    return res.to_dict(), files
 
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:

@@ -78,3 +78,19 @@ def test_evaluate_rejects_unknown_matcher(tmp_path):
     pytest.importorskip("perception.terrain")
     with pytest.raises(InputError, match="matcher"):
         evaluate(tmp_path, matcher="magic")
+
+
+def test_fusion_report_writes_overlay_and_json_summary(tmp_path):
+    from types import SimpleNamespace
+
+    from fusion_scenes import depth_obstacles
+    from perception.fusion_eval import fusion_report
+
+    img, disp, line, gt, cal = scene(boxes=[(200, 300, 3.0, 0.25, (40, 40, 200))])
+    tr = SimpleNamespace(ground=line, obstacle=depth_obstacles(disp, line, 1.0))
+    summary, files = fusion_report(img, disp, tr, cal, tmp_path, "x")
+    pic = cv2.imread(str(files["fusion"]))
+    assert pic.shape == img.shape
+    assert pic[gt].mean(axis=0)[2] > pic[gt].mean(axis=0)[1] + 60  # red over the box
+    back = json.loads(json.dumps(summary))
+    assert back["fractions"]["obstacle"] > 0 and back["steering"]["free_ahead_m"] > 0
