@@ -513,7 +513,9 @@ def steering_summary(classes_small: np.ndarray, depth_m: np.ndarray, ground_dept
     foot_row = rows - 1 - np.argmax(obst[::-1], axis=0)
     foot = np.where(any_obst, gd[foot_row], np.inf)
     obst_dist = np.minimum(near_obst, foot)
-    trav_depth = np.where(trav, gd[:, None], 0.0)
+    # Only rows below the horizon can show ground: "traversable" above it proves nothing.
+    below_horizon = np.isfinite(ground_depth_rows)[:, None]
+    trav_depth = np.where(trav & below_horizon, gd[:, None], 0.0)
     seen = trav_depth.max(axis=0)
     free = np.minimum(np.minimum(obst_dist, seen), cap).astype(np.float32)
     n = min(int(params.n_sectors), cols)
