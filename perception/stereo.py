@@ -6,7 +6,7 @@ Pipeline, all in integer arithmetic with OpenCV's integer filters:
    (``I - gain * LoG(I)``, computed in int16 with 4 fractional bits, saturated to uint8), which
    strengthens texture before matching.
 2. **Cost** -- per disparity ``d`` the absolute difference ``|L(x) - R(x - d)|`` truncated at
-   ``cost_truncation`` and stretched by ``2**cost_doublings`` (uint8, so the averaging keeps
+   ``255 >> cost_doublings`` and stretched by ``2**cost_doublings`` (uint8, so the averaging keeps
    fractional bits), **aggregated** with a Gaussian-weighted window: a binomial kernel built from
    OpenCV's bit-exact integer 3- and 5-tap Gaussian passes (weights sum to a power of two).
 3. **Winner-takes-all** kept as a running minimum over disparity slices, so memory stays at a
@@ -51,8 +51,10 @@ class StereoParams:
     disparity_range : int
         Number of disparities searched: ``min_disparity .. min_disparity + disparity_range - 1``.
     correlation_window_size : int
-        Side of the Gaussian-weighted aggregation window (odd, >= 3): a binomial kernel of that
-        many taps per axis.
+        Side of the Gaussian-weighted aggregation window (odd, >= 3), in taps per axis.
+    aggregation : str
+        Integer Gaussian used for the window: ``"box"`` (three box passes, a quadratic
+        B-spline; fastest) or ``"binomial"`` (OpenCV's bit-exact binomial 5- and 3-tap passes).
     certainty_threshold : float
         Minimum ``|SAD(d*) - mean SAD| / SAD(d*)`` for a pixel to be kept (paper: 0.30).
     lr_tolerance : int
@@ -61,12 +63,10 @@ class StereoParams:
         Weight of the LoG response superimposed on the images (0 disables enhancement).
     prefilter_size : int
         Size of the Gaussian (3 or 5) the Laplacian is taken of.
-    cost_truncation : int
-        Absolute differences are clipped at this value before aggregation (255: no clipping);
-        clipping makes occlusions and specular spots cost a bounded amount.
     cost_doublings : int
-        The clipped difference is multiplied by ``2**cost_doublings`` (must stay <= 255), which
-        gives the uint8 aggregation that many fractional bits.
+        ``k``: the absolute difference is multiplied by ``2**k`` with uint8 saturation, which
+        truncates it at ``255 >> k`` (bounded cost for occlusions and specular spots) and
+        gives the uint8 aggregation ``k`` fractional bits. 0 = plain SAD.
     subpixel : bool
         Parabola refinement into fractional disparity steps; False gives whole pixels.
     speckle_size : int
@@ -78,12 +78,12 @@ class StereoParams:
 
     min_disparity: int = 0
     disparity_range: int = 64
-    correlation_window_size: int = 11
+    correlation_window_size: int = 9
+    aggregation: str = "box"
     certainty_threshold: float = 0.30
     lr_tolerance: int = 1
     log_gain: int = 6
     prefilter_size: int = 3
-    cost_truncation: int = 63
     cost_doublings: int = 2
     subpixel: bool = True
     speckle_size: int = 100
@@ -109,18 +109,19 @@ class StereoParams:
         w = self.correlation_window_size
         need(w >= 3, "correlation_window_size", "must be >= 3")
         need(w % 2 == 1, "correlation_window_size", "must be odd")
+        need(self.aggregation in AGGREGATIONS, "aggregation", f"must be one of {sorted(AGGREGATIONS)}")
         need(0.0 <= self.certainty_threshold <= 10.0, "certainty_threshold", "must be in [0, 10]")
         need(0 <= self.log_gain <= 8, "log_gain", "must be in 0..8")
         need(self.prefilter_size in (3, 5), "prefilter_size", "must be 3 or 5")
-        need(1 <= self.cost_truncation <= 255, "cost_truncation", "must be in 1..255")
-        need(0 <= self.cost_doublings <= 7, "cost_doublings", "must be in 0..7")
-        need(
-            self.cost_truncation << self.cost_doublings <= 255, "cost_truncation",
-            "times 2**cost_doublings must fit uint8 (<= 255)",
-        )
+        need(0 <= self.cost_doublings <= 4, "cost_doublings", "must be in 0..4")
         need(self.disparity_range <= 256, "disparity_range", "must be <= 256")
         need(self.speckle_size >= 0, "speckle_size", "must be >= 0")
         need(self.speckle_range >= 0, "speckle_range", "must be >= 0")
+
+    @property
+    def cost_truncation(self) -> int:
+        """Absolute difference (grey levels) above which the cost saturates."""
+        return 255 >> self.cost_doublings
 
     @property
     def max_disparity(self) -> int:
@@ -133,6 +134,19 @@ def _binomial_passes(window: int) -> list[int]:
     binomial kernel with ``window`` taps: taps add as ``1 + sum(k - 1)``."""
     fives, rest = divmod(window - 1, 4)
     return [5] * fives + ([3] if rest else [])
+
+
+def _box_passes(window: int) -> list[int]:
+    """Three (or fewer) odd box sizes, as equal as possible, whose convolution has ``window``
+    taps: a quadratic B-spline, the classic integer approximation of a Gaussian (for 9 taps
+    ``[1, 3, 6, 8, 9, 8, 6, 3, 1] / 45``)."""
+    half = (window - 1) // 2  # sum of box radii
+    count = min(3, half)
+    radii = [half // count + (1 if i < half % count else 0) for i in range(count)]
+    return [-(2 * r + 1) for r in radii]  # negative = box pass
+
+
+AGGREGATIONS = {"box": _box_passes, "binomial": _binomial_passes}
 
 
 def prepare_pair(left: np.ndarray, right: np.ndarray, params: StereoParams) -> tuple[np.ndarray, np.ndarray]:
@@ -176,7 +190,7 @@ class StereoMatcher:
 
     def __init__(self, params: StereoParams | None = None) -> None:
         self.params = params or StereoParams()
-        self._passes = _binomial_passes(self.params.correlation_window_size)
+        self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
         self._shape: tuple[int, int] | None = None
 
     # -- buffers ---------------------------------------------------------------------------
@@ -230,7 +244,10 @@ class StereoMatcher:
         for i, k in enumerate(passes):
             # Alternate buffers so that the last pass lands in dst.
             out = dst if (len(passes) - i) % 2 == 1 else tmp
-            cur = cv2.GaussianBlur(cur, (k, k), 0, dst=out, borderType=cv2.BORDER_REPLICATE)
+            if k < 0:
+                cur = cv2.blur(cur, (-k, -k), dst=out, borderType=cv2.BORDER_REPLICATE)
+            else:
+                cur = cv2.GaussianBlur(cur, (k, k), 0, dst=out, borderType=cv2.BORDER_REPLICATE)
         return cur
 
     def match(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
@@ -244,9 +261,8 @@ class StereoMatcher:
         dmax = dmin + n - 1
         # Right image padded on the left so that R(x - d) is a plain view for every d.
         rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
-        # |L - R| is truncated at T and stretched by a power of two (saturating uint8 adds), so
-        # the integer Gaussian passes keep fractional bits; costs are in units of 1/scale.
-        trunc = p.cost_truncation
+        # |L - R| is stretched by 2^k with saturation (which truncates it at 255 >> k), so the
+        # integer Gaussian passes keep k fractional bits.
         doublings = p.cost_doublings
 
         ad, best, best_r = self._ad, self._best, self._best_r
@@ -267,8 +283,8 @@ class StereoMatcher:
         for k in range(n):
             d = dmin + k
             cv2.absdiff(le, rpad[:, dmax - d: dmax - d + cols], dst=ad)
-            if trunc < 255:
-                cv2.min(ad, trunc, dst=ad)
+            # Saturating doublings: min(|L - R| * 2^k, 255) truncates at cost_truncation and
+            # stretches in the same operation.
             for _ in range(doublings):
                 cv2.add(ad, ad, dst=ad)
             # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
