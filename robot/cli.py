@@ -18,12 +18,14 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.cli",
     "models.cli",
     "robot.sim.cli",
+    "perception.fusion_eval",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
 BENCH_TARGETS: dict[str, str] = {
     "stereo": "perception.bench:bench_stereo",
     "model": "models.bench:bench_model",
+    "fusion": "perception.fusion_eval:bench_fusion",
 }
 
 
