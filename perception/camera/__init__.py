@@ -15,12 +15,19 @@ from importlib.metadata import entry_points
 from urllib.parse import SplitResult, urlsplit
 
 from ..errors import UnknownSchemeError
-from .base import CameraInfo, Frame, StereoSource
+from .base import CameraInfo, CameraURLError, EndOfStream, Frame, StereoSource
 
-__all__ = ["BACKENDS", "CameraInfo", "Frame", "StereoSource", "open_camera", "register_backend"]
+__all__ = [
+    "BACKENDS", "CameraInfo", "CameraURLError", "EndOfStream", "Frame", "StereoSource",
+    "open_camera", "register_backend",
+]
 
 #: Built-in schemes: scheme -> "module:factory(url: SplitResult) -> StereoSource".
-BACKENDS: dict[str, str] = {}
+BACKENDS: dict[str, str] = {
+    "replay": "perception.camera.replay:open_replay",
+    "v4l2": "perception.camera.v4l2:open_v4l2",
+    "oak": "perception.camera.oak:open_oak",
+}
 
 ENTRY_POINT_GROUP = "stereotrav.cameras"
 

@@ -8,13 +8,23 @@ from __future__ import annotations
 
 import abc
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
+from urllib.parse import SplitResult, parse_qsl
 
 import numpy as np
 
 from ..calibration import StereoCalibration
-from ..errors import CameraDisconnected
+from ..errors import CameraDisconnected, CameraError, FrameError
+
+
+class EndOfStream(CameraDisconnected):
+    """A finite source (a replay without ``loop``) has delivered its last frame."""
+
+
+class CameraURLError(CameraError, ValueError):
+    """A camera URL with a bad path or option; the message quotes the expected form."""
 
 
 @dataclass(frozen=True)
@@ -68,7 +78,10 @@ class StereoSource(abc.ABC):
         self._closed = False
         self._last_seq: int | None = None
         self.frames_read = 0
+        #: frames lost between two delivered ones (sequence gaps), summed
         self.frames_dropped = 0
+        #: frames that arrived but could not be used (each also raised :class:`FrameError`)
+        self.frame_errors = 0
 
     @property
     @abc.abstractmethod
@@ -83,9 +96,19 @@ class StereoSource(abc.ABC):
         """Release the backend's resources (called once)."""
 
     def read(self, timeout: float | None = 1.0) -> Frame | None:
+        """The next frame, or None when none arrived within ``timeout`` seconds (None = wait).
+
+        Raises :class:`~perception.errors.FrameError` for a frame that cannot be used (the
+        source stays usable; the next read moves on), :class:`EndOfStream` at the end of a
+        finite source, :class:`~perception.errors.CameraDisconnected` once gone or closed.
+        """
         if self._closed:
             raise CameraDisconnected(f"{type(self).__name__} is closed")
-        frame = self._read_internal(timeout)
+        try:
+            frame = self._read_internal(timeout)
+        except FrameError:
+            self.frame_errors += 1
+            raise
         if frame is None:
             return None
         if self._last_seq is not None and frame.seq > self._last_seq + 1:
@@ -110,8 +133,13 @@ class StereoSource(abc.ABC):
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def stats(self) -> dict[str, int]:
+        """Counters for health reporting: frames read, dropped (sequence gaps), unusable."""
+        return {"frames_read": self.frames_read, "frames_dropped": self.frames_dropped,
+                "frame_errors": self.frame_errors}
+
     def __iter__(self):
-        """Frames until the source ends (a replay without loop) or is closed."""
+        """Frames until the source ends (a replay without loop) or is closed; FrameError propagates."""
         while True:
             try:
                 frame = self.read(timeout=None)
@@ -124,3 +152,79 @@ class StereoSource(abc.ABC):
 def now() -> float:
     """Host timestamp used for :attr:`Frame.host_time` (monotonic seconds)."""
     return time.monotonic()
+
+
+def url_path(parts: SplitResult) -> str:
+    """The file-system path of ``scheme://PATH``: ``replay:///abs`` and ``replay://rel/dir`` both work."""
+    return parts.netloc + parts.path if parts.netloc else parts.path
+
+
+def url_string(parts: SplitResult) -> str:
+    """The URL as the user wrote it (``geturl()`` drops the ``//`` of ``replay:///abs``)."""
+    return f"{parts.scheme}://{parts.netloc}{parts.path}" + (f"?{parts.query}" if parts.query else "")
+
+
+class UrlOptions:
+    """The ``?key=value`` options of a camera URL, validated against the keys a backend knows.
+
+    Each getter converts and range-checks one option; a bad value or an unknown key raises
+    :class:`CameraURLError` quoting ``form`` (the backend's expected URL form).
+    """
+
+    def __init__(self, parts: SplitResult, known: Iterable[str], form: str) -> None:
+        self.form = form
+        self.url = url_string(parts)
+        try:
+            pairs = parse_qsl(parts.query, keep_blank_values=True, strict_parsing=bool(parts.query))
+        except ValueError:
+            raise CameraURLError(f"cannot parse options of {self.url!r}; expected {form}") from None
+        self.values: dict[str, str] = {}
+        known = set(known)
+        for key, value in pairs:
+            if key not in known:
+                raise CameraURLError(
+                    f"unknown option {key!r} in {self.url!r}; expected {form} "
+                    f"(options: {', '.join(sorted(known))})"
+                )
+            self.values[key] = value
+
+    def _bad(self, key: str, why: str) -> CameraURLError:
+        return CameraURLError(f"option {key}={self.values.get(key)!r} in {self.url!r}: {why}; expected {self.form}")
+
+    def str(self, key: str, default: str | None = None, choices: Iterable[str] | None = None) -> str | None:
+        v = self.values.get(key, default)
+        if v is not None and choices is not None and v not in set(choices):
+            raise self._bad(key, f"must be one of {', '.join(choices)}")
+        return v
+
+    def float(self, key: str, default: float | None, minimum: float | None = None) -> float | None:
+        if key not in self.values:
+            return default
+        try:
+            v = float(self.values[key])
+        except ValueError:
+            raise self._bad(key, "not a number") from None
+        if v != v or (minimum is not None and v < minimum):
+            raise self._bad(key, f"must be >= {minimum}")
+        return v
+
+    def int(self, key: str, default: int | None, minimum: int | None = None) -> int | None:
+        if key not in self.values:
+            return default
+        try:
+            v = int(self.values[key])
+        except ValueError:
+            raise self._bad(key, "not an integer") from None
+        if minimum is not None and v < minimum:
+            raise self._bad(key, f"must be >= {minimum}")
+        return v
+
+    def bool(self, key: str, default: bool) -> bool:
+        if key not in self.values:
+            return default
+        v = self.values[key].lower()
+        if v in ("1", "true", "yes", "on", ""):
+            return True
+        if v in ("0", "false", "no", "off"):
+            return False
+        raise self._bad(key, "must be 0 or 1")
