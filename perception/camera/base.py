@@ -228,3 +228,93 @@ class UrlOptions:
         if v in ("0", "false", "no", "off"):
             return False
         raise self._bad(key, "must be 0 or 1")
+
+
+class _Raiser:
+    """A job that re-raises an error met while producing jobs, in its place in the order."""
+
+    def __init__(self, exc: BaseException) -> None:
+        self.exc = exc
+
+    def __call__(self) -> Any:
+        raise self.exc
+
+
+class Prefetcher:
+    """Run decode jobs ahead of the reader on a small thread pool, delivering results in order.
+
+    ``jobs`` yields zero-argument callables (each decodes one frame); ``get(timeout)`` returns the
+    next result, None if it is not ready within ``timeout``, re-raises the job's exception (a
+    :class:`FrameError` for that frame only; later jobs continue), and raises ``end()`` (default
+    :class:`EndOfStream`) once the jobs run out. OpenCV's decoders release the GIL, so two workers decode two frames at once.
+    ``depth=0`` runs each job inline on the reader's thread.
+    """
+
+    _END = object()
+
+    def __init__(self, jobs: Iterable[Any], *, depth: int = 4, workers: int = 2,
+                 end: Any = None) -> None:
+        import collections
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._jobs = iter(jobs)
+        self._depth = max(0, int(depth))
+        self._end = end
+        self._exhausted = False
+        self._queue: collections.deque = collections.deque()
+        self._pool = ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="replay-decode") \
+            if self._depth else None
+        self._fill()
+
+    def _next_job(self) -> Any:
+        if self._exhausted:
+            return self._END
+        try:
+            return next(self._jobs)
+        except StopIteration:
+            self._exhausted = True
+            return self._END
+        except Exception as exc:  # e.g. a damaged file found while scanning ahead
+            self._exhausted = True
+            return _Raiser(exc)
+
+    def _fill(self) -> None:
+        if self._pool is None:
+            return
+        while len(self._queue) < self._depth and not self._exhausted:
+            job = self._next_job()
+            if job is self._END:
+                break
+            self._queue.append(self._pool.submit(job))
+
+    def get(self, timeout: float | None) -> Any:
+        from concurrent.futures import TimeoutError as FutureTimeout
+
+        if self._pool is None:
+            job = self._next_job()
+            if job is self._END:
+                raise self._end_error()
+            return job()
+        if not self._queue:
+            raise self._end_error()
+        head = self._queue[0]
+        try:
+            result = head.result(timeout=timeout)
+        except FutureTimeout:
+            return None
+        except BaseException:
+            self._queue.popleft()
+            self._fill()
+            raise
+        self._queue.popleft()
+        self._fill()
+        return result
+
+    def _end_error(self) -> BaseException:
+        return self._end() if callable(self._end) else EndOfStream("end of stream")
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+            self._queue.clear()

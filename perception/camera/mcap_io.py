@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import json
 import time
-from functools import lru_cache
+from dataclasses import replace
+from functools import lru_cache, partial
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -31,7 +32,7 @@ import numpy as np
 
 from ..calibration import StereoCalibration
 from ..errors import CameraError, FrameError
-from .base import CameraInfo, EndOfStream, Frame, StereoSource, now
+from .base import CameraInfo, EndOfStream, Frame, Prefetcher, StereoSource, now
 
 __all__ = ["FORMAT_VERSION", "McapRecorder", "McapReplay", "record"]
 
@@ -265,11 +266,16 @@ def record(source: StereoSource, path: str | Path, *, frames: int | None = None,
 
 
 class McapReplay(StereoSource):
-    """Frames of a recording made by :class:`McapRecorder`, identical to what was recorded."""
+    """Frames of a recording made by :class:`McapRecorder`, identical to what was recorded.
+
+    The file is read on the reader's thread; PNG decoding runs ahead on the prefetch workers.
+    A damaged or truncated file raises :class:`FrameError` once (what came before is delivered),
+    then the stream ends.
+    """
 
     def __init__(
         self, path: Path, *, rate: float = 0.0, loop: bool = False, start: int = 0,
-        calibration: StereoCalibration | None = None, url: str = "",
+        calibration: StereoCalibration | None = None, prefetch: int = 4, url: str = "",
     ) -> None:
         super().__init__()
         self.path = path
@@ -289,24 +295,20 @@ class McapReplay(StereoSource):
             extra={"recorded_from": meta.get("camera_url", ""), "format_version": meta.get("format_version")},
         )
         self._file: BinaryIO | None = None
-        self._it = None
-        self._pass = 0
+        self._it: Any = None
         self._t0: tuple[float, float] | None = None
-        self._last_seq_in_pass = -1
-        self._seq_offset = 0
-        self._time_offset = 0.0
-        self._last_time_in_pass = 0.0
-        self._pending: tuple[dict[str, Any], dict[str, bytes]] | None = None
+        self._pending: Frame | None = None
         self._open_iter()
         for _ in range(self.start):
             if self._next_group() is None:
                 raise CameraError(f"start={self.start} is beyond the end of {path}")
-        self._pending = self._next_group()
-        if self._pending is None:
+        first = self._next_group()
+        if first is None:
             raise CameraError(f"{path} holds no frames")
-        # loop pacing: one nominal frame period between the last frame and the first again
-        self._first_time = float(self._pending[0]["device_time"])
-        self._period = 0.1
+        self._prefetch = Prefetcher(self._jobs(first), depth=prefetch, workers=2, end=self._end)
+
+    def _end(self) -> EndOfStream:
+        return EndOfStream(f"end of recording {self.path} after {self.frames_read} frames")
 
     def _read_metadata(self) -> dict[str, str]:
         from mcap.reader import make_reader
@@ -360,40 +362,34 @@ class McapReplay(StereoSource):
             raise FrameError(f"{self.path}: recording ends inside frame {info['seq']}")
         return None
 
-    @property
-    def camera_info(self) -> CameraInfo:
-        return self._info
-
-    def _read_internal(self, timeout: float | None) -> Frame | None:
-        group, self._pending = self._pending, None
-        if group is None:
-            group = self._next_group()
-        if group is None:
-            if not self.loop or self._last_seq_in_pass < 0:
-                raise EndOfStream(f"end of recording {self.path} after {self.frames_read} frames")
-            self._pass += 1
-            self._seq_offset += self._last_seq_in_pass + 1
-            self._time_offset += self._last_time_in_pass - self._first_time + self._period
-            self._open_iter()
-            group = self._next_group()
+    def _jobs(self, first: tuple[dict[str, Any], dict[str, bytes]]):
+        """Decode jobs in file order; with ``loop`` the file is reopened and seq/time keep growing."""
+        group: tuple[dict[str, Any], dict[str, bytes]] | None = first
+        first_t = float(first[0]["device_time"])
+        pass_, seq_offset, time_offset = 0, 0, 0.0
+        last_seq, last_t, period = -1, first_t, 0.1
+        while True:
             if group is None:
-                raise EndOfStream(f"recording {self.path} is empty")
-        info, parts = group
-        if self.rate > 0:
-            t = float(info["device_time"]) + self._time_offset
-            wall = time.monotonic()
-            if self._t0 is None:
-                self._t0 = (wall, t)
-            wait = self._t0[0] + (t - self._t0[1]) / self.rate - wall
-            if wait > 0:
-                if timeout is not None and wait > timeout:
-                    time.sleep(max(timeout, 0.0))
-                    self._pending = group  # not due yet: deliver on a later read
-                    return None
-                time.sleep(wait)
+                if not self.loop or last_seq < 0:
+                    return
+                pass_ += 1
+                seq_offset += last_seq + 1
+                time_offset += last_t - first_t + period  # one frame period between passes
+                self._open_iter()
+                group = self._next_group()
+                if group is None:
+                    return
+            info, parts = group
+            t = float(info["device_time"])
+            if last_seq >= 0 and t > last_t:
+                period = t - last_t
+            last_seq, last_t = int(info["seq"]), t
+            yield partial(self._decode, info, parts, seq_offset, time_offset, pass_)
+            group = self._next_group()
+
+    def _decode(self, info: dict[str, Any], parts: dict[str, bytes], seq_offset: int,
+                time_offset: float, pass_: int) -> Frame:
         seq = int(info["seq"])
-        self._last_seq_in_pass = seq
-        self._last_time_in_pass = float(info["device_time"])
         images = {}
         for part, data in parts.items():
             img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
@@ -404,14 +400,37 @@ class McapReplay(StereoSource):
             raise FrameError(f"{self.path}: frame {seq} lacks left or right")
         disp = images.get("disparity")
         return Frame(
-            left=images["left"], right=images["right"], seq=seq + self._seq_offset,
-            device_time=float(info["device_time"]) + self._time_offset, host_time=now(),
-            color=images.get("color"),
-            disparity=None if disp is None else disp.view(np.int16),
-            meta={**info.get("meta", {}), "recorded_host_time": info["host_time"], "loop": self._pass},
+            left=images["left"], right=images["right"], seq=seq + seq_offset,
+            device_time=float(info["device_time"]) + time_offset, host_time=now(),
+            color=images.get("color"), disparity=None if disp is None else disp.view(np.int16),
+            meta={**info.get("meta", {}), "recorded_host_time": info["host_time"], "loop": pass_},
         )
 
+    @property
+    def camera_info(self) -> CameraInfo:
+        return self._info
+
+    def _read_internal(self, timeout: float | None) -> Frame | None:
+        if self._pending is None:
+            self._pending = self._prefetch.get(timeout)
+            if self._pending is None:
+                return None
+        if self.rate > 0:
+            wall = time.monotonic()
+            t = self._pending.device_time
+            if self._t0 is None:
+                self._t0 = (wall, t)
+            wait = self._t0[0] + (t - self._t0[1]) / self.rate - wall
+            if wait > 0:
+                if timeout is not None and wait > timeout:
+                    time.sleep(max(timeout, 0.0))
+                    return None  # not due yet: delivered by a later read
+                time.sleep(wait)
+        frame, self._pending = self._pending, None
+        return replace(frame, host_time=now())
+
     def _close_internal(self) -> None:
+        self._prefetch.close()
         if self._file is not None:
             self._file.close()
             self._file = None

@@ -18,7 +18,8 @@ made by ``stereotrav record`` bit-exactly (:mod:`perception.camera.mcap_io`).
 
 Options: ``rate=`` (0 = as fast as possible, the default; 1 = real time by the recorded
 timestamps, or ``fps=`` for folders without them), ``loop=1`` (start over at the end, sequence
-numbers keep counting), ``start=`` (index or frame name). A missing, unreadable or mismatched
+numbers keep counting), ``start=`` (index or frame name), ``prefetch=`` (frames decoded ahead on
+two worker threads, default 4; 0 decodes on the reader's thread). A missing, unreadable or mismatched
 pair raises :class:`~perception.errors.FrameError` for that frame only; the next read moves on and
 the gap shows in the sequence numbers.
 """
@@ -26,7 +27,8 @@ the gap shows in the sequence numbers.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from urllib.parse import SplitResult
 
@@ -36,11 +38,14 @@ import numpy as np
 from ..calibration import StereoCalibration
 from ..calibration_io import apply_maps, load_calibration
 from ..errors import CalibrationError, CameraError, CameraNotFound, FrameError
-from .base import CameraInfo, CameraURLError, EndOfStream, Frame, StereoSource, UrlOptions, now, url_path, url_string
+from .base import (
+    CameraInfo, CameraURLError, EndOfStream, Frame, Prefetcher, StereoSource, UrlOptions, now, url_path,
+    url_string,
+)
 
 __all__ = ["FolderReplay", "ReplayItem", "open_replay", "scan_folder"]
 
-FORM = "replay://PATH[?rate=0&loop=0&start=0&fps=10&pair=grey|color&calib=FILE[,FILE]]"
+FORM = "replay://PATH[?rate=0&loop=0&start=0&fps=10&pair=grey|color&calib=FILE[,FILE]&prefetch=4]"
 IMAGE_EXTS = (".png", ".pgm", ".ppm", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 CALIB_NAMES = (
     "calibration.json", "stereodemo_calibration.json", "calib.txt", "calib_cam_to_cam.txt",
@@ -192,6 +197,7 @@ class FolderReplay(StereoSource):
         pair: str | None = None,
         calibration: StereoCalibration | None = None,
         calib_paths: list[Path] | None = None,
+        prefetch: int = 4,
         url: str = "",
     ) -> None:
         super().__init__()
@@ -202,8 +208,7 @@ class FolderReplay(StereoSource):
         self.rate, self.loop, self.fps = rate, loop, fps
         self._url = url or f"replay://{folder}"
         self._start = self._resolve_start(start)
-        self._index = self._start
-        self._pass = 0
+        self._pending: Frame | None = None
         self._t0_wall: float | None = None
         self._t0_rec: float | None = None
         paths = calib_paths or found_calib
@@ -218,6 +223,7 @@ class FolderReplay(StereoSource):
         if calibration is not None:
             calibration.check_image_size(*size)  # CalibrationError names both sizes
         self.calibration = calibration
+        self._prefetch = Prefetcher(self._jobs(), depth=prefetch, workers=2, end=self._end)
         self._info = CameraInfo(
             url=self._url, backend="replay", calibration=calibration,
             fps=None if rate == 0 else fps * rate,
@@ -271,22 +277,41 @@ class FolderReplay(StereoSource):
             time.sleep(wait)
         return True
 
-    def _read_internal(self, timeout: float | None) -> Frame | None:
+    def _jobs(self):
         n = len(self.items)
-        if self._index >= n:
-            if not self.loop:
-                raise EndOfStream(f"end of replay {self.folder} after {self.frames_read} frames")
-            self._index = 0
-            self._pass += 1
-        idx = self._index
+        index, pass_ = self._start, 0
+        while True:
+            if index >= n:
+                if not self.loop:
+                    return
+                index, pass_ = 0, pass_ + 1
+            yield partial(self._load, index, pass_)
+            index += 1
+
+    def _read_internal(self, timeout: float | None) -> Frame | None:
+        if self._pending is None:
+            self._pending = self._prefetch.get(timeout)
+            if self._pending is None:
+                return None
+        if not self._pace(self._pending.device_time, timeout):
+            return None
+        frame, self._pending = self._pending, None
+        return replace(frame, host_time=now())
+
+    def _end(self) -> EndOfStream:
+        return EndOfStream(f"end of replay {self.folder} after {self.frames_read} frames")
+
+    def _close_internal(self) -> None:
+        self._prefetch.close()
+
+    def _load(self, idx: int, pass_: int) -> Frame:
+        """Decode pair ``idx`` of loop ``pass_`` (runs on a prefetch worker)."""
+        n = len(self.items)
         item = self.items[idx]
         # recorded time keeps growing across loops so pacing and device_time stay monotonic
         span = self._recorded_time(n - 1) - self._recorded_time(0) + 1.0 / self.fps
-        rec_time = self._recorded_time(idx) + self._pass * span
-        if not self._pace(rec_time, timeout):
-            return None
-        self._index += 1
-        seq = self._pass * n + idx
+        rec_time = self._recorded_time(idx) + pass_ * span
+        seq = pass_ * n + idx
         left_raw = _read(item.left, "left", item.name)
         right_raw = _read(item.right, "right", item.name)
         if left_raw.shape[:2] != right_raw.shape[:2]:
@@ -305,13 +330,13 @@ class FolderReplay(StereoSource):
             c = _read(item.color, "color", item.name)
             color = c if c.ndim == 3 else None
         elif left_raw.ndim == 3:
-            color = left_raw[:, :, :3]
+            color = np.ascontiguousarray(left_raw[:, :, :3])
         left, right = _grey(left_raw), _grey(right_raw)
         if calib is not None and calib.maps is not None:
             left, right = apply_maps(calib, left, right)
             if color is not None:
                 color = cv2.remap(color, calib.maps[0], calib.maps[1], cv2.INTER_LINEAR)
-        meta = {"name": item.name, "index": idx, "loop": self._pass}
+        meta = {"name": item.name, "index": idx, "loop": pass_}
         if item.ground_truth is not None:
             meta["ground_truth_disparity"] = str(item.ground_truth)
         return Frame(left=left, right=right, seq=seq, device_time=rec_time, host_time=now(),
@@ -323,7 +348,8 @@ def open_replay(parts: SplitResult) -> StereoSource:
     path_s = url_path(parts)
     if not path_s:
         raise CameraURLError(f"replay URL {url_string(parts)!r} has no path; expected {FORM}")
-    opts = UrlOptions(parts, ("rate", "loop", "start", "fps", "pair", "calib"), FORM)
+    opts = UrlOptions(parts, ("rate", "loop", "start", "fps", "pair", "calib", "prefetch"), FORM)
+    prefetch = opts.int("prefetch", 4, minimum=0)
     rate = opts.float("rate", 0.0, minimum=0.0)
     loop = opts.bool("loop", False)
     start = opts.str("start", "0")
@@ -344,11 +370,13 @@ def open_replay(parts: SplitResult) -> StereoSource:
             raise CameraNotFound(f"recording not found: {path}; expected {FORM}")
         if calib_paths:
             calibration = load_calibration(calib_paths if len(calib_paths) > 1 else calib_paths[0])
-        return McapReplay(path, rate=rate, loop=loop, start=int(start) if start.isdigit() else 0,
-                          calibration=calibration, url=url_string(parts))
+        if not start.isdigit():
+            raise CameraURLError(f"start= of a recording must be a frame index, got {start!r}")
+        return McapReplay(path, rate=rate, loop=loop, start=int(start), calibration=calibration,
+                          prefetch=prefetch, url=url_string(parts))
     if not path.exists():
         raise CameraNotFound(f"replay path not found: {path}; expected {FORM}")
     return FolderReplay(
         path, rate=rate, loop=loop, start=start, fps=fps, pair=opts.str("pair"),
-        calib_paths=calib_paths, url=url_string(parts),
+        calib_paths=calib_paths, prefetch=prefetch, url=url_string(parts),
     )

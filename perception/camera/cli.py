@@ -1,0 +1,132 @@
+"""Camera subcommands: ``stereotrav record``, ``stereotrav camera``, ``stereotrav calibrate``.
+
+Also :func:`add_camera_arguments`, the shared ``--camera URL`` option other commands (``analyze``,
+the robot loop) add to their parsers so every command names cameras the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from ..errors import FrameError, PerceptionError
+
+ENV_CAMERA = "STEREOTRAV_CAMERA"
+CAMERA_HELP = (
+    "camera URL: oak://[ID][?resolution=400p&disparity=device], "
+    "v4l2:///dev/video0?layout=sbs&calib=stereo.yaml, replay://FOLDER_OR_FILE.mcap[?rate=1&loop=1], "
+    "sim://  (default: $" + ENV_CAMERA + ")"
+)
+
+
+def add_camera_arguments(parser: argparse.ArgumentParser, *, required: bool = True) -> None:
+    """Add ``--camera URL`` (falling back to ``$STEREOTRAV_CAMERA``) and ``--camera-timeout``."""
+    default = os.environ.get(ENV_CAMERA)
+    parser.add_argument("--camera", default=default, required=required and default is None,
+                        metavar="URL", help=CAMERA_HELP)
+    parser.add_argument("--camera-timeout", type=float, default=2.0, metavar="S",
+                        help="seconds to wait for a frame before counting a timeout (default 2)")
+
+
+def _cmd_record(args: argparse.Namespace) -> int:
+    from . import open_camera
+    from .mcap_io import record
+
+    t0 = time.monotonic()
+    try:
+        with open_camera(args.camera) as cam:
+            n = record(cam, args.out, frames=args.frames, duration_s=args.duration,
+                       timeout=args.camera_timeout)
+            stats = cam.stats()
+    except PerceptionError as exc:
+        print(f"stereotrav record: {exc}", file=sys.stderr)
+        return 2
+    dt = time.monotonic() - t0
+    size = Path(args.out).stat().st_size
+    print(f"wrote {args.out}: {n} frames in {dt:.1f} s ({size / 1e6:.1f} MB); "
+          f"dropped {stats['frames_dropped']}, unusable {stats['frame_errors']}")
+    return 0
+
+
+def _cmd_camera(args: argparse.Namespace) -> int:
+    """Open a camera, print what it says about itself, read a few frames and report health."""
+    from . import open_camera
+
+    try:
+        with open_camera(args.camera) as cam:
+            info = cam.camera_info
+            print(f"backend     {info.backend}")
+            print(f"url         {info.url}")
+            print(f"calibration {info.calibration}")
+            for k, v in info.extra.items():
+                print(f"{k:<11} {v}")
+            t0 = time.monotonic()
+            got = 0
+            while got < args.frames:
+                try:
+                    frame = cam.read(timeout=args.camera_timeout)
+                except PerceptionError as exc:
+                    print(f"frame error: {exc}")
+                    if not isinstance(exc, FrameError):
+                        break
+                    continue
+                if frame is None:
+                    print(f"no frame within {args.camera_timeout:g} s")
+                    continue
+                got += 1
+                if got == 1:
+                    print(f"frame       {frame.size[0]}x{frame.size[1]} colour={frame.color is not None} "
+                          f"device disparity={frame.disparity is not None}")
+            dt = time.monotonic() - t0
+            print(f"read {got} frames in {dt:.2f} s ({got / max(dt, 1e-9):.1f} fps); {cam.stats()}")
+    except PerceptionError as exc:
+        print(f"stereotrav camera: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibrate import calibrate_folder
+
+    try:
+        cols, rows = (int(v) for v in args.board.lower().split("x"))
+    except ValueError:
+        print(f"stereotrav calibrate: --board must be COLSxROWS inner corners, got {args.board!r}",
+              file=sys.stderr)
+        return 2
+    try:
+        result = calibrate_folder(args.pairs, (cols, rows), args.square, args.out)
+    except PerceptionError as exc:
+        print(f"stereotrav calibrate: {exc}", file=sys.stderr)
+        return 2
+    c = result.calibration
+    print(f"wrote {args.out}: {result.pairs_used}/{result.pairs_total} pairs, RMS {result.rms:.3f} px; "
+          f"rectified f {c.f:.1f} px, baseline {c.baseline * 1000:.1f} mm, {c.width}x{c.height}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("record", help="record a camera to an MCAP file (lossless, Foxglove-viewable)")
+    add_camera_arguments(p)
+    p.add_argument("--out", required=True, metavar="FILE.mcap", help="output recording")
+    p.add_argument("--frames", type=int, default=None, metavar="N", help="stop after N frames")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    p.set_defaults(func=_cmd_record)
+
+    p = sub.add_parser("camera", help="open a camera URL, show its calibration and read a few frames")
+    add_camera_arguments(p)
+    p.add_argument("--frames", type=int, default=10, metavar="N", help="frames to read (default 10)")
+    p.set_defaults(func=_cmd_camera)
+
+    p = sub.add_parser("calibrate", help="stereo calibration from chessboard pairs, written as OpenCV YAML")
+    p.add_argument("pairs", help="folder of chessboard pairs (NAME_left/right.png or left/ + right/)")
+    p.add_argument("--board", default="9x6", help="inner corners COLSxROWS (default 9x6)")
+    p.add_argument("--square", type=float, required=True, help="square size in metres")
+    p.add_argument("--out", required=True, help="output YAML (read by calib=... and load_calibration)")
+    p.set_defaults(func=_cmd_calibrate)
+
+
+__all__ = ["ENV_CAMERA", "add_camera_arguments", "register"]
