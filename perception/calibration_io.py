@@ -11,7 +11,8 @@
 - KITTI ``calib.txt`` (``P0``..``P3`` or ``P_rect_00``..; labelled or bare rows of 12 numbers);
 - the stereodemo JSON (``fx``, ``cx0``, ``cx1``, ``baseline_meters`` ...) of the oak-d data set;
 - our own JSON (:meth:`StereoCalibration.to_dict`), alone or nested under ``"calibration"``
-  (a sim ``dataset.json``).
+  (a sim ``dataset.json``);
+- an OAK EEPROM dump (``CalibrationHandler.eepromToJsonFile``; needs ``image_size``).
 
 :func:`from_depthai` converts a ``depthai.CalibrationHandler`` (an OAK device's EEPROM) without
 importing depthai itself. Rectified geometry convention everywhere: left is the reference,
@@ -120,6 +121,8 @@ def load_calibration(
         calib = from_stereodemo(doc, source=src)
     elif ("f" in doc or "fx" in doc) and "baseline" in doc:
         calib = StereoCalibration.from_dict(doc, source=src)
+    elif "cameraData" in doc and "stereoRectificationData" in doc:
+        calib = _from_depthai_json(path, image_size)
     elif _is_ros_camera_info(doc):
         raise CalibrationError(
             f"{path} is a ROS camera_info for one camera; pass the left and right files together"
@@ -374,15 +377,20 @@ def from_opencv_stereo(
 def save_opencv_stereo(
     path: PathLike, K1: np.ndarray, D1: np.ndarray, K2: np.ndarray, D2: np.ndarray,
     R: np.ndarray, T: np.ndarray, size: tuple[int, int], *, extra: dict[str, float] | None = None,
+    units: str | None = "m",
 ) -> Path:
-    """Write an OpenCV stereo calibration YAML (``T`` in metres) that :func:`load_calibration` reads."""
+    """Write an OpenCV stereo calibration YAML that :func:`load_calibration` reads.
+
+    ``units`` names the unit of ``T`` in the file (None writes no ``units`` key, as most tools).
+    """
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_WRITE)
     try:
         fs.write("image_width", int(size[0]))
         fs.write("image_height", int(size[1]))
-        fs.write("units", "m")
+        if units:
+            fs.write("units", units)
         for name, m, shape in (("K1", K1, (3, 3)), ("D1", D1, (1, -1)), ("K2", K2, (3, 3)),
                                ("D2", D2, (1, -1)), ("R", R, (3, 3)), ("T", T, (3, 1))):
             fs.write(name, np.asarray(m, np.float64).reshape(shape))
@@ -581,6 +589,23 @@ def from_stereodemo(doc: dict[str, Any], source: str = "") -> StereoCalibration:
     if abs(fx - fy) > 1e-3 * fx:
         raise CalibrationError(f"{source}: fx {fx} != fy {fy}; rectified images need square pixels")
     return calib
+
+
+def _from_depthai_json(path: Path, image_size: tuple[int, int] | None) -> StereoCalibration:
+    """An OAK EEPROM dump (``CalibrationHandler.eepromToJsonFile``), read through depthai itself."""
+    if image_size is None:
+        raise CalibrationError(
+            f"{path} is an OAK device calibration; pass image_size=(w, h) of the rectified output"
+        )
+    try:
+        import depthai as dai
+    except ImportError:  # pragma: no cover - depthai is a core dependency
+        raise CalibrationError(f"{path} is an OAK calibration; reading it needs depthai") from None
+    try:
+        handler = dai.CalibrationHandler(str(path))
+    except RuntimeError as exc:
+        raise CalibrationError(f"depthai cannot read {path}: {exc}") from None
+    return from_depthai(handler, image_size[0], image_size[1], source=str(path))
 
 
 def from_depthai(

@@ -2,7 +2,9 @@
 
 Writes 640x400 PNG pairs (crops of the real OAK-D pairs in ``tests/data/oakd-indoor-replay``, or
 random texture when run outside a checkout), then measures, interleaved in rounds so machine noise
-hits all figures alike: the PNG decode cost of one pair, ``replay://`` folder frames/s,
+hits all figures alike: the PNG decode cost of one pair, ``replay://`` folder frames/s (with the
+default prefetch and with serial decoding; frames decoded ahead while the benchmark was busy
+elsewhere are read untimed first, so the figure is the steady-state rate),
 ``replay://FILE.mcap`` frames/s, and the consumer reference -- ``perception.stereo.StereoMatcher``
 at 640x400 with 64 disparities, the first and cheapest stage of the perception loop (so the
 ratio is a lower bound on the real margin). Target: replay at least 10x the consumer's rate.
@@ -22,6 +24,7 @@ import cv2
 import numpy as np
 
 W, H = 640, 400
+PREFETCH = 4
 
 
 def _cpu() -> str:
@@ -80,16 +83,20 @@ def bench_replay(argv: list[str]) -> int:
         left0 = folder / "f0000_left.png"
         right0 = folder / "f0000_right.png"
         img_l, img_r = pairs[0]
-        decode, folder_ms, mcap_ms, match_ms = [], [], [], []
+        decode, folder_ms, serial_ms, mcap_ms, match_ms = [], [], [], [], []
         matcher.match(img_l, img_r)  # warm-up (allocations, OpenCV dispatch)
-        with open_camera(f"replay://{folder}?loop=1") as fcam, open_camera(f"replay://{mcap_path}?loop=1") as mcam:
+        with open_camera(f"replay://{folder}?loop=1&prefetch={PREFETCH}") as fcam, \
+                open_camera(f"replay://{folder}?loop=1&prefetch=0") as scam, \
+                open_camera(f"replay://{mcap_path}?loop=1&prefetch={PREFETCH}") as mcam:
             for _ in range(args.rounds):
                 t = time.perf_counter()
                 for _ in range(5):
                     cv2.imread(str(left0), cv2.IMREAD_UNCHANGED)
                     cv2.imread(str(right0), cv2.IMREAD_UNCHANGED)
                 decode.append((time.perf_counter() - t) / 5 * 1e3)
-                for cam, out in ((fcam, folder_ms), (mcam, mcap_ms)):
+                for cam, out in ((fcam, folder_ms), (scam, serial_ms), (mcam, mcap_ms)):
+                    for _ in range(PREFETCH):  # frames decoded ahead while idle are not timed
+                        cam.read(timeout=None)
                     t = time.perf_counter()
                     for _ in range(args.frames):
                         cam.read(timeout=None)
@@ -97,14 +104,16 @@ def bench_replay(argv: list[str]) -> int:
                 t = time.perf_counter()
                 matcher.match(img_l, img_r)
                 match_ms.append((time.perf_counter() - t) * 1e3)
-            dropped = fcam.frames_dropped + mcam.frames_dropped
+            dropped = fcam.frames_dropped + scam.frames_dropped + mcam.frames_dropped
     med = statistics.median
-    d, f, m, c = med(decode), med(folder_ms), med(mcap_ms), med(match_ms)
+    d, f, sf, m, c = med(decode), med(folder_ms), med(serial_ms), med(mcap_ms), med(match_ms)
     print(f"PNG decode of one pair (2 x cv2.imread): {d:7.2f} ms   ({png_kb:.0f} KiB per pair)")
-    print(f"replay:// folder:     {f:7.2f} ms/frame = {1e3 / f:7.1f} frames/s")
+    print(f"replay:// folder:     {f:7.2f} ms/frame = {1e3 / f:7.1f} frames/s  (prefetch={PREFETCH}, 2 workers)")
+    print(f"replay:// folder:     {sf:7.2f} ms/frame = {1e3 / sf:7.1f} frames/s  (prefetch=0, serial decode)")
     print(f"replay:// .mcap:      {m:7.2f} ms/frame = {1e3 / m:7.1f} frames/s")
     print(f"consumer reference, StereoMatcher 640x400/64: {c:7.1f} ms/frame = {1e3 / c:5.1f} frames/s")
     print(f"ratio folder replay rate / consumer rate: {c / f:5.1f}x   (target >= 10x)")
+    print(f"ratio serial folder replay / consumer:    {c / sf:5.1f}x")
     print(f"ratio mcap replay rate / consumer rate:   {c / m:5.1f}x")
     print(f"decode share of the consumer's frame time: {d / c:.1%}; sequence gaps seen: {dropped}")
     print(f"medians of {args.rounds} interleaved rounds of {args.frames} frames")
