@@ -116,7 +116,8 @@ def test_opencv_yaml_written_by_filestorage_rectifies_correctly(tmp_path: Path) 
 
 
 def test_opencv_json_with_plain_lists_and_millimetres(tmp_path: Path) -> None:
-    doc = {"K1": K1.tolist(), "D1": D1.tolist(),  # no units key: |T| = 75 must mean mm "K2": K2.ravel().tolist(), "D2": [D2.tolist()],
+    # no units key: |T| = 75 must mean millimetres
+    doc = {"K1": K1.tolist(), "D1": D1.tolist(), "K2": K2.ravel().tolist(), "D2": [D2.tolist()],
            "R": np.eye(3).tolist(), "T": [-75.0, 0.0, 0.0], "image_width": 640, "image_height": 480}
     p = tmp_path / "stereo.json"
     p.write_text(json.dumps(doc))
