@@ -124,11 +124,12 @@ class McapRecorder:
     calibration : rectified calibration of the frames, stored as metadata and CameraCalibration
     camera_url : where the frames came from (metadata only)
     png_level : PNG compression 0-9; 1 keeps recording cheap at camera rate (still lossless)
+    chunk_size : bytes per MCAP chunk; a recording cut short keeps its complete chunks
     """
 
     def __init__(
         self, path: str | Path, calibration: StereoCalibration | None, *, camera_url: str = "",
-        png_level: int = 1,
+        png_level: int = 1, chunk_size: int = 1 << 20,
     ) -> None:
         from mcap.writer import CompressionType, Writer
 
@@ -138,7 +139,7 @@ class McapRecorder:
         self._png = [cv2.IMWRITE_PNG_COMPRESSION, int(png_level)]
         self._file: BinaryIO | None = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         # PNG payloads do not compress further; small chunks keep most of a killed recording
-        self._writer = Writer(self._file, compression=CompressionType.NONE, chunk_size=1 << 20)
+        self._writer = Writer(self._file, compression=CompressionType.NONE, chunk_size=chunk_size)
         self._writer.start(profile="", library="stereotrav")
         (fds_img, fds_cal), self._img_cls, self._cal_cls = _schemas()
         img_schema = self._writer.register_schema("foxglove.CompressedImage", "protobuf", fds_img)
@@ -311,25 +312,28 @@ class McapReplay(StereoSource):
         return EndOfStream(f"end of recording {self.path} after {self.frames_read} frames")
 
     def _read_metadata(self) -> dict[str, str]:
-        from mcap.reader import make_reader
+        # Streamed from the start, not via the summary: a recording cut short (killed recorder)
+        # has no footer but still opens with its metadata record.
+        from mcap.records import Metadata
+        from mcap.stream_reader import StreamReader
 
         try:
             with open(self.path, "rb") as f:
-                reader = make_reader(f)
-                for m in reader.iter_metadata():
-                    if m.name == "stereotrav":
-                        return dict(m.metadata)
+                for rec in StreamReader(f, emit_chunks=True).records:
+                    if isinstance(rec, Metadata) and rec.name == "stereotrav":
+                        return dict(rec.metadata)
         except Exception as exc:  # mcap raises its own assorted errors on damaged files
             raise CameraError(f"{self.path} is not a readable MCAP recording: {exc}") from None
         raise CameraError(f"{self.path} has no stereotrav metadata (not recorded by stereotrav record?)")
 
     def _open_iter(self) -> None:
-        from mcap.reader import make_reader
+        from mcap.reader import NonSeekingReader
 
         if self._file is not None:
             self._file.close()
         self._file = open(self.path, "rb")  # noqa: SIM115 - closed in _close_internal
-        reader = make_reader(self._file)
+        # file order (how frames were written), streaming: works on truncated files too
+        reader = NonSeekingReader(self._file)
         self._it = reader.iter_messages(topics=[FRAME_TOPIC, *TOPICS.values()], log_time_order=False)
 
     def _next_group(self) -> tuple[dict[str, Any], dict[str, bytes]] | None:
@@ -357,7 +361,9 @@ class McapReplay(StereoSource):
             raise
         except Exception as exc:  # truncated or corrupt file: report once, then end
             self._it = iter(())
-            raise FrameError(f"{self.path}: recording damaged after {self.frames_read} frames: {exc}") from None
+            raise FrameError(
+                f"{self.path}: recording damaged after {self.frames_read} frames: {type(exc).__name__} {exc}"
+            ) from None
         if info is not None:
             raise FrameError(f"{self.path}: recording ends inside frame {info['seq']}")
         return None
