@@ -16,16 +16,18 @@ from collections.abc import Sequence
 #: Modules that contribute subcommands, in help order.
 COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.cli",
+    "perception.camera.cli",
+    "perception.fusion_eval",
     "models.cli",
     "robot.sim.cli",
-    "perception.fusion_eval",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
 BENCH_TARGETS: dict[str, str] = {
     "stereo": "perception.bench:bench_stereo",
-    "model": "models.bench:bench_model",
+    "replay": "perception.camera.bench:bench_replay",
     "fusion": "perception.fusion_eval:bench_fusion",
+    "model": "models.bench:bench_model",
 }
 
 
