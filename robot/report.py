@@ -1,0 +1,112 @@
+"""The run report: summary (JSON and Markdown), driven path over the world map, sample overlay
+frames and a per-stage latency table, written to one folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+
+def latency_table(stages_ms: dict[str, list[float]]) -> list[dict[str, float | str]]:
+    """Median, p90 and max per stage (ms), sorted by median."""
+    rows = []
+    for name, vals in stages_ms.items():
+        a = np.asarray(vals, dtype=np.float64)
+        if a.size:
+            rows.append({"stage": name, "median_ms": float(np.median(a)),
+                         "p90_ms": float(np.percentile(a, 90)), "max_ms": float(a.max()),
+                         "n": int(a.size)})
+    return sorted(rows, key=lambda r: -r["median_ms"])
+
+
+def plot_path(path_png: Path, pattern: np.ndarray, odom_path: np.ndarray,
+              true_path: np.ndarray | None = None, obstacles: list[dict[str, Any]] | None = None,
+              stops: np.ndarray | None = None, collisions: np.ndarray | None = None,
+              title: str = "") -> Path:
+    """Pattern, driven path (odometry and, in simulation, ground truth), obstacles, stop points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Rectangle
+
+    fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
+    for o in obstacles or []:
+        x, y = o["x"], o["y"]
+        if o.get("shape") == "cylinder":
+            ax.add_patch(Circle((x, y), o.get("radius", 0.2), color="tab:red", alpha=0.5))
+        else:
+            sx, sy = o.get("size", (0.3, 0.3))[:2]
+            ax.add_patch(Rectangle((x - sx / 2, y - sy / 2), sx, sy, angle=0.0,
+                                   color="tab:red", alpha=0.5))
+    if len(pattern):
+        ax.plot(pattern[:, 0], pattern[:, 1], "--", color="grey", lw=1.5, label="search pattern")
+    if true_path is not None and len(true_path):
+        ax.plot(true_path[:, 0], true_path[:, 1], "-", color="tab:blue", lw=2, label="driven (truth)")
+    if len(odom_path):
+        ax.plot(odom_path[:, 0], odom_path[:, 1], ":", color="tab:green", lw=1.5, label="odometry")
+    if stops is not None and len(stops):
+        ax.plot(stops[:, 0], stops[:, 1], "o", ms=5, color="tab:orange", label="stops")
+    if collisions is not None and len(collisions):
+        ax.plot(collisions[:, 0], collisions[:, 1], "x", ms=9, color="black", label="collision")
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="upper right", fontsize=8)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path_png)
+    plt.close(fig)
+    return path_png
+
+
+def write_report(out: Path, summary: dict[str, Any], stages_ms: dict[str, list[float]],
+                 frames: list[tuple[str, np.ndarray]]) -> dict[str, Any]:
+    """Write summary.json, summary.md and the overlay frames; returns the JSON object."""
+    out.mkdir(parents=True, exist_ok=True)
+    table = latency_table(stages_ms)
+    summary = dict(summary, latency=table)
+    (out / "frames").mkdir(exist_ok=True)
+    names = []
+    for name, img in frames:
+        p = out / "frames" / f"{name}.png"
+        cv2.imwrite(str(p), img)
+        names.append(p.name)
+    summary["frames"] = names
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable))
+    lines = ["# stereotrav run", ""]
+    for key in ("result", "mission", "camera", "link", "duration_s", "frames_processed", "fps",
+                "coverage", "pattern_length_m", "driven_length_m", "stops", "detours",
+                "collisions", "link_errors", "final_state"):
+        if key in summary:
+            lines.append(f"- **{key}**: {_fmt(summary[key])}")
+    lines += ["", "![path](path.png)", "", "## Per-stage latency (ms)", "",
+              "| stage | median | p90 | max | n |", "|---|---:|---:|---:|---:|"]
+    for r in table:
+        lines.append(f"| {r['stage']} | {r['median_ms']:.1f} | {r['p90_ms']:.1f} | "
+                     f"{r['max_ms']:.1f} | {r['n']} |")
+    if names:
+        lines += ["", "## Sample frames (green traversable, red obstacle)", ""]
+        lines += [f"![{n}](frames/{n})" for n in names]
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    return summary
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def _jsonable(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
