@@ -149,6 +149,18 @@ def _box_passes(window: int) -> list[int]:
 AGGREGATIONS = {"box": _box_passes, "binomial": _binomial_passes}
 
 
+def _log_kernel(size: int) -> tuple[np.ndarray, int]:
+    """Integer LoG kernel: the 4-neighbour Laplacian of the unnormalised binomial of ``size``
+    taps, and that binomial's sum (16 for 3 taps, 256 for 5)."""
+    b = np.array([1.0]) if size == 1 else np.array([1.0, 1.0])
+    for _ in range(size - 2):
+        b = np.convolve(b, [1.0, 1.0])
+    g = np.outer(b, b)
+    lap = np.array([[0, 1, 0], [1, -4, 1], [0, 1, 0]], np.float64)
+    k = cv2.filter2D(np.pad(g, 1), -1, lap, borderType=cv2.BORDER_CONSTANT)
+    return k.astype(np.float32), int(g.sum())
+
+
 def prepare_pair(left: np.ndarray, right: np.ndarray, params: StereoParams) -> tuple[np.ndarray, np.ndarray]:
     """Validate a stereo pair and return it as two contiguous grey uint8 images."""
     out = []
@@ -191,6 +203,7 @@ class StereoMatcher:
     def __init__(self, params: StereoParams | None = None) -> None:
         self.params = params or StereoParams()
         self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
+        self._log_kernel, self._log_norm = _log_kernel(self.params.prefilter_size)
         self._shape: tuple[int, int] | None = None
 
     # -- buffers ---------------------------------------------------------------------------
@@ -220,21 +233,18 @@ class StereoMatcher:
 
     # -- stages ----------------------------------------------------------------------------
     def enhance(self, img: np.ndarray) -> np.ndarray:
-        """Superimpose the (integer) Laplacian-of-Gaussian response on a grey uint8 image."""
+        """Superimpose the Laplacian-of-Gaussian response on a grey uint8 image:
+        ``I - gain / 16 * (L4 * G) * I`` saturated to uint8, with ``G`` the unnormalised
+        integer binomial (sum 16 or 256) and ``L4`` the 4-neighbour Laplacian."""
         gain = self.params.log_gain
         if gain == 0:
             return img
-        k = self.params.prefilter_size
-        # Work with 4 extra fractional bits: rounding the smoothed image to whole grey levels
-        # before the Laplacian would feed (gain x) quantisation noise into every cost.
-        i16 = img.astype(np.int16) << 4
-        smooth = cv2.GaussianBlur(i16, (k, k), 0, borderType=cv2.BORDER_REPLICATE)
-        lap = cv2.Laplacian(smooth, cv2.CV_16S, ksize=1, borderType=cv2.BORDER_REPLICATE)
-        # I - gain * LoG sharpens texture (saturating int16 arithmetic), then round back to
-        # whole grey levels and saturate to uint8.
-        e = cv2.subtract(i16, cv2.multiply(lap, gain) if gain != 1 else lap)
-        e = (e + (1 << 3)) >> 4
-        return np.clip(e, 0, 255, out=e).astype(np.uint8)
+        # One pass of the integer LoG kernel (exact: integer weights on uint8 fit float32), then
+        # the superposition with a dyadic weight (gain / 16, or / 256 for the 5-tap prefilter),
+        # which OpenCV's saturating arithmetic also computes exactly before rounding.
+        lap = cv2.filter2D(img, cv2.CV_16S, self._log_kernel, borderType=cv2.BORDER_REPLICATE)
+        return cv2.addWeighted(img.astype(np.int16), 1.0, lap, -gain / self._log_norm, 0.0,
+                               dtype=cv2.CV_8U)
 
     def _aggregate(self, src: np.ndarray, dst: np.ndarray, tmp: np.ndarray | None = None) -> np.ndarray:
         """Binomial-weighted window sum (normalised) of ``src`` into ``dst`` (same dtype)."""
