@@ -149,9 +149,8 @@ def _local_points(p: SearchPattern) -> list[tuple[float, float]]:
         a, b = (near, far) if i % 2 == 0 else (far, near)
         pts.append((a, v))
         pts.append((b, v))
-    if p.legs:
-        pts = pts[: p.legs + 1]
-    return pts
+    # The base's leg counter is one byte.
+    return pts[: (p.legs or MAX_LEGS) + 1]
 
 
 def leg_count(pattern: SearchPattern) -> int:

@@ -30,8 +30,9 @@ __all__ = ["BaseCore", "SimBase", "PatternExecutor"]
 # Executor gains, shared with firmware/base.c.
 ARRIVE_M = 0.02  # a waypoint closer than this is reached
 TURN_IN_PLACE_RAD = 0.15  # heading error above which the base turns on the spot
-K_HEADING = 3.0  # rad/s per rad of heading error
-K_DIST = 1.5  # m/s per m to the waypoint (slows down on arrival)
+K_HEADING = 5.0  # rad/s per rad of heading error
+K_DIST = 4.0  # 1/s: m/s per m to the waypoint (slows down on arrival)
+DEDUP_DEPTH = 4  # frames remembered for duplicate detection
 
 
 def _wrap(a: float) -> float:
@@ -135,8 +136,9 @@ class BaseCore:
         self.last_valid = now
         self.last_tick = now
         self.last_status = now
-        self._last_key: tuple[int, bytes] | None = None
-        self._last_ack: P.Ack | None = None
+        # The last DEDUP_DEPTH CRC-valid frames and their ACKs: a retry is answered, not re-run,
+        # even if a heartbeat slipped in between the original and the retry.
+        self._recent: list[tuple[tuple[int, bytes], P.Ack]] = []
         self.executed = 0  # commands executed (not counting duplicates): for tests
 
     # ------------------------------------------------------------------ output helpers
@@ -190,15 +192,16 @@ class BaseCore:
         self.rx_frames += 1
         self.last_valid = now  # any CRC-valid frame proves the host is alive
         key = (frame.seq, struct.pack("<B", frame.type) + frame.payload)
-        if key == self._last_key and self._last_ack is not None:
-            # A retry of the command we already executed: acknowledge again, do not execute.
-            out = [self._frame(self._last_ack)]
-            if frame.type == P.MsgType.GET_STATUS:
-                out.append(self._frame(self.status(now)))
-            return out
+        for old_key, old_ack in self._recent:
+            if old_key == key:
+                # A retry of a command already executed: acknowledge again, do not execute.
+                out = [self._frame(old_ack)]
+                if frame.type == P.MsgType.GET_STATUS:
+                    out.append(self._frame(self.status(now)))
+                return out
         result, value = self._execute(frame, now)
         ack = P.Ack(frame.seq, frame.type, result, self.state, value)
-        self._last_key, self._last_ack = key, ack
+        self._recent = [(key, ack), *self._recent[: DEDUP_DEPTH - 1]]
         out = [self._frame(ack)]
         if frame.type == P.MsgType.GET_STATUS and result == P.Result.OK:
             out.append(self._frame(self.status(now)))
@@ -216,7 +219,7 @@ class BaseCore:
         armed = self.state != S.FAILSAFE
         if isinstance(msg, P.Hello):
             res = P.Result.OK if msg.version == P.PROTOCOL_VERSION else P.Result.BAD_VERSION
-            return res, _i32(self.boot_id)
+            return res, struct.unpack("<i", struct.pack("<I", self.boot_id))[0]
         if isinstance(msg, (P.Heartbeat, P.GetStatus)):
             return P.Result.OK, 0
         if isinstance(msg, P.Stop):

@@ -1,0 +1,135 @@
+/* Test harness (not shipped; links GPL-3 simavr): runs the base firmware on an emulated
+ * ATmega328P with UART0 bridged to a host pseudo-terminal, throttled to wall-clock time.
+ *
+ *   harness FIRMWARE.elf [-b BOOT_SEED]      (SIGUSR1 presses the reset button)
+ * prints "PTY /dev/pts/N" on stdout, then serves until SIGTERM/SIGINT (or the AVR crashes).
+ * Our own bridge instead of simavr's uart_pty part: it polls the pty from the simulation loop
+ * (no thread, lower latency), respects the UART's XON/XOFF, and exits without uart_pty_stop()
+ * (which can hang). Simulated time is kept within ~1 ms of wall time: unthrottled it runs
+ * several times faster and the firmware's deadman/TTL would fire early.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <simavr/avr_eeprom.h>
+#include <simavr/avr_uart.h>
+#include <simavr/sim_avr.h>
+#include <simavr/sim_elf.h>
+
+static volatile sig_atomic_t g_quit, g_reset;
+static int g_master = -1;
+static int g_xon = 1;
+static uint8_t g_out[8192];
+static size_t g_out_len;
+
+static void on_signal(int sig) { if (sig == SIGUSR1) g_reset = 1; else g_quit = 1; }
+
+static void uart_out_hook(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)param;
+    if (g_out_len < sizeof(g_out)) g_out[g_out_len++] = (uint8_t)value;
+}
+static void xon_hook(struct avr_irq_t *irq, uint32_t value, void *param) { (void)irq; (void)value; (void)param; g_xon = 1; }
+static void xoff_hook(struct avr_irq_t *irq, uint32_t value, void *param) { (void)irq; (void)value; (void)param; g_xon = 0; }
+
+/* The firmware sleeps between interrupts; do not let simavr usleep() there: we throttle. */
+static void no_sleep(avr_t *avr, avr_cycle_count_t how_long) { (void)avr; (void)how_long; }
+
+static double now_s(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+int main(int argc, char **argv) {
+    if (argc < 2) { fprintf(stderr, "usage: %s FIRMWARE.elf [-b SEED]\n", argv[0]); return 2; }
+    uint32_t seed = (uint32_t)time(NULL) ^ (uint32_t)getpid();
+    for (int i = 2; i + 1 < argc; i++)
+        if (!strcmp(argv[i], "-b")) seed = (uint32_t)strtoul(argv[++i], NULL, 0);
+
+    elf_firmware_t fw;
+    memset(&fw, 0, sizeof fw);
+    if (elf_read_firmware(argv[1], &fw) != 0) { fprintf(stderr, "cannot read %s\n", argv[1]); return 1; }
+    avr_t *avr = avr_make_mcu_by_name("atmega328p");
+    if (!avr) { fprintf(stderr, "simavr has no atmega328p\n"); return 1; }
+    avr_init(avr);
+    avr->frequency = 16000000;
+    avr_load_firmware(avr, &fw);
+    avr->sleep = no_sleep;
+    avr->log = 0;
+
+    /* An EEPROM with history: the firmware's boot counter starts somewhere random. */
+    uint8_t ee[4] = {(uint8_t)seed, (uint8_t)(seed >> 8), (uint8_t)(seed >> 16), (uint8_t)(seed >> 24)};
+    avr_eeprom_desc_t d = {.ee = ee, .offset = 0, .size = 4};
+    avr_ioctl(avr, AVR_IOCTL_EEPROM_SET, &d);
+
+    uint32_t flags = 0;
+    avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+    flags &= ~(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
+    avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+    avr_irq_t *to_avr = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), uart_out_hook, NULL);
+    avr_irq_t *xon = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON);
+    avr_irq_t *xoff = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF);
+    if (xon) avr_irq_register_notify(xon, xon_hook, NULL);
+    if (xoff) avr_irq_register_notify(xoff, xoff_hook, NULL);
+
+    g_master = posix_openpt(O_RDWR | O_NOCTTY);
+    if (g_master < 0 || grantpt(g_master) || unlockpt(g_master)) { perror("pty"); return 1; }
+    const char *slave = ptsname(g_master);
+    int sfd = open(slave, O_RDWR | O_NOCTTY); /* keep it open: no EIO before the host opens */
+    struct termios t;
+    tcgetattr(sfd, &t);
+    cfmakeraw(&t);
+    tcsetattr(sfd, TCSANOW, &t);
+    fcntl(g_master, F_SETFL, fcntl(g_master, F_GETFL) | O_NONBLOCK);
+    printf("PTY %s\n", slave);
+    fflush(stdout);
+
+    signal(SIGTERM, on_signal);
+    signal(SIGINT, on_signal);
+    signal(SIGPIPE, SIG_IGN);
+    signal(SIGUSR1, on_signal); /* the reset button */
+
+    const double f = (double)avr->frequency;
+    const double t0 = now_s();
+    const avr_cycle_count_t c0 = avr->cycle;
+    uint8_t in[512];
+    size_t in_len = 0, in_pos = 0;
+    int state = cpu_Running;
+    while (!g_quit && state != cpu_Done && state != cpu_Crashed) {
+        if (g_reset) { g_reset = 0; avr_reset(avr); g_xon = 1; }
+        /* run ~100 us of simulated time */
+        avr_cycle_count_t until = avr->cycle + 1600;
+        while (avr->cycle < until && state != cpu_Done && state != cpu_Crashed) state = avr_run(avr);
+        /* host -> AVR, one byte at a time while the UART has room */
+        if (in_pos == in_len) {
+            ssize_t n = read(g_master, in, sizeof in);
+            in_len = n > 0 ? (size_t)n : 0;
+            in_pos = 0;
+        }
+        if (in_pos < in_len && g_xon) avr_raise_irq(to_avr, in[in_pos++]);
+        /* AVR -> host */
+        if (g_out_len) {
+            ssize_t n = write(g_master, g_out, g_out_len);
+            if (n > 0) { memmove(g_out, g_out + n, g_out_len - (size_t)n); g_out_len -= (size_t)n; }
+        }
+        /* throttle: simulated time must not run ahead of wall time */
+        double sim = (double)(avr->cycle - c0) / f;
+        double ahead = sim - (now_s() - t0);
+        if (ahead > 0.0002) {
+            struct timespec ts = {0, (long)(ahead * 1e9)};
+            nanosleep(&ts, NULL);
+        }
+    }
+    if (state == cpu_Crashed) fprintf(stderr, "harness: AVR crashed at pc=0x%x\n", avr->pc);
+    fflush(stderr);
+    _exit(state == cpu_Crashed ? 3 : 0);
+}

@@ -1,0 +1,244 @@
+"""One conformance suite, run against the Python simulated base and the C firmware under simavr.
+
+Every test talks to the base through a real pseudo-terminal with the host driver, as a robot
+would; the firmware runs on an emulated ATmega328P throttled to wall-clock time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import pytest
+
+from firmware_link import gen_vectors, open_link
+from firmware_link import protocol as P
+from firmware_link.errors import CommandRefused
+from firmware_link.patterns import PatternKind, SearchPattern, waypoints
+from link_fixtures import TARGETS
+
+VEC = json.loads((Path(gen_vectors.__file__).with_name("vectors") / "protocol_vectors.json").read_text())
+
+
+@pytest.fixture(params=["sim", pytest.param("firmware", marks=pytest.mark.firmware)])
+def target(request):
+    t = TARGETS[request.param]()
+    yield t
+    t.close()
+
+
+@pytest.fixture
+def link(target):
+    lk = open_link(target.url)
+    yield lk
+    lk.close()
+
+
+def collect(link, until, timeout_s):
+    """Every STATUS until ``until(status)`` holds; raises LinkTimeout otherwise."""
+    seen = []
+
+    def pred(s):
+        seen.append(s)
+        return until(s)
+
+    link.wait_status(pred, timeout_s)
+    return seen
+
+
+def test_boots_in_failsafe(link):
+    st = link.request_status()
+    assert st.state == P.State.FAILSAFE
+    assert st.faults & P.Fault.BOOT
+    assert st.v_mm_s == 0 and st.w_mrad_s == 0
+    ack = link.hello()
+    assert ack.state == P.State.FAILSAFE
+    assert ack.value & 0xFFFFFFFF == st.boot_id == link.health.boot_id
+
+
+def test_motion_refused_before_arm(link):
+    pattern = SearchPattern(PatternKind.EXPANDING_SQUARE, 0.5, 4, 0.3)
+    for call in (lambda: link.drive(0.2, 0.0, 0.5), lambda: link.search(pattern), link.go):
+        with pytest.raises(CommandRefused) as info:
+            call()
+        assert info.value.ack.result == P.Result.NOT_ARMED
+        assert info.value.ack.state == P.State.FAILSAFE
+    time.sleep(0.1)
+    st = link.request_status()
+    assert st.state == P.State.FAILSAFE and (st.x_mm, st.y_mm, st.v_mm_s) == (0, 0, 0)
+
+
+def test_stop_accepted_in_every_state(link):
+    S = P.State
+    assert link.stop().state == S.FAILSAFE
+    link.arm()
+    assert link.stop().state == S.IDLE
+    assert link.drive(0.2, 0.0, 0.5).state == S.DRIVING
+    assert link.stop().state == S.IDLE
+    assert link.search(SearchPattern(PatternKind.SECTOR, 0.5, 9, 0.3)).state == S.PAUSED
+    assert link.stop().state == S.PAUSED
+    assert link.go().state == S.SEARCHING
+    assert link.stop().state == S.PAUSED
+    assert link.drive(0.1, 0.0, 0.5).state == S.DRIVING  # steering around an obstacle
+    assert link.stop().state == S.PAUSED  # the pattern is still there to resume
+    assert link.go().state == S.SEARCHING
+    st = link.request_status()
+    assert st.state == S.SEARCHING
+    assert link.stop().state == S.PAUSED
+    time.sleep(0.06)
+    st = link.request_status()
+    assert st.v_mm_s == 0 and st.w_mrad_s == 0
+
+
+def test_search_go_stop_resume_drives_the_legs(link):
+    link.set_param(P.Param.MAX_ANGULAR_MRAD_S, 5000)  # a nimble base keeps the test short
+    link.set_param(P.Param.MAX_ACCEL_MM_S2, 5000)
+    pattern = SearchPattern(PatternKind.EXPANDING_SQUARE, 0.2, 4, 0.8, 0.0)
+    link.arm()
+    ack = link.search(pattern)
+    assert ack.value == 4 and ack.state == P.State.PAUSED
+    assert link.go().state == P.State.SEARCHING
+    track = collect(link, lambda s: s.leg >= 2 and s.along_mm >= 100, 15)
+    assert link.stop().state == P.State.PAUSED
+    s1 = link.request_status()
+    time.sleep(0.3)
+    s2 = link.request_status()
+    assert s2.state == P.State.PAUSED and s1.leg == s2.leg == 2
+    assert math.dist((s1.x_mm, s1.y_mm), (s2.x_mm, s2.y_mm)) <= 5  # really stopped
+    assert link.go().state == P.State.SEARCHING
+    first = link.request_status()
+    assert first.leg == 2  # resumed where it was, not from the start
+    track += collect(link, lambda s: s.state == P.State.IDLE, 20)
+    end = track[-1]
+    assert end.faults & P.Fault.PATTERN_DONE and end.leg == end.legs == 4
+    pts = waypoints(pattern)
+    assert math.dist((end.x_mm / 1000, end.y_mm / 1000), pts[-1]) <= 0.03
+    for wx, wy in pts:  # the odometry passed through every corner of the pattern
+        assert min(math.dist((s.x_mm / 1000, s.y_mm / 1000), (wx, wy)) for s in track) <= 0.04
+    legs = [s.leg for s in track]
+    assert legs == sorted(legs)
+
+
+@pytest.mark.parametrize("deadman_ms", [150, 400])
+def test_deadman_fires_within_50ms(target, deadman_ms):
+    with open_link(target.url, auto_heartbeat_s=None) as link:
+        if deadman_ms != 400:
+            assert link.set_param(P.Param.DEADMAN_MS, deadman_ms) == deadman_ms
+        assert link.get_param(P.Param.DEADMAN_MS) == deadman_ms
+        # not early: quiet for deadman - 40 ms, then a probe still finds the base armed
+        link.arm()
+        time.sleep((deadman_ms - 40) / 1000)
+        st = link.request_status()
+        assert st.state == P.State.IDLE and not st.faults & P.Fault.DEADMAN
+        # on time: quiet for deadman + 50 ms, the probe finds it latched in FAILSAFE
+        link.drive(0.2, 0.0, 1.0)
+        time.sleep((deadman_ms + 50) / 1000)
+        st = link.request_status()
+        assert st.state == P.State.FAILSAFE and st.faults & P.Fault.DEADMAN
+        assert st.v_mm_s == 0
+        # latched: frames alone do not re-arm, ARM does
+        assert link.heartbeat().state == P.State.FAILSAFE
+        assert link.arm().state == P.State.IDLE
+        assert not link.request_status().faults & P.Fault.DEADMAN
+
+
+def test_drive_ttl_expiry_stops(link):
+    link.arm()
+    link.drive(0.3, 0.0, 0.25)
+    time.sleep(0.25 - 0.07)
+    st = link.request_status()
+    assert st.state == P.State.DRIVING and st.v_mm_s > 0
+    time.sleep(0.07 + 0.04)
+    st = link.request_status()
+    assert st.state == P.State.IDLE and st.faults & P.Fault.TTL_EXPIRED and st.v_mm_s == 0
+    x = st.x_mm
+    assert x > 20  # it did move
+    time.sleep(0.1)
+    assert link.request_status().x_mm == x
+
+
+def test_duplicate_seq_is_acknowledged_not_executed(link):
+    link.arm()
+    seq = (link._seq + 128) & 0xFF  # far from the driver's own sequence numbers
+    frame = P.encode_frame(P.Drive(200, 0, 300), seq)
+    t0 = time.monotonic()
+    link.send_raw(frame)
+    time.sleep(0.15)
+    link.send_raw(frame)  # a retry: must not restart the 300 ms TTL
+    time.sleep(0.05)
+    acks = [a for a in link.acks if a.acked_seq == seq]
+    assert len(acks) == 2 and all(a.ok and a.state == P.State.DRIVING for a in acks)
+    time.sleep(max(0.0, t0 + 0.36 - time.monotonic()))
+    st = link.request_status()
+    assert st.state == P.State.IDLE and st.faults & P.Fault.TTL_EXPIRED  # re-executed: DRIVING
+    # a *different* frame with the same seq is a new command and runs
+    link.send_raw(P.encode_frame(P.Drive(100, 0, 300), seq))
+    time.sleep(0.05)
+    assert link.request_status().state == P.State.DRIVING
+
+
+def test_corrupt_frames_get_no_reply_and_are_counted(link):
+    before = link.request_status()
+    n_acks = len(link.acks)
+    for v in VEC["bad_frames"]:
+        link.send_raw(bytes.fromhex(v["frame_hex"]))
+    link.send_raw(b"\x11\x22\x33\x00")
+    time.sleep(0.1)
+    after = link.request_status()
+    assert after.crc_errors - before.crc_errors == len(VEC["bad_frames"]) + 1
+    # the only ACK since then is the GET_STATUS one
+    new = list(link.acks)[n_acks:]
+    assert [a.acked_type for a in new] == [P.MsgType.GET_STATUS]
+    assert after.state == P.State.FAILSAFE
+
+
+def test_crc_valid_but_bad_messages_are_answered_with_a_code(link):
+    for v in VEC["bad_messages"]:
+        link.send_raw(bytes.fromhex(v["frame_hex"]))
+    time.sleep(0.1)
+    got = {a.acked_seq: a.result for a in link.acks}
+    for v in VEC["bad_messages"]:
+        frame = P.decode_frame(bytes.fromhex(v["frame_hex"]))
+        assert got[frame.seq] == P.Result[v["ack_result"]]
+
+
+def test_params(link):
+    for p, (default, lo, hi) in P.PARAM_LIMITS.items():
+        assert link.get_param(p) == default
+    assert link.set_param(P.Param.MAX_SPEED_MM_S, 500) == 500
+    assert link.get_param(P.Param.MAX_SPEED_MM_S) == 500
+    with pytest.raises(CommandRefused) as info:
+        link.set_param(P.Param.DEADMAN_MS, 10)
+    assert info.value.ack.result == P.Result.BAD_VALUE and info.value.ack.value == 400
+    with pytest.raises(CommandRefused) as info:
+        link.get_param(99)
+    assert info.value.ack.result == P.Result.UNKNOWN_PARAM
+    with pytest.raises(CommandRefused) as info:
+        link.command(P.Hello(99))
+    assert info.value.ack.result == P.Result.BAD_VERSION
+    # limits apply to DRIVE
+    link.arm()
+    link.drive(3.0, 0.0, 0.5)
+    time.sleep(0.45)
+    assert link.request_status().v_mm_s == 500
+
+
+def test_status_rate_and_reboot_detection(target, link):
+    t0 = time.monotonic()
+    n0 = link.status_rx
+    first = link.request_status()  # + 1 STATUS
+    time.sleep(1.0)
+    rate = (link.status_rx - n0 - 1) / (time.monotonic() - t0)
+    assert 17 <= rate <= 21  # STATUS_PERIOD_MS = 50: 20 Hz
+    link.arm()
+    target.reset()
+    deadline = time.monotonic() + 2
+    while link.health.reboots == 0 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert link.health.reboots == 1
+    st = link.request_status()
+    assert st.state == P.State.FAILSAFE and st.faults & P.Fault.BOOT
+    assert st.boot_id != first.boot_id and link.health.boot_id == st.boot_id
+    assert link.arm().ok
