@@ -306,7 +306,9 @@ class Link:
             attempt = 0
             while True:
                 sent_at = self.clock()
-                self._write(frame)
+                # a retry starts with a delimiter: a corrupted tail of an earlier frame cannot
+                # swallow it
+                self._write(frame if attempt == 0 else b"\x00" + frame)
                 wait = per_try if end is None else max(0.0, min(per_try, end - sent_at))
                 if pend.event.wait(wait):
                     ack = pend.ack

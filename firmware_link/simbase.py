@@ -17,6 +17,7 @@ import struct
 import threading
 import time
 import tty
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -139,7 +140,9 @@ class BaseCore:
         # The last DEDUP_DEPTH CRC-valid frames and their ACKs: a retry is answered, not re-run,
         # even if a heartbeat slipped in between the original and the retry.
         self._recent: list[tuple[tuple[int, bytes], P.Ack]] = []
-        self.executed = 0  # commands executed (not counting duplicates): for tests
+        self.executed = 0  # commands executed (not counting duplicates)
+        #: (seq, type, payload) of the last commands executed, newest last (for tests and tools)
+        self.journal: deque[tuple[int, int, bytes]] = deque(maxlen=4096)
 
     # ------------------------------------------------------------------ output helpers
     def _frame(self, msg: P.Message) -> bytes:
@@ -215,6 +218,7 @@ class BaseCore:
         except MessageError as exc:
             return (P.Result.BAD_LENGTH if exc.reason == "payload" else P.Result.UNKNOWN_TYPE), 0
         self.executed += 1
+        self.journal.append((frame.seq, frame.type, frame.payload))
         S = P.State
         armed = self.state != S.FAILSAFE
         if isinstance(msg, P.Hello):

@@ -31,17 +31,23 @@ void cordic_cossin(int32_t a, int32_t *c, int32_t *s) {
 }
 
 int32_t cordic_atan2(int32_t y, int32_t x, int32_t *mag) {
+    /* |x|, |y| < 2^28 */
     int32_t z = 0;
     if (x == 0 && y == 0) { if (mag) *mag = 0; return 0; }
     if (x < 0) { /* rotate by pi into the right half plane */
         x = -x; y = -y; z = ANG_PI;
     }
+    /* normalise small vectors up so the shifts below keep their precision */
+    uint8_t up = 0;
+    int32_t big = x > (y < 0 ? -y : y) ? x : (y < 0 ? -y : y);
+    while (big < (1L << 27)) { big <<= 1; up++; }
+    x <<= up; y *= (int32_t)1 << up;
     for (uint8_t i = 0; i < CORDIC_N; i++) {
         int32_t dx = x >> i, dy = y >> i;
         if (y > 0) { x += dy; y -= dx; z += ATAN_TAB[i]; }
         else { x -= dy; y += dx; z -= ATAN_TAB[i]; }
     }
-    if (mag) *mag = (int32_t)(((int64_t)x * CORDIC_K_Q28 + (1L << 27)) >> 28);
+    if (mag) *mag = (int32_t)(((int64_t)x * CORDIC_K_Q28 + ((int64_t)1 << (27 + up))) >> (28 + up));
     return ang_wrap(z);
 }
 

@@ -23,7 +23,7 @@ typedef struct {
 int32_t ang_wrap(int32_t a);
 /* cos and sin of angle a (any int32) in Q28. */
 void cordic_cossin(int32_t a, int32_t *c, int32_t *s);
-/* atan2(y, x) in angle units and the magnitude (same units as x, y; |x|,|y| < 2^29). */
+/* atan2(y, x) in angle units and the magnitude (same units as x, y; |x|,|y| < 2^28). */
 int32_t cordic_atan2(int32_t y, int32_t x, int32_t *mag);
 /* Validate and resolve n_legs; returns 0 if the pattern is valid. */
 int pattern_init(pattern_t *p);

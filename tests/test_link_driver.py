@@ -1,0 +1,188 @@
+"""Host driver behaviour: retries with the same seq, STOP deadline, health, reboot, reconnect.
+
+A bare pseudo-terminal whose master the test reads and writes stands in for a base that is
+silent or misbehaves; the simulated base serves the reconnect test.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import tty
+
+import pytest
+
+from firmware_link import open_link
+from firmware_link import protocol as P
+from firmware_link.drivetrain import KinematicDiffDrive
+from firmware_link.errors import LinkDisconnected, LinkError, LinkTimeout, UnknownSchemeError
+from firmware_link.simbase import SimBase
+
+
+@pytest.fixture
+def bare_pty():
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    yield master, os.ttyname(slave)
+    for fd in (master, slave):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+
+
+def _drain(master, wait=0.05):
+    time.sleep(wait)
+    out = b""
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except BlockingIOError:
+            return out
+        if not chunk:
+            return out
+        out += chunk
+
+
+def _frames(data):
+    return [f for f in P.Decoder().feed(data) if isinstance(f, P.Frame)]
+
+
+def test_command_retries_with_the_same_seq(bare_pty):
+    master, path = bare_pty
+    with open_link(f"serial://{path}", hello=False, auto_heartbeat_s=None) as link:
+        with pytest.raises(LinkTimeout):
+            link.command(P.Arm(), timeout_s=0.02, retries=3)
+        frames = _frames(_drain(master))
+        assert len(frames) == 4 and {f.type for f in frames} == {P.MsgType.ARM}
+        assert len({f.seq for f in frames}) == 1
+        h = link.health
+        assert h.retries == 3 and h.timeouts == 1 and not h.alive
+
+
+def test_stop_is_retried_until_its_deadline(bare_pty):
+    master, path = bare_pty
+    with open_link(f"serial://{path}", hello=False, auto_heartbeat_s=None) as link:
+        t = time.monotonic()
+        with pytest.raises(LinkTimeout):
+            link.stop()
+        took = time.monotonic() - t
+        assert 0.095 <= took <= 0.2
+        frames = _frames(_drain(master))
+        assert 8 <= len(frames) <= 11 and len({f.seq for f in frames}) == 1
+
+
+def test_health_counts_crc_errors_gaps_and_goes_stale(bare_pty):
+    master, path = bare_pty
+    st = P.Status(1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 7400, 42, 0)
+    with open_link(f"serial://{path}", hello=False, auto_heartbeat_s=None) as link:
+        for seq in (0, 1, 2, 5):  # frames 3 and 4 lost
+            os.write(master, P.encode_frame(st, seq))
+        bad = bytearray(P.encode_frame(st, 6))
+        bad[5] ^= 0x40
+        os.write(master, bytes(bad))
+        time.sleep(0.1)
+        h = link.health
+        assert h.seq_gaps == 2 and h.crc_errors == 1 and h.alive and h.boot_id == 42
+        assert link.status().boot_id == 42
+        time.sleep(0.4)
+        assert not link.health.alive
+        assert link.status(max_age_s=0.2) is None and link.status() is not None
+
+
+def test_reboot_detected_from_boot_id_and_boot_frame(bare_pty):
+    master, path = bare_pty
+    seen = []
+    with open_link(f"serial://{path}", hello=False, auto_heartbeat_s=None,
+                   on_reboot=seen.append) as link:
+        st = P.Status(1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 7400, 1000, 0)
+        os.write(master, P.encode_frame(st, 0))
+        time.sleep(0.05)
+        assert link.health.reboots == 0
+        os.write(master, P.encode_frame(P.Boot(1, 1000, 0, 2), 0))  # same id, but it booted
+        time.sleep(0.05)
+        os.write(master, P.encode_frame(st.__class__(**{**st.__dict__, "boot_id": 2000}), 1))
+        time.sleep(0.05)
+        assert link.health.reboots == 2 and seen == [1000, 2000]
+
+
+def test_unplug_and_replug_reconnects(tmp_path):
+    """The port vanishes (adapter unplugged), comes back under the same by-id name."""
+    byid = tmp_path / "usb-stereotrav-base-if00"
+    b1 = SimBase.on_pty().start()
+    byid.symlink_to(b1.port_path)
+    link = open_link(f"serial://{byid}", reconnect_s=0.05)
+    try:
+        boot1 = link.health.boot_id
+        link.arm()
+        b1.close()  # unplug
+        byid.unlink()
+        t = time.monotonic()
+        while link.health.connected and time.monotonic() - t < 2:
+            time.sleep(0.01)
+        assert not link.health.connected
+        with pytest.raises(LinkDisconnected):
+            link.arm()
+        b2 = SimBase.on_pty().start()  # replug: a new device node, same by-id link
+        byid.symlink_to(b2.port_path)
+        try:
+            t = time.monotonic()
+            while not (link.health.connected and link.health.boot_id != boot1):
+                assert time.monotonic() - t < 3, link.health
+                time.sleep(0.01)
+            h = link.health
+            assert h.reconnects == 1 and h.reboots == 1
+            assert link.request_status().state == P.State.FAILSAFE  # a new base: not armed
+            assert link.arm().ok
+        finally:
+            link.close()
+            b2.close()
+    finally:
+        link.close()
+        b1.close()
+
+
+def test_exclusive_open(bare_pty):
+    _, path = bare_pty
+    with open_link(f"serial://{path}", hello=False):
+        with pytest.raises(LinkDisconnected):
+            open_link(f"serial://{path}", hello=False)
+
+
+@pytest.mark.parametrize("url", ["nope://x", "serial://", "pty://?deadman=3", "loop://?ber=abc"])
+def test_bad_urls(url):
+    with pytest.raises(UnknownSchemeError):
+        open_link(url)
+
+
+def test_missing_device():
+    with pytest.raises(LinkDisconnected):
+        open_link("serial:///dev/does-not-exist-stereotrav")
+
+
+def test_pty_url_options_and_close_twice():
+    link = open_link("pty://?deadman_ms=200&boot_id=77")
+    assert link.get_param(P.Param.DEADMAN_MS) == 200
+    assert link.health.boot_id == 77
+    assert os.path.exists(link.sim_base.port_path)
+    with pytest.raises(LinkError):
+        link.drive(float("nan"), 0, 1)
+    link.close()
+    link.close()
+    with pytest.raises(LinkError):
+        link.stop()
+
+
+def test_injected_drivetrain_moves():
+    dt = KinematicDiffDrive(wheel_base_m=0.3)
+    with open_link("loop://", drivetrain=dt) as link:
+        link.arm()
+        link.drive(0.4, 0.5, 0.5)
+        time.sleep(0.6)
+        x, y, th = dt.pose()
+        assert x > 0.05 and th > 0.05  # the base drove *our* drivetrain
+        st = link.request_status()
+        assert st.state == P.State.IDLE
+        assert math.isclose(st.x_mm / 1000, x, abs_tol=0.002)

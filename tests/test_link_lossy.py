@@ -1,0 +1,72 @@
+"""STOP through a noisy channel: bit flips (1e-3 per bit), dropped and inserted bytes.
+
+The simulated base runs behind ``loop://`` with a :class:`~firmware_link.transports.NoisyChannel`
+in both directions; every STOP must be acknowledged within 100 ms thanks to retries, and no
+corrupted frame may be executed as a command.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import pytest
+
+from firmware_link import open_link
+from firmware_link import protocol as P
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_every_stop_lands_within_100ms(seed, record_property):
+    link = open_link(f"loop://?ber=1e-3&drop=1e-3&insert=1e-3&seed={seed}")
+    sent: set[tuple[int, int, bytes]] = set()
+    write = link.transport.write
+
+    def spy(data: bytes) -> None:  # remember what the host really sent, before the noise
+        for item in P.Decoder().feed(data):
+            if isinstance(item, P.Frame):
+                sent.add((item.seq, item.type, item.payload))
+        write(data)
+
+    base = link.sim_base
+    with base.lock:
+        before = set(base.core.journal)  # the HELLO sent while opening
+    link.transport.write = spy
+    try:
+        for _ in range(20):
+            try:
+                link.arm()
+                break
+            except Exception:  # noqa: BLE001 - noise may eat a few attempts
+                continue
+        lat = []
+        for i in range(500):
+            if i % 5 == 0:
+                try:
+                    link.drive(0.2, 0.0, 0.3)  # something to stop (may itself be lost)
+                except Exception:  # noqa: BLE001
+                    pass
+            t = time.perf_counter()
+            ack = link.stop()
+            lat.append(time.perf_counter() - t)
+            assert ack.ok and ack.state != P.State.DRIVING
+        share = sum(x <= 0.1 for x in lat) / len(lat)
+        worst = max(lat)
+        ch = link.transport.channel
+        record_property("stop_share_within_100ms", share)
+        record_property("stop_worst_ms", worst * 1000)
+        print(f"\nseed {seed}: {len(lat)} STOPs, {share:.1%} within 100 ms, median "
+              f"{statistics.median(lat) * 1e3:.2f} ms, worst {worst * 1e3:.1f} ms; retries "
+              f"{link.health.retries}; channel flipped {ch.flipped} bits, dropped {ch.dropped}, "
+              f"inserted {ch.inserted}; host CRC errors {link.health.crc_errors}, "
+              f"base {base.core.crc_errors}")
+        assert share == 1.0, f"worst STOP took {worst * 1000:.1f} ms"
+        assert ch.flipped > 30 and ch.dropped + ch.inserted > 5  # the noise was real
+        assert link.health.retries > 0 and base.core.crc_errors > 0
+        # nothing the base executed was invented by the channel
+        with base.lock:
+            executed = set(base.core.journal)
+        assert executed - before <= sent
+        assert len(executed - before) > 250  # (seq wraps: distinct (seq, type, payload) only)
+    finally:
+        link.close()
