@@ -20,6 +20,7 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.fusion_eval",
     "models.cli",
     "robot.sim.cli",
+    "robot.run",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".

@@ -9,6 +9,7 @@ the pattern back to the base.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
 
@@ -18,6 +19,10 @@ class Mode(enum.Enum):
     TURNING = "turning"      # detour: host turns toward the freest heading (DRIVE)
     BYPASSING = "bypassing"  # detour: host drives ahead past the obstacle (DRIVE)
     DONE = "done"
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -41,6 +46,7 @@ class Inputs:
     best_heading_rad: float | None = None   # freest heading, + = left (counter-clockwise)
     free_ahead_m: float | None = None       # free distance straight ahead
     odometry_xy: tuple[float, float] = (0.0, 0.0)
+    odometry_heading: float | None = None  # rad; turns are measured with it when known
     pattern_done: bool = False
     reason: str = ""
 
@@ -67,6 +73,7 @@ class StopGoDecider:
         self.bypass_start: tuple[float, float] | None = None
         self.turn_target: float = 0.0
         self.turned: float = 0.0
+        self.turn_from: float | None = None
         self._last_t: float | None = None
         self.stops = 0
         self.detours = 0
@@ -116,6 +123,7 @@ class StopGoDecider:
         self.turn_started = inp.now
         self.turn_target = float(inp.best_heading_rad or 0.0)
         self.turned = 0.0
+        self.turn_from = inp.odometry_heading
         return self._turn_cmd("turn toward freest heading")
 
     def _turn_cmd(self, reason: str) -> Command:
@@ -125,7 +133,11 @@ class StopGoDecider:
     def _detour(self, inp: Inputs, dt: float) -> Command:
         p = self.params
         if self.mode is Mode.TURNING:
-            self.turned += dt * p.turn_rate_radps * (1 if self.turn_target >= 0 else -1)
+            if self.turn_from is not None and inp.odometry_heading is not None:
+                # Odometry says how far the base really turned (robust to a slow loop).
+                self.turned = _wrap(inp.odometry_heading - self.turn_from)
+            else:
+                self.turned += dt * p.turn_rate_radps * (1 if self.turn_target >= 0 else -1)
             facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
             if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
                 self.mode = Mode.BYPASSING

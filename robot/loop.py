@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from firmware_link.protocol import State
 from perception.errors import PerceptionError
 
 from .config import RobotConfig
@@ -27,6 +28,7 @@ log = logging.getLogger(__name__)
 #: How often a held command is repeated on the wire (s). DRIVE is re-sent every step.
 STOP_REPEAT_S = 0.25
 HEARTBEAT_S = 0.1
+FAILSAFE_STATE = int(State.FAILSAFE)
 DRIVE_TTL_S = 0.3
 
 
@@ -86,6 +88,8 @@ class RobotLoop:
         self._last_cmd: str | None = None
         self._last_send = -math.inf
         self.link_errors = 0
+        self.failsafe_recoveries = 0
+        self._pattern = None
         self.pattern_started = False
         self._seen_progress = False
 
@@ -121,6 +125,7 @@ class RobotLoop:
         self.link.stop()
         self.link.arm()
         self.link.search(pattern)
+        self._pattern = pattern
         self.pattern_started = True
         self._last_cmd = "stop"
         self._last_send = self.clock()
@@ -159,10 +164,12 @@ class RobotLoop:
         out: PerceptionOutput | None = None
         seq = None
         frame = None
+        t_read = time.perf_counter()
         try:
             frame = self.camera.read(timeout=timeout)
         except PerceptionError as exc:
             log.warning("camera: %s", exc)
+        read_ms = (time.perf_counter() - t_read) * 1e3
         now = self.clock()
         if frame is not None:
             seq = frame.seq
@@ -176,15 +183,19 @@ class RobotLoop:
         if out is not None:
             self.last_output = out
         status = self._status(now)
+        if status is not None and self.pattern_started and int(status.state) == FAILSAFE_STATE:
+            self._recover_failsafe(status)
         reasons = [r for r in (self.camera_health.why_not(now), self.ground_health.why_not(now),
                                self.link_health.why_not(now)) if r]
-        healthy = not reasons
         cur = self.last_output
         fresh = out is not None
         steer = cur.fusion.steering if (cur is not None and cur.fusion is not None) else None
         odom = None
         if status is not None:
             odom = (status.x_mm / 1000.0, status.y_mm / 1000.0, status.heading_mrad / 1000.0)
+            if int(status.state) == FAILSAFE_STATE:
+                reasons.append("base in FAILSAFE")
+        healthy = not reasons
         traversable = bool(cur.traversable) if (cur is not None and fresh) else False
         reason = "; ".join(reasons) if reasons else ("clear" if traversable else "obstacle ahead")
         inp = Inputs(
@@ -192,6 +203,7 @@ class RobotLoop:
             best_heading_rad=steer.best_heading_rad if steer else None,
             free_ahead_m=steer.free_ahead_m if steer else None,
             odometry_xy=(odom[0], odom[1]) if odom else (0.0, 0.0),
+            odometry_heading=odom[2] if odom else None,
             pattern_done=self._pattern_done(status), reason=reason,
         )
         if not fresh and healthy and self.decider.mode is not Mode.STOPPED:
@@ -206,12 +218,32 @@ class RobotLoop:
             ground=(cur.ground_found if fresh else None),
             decision=(cur.decision if fresh else None), command=cmd.kind, v=cmd.v_mps,
             w=cmd.w_radps, mode=self.decider.mode.value, reason=cmd.reason or reason, odom=odom,
-            timings_ms=dict(out.timings_ms) if out is not None else {},
+            timings_ms=(dict(out.timings_ms, camera=read_ms) if out is not None else {}),
         )
         self.records.append(rec)
         if self.on_step is not None:
             self.on_step(rec, out)
         return rec
+
+    def _recover_failsafe(self, status) -> None:
+        """The base latched FAILSAFE (deadman, reboot): re-arm it and hand the pattern back.
+
+        Motion only resumes through the normal stop/go path (GO after good frames)."""
+        if not self.cfg.auto_rearm:
+            return
+        try:
+            self.link.stop()
+            self.link.arm()
+            if self._pattern is not None and not int(getattr(status, "legs", 0) or 0):
+                self.link.search(self._pattern)
+            self.failsafe_recoveries += 1
+            self.decider.mode = Mode.STOPPED
+            self.decider.good_streak = 0
+            self._last_cmd = "stop"
+            log.warning("base was in FAILSAFE: re-armed (%d)", self.failsafe_recoveries)
+        except Exception as exc:  # noqa: BLE001
+            self.link_errors += 1
+            log.warning("re-arm failed: %s", exc)
 
     def _held_drive(self) -> tuple[float, float]:
         for r in reversed(self.records):
@@ -237,5 +269,6 @@ class RobotLoop:
             "stops": self.decider.stops,
             "detours": self.decider.detours,
             "link_errors": self.link_errors,
+            "failsafe_recoveries": self.failsafe_recoveries,
             "stages_ms": stages,
         }

@@ -31,6 +31,7 @@ class PerceptionOutput:
     label: str
     fusion: FusionResult | None
     disparity_source: str
+    image: np.ndarray | None = None  # the reference image the maps refer to (colour or grey)
     timings_ms: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -97,12 +98,12 @@ class PerceptionPipeline:
         t3 = t()
         times["classifier"] = (t3 - t2) * 1e3
         fusion = None
+        image = frame.color if frame.color is not None else frame.left
         if self.fuser is not None:
-            image = frame.color if frame.color is not None else frame.left
             fusion = self.fuser.fuse(image, disp, terrain.ground, terrain.obstacle)
             times["fusion"] = (t() - t3) * 1e3
         times["perception"] = (t() - t0) * 1e3
         # No ground line means the classifier's features describe no floor: never go on that.
         traversable = bool(pred.traversable) and bool(terrain.ground)
         return PerceptionOutput(disp, terrain, traversable, float(pred.decision), pred.label,
-                                fusion, source, times)
+                                fusion, source, image, times)

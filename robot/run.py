@@ -1,0 +1,256 @@
+"""``stereotrav run``: the main job. With no arguments, the embedded default: a seeded simulated
+world with obstacles on an expanding-square search, the simulated base behind a real
+pseudo-terminal speaking the real protocol, the simulated stereo camera and the shipped ONNX
+model. With ``--camera``/``--link`` the same loop drives a real robot.
+
+Ctrl-C and SIGTERM stop the motors before exiting; the base's deadman covers a harder death.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import os
+import signal
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import RobotConfig, load_config
+from .errors import ConfigError, RobotError
+
+log = logging.getLogger("stereotrav.run")
+
+
+def shipped_model_path() -> Path:
+    """``models/traversability.onnx`` as installed with the package."""
+    return Path(str(resources.files("models") / "traversability.onnx"))
+
+
+class _Terminate(Exception):
+    pass
+
+
+def _on_sigterm(signum, frame):  # noqa: ARG001
+    raise _Terminate()
+
+
+def _health(link) -> Any:
+    h = link.health
+    return h() if callable(h) else h
+
+
+def _status_line(loop, t0: float, now: float, cover: float | None, link) -> str:
+    recs = loop.records
+    frames = [r for r in recs[-30:] if r.seq is not None]
+    fps = (len(frames) - 1) / (frames[-1].t - frames[0].t) if len(frames) > 1 and frames[-1].t > frames[0].t else 0.0
+    last = recs[-1] if recs else None
+    st = loop.link.status()
+    h = _health(link)
+    leg = f"{st.leg}/{st.legs}" if st is not None else "?"
+    rtt = f"{h.rtt_median_s * 1e3:.1f}ms" if h.rtt_median_s else "-"
+    cov = f" cover {cover:4.0%}" if cover is not None else ""
+    return (f"t={now - t0:6.1f}s {fps:4.1f} fps | {last.mode if last else '-':9s} "
+            f"{(last.command if last else '-'):5s} | leg {leg}{cov} | stops {loop.decider.stops} "
+            f"detours {loop.decider.detours} | link {'ok' if h.alive else 'DOWN'} rtt {rtt} "
+            f"crc {h.crc_errors}")
+
+
+def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, quiet: bool = False,
+                obstacles_on_path: int = 2, max_wall_s: float | None = None) -> dict[str, Any]:
+    """Run one mission with ``cfg`` and write the report; returns the summary."""
+    from models.runtime import TraversabilityClassifier
+    from perception.terrain import DEFAULT_SPEC
+
+    from .loop import RobotLoop
+    from .mission import coverage, pattern_from_config, pattern_polyline
+    from .pipeline import PerceptionPipeline
+    from .report import plot_path, write_report
+
+    out = Path(out or cfg.out)
+    pattern = pattern_from_config(cfg)
+    model_path = Path(cfg.model) if cfg.model else shipped_model_path()
+    spec = DEFAULT_SPEC
+    classifier = TraversabilityClassifier.load(model_path, expected_spec=spec)
+    simulated = cfg.camera.startswith("sim://") and cfg.link.startswith("pty://")
+    harness = None
+    if simulated:
+        from .simulation import open_sim_harness, obstacle_footprints
+
+        harness = open_sim_harness(pattern, seed, obstacles_on_path=obstacles_on_path,
+                                   deadman_ms=cfg.deadman_ms)
+        camera, link = harness.camera, harness.link
+    else:
+        from firmware_link import open_link
+        from perception.camera import open_camera
+
+        camera = open_camera(cfg.camera)
+        try:
+            link = open_link(cfg.link)
+        except BaseException:
+            camera.close()
+            raise
+    calib = camera.camera_info.calibration
+    pipeline = PerceptionPipeline(calib, classifier, spec)
+    frames_kept: list[tuple[str, np.ndarray]] = []
+    stop_points: list[tuple[float, float]] = []
+    keep_every = 25
+
+    def on_step(rec, output):
+        if rec.command == "stop" and rec.odom is not None and (
+                not stop_points or np.hypot(rec.odom[0] - stop_points[-1][0],
+                                            rec.odom[1] - stop_points[-1][1]) > 0.3):
+            if rec.mode == "stopped" and rec.reason == "obstacle ahead":
+                stop_points.append(rec.odom[:2])
+        if output is not None and output.fusion is not None and rec.seq is not None and (
+                rec.seq % keep_every == 1 or (rec.command == "stop" and len(frames_kept) < cfg.report_frames)):
+            if len(frames_kept) < cfg.report_frames * 3:
+                from perception.fusion import overlay
+
+                img = output.image if output.image.ndim == 3 else np.dstack([output.image] * 3)
+                frames_kept.append((f"frame_{rec.seq:05d}_{rec.mode}",
+                                    overlay(img, output.fusion.classes)))
+
+    loop = RobotLoop(camera, link, pipeline, cfg, on_step=on_step)
+    prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
+    t0 = time.monotonic()
+    result = "completed"
+    last_print = 0.0
+    pts = pattern_polyline(pattern)
+    try:
+        loop.start(pattern)
+        while True:
+            loop.step()
+            now = time.monotonic()
+            if loop.done:
+                break
+            if cfg.duration and now - t0 >= cfg.duration:
+                result = "duration reached"
+                break
+            if max_wall_s is not None and now - t0 >= max_wall_s:
+                result = "time limit"
+                break
+            if not quiet and now - last_print >= 0.5:
+                last_print = now
+                cov = None
+                if harness is not None and harness.drivetrain.true_path:
+                    cov = coverage(pts, np.asarray(harness.drivetrain.true_path)[:, :2]).share
+                print("\r" + _status_line(loop, t0, now, cov, link), end="", flush=True)
+    except (KeyboardInterrupt, _Terminate):
+        result = "interrupted"
+    finally:
+        loop.safe_stop()
+        if prev is not None:
+            signal.signal(signal.SIGTERM, prev)
+        if not quiet:
+            print()
+    wall = time.monotonic() - t0
+    summary = loop.summary()
+    stages = summary.pop("stages_ms")
+    st = link.status()
+    odom_path = np.array([r.odom[:2] for r in loop.records if r.odom is not None]).reshape(-1, 2)
+    info: dict[str, Any] = {
+        "result": result, "mission": cfg.mission, "camera": cfg.camera, "link": cfg.link,
+        "model": str(model_path), "duration_s": wall, "frames_processed": summary["frames"],
+        "fps": summary["fps"], "stops": summary["stops"], "detours": summary["detours"],
+        "link_errors": summary["link_errors"], "pattern_length_m": float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()),
+        "final_state": (st.state.name if st is not None and hasattr(st.state, "name") else str(getattr(st, "state", None))),
+        "link_health": {k: v for k, v in vars(_health(link)).items()} if hasattr(_health(link), "__dict__") else str(_health(link)),
+        "config": cfg.to_dict(),
+    }
+    true_path = None
+    collisions = np.empty((0, 2))
+    obstacles = None
+    if harness is not None:
+        true_path = np.asarray(harness.drivetrain.true_path, dtype=float).reshape(-1, 3)[:, :2]
+        cov = coverage(pts, true_path if len(true_path) else odom_path)
+        hits = [c for c in harness.contacts()]
+        info.update(coverage=cov.share, driven_length_m=cov.driven_length_m, seed=seed,
+                    collisions=len(hits), contact_bodies=[str(c) for c in hits][:10])
+        obstacles = obstacle_footprints(harness.scene)
+        if hits:
+            p = harness.true_pose()
+            collisions = np.array([[p.x, p.y]])
+    else:
+        info.update(coverage=coverage(pts, odom_path).share if len(odom_path) else 0.0)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_path(out / "path.png", pts, odom_path, true_path, obstacles,
+              np.asarray(stop_points).reshape(-1, 2), collisions,
+              title=f"{cfg.mission}: {info.get('coverage', 0):.0%} covered, "
+                    f"{info['stops']} stops, {info['detours']} detours")
+    summary = write_report(out, info, stages, frames_kept[: cfg.report_frames * 3])
+    (out / "decisions.csv").write_text(
+        "t,seq,healthy,traversable,ground,decision,command,v,w,mode,reason\n" + "".join(
+            f"{r.t - t0:.3f},{'' if r.seq is None else r.seq},{int(r.healthy)},"
+            f"{'' if r.traversable is None else int(r.traversable)},"
+            f"{'' if r.ground is None else int(r.ground)},"
+            f"{'' if r.decision is None else f'{r.decision:.4f}'},{r.command},{r.v:.3f},{r.w:.3f},"
+            f"{r.mode},\"{r.reason}\"\n" for r in loop.records))
+    if harness is not None:
+        harness.close()
+    else:
+        with contextlib.suppress(Exception):
+            link.close()
+        with contextlib.suppress(Exception):
+            camera.close()
+    summary["records"] = loop.records
+    return summary
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    overrides = {k: getattr(args, k) for k in ("camera", "link", "model", "mission", "spacing",
+                                                 "legs", "speed", "duration", "out")}
+    try:
+        cfg = load_config(overrides, os.environ, args.config)
+    except ConfigError as exc:
+        print(f"stereotrav run: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        summary = run_mission(cfg, seed=args.seed, quiet=args.quiet)
+    except (RobotError, OSError) as exc:
+        print(f"stereotrav run: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # typed errors of the other packages carry their own message
+        from firmware_link.errors import LinkError
+        from models.errors import ModelError
+        from perception.errors import PerceptionError
+
+        if isinstance(exc, (LinkError, ModelError, PerceptionError)):
+            print(f"stereotrav run: {exc}", file=sys.stderr)
+            return 2
+        raise
+    out = Path(cfg.out)
+    print(f"run: {summary['result']}; coverage {summary.get('coverage', 0):.1%}, "
+          f"{summary['stops']} stops, {summary['detours']} detours, "
+          f"{summary.get('collisions', 0)} collisions, {summary['fps']:.1f} fps")
+    print(f"run: report in {out}/summary.md (path.png, frames/, summary.json, decisions.csv)")
+    return 0 if summary["result"] in ("completed", "duration reached") else 1
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run a search mission (default: the embedded simulation)")
+    p.add_argument("--camera", help="camera URL (oak://, v4l2:///dev/videoN, replay://PATH, sim://)")
+    p.add_argument("--link", help="base link URL (serial:///dev/ttyUSB0?baud=115200, pty://)")
+    p.add_argument("--model", help="ONNX model (default: the shipped models/traversability.onnx)")
+    p.add_argument("--mission", help="expanding-square | sector | parallel-track")
+    p.add_argument("--spacing", type=float, help="track spacing, metres")
+    p.add_argument("--legs", type=int, help="number of legs")
+    p.add_argument("--speed", type=float, help="speed along the pattern, m/s")
+    p.add_argument("--duration", type=float, help="stop after this many seconds (0 = until done)")
+    p.add_argument("--out", help="report folder (default out/run)")
+    p.add_argument("--config", help="TOML config file (else $STEREOTRAV_CONFIG)")
+    p.add_argument("--seed", type=int, default=1, help="simulated world seed (default 1)")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.set_defaults(func=_cmd_run)
