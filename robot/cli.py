@@ -16,11 +16,13 @@ from collections.abc import Sequence
 #: Modules that contribute subcommands, in help order.
 COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.cli",
+    "firmware_link.cli",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
 BENCH_TARGETS: dict[str, str] = {
     "stereo": "perception.bench:bench_stereo",
+    "link": "firmware_link.bench:bench_link",
 }
 
 

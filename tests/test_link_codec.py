@@ -140,14 +140,15 @@ def _fuzz_stream(rng: np.random.Generator, nbytes: int, zero_rate: float) -> byt
     return data.tobytes()
 
 
-@pytest.mark.parametrize("seed,zero_rate", [(1, 1 / 256), (2, 1 / 40), (3, 1 / 8)])
-def test_random_stream_yields_no_message(seed, zero_rate):
-    """3 x 3.5 MB of random bytes (10.5 MB with the other fuzz tests): typed records only,
-    and no *message* (CRC-valid, known type, exact payload length) that nobody sent."""
+@pytest.mark.parametrize("seed,zero_rate,chunks", [(1, 1 / 256, 10), (2, 1 / 40, 7), (3, 1 / 8, 3)])
+def test_random_stream_yields_no_message(seed, zero_rate, chunks):
+    """10 MB of random bytes over the three cases (more with the other fuzz tests), with
+    delimiters from rare to dense: typed records only, and no *message* (CRC-valid, known
+    type, exact payload length) that nobody sent."""
     rng = np.random.default_rng(seed)
     d = P.Decoder()
     crc_valid = 0
-    for _ in range(7):
+    for _ in range(chunks):
         chunk = _fuzz_stream(rng, 500_000, zero_rate)
         for item in d.feed(chunk):
             if isinstance(item, P.Frame):

@@ -72,7 +72,7 @@ def test_sector(legs):
 
 
 @settings(max_examples=60, deadline=None)
-@given(s=st.floats(0.2, 5), length=st.floats(5, 80), width=st.floats(5, 40), h=st.floats(-4, 4))
+@given(s=st.floats(0.2, 5), length=st.floats(5, 80), width=st.floats(5, 25), h=st.floats(-4, 4))
 def test_parallel_track_covers_the_area(s, length, width, h):
     p = SearchPattern(PatternKind.PARALLEL_TRACK, s, 0, 0.5, h, (length, width))
     pts = waypoints(p)
@@ -84,9 +84,17 @@ def test_parallel_track_covers_the_area(s, length, width, h):
     for u, v in local[1:]:
         assert s / 2 - 1e-9 <= u <= length - s / 2 + 1e-9
         assert -width + s / 2 - 1e-9 <= v <= -s / 2 + 1e-9
-    vs = sorted({round(v, 6) for _, v in local[1:]})
-    assert all(b - a == pytest.approx(s, abs=1e-5) for a, b in zip(vs, vs[1:]))
+    # two points per lane, lanes S apart: v = -(S/2 + k S)
+    ks = [round((-v - s / 2) / s) for _, v in local[1:]]
+    for (_, v), k in zip(local[1:], ks):
+        assert v == pytest.approx(-(s / 2 + k * s), abs=1e-9)
+    assert sorted(ks) == sorted(list(range(lanes)) * 2)
     assert leg_count(p) == 2 * lanes
+
+
+def test_parallel_track_is_capped_at_255_legs():
+    p = SearchPattern(PatternKind.PARALLEL_TRACK, 0.1, 0, 0.5, 0.0, (10.0, 100.0))
+    assert leg_count(p) == 255  # the base's leg counter is one byte
 
 
 @pytest.mark.parametrize(
