@@ -34,6 +34,7 @@ TURN_IN_PLACE_RAD = 0.15  # heading error above which the base turns on the spot
 K_HEADING = 5.0  # rad/s per rad of heading error
 K_DIST = 4.0  # 1/s: m/s per m to the waypoint (slows down on arrival)
 DEDUP_DEPTH = 4  # frames remembered for duplicate detection
+EPS = 1e-6  # s
 
 
 def _wrap(a: float) -> float:
@@ -289,11 +290,12 @@ class BaseCore:
         dt = max(0.0, now - self.last_tick)
         self.last_tick = now
         S = P.State
-        if self.state != S.FAILSAFE and now - self.last_valid > self.params[P.Param.DEADMAN_MS] / 1000:
+        # (EPS: compare times as the firmware's integer milliseconds do, immune to float rounding)
+        if self.state != S.FAILSAFE and now - self.last_valid > self.params[P.Param.DEADMAN_MS] / 1000 + EPS:
             self._halt()
             self.state = S.FAILSAFE
             self.faults |= P.Fault.DEADMAN
-        if self.state == S.DRIVING and now >= self.drive_until:
+        if self.state == S.DRIVING and now >= self.drive_until - EPS:
             self._halt()
             self.faults |= P.Fault.TTL_EXPIRED
             self.state = self._stopped_state()
@@ -316,7 +318,7 @@ class BaseCore:
             self.drivetrain.set_velocity(self.v_cmd, self.w_cmd)
         self.drivetrain.step(dt)
         out: list[bytes] = []
-        if now - self.last_status >= self.params[P.Param.STATUS_PERIOD_MS] / 1000:
+        if now - self.last_status >= self.params[P.Param.STATUS_PERIOD_MS] / 1000 - EPS:
             self.last_status = now
             out.append(self._frame(self.status(now)))
         return out

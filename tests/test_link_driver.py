@@ -186,3 +186,31 @@ def test_injected_drivetrain_moves():
         st = link.request_status()
         assert st.state == P.State.IDLE
         assert math.isclose(st.x_mm / 1000, x, abs_tol=0.002)
+
+
+def test_base_sim_cli_serves_until_killed(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    byid = tmp_path / "base"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "robot.cli", "base-sim", "--pty", "--link", str(byid),
+         "--boot-id", "0x1234"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=root,
+    )
+    try:
+        path = proc.stdout.readline().strip()
+        assert path == str(byid) and os.path.realpath(path).startswith("/dev/pts/")
+        with open_link(f"serial://{path}") as link:
+            assert link.health.boot_id == 0x1234
+            assert link.arm().state == P.State.IDLE
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=5) == 0
+        proc.stdout.close()
+        proc.stderr.close()
+    assert not byid.exists()  # the symlink is removed on exit
