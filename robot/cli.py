@@ -21,6 +21,7 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "models.cli",
     "robot.sim.cli",
     "robot.run",
+    "firmware_link.cli",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
@@ -29,6 +30,7 @@ BENCH_TARGETS: dict[str, str] = {
     "replay": "perception.camera.bench:bench_replay",
     "fusion": "perception.fusion_eval:bench_fusion",
     "model": "models.bench:bench_model",
+    "link": "firmware_link.bench:bench_link",
 }
 
 
