@@ -35,7 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="worker processes (default: up to 2)")
     sim.add_argument("--width", type=int, default=640, help="image width (default 640)")
     sim.add_argument("--height", type=int, default=400, help="image height (default 400)")
-    sim.add_argument("--no-noise", action="store_true", help="no sensor noise or gain mismatch")
+    sim.add_argument("--no-noise", action="store_true",
+                     help="no sensor noise (the right camera's gain mismatch stays)")
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
     sim.set_defaults(func=_cmd_sim)
     sheet = sub.add_parser("sheet", help="contact sheet PNG of a dataset folder with labels")
@@ -55,8 +56,6 @@ def _cmd_sim(args: argparse.Namespace) -> int:
                         noise_sigma=0.0 if args.no_noise else 1.0)
         cfg = DatasetConfig(scenes=args.scenes, seed=args.seed, threshold=args.threshold,
                             corridor_width=args.corridor_width, rig=rig)
-        if args.no_noise:
-            cfg = cfg  # the per-scene gain mismatch stays; only the noise is off
         meta = generate(args.out, cfg, workers=args.workers, progress=not args.no_progress)
     except SimError as exc:
         print(f"stereotrav dataset sim: {exc}", file=sys.stderr)

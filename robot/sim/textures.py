@@ -35,11 +35,11 @@ class TextureInfo:
 
 #: Texture name -> info. Ground: grass, gravel, dirt, brick (pavers), wood, concrete, tiles.
 TEXTURES: dict[str, TextureInfo] = {
-    "grass": TextureInfo("grass", 1.0, (0.55, 0.85, 0.35)),
-    "gravel": TextureInfo("gravel", 0.8, (0.80, 0.76, 0.70)),
-    "dirt": TextureInfo("dirt", 1.2, (0.72, 0.55, 0.38)),
-    "brick": TextureInfo("brick", 1.4, (0.85, 0.50, 0.38)),
-    "pavers": TextureInfo("pavers", 1.4, (0.70, 0.68, 0.66)),
+    "grass": TextureInfo("grass", 2.0, (0.55, 0.85, 0.35)),
+    "gravel": TextureInfo("gravel", 1.6, (0.80, 0.76, 0.70)),
+    "dirt": TextureInfo("dirt", 2.4, (0.72, 0.55, 0.38)),
+    "brick": TextureInfo("brick", 2.8, (0.85, 0.50, 0.38)),
+    "pavers": TextureInfo("pavers", 2.8, (0.70, 0.68, 0.66)),
     "wood": TextureInfo("wood", 1.1, (0.80, 0.58, 0.36)),
     "concrete": TextureInfo("concrete", 1.0, (0.70, 0.70, 0.68)),
     "plaster": TextureInfo("plaster", 1.0, (0.92, 0.90, 0.86)),
@@ -90,16 +90,22 @@ def _wood(size: int = 512) -> np.ndarray:
     return np.clip(img * 255, 0, 255).astype(np.uint8)
 
 
+def _mirror_tile(img: np.ndarray) -> np.ndarray:
+    """2x2 mirrored copy: photographs do not tile, their mirror images do (no seams)."""
+    top = np.hstack([img, img[:, ::-1]])
+    return np.vstack([top, top[::-1]])
+
+
 def _grey_source(name: str) -> np.ndarray:
     import skimage.data as sd
 
     if name == "grass":
-        return sd.grass()
+        return _mirror_tile(sd.grass())
     if name in ("gravel", "dirt"):
         g = sd.gravel()
-        return g if name == "gravel" else cv2.flip(g, 1)
+        return _mirror_tile(g if name == "gravel" else cv2.flip(g, 1))
     if name in ("brick", "pavers"):
-        return sd.brick()
+        return _mirror_tile(sd.brick())
     if name == "wood":
         return _wood()
     size = 512
@@ -121,7 +127,8 @@ def _grey_source(name: str) -> np.ndarray:
 
 
 def texture_rgb(name: str) -> np.ndarray:
-    """The RGB texture image ``(512, 512, 3)`` uint8 of ``name`` (deterministic)."""
+    """The RGB texture image ``(rows, cols, 3)`` uint8 of ``name`` (deterministic; photographs
+    are 1024 x 1024 mirrored tiles of the 512 x 512 originals, synthetic ones 512 x 512)."""
     info = TEXTURES[name]
     grey = _grey_source(name).astype(np.float32)
     # Stretch contrast a little so every surface has matchable detail, then tint.
