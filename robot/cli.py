@@ -22,6 +22,7 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
 BENCH_TARGETS: dict[str, str] = {
     "stereo": "perception.bench:bench_stereo",
+    "sim": "robot.sim.bench:bench_sim",
 }
 
 

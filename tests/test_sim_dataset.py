@@ -157,3 +157,27 @@ def test_cli_dataset_sim_and_sheet(tmp_path, capsys):
     img = cv2.imread(str(sheet))
     assert img is not None and img.shape[1] == 4 * 320
     assert main(["dataset", "sim", "--out", str(out), "--scenes", "1", "--no-progress"]) == 2
+
+
+def test_recorded_scene_spec_rebuilds_the_same_images(tmp_path):
+    """scenes.jsonl holds everything needed: rebuilding scene 1 gives the same left image."""
+    from dataclasses import fields
+
+    from robot.sim.scene import SceneSpec as Spec
+
+    out = tmp_path / "ds"
+    generate(out, DatasetConfig(scenes=2, seed=5, rig=SMALL), progress=False)
+    rec = json.loads((out / "scenes.jsonl").read_text().splitlines()[1])
+    scene = Spec.from_dict(rec["scene"])
+    rig = RigConfig(**{f.name: rec["rig"][f.name] for f in fields(RigConfig)})
+    with SimWorld(scene, rig.with_(noise_sigma=0.0)) as w:
+        r = w.render_stereo()
+    left = cv2.imread(str(out / "scenes" / "000001_left.png"), cv2.IMREAD_UNCHANGED)
+    # Same scene, same view: only the recorded sensor noise differs.
+    diff = np.abs(left.astype(int) - r.left.astype(int))
+    assert np.median(diff) <= 2 and diff.mean() < 3 * rig.noise_sigma + 1
+    disp = cv2.imread(str(out / "scenes" / "000001_disp.png"), cv2.IMREAD_UNCHANGED)
+    assert np.array_equal(disp, fmt.to_kitti_png16(r.disparity))
+    with pytest.raises(Exception) as err:
+        Spec.from_dict({**rec["scene"], "terrain": "lava"})
+    assert "terrain" in str(err.value)

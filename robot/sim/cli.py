@@ -44,6 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sheet.add_argument("--out", required=True, help="PNG to write")
     sheet.add_argument("--count", type=int, default=24, help="scenes to show (default 24)")
     sheet.add_argument("--columns", type=int, default=4)
+    sheet.add_argument("--every", type=int, default=1, help="show every K-th scene (default 1)")
     sheet.set_defaults(func=_cmd_sheet)
 
 
@@ -71,7 +72,7 @@ def _cmd_sheet(args: argparse.Namespace) -> int:
     from .sheet import contact_sheet
 
     try:
-        path = contact_sheet(args.folder, args.out, args.count, args.columns)
+        path = contact_sheet(args.folder, args.out, args.count, args.columns, every=args.every)
     except SimError as exc:
         print(f"stereotrav dataset sheet: {exc}", file=sys.stderr)
         return 2

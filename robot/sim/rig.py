@@ -141,8 +141,9 @@ def camera_axes(cfg: RigConfig, pose: CameraPose) -> tuple[np.ndarray, np.ndarra
 
 
 def render_view(client: int, cfg: RigConfig, eye: np.ndarray, pose: CameraPose,
-                light: dict[str, Any]) -> RawView:
-    """Render one camera at ``eye`` with the rig's orientation (RGB, metric depth, segmentation)."""
+                light: dict[str, Any], segmentation: bool = True) -> RawView:
+    """Render one camera at ``eye`` with the rig's orientation (RGB, metric depth, and the
+    segmentation unless ``segmentation`` is False; then ``seg`` only marks the background)."""
     forward, right, down = camera_axes(cfg, pose)
     view = p.computeViewMatrix(eye.tolist(), (eye + forward).tolist(), (-down).tolist(),
                                physicsClientId=client)
@@ -150,11 +151,14 @@ def render_view(client: int, cfg: RigConfig, eye: np.ndarray, pose: CameraPose,
                                         physicsClientId=client)
     _, _, rgba, buf, seg = p.getCameraImage(
         int(cfg.width), int(cfg.height), view, proj, renderer=p.ER_TINY_RENDERER,
-        physicsClientId=client, **light,
+        flags=0 if segmentation else p.ER_NO_SEGMENTATION_MASK, physicsClientId=client, **light,
     )
     rgba = np.asarray(rgba, np.uint8).reshape(cfg.height, cfg.width, 4)
     buf = np.asarray(buf, np.float64).reshape(cfg.height, cfg.width)
-    seg = np.asarray(seg, np.int32).reshape(cfg.height, cfg.width)
+    if segmentation:
+        seg = np.asarray(seg, np.int32).reshape(cfg.height, cfg.width)
+    else:
+        seg = np.where(buf >= 1.0, -1, 0).astype(np.int32)
     with np.errstate(divide="ignore"):
         depth = cfg.far * cfg.near / (cfg.far - (cfg.far - cfg.near) * buf)
     depth[(buf >= 1.0) | (seg < 0)] = np.inf

@@ -45,10 +45,12 @@ def tile(folder: Path, row: dict[str, str], width: int = 320) -> np.ndarray:
 
 
 def contact_sheet(folder: str | os.PathLike[str], out: str | os.PathLike[str], count: int = 24,
-                  columns: int = 4, tile_width: int = 320) -> Path:
-    """Write a PNG grid of the first ``count`` scenes of a dataset; returns its path."""
+                  columns: int = 4, tile_width: int = 320, every: int = 1) -> Path:
+    """Write a PNG grid of ``count`` scenes (every ``every``-th) of a dataset; returns its path."""
     folder = Path(folder)
-    rows = read_labels(folder)[: max(1, int(count))]
+    rows = read_labels(folder)[:: max(1, int(every))][: max(1, int(count))]
+    if not rows:
+        raise DatasetError(f"{folder}/labels.csv lists no scenes")
     tiles = [tile(folder, r, tile_width) for r in rows]
     h, w = tiles[0].shape[:2]
     n_rows = (len(tiles) + columns - 1) // columns

@@ -419,7 +419,7 @@ class SimWorld:
         eye_l, eye_r = rigmod.eyes(cfg, cam)
         light = self._light()
         lv = rigmod.render_view(self.client, cfg, eye_l, cam, light)
-        rv = rigmod.render_view(self.client, cfg, eye_r, cam, light)
+        rv = rigmod.render_view(self.client, cfg, eye_r, cam, light, segmentation=False)
         sky = _sky(cfg.height, cfg.width)
         for v in (lv, rv):
             v.rgb[v.seg < 0] = sky[v.seg < 0]
