@@ -18,7 +18,10 @@ def _dataset_group(subparsers: argparse._SubParsersAction) -> argparse._SubParse
         sub.required = True
         parser.set_defaults(_dataset_sub=sub)
         return sub
-    return parser.get_default("_dataset_sub")
+    sub = parser.get_default("_dataset_sub")
+    if sub is None:  # another provider made "dataset" without sharing its subcommands
+        raise RuntimeError("the 'dataset' command exists but does not accept subcommands")
+    return sub
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
