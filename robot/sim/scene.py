@@ -36,8 +36,8 @@ PYBULLET_OBJECTS: dict[str, str] = {
 
 
 @lru_cache(maxsize=None)
-def object_extent(model: str) -> tuple[float, float, float]:
-    """Native axis-aligned size ``(x, y, z)`` in metres of a ``pybullet_data`` model.
+def object_aabb(model: str) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Native axis-aligned bounds ``(lo, hi)`` in metres of a ``pybullet_data`` model.
 
     Measured once per process in a throw-away private client, so scene drawing knows an
     object's footprint before any world is built (a table is wider than it is tall).
@@ -58,7 +58,13 @@ def object_extent(model: str) -> tuple[float, float, float]:
         p.disconnect(physicsClientId=client)
     lo = np.min([b[0] for b in boxes], axis=0)
     hi = np.max([b[1] for b in boxes], axis=0)
-    return tuple(float(v) for v in np.maximum(hi - lo, 1e-3))  # type: ignore[return-value]
+    return (tuple(float(v) for v in lo), tuple(float(v) for v in hi))  # type: ignore[return-value]
+
+
+def object_extent(model: str) -> tuple[float, float, float]:
+    """Native size ``(x, y, z)`` in metres of a ``pybullet_data`` model."""
+    lo, hi = object_aabb(model)
+    return tuple(max(h - low, 1e-3) for low, h in zip(lo, hi, strict=True))  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)

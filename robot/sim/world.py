@@ -27,7 +27,7 @@ from .body import BodyConfig, DiffDriveBody, Pose2D
 from .errors import SceneError, WorldClosedError
 from .meshes import box_mesh, cylinder_mesh, grid_mesh
 from .rig import CameraPose, RigConfig
-from .scene import PYBULLET_OBJECTS, HoleSpec, ObstacleSpec, SceneSpec
+from .scene import HoleSpec, ObstacleSpec, SceneSpec, object_aabb
 from .textures import TEXTURES, texture_file
 
 MASK_NONE, MASK_GROUND, MASK_OBSTACLE, MASK_NEGATIVE = 0, 1, 2, 3
@@ -149,9 +149,6 @@ def _grid_axis(lo: float, hi: float, fine_lo: float, fine_hi: float, step: float
         out.append(np.array(more))
     xs = np.unique(np.concatenate(out + [np.array(extra, float)]))
     return xs[(xs >= lo - 1e-9) & (xs <= hi + 1e-9)]
-
-
-_NATIVE_AABB: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
 
 class SimWorld:
@@ -296,7 +293,7 @@ class SimWorld:
                                          physicsClientId=self.client)
             return self._mesh_body(cylinder_mesh(o.size[0], o.size[2], tex_m), o.texture, o.rgba,
                                    col, [o.x, o.y, z0 + o.size[2] / 2], orn)
-        lo, hi = self._native_aabb(o.model)
+        lo, hi = (np.asarray(v) for v in object_aabb(o.model))
         scale = o.size[2] / max(float(hi[2] - lo[2]), 1e-6)
         centre = (lo + hi) / 2 * scale
         c, s = math.cos(o.yaw), math.sin(o.yaw)
@@ -304,21 +301,6 @@ class SimWorld:
         pos = [o.x - off[0], o.y - off[1], z0 - lo[2] * scale]
         return p.loadURDF(o.model, pos, orn, globalScaling=scale, useFixedBase=True,
                           physicsClientId=self.client)
-
-    def _native_aabb(self, model: str) -> tuple[np.ndarray, np.ndarray]:
-        """Native AABB of a model, loaded once per process (ids are per client; sizes are not)."""
-        if model not in PYBULLET_OBJECTS:
-            raise SceneError(f"unknown object model {model!r}")
-        if model not in _NATIVE_AABB:
-            bid = p.loadURDF(model, [0, 0, 0], [0, 0, 0, 1], useFixedBase=True,
-                             physicsClientId=self.client)
-            boxes = [p.getAABB(bid, j, physicsClientId=self.client)
-                     for j in range(-1, p.getNumJoints(bid, physicsClientId=self.client))]
-            lo = np.min([b[0] for b in boxes], axis=0)
-            hi = np.max([b[1] for b in boxes], axis=0)
-            p.removeBody(bid, physicsClientId=self.client)
-            _NATIVE_AABB[model] = (np.asarray(lo), np.asarray(hi))
-        return _NATIVE_AABB[model]
 
     def _build_room(self) -> list[int]:
         if self.scene.room is None:
