@@ -31,6 +31,7 @@ BENCH_TARGETS: dict[str, str] = {
     "fusion": "perception.fusion_eval:bench_fusion",
     "model": "models.bench:bench_model",
     "link": "firmware_link.bench:bench_link",
+    "sim": "robot.sim.bench:bench_sim",
 }
 
 
