@@ -92,12 +92,17 @@ def calibrate_folder(
             f"both images; need at least {MIN_PAIRS}"
         )
     objs = [obj] * len(pts_l)
+    # k3 stays 0: with boards that rarely reach the image corners it overfits wildly (k3 ~ 10)
+    # and the rectification then zooms into a tiny valid region
+    flags = cv2.CALIB_FIX_K3
     try:
-        _, K1, D1, _, _ = cv2.calibrateCamera(objs, pts_l, size, None, None)
-        _, K2, D2, _, _ = cv2.calibrateCamera(objs, pts_r, size, None, None)
+        _, K1, D1, _, _ = cv2.calibrateCamera(objs, pts_l, size, None, None, flags=flags)
+        _, K2, D2, _, _ = cv2.calibrateCamera(objs, pts_r, size, None, None, flags=flags)
         crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-6)
+        # joint refinement from the per-camera estimates
         rms, K1, D1, K2, D2, R, T, _E, _F = cv2.stereoCalibrate(
-            objs, pts_l, pts_r, K1, D1, K2, D2, size, criteria=crit, flags=cv2.CALIB_FIX_INTRINSIC
+            objs, pts_l, pts_r, K1, D1, K2, D2, size, criteria=crit,
+            flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS,
         )
     except cv2.error as exc:
         raise CalibrationError(f"OpenCV calibration failed: {str(exc).strip()[:200]}") from None
