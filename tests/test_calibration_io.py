@@ -162,8 +162,8 @@ def test_opencv_rectified_images_line_up_on_rows(tmp_path: Path) -> None:
         cv2.circle(right, tuple(int(round(x)) for x in pr[0, 0]), 4, 255, -1)
     rl, rr = apply_maps(c, left, right)
     for img_l, img_r in [(rl, rr)]:
-        nl, lab_l, _, cen_l = cv2.connectedComponentsWithStats((img_l > 127).astype(np.uint8))
-        nr, lab_r, _, cen_r = cv2.connectedComponentsWithStats((img_r > 127).astype(np.uint8))
+        nl, _, _, cen_l = cv2.connectedComponentsWithStats((img_l > 127).astype(np.uint8))
+        nr, _, _, cen_r = cv2.connectedComponentsWithStats((img_r > 127).astype(np.uint8))
         assert nl == nr == 4
         rows_l = sorted(cen_l[1:, 1])
         rows_r = sorted(cen_r[1:, 1])

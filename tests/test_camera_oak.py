@@ -21,8 +21,8 @@ from perception.errors import CameraDisconnected, CameraNotFound, FrameError
 
 dai = pytest.importorskip("depthai")
 
-from perception.camera import open_camera  # noqa: E402
-from perception.camera.oak import OakStereo, disparity_to_fixed, frame_from_group, imgframe_to_u8  # noqa: E402
+from perception.camera import open_camera
+from perception.camera.oak import OakStereo, disparity_to_fixed, frame_from_group, imgframe_to_u8
 
 DATA = Path(__file__).parent / "data" / "oakd-indoor-replay"
 T = dai.ImgFrame.Type

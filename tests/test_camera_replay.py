@@ -259,7 +259,7 @@ def test_replay_never_imports_depthai() -> None:
     code = ("import sys; from perception.camera import open_camera;"
             f"c = open_camera('replay://{DATA}'); c.read(); c.close();"
             "print('depthai' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+    out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=60,
                          cwd=Path(__file__).parents[1])
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"

@@ -92,7 +92,7 @@ class StereoSource(abc.ABC):
     def _read_internal(self, timeout: float | None) -> Frame | None:
         """Return the next frame, or None if none arrived within ``timeout`` seconds."""
 
-    def _close_internal(self) -> None:  # noqa: B027 - optional hook
+    def _close_internal(self) -> None:
         """Release the backend's resources (called once)."""
 
     def read(self, timeout: float | None = 1.0) -> Frame | None:
@@ -204,7 +204,7 @@ class UrlOptions:
             v = float(self.values[key])
         except ValueError:
             raise self._bad(key, "not a number") from None
-        if v != v or (minimum is not None and v < minimum):
+        if np.isnan(v) or (minimum is not None and v < minimum):
             raise self._bad(key, f"must be >= {minimum}")
         return v
 
@@ -274,7 +274,7 @@ class Prefetcher:
         except StopIteration:
             self._exhausted = True
             return self._END
-        except Exception as exc:  # e.g. a damaged file found while scanning ahead
+        except Exception as exc:  # noqa: BLE001 - any producer error is delivered in order
             self._exhausted = True
             return _Raiser(exc)
 

@@ -56,6 +56,16 @@ _FRAME_SCHEMA = {
 }
 
 
+def _need_mcap() -> None:
+    try:
+        import google.protobuf  # noqa: F401
+        import mcap  # noqa: F401
+    except ImportError as exc:
+        raise CameraError(
+            f"MCAP recording needs the 'mcap' and 'protobuf' packages (pip install 'stereotrav[tools]'): {exc}"
+        ) from None
+
+
 @lru_cache(maxsize=1)
 def _schemas() -> tuple[bytes, type, type]:
     """(FileDescriptorSet bytes, CompressedImage class, CameraCalibration class)."""
@@ -131,6 +141,7 @@ class McapRecorder:
         self, path: str | Path, calibration: StereoCalibration | None, *, camera_url: str = "",
         png_level: int = 1, chunk_size: int = 1 << 20,
     ) -> None:
+        _need_mcap()
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
@@ -279,6 +290,7 @@ class McapReplay(StereoSource):
         calibration: StereoCalibration | None = None, prefetch: int = 4, url: str = "",
     ) -> None:
         super().__init__()
+        _need_mcap()
         self.path = path
         self.rate, self.loop, self.start = rate, loop, int(start)
         _, self._img_cls, _ = _schemas()
@@ -322,7 +334,7 @@ class McapReplay(StereoSource):
                 for rec in StreamReader(f, emit_chunks=True).records:
                     if isinstance(rec, Metadata) and rec.name == "stereotrav":
                         return dict(rec.metadata)
-        except Exception as exc:  # mcap raises its own assorted errors on damaged files
+        except Exception as exc:  # noqa: BLE001 - mcap raises assorted errors on damaged files
             raise CameraError(f"{self.path} is not a readable MCAP recording: {exc}") from None
         raise CameraError(f"{self.path} has no stereotrav metadata (not recorded by stereotrav record?)")
 
@@ -359,7 +371,7 @@ class McapReplay(StereoSource):
                     return info, parts
         except FrameError:
             raise
-        except Exception as exc:  # truncated or corrupt file: report once, then end
+        except Exception as exc:  # noqa: BLE001 - truncated/corrupt file: report once, then end
             self._it = iter(())
             raise FrameError(
                 f"{self.path}: recording damaged after {self.frames_read} frames: {type(exc).__name__} {exc}"

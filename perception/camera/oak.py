@@ -30,7 +30,7 @@ from ..calibration import StereoCalibration
 from ..errors import CameraDisconnected, CameraError, CameraNotFound, FrameError
 from .base import CameraInfo, Frame, StereoSource, UrlOptions, now, url_path, url_string
 
-__all__ = ["OakStereo", "RESOLUTIONS", "disparity_to_fixed", "frame_from_group", "imgframe_to_u8", "open_oak"]
+__all__ = ["RESOLUTIONS", "OakStereo", "disparity_to_fixed", "frame_from_group", "imgframe_to_u8", "open_oak"]
 
 FORM = "oak://[DEVICE_ID_OR_NAME][?resolution=400p|480p|720p|800p&fps=30&disparity=host|device&subpixel_bits=3]"
 RESOLUTIONS = {"400p": (640, 400), "480p": (640, 480), "720p": (1280, 720), "800p": (1280, 800)}

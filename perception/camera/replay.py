@@ -39,7 +39,15 @@ from ..calibration import StereoCalibration
 from ..calibration_io import apply_maps, load_calibration
 from ..errors import CalibrationError, CameraError, CameraNotFound, FrameError
 from .base import (
-    CameraInfo, CameraURLError, EndOfStream, Frame, Prefetcher, StereoSource, UrlOptions, now, url_path,
+    CameraInfo,
+    CameraURLError,
+    EndOfStream,
+    Frame,
+    Prefetcher,
+    StereoSource,
+    UrlOptions,
+    now,
+    url_path,
     url_string,
 )
 

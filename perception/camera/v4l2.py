@@ -38,7 +38,16 @@ import numpy as np
 from ..calibration import StereoCalibration
 from ..calibration_io import load_calibration
 from ..errors import CalibrationError, CameraDisconnected, CameraError, CameraNotFound, FrameError
-from .base import CameraInfo, CameraURLError, EndOfStream, Frame, StereoSource, UrlOptions, now, url_path, url_string
+from .base import (
+    CameraInfo,
+    CameraURLError,
+    EndOfStream,
+    Frame,
+    StereoSource,
+    UrlOptions,
+    url_path,
+    url_string,
+)
 
 __all__ = ["V4L2Stereo", "next_seq", "open_v4l2", "split_pair"]
 
@@ -212,7 +221,7 @@ class V4L2Stereo(StereoSource):
                 prev_seq, prev_t = seq, stamps[0]
                 self._last_arrival = time.monotonic()
                 self._put((seq, stamps, images, self._last_arrival))
-        except Exception as exc:  # an OpenCV error on the thread must reach the reader
+        except Exception as exc:  # noqa: BLE001 - an error on the thread must reach the reader
             self._put(CameraDisconnected(f"{self._info.url}: capture failed: {exc}"))
 
     def _put(self, item: object) -> None:
