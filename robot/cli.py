@@ -17,12 +17,17 @@ from collections.abc import Sequence
 COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.cli",
     "perception.camera.cli",
+    "perception.fusion_eval",
+    "models.cli",
+    "robot.sim.cli",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
 BENCH_TARGETS: dict[str, str] = {
     "stereo": "perception.bench:bench_stereo",
     "replay": "perception.camera.bench:bench_replay",
+    "fusion": "perception.fusion_eval:bench_fusion",
+    "model": "models.bench:bench_model",
 }
 
 
