@@ -76,3 +76,25 @@ def test_calibrate_cli_and_too_few_boards(tmp_path: Path, capsys: pytest.Capture
                  "--out", str(tmp_path / "x.yaml")]) == 2
     assert "need at least" in capsys.readouterr().err
     assert not (tmp_path / "x.yaml").exists()
+
+
+def test_calibrate_from_a_recording_through_the_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Record raw chessboard views, calibrate from the recording, then replay it rectified."""
+    _write_pairs(tmp_path / "pairs", 8)
+    rec = tmp_path / "boards.mcap"
+    assert main(["record", "--camera", f"replay://{tmp_path / 'pairs'}?calib=none", "--out", str(rec)]) == 0
+    yaml = tmp_path / "stereo.yaml"
+    assert main(["calibrate", f"replay://{rec}?calib=none", "--board", "8x5", "--square", "0.03",
+                 "--out", str(yaml)]) == 0
+    assert "8/8 pairs" in capsys.readouterr().out
+    c = load_calibration(yaml)
+    assert c.baseline == pytest.approx(BASELINE, rel=0.02)
+    from perception.calibration_io import apply_maps
+    from perception.camera import open_camera
+
+    raw = cv2.imread(str(tmp_path / "pairs" / "b00_left.png"), cv2.IMREAD_GRAYSCALE)
+    raw_r = cv2.imread(str(tmp_path / "pairs" / "b00_right.png"), cv2.IMREAD_GRAYSCALE)
+    with open_camera(f"replay://{rec}?calib={yaml}") as cam:
+        f = cam.read()
+    want_l, want_r = apply_maps(c, raw, raw_r)
+    assert np.array_equal(f.left, want_l) and np.array_equal(f.right, want_r)

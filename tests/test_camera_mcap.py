@@ -164,3 +164,17 @@ def test_cli_record_and_camera(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert "replay-mcap" in text and "read 5 frames" in text and "640x480" in text
     assert main(["record", "--camera", f"replay://{tmp_path}/missing", "--out", str(out)]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def test_calibration_given_at_replay_must_fit_the_recording(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    with McapRecorder(path, CALIB) as rec:
+        rec.write(_frames(1)[0])
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({**CALIB.to_dict(), "width": 640, "height": 400}))
+    from perception.errors import CalibrationError
+
+    with pytest.raises(CalibrationError, match="640x400"):
+        open_camera(f"replay://{path}?calib={other}")
+    with open_camera(f"replay://{path}?calib=none") as cam:
+        assert cam.camera_info.calibration is None

@@ -263,3 +263,9 @@ def test_replay_never_imports_depthai() -> None:
                          cwd=Path(__file__).parents[1])
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_calib_none_ignores_the_calibration_beside_the_images() -> None:
+    with open_camera(f"replay://{DATA}?calib=none") as cam:
+        assert cam.camera_info.calibration is None
+        assert np.array_equal(cam.read().left, _grey(DATA / "corridor_left.png"))

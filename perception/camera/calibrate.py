@@ -1,7 +1,8 @@
 """Stereo calibration from chessboard image pairs with OpenCV (``stereotrav calibrate``).
 
-Pairs are found with the replay folder layouts (``NAME_left.png``/``NAME_right.png``, ``left/`` +
-``right/``, ...); each camera is calibrated alone, then ``cv2.stereoCalibrate`` with the intrinsics
+Views come from any stereo source delivering raw frames: a folder in a replay layout
+(``NAME_left.png``/``NAME_right.png``, ``left/`` + ``right/``, ...), a recording, or a live camera
+opened with ``calib=none``. Each camera is calibrated alone, then ``cv2.stereoCalibrate`` with the intrinsics
 fixed gives ``R``/``T``. The result is written as an OpenCV stereo YAML (``T`` in metres) and read
 back through :func:`perception.calibration_io.load_calibration`, so what the robot later loads is
 exactly what was checked here.
@@ -17,10 +18,11 @@ import numpy as np
 
 from ..calibration import StereoCalibration
 from ..calibration_io import load_calibration, save_opencv_stereo
-from ..errors import CalibrationError, CameraNotFound
-from .replay import scan_folder
+from ..errors import CalibrationError, CameraNotFound, FrameError
+from .base import EndOfStream, StereoSource
+from .replay import FolderReplay
 
-__all__ = ["CalibrationResult", "calibrate_folder", "find_corners"]
+__all__ = ["CalibrationResult", "calibrate_folder", "calibrate_source", "find_corners"]
 
 MIN_PAIRS = 4
 
@@ -50,45 +52,64 @@ def find_corners(grey: np.ndarray, board: tuple[int, int]) -> np.ndarray | None:
 def calibrate_folder(
     folder: str | Path, board: tuple[int, int], square_m: float, out: str | Path
 ) -> CalibrationResult:
-    """Calibrate a stereo rig from chessboard pairs in ``folder`` and write ``out`` (YAML).
-
-    Parameters
-    ----------
-    board : (cols, rows) inner corners of the chessboard
-    square_m : side of one square in metres (sets the unit of the baseline)
-    """
+    """Calibrate from chessboard pairs in a folder (any replay layout); see :func:`calibrate_source`."""
     folder = Path(folder)
     if not folder.is_dir():
         raise CameraNotFound(f"calibration folder not found: {folder}")
+    with FolderReplay(folder, calib_paths=[]) as source:  # raw images, whatever lies beside them
+        return calibrate_source(source, board, square_m, out)
+
+
+def calibrate_source(
+    source: StereoSource, board: tuple[int, int], square_m: float, out: str | Path, *,
+    max_pairs: int = 40, max_frames: int | None = None, timeout: float = 2.0,
+) -> CalibrationResult:
+    """Calibrate a stereo rig from chessboard views delivered by ``source`` and write ``out`` (YAML).
+
+    Parameters
+    ----------
+    source : an open stereo source delivering *raw* frames (``calib=none``): a replay folder, a
+        recording, or a live camera while someone moves the board around
+    board : (cols, rows) inner corners of the chessboard
+    square_m : side of one square in metres (sets the unit of the baseline)
+    max_pairs : stop once this many views show the board in both images
+    max_frames : stop after this many frames (a live camera never ends by itself)
+    """
     if square_m <= 0:
         raise CalibrationError(f"square size must be positive metres, got {square_m}")
-    _layout, items, _calib, _pair = scan_folder(folder)
+    if source.camera_info.calibration is not None and source.camera_info.calibration.maps is not None:
+        raise CalibrationError("the source already rectifies its frames; open it with calib=none")
     obj = np.zeros((board[0] * board[1], 3), np.float32)
     obj[:, :2] = np.mgrid[0: board[0], 0: board[1]].T.reshape(-1, 2) * square_m
     pts_l, pts_r, rejected = [], [], []
     size = None
-    for item in items:
-        if item.left is None or item.right is None:
-            rejected.append(item.name)
+    seen = 0
+    while len(pts_l) < max_pairs and (max_frames is None or seen < max_frames):
+        try:
+            frame = source.read(timeout=timeout)
+        except FrameError as exc:
+            rejected.append(str(exc))
+            seen += 1
             continue
-        left = cv2.imread(str(item.left), cv2.IMREAD_GRAYSCALE)
-        right = cv2.imread(str(item.right), cv2.IMREAD_GRAYSCALE)
-        if left is None or right is None or left.shape != right.shape:
-            rejected.append(item.name)
+        except EndOfStream:
+            break
+        if frame is None:
             continue
+        seen += 1
+        name = str(frame.meta.get("name", frame.seq))
         if size is None:
-            size = (left.shape[1], left.shape[0])
-        elif size != (left.shape[1], left.shape[0]):
-            raise CalibrationError(f"{item.name} is {left.shape[1]}x{left.shape[0]}, others {size[0]}x{size[1]}")
-        cl, cr = find_corners(left, board), find_corners(right, board)
+            size = frame.size
+        elif size != frame.size:
+            raise CalibrationError(f"frame {name} is {frame.size[0]}x{frame.size[1]}, others {size[0]}x{size[1]}")
+        cl, cr = find_corners(frame.left, board), find_corners(frame.right, board)
         if cl is None or cr is None:
-            rejected.append(item.name)
+            rejected.append(name)
             continue
         pts_l.append(cl)
         pts_r.append(cr)
     if len(pts_l) < MIN_PAIRS or size is None:
         raise CalibrationError(
-            f"only {len(pts_l)} of {len(items)} pairs show the whole {board[0]}x{board[1]} board in "
+            f"only {len(pts_l)} of {seen} pairs show the whole {board[0]}x{board[1]} board in "
             f"both images; need at least {MIN_PAIRS}"
         )
     objs = [obj] * len(pts_l)
@@ -109,5 +130,5 @@ def calibrate_folder(
     path = save_opencv_stereo(out, K1, D1, K2, D2, R, T, size, extra={"rms": float(rms)})
     return CalibrationResult(
         calibration=load_calibration(path), rms=float(rms), pairs_used=len(pts_l),
-        pairs_total=len(items), rejected=tuple(rejected), path=path,
+        pairs_total=seen, rejected=tuple(rejected), path=path,
     )

@@ -89,7 +89,8 @@ def _cmd_camera(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibrate import calibrate_folder
+    from . import open_camera
+    from .calibrate import calibrate_folder, calibrate_source
 
     try:
         cols, rows = (int(v) for v in args.board.lower().split("x"))
@@ -98,7 +99,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     try:
-        result = calibrate_folder(args.pairs, (cols, rows), args.square, args.out)
+        if "://" in args.source:
+            with open_camera(args.source) as cam:
+                result = calibrate_source(cam, (cols, rows), args.square, args.out,
+                                          max_pairs=args.max_pairs, max_frames=args.max_frames)
+        else:
+            result = calibrate_folder(args.source, (cols, rows), args.square, args.out)
     except PerceptionError as exc:
         print(f"stereotrav calibrate: {exc}", file=sys.stderr)
         return 2
@@ -122,10 +128,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_camera)
 
     p = sub.add_parser("calibrate", help="stereo calibration from chessboard pairs, written as OpenCV YAML")
-    p.add_argument("pairs", help="folder of chessboard pairs (NAME_left/right.png or left/ + right/)")
+    p.add_argument("source", help="folder of chessboard pairs (NAME_left/right.png, left/ + right/ ...) "
+                   "or a camera URL delivering raw frames, e.g. 'v4l2:///dev/video0?calib=none'")
     p.add_argument("--board", default="9x6", help="inner corners COLSxROWS (default 9x6)")
     p.add_argument("--square", type=float, required=True, help="square size in metres")
     p.add_argument("--out", required=True, help="output YAML (read by calib=... and load_calibration)")
+    p.add_argument("--max-pairs", type=int, default=40, help="views with the board to use (default 40)")
+    p.add_argument("--max-frames", type=int, default=None, help="give up after N frames (live cameras)")
     p.set_defaults(func=_cmd_calibrate)
 
 

@@ -13,8 +13,9 @@ Layout of a recording (Foxglove opens it as is):
 - metadata ``stereotrav``: format version, camera URL, our calibration JSON.
 
 All messages of one frame carry the frame's ``seq`` in the MCAP ``sequence`` field and are written
-consecutively, so the reader groups them in file order. Images are stored rectified, so a replayed
-calibration has no maps. The protobuf schemas are built at run time from descriptors (no generated
+consecutively, so the reader groups them in file order. Images are stored as delivered (rectified,
+so the stored calibration has no maps); a recording of raw frames (``calib=none``) is rectified
+on replay with ``replay://FILE.mcap?calib=stereo.yaml``. The protobuf schemas are built at run time from descriptors (no generated
 code, no extra package beyond ``protobuf``, which ``onnx`` already needs).
 """
 
@@ -31,6 +32,7 @@ import cv2
 import numpy as np
 
 from ..calibration import StereoCalibration
+from ..calibration_io import apply_maps
 from ..errors import CameraError, FrameError
 from .base import CameraInfo, EndOfStream, Frame, Prefetcher, StereoSource, now
 
@@ -287,7 +289,8 @@ class McapReplay(StereoSource):
 
     def __init__(
         self, path: Path, *, rate: float = 0.0, loop: bool = False, start: int = 0,
-        calibration: StereoCalibration | None = None, prefetch: int = 4, url: str = "",
+        calibration: StereoCalibration | None = None, use_stored_calibration: bool = True,
+        prefetch: int = 4, url: str = "",
     ) -> None:
         super().__init__()
         _need_mcap()
@@ -295,7 +298,7 @@ class McapReplay(StereoSource):
         self.rate, self.loop, self.start = rate, loop, int(start)
         _, self._img_cls, _ = _schemas()
         meta = self._read_metadata()
-        if calibration is None and meta.get("calibration"):
+        if calibration is None and use_stored_calibration and meta.get("calibration"):
             try:
                 calibration = StereoCalibration.from_dict(
                     json.loads(meta["calibration"]), source=f"{path} ({meta.get('calibration_source', '')})"
@@ -318,6 +321,10 @@ class McapReplay(StereoSource):
         first = self._next_group()
         if first is None:
             raise CameraError(f"{path} holds no frames")
+        if calibration is not None and "left" in first[1]:
+            img = cv2.imdecode(np.frombuffer(first[1]["left"], np.uint8), cv2.IMREAD_UNCHANGED)
+            if img is not None:
+                calibration.check_image_size(img.shape[1], img.shape[0])  # CalibrationError
         self._prefetch = Prefetcher(self._jobs(first), depth=prefetch, workers=2, end=self._end)
 
     def _end(self) -> EndOfStream:
@@ -416,7 +423,16 @@ class McapReplay(StereoSource):
             images[part] = img
         if "left" not in images or "right" not in images:
             raise FrameError(f"{self.path}: frame {seq} lacks left or right")
+        if self.calibration is not None and images["left"].shape[1::-1] != self.calibration.size:
+            raise FrameError(f"{self.path}: frame {seq} is {images['left'].shape[1]}x"
+                             f"{images['left'].shape[0]}, calibration {self.calibration.size}")
         disp = images.get("disparity")
+        calib = self.calibration
+        if calib is not None and calib.maps is not None:
+            # raw frames recorded with calib=none, rectified now with the calibration given
+            images["left"], images["right"] = apply_maps(calib, images["left"], images["right"])
+            if "color" in images:
+                images["color"] = cv2.remap(images["color"], calib.maps[0], calib.maps[1], cv2.INTER_LINEAR)
         return Frame(
             left=images["left"], right=images["right"], seq=seq + seq_offset,
             device_time=float(info["device_time"]) + time_offset, host_time=now(),

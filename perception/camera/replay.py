@@ -13,7 +13,8 @@ name pairs                  ``NAME_left.png`` + ``NAME_right.png`` (+ ``NAME_col
 The calibration is found beside the images (``calibration.json``, ``stereodemo_calibration.json``,
 ``calib.txt``, ``calib_cam_to_cam.txt``, ``calibration.yaml``/``stereo.yaml``, or ROS
 ``left.yaml`` + ``right.yaml``) or given with ``?calib=PATH[,PATH]``; when it carries rectification
-maps (raw images) the pairs are rectified on the way out. A ``.mcap`` path replays a recording
+maps (raw images) the pairs are rectified on the way out; ``?calib=none`` ignores any calibration
+file and delivers the images as they are (``calibration`` None), e.g. for calibrating. A ``.mcap`` path replays a recording
 made by ``stereotrav record`` bit-exactly (:mod:`perception.camera.mcap_io`).
 
 Options: ``rate=`` (0 = as fast as possible, the default; 1 = real time by the recorded
@@ -53,7 +54,7 @@ from .base import (
 
 __all__ = ["FolderReplay", "ReplayItem", "open_replay", "scan_folder"]
 
-FORM = "replay://PATH[?rate=0&loop=0&start=0&fps=10&pair=grey|color&calib=FILE[,FILE]&prefetch=4]"
+FORM = "replay://PATH[?rate=0&loop=0&start=0&fps=10&pair=grey|color&calib=FILE[,FILE]|none&prefetch=4]"
 IMAGE_EXTS = (".png", ".pgm", ".ppm", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 CALIB_NAMES = (
     "calibration.json", "stereodemo_calibration.json", "calib.txt", "calib_cam_to_cam.txt",
@@ -219,7 +220,8 @@ class FolderReplay(StereoSource):
         self._pending: Frame | None = None
         self._t0_wall: float | None = None
         self._t0_rec: float | None = None
-        paths = calib_paths or found_calib
+        # calib_paths == [] means "none": raw frames, even if a calibration file lies beside them
+        paths = found_calib if calib_paths is None else calib_paths
         first = self._first_complete()
         size = (int(first.shape[1]), int(first.shape[0]))
         if calibration is None and paths:
@@ -366,7 +368,9 @@ def open_replay(parts: SplitResult) -> StereoSource:
     path = Path(path_s).expanduser()
     calibration = None
     calib_paths = None
-    if calib_arg:
+    if calib_arg and calib_arg.lower() == "none":
+        calib_paths = []
+    elif calib_arg:
         calib_paths = [Path(p).expanduser() for p in calib_arg.split(",")]
         missing = [p for p in calib_paths if not p.is_file()]
         if missing:
@@ -381,7 +385,8 @@ def open_replay(parts: SplitResult) -> StereoSource:
         if not start.isdigit():
             raise CameraURLError(f"start= of a recording must be a frame index, got {start!r}")
         return McapReplay(path, rate=rate, loop=loop, start=int(start), calibration=calibration,
-                          prefetch=prefetch, url=url_string(parts))
+                          use_stored_calibration=calib_paths is None, prefetch=prefetch,
+                          url=url_string(parts))
     if not path.exists():
         raise CameraNotFound(f"replay path not found: {path}; expected {FORM}")
     return FolderReplay(
