@@ -178,3 +178,21 @@ def test_calibration_given_at_replay_must_fit_the_recording(tmp_path: Path) -> N
         open_camera(f"replay://{path}?calib={other}")
     with open_camera(f"replay://{path}?calib=none") as cam:
         assert cam.camera_info.calibration is None
+
+
+def test_camera_save_writes_a_replayable_folder(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    src = _frames(2)
+    with McapRecorder(path, CALIB) as rec:
+        for f in src:
+            rec.write(f)
+    out = tmp_path / "pairs"
+    assert main(["camera", "--camera", f"replay://{path}", "--frames", "2", "--save", str(out)]) == 0
+    with open_camera(f"replay://{out}") as cam:
+        assert cam.camera_info.calibration.to_dict() == CALIB.to_dict()
+        got = list(cam)
+    assert [g.meta["name"] for g in got] == ["000010", "000012"]
+    for a, b in zip(src, got, strict=True):
+        assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)
+        assert np.array_equal(a.color, b.color)
+    assert (out / "000010_disp.png").is_file()

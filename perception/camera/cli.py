@@ -51,6 +51,26 @@ def _cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _save_frame(folder: Path, frame, calibration) -> None:
+    """Write one frame as ``<seq>_left.png``/``_right.png`` (+ ``_color.png``, ``_disp.png``)."""
+    import json
+
+    import cv2
+
+    from .. import disparity as fmt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = folder / f"{frame.seq:06d}"
+    cv2.imwrite(f"{stem}_left.png", frame.left)
+    cv2.imwrite(f"{stem}_right.png", frame.right)
+    if frame.color is not None:
+        cv2.imwrite(f"{stem}_color.png", frame.color)
+    if frame.disparity is not None:  # device disparity, KITTI uint16 like the sim data sets
+        cv2.imwrite(f"{stem}_disp.png", fmt.to_kitti_png16(frame.disparity))
+    if calibration is not None:  # frames are rectified: the map-less geometry describes them
+        (folder / "calibration.json").write_text(json.dumps(calibration.to_dict(), indent=1))
+
+
 def _cmd_camera(args: argparse.Namespace) -> int:
     """Open a camera, print what it says about itself, read a few frames and report health."""
     from . import open_camera
@@ -77,11 +97,15 @@ def _cmd_camera(args: argparse.Namespace) -> int:
                     print(f"no frame within {args.camera_timeout:g} s")
                     continue
                 got += 1
+                if args.save:
+                    _save_frame(Path(args.save), frame, info.calibration if got == 1 else None)
                 if got == 1:
                     print(f"frame       {frame.size[0]}x{frame.size[1]} colour={frame.color is not None} "
                           f"device disparity={frame.disparity is not None}")
             dt = time.monotonic() - t0
             print(f"read {got} frames in {dt:.2f} s ({got / max(dt, 1e-9):.1f} fps); {cam.stats()}")
+            if args.save:
+                print(f"saved {got} pairs to {args.save} (NAME_left.png / NAME_right.png + calibration.json)")
     except PerceptionError as exc:
         print(f"stereotrav camera: {exc}", file=sys.stderr)
         return 2
@@ -125,6 +149,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("camera", help="open a camera URL, show its calibration and read a few frames")
     add_camera_arguments(p)
     p.add_argument("--frames", type=int, default=10, metavar="N", help="frames to read (default 10)")
+    p.add_argument("--save", metavar="DIR", help="also write the frames as NAME_left/right.png pairs "
+                   "with calibration.json (a folder replay://, analyze and training read)")
     p.set_defaults(func=_cmd_camera)
 
     p = sub.add_parser("calibrate", help="stereo calibration from chessboard pairs, written as OpenCV YAML")
