@@ -6,8 +6,8 @@ hits all figures alike: the PNG decode cost of one pair, ``replay://`` folder fr
 default prefetch and with serial decoding; frames decoded ahead while the benchmark was busy
 elsewhere are read untimed first, so the figure is the steady-state rate),
 ``replay://FILE.mcap`` frames/s, and the consumer reference -- ``perception.stereo.StereoMatcher``
-at 640x400 with 64 disparities, the first and cheapest stage of the perception loop (so the
-ratio is a lower bound on the real margin). Target: replay at least 10x the consumer's rate.
+at 640x400 with 64 disparities, the first stage of the perception loop, alone (the headline
+ratio, a lower bound on the real margin) and with ``TerrainAnalyzer`` on its output. Target: replay at least 10x the consumer's rate.
 """
 
 from __future__ import annotations
@@ -61,6 +61,7 @@ def bench_replay(argv: list[str]) -> int:
     args = ap.parse_args(argv)
 
     from ..stereo import StereoMatcher, StereoParams
+    from ..terrain import TerrainAnalyzer
     from . import open_camera
     from .mcap_io import record
 
@@ -69,6 +70,7 @@ def bench_replay(argv: list[str]) -> int:
           f"({cv2.getNumThreads()} threads)")
     print(f"data: {args.pairs} pairs of {W}x{H} PNG, {what}")
     matcher = StereoMatcher(StereoParams(min_disparity=0, disparity_range=64))
+    terrain = TerrainAnalyzer(track=False)
     with tempfile.TemporaryDirectory(prefix="bench_replay_") as tmp:
         folder = Path(tmp) / "pairs"
         folder.mkdir()
@@ -83,8 +85,8 @@ def bench_replay(argv: list[str]) -> int:
         left0 = folder / "f0000_left.png"
         right0 = folder / "f0000_right.png"
         img_l, img_r = pairs[0]
-        decode, folder_ms, serial_ms, mcap_ms, match_ms = [], [], [], [], []
-        matcher.match(img_l, img_r)  # warm-up (allocations, OpenCV dispatch)
+        decode, folder_ms, serial_ms, mcap_ms, match_ms, terrain_ms = [], [], [], [], [], []
+        terrain.analyze(matcher.match(img_l, img_r))  # warm-up (allocations, OpenCV dispatch)
         with open_camera(f"replay://{folder}?loop=1&prefetch={PREFETCH}") as fcam, \
                 open_camera(f"replay://{folder}?loop=1&prefetch=0") as scam, \
                 open_camera(f"replay://{mcap_path}?loop=1&prefetch={PREFETCH}") as mcam:
@@ -102,8 +104,11 @@ def bench_replay(argv: list[str]) -> int:
                         cam.read(timeout=None)
                     out.append((time.perf_counter() - t) / args.frames * 1e3)
                 t = time.perf_counter()
-                matcher.match(img_l, img_r)
+                disp = matcher.match(img_l, img_r)
                 match_ms.append((time.perf_counter() - t) * 1e3)
+                t = time.perf_counter()
+                terrain.analyze(disp)
+                terrain_ms.append((time.perf_counter() - t) * 1e3)
             dropped = fcam.frames_dropped + scam.frames_dropped + mcam.frames_dropped
     med = statistics.median
     d, f, sf, m, c = med(decode), med(folder_ms), med(serial_ms), med(mcap_ms), med(match_ms)
@@ -111,10 +116,13 @@ def bench_replay(argv: list[str]) -> int:
     print(f"replay:// folder:     {f:7.2f} ms/frame = {1e3 / f:7.1f} frames/s  (prefetch={PREFETCH}, 2 workers)")
     print(f"replay:// folder:     {sf:7.2f} ms/frame = {1e3 / sf:7.1f} frames/s  (prefetch=0, serial decode)")
     print(f"replay:// .mcap:      {m:7.2f} ms/frame = {1e3 / m:7.1f} frames/s")
+    tr = med(terrain_ms)
     print(f"consumer reference, StereoMatcher 640x400/64: {c:7.1f} ms/frame = {1e3 / c:5.1f} frames/s")
+    print(f"  (+ TerrainAnalyzer on its output:  {tr:7.1f} ms -> matcher + terrain {c + tr:.1f} ms/frame)")
     print(f"ratio folder replay rate / consumer rate: {c / f:5.1f}x   (target >= 10x)")
     print(f"ratio serial folder replay / consumer:    {c / sf:5.1f}x")
     print(f"ratio mcap replay rate / consumer rate:   {c / m:5.1f}x")
+    print(f"ratio folder replay / (matcher + terrain): {(c + tr) / f:5.1f}x")
     print(f"decode share of the consumer's frame time: {d / c:.1%}; sequence gaps seen: {dropped}")
     print(f"medians of {args.rounds} interleaved rounds of {args.frames} frames")
     return 0 if c / f >= 10 else 1
