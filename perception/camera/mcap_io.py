@@ -149,7 +149,14 @@ class McapRecorder:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.calibration = calibration
-        self._png = [cv2.IMWRITE_PNG_COMPRESSION, int(png_level)]
+        # Huffman-only deflate: lossless, smaller and quicker to write than the default strategy
+        # on camera images (measured here: 119 KB vs 139 KB, 13 vs 18 ms per 640x400 view)
+        self._png = [cv2.IMWRITE_PNG_COMPRESSION, int(png_level),
+                     cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
+        from concurrent.futures import ThreadPoolExecutor
+
+        # the views are encoded concurrently (imencode releases the GIL)
+        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="mcap-encode")
         self._file: BinaryIO | None = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         # PNG payloads do not compress further; small chunks keep most of a killed recording
         self._writer = Writer(self._file, compression=CompressionType.NONE, chunk_size=chunk_size)
@@ -217,7 +224,8 @@ class McapRecorder:
             self._calibration_messages(log_time, frame.device_time, seq)
         info = {"seq": int(frame.seq), "device_time": float(frame.device_time),
                 "host_time": float(frame.host_time), "parts": list(parts), "meta": _json_safe(frame.meta)}
-        encoded = {part: self._encode(img, part) for part, img in parts.items()}
+        futures = {part: self._pool.submit(self._encode, img, part) for part, img in parts.items()}
+        encoded = {part: fut.result() for part, fut in futures.items()}
         self._writer.add_message(self._frame_ch, log_time, json.dumps(info).encode(), log_time, sequence=seq)
         for part, data in encoded.items():
             m = self._img_cls()
@@ -231,6 +239,7 @@ class McapRecorder:
     def close(self) -> None:
         if self._file is None:
             return
+        self._pool.shutdown(wait=True)
         try:
             self._writer.finish()
         finally:
