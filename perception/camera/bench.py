@@ -81,7 +81,10 @@ def bench_replay(argv: list[str]) -> int:
         png_kb = sum(p.stat().st_size for p in folder.iterdir()) / args.pairs / 1024
         mcap_path = Path(tmp) / "rec.mcap"
         with open_camera(f"replay://{folder}") as cam:
-            record(cam, mcap_path)
+            t = time.perf_counter()
+            n_rec = record(cam, mcap_path)
+            rec_ms = (time.perf_counter() - t) / n_rec * 1e3
+        mcap_kb = mcap_path.stat().st_size / n_rec / 1024
         left0 = folder / "f0000_left.png"
         right0 = folder / "f0000_right.png"
         img_l, img_r = pairs[0]
@@ -123,6 +126,8 @@ def bench_replay(argv: list[str]) -> int:
     print(f"ratio serial folder replay / consumer:    {c / sf:5.1f}x")
     print(f"ratio mcap replay rate / consumer rate:   {c / m:5.1f}x")
     print(f"ratio folder replay / (matcher + terrain): {(c + tr) / f:5.1f}x")
+    print(f"stereotrav record (folder -> .mcap, decode + PNG encode): {rec_ms:.1f} ms/frame = "
+          f"{1e3 / rec_ms:.1f} frames/s, {mcap_kb:.0f} KiB per frame")
     print(f"decode share of the consumer's frame time: {d / c:.1%}; sequence gaps seen: {dropped}")
     print(f"medians of {args.rounds} interleaved rounds of {args.frames} frames")
     return 0 if c / f >= 10 else 1
