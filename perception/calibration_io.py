@@ -546,7 +546,7 @@ def load_kitti(
     size = None
     if f"S_rect_0{li}" in rows:
         s = rows[f"S_rect_0{li}"]
-        size = (int(round(s[0])), int(round(s[1])))
+        size = (round(s[0]), round(s[1]))
     if size is None:
         if image_size is None:
             raise CalibrationError(f"{p} carries no image size; pass image_size=(width, height)")

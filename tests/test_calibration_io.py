@@ -158,8 +158,8 @@ def test_opencv_rectified_images_line_up_on_rows(tmp_path: Path) -> None:
     for X in pts:
         pl, _ = cv2.projectPoints(X[None], np.zeros(3), np.zeros(3), K1, D1)
         pr, _ = cv2.projectPoints(X[None], rvec, T, K2, D2)
-        cv2.circle(left, tuple(int(round(x)) for x in pl[0, 0]), 4, 255, -1)
-        cv2.circle(right, tuple(int(round(x)) for x in pr[0, 0]), 4, 255, -1)
+        cv2.circle(left, tuple(round(x) for x in pl[0, 0]), 4, 255, -1)
+        cv2.circle(right, tuple(round(x) for x in pr[0, 0]), 4, 255, -1)
     rl, rr = apply_maps(c, left, right)
     for img_l, img_r in [(rl, rr)]:
         nl, _, _, cen_l = cv2.connectedComponentsWithStats((img_l > 127).astype(np.uint8))

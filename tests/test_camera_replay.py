@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 import subprocess
@@ -70,7 +71,7 @@ def test_loop_start_and_relative_url(monkeypatch: pytest.MonkeyPatch) -> None:
     assert [f.meta["name"] for f in frames] == ["cycles", "desk", "corridor", "cycles", "desk", "corridor", "cycles"]
     seqs = [f.seq for f in frames]
     assert seqs == sorted(seqs) and len(set(seqs)) == 7
-    assert all(b.device_time > a.device_time for a, b in zip(frames, frames[1:]))
+    assert all(b.device_time > a.device_time for a, b in itertools.pairwise(frames))
     monkeypatch.chdir(DATA.parent)
     with open_camera("replay://oakd-indoor-replay?start=2") as cam:
         assert cam.read().meta["name"] == "desk"

@@ -7,6 +7,7 @@ device test runs when STEREOTRAV_V4L2_DEVICE names one.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import time
@@ -172,4 +173,4 @@ def test_real_v4l2_device() -> None:
     with open_camera(f"v4l2://{dev}?calib={calib}") as cam:
         frames = [cam.read(timeout=3.0) for _ in range(10)]
     assert all(f is not None for f in frames)
-    assert all(b.seq > a.seq for a, b in zip(frames, frames[1:]))
+    assert all(b.seq > a.seq for a, b in itertools.pairwise(frames))

@@ -113,7 +113,7 @@ def _schemas() -> tuple[bytes, type, type]:
 def _stamp(msg: Any, t: float) -> None:
     sec = int(np.floor(t))
     msg.timestamp.seconds = sec
-    msg.timestamp.nanos = min(int(round((t - sec) * 1e9)), 999_999_999)
+    msg.timestamp.nanos = min(round((t - sec) * 1e9), 999_999_999)
 
 
 def _json_safe(meta: dict[str, Any]) -> dict[str, Any]:

@@ -80,7 +80,7 @@ def next_seq(prev_seq: int | None, prev_t: float | None, t: float, fps: float | 
     if prev_seq is None or prev_t is None:
         return 0
     if fps and fps > 0 and t > prev_t:
-        return prev_seq + max(1, int(round((t - prev_t) * fps)))
+        return prev_seq + max(1, round((t - prev_t) * fps))
     return prev_seq + 1
 
 
