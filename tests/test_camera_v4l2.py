@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from perception.calibration import StereoCalibration
 from perception.calibration_io import apply_maps, load_calibration, save_opencv_stereo
 from perception.camera import CameraURLError, EndOfStream, open_camera
 from perception.camera.v4l2 import next_seq, split_pair
-from perception.errors import CalibrationError, CameraNotFound, FrameError
+from perception.errors import CalibrationError, CameraDisconnected, CameraNotFound, FrameError
 
 DATA = Path(__file__).parent / "data" / "oakd-indoor-replay"
 NAMES = ["corridor", "cycles", "desk"]
@@ -148,6 +149,45 @@ def test_close_midway_and_twice(sbs_video) -> None:
     cam.close()
     assert time.monotonic() - t < 3.0
     assert not cam._thread.is_alive()
+
+
+def _y4m_writer(fifo: Path, frames: list[np.ndarray], hold_s: float) -> threading.Thread:
+    """A live feed through a named pipe: frames, then silence (a stall), then the pipe closes."""
+    h, w = frames[0].shape
+
+    def run() -> None:
+        with open(fifo, "wb") as fh:
+            fh.write(f"YUV4MPEG2 W{w} H{h} F10:1 Ip A1:1 Cmono\n".encode())
+            for f in frames:
+                fh.write(b"FRAME\n" + f.tobytes())
+            fh.flush()
+            time.sleep(hold_s)
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    return th
+
+
+def test_live_feed_that_stalls_then_vanishes_is_a_typed_disconnect(tmp_path: Path) -> None:
+    fifo = tmp_path / "feed.y4m"
+    os.mkfifo(fifo)
+    views = [cv2.cvtColor(np.hstack(v), cv2.COLOR_BGR2GRAY) for v in _views()]
+    writer = _y4m_writer(fifo, views, hold_s=1.5)
+    cam = open_camera(f"v4l2://{fifo}?calib=none&stall=0.5")
+    try:
+        frames = [cam.read(timeout=2.0) for _ in range(3)]
+        assert [f.seq for f in frames] == [0, 1, 2]  # from the feed's timestamps at 10 fps
+        assert np.array_equal(frames[1].left, views[1][:, :W])
+        t = time.monotonic()
+        with pytest.raises(CameraDisconnected, match="no frame|stalled"):
+            while time.monotonic() - t < 5.0:
+                assert cam.read(timeout=0.2) is None  # stalled: reads time out, never hang
+        assert time.monotonic() - t < 2.5 and cam.timeouts >= 1
+        with pytest.raises(CameraDisconnected):
+            cam.read(timeout=0.1)  # stays disconnected
+    finally:
+        cam.close()
+        writer.join(timeout=3.0)
 
 
 def test_split_pair_and_sequence_from_timestamps() -> None:

@@ -13,9 +13,10 @@ stereo calibration (any format :func:`perception.calibration_io.load_calibration
 comma-separated ROS files work too); ``calib=none`` delivers unrectified frames without one
 (for calibrating). The calibration must be for one camera's image size.
 
-A path to a regular file (a recorded side-by-side video) opens through OpenCV's default backend and
-runs the very same code (threaded grab, split, rectify, sequence numbering) -- that is how it is
-tested here without a device. Frames are grabbed on a thread so ``read(timeout)`` can time out; a
+A path to a regular file (a recorded side-by-side video) or a named pipe (a live feed, e.g. from
+ffmpeg or gstreamer) opens through OpenCV's default backend and runs the very same code (threaded
+grab, split, rectify, sequence numbering, stall detection for the pipe) -- that is how it is tested
+here without a device. Frames are grabbed on a thread so ``read(timeout)`` can time out; a
 device that delivers nothing for ``stall=`` seconds (default 3) raises
 :class:`~perception.errors.CameraDisconnected`. Sequence numbers come from the frame index (files)
 or the driver's timestamps and ``fps`` (devices), so dropped frames show up as gaps.
@@ -29,7 +30,6 @@ import stat
 import threading
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from urllib.parse import SplitResult
 
 import cv2
@@ -84,13 +84,19 @@ def next_seq(prev_seq: int | None, prev_t: float | None, t: float, fps: float | 
     return prev_seq + 1
 
 
-def _is_device(spec: str) -> bool:
+def _kind(spec: str) -> str:
+    """``device`` (V4L2 node or index), ``stream`` (named pipe/socket), ``file`` or ``missing``."""
     if spec.isdigit():
-        return True
+        return "device"
     try:
-        return stat.S_ISCHR(os.stat(spec).st_mode)
+        mode = os.stat(spec).st_mode
     except OSError:
-        return False
+        return "missing"
+    if stat.S_ISCHR(mode):
+        return "device"
+    if stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode):
+        return "stream"
+    return "file" if stat.S_ISREG(mode) else "missing"
 
 
 @dataclass
@@ -102,18 +108,19 @@ class _Capture:
 
 def _open_capture(spec: str, width: int | None, height: int | None, fps: float | None,
                   fourcc: str | None) -> _Capture:
-    if _is_device(spec):
+    kind = _kind(spec)
+    if kind == "device":
         cap = cv2.VideoCapture(int(spec) if spec.isdigit() else spec, cv2.CAP_V4L2)
-        is_file = False
-    elif Path(spec).is_file():
-        cap = cv2.VideoCapture(spec)  # a recorded video: same code path, default backend
-        is_file = True
+    elif kind in ("file", "stream"):
+        # a recorded video, or a live feed through a named pipe: same code path, default backend
+        cap = cv2.VideoCapture(spec)
     else:
         raise CameraNotFound(f"no video device or file {spec!r}; expected {FORM}")
+    is_file = kind == "file"
     if not cap.isOpened():
         cap.release()
         raise CameraNotFound(f"OpenCV cannot open {spec!r} (busy, no permission, or not a camera)")
-    if not is_file:
+    if kind == "device":
         if fourcc:
             cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*fourcc[:4].ljust(4)))
         if width:
