@@ -157,7 +157,8 @@ def test_sim_dataset_layout_with_colour(tmp_path: Path) -> None:
     (tmp_path / "calibration.json").write_text(json.dumps(calib.to_dict()))
     (tmp_path / "dataset.json").write_text(json.dumps({"format": "stereotrav-sim", "version": 1,
                                                        "calibration": calib.to_dict()}))
-    (tmp_path / "labels.csv").write_text("scene_id,label,distance_m,obstacle_kind,ground_kind\n")
+    (tmp_path / "labels.csv").write_text("scene_id,label,distance_m,obstacle_kind,ground_kind\n"
+                                         "s0002,non-traversable,1.25,box,grass\n")
     imgs = {}
     for sid in ("s0001", "s0002"):
         imgs[sid] = {k: rng.integers(0, 256, (100, 160), dtype=np.uint8) for k in ("left", "right")}
@@ -175,6 +176,9 @@ def test_sim_dataset_layout_with_colour(tmp_path: Path) -> None:
         assert np.array_equal(f.left, src["left"]) and np.array_equal(f.right, src["right"])
         assert np.array_equal(f.color, src["color"])
         assert f.meta["ground_truth_disparity"].endswith("_disp.png")
+    assert "labels" not in frames[0].meta
+    assert frames[1].meta["labels"]["label"] == "non-traversable"
+    assert frames[1].meta["labels"]["distance_m"] == "1.25"
 
 
 def test_raw_images_with_opencv_calibration_are_rectified(tmp_path: Path) -> None:

@@ -6,6 +6,10 @@ The URL scheme picks the backend; backends are imported only when their scheme i
 entry-point group (this is how ``robot`` contributes ``sim://`` without perception importing it)
 or at run time with :func:`register_backend`. A factory takes the parsed URL and returns a
 :class:`~perception.camera.base.StereoSource`.
+
+Built in: ``replay://`` (folders and MCAP recordings, :mod:`.replay`, :mod:`.mcap_io`),
+``v4l2://`` (USB stereo cameras through OpenCV, :mod:`.v4l2`), ``oak://`` (Luxonis OAK through
+depthai 3, :mod:`.oak`). ``stereotrav record``/``camera``/``calibrate`` live in :mod:`.cli`.
 """
 
 from __future__ import annotations

@@ -4,6 +4,7 @@ Folder layouts recognised (first match wins):
 
 ==========================  ===================================================================
 sim data set (contract 1)   ``scenes/<id>_left.png``, ``_right.png``, ``_color.png`` + ``calibration.json``
+                            (``labels.csv`` rows go to ``frame.meta["labels"]``)
 KITTI grey                  ``image_0/`` + ``image_1/`` (+ ``calib.txt``, ``times.txt``)
 KITTI colour                ``image_2/`` + ``image_3/`` (``?pair=color``, or when no grey pair)
 two folders                 ``left/`` + ``right/`` (files matched by name)
@@ -122,6 +123,17 @@ def _read_times(path: Path) -> list[float] | None:
         return None
 
 
+def _read_labels(path: Path) -> dict[str, dict[str, str]]:
+    """``labels.csv`` of a data set (contract 1) as scene_id -> row; empty when absent/unreadable."""
+    import csv
+
+    try:
+        with open(path, newline="") as fh:
+            return {row["scene_id"]: dict(row) for row in csv.DictReader(fh) if row.get("scene_id")}
+    except (OSError, KeyError, csv.Error):
+        return {}
+
+
 def _find_calibration(folder: Path) -> list[Path] | None:
     for name in CALIB_NAMES:
         if (folder / name).is_file():
@@ -214,6 +226,7 @@ class FolderReplay(StereoSource):
             raise CameraNotFound(f"replay folder not found: {folder}; expected {FORM}")
         self.folder = folder
         self.layout, self.items, found_calib, kitti_pair = scan_folder(folder, pair)
+        self._labels = _read_labels(folder / "labels.csv") if self.layout == "stereotrav-sim" else {}
         self.rate, self.loop, self.fps = rate, loop, fps
         self._url = url or f"replay://{folder}"
         self._start = self._resolve_start(start)
@@ -349,6 +362,8 @@ class FolderReplay(StereoSource):
         meta = {"name": item.name, "index": idx, "loop": pass_}
         if item.ground_truth is not None:
             meta["ground_truth_disparity"] = str(item.ground_truth)
+        if item.name in self._labels:
+            meta["labels"] = self._labels[item.name]
         return Frame(left=left, right=right, seq=seq, device_time=rec_time, host_time=now(),
                      color=color, meta=meta)
 
