@@ -196,3 +196,18 @@ def test_camera_save_writes_a_replayable_folder(tmp_path: Path) -> None:
         assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)
         assert np.array_equal(a.color, b.color)
     assert (out / "000010_disp.png").is_file()
+
+
+def test_record_skips_an_unusable_frame_and_keeps_its_gap(tmp_path: Path) -> None:
+    import shutil
+
+    pairs = tmp_path / "pairs"
+    shutil.copytree(DATA, pairs)
+    (pairs / "cycles_left.png").unlink()
+    out = tmp_path / "gap.mcap"
+    with open_camera(f"replay://{pairs}") as cam:
+        assert record(cam, out) == 2
+        assert cam.frame_errors == 1
+    with open_camera(f"replay://{out}") as cam:
+        assert [f.seq for f in cam] == [0, 2]
+        assert cam.frames_dropped == 1

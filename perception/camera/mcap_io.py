@@ -257,7 +257,8 @@ def record(source: StereoSource, path: str | Path, *, frames: int | None = None,
            duration_s: float | None = None, timeout: float = 2.0) -> int:
     """Record ``source`` into ``path`` until ``frames``, ``duration_s``, its end, or a stall.
 
-    A read that times out twice in a row (``2 * timeout`` without a frame) ends the recording
+    An unusable frame (:class:`FrameError`) is skipped -- the source counts it, and the gap in
+    sequence numbers is recorded. A read that times out twice in a row (``2 * timeout`` without a frame) ends the recording
     with :class:`~perception.errors.CameraError` after closing the file, so what was recorded stays
     readable. Returns the number of frames written.
     """
@@ -272,6 +273,8 @@ def record(source: StereoSource, path: str | Path, *, frames: int | None = None,
                 break
             try:
                 frame = source.read(timeout=timeout)
+            except FrameError:
+                continue  # counted by the source; its seq gap stays visible in the recording
             except EndOfStream:
                 break
             except CameraDisconnected as exc:
