@@ -147,3 +147,15 @@ def test_real_device_delivers_rectified_pairs_and_disparity() -> None:
         frames = [cam.read(timeout=5.0) for _ in range(10)]
     assert all(f is not None and f.left.shape == (400, 640) for f in frames)
     assert all(f.disparity is not None and f.disparity.dtype == np.int16 for f in frames)
+
+
+def test_iterating_a_source_that_disappears_raises_not_ends_quietly() -> None:
+    left, right = _real_pair()
+    q = dai.MessageQueue("stereo", 4, False)
+    q.send(_group(left, right, 0))
+    cam = OakStereo(q, None)
+    it = iter(cam)
+    assert next(it).seq == 0
+    q.close()
+    with pytest.raises(CameraDisconnected):
+        next(it)

@@ -139,12 +139,21 @@ class StereoSource(abc.ABC):
                 "frame_errors": self.frame_errors}
 
     def __iter__(self):
-        """Frames until the source ends (a replay without loop) or is closed; FrameError propagates."""
-        while True:
+        """Frames until a finite source ends or the source is closed.
+
+        A source that goes away (unplugged, stalled) raises its
+        :class:`~perception.errors.CameraDisconnected` rather than ending the loop quietly;
+        a :class:`FrameError` also propagates (the next iteration would continue).
+        """
+        while not self._closed:
             try:
                 frame = self.read(timeout=None)
-            except CameraDisconnected:
+            except EndOfStream:
                 return
+            except CameraDisconnected:
+                if self._closed:
+                    return
+                raise
             if frame is not None:
                 yield frame
 
