@@ -51,6 +51,26 @@ def _cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _save_frame(folder: Path, frame, calibration) -> None:
+    """Write one frame as ``<seq>_left.png``/``_right.png`` (+ ``_color.png``, ``_disp.png``)."""
+    import json
+
+    import cv2
+
+    from .. import disparity as fmt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = folder / f"{frame.seq:06d}"
+    cv2.imwrite(f"{stem}_left.png", frame.left)
+    cv2.imwrite(f"{stem}_right.png", frame.right)
+    if frame.color is not None:
+        cv2.imwrite(f"{stem}_color.png", frame.color)
+    if frame.disparity is not None:  # device disparity, KITTI uint16 like the sim data sets
+        cv2.imwrite(f"{stem}_disp.png", fmt.to_kitti_png16(frame.disparity))
+    if calibration is not None:  # frames are rectified: the map-less geometry describes them
+        (folder / "calibration.json").write_text(json.dumps(calibration.to_dict(), indent=1))
+
+
 def _cmd_camera(args: argparse.Namespace) -> int:
     """Open a camera, print what it says about itself, read a few frames and report health."""
     from . import open_camera
@@ -77,11 +97,15 @@ def _cmd_camera(args: argparse.Namespace) -> int:
                     print(f"no frame within {args.camera_timeout:g} s")
                     continue
                 got += 1
+                if args.save:
+                    _save_frame(Path(args.save), frame, info.calibration if got == 1 else None)
                 if got == 1:
                     print(f"frame       {frame.size[0]}x{frame.size[1]} colour={frame.color is not None} "
                           f"device disparity={frame.disparity is not None}")
             dt = time.monotonic() - t0
             print(f"read {got} frames in {dt:.2f} s ({got / max(dt, 1e-9):.1f} fps); {cam.stats()}")
+            if args.save:
+                print(f"saved {got} pairs to {args.save} (NAME_left.png / NAME_right.png + calibration.json)")
     except PerceptionError as exc:
         print(f"stereotrav camera: {exc}", file=sys.stderr)
         return 2
@@ -89,7 +113,8 @@ def _cmd_camera(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibrate import calibrate_folder
+    from . import open_camera
+    from .calibrate import calibrate_folder, calibrate_source
 
     try:
         cols, rows = (int(v) for v in args.board.lower().split("x"))
@@ -98,7 +123,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     try:
-        result = calibrate_folder(args.pairs, (cols, rows), args.square, args.out)
+        if "://" in args.source:
+            with open_camera(args.source) as cam:
+                result = calibrate_source(cam, (cols, rows), args.square, args.out,
+                                          max_pairs=args.max_pairs, max_frames=args.max_frames)
+        else:
+            result = calibrate_folder(args.source, (cols, rows), args.square, args.out)
     except PerceptionError as exc:
         print(f"stereotrav calibrate: {exc}", file=sys.stderr)
         return 2
@@ -119,13 +149,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("camera", help="open a camera URL, show its calibration and read a few frames")
     add_camera_arguments(p)
     p.add_argument("--frames", type=int, default=10, metavar="N", help="frames to read (default 10)")
+    p.add_argument("--save", metavar="DIR", help="also write the frames as NAME_left/right.png pairs "
+                   "with calibration.json (a folder replay://, analyze and training read)")
     p.set_defaults(func=_cmd_camera)
 
     p = sub.add_parser("calibrate", help="stereo calibration from chessboard pairs, written as OpenCV YAML")
-    p.add_argument("pairs", help="folder of chessboard pairs (NAME_left/right.png or left/ + right/)")
+    p.add_argument("source", help="folder of chessboard pairs (NAME_left/right.png, left/ + right/ ...) "
+                   "or a camera URL delivering raw frames, e.g. 'v4l2:///dev/video0?calib=none'")
     p.add_argument("--board", default="9x6", help="inner corners COLSxROWS (default 9x6)")
     p.add_argument("--square", type=float, required=True, help="square size in metres")
     p.add_argument("--out", required=True, help="output YAML (read by calib=... and load_calibration)")
+    p.add_argument("--max-pairs", type=int, default=40, help="views with the board to use (default 40)")
+    p.add_argument("--max-frames", type=int, default=None, help="give up after N frames (live cameras)")
     p.set_defaults(func=_cmd_calibrate)
 
 
