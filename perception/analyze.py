@@ -223,19 +223,16 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     from .cli import read_image
 
     try:
-        spec = FeatureSpec(
-            form=args.form, bins=args.bins if args.bins else 32, tolerance_px=args.tolerance,
-            disparity_range=args.disparity_range, min_disparity=args.min_disparity,
-            normalise="none" if args.form == "rows" else "area", roughness_m=args.roughness,
-        ) if args.form == "binned" else None
         left = read_image(args.left)
         right = read_image(args.right)
-        if spec is None:
-            spec = FeatureSpec(
-                form="rows", bins=left.shape[0], tolerance_px=args.tolerance,
-                disparity_range=args.disparity_range, min_disparity=args.min_disparity,
-                normalise="none", roughness_m=args.roughness,
-            )
+        rows_form = args.form == "rows"
+        spec = FeatureSpec(
+            form=args.form,
+            bins=left.shape[0] if rows_form else (args.bins or 32),
+            tolerance_px=args.tolerance, disparity_range=args.disparity_range,
+            min_disparity=args.min_disparity, normalise="none" if rows_form else "area",
+            bins_per_px=args.bins_per_px, roughness_m=args.roughness,
+        )
         calib = load_calibration_file(args.calib) if args.calib else None
         if spec.roughness_m is not None and calib is None:
             raise InputError("--roughness needs --calib (metres are converted with the calibration)")
@@ -279,4 +276,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--form", choices=("binned", "rows"), default="binned",
                    help="feature form in the JSON (default binned: 32 strips, area-normalised)")
     p.add_argument("--bins", type=int, default=0, help="strips for the binned form (default 32)")
+    p.add_argument("--bins-per-px", type=int, default=1, choices=(1, 2, 4, 8, 16),
+                   help="sub-pixel v-disparity bins per pixel of disparity (default 1)")
     p.set_defaults(func=_cmd_analyze)

@@ -116,7 +116,7 @@ def vdisparity(
     idx = disp.astype(np.int32)
     # Round to the nearest bin centre; INVALID (-32768) lands far below bin 0.
     idx -= int(min_disparity) * fmt.DPP - step // 2
-    idx //= step
+    idx >>= int(step).bit_length() - 1  # step is a power of two: an arithmetic shift floors
     # Out-of-range values go to one dump column at each end of the row, so one bincount over
     # the whole map does it with no boolean indexing (which costs more than the count).
     np.clip(idx, -1, nb, out=idx)
@@ -250,7 +250,7 @@ class GroundParams:
     min_rows_fraction: float = 0.12
     min_disparity_span: float = 2.0
     inlier_tolerance_px: float = 1.5
-    slope_steps: int = 160
+    slope_steps: int = 96
     min_cell_count: int = 2
     row_step: int = 4
     votes_per_row: int = 12
@@ -372,18 +372,24 @@ def _refine(
     """
     rows, nb = vd.shape
     vs = np.arange(rows, dtype=np.float64)
-    bins = np.arange(nb, dtype=np.float64)
-    vdf = _strip_vertical(vd, s, bins_per_px).astype(np.float64)
+    ri = np.arange(rows)[:, None]
+    vdf = _strip_vertical(vd, s, bins_per_px)
+    # Only the cells near the line matter: gather a (rows, 2W+1) window around it.
+    offsets = np.arange(-int(math.ceil(2 * tol_b)) - 1, int(math.ceil(2 * tol_b)) + 2)
+    ok = np.zeros(rows, bool)
     for k in range(rounds):
         tol = tol_b * (2.0 if k == 0 else 1.0)
         centre = s * vs + c
-        inband = np.abs(bins[None, :] - centre[:, None]) <= tol
-        cnt = np.where(inband, vdf, 0.0)
+        cols = np.rint(centre).astype(np.int64)[:, None] + offsets[None, :]
+        inside = (cols >= 0) & (cols < nb)
+        vals = vdf[ri, np.clip(cols, 0, nb - 1)]
+        near = inside & (np.abs(cols - centre[:, None]) <= tol)
+        cnt = np.where(near, vals, 0.0)
         n = cnt.sum(axis=1)
         ok = n > 0
         if ok.sum() < 3:
             return None
-        mean_b = (cnt[ok] * bins[None, :]).sum(axis=1) / n[ok]
+        mean_b = (cnt[ok] * cols[ok]).sum(axis=1) / n[ok]
         w = np.sqrt(n[ok])
         if k >= 2:
             r = (mean_b - centre[ok]) / tol
@@ -436,9 +442,12 @@ def _hough(
     # Row of each coarse cell in full-resolution coordinates (centre of its group).
     vfull = vv.astype(np.float32) * rs + (rs - 1) / 2.0
     v_bot = float(rows - 1)
-    slopes = np.linspace(s_lo, s_hi, params.slope_steps, dtype=np.float32)
+    # Geometric steps: the same relative precision for a steep near floor and a shallow one.
+    slopes = np.geomspace(s_lo, s_hi, params.slope_steps).astype(np.float32)
     margin = 2
-    nc = nb + 2 * margin
+    # A near floor can leave the disparity range before the bottom row: its line then reaches
+    # the bottom row beyond the last bin, so the intercept axis extends to twice the range.
+    nc = 2 * nb + 2 * margin
     # c_bot = b + s * (v_bot - v): the line's bin at the bottom row.
     cb = bb.astype(np.float32)[None, :] + slopes[:, None] * (v_bot - vfull)[None, :]
     ci = np.rint(cb).astype(np.int32) + margin
@@ -494,8 +503,15 @@ def _vertical_share(vd: np.ndarray) -> tuple[float, int]:
     return float(win[j] / tot), j
 
 
+def _cumulative(vd: np.ndarray) -> np.ndarray:
+    """(rows, bins + 1) running sums along the bins, with a leading zero column."""
+    cum = np.zeros((vd.shape[0], vd.shape[1] + 1), np.int64)
+    np.cumsum(vd, axis=1, out=cum[:, 1:])
+    return cum
+
+
 def _check_line(
-    vd: np.ndarray, s: float, c: float, rowmask: np.ndarray, tol_b: float, params: GroundParams,
+    cum: np.ndarray, s: float, c: float, tol_b: float, params: GroundParams,
     bins_per_px: int, total: float, s_lo: float, s_hi: float, h_lo: float, h_hi: float,
 ) -> tuple[str, float, tuple[int, int], float]:
     """Reason the refined line is not ground ('' when it is), support, row span, below share.
@@ -504,15 +520,16 @@ def _check_line(
     the line is below the horizon: seen "through" the floor. A real floor has little there
     (holes, mismatches); a wall's line taken for the floor has the actual floor beyond it.
     """
-    rows, nb = vd.shape
-    vs = np.arange(rows, dtype=np.float64)
-    centre = s * vs + c
-    inband = np.abs(np.arange(nb)[None, :] - centre[:, None]) <= tol_b
-    support = float(vd[inband].sum()) / total if total > 0 else 0.0
-    beyond = np.arange(nb)[None, :] < (centre - tol_b)[:, None]
-    below = float(vd[beyond].sum()) / total if total > 0 else 0.0
+    rows, nb = cum.shape[0], cum.shape[1] - 1
+    ri = np.arange(rows)
+    centre = s * ri + c
+    # cum[v, k] = counts of row v in bins < k: band and beyond sums are two lookups per row.
+    lo = np.clip(np.ceil(centre - tol_b).astype(np.int64), 0, nb)
+    hi = np.clip(np.floor(centre + tol_b).astype(np.int64) + 1, 0, nb)
+    per_row = np.where(hi > lo, cum[ri, hi] - cum[ri, lo], 0)
+    support = float(per_row.sum()) / total if total > 0 else 0.0
+    below = float(cum[ri, lo].sum()) / total if total > 0 else 0.0
     # The ground's rows: those with in-band counts; span from the first to the last.
-    per_row = np.where(inband, vd, 0).sum(axis=1)
     on = np.flatnonzero(per_row >= params.min_cell_count)
     span = (int(on[0]), int(on[-1])) if on.size else (0, -1)
     n_rows = span[1] - span[0] + 1
@@ -605,9 +622,11 @@ def fit_ground_line(
     h_lo, h_hi = params.horizon_range[0] * (rows - 1), params.horizon_range[1] * (rows - 1)
     tol_b = params.inlier_tolerance_px * bpp
 
+    cum = _cumulative(vd)
+
     def evaluate(s: float, c: float, source: str) -> tuple[GroundLine, float]:
         reason, support, span, below = _check_line(
-            vd, s, c, np.ones(rows, bool), tol_b, params, bpp, total, s_lo, s_hi, h_lo, h_hi
+            cum, s, c, tol_b, params, bpp, total, s_lo, s_hi, h_lo, h_hi
         )
         if reason:
             return GroundLine(found=False, reason=reason, source=source), -math.inf
@@ -654,7 +673,7 @@ def fit_ground_line(
         ref = _refine(vd[::-1], neg[0][0], neg[0][1], tol_b, bins_per_px=bpp)
         if ref is not None:
             reason, support, _, _ = _check_line(
-                vd[::-1], ref[0], ref[1], np.ones(rows, bool), tol_b, params, bpp, total,
+                _cumulative(vd[::-1]), ref[0], ref[1], tol_b, params, bpp, total,
                 s_lo, s_hi, h_lo, h_hi,
             )
             # Only a strong, clean reversed plane earns that diagnosis.

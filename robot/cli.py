@@ -21,6 +21,7 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
 BENCH_TARGETS: dict[str, str] = {
     "stereo": "perception.bench:bench_stereo",
+    "terrain": "perception.terrain_bench:bench_terrain",
 }
 
 

@@ -1,0 +1,140 @@
+"""``stereotrav bench terrain``: cost of v-disparity, ground line, obstacle image and features.
+
+Times each terrain stage on a ray-cast 640x400 scene (floor, two boxes, a pit; 60 % of the
+pixels textured, 0.2 px noise, 2 % outliers) with 64 disparities on one OpenCV thread, and,
+in the same run, the baselines the numbers are read against: a per-row ``np.bincount`` loop
+for the v-disparity, ``cv2.HoughLines`` on the binarised v-disparity for the line, and OpenCV's
+StereoBM on a pair of that size (what one frame of matching costs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable, Sequence
+
+import cv2
+import numpy as np
+
+from .terrain import (
+    DEFAULT_SPEC,
+    FeatureSpec,
+    TerrainAnalyzer,
+    compute_features,
+    fit_ground_line,
+    obstacle_mask,
+    vdisparity,
+)
+from .terrain_scenes import default_scene, render_scene
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _time(fn: Callable[[], object], repeat: int) -> list[float]:
+    fn()  # warm caches and lazy imports
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append((time.perf_counter() - t0) * 1e3)
+    return out
+
+
+def _row(name: str, ms: list[float], ref: float | None = None) -> str:
+    med = statistics.median(ms)
+    p90 = float(np.percentile(ms, 90))
+    ratio = f"  x{med / ref:6.2f} of baseline" if ref else ""
+    return f"  {name:<44s} median {med:7.3f} ms   p90 {p90:7.3f} ms{ratio}"
+
+
+def bench_terrain(argv: Sequence[str]) -> int:
+    """Run the benchmark; prints absolute figures, ratios and the machine."""
+    ap = argparse.ArgumentParser(prog="stereotrav bench terrain", description=__doc__)
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=400)
+    ap.add_argument("--disparity-range", type=int, default=64)
+    ap.add_argument("--bins-per-px", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=60)
+    ap.add_argument("--budget-ms", type=float, default=5.0, help="target for the four stages")
+    args = ap.parse_args(list(argv))
+
+    cv2.setNumThreads(1)
+    scene = default_scene(args.width, args.height)
+    r = render_scene(scene, texture_fraction=0.6, noise_px=0.2, outlier_fraction=0.02, rng=0)
+    disp = r.disp
+    spec = FeatureSpec(
+        form=DEFAULT_SPEC.form, bins=DEFAULT_SPEC.bins, tolerance_px=DEFAULT_SPEC.tolerance_px,
+        disparity_range=args.disparity_range, bins_per_px=args.bins_per_px,
+    )
+    rng_px, bpp = spec.disparity_range, spec.bins_per_px
+    vd = vdisparity(disp, rng_px, 0, bpp)
+    ground = fit_ground_line(vd, bins_per_px=bpp, image_width=args.width)
+    n = args.repeat
+
+    print(f"machine: {_cpu_model()}, {os.cpu_count()} cores; OpenCV threads {cv2.getNumThreads()}; "
+          f"numpy {np.__version__}, OpenCV {cv2.__version__}, Python {platform.python_version()}")
+    print(f"scene: {args.width}x{args.height}, {rng_px} disparities x {bpp} bins/px, "
+          f"{(disp != -32768).mean():.0%} of pixels with a disparity; ground found: {bool(ground)} "
+          f"(slope {ground.slope:.4f} vs true {scene.true_line[0]:.4f})")
+
+    def loop_vd() -> np.ndarray:
+        out = np.zeros((disp.shape[0], rng_px * bpp), np.int64)
+        for v in range(disp.shape[0]):
+            row = disp[v]
+            b = (row[row != -32768].astype(np.int32) * bpp + 8) // 16
+            b = b[(b >= 0) & (b < rng_px * bpp)]
+            out[v] = np.bincount(b, minlength=rng_px * bpp)
+        return out
+
+    def hough_cv() -> object:
+        binary = (vd >= 2).astype(np.uint8) * 255
+        return cv2.HoughLines(binary, 1, np.pi / 360, 30, min_theta=np.pi / 2, max_theta=np.pi * 0.99)
+
+    right = np.random.default_rng(0).integers(0, 255, (args.height, args.width), np.uint8)
+    left = np.roll(right, 16, axis=1)
+    bm = cv2.StereoBM_create(numDisparities=64, blockSize=15)
+
+    analyzer = TerrainAnalyzer(spec, track=False)
+    tracking = TerrainAnalyzer(spec, track=True)
+
+    t_loop = _time(loop_vd, n)
+    t_vd = _time(lambda: vdisparity(disp, rng_px, 0, bpp), n)
+    t_cvh = _time(hough_cv, n)
+    t_fit = _time(lambda: fit_ground_line(vd, bins_per_px=bpp, image_width=args.width), n)
+    t_obs = _time(lambda: obstacle_mask(disp, ground, spec.tolerance_px), n)
+    t_feat = _time(lambda: compute_features(vd, ground, spec, args.width), n)
+    t_all = _time(lambda: analyzer.analyze(disp), n)
+    t_trk = _time(lambda: tracking.analyze(disp), n)
+    t_bm = _time(lambda: bm.compute(left, right), max(5, n // 4))
+
+    ref_loop = statistics.median(t_loop)
+    ref_cvh = statistics.median(t_cvh)
+    ref_bm = statistics.median(t_bm)
+    print("baselines (same run):")
+    print(_row("v-disparity, per-row bincount loop", t_loop))
+    print(_row("cv2.HoughLines on binarised v-disparity", t_cvh))
+    print(_row("cv2.StereoBM 64 disp, block 15 (one frame)", t_bm))
+    print("terrain stages:")
+    print(_row("vdisparity (one bincount)", t_vd, ref_loop))
+    print(_row("fit_ground_line (full search, no prior)", t_fit, ref_cvh))
+    print(_row("obstacle_mask", t_obs))
+    print(_row("compute_features", t_feat))
+    print(_row("TerrainAnalyzer.analyze, all four stages", t_all, ref_bm))
+    print(_row("TerrainAnalyzer.analyze, tracking prior", t_trk, ref_bm))
+    med = statistics.median(t_all)
+    verdict = "within" if med <= args.budget_ms else "OVER"
+    print(f"all four stages: median {med:.3f} ms, {verdict} the {args.budget_ms:g} ms budget "
+          f"({med / ref_bm:.2f} of a StereoBM frame)")
+    return 0
