@@ -24,6 +24,7 @@ the map they were fitted on; the fixed-point format is :mod:`perception.disparit
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -401,6 +402,23 @@ def _refine(
     return s, c, ok
 
 
+@functools.lru_cache(maxsize=32)
+def _hough_grid(
+    s_lo: float, s_hi: float, steps: int, nc: int, margin: int, v_bot: float, h_lo: float, h_hi: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Slope samples, per-slope offsets into the flat accumulator, and the cells outside the
+    horizon window (``v_h = v_bot - c_bot / s`` not in ``[h_lo, h_hi]``); cached per geometry."""
+    # Geometric steps: the same relative precision for a steep near floor and a shallow one.
+    slopes = np.geomspace(s_lo, s_hi, steps).astype(np.float32)
+    row_base = (np.arange(steps, dtype=np.int32) * (nc + 1))[:, None]
+    cvals = np.arange(nc, dtype=np.float32) - margin
+    vh = v_bot - cvals[None, :] / slopes[:, None]
+    outside = (vh < h_lo) | (vh > h_hi) | (cvals[None, :] < 0)
+    for a in (slopes, row_base, outside):
+        a.setflags(write=False)
+    return slopes, row_base, outside
+
+
 def _hough(
     vd: np.ndarray, params: GroundParams, s_lo: float, s_hi: float, h_lo: float, h_hi: float,
     n_peaks: int = 1, bins_per_px: int = 1,
@@ -442,20 +460,22 @@ def _hough(
     # Row of each coarse cell in full-resolution coordinates (centre of its group).
     vfull = vv.astype(np.float32) * rs + (rs - 1) / 2.0
     v_bot = float(rows - 1)
-    # Geometric steps: the same relative precision for a steep near floor and a shallow one.
-    slopes = np.geomspace(s_lo, s_hi, params.slope_steps).astype(np.float32)
     margin = 2
     # A near floor can leave the disparity range before the bottom row: its line then reaches
     # the bottom row beyond the last bin, so the intercept axis extends to twice the range.
     nc = 2 * nb + 2 * margin
-    # c_bot = b + s * (v_bot - v): the line's bin at the bottom row.
+    slopes, row_base, outside = _hough_grid(s_lo, s_hi, params.slope_steps, nc, margin, v_bot, h_lo, h_hi)
+    wflat = np.broadcast_to(ww.astype(np.float64), (slopes.size, ww.size)).ravel()
+    # c_bot = b + s * (v_bot - v): the line's bin at the bottom row. Votes that fall off the
+    # axis go to one spare column per slope (index nc), so no boolean indexing is needed.
     cb = bb.astype(np.float32)[None, :] + slopes[:, None] * (v_bot - vfull)[None, :]
-    ci = np.rint(cb).astype(np.int32) + margin
-    ok = (ci >= 0) & (ci < nc)
-    flat = (np.arange(slopes.size, dtype=np.int32)[:, None] * nc + ci)[ok]
-    acc = np.bincount(
-        flat, weights=np.broadcast_to(ww, ci.shape)[ok], minlength=slopes.size * nc
-    ).reshape(slopes.size, nc)
+    ci = np.rint(cb).astype(np.int32)
+    ci += margin
+    np.clip(ci, -1, nc, out=ci)
+    ci[ci < 0] = nc
+    ci += row_base
+    acc = np.bincount(ci.ravel(), weights=wflat, minlength=slopes.size * (nc + 1))
+    acc = acc.reshape(slopes.size, nc + 1)[:, :nc]
     # Smooth over neighbouring intercepts so a line between two bins is not split.
     acc[:, 1:-1] = acc[:, 1:-1] + 0.5 * (acc[:, :-2] + acc[:, 2:])
     if params.below_penalty > 0:
@@ -465,18 +485,15 @@ def _hough(
         # floor. Floors are the far envelope of what stands on them; a shallow line threaded
         # through walls and furniture has the real floor beyond it.
         tol = params.inlier_tolerance_px * bins_per_px + 0.5
-        start = np.floor(cb + tol).astype(np.int32) + 1 + margin
+        start = np.floor(cb + tol).astype(np.int32)
+        start += 1 + margin
         np.clip(start, 0, nc, out=start)
-        okb = start < nc
-        flatb = (np.arange(slopes.size, dtype=np.int32)[:, None] * nc + start)[okb]
-        beyond = np.bincount(
-            flatb, weights=np.broadcast_to(ww, ci.shape)[okb], minlength=slopes.size * nc
-        ).reshape(slopes.size, nc)
+        start += row_base
+        beyond = np.bincount(start.ravel(), weights=wflat, minlength=slopes.size * (nc + 1))
+        beyond = beyond.reshape(slopes.size, nc + 1)[:, :nc]
         acc -= params.below_penalty * 2.0 * np.cumsum(beyond, axis=1)
-    # Horizon window: v_h = v_bot - c_bot / s must lie in [h_lo, h_hi] rows.
+    acc[outside] = 0
     cvals = np.arange(nc, dtype=np.float32) - margin
-    vh = v_bot - cvals[None, :] / slopes[:, None]
-    acc[(vh < h_lo) | (vh > h_hi) | (cvals[None, :] < 0)] = 0
     # The strongest few peaks, each suppressing its neighbourhood: the largest one is not
     # always the floor (a wall seen by a pitched camera is a line too), the caller decides.
     peaks: list[tuple[float, float, float]] = []
