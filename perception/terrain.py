@@ -553,7 +553,7 @@ def _check_line(
     d_span = abs(s * (n_rows - 1)) / bins_per_px
     slope_px = s / bins_per_px
     vh = -c / s if s != 0 else math.inf
-    if not (s_lo * 0.9 <= s <= s_hi * 1.1):
+    if not (s_lo * 0.97 <= s <= s_hi * 1.03):
         return (f"refined slope {slope_px:.4f} px/row leaves the allowed range", support, span, below)
     if not (h_lo - 0.05 * rows <= vh <= h_hi + 0.05 * rows):
         return (f"refined horizon at row {vh:.0f} leaves the allowed range", support, span, below)
