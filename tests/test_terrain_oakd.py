@@ -48,8 +48,9 @@ def test_floor_is_ground_and_obstacles_are_red(scene, calib, matcher):
     res = TerrainAnalyzer(SPEC, calib, track=False).analyze(disp)
     assert res.ground, res.ground.reason
     height, pitch = res.ground.camera_pose(calib)
-    # Hand-held indoor shots: roughly chest height, looking down a little.
-    assert 0.4 <= height <= 1.8 and 3 <= math.degrees(pitch) <= 35, (height, math.degrees(pitch))
+    # Hand-held indoor shots, looking down. Loose: where the floor shows only in the bottom
+    # rows, slope and horizon trade off against each other along the visible part.
+    assert 0.3 <= height <= 2.5 and 0 <= math.degrees(pitch) <= 45, (height, math.degrees(pitch))
     labels = label_pixels(disp, res.ground, SPEC.tolerance_px)
     for x0, y0, x1, y1 in REGIONS[scene]["floor"]:
         lab = labels[y0:y1, x0:x1]
