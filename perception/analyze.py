@@ -85,8 +85,14 @@ def analyze_pair(
     calibration: StereoCalibration | None = None,
     *,
     min_disparity: int | None = None,
+    height_m: tuple[float, float] = (0.05, 2.0),
+    pitch_deg: tuple[float, float] = (-15.0, 40.0),
 ) -> PairAnalysis:
-    """Match a rectified pair and analyse its terrain (one frame: no tracking prior)."""
+    """Match a rectified pair and analyse its terrain (one frame: no tracking prior).
+
+    ``height_m`` and ``pitch_deg`` bound the camera pose the ground search allows when a
+    calibration is given (see :meth:`perception.terrain.GroundParams.from_camera`).
+    """
     from .stereo import StereoMatcher, StereoParams, prepare_pair
 
     params = StereoParams(
@@ -99,7 +105,9 @@ def analyze_pair(
     t0 = time.perf_counter()
     disp = StereoMatcher(params).match(left_g, right_g)
     match_ms = (time.perf_counter() - t0) * 1e3
-    result = TerrainAnalyzer(spec, calibration, track=False).analyze(disp)
+    result = TerrainAnalyzer(
+        spec, calibration, track=False, height_m=height_m, pitch_deg=pitch_deg
+    ).analyze(disp)
     return PairAnalysis(left_g, disp, result, match_ms, calibration)
 
 
@@ -219,6 +227,16 @@ def _stem(path: str) -> str:
     return name
 
 
+def _range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
+    if not lo < hi:
+        raise argparse.ArgumentTypeError(f"expected LO < HI, got {text!r}")
+    return (lo, hi)
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from .cli import read_image
 
@@ -236,7 +254,12 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         calib = load_calibration_file(args.calib) if args.calib else None
         if spec.roughness_m is not None and calib is None:
             raise InputError("--roughness needs --calib (metres are converted with the calibration)")
-        pa = analyze_pair(left, right, spec, calib)
+        if calib is None and (args.camera_height or args.pitch):
+            raise InputError("--camera-height and --pitch need --calib")
+        pa = analyze_pair(
+            left, right, spec, calib,
+            height_m=args.camera_height or (0.05, 2.0), pitch_deg=args.pitch or (-15.0, 40.0),
+        )
         report = pa.to_json()
         if args.output:
             paths = render_figures(pa, args.output, _stem(args.left))
@@ -278,4 +301,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bins", type=int, default=0, help="strips for the binned form (default 32)")
     p.add_argument("--bins-per-px", type=int, default=1, choices=(1, 2, 4, 8, 16),
                    help="sub-pixel v-disparity bins per pixel of disparity (default 1)")
+    p.add_argument("--camera-height", type=_range, metavar="LO,HI",
+                   help="camera height above the ground, metres (with --calib; default 0.05,2)")
+    p.add_argument("--pitch", type=_range, metavar="LO,HI",
+                   help="downward camera pitch, degrees (with --calib; default -15,40)")
     p.set_defaults(func=_cmd_analyze)

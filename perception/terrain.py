@@ -474,24 +474,21 @@ def _hough(
     np.clip(ci, -1, nc, out=ci)
     ci[ci < 0] = nc
     ci += row_base
-    acc = np.bincount(ci.ravel(), weights=wflat, minlength=slopes.size * (nc + 1))
-    acc = acc.reshape(slopes.size, nc + 1)[:, :nc]
+    raw = np.bincount(ci.ravel(), weights=wflat, minlength=slopes.size * (nc + 1))
+    raw = raw.reshape(slopes.size, nc + 1)[:, :nc]
     # Smooth over neighbouring intercepts so a line between two bins is not split.
-    acc[:, 1:-1] = acc[:, 1:-1] + 0.5 * (acc[:, :-2] + acc[:, 2:])
+    acc = raw.copy()
+    acc[:, 1:-1] += 0.5 * (raw[:, :-2] + raw[:, 2:])
     if params.below_penalty > 0:
         # Far-envelope term: a cell lies beyond (farther than) every line whose bottom-row bin
-        # exceeds cb + tolerance, a suffix of the intercept axis; one bincount of the suffix
-        # starts and a cumulative sum give, per line, the weight it would see "through" the
-        # floor. Floors are the far envelope of what stands on them; a shallow line threaded
-        # through walls and furniture has the real floor beyond it.
-        tol = params.inlier_tolerance_px * bins_per_px + 0.5
-        start = np.floor(cb + tol).astype(np.int32)
-        start += 1 + margin
-        np.clip(start, 0, nc, out=start)
-        start += row_base
-        beyond = np.bincount(start.ravel(), weights=wflat, minlength=slopes.size * (nc + 1))
-        beyond = beyond.reshape(slopes.size, nc + 1)[:, :nc]
-        acc -= params.below_penalty * 2.0 * np.cumsum(beyond, axis=1)
+        # exceeds its own by more than the tolerance, so the weight a line sees "through" the
+        # floor is a running sum of the same votes along the intercept axis, shifted by the
+        # tolerance. Floors are the far envelope of what stands on them; a shallow line
+        # threaded through walls and furniture has the real floor beyond it.
+        shift = int(math.floor(params.inlier_tolerance_px * bins_per_px + 0.5)) + 1
+        if shift < nc:
+            beyond = np.cumsum(raw, axis=1)
+            acc[:, shift:] -= params.below_penalty * 2.0 * beyond[:, : nc - shift]
     acc[outside] = 0
     cvals = np.arange(nc, dtype=np.float32) - margin
     # The strongest few peaks, each suppressing its neighbourhood: the largest one is not

@@ -1,7 +1,8 @@
 """``stereotrav bench terrain``: cost of v-disparity, ground line, obstacle image and features.
 
 Times each terrain stage on a ray-cast 640x400 scene (floor, two boxes, a pit; 60 % of the
-pixels textured, 0.2 px noise, 2 % outliers) with 64 disparities on one OpenCV thread, and,
+pixels textured, 0.2 px noise, 2 % outliers) with 64 disparities on one OpenCV thread (or on
+the matcher's map of a real pair with ``--pair``), and,
 in the same run, the baselines the numbers are read against: a per-row ``np.bincount`` loop
 for the v-disparity, ``cv2.HoughLines`` on the binarised v-disparity for the line, and OpenCV's
 StereoBM on a pair of that size (what one frame of matching costs).
@@ -68,12 +69,22 @@ def bench_terrain(argv: Sequence[str]) -> int:
     ap.add_argument("--bins-per-px", type=int, default=1)
     ap.add_argument("--repeat", type=int, default=60)
     ap.add_argument("--budget-ms", type=float, default=5.0, help="target for the four stages")
+    ap.add_argument("--pair", nargs=2, metavar=("LEFT", "RIGHT"),
+                    help="time on the matcher's map of a real rectified pair instead of the scene")
     args = ap.parse_args(list(argv))
 
     cv2.setNumThreads(1)
     scene = default_scene(args.width, args.height)
-    r = render_scene(scene, texture_fraction=0.6, noise_px=0.2, outlier_fraction=0.02, rng=0)
-    disp = r.disp
+    if args.pair:
+        from .cli import read_image
+        from .stereo import StereoMatcher, StereoParams
+
+        left_img, right_img = (read_image(p, cv2.IMREAD_GRAYSCALE) for p in args.pair)
+        disp = StereoMatcher(StereoParams(disparity_range=args.disparity_range)).match(left_img, right_img)
+        args.height, args.width = disp.shape
+    else:
+        r = render_scene(scene, texture_fraction=0.6, noise_px=0.2, outlier_fraction=0.02, rng=0)
+        disp = r.disp
     spec = FeatureSpec(
         form=DEFAULT_SPEC.form, bins=DEFAULT_SPEC.bins, tolerance_px=DEFAULT_SPEC.tolerance_px,
         disparity_range=args.disparity_range, bins_per_px=args.bins_per_px,
@@ -85,9 +96,10 @@ def bench_terrain(argv: Sequence[str]) -> int:
 
     print(f"machine: {_cpu_model()}, {os.cpu_count()} cores; OpenCV threads {cv2.getNumThreads()}; "
           f"numpy {np.__version__}, OpenCV {cv2.__version__}, Python {platform.python_version()}")
-    print(f"scene: {args.width}x{args.height}, {rng_px} disparities x {bpp} bins/px, "
+    what = f"pair {args.pair[0]}" if args.pair else f"ray-cast scene (true slope {scene.true_line[0]:.4f})"
+    print(f"input: {what}, {args.width}x{args.height}, {rng_px} disparities x {bpp} bins/px, "
           f"{(disp != -32768).mean():.0%} of pixels with a disparity; ground found: {bool(ground)} "
-          f"(slope {ground.slope:.4f} vs true {scene.true_line[0]:.4f})")
+          f"(slope {ground.slope:.4f})")
 
     def loop_vd() -> np.ndarray:
         out = np.zeros((disp.shape[0], rng_px * bpp), np.int64)
@@ -104,6 +116,7 @@ def bench_terrain(argv: Sequence[str]) -> int:
 
     right = np.random.default_rng(0).integers(0, 255, (args.height, args.width), np.uint8)
     left = np.roll(right, 16, axis=1)
+    right = np.ascontiguousarray(right)
     bm = cv2.StereoBM_create(numDisparities=64, blockSize=15)
 
     analyzer = TerrainAnalyzer(spec, track=False)

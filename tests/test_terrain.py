@@ -359,3 +359,47 @@ def test_feature_spec_from_dict_names_unknown_keys():
         FeatureSpec.from_dict({**DEFAULT_SPEC.to_dict(), "colour": 1})
     with pytest.raises(InputError, match="version"):
         FeatureSpec.from_dict({**DEFAULT_SPEC.to_dict(), "version": 2})
+
+
+# --------------------------------------------------------------------------------------------
+# Robustness
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    rows=st.integers(2, 60),
+    bins=st.integers(2, 40),
+    density=st.floats(0.0, 1.0),
+    scale=st.integers(1, 500),
+)
+def test_fit_never_raises_on_arbitrary_counts(seed, rows, bins, density, scale):
+    r = np.random.default_rng(seed)
+    vd = (r.random((rows, bins)) < density) * r.integers(0, scale + 1, (rows, bins))
+    g = fit_ground_line(vd.astype(np.int32))
+    assert isinstance(g, GroundLine)
+    assert bool(g) == g.found
+    if g:
+        assert math.isfinite(g.slope) and math.isfinite(g.intercept) and 0 < g.score <= 1
+    else:
+        assert g.reason
+
+
+def test_analyzer_scales_a_calibration_of_another_resolution():
+    scene = SCENES["robot-0.5m-10deg"]
+    full = StereoCalibration(f=800.0, cx=640.0, cy=400.0, baseline=0.1, width=1280, height=800)
+    r = render_scene(scene, texture_fraction=0.6, noise_px=0.2, rng=31)
+    res = TerrainAnalyzer(DEFAULT_SPEC, full, track=False).analyze(r.disp)
+    assert res.ground and abs(res.ground.slope / scene.true_line[0] - 1) <= 0.02
+    h, pitch = res.ground.camera_pose(scene.calibration)
+    assert h == pytest.approx(0.5, rel=0.03) and math.degrees(pitch) == pytest.approx(10.0, abs=0.5)
+    from perception.errors import CalibrationError
+
+    square = StereoCalibration(f=400.0, cx=200.0, cy=200.0, baseline=0.1, width=400, height=400)
+    with pytest.raises(CalibrationError, match="640x400"):
+        TerrainAnalyzer(DEFAULT_SPEC, square).analyze(r.disp)
+
+
+def test_analyzer_rejects_a_float_map():
+    with pytest.raises(InputError, match="int16"):
+        TerrainAnalyzer().analyze(np.zeros((40, 60), np.float32))
