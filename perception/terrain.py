@@ -725,8 +725,9 @@ def ground_band(
     Returns
     -------
     lo, hi : (rows,) float64
-        Empty band (``lo = +inf``, ``hi = -inf``) on every row when ``ground`` is falsy, so
-        every pixel with a disparity counts as off the ground.
+        Empty band (``lo = +inf``, ``hi = -inf``) on every row when ``ground`` is falsy, and on
+        the rows at or above the horizon (``g <= 0``), so every pixel with a disparity there
+        counts as off the ground.
     """
     if not (tolerance_px >= 0 and math.isfinite(tolerance_px)):
         raise InputError(f"tolerance_px must be finite and >= 0, got {tolerance_px!r}")
@@ -748,7 +749,12 @@ def ground_band(
         else:  # anything up to the camera's height is drivable: no upper limit below the horizon
             tol_hi = np.where(g > 0, np.inf, tol_hi)
         tol_lo = np.maximum(tol_lo, gpos * down / (h + down))
-    return g - tol_lo, g + tol_hi
+    lo, hi = g - tol_lo, g + tol_hi
+    # At and above the horizon the plane has no positive disparity: nothing seen there can be
+    # floor (it is higher than the camera), so the band is empty and all of it counts off-line.
+    above = g <= 0
+    lo[above], hi[above] = np.inf, -np.inf
+    return lo, hi
 
 
 def label_pixels(
@@ -782,7 +788,8 @@ def label_pixels(
     lo_fp = np.clip(np.ceil(lo * fmt.DPP), -32767, 32767).astype(np.int16)[:, None]
     hi_fp = np.clip(np.floor(hi * fmt.DPP), -32767, 32767).astype(np.int16)[:, None]
     above = disp > hi_fp
-    below = (disp < lo_fp) & valid
+    # Rows with an empty band (above the horizon) are "above": higher than the camera.
+    below = (disp < lo_fp) & valid & ~above
     out[valid] = LABEL_GROUND
     out[above] = LABEL_OBSTACLE
     out[below] = LABEL_NEGATIVE

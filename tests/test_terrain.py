@@ -403,3 +403,13 @@ def test_analyzer_scales_a_calibration_of_another_resolution():
 def test_analyzer_rejects_a_float_map():
     with pytest.raises(InputError, match="int16"):
         TerrainAnalyzer().analyze(np.zeros((40, 60), np.float32))
+
+
+def test_nothing_above_the_horizon_is_ground():
+    ground = GroundLine(True, 0.1, -10.0, rows=(100, 399))  # horizon at row 100
+    disp = np.full((400, 50), fmt.INVALID, np.int16)
+    disp[:100] = 0  # far structure at zero disparity, above the horizon: within 2 px of g(v) near v = 100
+    disp[100:] = np.rint((0.1 * np.arange(100, 400) - 10.0) * fmt.DPP).astype(np.int16)[:, None]
+    labels = label_pixels(disp, ground, 2.0)
+    assert np.all(labels[:101] == LABEL_OBSTACLE)
+    assert np.all(labels[101:] == LABEL_GROUND)
