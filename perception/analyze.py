@@ -29,7 +29,6 @@ from .terrain import (
     TerrainResult,
     compute_features,
     label_pixels,
-    offline_mask,
     LABEL_GROUND,
     LABEL_NEGATIVE,
     LABEL_OBSTACLE,
