@@ -149,11 +149,16 @@ def _vdisparity_picture(pa: PairAnalysis, scale: int) -> np.ndarray:
         vs = np.arange(rows, dtype=np.float64)
         g = r.ground.disparity_at(vs)
         lo, hi = r.band
-        for d, colour, thick in ((g, _GREEN, 2), (lo, _YELLOW, 1), (hi, _YELLOW, 1)):
-            ok = np.isfinite(d) & (d >= spec.min_disparity - 1)
-            pts = np.stack([x_of(d[ok]), vs[ok]], axis=1).round().astype(np.int32)
-            if len(pts) >= 2:
-                cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, colour, thick, cv2.LINE_AA)
+        # The band as a translucent green strip (the cells it holds are not features), the
+        # line itself one pixel wide so the data under it stays visible.
+        xs = np.arange(nb * scale, dtype=np.float64)[None, :]
+        x_lo, x_hi = x_of(lo)[:, None], x_of(hi)[:, None]
+        inside = (xs >= x_lo - scale / 2) & (xs <= x_hi + scale / 2)
+        img[inside] = (0.65 * img[inside] + 0.35 * np.array(_GREEN)).astype(np.uint8)
+        ok = np.isfinite(g) & (g >= spec.min_disparity - 1)
+        pts = np.stack([x_of(g[ok]), vs[ok]], axis=1).round().astype(np.int32)
+        if len(pts) >= 2:
+            cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, (0, 255, 0), 1, cv2.LINE_AA)
     label = "v-disparity" + ("" if r.ground else " (no ground)")
     cv2.putText(img, label, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, _YELLOW, 1, cv2.LINE_AA)
     return img
@@ -200,7 +205,7 @@ def render_figures(pa: PairAnalysis, out_dir: str | Path, stem: str) -> dict[str
     pics = {
         "obstacles": _obstacle_picture(pa.left, labels),
         "disparity": preview_image(pa.disp, r.spec.min_disparity + r.spec.disparity_range),
-        "vdisparity": _vdisparity_picture(pa, scale=3),
+        "vdisparity": _vdisparity_picture(pa, scale=4),
         "features": _feature_picture(pa),
     }
     pics["summary"] = np.hstack([pics["obstacles"], pics["disparity"], pics["vdisparity"], pics["features"]])
