@@ -32,6 +32,7 @@ BENCH_TARGETS: dict[str, str] = {
     "model": "models.bench:bench_model",
     "link": "firmware_link.bench:bench_link",
     "sim": "robot.sim.bench:bench_sim",
+    "terrain": "perception.terrain_bench:bench_terrain",
 }
 
 
