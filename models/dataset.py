@@ -30,6 +30,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -522,12 +523,20 @@ def build_features(
                 accept(*_compute(s))
         elif todo:
             ctx = get_context("spawn")  # no fork of a process with threads (tqdm, onnxruntime)
-            with ProcessPoolExecutor(
-                max_workers=n_workers, mp_context=ctx, initializer=_init_worker,
-                initargs=(extractor, spec_dict, stereo_params, folder.calibration),
-            ) as pool:
-                for sid, result in pool.map(_compute, todo, chunksize=max(1, len(todo) // (8 * n_workers))):
-                    accept(sid, result)
+            chunk = max(1, len(todo) // (8 * n_workers))
+            try:
+                with ProcessPoolExecutor(
+                    max_workers=n_workers, mp_context=ctx, initializer=_init_worker,
+                    initargs=(extractor, spec_dict, stereo_params, folder.calibration),
+                ) as pool:
+                    for sid, result in pool.map(_compute, todo, chunksize=chunk):
+                        accept(sid, result)
+            except BrokenProcessPool as exc:
+                raise DatasetError(
+                    "a feature worker process died (out of memory, or a script calling "
+                    "build_features without an `if __name__ == '__main__':` guard, which "
+                    "spawned workers need); retry with workers=1 to see the error"
+                ) from exc
     finally:
         bar.close()
         _WORKER.pop("extractor", None)

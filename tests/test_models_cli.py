@@ -1,0 +1,108 @@
+"""``stereotrav train`` / ``evaluate`` end to end with the real matcher and terrain pipeline on
+small synthetic labelled folders (rendered by tests/models_synth.py)."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import onnx
+import pytest
+
+pytest.importorskip("perception.terrain")
+
+from models_synth import make_folder  # noqa: E402
+from robot.cli import main  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cli")
+    return make_folder(root / "train", 24, seed=11), make_folder(root / "test", 12, seed=12), root
+
+
+@pytest.fixture(scope="module")
+def trained(folders):
+    train_dir, _, root = folders
+    model = root / "m.onnx"
+    report = root / "report.json"
+    rc = main(["train", "--data", str(train_dir), "--out", str(model), "--cache", str(root / "c"),
+               "--workers", "1", "--no-progress", "--validate", "both", "--folds", "4",
+               "--report", str(report)])
+    return rc, model, report
+
+
+def test_train_prints_table1_and_exports(trained, capsys):
+    rc, model, report = trained
+    assert rc == 0 and model.is_file()
+    from perception.terrain import DEFAULT_SPEC
+
+    meta = {p.key: p.value for p in onnx.load(str(model)).metadata_props}
+    assert json.loads(meta["feature_spec"]) == json.loads(json.dumps(DEFAULT_SPEC.to_dict()))
+    assert json.loads(meta["training_set"])["n"] == 24
+    val = json.loads(meta["validation"])
+    assert set(val["table1"]) == {"poly", "linear", "rbf", "knn"}
+    assert val["chosen"]["loo"]["n"] == 24
+    doc = json.loads(report.read_text())
+    assert doc["validation"]["poly"]["loo"]["n"] == 24
+
+
+def test_evaluate_on_another_seed(trained, folders, tmp_path, capsys):
+    _, model, _ = trained
+    _, test_dir, root = folders
+    out = tmp_path / "eval.json"
+    rc = main(["evaluate", "--model", str(model), "--data", str(test_dir), "--cache",
+               str(root / "c"), "--workers", "1", "--no-progress", "--json", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0
+    m = re.search(r"accuracy on .*: ([\d.]+) % \((\d+)/12\)", text)
+    assert m, text
+    doc = json.loads(out.read_text())
+    assert doc["accuracy"] == pytest.approx(float(m.group(1)) / 100, abs=1e-4)
+    # Near box vs no/far box is easy for v-disparity features: a broken pipeline would fail.
+    assert doc["accuracy"] >= 0.75
+    assert sum(map(sum, doc["confusion"])) == 12
+    assert "errors by obstacle distance" in text and "false 'go'" in text
+    rows = {r["bin"]: r for r in doc["by_distance"]}
+    assert sum(r["n"] for r in rows.values()) == 12
+
+
+def test_evaluate_with_other_spec_is_refused(trained, folders, tmp_path, capsys):
+    from perception.terrain import DEFAULT_SPEC, FeatureSpec
+
+    _, model, _ = trained
+    other = FeatureSpec(bins=16)
+    spec_file = tmp_path / "spec.json"
+    spec_file.write_text(json.dumps(other.to_dict()))
+    rc = main(["evaluate", "--model", str(model), "--data", str(folders[1]), "--spec",
+               str(spec_file), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert other.digest() in err and DEFAULT_SPEC.digest() in err
+
+
+def test_train_on_bad_folder_is_a_clean_error(tmp_path, capsys):
+    rc = main(["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "m.onnx"),
+               "--no-progress"])
+    assert rc == 2
+    assert "dataset folder not found" in capsys.readouterr().err
+    assert not (tmp_path / "m.onnx").exists()
+
+
+def test_shipped_model_loads_with_its_spec_and_classifies():
+    """The shipped models/traversability.onnx: loads with the runtime and gives finite decisions."""
+    from pathlib import Path
+
+    from perception.terrain import FeatureSpec
+
+    from models.runtime import TraversabilityClassifier, read_model_info
+
+    path = Path(__file__).resolve().parents[1] / "models" / "traversability.onnx"
+    if not path.is_file():
+        pytest.skip("models/traversability.onnx not built yet")
+    info = read_model_info(path)
+    clf = TraversabilityClassifier.load(path, FeatureSpec.from_dict(info.feature_spec))
+    assert info.classifier in {"poly", "linear", "rbf", "knn"}
+    assert info.metadata["training_set"]["n"] >= 400
+    assert np.isfinite(clf.predict(np.zeros(clf.n_features, np.float32)).decision)
