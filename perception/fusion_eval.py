@@ -39,6 +39,38 @@ __all__ = ["Counts", "score", "depth_only_classes", "evaluate", "bench_fusion", 
 
 MATCHERS = ("sgbm", "bm", "kostavelis", "gt")
 
+#: Scene subsets of a sim dataset, read from its ``scenes.jsonl`` (the rendered scene specs).
+#: ``rough-low``: rough terrain, and the obstacle in the robot's corridor (if any) at most
+#: :data:`LOW_OBSTACLE_M` tall; ``flat-indoor``: indoor scenes on a flat floor.
+SUBSETS = ("all", "rough-low", "flat-indoor")
+LOW_OBSTACLE_M = 0.30
+
+
+def _subset_ids(root: Path, subset: str) -> set[str] | None:
+    """Scene ids in ``subset`` (None = all)."""
+    if subset == "all":
+        return None
+    if subset not in SUBSETS:
+        raise InputError(f"subset must be one of {', '.join(SUBSETS)}, got {subset!r}")
+    specs = root / "scenes.jsonl"
+    if not specs.is_file():
+        raise InputError(f"subset {subset!r} needs {specs} (the sim's scene specs)")
+    ids = set()
+    for line in specs.read_text().splitlines():
+        if not line.strip():
+            continue
+        rec = json.loads(line)
+        sc = rec["scene"]
+        targets = [o for o in sc.get("obstacles", []) if o.get("role") == "target"]
+        if subset == "rough-low":
+            ok = sc.get("terrain") == "rough" and all(
+                float(o["size"][2]) <= LOW_OBSTACLE_M for o in targets)
+        else:
+            ok = sc.get("setting") == "indoor" and sc.get("terrain") == "flat"
+        if ok:
+            ids.add(str(rec["scene_id"]))
+    return ids
+
 
 @dataclass
 class Counts:
@@ -185,7 +217,7 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
              matcher: str = "sgbm", disparity_range: int | None = None,
              params: FusionParams | None = None, tolerance_px: float | None = None,
              overlay_dir: str | Path | None = None, limit: int | None = None,
-             group_by: str = "ground_kind") -> dict[str, Any]:
+             group_by: str = "setting,terrain", subset: str = "all") -> dict[str, Any]:
     """Score fused vs depth-only on every scene of ``root``.
 
     Parameters
@@ -206,7 +238,14 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
     limit : int, optional
         Only the first ``limit`` scenes.
     group_by : str
-        ``labels.csv`` column the table is grouped by.
+        ``labels.csv`` column(s) the table is grouped by, comma-separated
+        (e.g. ``"setting,terrain"``).
+    subset : str
+        One of :data:`SUBSETS`.
+
+    Scenes where no ground line was found are left out of the scores of both maps (the
+    fused map is all UNKNOWN there by design, the depth-only image all obstacle) and counted
+    in ``no_ground`` per group.
 
     Returns
     -------
@@ -235,7 +274,9 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
     groups: dict[str, dict[str, Any]] = {}
     rows: list[dict[str, Any]] = []
     fusion_ms: list[float] = []
-    for n, (sid, meta) in enumerate(_scenes(root)):
+    wanted = _subset_ids(root, subset)
+    scenes = [(sid, meta) for sid, meta in _scenes(root) if wanted is None or sid in wanted]
+    for n, (sid, meta) in enumerate(scenes):
         if limit is not None and n >= limit:
             break
         left = _read(folder / f"{sid}_left.png", cv2.IMREAD_GRAYSCALE)
@@ -263,12 +304,16 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
             if mask.ndim == 3:
                 mask = mask[..., 0]
             cf, cd = score(res.obstacle, mask), score(terrain.obstacle, mask)
-            key = meta.get(group_by, "") or "all"
-            g = groups.setdefault(key, {"n": 0, "fused": Counts(), "depth": Counts()})
-            g["n"] += 1
-            g["fused"] += cf
-            g["depth"] += cd
-            row.update({group_by: key, "fused_f1": round(cf.f1, 4), "depth_f1": round(cd.f1, 4),
+            key = "/".join(meta.get(c.strip(), "") for c in group_by.split(",")).strip("/") or "all"
+            g = groups.setdefault(key, {"n": 0, "no_ground": 0, "fused": Counts(),
+                                        "depth": Counts()})
+            if terrain.ground:
+                g["n"] += 1
+                g["fused"] += cf
+                g["depth"] += cd
+            else:
+                g["no_ground"] += 1
+            row.update({"group": key, "fused_f1": round(cf.f1, 4), "depth_f1": round(cd.f1, 4),
                         "fused_p": round(cf.precision, 4), "fused_r": round(cf.recall, 4),
                         "depth_p": round(cd.precision, 4), "depth_r": round(cd.recall, 4)})
             truth = np.where((mask == 2) | (mask == 3), Traversability.OBSTACLE,
@@ -278,31 +323,33 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
         rows.append(row)
         if out_dir:
             cv2.imwrite(str(out_dir / f"{sid}_fusion.png"), np.hstack(panels))
-    total = {"n": 0, "fused": Counts(), "depth": Counts()}
+    total = {"n": 0, "no_ground": 0, "fused": Counts(), "depth": Counts()}
     for g in groups.values():
         total["n"] += g["n"]
+        total["no_ground"] += g["no_ground"]
         total["fused"] += g["fused"]
         total["depth"] += g["depth"]
     if groups:
         groups["ALL"] = total
     return {
-        "matcher": matcher, "spec": spec.describe(),
+        "matcher": matcher, "spec": spec.describe(), "subset": subset,
         "params": (params or FusionParams()).to_dict(),
         "fusion_ms_median": round(float(np.median(fusion_ms)), 2) if fusion_ms else None,
-        "groups": {k: {"n": v["n"], "fused": v["fused"].to_dict(), "depth": v["depth"].to_dict()}
-                   for k, v in groups.items()},
+        "groups": {k: {"n": v["n"], "no_ground": v["no_ground"], "fused": v["fused"].to_dict(),
+                       "depth": v["depth"].to_dict()} for k, v in groups.items()},
         "scenes": rows,
     }
 
 
 def format_table(report: dict[str, Any]) -> str:
     """Markdown table of the groups: precision / recall / F1, fused vs depth-only."""
-    lines = ["| group | scenes | depth P | depth R | depth F1 | fused P | fused R | fused F1 | dF1 |",
+    lines = ["| group | scenes (no ground) | depth P | depth R | depth F1 | fused P | fused R "
+             "| fused F1 | dF1 |",
              "|---|---|---|---|---|---|---|---|---|"]
     for name, g in report["groups"].items():
         d, f = g["depth"], g["fused"]
         lines.append(
-            f"| {name} | {g['n']} | {d['precision']:.3f} | {d['recall']:.3f} | {d['f1']:.3f} | "
+            f"| {name} | {g['n']} ({g['no_ground']}) | {d['precision']:.3f} | {d['recall']:.3f} | {d['f1']:.3f} | "
             f"{f['precision']:.3f} | {f['recall']:.3f} | {f['f1']:.3f} | "
             f"{(f['f1'] - d['f1']) * 100:+.1f} |")
     return "\n".join(lines)
@@ -420,7 +467,7 @@ def _cmd_fusion_eval(args: argparse.Namespace) -> int:
         report = evaluate(args.dataset, calibration=cal, matcher=args.matcher,
                           disparity_range=args.disparity_range, params=params,
                           tolerance_px=args.tolerance_px, overlay_dir=args.overlays,
-                          limit=args.limit, group_by=args.group_by)
+                          limit=args.limit, group_by=args.group_by, subset=args.subset)
     except (PerceptionError, json.JSONDecodeError) as exc:
         print(f"stereotrav fusion-eval: {exc}", file=sys.stderr)
         return 2
@@ -450,6 +497,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--params", help="FusionParams overrides as JSON, e.g. '{\"colour_floor\": 0.3}'")
     p.add_argument("--overlays", help="write <id>_fusion.png panels into this folder")
     p.add_argument("--limit", type=int, default=None, help="only the first N scenes")
-    p.add_argument("--group-by", default="ground_kind", help="labels.csv column for the table")
+    p.add_argument("--group-by", default="setting,terrain",
+                   help="labels.csv column(s) for the table, comma-separated (default setting,terrain)")
+    p.add_argument("--subset", choices=SUBSETS, default="all",
+                   help="rough-low: rough terrain, corridor obstacle <= 0.30 m; flat-indoor")
     p.add_argument("--json", help="write the full report here")
     p.set_defaults(func=_cmd_fusion_eval)

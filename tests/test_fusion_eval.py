@@ -53,6 +53,12 @@ def _write_dataset(root, scenes):
         rows.append({"scene_id": sid, "label": "non-traversable", "distance_m": "3.0",
                      "obstacle_kind": "box", "ground_kind": "rough" if kw.get("rough_px") else "flat"})
     (root / "calibration.json").write_text(json.dumps(cal.to_dict()))
+    specs = [{"scene_id": r["scene_id"],
+              "scene": {"setting": "outdoor" if r["ground_kind"] == "rough" else "indoor",
+                        "terrain": r["ground_kind"],
+                        "obstacles": [{"role": "target", "size": [0.3, 0.3, 0.25]}]}}
+             for r in rows]
+    (root / "scenes.jsonl").write_text("".join(json.dumps(x) + "\n" for x in specs))
     with (root / "labels.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -63,14 +69,15 @@ def test_evaluate_on_sim_layout_fused_beats_depth_on_rough_ground(tmp_path):
     pytest.importorskip("perception.terrain")
     box = (200, 300, 3.0, 0.25, (40, 40, 200))
     _write_dataset(tmp_path, [dict(boxes=[box], rough_px=1.5), dict(boxes=[box])])
-    report = evaluate(tmp_path, matcher="gt", overlay_dir=tmp_path / "ov", tolerance_px=1.0)
+    report = evaluate(tmp_path, matcher="gt", overlay_dir=tmp_path / "ov", tolerance_px=1.0,
+                      group_by="ground_kind")
     groups = report["groups"]
     assert set(groups) == {"rough", "flat", "ALL"} and groups["ALL"]["n"] == 2
     assert groups["rough"]["fused"]["f1"] > groups["rough"]["depth"]["f1"] + 0.2
     assert groups["flat"]["fused"]["f1"] >= groups["flat"]["depth"]["f1"] - 0.05
     assert (tmp_path / "ov" / "s000_fusion.png").is_file()
     table = format_table(report)
-    assert "| rough | 1 |" in table
+    assert "| rough | 1 (0) |" in table
     json.dumps(report)
 
 
@@ -94,3 +101,21 @@ def test_fusion_report_writes_overlay_and_json_summary(tmp_path):
     assert pic[gt].mean(axis=0)[2] > pic[gt].mean(axis=0)[1] + 60  # red over the box
     back = json.loads(json.dumps(summary))
     assert back["fractions"]["obstacle"] > 0 and back["steering"]["free_ahead_m"] > 0
+
+
+def test_subsets_select_scenes_and_no_ground_scenes_are_counted_apart(tmp_path):
+    pytest.importorskip("perception.terrain")
+    box = (200, 300, 3.0, 0.25, (40, 40, 200))
+    _write_dataset(tmp_path, [dict(boxes=[box], rough_px=1.5), dict(boxes=[box])])
+    rough = evaluate(tmp_path, matcher="gt", subset="rough-low", group_by="ground_kind")
+    assert [r["scene_id"] for r in rough["scenes"]] == ["s000"]
+    flat = evaluate(tmp_path, matcher="gt", subset="flat-indoor", group_by="ground_kind")
+    assert [r["scene_id"] for r in flat["scenes"]] == ["s001"]
+    # A scene whose disparity is all gone has no ground: scored for neither map.
+    png = tmp_path / "scenes" / "s001_disp.png"
+    cv2.imwrite(str(png), np.zeros((400, 640), np.uint16))
+    flat = evaluate(tmp_path, matcher="gt", subset="flat-indoor", group_by="ground_kind")
+    g = flat["groups"]["flat"]
+    assert g["n"] == 0 and g["no_ground"] == 1 and g["fused"]["tp"] == 0
+    with pytest.raises(InputError, match="subset"):
+        evaluate(tmp_path, matcher="gt", subset="steep")
