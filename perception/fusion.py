@@ -28,9 +28,17 @@ the ground's colour separates them:
    sectors, and the best heading in radians (positive = to the left, REP-103).
 
 The work is done at ``1 / downsample`` resolution (2 by default: about 4x cheaper) and the
-class map is returned at full resolution. Grey images (the OAK-D mono pair) have no chroma:
-there the appearance is the Lab lightness ``L`` instead of ``(a, b)`` (``appearance="auto"``),
-which is not invariant to shadows -- say so when quoting results on grey data.
+class map is returned at full resolution.
+
+Two departures from the paper, both chosen on a development set of simulated scenes
+(``stereotrav fusion-eval``; the held-out figures are in ARCHITECTURE.md) and both
+switchable back: the default appearance is the full Lab colour (``appearance="auto"``:
+``"Lab"`` for colour input) rather than ``(a, b)`` alone, which scored better even with the
+simulator's shadows, and ``colour_floor=0.3`` keeps part of the depth evidence where the
+colour matches the ground, because the pure product ``delta * ||c_i - c||`` erases every
+obstacle that looks like the ground (a concrete wall on concrete, a grey box on a grey
+floor) -- the unsafe failure for a robot. Grey images (the OAK-D mono pair) have no chroma:
+there the appearance is the lightness ``L``, which is not invariant to shadows.
 
 The ground line is read through the contract of :mod:`perception.terrain`: an object with
 ``found``, ``slope`` and ``intercept`` (``d = slope * v + intercept``, disparity in pixels,
@@ -104,8 +112,8 @@ class FusionParams:
     colour_max_age : int
         Frames a tracked colour survives without a measurement.
     appearance : str
-        ``"ab"`` (the paper), ``"Lab"``, ``"L"``, or ``"auto"`` (``"ab"`` for colour input
-        with chroma, ``"L"`` for grey input).
+        ``"ab"`` (the paper), ``"Lab"``, ``"L"``, or ``"auto"`` (``"Lab"`` for colour input,
+        ``"L"`` for grey input).
     colour_scale : float
         Lab distance at which the colour term saturates at 1 (its floor; see ``spread_k``).
     spread_k : float
@@ -129,7 +137,7 @@ class FusionParams:
 
     downsample: int = 2
     segmentation: str = "watershed"
-    cell_px: int = 10
+    cell_px: int = 20
     seed_tolerance_px: float = 1.0
     seed_trim: float = 0.2
     min_seed_pixels: int = 150
@@ -138,12 +146,12 @@ class FusionParams:
     appearance: str = "auto"
     colour_scale: float = 12.0
     spread_k: float = 0.0
-    colour_floor: float = 0.0
+    colour_floor: float = 0.3
     pixel_colour: bool = True
     threshold: float = 0.2
     threshold_per_m: float = 0.02
     threshold_max: float = 0.6
-    min_valid_fraction: float = 0.1
+    min_valid_fraction: float = 0.05
     n_sectors: int = 9
     max_range_m: float = 10.0
 
@@ -405,7 +413,7 @@ def _appearance(image_small: np.ndarray, mode: str, grey_input: bool) -> tuple[n
     bgr = image_small if image_small.ndim == 3 else cv2.cvtColor(image_small, cv2.COLOR_GRAY2BGR)
     lab = cv2.cvtColor(bgr, cv2.COLOR_BGR2Lab)  # uint8: L * 255/100, a + 128, b + 128
     if mode == "auto":
-        mode = "L" if grey_input else "ab"
+        mode = "L" if grey_input else "Lab"
     if mode == "ab":
         out = np.subtract(lab[..., 1:], np.float32(128), dtype=np.float32)
     elif mode == "L":
@@ -691,6 +699,10 @@ def fuse(image: np.ndarray, disp: np.ndarray, ground: GroundLineLike, obstacle: 
     cls = np.where(tau > thr, np.uint8(Traversability.OBSTACLE),
                    np.uint8(Traversability.TRAVERSABLE))
     cls[~known_px] = Traversability.UNKNOWN
+    # A pixel without a disparity above the horizon cannot be shown to be ground: it may
+    # inherit its region's OBSTACLE, never TRAVERSABLE (sky, far walls across a region edge).
+    no_data_sky = (~np.isfinite(disp_px)) & (g_rows <= 0)[:, None]
+    cls[no_data_sky & (cls == Traversability.TRAVERSABLE)] = Traversability.UNKNOWN
     tau = np.where(known_px, tau, np.nan).astype(np.float32)
     timings["classify"] = (time.perf_counter() - t) * 1e3
 

@@ -43,7 +43,7 @@ def test_obstacle_of_other_colour_is_red_and_ground_green():
     assert (cls[ground] == Traversability.TRAVERSABLE).mean() > 0.97
     sky = ~fmt.valid_mask(disp)
     assert (cls[sky] == Traversability.UNKNOWN).mean() > 0.95
-    assert res.ground_colour.source == "measured" and res.ground_colour.channels == "ab"
+    assert res.ground_colour.source == "measured" and res.ground_colour.channels == "Lab"
     # And in the picture: red over the box, green over the ground.
     pic = overlay(img, cls).astype(int)
     box_px, ground_px = pic[inner].mean(axis=0), pic[ground].mean(axis=0)
@@ -74,18 +74,26 @@ def test_colour_removes_rough_ground_false_alarms_and_fills_missed_box_rows():
                                             (420, 470, 5.0, 0.3, BLUE_BOX)], rough_px=1.5)
     obst = depth_obstacles(disp, line, 1.0)
     considered = fmt.valid_mask(disp)
-    _, _, f_depth = _prf(obst & considered, gt)
-    p_fused, r_fused, f_fused = _prf(fuse(img, disp, line, obst, cal).obstacle & considered, gt)
-    assert f_fused > f_depth + 0.3
+    p_depth, r_depth, f_depth = _prf(obst & considered, gt)
+    assert p_depth < 0.2  # the bumps swamp the depth-only image
+    # The paper's product: ground-coloured bumps vanish, the boxes' missed rows fill in.
+    paper = FusionParams(colour_floor=0.0, cell_px=10)
+    p_fused, r_fused, f_fused = _prf(fuse(img, disp, line, obst, cal, paper).obstacle
+                                     & considered, gt)
+    assert f_fused > f_depth + 0.5
     assert p_fused > 0.8 and r_fused > 0.9
+    # The default keeps part of strong depth evidence (colour_floor): fewer false alarms
+    # removed, but still far better than depth alone.
+    p_def, r_def, f_def = _prf(fuse(img, disp, line, obst, cal).obstacle & considered, gt)
+    assert f_def > f_depth + 0.2 and r_def > 0.9
 
 
 def test_paper_product_misses_obstacle_painted_like_ground_and_floor_recovers_it():
     img, disp, line, gt, cal = scene(boxes=[(250, 350, 3.0, 0.3, (60, 110, 90))])
     obst = depth_obstacles(disp, line, 1.0)
-    paper = fuse(img, disp, line, obst, cal, FusionParams(colour_floor=0.0))
+    paper = fuse(img, disp, line, obst, cal, FusionParams(colour_floor=0.0, cell_px=10))
     assert (paper.classes[gt] == Traversability.OBSTACLE).mean() < 0.2
-    floored = fuse(img, disp, line, obst, cal, FusionParams(colour_floor=0.5))
+    floored = fuse(img, disp, line, obst, cal, FusionParams(colour_floor=0.5, cell_px=10))
     # Regions straddle the box where no colour edge marks it; most of what depth saw stays red.
     assert (floored.classes[gt & obst] == Traversability.OBSTACLE).mean() > 0.5
 
@@ -157,7 +165,7 @@ def test_ground_colour_robust_to_obstacle_pixels_near_line():
     img, disp, line, _, cal = scene(boxes=[(0, 640, 1.2, 0.02, RED_BOX)])
     clean = fuse(*scene()[:3], np.zeros(disp.shape, bool), cal).ground_colour
     res = fuse(img, disp, line, np.zeros(disp.shape, bool), cal)
-    diff = np.hypot(*(np.subtract(res.ground_colour.value, clean.value)))
+    diff = np.linalg.norm(np.subtract(res.ground_colour.value, clean.value))
     assert diff < 3.0
 
 
