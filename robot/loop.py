@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_link.protocol import State
+from perception.camera.base import EndOfStream
 from perception.errors import PerceptionError
 
 from .config import RobotConfig
@@ -89,6 +90,7 @@ class RobotLoop:
         self._last_send = -math.inf
         self.link_errors = 0
         self.failsafe_recoveries = 0
+        self.camera_ended = False
         self._pattern = None
         self.pattern_started = False
         self._seen_progress = False
@@ -120,11 +122,20 @@ class RobotLoop:
             self._last_cmd = None  # resend next step
             log.warning("link: %s failed: %s", cmd.kind, exc)
 
-    def start(self, pattern) -> None:
-        """Arm the base and hand it the search pattern (it stays stopped until GO)."""
-        self.link.stop()
-        self.link.arm()
-        self.link.search(pattern)
+    def start(self, pattern, attempts: int = 5) -> None:
+        """Arm the base and hand it the search pattern (it stays stopped until GO).
+
+        Each command is retried (the link already resends with the same seq within one
+        attempt); a base that stays silent raises the link's typed error."""
+        for send in (self.link.stop, self.link.arm, lambda: self.link.search(pattern)):
+            for i in range(attempts):
+                try:
+                    send()
+                    break
+                except Exception as exc:  # noqa: BLE001 - re-raised on the last attempt
+                    if i == attempts - 1:
+                        raise
+                    log.warning("mission start: %s; retrying", exc)
         self._pattern = pattern
         self.pattern_started = True
         self._last_cmd = "stop"
@@ -167,6 +178,8 @@ class RobotLoop:
         t_read = time.perf_counter()
         try:
             frame = self.camera.read(timeout=timeout)
+        except EndOfStream:
+            self.camera_ended = True
         except PerceptionError as exc:
             log.warning("camera: %s", exc)
         read_ms = (time.perf_counter() - t_read) * 1e3

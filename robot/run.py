@@ -129,6 +129,9 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             now = time.monotonic()
             if loop.done:
                 break
+            if loop.camera_ended:
+                result = "camera stream ended"
+                break
             if cfg.duration and now - t0 >= cfg.duration:
                 result = "duration reached"
                 break
@@ -236,7 +239,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"{summary['stops']} stops, {summary['detours']} detours, "
           f"{summary.get('collisions', 0)} collisions, {summary['fps']:.1f} fps")
     print(f"run: report in {out}/summary.md (path.png, frames/, summary.json, decisions.csv)")
-    return 0 if summary["result"] in ("completed", "duration reached") else 1
+    return 0 if summary["result"] in ("completed", "duration reached", "camera stream ended") else 1
 
 
 def register(sub: argparse._SubParsersAction) -> None:

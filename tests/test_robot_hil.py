@@ -1,0 +1,229 @@
+"""Hardware-in-the-loop tests of the robot loop: real perception, the shipped ONNX model, and
+the simulated base (or the C firmware under simavr) behind a real pseudo-terminal."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from firmware_link import open_link
+from firmware_link.protocol import State
+from firmware_link.simbase import SimBase
+from models.runtime import TraversabilityClassifier
+from perception.camera import open_camera
+from perception.camera.base import StereoSource
+from perception.terrain import DEFAULT_SPEC
+from robot.config import RobotConfig
+from robot.loop import RobotLoop
+from robot.mission import pattern_from_config
+from robot.pipeline import PerceptionPipeline
+from robot.run import shipped_model_path
+
+from robot_fixtures import render_approach
+
+FAR = 6    # frames 0..5: the box is 1.7-2.2 m ahead (traversable)
+NEAR = 6   # frames 6..: the box is 0.30-0.34 m ahead (not traversable)
+
+
+@pytest.fixture(scope="module")
+def approach(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("approach")
+    render_approach(folder)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def classifier():
+    return TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
+
+
+def _loop(camera, link, classifier, **cfg) -> RobotLoop:
+    config = RobotConfig(resume_frames=2, blocked_timeout=1000.0, **cfg)
+    pipeline = PerceptionPipeline(camera.camera_info.calibration, classifier, DEFAULT_SPEC)
+    return RobotLoop(camera, link, pipeline, config)
+
+
+def _pattern():
+    return pattern_from_config(RobotConfig(spacing=1.0, legs=4, speed=0.2))
+
+
+def test_clear_scene_drives_and_obstacle_stops_on_the_wire_within_one_frame(approach, classifier):
+    camera = open_camera(f"replay://{approach}")
+    link = open_link("pty://")
+    base = link.sim_base
+    try:
+        loop = _loop(camera, link, classifier)
+        loop.start(_pattern())
+        states = []
+        for _ in range(10):
+            rec = loop.step(read_timeout=1.0)
+            with base.lock:
+                states.append((rec, base.core.state))
+        far = [r for r, _ in states if r.seq is not None and r.seq < FAR]
+        assert all(r.traversable for r in far), [(r.seq, r.decision) for r in far]
+        # GO after two good frames: the base is executing the pattern.
+        assert any(s in (State.SEARCHING,) for r, s in states if r.seq is not None and r.seq < FAR)
+        first_bad = next(i for i, (r, _) in enumerate(states) if r.seq is not None and r.seq >= NEAR)
+        rec, state = states[first_bad]
+        assert rec.traversable is False and rec.command == "stop"
+        assert state not in (State.SEARCHING, State.DRIVING), state
+    finally:
+        link.close()
+        camera.close()
+
+
+class _Stalling(StereoSource):
+    """A real replay that stops delivering frames after ``n`` (a camera that hangs)."""
+
+    def __init__(self, inner, n: int) -> None:
+        super().__init__()
+        self.inner, self.n, self.stalled_at = inner, n, None
+
+    @property
+    def camera_info(self):
+        return self.inner.camera_info
+
+    def _read_internal(self, timeout):
+        if self.n > 0:
+            self.n -= 1
+            return self.inner.read(timeout)
+        if self.stalled_at is None:
+            self.stalled_at = time.monotonic()
+        time.sleep(timeout or 0)
+        return None
+
+    def _close_internal(self):
+        self.inner.close()
+
+
+def test_stalled_camera_stops_the_base_within_200_ms(approach, classifier):
+    camera = _Stalling(open_camera(f"replay://{approach}?loop=1"), n=4)
+    link = open_link("pty://")
+    base = link.sim_base
+    try:
+        loop = _loop(camera, link, classifier, camera_timeout=0.15)
+        loop.start(_pattern())
+        for _ in range(4):
+            loop.step(read_timeout=1.0)
+        with base.lock:
+            assert base.core.state == State.SEARCHING
+        # The last frame was delivered: from now on the camera is silent.
+        t_last = time.monotonic()
+        stopped_at = None
+        while time.monotonic() - t_last < 1.0:
+            loop.step()
+            with base.lock:
+                if base.core.state != State.SEARCHING:
+                    stopped_at = time.monotonic()
+                    break
+        assert stopped_at is not None, "base still driving 1 s after the camera stalled"
+        assert stopped_at - t_last <= 0.2, stopped_at - t_last
+        assert "camera" in loop.records[-1].reason
+    finally:
+        link.close()
+        camera.close()
+
+
+def test_killed_host_leaves_the_base_in_failsafe_within_its_deadman(approach, tmp_path):
+    deadman = 0.3
+    base = SimBase.on_pty().start()
+    with base.lock:
+        from firmware_link.protocol import Param
+
+        base.core.params[Param.DEADMAN_MS] = int(deadman * 1000)
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    host = subprocess.Popen(
+        [sys.executable, "-m", "robot.cli", "run", "--camera", f"replay://{approach}?loop=1",
+         "--link", f"serial://{base.port_path}", "--spacing", "1.0", "--legs", "4",
+         "--out", str(tmp_path / "run"), "--quiet"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 60:
+            with base.lock:
+                armed = base.core.state != State.FAILSAFE
+            if armed or host.poll() is not None:
+                break
+            time.sleep(0.02)
+        assert host.poll() is None, host.stderr.read().decode()
+        assert armed, "the host never armed the base"
+        time.sleep(0.5)  # a few loop iterations with the base under host control
+        host.send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        host.wait(5)
+        while time.monotonic() - killed < 2.0:
+            with base.lock:
+                if base.core.state == State.FAILSAFE:
+                    break
+            time.sleep(0.005)
+        latched = time.monotonic() - killed
+        with base.lock:
+            assert base.core.state == State.FAILSAFE
+            assert base.core.v_cmd == 0 and base.core.w_cmd == 0
+        assert latched <= deadman + 0.05, latched
+    finally:
+        if host.poll() is None:
+            host.kill()
+        base.close()
+
+
+def _replay_once(approach, classifier) -> list[tuple]:
+    camera = open_camera(f"replay://{approach}")
+    link = open_link("pty://")
+    t = [0.0]
+
+    def clock():
+        t[0] += 0.05
+        return t[0]
+
+    try:
+        config = RobotConfig(resume_frames=2, blocked_timeout=1000.0, camera_timeout=10.0,
+                             ground_timeout=10.0)
+        pipeline = PerceptionPipeline(camera.camera_info.calibration, classifier, DEFAULT_SPEC)
+        loop = RobotLoop(camera, link, pipeline, config, clock=clock)
+        loop.start(_pattern())
+        while not loop.camera_ended:
+            loop.step(read_timeout=1.0)
+        return [r.key() for r in loop.records if r.seq is not None]
+    finally:
+        link.close()
+        camera.close()
+
+
+def test_replay_of_a_recorded_run_gives_the_same_decisions_twice(approach, classifier):
+    first = _replay_once(approach, classifier)
+    second = _replay_once(approach, classifier)
+    assert len(first) == 10
+    assert first == second
+    assert {k[4] for k in first} >= {"stop", "go"}  # the run did both, so the check can fail
+
+
+def test_go_and_stop_reach_the_c_firmware_under_simavr(approach, classifier):
+    from link_fixtures import FirmwareTarget
+
+    target = FirmwareTarget()  # skips with the reason when avr-gcc/simavr are missing
+    camera = open_camera(f"replay://{approach}")
+    link = open_link(target.url)
+    try:
+        loop = _loop(camera, link, classifier)
+        loop.start(_pattern())
+        seen = []
+        for _ in range(10):
+            rec = loop.step(read_timeout=1.0)
+            after = link.clock()  # the first STATUS sent after this step's command was ACKed
+            st = link.wait_status(lambda s: True, 0.5, newer_than=after)
+            seen.append((rec, State(int(st.state))))
+        assert any(s == State.SEARCHING for r, s in seen if r.seq is not None and r.seq < FAR)
+        r, s = next((r, s) for r, s in seen if r.seq is not None and r.seq >= NEAR)
+        assert r.command == "stop" and s != State.SEARCHING
+    finally:
+        link.close()
+        camera.close()
+        target.close()
