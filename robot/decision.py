@@ -31,7 +31,8 @@ class DecisionParams:
     blocked_timeout_s: float = 1.5
     turn_rate_radps: float = 0.6
     heading_tolerance_rad: float = 0.12
-    bypass_distance_m: float = 0.6
+    bypass_distance_m: float = 0.8
+    min_turn_rad: float = 0.8          # turn at least this far: clears the robot's half-width
     bypass_speed_mps: float = 0.15
     max_turn_s: float = 6.0
 
@@ -121,7 +122,9 @@ class StopGoDecider:
         self.mode = Mode.TURNING
         self.detours += 1
         self.turn_started = inp.now
-        self.turn_target = float(inp.best_heading_rad or 0.0)
+        best = float(inp.best_heading_rad or 0.0)
+        sign = 1.0 if best >= 0 else -1.0
+        self.turn_target = sign * min(max(abs(best), self.params.min_turn_rad), math.pi / 2)
         self.turned = 0.0
         self.turn_from = inp.odometry_heading
         return self._turn_cmd("turn toward freest heading")

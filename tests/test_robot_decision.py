@@ -31,7 +31,7 @@ def test_unhealthy_input_always_stops_and_never_detours():
 
 def test_blocked_long_enough_turns_then_bypasses_then_rejoins():
     p = DecisionParams(resume_frames=1, blocked_timeout_s=0.5, turn_rate_radps=1.0,
-                       heading_tolerance_rad=0.05, bypass_distance_m=0.5)
+                       heading_tolerance_rad=0.05, bypass_distance_m=0.5, min_turn_rad=0.4)
     d = StopGoDecider(p)
     d.step(_go(0.0))
     t = 0.0
@@ -51,6 +51,21 @@ def test_blocked_long_enough_turns_then_bypasses_then_rejoins():
     assert cmd.kind == "drive"
     cmd = d.step(_go(t + 0.2, odometry_xy=(0.55, 0.0)))
     assert cmd.kind == "go" and d.mode is Mode.SEARCHING
+
+
+def test_detour_turn_uses_odometry_heading_and_a_minimum_angle():
+    d = StopGoDecider(DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+                                     heading_tolerance_rad=0.05))
+    d.step(_go(0.0, odometry_heading=0.0))
+    cmd = d.step(Inputs(now=0.1, healthy=True, traversable=False, best_heading_rad=-0.1,
+                        odometry_heading=0.0))
+    assert cmd.kind == "drive" and cmd.w_radps < 0   # turns right, toward the free side
+    assert d.turn_target == -0.8                      # but at least the minimum angle
+    # a slow loop: odometry, not elapsed time, says when the turn is done
+    cmd = d.step(Inputs(now=5.0, healthy=True, traversable=True, odometry_heading=-0.3))
+    assert d.mode is Mode.TURNING
+    cmd = d.step(Inputs(now=5.1, healthy=True, traversable=True, odometry_heading=-0.79))
+    assert d.mode is Mode.BYPASSING and cmd.v_mps > 0
 
 
 def test_pattern_done_stops():
