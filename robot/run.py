@@ -121,6 +121,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     t0 = time.monotonic()
     result = "completed"
     last_print = 0.0
+    last_cover, cover_share = 0.0, None
     pts = pattern_polyline(pattern)
     try:
         loop.start(pattern)
@@ -141,8 +142,11 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             if not quiet and now - last_print >= 0.5:
                 last_print = now
                 cov = None
-                if harness is not None and harness.drivetrain.true_path:
-                    cov = coverage(pts, np.asarray(harness.drivetrain.true_path)[:, :2]).share
+                if harness is not None and now - last_cover >= 3.0:
+                    last_cover = now
+                    tp = harness.true_path()
+                    cover_share = coverage(pts, tp[:, :2]).share if len(tp) else 0.0
+                cov = cover_share
                 print("\r" + _status_line(loop, t0, now, cov, link), end="", flush=True)
     except (KeyboardInterrupt, _Terminate):
         result = "interrupted"
@@ -170,15 +174,15 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     collisions = np.empty((0, 2))
     obstacles = None
     if harness is not None:
-        true_path = np.asarray(harness.drivetrain.true_path, dtype=float).reshape(-1, 3)[:, :2]
+        true_path = harness.true_path()[:, :2]
         cov = coverage(pts, true_path if len(true_path) else odom_path)
-        hits = [c for c in harness.contacts()]
+        hits = harness.contacts()
         info.update(coverage=cov.share, driven_length_m=cov.driven_length_m, seed=seed,
-                    collisions=len(hits), contact_bodies=[str(c) for c in hits][:10])
+                    collisions=len(hits),
+                    collision_log=[{"t": t, "x": x, "y": y, "kind": k} for t, x, y, k in hits][:20])
         obstacles = obstacle_footprints(harness.scene)
         if hits:
-            p = harness.true_pose()
-            collisions = np.array([[p.x, p.y]])
+            collisions = np.array([[x, y] for _, x, y, _ in hits])
     else:
         info.update(coverage=coverage(pts, odom_path).share if len(odom_path) else 0.0)
     out.mkdir(parents=True, exist_ok=True)

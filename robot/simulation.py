@@ -1,10 +1,11 @@
 """Closed-loop simulation: the simulated world, its stereo rig and the simulated base on a real
 pseudo-terminal, wired so that the base's motor commands move the PyBullet robot.
 
-The base runs in its own thread (as firmware would, on its own clock) and steps the world
-through :class:`PyBulletDrivetrain`; the loop renders frames from the same world through
-:class:`LockedSimCamera`. One lock serialises the two, because a PyBullet client is not
-thread-safe. Nothing here is a mock: the host talks the real protocol over a real pty.
+A simulator process owns the world: the simulated base runs there in its own thread (as
+firmware would, on its own chip and clock) and steps the world through
+:class:`PyBulletDrivetrain`; frames are rendered there too (:class:`LockedSimCamera`, one lock,
+because a PyBullet client is not thread-safe) and sent to the host over a pipe. The host
+process runs the real loop and talks the real protocol over the real pty. Nothing is a mock.
 """
 
 from __future__ import annotations
@@ -16,6 +17,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from firmware_link.patterns import SearchPattern, waypoints
+
+from perception.calibration import StereoCalibration
+from perception.camera.base import CameraInfo, Frame, StereoSource, now
+from perception.errors import CameraDisconnected
 
 from .sim.camera import SimCamera
 from .sim.rig import RigConfig
@@ -44,6 +49,8 @@ class PyBulletDrivetrain:
         self._w = 0.0
         self._pending = 0.0
         self.true_path: list[tuple[float, float, float]] = []
+        #: every touch of an obstacle seen after a physics step: (sim time, x, y, kind)
+        self.collisions: list[tuple[float, float, float, str]] = []
 
     def set_velocity(self, v_mps: float, w_radps: float) -> None:
         self._v, self._w = float(v_mps), float(w_radps)
@@ -61,6 +68,10 @@ class PyBulletDrivetrain:
         with self.lock:
             self.world.step(n * step, self._v, self._w)
             p = self.world.pose()
+            hits = self.world.contacts()
+        for c in hits:
+            if not self.collisions or self.world.time - self.collisions[-1][0] > 0.5:
+                self.collisions.append((self.world.time, p.x, p.y, c.kind))
         if not self.true_path or math.hypot(p.x - self.true_path[-1][0], p.y - self.true_path[-1][1]) > 0.02:
             self.true_path.append((p.x, p.y, self.world.time))
 
@@ -159,56 +170,142 @@ def obstacle_footprints(scene: SceneSpec) -> list[dict]:
     return out
 
 
+class SimProcessCamera(StereoSource):
+    """The simulated rig as a camera, rendered in the simulator process and sent over a pipe."""
+
+    def __init__(self, conn, calibration: StereoCalibration, seed: int, fps: float) -> None:
+        super().__init__()
+        self._conn = conn
+        self._pending = False
+        self._info = CameraInfo(url=f"sim://?seed={seed}&world=mission", backend="sim",
+                                calibration=calibration, fps=fps, has_color=True)
+
+    @property
+    def camera_info(self) -> CameraInfo:
+        return self._info
+
+    def _read_internal(self, timeout):
+        if not self._pending:
+            self._conn.send(("frame",))
+            self._pending = True
+        if not self._conn.poll(timeout):
+            return None  # still rendering: the reply is taken by the next read
+        self._pending = False
+        kind, payload = self._conn.recv()
+        if kind != "frame":
+            raise CameraDisconnected(f"simulator: {payload}")
+        left, right, color, seq, t, pose = payload
+        return Frame(left=left, right=right, seq=seq, device_time=t, host_time=now(),
+                     color=color, meta={"pose": pose})
+
+
+def _serve(conn, scene: SceneSpec, seed: int, deadman_ms: int, max_lead_s: float | None,
+           fps: float) -> None:
+    """The simulator process: world, PyBullet drivetrain, simulated base on a pty, renderer."""
+    from firmware_link.protocol import Param
+    from firmware_link.simbase import SimBase
+
+    from .sim.body import BodyConfig
+
+    body = BodyConfig()
+    world = SimWorld(scene, RigConfig().with_(mount_x=body.length / 2), robot=body, rng=seed)
+    lock = threading.Lock()
+    drivetrain = PyBulletDrivetrain(world, lock, max_lead_s)
+    camera = LockedSimCamera(world, lock, drivetrain, fps=fps)
+    base = SimBase.on_pty(drivetrain=drivetrain)
+    base.core.params[Param.DEADMAN_MS] = int(deadman_ms)
+    base.start()
+    conn.send(("ready", (base.port_path, world.rig.calibration().to_dict())))
+    try:
+        while True:
+            try:
+                msg = conn.recv()
+            except EOFError:
+                break
+            if msg[0] == "frame":
+                f = camera.read(timeout=None)
+                conn.send(("frame", (f.left, f.right, f.color, f.seq, f.device_time,
+                                     f.meta.get("pose"))))
+            elif msg[0] == "state":
+                with lock:
+                    pose = world.pose()
+                conn.send(("state", {"true_path": list(drivetrain.true_path),
+                                     "collisions": list(drivetrain.collisions),
+                                     "pose": (pose.x, pose.y, pose.yaw), "time": world.time}))
+            elif msg[0] == "close":
+                break
+    finally:
+        base.close()
+        world.close()
+        conn.close()
+
+
 @dataclass
 class SimHarness:
-    """A running closed-loop simulation: world, camera, link (to the simulated base on a pty)."""
+    """A running closed-loop simulation: the simulator process (world, renderer, simulated
+    base on a real pty) and, in this process, its camera and the host link to the base."""
 
-    world: SimWorld
-    camera: LockedSimCamera
+    camera: SimProcessCamera
     link: object
-    drivetrain: PyBulletDrivetrain
     scene: SceneSpec
-    lock: threading.Lock
+    process: object
+    conn: object
+    port_path: str
 
-    def contacts(self):
-        with self.lock:
-            return self.world.contacts()
+    def _state(self) -> dict:
+        if self.camera._pending:  # a frame request is in flight: take its reply first
+            self.camera._conn.recv()
+            self.camera._pending = False
+        self.conn.send(("state",))
+        kind, payload = self.conn.recv()
+        return payload
 
-    def true_pose(self):
-        with self.lock:
-            return self.world.pose()
+    def contacts(self) -> list[tuple[float, float, float, str]]:
+        """Obstacle touches recorded during the whole run: (sim time, x, y, kind)."""
+        return self._state()["collisions"]
+
+    def true_path(self) -> np.ndarray:
+        return np.asarray(self._state()["true_path"], dtype=float).reshape(-1, 3)
 
     def close(self) -> None:
         try:
             self.link.close()
         finally:
             try:
-                self.camera.close()
-            finally:
-                self.world.close()
+                self.conn.send(("close",))
+            except (BrokenPipeError, OSError):
+                pass
+            self.process.join(10)
+            if self.process.is_alive():
+                self.process.kill()
 
 
-def open_sim_harness(pattern: SearchPattern, seed: int, *, link_url: str = "pty://",
-                     fps: float = 10.0, rig: RigConfig | None = None,
+def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
                      obstacles_on_path: int = 2, distractors: int = 4,
-                     deadman_ms: int = 400) -> SimHarness:
-    """Build the mission world for ``seed`` and connect the simulated base on a real pty."""
+                     deadman_ms: int = 400, max_lead_s: float | None = 0.1) -> SimHarness:
+    """Start the simulator process for ``seed`` and connect to its base over the real pty.
+
+    The simulated base runs in its own process, as firmware runs on its own chip: a host
+    that stalls (or dies) trips the base's deadman, the simulator's rendering never does.
+    """
+    import multiprocessing as mp
+
     from firmware_link import open_link
 
     scene = mission_scene(MissionWorldSpec(seed, obstacles_on_path, distractors), pattern)
-    rig = rig or RigConfig()
-    from .sim.body import BodyConfig
-
-    body = BodyConfig()
-    world = SimWorld(scene, rig.with_(mount_x=body.length / 2), robot=body, rng=seed)
-    lock = threading.Lock()
-    drivetrain = PyBulletDrivetrain(world, lock)
-    camera = LockedSimCamera(world, lock, drivetrain, url=f"sim://?seed={seed}&world=mission", fps=fps)
-    q = f"?deadman_ms={deadman_ms}" if link_url == "pty://" else ""
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe()
+    proc = ctx.Process(target=_serve, args=(child, scene, seed, deadman_ms, max_lead_s, fps),
+                       daemon=True, name=f"stereotrav-sim-{seed}")
+    proc.start()
+    child.close()
     try:
-        link = open_link(link_url + q, drivetrain=drivetrain)
+        if not parent.poll(60):
+            raise RuntimeError("the simulator process did not start within 60 s")
+        kind, (port, calib) = parent.recv()
+        camera = SimProcessCamera(parent, StereoCalibration.from_dict(calib, source="sim"), seed, fps)
+        link = open_link(f"serial://{port}")
     except BaseException:
-        camera.close()
-        world.close()
+        proc.kill()
         raise
-    return SimHarness(world, camera, link, drivetrain, scene, lock)
+    return SimHarness(camera, link, scene, proc, parent, port)
