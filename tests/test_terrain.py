@@ -413,3 +413,11 @@ def test_nothing_above_the_horizon_is_ground():
     labels = label_pixels(disp, ground, 2.0)
     assert np.all(labels[:101] == LABEL_OBSTACLE)
     assert np.all(labels[101:] == LABEL_GROUND)
+
+
+def test_camera_pointing_at_the_sky_gives_falsy_result_with_reason():
+    r = render_scene(Scene(_calib(), 0.5, -40.0), texture_fraction=0.6, rng=9)
+    assert not (r.labels > 0).any()  # the floor is out of view; the sky has no disparity
+    res = TerrainAnalyzer(DEFAULT_SPEC, _calib(), track=False).analyze(r.disp)
+    assert not res.ground and "empty" in res.ground.reason
+    assert not res.obstacle.any() and np.all(res.features == 0)
