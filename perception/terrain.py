@@ -980,7 +980,9 @@ def compute_features(
     ground : GroundLine
         When falsy the band is empty, so every counted pixel is off the ground: the features
         are then the rows' total counts (the scene looks maximally obstructed, which is the
-        fail-safe reading of "no floor visible").
+        fail-safe reading of "no floor visible"). An empty map has zero features, which a
+        classifier may read as free space: callers must also require ``bool(ground)`` before
+        driving (the robot loop does).
     spec : FeatureSpec
     image_width : int
         Columns of the disparity map (normalisation).
