@@ -164,3 +164,50 @@ def test_cli_record_and_camera(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert "replay-mcap" in text and "read 5 frames" in text and "640x480" in text
     assert main(["record", "--camera", f"replay://{tmp_path}/missing", "--out", str(out)]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def test_calibration_given_at_replay_must_fit_the_recording(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    with McapRecorder(path, CALIB) as rec:
+        rec.write(_frames(1)[0])
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({**CALIB.to_dict(), "width": 640, "height": 400}))
+    from perception.errors import CalibrationError
+
+    with pytest.raises(CalibrationError, match="640x400"):
+        open_camera(f"replay://{path}?calib={other}")
+    with open_camera(f"replay://{path}?calib=none") as cam:
+        assert cam.camera_info.calibration is None
+
+
+def test_camera_save_writes_a_replayable_folder(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    src = _frames(2)
+    with McapRecorder(path, CALIB) as rec:
+        for f in src:
+            rec.write(f)
+    out = tmp_path / "pairs"
+    assert main(["camera", "--camera", f"replay://{path}", "--frames", "2", "--save", str(out)]) == 0
+    with open_camera(f"replay://{out}") as cam:
+        assert cam.camera_info.calibration.to_dict() == CALIB.to_dict()
+        got = list(cam)
+    assert [g.meta["name"] for g in got] == ["000010", "000012"]
+    for a, b in zip(src, got, strict=True):
+        assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)
+        assert np.array_equal(a.color, b.color)
+    assert (out / "000010_disp.png").is_file()
+
+
+def test_record_skips_an_unusable_frame_and_keeps_its_gap(tmp_path: Path) -> None:
+    import shutil
+
+    pairs = tmp_path / "pairs"
+    shutil.copytree(DATA, pairs)
+    (pairs / "cycles_left.png").unlink()
+    out = tmp_path / "gap.mcap"
+    with open_camera(f"replay://{pairs}") as cam:
+        assert record(cam, out) == 2
+        assert cam.frame_errors == 1
+    with open_camera(f"replay://{out}") as cam:
+        assert [f.seq for f in cam] == [0, 2]
+        assert cam.frames_dropped == 1

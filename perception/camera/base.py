@@ -92,7 +92,7 @@ class StereoSource(abc.ABC):
     def _read_internal(self, timeout: float | None) -> Frame | None:
         """Return the next frame, or None if none arrived within ``timeout`` seconds."""
 
-    def _close_internal(self) -> None:  # noqa: B027 - optional hook
+    def _close_internal(self) -> None:
         """Release the backend's resources (called once)."""
 
     def read(self, timeout: float | None = 1.0) -> Frame | None:
@@ -139,12 +139,21 @@ class StereoSource(abc.ABC):
                 "frame_errors": self.frame_errors}
 
     def __iter__(self):
-        """Frames until the source ends (a replay without loop) or is closed; FrameError propagates."""
-        while True:
+        """Frames until a finite source ends or the source is closed.
+
+        A source that goes away (unplugged, stalled) raises its
+        :class:`~perception.errors.CameraDisconnected` rather than ending the loop quietly;
+        a :class:`FrameError` also propagates (the next iteration would continue).
+        """
+        while not self._closed:
             try:
                 frame = self.read(timeout=None)
-            except CameraDisconnected:
+            except EndOfStream:
                 return
+            except CameraDisconnected:
+                if self._closed:
+                    return
+                raise
             if frame is not None:
                 yield frame
 
@@ -204,7 +213,7 @@ class UrlOptions:
             v = float(self.values[key])
         except ValueError:
             raise self._bad(key, "not a number") from None
-        if v != v or (minimum is not None and v < minimum):
+        if np.isnan(v) or (minimum is not None and v < minimum):
             raise self._bad(key, f"must be >= {minimum}")
         return v
 
@@ -274,7 +283,7 @@ class Prefetcher:
         except StopIteration:
             self._exhausted = True
             return self._END
-        except Exception as exc:  # e.g. a damaged file found while scanning ahead
+        except Exception as exc:  # noqa: BLE001 - any producer error is delivered in order
             self._exhausted = True
             return _Raiser(exc)
 

@@ -4,6 +4,7 @@ Folder layouts recognised (first match wins):
 
 ==========================  ===================================================================
 sim data set (contract 1)   ``scenes/<id>_left.png``, ``_right.png``, ``_color.png`` + ``calibration.json``
+                            (``labels.csv`` rows go to ``frame.meta["labels"]``)
 KITTI grey                  ``image_0/`` + ``image_1/`` (+ ``calib.txt``, ``times.txt``)
 KITTI colour                ``image_2/`` + ``image_3/`` (``?pair=color``, or when no grey pair)
 two folders                 ``left/`` + ``right/`` (files matched by name)
@@ -13,7 +14,8 @@ name pairs                  ``NAME_left.png`` + ``NAME_right.png`` (+ ``NAME_col
 The calibration is found beside the images (``calibration.json``, ``stereodemo_calibration.json``,
 ``calib.txt``, ``calib_cam_to_cam.txt``, ``calibration.yaml``/``stereo.yaml``, or ROS
 ``left.yaml`` + ``right.yaml``) or given with ``?calib=PATH[,PATH]``; when it carries rectification
-maps (raw images) the pairs are rectified on the way out. A ``.mcap`` path replays a recording
+maps (raw images) the pairs are rectified on the way out; ``?calib=none`` ignores any calibration
+file and delivers the images as they are (``calibration`` None), e.g. for calibrating. A ``.mcap`` path replays a recording
 made by ``stereotrav record`` bit-exactly (:mod:`perception.camera.mcap_io`).
 
 Options: ``rate=`` (0 = as fast as possible, the default; 1 = real time by the recorded
@@ -39,13 +41,21 @@ from ..calibration import StereoCalibration
 from ..calibration_io import apply_maps, load_calibration
 from ..errors import CalibrationError, CameraError, CameraNotFound, FrameError
 from .base import (
-    CameraInfo, CameraURLError, EndOfStream, Frame, Prefetcher, StereoSource, UrlOptions, now, url_path,
+    CameraInfo,
+    CameraURLError,
+    EndOfStream,
+    Frame,
+    Prefetcher,
+    StereoSource,
+    UrlOptions,
+    now,
+    url_path,
     url_string,
 )
 
 __all__ = ["FolderReplay", "ReplayItem", "open_replay", "scan_folder"]
 
-FORM = "replay://PATH[?rate=0&loop=0&start=0&fps=10&pair=grey|color&calib=FILE[,FILE]&prefetch=4]"
+FORM = "replay://PATH[?rate=0&loop=0&start=0&fps=10&pair=grey|color&calib=FILE[,FILE]|none&prefetch=4]"
 IMAGE_EXTS = (".png", ".pgm", ".ppm", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 CALIB_NAMES = (
     "calibration.json", "stereodemo_calibration.json", "calib.txt", "calib_cam_to_cam.txt",
@@ -111,6 +121,17 @@ def _read_times(path: Path) -> list[float] | None:
         return [float(line.split()[0]) for line in path.read_text().splitlines() if line.strip()]
     except (ValueError, OSError):
         return None
+
+
+def _read_labels(path: Path) -> dict[str, dict[str, str]]:
+    """``labels.csv`` of a data set (contract 1) as scene_id -> row; empty when absent/unreadable."""
+    import csv
+
+    try:
+        with open(path, newline="") as fh:
+            return {row["scene_id"]: dict(row) for row in csv.DictReader(fh) if row.get("scene_id")}
+    except (OSError, KeyError, csv.Error):
+        return {}
 
 
 def _find_calibration(folder: Path) -> list[Path] | None:
@@ -205,13 +226,15 @@ class FolderReplay(StereoSource):
             raise CameraNotFound(f"replay folder not found: {folder}; expected {FORM}")
         self.folder = folder
         self.layout, self.items, found_calib, kitti_pair = scan_folder(folder, pair)
+        self._labels = _read_labels(folder / "labels.csv") if self.layout == "stereotrav-sim" else {}
         self.rate, self.loop, self.fps = rate, loop, fps
         self._url = url or f"replay://{folder}"
         self._start = self._resolve_start(start)
         self._pending: Frame | None = None
         self._t0_wall: float | None = None
         self._t0_rec: float | None = None
-        paths = calib_paths or found_calib
+        # calib_paths == [] means "none": raw frames, even if a calibration file lies beside them
+        paths = found_calib if calib_paths is None else calib_paths
         first = self._first_complete()
         size = (int(first.shape[1]), int(first.shape[0]))
         if calibration is None and paths:
@@ -339,6 +362,8 @@ class FolderReplay(StereoSource):
         meta = {"name": item.name, "index": idx, "loop": pass_}
         if item.ground_truth is not None:
             meta["ground_truth_disparity"] = str(item.ground_truth)
+        if item.name in self._labels:
+            meta["labels"] = self._labels[item.name]
         return Frame(left=left, right=right, seq=seq, device_time=rec_time, host_time=now(),
                      color=color, meta=meta)
 
@@ -358,7 +383,9 @@ def open_replay(parts: SplitResult) -> StereoSource:
     path = Path(path_s).expanduser()
     calibration = None
     calib_paths = None
-    if calib_arg:
+    if calib_arg and calib_arg.lower() == "none":
+        calib_paths = []
+    elif calib_arg:
         calib_paths = [Path(p).expanduser() for p in calib_arg.split(",")]
         missing = [p for p in calib_paths if not p.is_file()]
         if missing:
@@ -373,7 +400,8 @@ def open_replay(parts: SplitResult) -> StereoSource:
         if not start.isdigit():
             raise CameraURLError(f"start= of a recording must be a frame index, got {start!r}")
         return McapReplay(path, rate=rate, loop=loop, start=int(start), calibration=calibration,
-                          prefetch=prefetch, url=url_string(parts))
+                          use_stored_calibration=calib_paths is None, prefetch=prefetch,
+                          url=url_string(parts))
     if not path.exists():
         raise CameraNotFound(f"replay path not found: {path}; expected {FORM}")
     return FolderReplay(

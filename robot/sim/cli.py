@@ -18,7 +18,10 @@ def _dataset_group(subparsers: argparse._SubParsersAction) -> argparse._SubParse
         sub.required = True
         parser.set_defaults(_dataset_sub=sub)
         return sub
-    return parser.get_default("_dataset_sub")
+    sub = parser.get_default("_dataset_sub")
+    if sub is None:  # another provider made "dataset" without sharing its subcommands
+        raise RuntimeError("the 'dataset' command exists but does not accept subcommands")
+    return sub
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -35,7 +38,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="worker processes (default: up to 2)")
     sim.add_argument("--width", type=int, default=640, help="image width (default 640)")
     sim.add_argument("--height", type=int, default=400, help="image height (default 400)")
-    sim.add_argument("--no-noise", action="store_true", help="no sensor noise or gain mismatch")
+    sim.add_argument("--no-noise", action="store_true",
+                     help="no sensor noise (the right camera's gain mismatch stays)")
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
     sim.set_defaults(func=_cmd_sim)
     sheet = sub.add_parser("sheet", help="contact sheet PNG of a dataset folder with labels")
@@ -43,6 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sheet.add_argument("--out", required=True, help="PNG to write")
     sheet.add_argument("--count", type=int, default=24, help="scenes to show (default 24)")
     sheet.add_argument("--columns", type=int, default=4)
+    sheet.add_argument("--every", type=int, default=1, help="show every K-th scene (default 1)")
     sheet.set_defaults(func=_cmd_sheet)
 
 
@@ -55,8 +60,6 @@ def _cmd_sim(args: argparse.Namespace) -> int:
                         noise_sigma=0.0 if args.no_noise else 1.0)
         cfg = DatasetConfig(scenes=args.scenes, seed=args.seed, threshold=args.threshold,
                             corridor_width=args.corridor_width, rig=rig)
-        if args.no_noise:
-            cfg = cfg  # the per-scene gain mismatch stays; only the noise is off
         meta = generate(args.out, cfg, workers=args.workers, progress=not args.no_progress)
     except SimError as exc:
         print(f"stereotrav dataset sim: {exc}", file=sys.stderr)
@@ -72,7 +75,7 @@ def _cmd_sheet(args: argparse.Namespace) -> int:
     from .sheet import contact_sheet
 
     try:
-        path = contact_sheet(args.folder, args.out, args.count, args.columns)
+        path = contact_sheet(args.folder, args.out, args.count, args.columns, every=args.every)
     except SimError as exc:
         print(f"stereotrav dataset sheet: {exc}", file=sys.stderr)
         return 2
