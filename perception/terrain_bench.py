@@ -57,7 +57,7 @@ def _row(name: str, ms: list[float], ref: float | None = None) -> str:
     med = statistics.median(ms)
     p90 = float(np.percentile(ms, 90))
     ratio = f"  x{med / ref:6.2f} of baseline" if ref else ""
-    return f"  {name:<44s} median {med:7.3f} ms   p90 {p90:7.3f} ms{ratio}"
+    return f"  {name:<44s} median {med:7.3f} ms   min {min(ms):7.3f}   p90 {p90:7.3f} ms{ratio}"
 
 
 def bench_terrain(argv: Sequence[str]) -> int:
