@@ -56,7 +56,7 @@ def test_floor_is_ground_and_obstacles_are_red(scene, calib, matcher):
         lab = labels[y0:y1, x0:x1]
         lab = lab[lab > 0]
         ground, obstacle = np.mean(lab == LABEL_GROUND), np.mean(lab == LABEL_OBSTACLE)
-        assert ground >= 0.5 and ground >= 3 * obstacle, (scene, "floor", ground, obstacle)
+        assert ground >= 0.8 and ground >= 5 * obstacle, (scene, "floor", ground, obstacle)
     for x0, y0, x1, y1 in REGIONS[scene]["obstacle"]:
         lab = labels[y0:y1, x0:x1]
         lab = lab[lab > 0]
