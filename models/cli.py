@@ -221,8 +221,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--validate", choices=("auto", "both", "loo", "kfold", "none"), default="auto",
                    help="validation schemes (auto: LOO and k-fold up to 2000 scenes, else k-fold)")
     p.add_argument("--folds", type=int, default=10, help="k of stratified k-fold (default 10)")
-    p.add_argument("--scaler", choices=SCALERS, default="standard",
-                   help="feature scaling in front of the classifier (default standard)")
+    p.add_argument("--scaler", choices=SCALERS, default="minmax",
+                   help="feature scaling in front of the classifier (default minmax, as LIBSVM's guide)")
     p.add_argument("--grid", action="store_true",
                    help="also run a nested grid search over C/gamma/k (reported separately)")
     p.add_argument("--decision-threshold", type=float, default=0.0,

@@ -1,25 +1,25 @@
 """Export a fitted traversability pipeline to ONNX with everything the runtime must check.
 
-skl2onnx converts the scikit-learn pipeline; this module then adds the ``decision`` output the
-runtime reads and writes the metadata (feature spec, label names, decision threshold,
-training-set digest, library versions, validation figures). Three pitfalls are handled here
-(see NOTES.md):
+The graph has outputs ``label`` (int64, 0/1) and ``decision`` (float32, positive = traversable)
+and carries metadata: feature spec, label names, decision threshold, training-set digest,
+library versions, validation figures. How each classifier is converted, and why (see NOTES.md):
 
-* a binary SVC exported without ``probability=True`` puts the decision value and its negation in
-  the "probabilities" output -- which column holds ``+decision`` is found by evaluating the graph
-  against scikit-learn's ``decision_function`` rather than assumed;
-* k-NN must be converted with ``zipmap=False`` (a plain tensor, which also loads with float input);
-* a linear-kernel SVC in its dual form (sum over support vectors) loses about 1e-3 of decision
-  value in float32; it is exported in its exact primal form ``w . x + b`` instead (same labels,
-  same decision values to float32 rounding).
+* **k-NN**: skl2onnx, with ``zipmap=False`` (a plain tensor, which also loads with float input);
+  ``decision`` = the traversable column of its vote fractions minus 0.5.
+* **SVMs**: the decision function is written out as standard ONNX operators evaluated in
+  float64 (scaling, kernel, dual sum; a linear kernel in its primal form ``w . x + b``), and
+  ``label = decision > 0``. skl2onnx's SVC conversion was measured and rejected: it emits
+  ai.onnx.ml ``SVMClassifier``, which works in float32 even for double input, so with C = 100
+  the dual sum cancels and misses scikit-learn's decision by 1e-4 (RBF) to 4e-3 (linear) on
+  held-out data; and its "probabilities" output holds +decision and -decision, not
+  probabilities, without ``probability=True``.
 
-After writing, the file is loaded back with :mod:`models.runtime` and checked against the
+After conversion, the model is loaded back with :mod:`models.runtime` and checked against the
 pipeline on the training features; a disagreement raises :class:`~models.errors.ExportError`.
 """
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import warnings
@@ -32,7 +32,8 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 from sklearn.neighbors import KNeighborsClassifier
 from sklearn.pipeline import Pipeline
-from sklearn.svm import SVC, LinearSVC
+from sklearn.preprocessing import MinMaxScaler, StandardScaler
+from sklearn.svm import SVC
 
 from .errors import ExportError
 from .runtime import LABELS, MODEL_FORMAT, MODEL_FORMAT_VERSION, TraversabilityClassifier, spec_to_dict
@@ -59,17 +60,91 @@ def training_digest(X: np.ndarray, y: np.ndarray, spec: Any) -> str:
     return h.hexdigest()[:16]
 
 
-def _primal_linear(pipeline: Pipeline) -> Pipeline:
-    """A copy of ``pipeline`` with a linear-kernel SVC replaced by its primal form (LinearSVC
-    holding the same ``coef_`` and ``intercept_``), which skl2onnx exports as a matrix product."""
+def _affine_of(pipeline: Pipeline, n_features: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pipeline's scaling steps folded into ``x' = x * a + c`` (float64 vectors)."""
+    a = np.ones(n_features)
+    c = np.zeros(n_features)
+    for name, step in pipeline.steps[:-1]:
+        if isinstance(step, MinMaxScaler):
+            a2, c2 = np.asarray(step.scale_, float), np.asarray(step.min_, float)
+        elif isinstance(step, StandardScaler):
+            scale = np.ones(n_features) if step.scale_ is None else np.asarray(step.scale_, float)
+            mean = np.zeros(n_features) if step.mean_ is None else np.asarray(step.mean_, float)
+            a2, c2 = 1.0 / scale, -mean / scale
+        else:
+            raise ExportError(f"cannot export pipeline step {name!r} ({type(step).__name__})")
+        a, c = a * a2, c * a2 + c2
+    return a, c
+
+
+def _svm_graph(pipeline: Pipeline, n_features: int) -> onnx.ModelProto:
+    """The SVC's decision function as standard ONNX operators evaluated in float64.
+
+    ``decision = sum_i dual_coef_i K(sv_i, x') + intercept`` with ``x'`` the scaled input;
+    ``label = decision > 0``. (ai.onnx.ml's SVMClassifier, which skl2onnx emits, works in
+    float32 even for double input; with C = 100 the dual sum cancels and misses scikit-learn by
+    more than 1e-4.) A linear kernel is evaluated in its primal form ``w . x' + b``.
+    """
     svc = pipeline[-1]
-    lin = LinearSVC()
-    lin.coef_ = np.asarray(svc.coef_, dtype=np.float64).copy()
-    lin.intercept_ = np.asarray(svc.intercept_, dtype=np.float64).copy()
-    lin.classes_ = np.asarray(svc.classes_).copy()
-    lin.n_features_in_ = svc.n_features_in_
-    steps = [(name, copy.deepcopy(step)) for name, step in pipeline.steps[:-1]]
-    return Pipeline([*steps, (pipeline.steps[-1][0], lin)])
+    a, c = _affine_of(pipeline, n_features)
+    init: list[Any] = []
+
+    def const(name: str, value: Any, dtype: Any = np.float64) -> str:
+        init.append(numpy_helper.from_array(np.asarray(value, dtype=dtype), name=name))
+        return name
+
+    nodes = [
+        helper.make_node("Cast", ["features"], ["x64"], to=TensorProto.DOUBLE),
+        helper.make_node("Mul", ["x64", const("scale_a", a)], ["xa"]),
+        helper.make_node("Add", ["xa", const("scale_c", c)], ["xs"]),
+    ]
+    kernel = svc.kernel
+    if kernel == "linear":
+        nodes.append(helper.make_node("MatMul", ["xs", const("w", np.asarray(svc.coef_, float).T)],
+                                      ["margin"]))
+    else:
+        sv = np.asarray(svc.support_vectors_, dtype=np.float64)
+        gamma = float(svc._gamma)
+        nodes.append(helper.make_node("MatMul", ["xs", const("sv_t", sv.T)], ["dot"]))
+        if kernel == "poly":
+            nodes += [
+                helper.make_node("Mul", ["dot", const("gamma", gamma)], ["gdot"]),
+                helper.make_node("Add", ["gdot", const("coef0", float(svc.coef0))], ["base"]),
+                helper.make_node("Pow", ["base", const("degree", float(svc.degree))], ["kern"]),
+            ]
+        elif kernel == "rbf":
+            nodes += [
+                helper.make_node("ReduceSumSquare", ["xs"], ["xsq"], axes=[1], keepdims=1),
+                helper.make_node("Mul", ["dot", const("minus_two", -2.0)], ["m2dot"]),
+                helper.make_node("Add", ["m2dot", "xsq"], ["d1"]),
+                helper.make_node("Add", ["d1", const("sv_sq", (sv ** 2).sum(axis=1)[None, :])],
+                                 ["d2"]),
+                helper.make_node("Max", ["d2", const("zero", 0.0)], ["dist2"]),
+                helper.make_node("Mul", ["dist2", const("neg_gamma", -gamma)], ["arg"]),
+                helper.make_node("Exp", ["arg"], ["kern"]),
+            ]
+        else:
+            raise ExportError(f"cannot export SVC kernel {kernel!r} (poly, rbf, linear only)")
+        nodes.append(helper.make_node(
+            "MatMul", ["kern", const("dual_coef_t", np.asarray(svc.dual_coef_, float).T)],
+            ["margin"]))
+    nodes += [
+        helper.make_node("Add", ["margin", const("intercept", np.asarray(svc.intercept_, float))],
+                         ["dec2d"]),
+        helper.make_node("Reshape", ["dec2d", const("flat", [-1], np.int64)], ["dec64"]),
+        helper.make_node("Cast", ["dec64"], ["decision"], to=TensorProto.FLOAT),
+        helper.make_node("Greater", ["dec64", const("threshold0", 0.0)], ["is_pos"]),
+        helper.make_node("Cast", ["is_pos"], ["label"], to=TensorProto.INT64),
+    ]
+    graph = helper.make_graph(
+        nodes, "stereotrav_svm_decision",
+        [helper.make_tensor_value_info("features", TensorProto.FLOAT, [None, n_features])],
+        [helper.make_tensor_value_info("label", TensorProto.INT64, [None]),
+         helper.make_tensor_value_info("decision", TensorProto.FLOAT, [None])],
+        init,
+    )
+    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", TARGET_OPSET[""])],
+                             ir_version=8)
 
 
 def _append_decision(model: onnx.ModelProto, column: int, sign: float, offset: float) -> None:
@@ -99,9 +174,9 @@ def to_onnx(pipeline: Pipeline, X_check: np.ndarray) -> onnx.ModelProto:
     pipeline : Pipeline
         Fitted by :func:`models.train.fit` (classes 0/1).
     X_check : ndarray, shape (N, F)
-        Features used to locate the decision column and verify the graph (the training set).
+        Training features (their width sets the input shape; :func:`export_model` verifies the
+        graph on them).
     """
-    import onnxruntime as ort
     from skl2onnx import convert_sklearn
     from skl2onnx.common.data_types import FloatTensorType
 
@@ -110,17 +185,16 @@ def to_onnx(pipeline: Pipeline, X_check: np.ndarray) -> onnx.ModelProto:
         raise ExportError(f"pipeline classes must be [0, 1], got {getattr(clf, 'classes_', None)}")
     X_check = np.ascontiguousarray(X_check, dtype=np.float32)
     n_features = int(X_check.shape[1])
+    if isinstance(clf, SVC):
+        model = _svm_graph(pipeline, n_features)
+        onnx.checker.check_model(model)
+        return model
+    if not isinstance(clf, KNeighborsClassifier):
+        raise ExportError(f"cannot export classifier {type(clf).__name__}")
     convertible = pipeline
-    if isinstance(clf, SVC) and clf.kernel == "linear":
-        convertible = _primal_linear(pipeline)
     final = convertible[-1]
     options: dict[Any, Any] = {}
-    if isinstance(final, (KNeighborsClassifier, SVC)):
-        options[id(final)] = {"zipmap": False}
-    elif isinstance(final, LinearSVC):
-        # LinearSVC has no zipmap option (its scores are already a tensor); raw_scores keeps
-        # them as w . x + b rather than a squashed transform.
-        options[id(final)] = {"raw_scores": True}
+    options[id(final)] = {"zipmap": False}
     with warnings.catch_warnings():
         # skl2onnx reads SVC.probA_/probB_, deprecated in scikit-learn 1.9 (harmless here).
         warnings.filterwarnings("ignore", category=FutureWarning)
@@ -133,31 +207,8 @@ def to_onnx(pipeline: Pipeline, X_check: np.ndarray) -> onnx.ModelProto:
         )
     if {o.name for o in model.graph.output} != {"label", "probabilities"}:
         raise ExportError(f"unexpected skl2onnx outputs {[o.name for o in model.graph.output]}")
-    for out in model.graph.output:
-        if out.name == "probabilities":
-            # skl2onnx declares (N, 1) for a binary LinearClassifier that yields (N, 2); leave
-            # the column count unstated rather than have onnxruntime warn on every load.
-            dims = out.type.tensor_type.shape.dim
-            if len(dims) == 2:
-                dims[1].ClearField("dim_value")
-
-    expected = decision_values(pipeline, X_check.astype(np.float64))
-    sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
-    _, prob = sess.run(None, {"features": X_check})
-    prob = np.asarray(prob, dtype=np.float64)
-    if isinstance(clf, KNeighborsClassifier):
-        column, sign, offset = 1, 1.0, -0.5
-    else:
-        # Which column is +decision is a skl2onnx convention; measure it.
-        best = None
-        for col in range(prob.shape[1]):
-            for s in (1.0, -1.0):
-                err = float(np.max(np.abs(s * prob[:, col] - expected)))
-                if best is None or err < best[0]:
-                    best = (err, col, s)
-        assert best is not None
-        _, column, sign = best
-        offset = 0.0
+    # k-NN: probabilities[:, 1] is the fraction of traversable neighbours (classes are [0, 1]).
+    column, sign, offset = 1, 1.0, -0.5
     _append_decision(model, column, sign, offset)
     onnx.checker.check_model(model)
     return model

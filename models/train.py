@@ -82,15 +82,18 @@ def paper_params(name: str) -> dict[str, Any]:
     return dict(table[name])
 
 
-def make_classifier(name: str, *, scaler: str = "standard", **overrides: Any) -> Pipeline:
+def make_classifier(name: str, *, scaler: str = "minmax", **overrides: Any) -> Pipeline:
     """A scikit-learn pipeline ``scaler -> classifier`` with the paper's settings.
 
     Parameters
     ----------
     name : {"poly", "linear", "rbf", "knn"}
-    scaler : {"standard", "minmax", "none"}
-        Feature scaling in front of the classifier. The paper's gamma = 0.1 presumes features
-        of order one (LIBSVM's guide scales them), which raw pixel counts are not.
+    scaler : {"minmax", "standard", "none"}
+        Feature scaling in front of the classifier. Default ``minmax`` (each feature to [0, 1]
+        on the training set), as LIBSVM's guide does and as the paper's gamma = 0.1 presumes.
+        Standard scaling blows rarely-nonzero features up to large values; with C = 100 that
+        made the linear SVC 10-50x slower to fit and the polynomial SVC markedly worse on the
+        sim sets (MODEL_CARD.md).
     **overrides
         Replace individual classifier parameters (e.g. ``C=10`` for a grid search point).
     """
@@ -180,7 +183,7 @@ class CVResult:
     decision: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     elapsed_s: float = 0.0
     params: dict[str, Any] = field(default_factory=dict)
-    scaler: str = "standard"
+    scaler: str = "minmax"
 
     @property
     def accuracy(self) -> float:
@@ -214,7 +217,7 @@ def cross_validate(
     scheme: str = "loo",
     folds: int = 10,
     seed: int = 0,
-    scaler: str = "standard",
+    scaler: str = "minmax",
     n_jobs: int | None = 1,
     **overrides: Any,
 ) -> CVResult:
@@ -284,7 +287,7 @@ def validate_all(
     classifiers: Sequence[str] = CLASSIFIERS,
     folds: int = 10,
     seed: int = 0,
-    scaler: str = "standard",
+    scaler: str = "minmax",
     n_jobs: int | None = 1,
 ) -> dict[str, dict[str, CVResult]]:
     """:func:`cross_validate` for every classifier and scheme: ``{classifier: {scheme: result}}``."""
@@ -380,7 +383,7 @@ class GridResult:
 
 
 def grid_search(name: str, X: np.ndarray, y: np.ndarray, *, folds: int = 5, seed: int = 0,
-                scaler: str = "standard", n_jobs: int | None = 1) -> GridResult:
+                scaler: str = "minmax", n_jobs: int | None = 1) -> GridResult:
     """Nested grid search over C (and gamma / k) for classifier ``name``."""
     X = np.asarray(X, dtype=np.float64)
     y = np.asarray(y).astype(np.int64)
@@ -427,7 +430,7 @@ def format_grid(results: Sequence[GridResult]) -> str:
     return "\n".join(lines)
 
 
-def fit(name: str, X: np.ndarray, y: np.ndarray, *, scaler: str = "standard",
+def fit(name: str, X: np.ndarray, y: np.ndarray, *, scaler: str = "minmax",
         **overrides: Any) -> Pipeline:
     """Fit classifier ``name`` on the whole set."""
     X = np.asarray(X, dtype=np.float64)

@@ -33,18 +33,21 @@ def exported(data, tmp_path_factory):
     out = {}
     root = tmp_path_factory.mktemp("onnx")
     for name in train.CLASSIFIERS:
-        pipe = train.fit(name, Xtr, ytr)
-        path = export_model(pipe, root / f"{name}.onnx", spec=SPEC, X_train=Xtr, y_train=ytr,
-                            classifier=name, validation={"loo": {"accuracy": 0.9}},
-                            label_threshold_m=0.5, training_set={"seed": 3})
-        out[name] = (pipe, path)
+        for scaler in ("minmax", "standard"):
+            pipe = train.fit(name, Xtr, ytr, scaler=scaler)
+            path = export_model(pipe, root / f"{name}-{scaler}.onnx", spec=SPEC, X_train=Xtr,
+                                y_train=ytr, classifier=name,
+                                validation={"loo": {"accuracy": 0.9}},
+                                label_threshold_m=0.5, training_set={"seed": 3})
+            out[name, scaler] = (pipe, path)
     return out
 
 
+@pytest.mark.parametrize("scaler", ["minmax", "standard"])
 @pytest.mark.parametrize("name", train.CLASSIFIERS)
-def test_held_out_labels_and_decisions_match_sklearn(name, data, exported):
+def test_held_out_labels_and_decisions_match_sklearn(name, scaler, data, exported):
     _, _, Xte, _ = data
-    pipe, path = exported[name]
+    pipe, path = exported[name, scaler]
     clf = TraversabilityClassifier.load(path, SPEC)
     sk_labels = pipe.predict(Xte.astype(np.float64))
     sk_dec = train.decision_values(pipe, Xte.astype(np.float64))
@@ -52,7 +55,8 @@ def test_held_out_labels_and_decisions_match_sklearn(name, data, exported):
     assert np.array_equal(clf.graph_labels(Xte), np.array(LABELS, dtype=object)[sk_labels])
     assert np.array_equal(clf.predict_labels(Xte), sk_labels == 1)
     dec = clf.decision_function(Xte).astype(np.float64)
-    tol = 1e-4 if name != "knn" else 1e-6
+    # Issue: 1e-4 for the SVMs. The float64 SVM graphs reach float32 output rounding.
+    tol = 1e-5 if name != "knn" else 1e-6
     assert np.max(np.abs(dec - sk_dec)) < tol
     # Not trivially constant: both classes are predicted on the held-out set.
     assert 0 < sk_labels.sum() < len(sk_labels)
@@ -66,7 +70,7 @@ def test_metadata_records_spec_labels_threshold_digest_versions(data, exported):
     import sklearn
 
     Xtr, ytr, _, _ = data
-    _, path = exported["poly"]
+    _, path = exported["poly", "minmax"]
     meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
     assert json.loads(meta["feature_spec"]) == SPEC
     assert json.loads(meta["labels"]) == ["non-traversable", "traversable"]
