@@ -42,9 +42,11 @@ def _time_us(fn, x_rows: np.ndarray, repeats: int) -> np.ndarray:
 
 
 def bench_model(argv: list[str]) -> int:
-    """Run the benchmark; ``argv``: ``[--data DIR] [--repeats N] [--samples N]``."""
+    """Run the benchmark; ``argv``: ``[--data DIR [--spec JSON] [--cache DIR]] [--repeats N] [--samples N]``."""
     p = argparse.ArgumentParser(prog="stereotrav bench model", description=__doc__)
     p.add_argument("--data", type=Path, default=None, help="labelled folder (features cached)")
+    p.add_argument("--spec", type=Path, default=None, help="FeatureSpec JSON for --data")
+    p.add_argument("--cache", type=Path, default=None, help="feature cache root for --data")
     p.add_argument("--samples", type=int, default=400, help="synthetic training scenes")
     p.add_argument("--features", type=int, default=None, help="synthetic feature count")
     p.add_argument("--repeats", type=int, default=2000, help="timed calls per method")
@@ -59,9 +61,16 @@ def bench_model(argv: list[str]) -> int:
     from .runtime import TraversabilityClassifier
 
     if args.data is not None:
+        import json
+
         from .dataset import build_features
 
-        ds = build_features(args.data, progress=False)
+        spec_obj = None
+        if args.spec is not None:
+            from perception.terrain import FeatureSpec
+
+            spec_obj = FeatureSpec.from_dict(json.loads(args.spec.read_text()))
+        ds = build_features(args.data, spec_obj, cache_dir=args.cache, progress=False)
         X, y, spec = ds.X, ds.y.astype(np.int64), ds.spec
         source = f"{ds.root} ({len(ds)} scenes)"
     else:
