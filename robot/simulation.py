@@ -199,57 +199,123 @@ class SimProcessCamera(StereoSource):
                      color=color, meta={"pose": pose})
 
 
-def _serve(conn, scene: SceneSpec, seed: int, deadman_ms: int, max_lead_s: float | None,
-           fps: float) -> None:
-    """The simulator process: world, PyBullet drivetrain, simulated base on a pty, renderer."""
+class ProxyDrivetrain:
+    """The simulated base's drivetrain when the world lives in another process: velocity
+    commands go out over a pipe, odometry comes back after every physics step."""
+
+    def __init__(self, conn) -> None:
+        self.conn = conn
+        self._pose = (0.0, 0.0, 0.0)
+        self._sent: tuple[float, float] | None = None
+
+    def set_velocity(self, v_mps: float, w_radps: float) -> None:
+        cmd = (round(float(v_mps), 4), round(float(w_radps), 4))
+        if cmd != self._sent:
+            self.conn.send(cmd)
+            self._sent = cmd
+
+    def step(self, dt: float) -> None:  # noqa: ARG002 - the world steps itself
+        while self.conn.poll():
+            self._pose = self.conn.recv()
+
+    def pose(self) -> tuple[float, float, float]:
+        return self._pose
+
+
+def _serve_base(conn_world, conn_ready, deadman_ms: int) -> None:
+    """The base process: the simulated base on a real pty, like firmware on its own chip."""
     from firmware_link.protocol import Param
     from firmware_link.simbase import SimBase
+
+    base = SimBase.on_pty(drivetrain=ProxyDrivetrain(conn_world))
+    base.core.params[Param.DEADMAN_MS] = int(deadman_ms)
+    base.start()
+    conn_ready.send(base.port_path)
+    try:
+        conn_ready.recv()  # blocks until the host closes the harness (or dies: EOFError)
+    except EOFError:
+        pass
+    finally:
+        base.close()
+
+
+def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, max_lead_s: float | None,
+                 fps: float) -> None:
+    """The world process: PyBullet physics on wall-clock time (at most ``max_lead_s`` ahead of
+    the last rendered frame), the stereo renderer, and the record of collisions."""
+    import time
+    from multiprocessing.connection import wait
 
     from .sim.body import BodyConfig
 
     body = BodyConfig()
     world = SimWorld(scene, RigConfig().with_(mount_x=body.length / 2), robot=body, rng=seed)
-    lock = threading.Lock()
-    drivetrain = PyBulletDrivetrain(world, lock, max_lead_s)
-    camera = LockedSimCamera(world, lock, drivetrain, fps=fps)
-    base = SimBase.on_pty(drivetrain=drivetrain)
-    base.core.params[Param.DEADMAN_MS] = int(deadman_ms)
-    base.start()
-    conn.send(("ready", (base.port_path, world.rig.calibration().to_dict())))
+    camera = SimCamera(world, own=False, fps=fps)
+    true_path: list[tuple[float, float, float]] = []
+    collisions: list[tuple[float, float, float, str]] = []
+    v = w = 0.0
+    frame_time = 0.0
+    pending = 0.0
+    step = world.physics_dt
+    conn_host.send(("ready", world.rig.calibration().to_dict()))
+    last = time.monotonic()
     try:
         while True:
-            try:
-                msg = conn.recv()
-            except EOFError:
-                break
-            if msg[0] == "frame":
-                f = camera.read(timeout=None)
-                conn.send(("frame", (f.left, f.right, f.color, f.seq, f.device_time,
-                                     f.meta.get("pose"))))
-            elif msg[0] == "state":
-                with lock:
+            for c in wait([conn_host, conn_base], timeout=step):
+                if c is conn_base:
+                    while conn_base.poll():
+                        v, w = conn_base.recv()
+                    continue
+                msg = conn_host.recv()
+                if msg[0] == "frame":
+                    f = camera.read(timeout=None)
+                    frame_time = world.time
+                    conn_host.send(("frame", (f.left, f.right, f.color, f.seq, f.device_time,
+                                              f.meta.get("pose"))))
+                elif msg[0] == "state":
                     pose = world.pose()
-                conn.send(("state", {"true_path": list(drivetrain.true_path),
-                                     "collisions": list(drivetrain.collisions),
-                                     "pose": (pose.x, pose.y, pose.yaw), "time": world.time}))
-            elif msg[0] == "close":
-                break
+                    conn_host.send(("state", {"true_path": list(true_path),
+                                              "collisions": list(collisions),
+                                              "pose": (pose.x, pose.y, pose.yaw),
+                                              "time": world.time}))
+                elif msg[0] == "close":
+                    return
+            now = time.monotonic()
+            pending += now - last
+            last = now
+            if max_lead_s is not None:
+                pending = min(pending, max(frame_time + max_lead_s - world.time, 0.0))
+            n = int(pending / step)
+            if n <= 0:
+                continue
+            pending -= n * step
+            world.step(n * step, v, w)
+            p = world.pose()
+            o = world.odometry()
+            conn_base.send((o.x, o.y, o.yaw))
+            if not true_path or math.hypot(p.x - true_path[-1][0], p.y - true_path[-1][1]) > 0.02:
+                true_path.append((p.x, p.y, world.time))
+            for c in world.contacts():
+                if not collisions or world.time - collisions[-1][0] > 0.5:
+                    collisions.append((world.time, p.x, p.y, c.kind))
+    except (EOFError, BrokenPipeError):
+        pass
     finally:
-        base.close()
         world.close()
-        conn.close()
 
 
 @dataclass
 class SimHarness:
-    """A running closed-loop simulation: the simulator process (world, renderer, simulated
-    base on a real pty) and, in this process, its camera and the host link to the base."""
+    """A running closed-loop simulation. Three processes, as on a robot: this one (the host:
+    loop, perception, link), the base (simulated firmware on a real pty) and the world
+    (PyBullet physics and the stereo renderer)."""
 
     camera: SimProcessCamera
     link: object
     scene: SceneSpec
-    process: object
+    processes: tuple
     conn: object
+    base_conn: object
     port_path: str
 
     def _state(self) -> dict:
@@ -271,41 +337,48 @@ class SimHarness:
         try:
             self.link.close()
         finally:
-            try:
-                self.conn.send(("close",))
-            except (BrokenPipeError, OSError):
-                pass
-            self.process.join(10)
-            if self.process.is_alive():
-                self.process.kill()
+            for conn, msg in ((self.conn, ("close",)), (self.base_conn, "close")):
+                try:
+                    conn.send(msg)
+                except (BrokenPipeError, OSError):
+                    pass
+            for proc in self.processes:
+                proc.join(10)
+                if proc.is_alive():
+                    proc.kill()
 
 
 def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
                      obstacles_on_path: int = 2, distractors: int = 4,
                      deadman_ms: int = 400, max_lead_s: float | None = 0.1) -> SimHarness:
-    """Start the simulator process for ``seed`` and connect to its base over the real pty.
-
-    The simulated base runs in its own process, as firmware runs on its own chip: a host
-    that stalls (or dies) trips the base's deadman, the simulator's rendering never does.
-    """
+    """Start the world and base processes for ``seed``; connect to the base over the pty."""
     import multiprocessing as mp
 
     from firmware_link import open_link
 
     scene = mission_scene(MissionWorldSpec(seed, obstacles_on_path, distractors), pattern)
     ctx = mp.get_context("spawn")
-    parent, child = ctx.Pipe()
-    proc = ctx.Process(target=_serve, args=(child, scene, seed, deadman_ms, max_lead_s, fps),
-                       daemon=True, name=f"stereotrav-sim-{seed}")
-    proc.start()
-    child.close()
+    host_world, world_host = ctx.Pipe()
+    base_world, world_base = ctx.Pipe()
+    host_base, base_host = ctx.Pipe()
+    world = ctx.Process(target=_serve_world, daemon=True, name=f"stereotrav-world-{seed}",
+                        args=(world_host, world_base, scene, seed, max_lead_s, fps))
+    base = ctx.Process(target=_serve_base, daemon=True, name="stereotrav-base",
+                       args=(base_world, base_host, deadman_ms))
+    world.start()
+    base.start()
+    for c in (world_host, world_base, base_world, base_host):
+        c.close()
     try:
-        if not parent.poll(60):
-            raise RuntimeError("the simulator process did not start within 60 s")
-        kind, (port, calib) = parent.recv()
-        camera = SimProcessCamera(parent, StereoCalibration.from_dict(calib, source="sim"), seed, fps)
+        if not host_world.poll(90) or not host_base.poll(90):
+            raise RuntimeError("the simulator processes did not start within 90 s")
+        _, calib = host_world.recv()
+        port = host_base.recv()
+        camera = SimProcessCamera(host_world, StereoCalibration.from_dict(calib, source="sim"),
+                                  seed, fps)
         link = open_link(f"serial://{port}")
     except BaseException:
-        proc.kill()
+        world.kill()
+        base.kill()
         raise
-    return SimHarness(camera, link, scene, proc, parent, port)
+    return SimHarness(camera, link, scene, (world, base), host_world, host_base, port)
