@@ -33,6 +33,7 @@ BENCH_TARGETS: dict[str, str] = {
     "link": "firmware_link.bench:bench_link",
     "sim": "robot.sim.bench:bench_sim",
     "terrain": "perception.terrain_bench:bench_terrain",
+    "loop": "robot.bench:bench_loop",
 }
 
 

@@ -47,6 +47,7 @@ class RobotConfig:
     out: str = "out/run"
     report_frames: int = 4                # sample overlay frames kept in the report
     realtime: bool = True
+    fuse_every: int = 5                   # fused map every Nth frame while the pattern runs
     auto_rearm: bool = True               # re-arm a base that latched FAILSAFE once healthy
 
     def __post_init__(self) -> None:

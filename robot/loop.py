@@ -91,6 +91,7 @@ class RobotLoop:
         self.link_errors = 0
         self.failsafe_recoveries = 0
         self.camera_ended = False
+        self._last_steer = None
         self._pattern = None
         self.pattern_started = False
         self._seen_progress = False
@@ -187,7 +188,11 @@ class RobotLoop:
         if frame is not None:
             seq = frame.seq
             try:
-                out = self.pipeline.process(frame)
+                # Steering needs the fused map only while stopped or going around; while the
+                # base runs the pattern, every fuse_every-th frame keeps it fresh.
+                fuse = (self.decider.mode is not Mode.SEARCHING
+                        or frame.seq % max(cfg.fuse_every, 1) == 0)
+                out = self.pipeline.process(frame, fuse=fuse)
                 self.camera_health.update(now, valid=True)
                 self.ground_health.update(now, valid=out.ground_found)
             except PerceptionError as exc:
@@ -202,7 +207,9 @@ class RobotLoop:
                                self.link_health.why_not(now)) if r]
         cur = self.last_output
         fresh = out is not None
-        steer = cur.fusion.steering if (cur is not None and cur.fusion is not None) else None
+        if out is not None and out.fusion is not None:
+            self._last_steer = out.fusion.steering
+        steer = self._last_steer
         odom = None
         if status is not None:
             odom = (status.x_mm / 1000.0, status.y_mm / 1000.0, status.heading_mrad / 1000.0)

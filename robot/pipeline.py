@@ -81,7 +81,9 @@ class PerceptionPipeline:
         if self.fuser is not None:
             self.fuser.reset()
 
-    def process(self, frame: Frame) -> PerceptionOutput:
+    def process(self, frame: Frame, fuse: bool = True) -> PerceptionOutput:
+        """Run the stages on one frame; ``fuse=False`` skips the colour/depth map (the loop
+        needs it for steering, not for stop/go)."""
         t = self._clock
         times: dict[str, float] = {}
         t0 = t()
@@ -99,7 +101,7 @@ class PerceptionPipeline:
         times["classifier"] = (t3 - t2) * 1e3
         fusion = None
         image = frame.color if frame.color is not None else frame.left
-        if self.fuser is not None:
+        if self.fuser is not None and fuse:
             fusion = self.fuser.fuse(image, disp, terrain.ground, terrain.obstacle)
             times["fusion"] = (t() - t3) * 1e3
         times["perception"] = (t() - t0) * 1e3
