@@ -414,30 +414,30 @@ def _appearance(image_small: np.ndarray, mode: str, grey_input: bool) -> tuple[n
     lab = cv2.cvtColor(bgr, cv2.COLOR_BGR2Lab)  # uint8: L * 255/100, a + 128, b + 128
     if mode == "auto":
         mode = "L" if grey_input else "Lab"
-    if mode == "ab":
-        out = np.subtract(lab[..., 1:], np.float32(128), dtype=np.float32)
-    elif mode == "L":
-        out = np.multiply(lab[..., :1], np.float32(100 / 255), dtype=np.float32)
-    else:
-        out = lab.astype(np.float32)
-        out[..., 0] *= np.float32(100 / 255)
-        out[..., 1:] -= 128.0
-    return out, mode
+    # One affine cv2.transform per pixel maps the uint8 encoding to Lab units (strided numpy
+    # updates of single channels cost several times more).
+    rows = {"L": [[100 / 255, 0, 0, 0]], "ab": [[0, 1, 0, -128], [0, 0, 1, -128]],
+            "Lab": [[100 / 255, 0, 0, 0], [0, 1, 0, -128], [0, 0, 1, -128]]}[mode]
+    out = cv2.transform(lab.astype(np.float32), np.asarray(rows, np.float32))
+    return (out[..., None] if out.ndim == 2 else out), mode
 
 
 def _trimmed_mean(values: np.ndarray, trim: float) -> tuple[np.ndarray, float]:
     """Per-column mean of ``values`` (N, C) after dropping ``trim`` of each tail, and spread."""
-    q16, q84 = np.quantile(values, [0.16, 0.84], axis=0)
-    spread = float(np.sqrt((((q84 - q16) / 2) ** 2).sum()))
     if trim <= 0 or len(values) < 5:
-        return values.mean(axis=0), spread
-    lo, hi = np.quantile(values, [trim, 1 - trim], axis=0)
+        q16, q84 = np.quantile(values, [0.16, 0.84], axis=0)
+        return values.mean(axis=0), float(np.sqrt((((q84 - q16) / 2) ** 2).sum()))
+    lo, q16, q84, hi = np.quantile(values, [trim, 0.16, 0.84, 1 - trim], axis=0)
+    spread = float(np.sqrt((((q84 - q16) / 2) ** 2).sum()))
     out = np.empty(values.shape[1])
     for ch in range(values.shape[1]):
         v = values[:, ch]
         sel = v[(v >= lo[ch]) & (v <= hi[ch])]
         out[ch] = sel.mean() if sel.size else np.median(v)
     return out, spread
+
+
+_MAX_SEEDS = 4000
 
 
 def _ground_disparity_rows(ground: GroundLineLike, rows_small: int, k: int) -> np.ndarray:
@@ -474,10 +474,16 @@ def ground_colour(appearance: np.ndarray, disp_px: np.ndarray, obstacle_small: n
     g = ground_rows_px[:, None]
     with np.errstate(invalid="ignore"):
         seeds = (np.abs(disp_px - g) <= params.seed_tolerance_px) & (g > 0) & ~obstacle_small
-    n = int(seeds.sum())
+    idx = np.flatnonzero(seeds)
+    n = int(idx.size)
     if n < params.min_seed_pixels:
         return NO_COLOUR
-    value, spread = _trimmed_mean(appearance[seeds].astype(np.float64), params.seed_trim)
+    # A regular subsample of at most _MAX_SEEDS keeps the quantiles cheap; a few thousand
+    # pixels pin a trimmed mean far below the colour differences that matter.
+    if n > _MAX_SEEDS:
+        idx = idx[:: -(-n // _MAX_SEEDS)]
+    values = appearance.reshape(-1, appearance.shape[2])[idx].astype(np.float64)
+    value, spread = _trimmed_mean(values, params.seed_trim)
     return GroundColour(tuple(float(x) for x in value), channels, n, "measured", 0, spread)
 
 
@@ -670,23 +676,25 @@ def fuse(image: np.ndarray, disp: np.ndarray, ground: GroundLineLike, obstacle: 
     if colour:
         ref = np.asarray(colour.value, np.float32)
         if p.pixel_colour:
-            app = cv2.blur(appearance, (3, 3)) if appearance.shape[2] > 1 else \
-                cv2.blur(appearance[..., 0], (3, 3))[..., None]
-            dist = np.sqrt(((app - ref) ** 2).sum(axis=2))
+            nch = appearance.shape[2]
+            app = cv2.blur(appearance if nch > 1 else appearance[..., 0], (3, 3))
+            diff = cv2.subtract(app, tuple(float(x) for x in ref) + (0.0,) * (4 - nch))
+            sq = cv2.multiply(diff, diff)
+            dist = cv2.sqrt(cv2.transform(sq, np.ones((1, nch), np.float32)) if nch > 1 else sq)
         else:
             means = np.stack([np.bincount(flat, weights=appearance[..., ch].ravel(), minlength=n)
                               for ch in range(appearance.shape[2])], axis=1)
             means /= np.maximum(npx / (k * k), 1)[:, None]
-            dist = np.sqrt(((means - ref) ** 2).sum(axis=1))[labels]
+            dist = np.take(np.sqrt(((means - ref) ** 2).sum(axis=1)), labels)
         scale = max(p.colour_scale, p.spread_k * colour.spread)
         term = np.minimum(dist / np.float32(scale), 1.0)
         term = np.float32(p.colour_floor) + np.float32(1 - p.colour_floor) * term
     else:
         term = np.ones((hs, ws), np.float32)  # no colour known: depth density alone
-    tau = delta[labels] * term
+    tau = np.take(delta, labels) * term
 
     # -- distance-dependent threshold.
-    pix_disp = np.where(np.isfinite(disp_px), disp_px, seg_disp[labels])
+    pix_disp = np.where(np.isfinite(disp_px), disp_px, np.take(seg_disp, labels))
     if cal is not None:
         with np.errstate(divide="ignore", invalid="ignore"):
             depth = np.where(pix_disp > 0, cal.f * cal.baseline / (pix_disp + cal.doffs), np.inf)
@@ -695,7 +703,7 @@ def fuse(image: np.ndarray, disp: np.ndarray, ground: GroundLineLike, obstacle: 
         with np.errstate(divide="ignore", invalid="ignore"):
             depth = np.where(pix_disp > 0, 16.0 / pix_disp, np.inf).astype(np.float32)
     thr = np.minimum(p.threshold + p.threshold_per_m * np.minimum(depth, 1e6), p.threshold_max)
-    known_px = known[labels]
+    known_px = np.take(known, labels)
     cls = np.where(tau > thr, np.uint8(Traversability.OBSTACLE),
                    np.uint8(Traversability.TRAVERSABLE))
     cls[~known_px] = Traversability.UNKNOWN
