@@ -241,8 +241,15 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
             raise InputError("--roughness needs --calib (metres are converted with the calibration)")
         pa = analyze_pair(left, right, spec, calib)
         report = pa.to_json()
+        # Colour + depth fusion map (perception.fusion): summary in the JSON, overlay picture.
+        from .fusion_eval import fusion_report
+
+        reference = read_image(args.color, cv2.IMREAD_COLOR) if args.color else pa.left
+        report["fusion"], fusion_files = fusion_report(
+            reference, pa.disp, pa.result, calib, args.output, _stem(args.left))
         if args.output:
             paths = render_figures(pa, args.output, _stem(args.left))
+            paths.update(fusion_files)
             jpath = Path(args.output) / f"{_stem(args.left)}.json"
             jpath.write_text(json.dumps(report, indent=1))
             report["files"] = {k: str(v) for k, v in paths.items()}
@@ -254,6 +261,14 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
                     if g else f"no ground: {g.reason}")
             print(f"{line}; obstacles {report['obstacle_fraction']:.1%} of pixels with a disparity;"
                   f" terrain {pa.result.timings_ms['total']:.1f} ms, match {pa.match_ms:.0f} ms")
+            fu = report["fusion"]
+            st = fu["steering"]
+            print(f"fusion: {fu['fractions']['obstacle']:.1%} obstacle, "
+                  f"{fu['fractions']['traversable']:.1%} traversable, "
+                  f"{fu['fractions']['unknown']:.1%} unknown"
+                  + (f"; best heading {st['best_heading_rad']:+.2f} rad "
+                     f"({st['best_free_m']:.2f} m free), {st['free_ahead_m']:.2f} m free ahead"
+                     if st else (f" ({fu['reason']})" if fu["reason"] else "")))
             for k, p in report.get("files", {}).items():
                 print(f"wrote {p}")
     except PerceptionError as exc:
@@ -270,6 +285,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("right", help="right rectified image")
     p.add_argument("--calib", help="calibration file (fx/f, cx, cy, baseline, width, height)")
     p.add_argument("-o", "--output", metavar="DIR", help="write the pictures and JSON here")
+    p.add_argument("--color", help="colour left image (BGR, registered to LEFT) for the fusion map;"
+                   " default: the grey left image")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--disparity-range", type=int, default=64, help="number of disparities (default 64)")
     p.add_argument("--min-disparity", type=int, default=0, help="smallest disparity (default 0)")

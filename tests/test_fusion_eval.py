@@ -119,3 +119,29 @@ def test_subsets_select_scenes_and_no_ground_scenes_are_counted_apart(tmp_path):
     assert g["n"] == 0 and g["no_ground"] == 1 and g["fused"]["tp"] == 0
     with pytest.raises(InputError, match="subset"):
         evaluate(tmp_path, matcher="gt", subset="steep")
+
+
+def test_analyze_writes_fusion_overlay_and_summary(tmp_path, capsys):
+    from pathlib import Path
+
+    import perception
+    from robot.cli import main
+
+    data = Path(perception.__file__).parent / "data"
+    left = data / "living_room_left.png"
+    # A colour reference registered to the left image (false colour: exercises the Lab path).
+    colour = tmp_path / "living_room_color.png"
+    cv2.imwrite(str(colour), cv2.applyColorMap(cv2.imread(str(left), 0), cv2.COLORMAP_JET))
+    rc = main(["analyze", str(left), str(data / "living_room_right.png"),
+               "--calib", str(data / "calibration.json"), "--disparity-range", "96",
+               "--color", str(colour), "-o", str(tmp_path)])
+    assert rc == 0
+    assert "fusion:" in capsys.readouterr().out
+    report = json.loads((tmp_path / "living_room.json").read_text())
+    fu = report["fusion"]
+    assert sum(fu["fractions"].values()) == pytest.approx(1.0, abs=1e-3)
+    assert (fu["steering"] is None) == (not report["ground"]["found"])
+    if report["ground"]["found"]:
+        assert fu["ground_colour"]["channels"] == "Lab" and fu["fractions"]["traversable"] > 0
+    pic = cv2.imread(str(tmp_path / "living_room_fusion.png"))
+    assert pic is not None and pic.shape[:2] == (480, 640)
