@@ -24,6 +24,7 @@ the map they were fitted on; the fixed-point format is :mod:`perception.disparit
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -116,7 +117,7 @@ def vdisparity(
     idx = disp.astype(np.int32)
     # Round to the nearest bin centre; INVALID (-32768) lands far below bin 0.
     idx -= int(min_disparity) * fmt.DPP - step // 2
-    idx //= step
+    idx >>= int(step).bit_length() - 1  # step is a power of two: an arithmetic shift floors
     # Out-of-range values go to one dump column at each end of the row, so one bincount over
     # the whole map does it with no boolean indexing (which costs more than the count).
     np.clip(idx, -1, nb, out=idx)
@@ -250,7 +251,7 @@ class GroundParams:
     min_rows_fraction: float = 0.12
     min_disparity_span: float = 2.0
     inlier_tolerance_px: float = 1.5
-    slope_steps: int = 160
+    slope_steps: int = 96
     min_cell_count: int = 2
     row_step: int = 4
     votes_per_row: int = 12
@@ -372,18 +373,24 @@ def _refine(
     """
     rows, nb = vd.shape
     vs = np.arange(rows, dtype=np.float64)
-    bins = np.arange(nb, dtype=np.float64)
-    vdf = _strip_vertical(vd, s, bins_per_px).astype(np.float64)
+    ri = np.arange(rows)[:, None]
+    vdf = _strip_vertical(vd, s, bins_per_px)
+    # Only the cells near the line matter: gather a (rows, 2W+1) window around it.
+    offsets = np.arange(-int(math.ceil(2 * tol_b)) - 1, int(math.ceil(2 * tol_b)) + 2)
+    ok = np.zeros(rows, bool)
     for k in range(rounds):
         tol = tol_b * (2.0 if k == 0 else 1.0)
         centre = s * vs + c
-        inband = np.abs(bins[None, :] - centre[:, None]) <= tol
-        cnt = np.where(inband, vdf, 0.0)
+        cols = np.rint(centre).astype(np.int64)[:, None] + offsets[None, :]
+        inside = (cols >= 0) & (cols < nb)
+        vals = vdf[ri, np.clip(cols, 0, nb - 1)]
+        near = inside & (np.abs(cols - centre[:, None]) <= tol)
+        cnt = np.where(near, vals, 0.0)
         n = cnt.sum(axis=1)
         ok = n > 0
         if ok.sum() < 3:
             return None
-        mean_b = (cnt[ok] * bins[None, :]).sum(axis=1) / n[ok]
+        mean_b = (cnt[ok] * cols[ok]).sum(axis=1) / n[ok]
         w = np.sqrt(n[ok])
         if k >= 2:
             r = (mean_b - centre[ok]) / tol
@@ -393,6 +400,23 @@ def _refine(
             return None
         s, c = fit
     return s, c, ok
+
+
+@functools.lru_cache(maxsize=32)
+def _hough_grid(
+    s_lo: float, s_hi: float, steps: int, nc: int, margin: int, v_bot: float, h_lo: float, h_hi: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Slope samples, per-slope offsets into the flat accumulator, and the cells outside the
+    horizon window (``v_h = v_bot - c_bot / s`` not in ``[h_lo, h_hi]``); cached per geometry."""
+    # Geometric steps: the same relative precision for a steep near floor and a shallow one.
+    slopes = np.geomspace(s_lo, s_hi, steps).astype(np.float32)
+    row_base = (np.arange(steps, dtype=np.int32) * (nc + 1))[:, None]
+    cvals = np.arange(nc, dtype=np.float32) - margin
+    vh = v_bot - cvals[None, :] / slopes[:, None]
+    outside = (vh < h_lo) | (vh > h_hi) | (cvals[None, :] < 0)
+    for a in (slopes, row_base, outside):
+        a.setflags(write=False)
+    return slopes, row_base, outside
 
 
 def _hough(
@@ -436,38 +460,37 @@ def _hough(
     # Row of each coarse cell in full-resolution coordinates (centre of its group).
     vfull = vv.astype(np.float32) * rs + (rs - 1) / 2.0
     v_bot = float(rows - 1)
-    slopes = np.linspace(s_lo, s_hi, params.slope_steps, dtype=np.float32)
     margin = 2
-    nc = nb + 2 * margin
-    # c_bot = b + s * (v_bot - v): the line's bin at the bottom row.
+    # A near floor can leave the disparity range before the bottom row: its line then reaches
+    # the bottom row beyond the last bin, so the intercept axis extends to twice the range.
+    nc = 2 * nb + 2 * margin
+    slopes, row_base, outside = _hough_grid(s_lo, s_hi, params.slope_steps, nc, margin, v_bot, h_lo, h_hi)
+    wflat = np.broadcast_to(ww.astype(np.float64), (slopes.size, ww.size)).ravel()
+    # c_bot = b + s * (v_bot - v): the line's bin at the bottom row. Votes that fall off the
+    # axis go to one spare column per slope (index nc), so no boolean indexing is needed.
     cb = bb.astype(np.float32)[None, :] + slopes[:, None] * (v_bot - vfull)[None, :]
-    ci = np.rint(cb).astype(np.int32) + margin
-    ok = (ci >= 0) & (ci < nc)
-    flat = (np.arange(slopes.size, dtype=np.int32)[:, None] * nc + ci)[ok]
-    acc = np.bincount(
-        flat, weights=np.broadcast_to(ww, ci.shape)[ok], minlength=slopes.size * nc
-    ).reshape(slopes.size, nc)
+    ci = np.rint(cb).astype(np.int32)
+    ci += margin
+    np.clip(ci, -1, nc, out=ci)
+    ci[ci < 0] = nc
+    ci += row_base
+    raw = np.bincount(ci.ravel(), weights=wflat, minlength=slopes.size * (nc + 1))
+    raw = raw.reshape(slopes.size, nc + 1)[:, :nc]
     # Smooth over neighbouring intercepts so a line between two bins is not split.
-    acc[:, 1:-1] = acc[:, 1:-1] + 0.5 * (acc[:, :-2] + acc[:, 2:])
+    acc = raw.copy()
+    acc[:, 1:-1] += 0.5 * (raw[:, :-2] + raw[:, 2:])
     if params.below_penalty > 0:
         # Far-envelope term: a cell lies beyond (farther than) every line whose bottom-row bin
-        # exceeds cb + tolerance, a suffix of the intercept axis; one bincount of the suffix
-        # starts and a cumulative sum give, per line, the weight it would see "through" the
-        # floor. Floors are the far envelope of what stands on them; a shallow line threaded
-        # through walls and furniture has the real floor beyond it.
-        tol = params.inlier_tolerance_px * bins_per_px + 0.5
-        start = np.floor(cb + tol).astype(np.int32) + 1 + margin
-        np.clip(start, 0, nc, out=start)
-        okb = start < nc
-        flatb = (np.arange(slopes.size, dtype=np.int32)[:, None] * nc + start)[okb]
-        beyond = np.bincount(
-            flatb, weights=np.broadcast_to(ww, ci.shape)[okb], minlength=slopes.size * nc
-        ).reshape(slopes.size, nc)
-        acc -= params.below_penalty * 2.0 * np.cumsum(beyond, axis=1)
-    # Horizon window: v_h = v_bot - c_bot / s must lie in [h_lo, h_hi] rows.
+        # exceeds its own by more than the tolerance, so the weight a line sees "through" the
+        # floor is a running sum of the same votes along the intercept axis, shifted by the
+        # tolerance. Floors are the far envelope of what stands on them; a shallow line
+        # threaded through walls and furniture has the real floor beyond it.
+        shift = int(math.floor(params.inlier_tolerance_px * bins_per_px + 0.5)) + 1
+        if shift < nc:
+            beyond = np.cumsum(raw, axis=1)
+            acc[:, shift:] -= params.below_penalty * 2.0 * beyond[:, : nc - shift]
+    acc[outside] = 0
     cvals = np.arange(nc, dtype=np.float32) - margin
-    vh = v_bot - cvals[None, :] / slopes[:, None]
-    acc[(vh < h_lo) | (vh > h_hi) | (cvals[None, :] < 0)] = 0
     # The strongest few peaks, each suppressing its neighbourhood: the largest one is not
     # always the floor (a wall seen by a pitched camera is a line too), the caller decides.
     peaks: list[tuple[float, float, float]] = []
@@ -494,8 +517,15 @@ def _vertical_share(vd: np.ndarray) -> tuple[float, int]:
     return float(win[j] / tot), j
 
 
+def _cumulative(vd: np.ndarray) -> np.ndarray:
+    """(rows, bins + 1) running sums along the bins, with a leading zero column."""
+    cum = np.zeros((vd.shape[0], vd.shape[1] + 1), np.int64)
+    np.cumsum(vd, axis=1, out=cum[:, 1:])
+    return cum
+
+
 def _check_line(
-    vd: np.ndarray, s: float, c: float, rowmask: np.ndarray, tol_b: float, params: GroundParams,
+    cum: np.ndarray, s: float, c: float, tol_b: float, params: GroundParams,
     bins_per_px: int, total: float, s_lo: float, s_hi: float, h_lo: float, h_hi: float,
 ) -> tuple[str, float, tuple[int, int], float]:
     """Reason the refined line is not ground ('' when it is), support, row span, below share.
@@ -504,22 +534,23 @@ def _check_line(
     the line is below the horizon: seen "through" the floor. A real floor has little there
     (holes, mismatches); a wall's line taken for the floor has the actual floor beyond it.
     """
-    rows, nb = vd.shape
-    vs = np.arange(rows, dtype=np.float64)
-    centre = s * vs + c
-    inband = np.abs(np.arange(nb)[None, :] - centre[:, None]) <= tol_b
-    support = float(vd[inband].sum()) / total if total > 0 else 0.0
-    beyond = np.arange(nb)[None, :] < (centre - tol_b)[:, None]
-    below = float(vd[beyond].sum()) / total if total > 0 else 0.0
+    rows, nb = cum.shape[0], cum.shape[1] - 1
+    ri = np.arange(rows)
+    centre = s * ri + c
+    # cum[v, k] = counts of row v in bins < k: band and beyond sums are two lookups per row.
+    lo = np.clip(np.ceil(centre - tol_b).astype(np.int64), 0, nb)
+    hi = np.clip(np.floor(centre + tol_b).astype(np.int64) + 1, 0, nb)
+    per_row = np.where(hi > lo, cum[ri, hi] - cum[ri, lo], 0)
+    support = float(per_row.sum()) / total if total > 0 else 0.0
+    below = float(cum[ri, lo].sum()) / total if total > 0 else 0.0
     # The ground's rows: those with in-band counts; span from the first to the last.
-    per_row = np.where(inband, vd, 0).sum(axis=1)
     on = np.flatnonzero(per_row >= params.min_cell_count)
     span = (int(on[0]), int(on[-1])) if on.size else (0, -1)
     n_rows = span[1] - span[0] + 1
     d_span = abs(s * (n_rows - 1)) / bins_per_px
     slope_px = s / bins_per_px
     vh = -c / s if s != 0 else math.inf
-    if not (s_lo * 0.9 <= s <= s_hi * 1.1):
+    if not (s_lo * 0.97 <= s <= s_hi * 1.03):
         return (f"refined slope {slope_px:.4f} px/row leaves the allowed range", support, span, below)
     if not (h_lo - 0.05 * rows <= vh <= h_hi + 0.05 * rows):
         return (f"refined horizon at row {vh:.0f} leaves the allowed range", support, span, below)
@@ -605,9 +636,11 @@ def fit_ground_line(
     h_lo, h_hi = params.horizon_range[0] * (rows - 1), params.horizon_range[1] * (rows - 1)
     tol_b = params.inlier_tolerance_px * bpp
 
+    cum = _cumulative(vd)
+
     def evaluate(s: float, c: float, source: str) -> tuple[GroundLine, float]:
         reason, support, span, below = _check_line(
-            vd, s, c, np.ones(rows, bool), tol_b, params, bpp, total, s_lo, s_hi, h_lo, h_hi
+            cum, s, c, tol_b, params, bpp, total, s_lo, s_hi, h_lo, h_hi
         )
         if reason:
             return GroundLine(found=False, reason=reason, source=source), -math.inf
@@ -654,7 +687,7 @@ def fit_ground_line(
         ref = _refine(vd[::-1], neg[0][0], neg[0][1], tol_b, bins_per_px=bpp)
         if ref is not None:
             reason, support, _, _ = _check_line(
-                vd[::-1], ref[0], ref[1], np.ones(rows, bool), tol_b, params, bpp, total,
+                _cumulative(vd[::-1]), ref[0], ref[1], tol_b, params, bpp, total,
                 s_lo, s_hi, h_lo, h_hi,
             )
             # Only a strong, clean reversed plane earns that diagnosis.
@@ -692,8 +725,9 @@ def ground_band(
     Returns
     -------
     lo, hi : (rows,) float64
-        Empty band (``lo = +inf``, ``hi = -inf``) on every row when ``ground`` is falsy, so
-        every pixel with a disparity counts as off the ground.
+        Empty band (``lo = +inf``, ``hi = -inf``) on every row when ``ground`` is falsy, and on
+        the rows at or above the horizon (``g <= 0``), so every pixel with a disparity there
+        counts as off the ground.
     """
     if not (tolerance_px >= 0 and math.isfinite(tolerance_px)):
         raise InputError(f"tolerance_px must be finite and >= 0, got {tolerance_px!r}")
@@ -715,7 +749,12 @@ def ground_band(
         else:  # anything up to the camera's height is drivable: no upper limit below the horizon
             tol_hi = np.where(g > 0, np.inf, tol_hi)
         tol_lo = np.maximum(tol_lo, gpos * down / (h + down))
-    return g - tol_lo, g + tol_hi
+    lo, hi = g - tol_lo, g + tol_hi
+    # At and above the horizon the plane has no positive disparity: nothing seen there can be
+    # floor (it is higher than the camera), so the band is empty and all of it counts off-line.
+    above = g <= 0
+    lo[above], hi[above] = np.inf, -np.inf
+    return lo, hi
 
 
 def label_pixels(
@@ -749,7 +788,8 @@ def label_pixels(
     lo_fp = np.clip(np.ceil(lo * fmt.DPP), -32767, 32767).astype(np.int16)[:, None]
     hi_fp = np.clip(np.floor(hi * fmt.DPP), -32767, 32767).astype(np.int16)[:, None]
     above = disp > hi_fp
-    below = (disp < lo_fp) & valid
+    # Rows with an empty band (above the horizon) are "above": higher than the camera.
+    below = (disp < lo_fp) & valid & ~above
     out[valid] = LABEL_GROUND
     out[above] = LABEL_OBSTACLE
     out[below] = LABEL_NEGATIVE
@@ -940,7 +980,9 @@ def compute_features(
     ground : GroundLine
         When falsy the band is empty, so every counted pixel is off the ground: the features
         are then the rows' total counts (the scene looks maximally obstructed, which is the
-        fail-safe reading of "no floor visible").
+        fail-safe reading of "no floor visible"). An empty map has zero features, which a
+        classifier may read as free space: callers must also require ``bool(ground)`` before
+        driving (the robot loop does).
     spec : FeatureSpec
     image_width : int
         Columns of the disparity map (normalisation).

@@ -6,6 +6,10 @@ The URL scheme picks the backend; backends are imported only when their scheme i
 entry-point group (this is how ``robot`` contributes ``sim://`` without perception importing it)
 or at run time with :func:`register_backend`. A factory takes the parsed URL and returns a
 :class:`~perception.camera.base.StereoSource`.
+
+Built in: ``replay://`` (folders and MCAP recordings, :mod:`.replay`, :mod:`.mcap_io`),
+``v4l2://`` (USB stereo cameras through OpenCV, :mod:`.v4l2`), ``oak://`` (Luxonis OAK through
+depthai 3, :mod:`.oak`). ``stereotrav record``/``camera``/``calibrate`` live in :mod:`.cli`.
 """
 
 from __future__ import annotations
@@ -15,12 +19,19 @@ from importlib.metadata import entry_points
 from urllib.parse import SplitResult, urlsplit
 
 from ..errors import UnknownSchemeError
-from .base import CameraInfo, Frame, StereoSource
+from .base import CameraInfo, CameraURLError, EndOfStream, Frame, StereoSource
 
-__all__ = ["BACKENDS", "CameraInfo", "Frame", "StereoSource", "open_camera", "register_backend"]
+__all__ = [
+    "BACKENDS", "CameraInfo", "CameraURLError", "EndOfStream", "Frame", "StereoSource",
+    "open_camera", "register_backend",
+]
 
 #: Built-in schemes: scheme -> "module:factory(url: SplitResult) -> StereoSource".
-BACKENDS: dict[str, str] = {}
+BACKENDS: dict[str, str] = {
+    "replay": "perception.camera.replay:open_replay",
+    "v4l2": "perception.camera.v4l2:open_v4l2",
+    "oak": "perception.camera.oak:open_oak",
+}
 
 ENTRY_POINT_GROUP = "stereotrav.cameras"
 
