@@ -244,3 +244,40 @@ def test_fuse_meets_time_budget_smoke():
     for _ in range(3):
         fuse(img, disp, line, obst, cal)
     assert (time.perf_counter() - t) / 3 < 0.3
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), rows=st.integers(8, 48), cols=st.integers(8, 64),
+       slope=st.floats(-1.0, 2.0), intercept=st.floats(-40.0, 40.0),
+       invalid=st.floats(0.0, 1.0), grey=st.booleans(), k=st.sampled_from([1, 2, 4]))
+def test_fuse_total_on_arbitrary_inputs(seed, rows, cols, slope, intercept, invalid, grey, k):
+    """Any well-typed input gives a well-formed map; nothing but InputError may escape."""
+    rng = np.random.default_rng(seed)
+    img = rng.integers(0, 256, (rows, cols) if grey else (rows, cols, 3), dtype=np.uint8)
+    d = rng.uniform(0, 64, (rows, cols))
+    d[rng.uniform(size=d.shape) < invalid] = np.nan
+    disp = fmt.from_float(d)
+    obst = fmt.valid_mask(disp) & (rng.uniform(size=d.shape) < 0.3)
+    from perception.calibration import StereoCalibration
+    cal = StereoCalibration(f=50.0, cx=cols / 2, cy=rows / 2, baseline=0.1, width=cols, height=rows)
+    try:
+        res = fuse(img, disp, Line(True, slope, intercept), obst, cal,
+                   FusionParams(downsample=k, cell_px=4))
+    except InputError:
+        assert rows // k < 2 or cols // k < 2  # the only refusal: too small for the factor
+        return
+    assert res.classes.shape == (rows, cols) and res.classes.dtype == np.uint8
+    assert set(np.unique(res.classes)) <= {0, 1, 2}
+    if not fmt.valid_mask(disp).any():
+        assert (res.classes == Traversability.UNKNOWN).all()
+    # Without any depth evidence nothing becomes an obstacle, whatever the colours.
+    calm = fuse(img, disp, Line(True, slope, intercept), np.zeros_like(obst), cal,
+                FusionParams(downsample=k, cell_px=4))
+    assert not (calm.classes == Traversability.OBSTACLE).any()
+    st_ = res.steering
+    assert st_ is not None
+    assert all(0.0 <= f <= 10.0 for f in st_.sector_free_m)
+    json.dumps(res.to_dict())
