@@ -747,6 +747,9 @@ class TraversabilityFuser:
         self.params = params or FusionParams()
         self.calibration = calibration
         self.tracker = GroundColourTracker(self.params.colour_alpha, self.params.colour_max_age)
+        # OpenCV builds its 8-bit Lab tables on the first conversion (about 70 ms here): pay
+        # that now rather than on the robot's first frame.
+        cv2.cvtColor(np.zeros((1, 1, 3), np.uint8), cv2.COLOR_BGR2Lab)
 
     def reset(self) -> None:
         self.tracker.reset()

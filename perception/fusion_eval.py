@@ -334,7 +334,9 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
     return {
         "matcher": matcher, "spec": spec.describe(), "subset": subset,
         "params": (params or FusionParams()).to_dict(),
-        "fusion_ms_median": round(float(np.median(fusion_ms)), 2) if fusion_ms else None,
+        # The first call pays OpenCV's one-off table set-up: leave it out when there are more.
+        "fusion_ms_median": (round(float(np.median(fusion_ms[1:] if len(fusion_ms) > 1
+                                                   else fusion_ms)), 2) if fusion_ms else None),
         "groups": {k: {"n": v["n"], "no_ground": v["no_ground"], "fused": v["fused"].to_dict(),
                        "depth": v["depth"].to_dict()} for k, v in groups.items()},
         "scenes": rows,
@@ -462,7 +464,9 @@ def bench_fusion(argv: list[str]) -> int:
 
 def _cmd_fusion_eval(args: argparse.Namespace) -> int:
     try:
-        cal = StereoCalibration.load_json(args.calibration) if args.calibration else None
+        from .calibration_io import load_calibration
+
+        cal = load_calibration(args.calibration) if args.calibration else None
         params = FusionParams.from_dict(json.loads(args.params)) if args.params else None
         report = evaluate(args.dataset, calibration=cal, matcher=args.matcher,
                           disparity_range=args.disparity_range, params=params,
@@ -488,7 +492,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fusion-eval",
                        help="score the colour/depth fusion map against sim ground truth")
     p.add_argument("dataset", help="sim dataset folder (labels.csv, scenes/) or folder of pairs")
-    p.add_argument("--calibration", help="calibration JSON (default DATASET/calibration.json)")
+    p.add_argument("--calibration", help="calibration file, any format perception.calibration_io "
+                   "reads (default DATASET/calibration.json)")
     p.add_argument("--matcher", choices=MATCHERS, default="sgbm",
                    help="disparity source (default sgbm; gt = the dataset's true disparity)")
     p.add_argument("--disparity-range", type=int, default=None)
