@@ -288,7 +288,8 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
         terrain = TerrainAnalyzer(spec, calibration, track=False).analyze(disp)
         fuser = TraversabilityFuser(params, calibration)
         res = fuser.fuse(ref, disp, terrain.ground, terrain.obstacle)
-        fusion_ms.append(res.timings_ms.get("total", 0.0))
+        if terrain.ground:  # without ground the step returns at once: not a timing
+            fusion_ms.append(res.timings_ms.get("total", 0.0))
         depth_cls = depth_only_classes(disp, terrain.obstacle)
         mpath = folder / f"{sid}_mask.png"
         row: dict[str, Any] = {"scene_id": sid, "ground": bool(terrain.ground),
