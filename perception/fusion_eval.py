@@ -288,7 +288,8 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
         terrain = TerrainAnalyzer(spec, calibration, track=False).analyze(disp)
         fuser = TraversabilityFuser(params, calibration)
         res = fuser.fuse(ref, disp, terrain.ground, terrain.obstacle)
-        fusion_ms.append(res.timings_ms.get("total", 0.0))
+        if terrain.ground:  # without ground the step returns at once: not a timing
+            fusion_ms.append(res.timings_ms.get("total", 0.0))
         depth_cls = depth_only_classes(disp, terrain.obstacle)
         mpath = folder / f"{sid}_mask.png"
         row: dict[str, Any] = {"scene_id": sid, "ground": bool(terrain.ground),
@@ -334,7 +335,9 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
     return {
         "matcher": matcher, "spec": spec.describe(), "subset": subset,
         "params": (params or FusionParams()).to_dict(),
-        "fusion_ms_median": round(float(np.median(fusion_ms)), 2) if fusion_ms else None,
+        # The first call pays OpenCV's one-off table set-up: leave it out when there are more.
+        "fusion_ms_median": (round(float(np.median(fusion_ms[1:] if len(fusion_ms) > 1
+                                                   else fusion_ms)), 2) if fusion_ms else None),
         "groups": {k: {"n": v["n"], "no_ground": v["no_ground"], "fused": v["fused"].to_dict(),
                        "depth": v["depth"].to_dict()} for k, v in groups.items()},
         "scenes": rows,
@@ -462,7 +465,9 @@ def bench_fusion(argv: list[str]) -> int:
 
 def _cmd_fusion_eval(args: argparse.Namespace) -> int:
     try:
-        cal = StereoCalibration.load_json(args.calibration) if args.calibration else None
+        from .calibration_io import load_calibration
+
+        cal = load_calibration(args.calibration) if args.calibration else None
         params = FusionParams.from_dict(json.loads(args.params)) if args.params else None
         report = evaluate(args.dataset, calibration=cal, matcher=args.matcher,
                           disparity_range=args.disparity_range, params=params,
@@ -488,7 +493,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fusion-eval",
                        help="score the colour/depth fusion map against sim ground truth")
     p.add_argument("dataset", help="sim dataset folder (labels.csv, scenes/) or folder of pairs")
-    p.add_argument("--calibration", help="calibration JSON (default DATASET/calibration.json)")
+    p.add_argument("--calibration", help="calibration file, any format perception.calibration_io "
+                   "reads (default DATASET/calibration.json)")
     p.add_argument("--matcher", choices=MATCHERS, default="sgbm",
                    help="disparity source (default sgbm; gt = the dataset's true disparity)")
     p.add_argument("--disparity-range", type=int, default=None)
