@@ -241,12 +241,37 @@ def _range(text: str) -> tuple[float, float]:
     return (lo, hi)
 
 
+def _frame_from_camera(url: str, index: int, timeout: float):
+    """The ``index``-th frame of a camera (0 = the first), with the camera's calibration."""
+    from . import camera as cam
+    from .errors import CameraTimeout
+
+    with cam.open_camera(url) as source:
+        frame = None
+        for _ in range(index + 1):
+            frame = source.read(timeout=timeout)
+            if frame is None:
+                raise CameraTimeout(f"no frame from {url} within {timeout:.1f} s")
+        return frame, source.camera_info.calibration
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from .cli import read_image
 
     try:
-        left = read_image(args.left)
-        right = read_image(args.right)
+        camera_calib = None
+        color = None
+        if args.camera:
+            if args.left or args.right:
+                raise InputError("give either LEFT RIGHT or --camera URL, not both")
+            frame, camera_calib = _frame_from_camera(args.camera, args.frame, args.camera_timeout)
+            left, right, color = frame.left, frame.right, frame.color
+            args.left = f"frame_{frame.seq:06d}"
+        elif args.left and args.right:
+            left = read_image(args.left)
+            right = read_image(args.right)
+        else:
+            raise InputError("analyze needs LEFT RIGHT image files or --camera URL")
         rows_form = args.form == "rows"
         spec = FeatureSpec(
             form=args.form,
@@ -255,7 +280,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
             min_disparity=args.min_disparity, normalise="none" if rows_form else "area",
             bins_per_px=args.bins_per_px, roughness_m=args.roughness,
         )
-        calib = load_calibration_file(args.calib) if args.calib else None
+        calib = load_calibration_file(args.calib) if args.calib else camera_calib
         if spec.roughness_m is not None and calib is None:
             raise InputError("--roughness needs --calib (metres are converted with the calibration)")
         if calib is None and (args.camera_height or args.pitch):
@@ -268,7 +293,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         # Colour + depth fusion map (perception.fusion): summary in the JSON, overlay picture.
         from .fusion_eval import fusion_report
 
-        reference = read_image(args.color, cv2.IMREAD_COLOR) if args.color else pa.left
+        reference = (read_image(args.color, cv2.IMREAD_COLOR) if args.color
+                     else color if color is not None else pa.left)
         report["fusion"], fusion_files = fusion_report(
             reference, pa.disp, pa.result, calib, args.output, _stem(args.left))
         if args.output:
@@ -305,8 +331,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "analyze", help="v-disparity terrain analysis of one rectified pair (pictures + JSON)"
     )
-    p.add_argument("left", help="left (reference) rectified image")
-    p.add_argument("right", help="right rectified image")
+    p.add_argument("left", nargs="?", help="left (reference) rectified image")
+    p.add_argument("right", nargs="?", help="right rectified image")
+    p.add_argument("--camera", metavar="URL",
+                   help="analyze a frame from a camera instead (oak://, v4l2://, replay://, sim://);"
+                        " its calibration is used unless --calib is given")
+    p.add_argument("--frame", type=int, default=0, help="with --camera: which frame (default 0)")
+    p.add_argument("--camera-timeout", type=float, default=5.0, help="with --camera: seconds per frame")
     p.add_argument("--calib", help="calibration file (fx/f, cx, cy, baseline, width, height)")
     p.add_argument("-o", "--output", metavar="DIR", help="write the pictures and JSON here")
     p.add_argument("--color", help="colour left image (BGR, registered to LEFT) for the fusion map;"
