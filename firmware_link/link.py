@@ -148,6 +148,10 @@ class Link:
         self.status_rx = 0
         #: the most recent ACKs received (any seq), for tools and tests
         self.acks: deque[P.Ack] = deque(maxlen=256)
+        #: the most recent STATUS frames received
+        self.statuses: deque[P.Status] = deque(maxlen=512)
+        self._reply_for: int | None = None  # GET_STATUS seq whose STATUS comes next
+        self._replies: dict[int, P.Status] = {}
         self._closed = False
         self._connected = False
         self.transport.open()
@@ -232,6 +236,8 @@ class Link:
             self._base_seq = item.seq
             if isinstance(msg, P.Ack):
                 self.acks.append(msg)
+                if msg.acked_type == P.MsgType.GET_STATUS and msg.ok:
+                    self._reply_for = msg.acked_seq  # the base sends its STATUS right after
                 if msg.acked_type == P.MsgType.HELLO and msg.result in (P.Result.OK, P.Result.BAD_VERSION):
                     self._note_boot_id(msg.value & 0xFFFFFFFF)
                 pend = self._pending.get(msg.acked_seq)
@@ -241,7 +247,13 @@ class Link:
             elif isinstance(msg, P.Status):
                 self._note_boot_id(msg.boot_id)
                 self.status_rx += 1
+                self.statuses.append(msg)
                 with self._status_cv:
+                    if self._reply_for is not None:
+                        self._replies[self._reply_for] = msg
+                        self._reply_for = None
+                        if len(self._replies) > 64:
+                            self._replies.pop(next(iter(self._replies)))
                     self._status, self._status_time = msg, now
                     self._status_cv.notify_all()
             elif isinstance(msg, P.Boot):
@@ -385,12 +397,16 @@ class Link:
         return st
 
     def request_status(self, timeout_s: float = 0.2) -> P.Status:
-        """GET_STATUS and wait for the STATUS that follows its ACK."""
+        """GET_STATUS and return the STATUS the base sent in reply (not a periodic one)."""
+        ack = self.command(P.GetStatus())
+        end = self.clock() + timeout_s
         with self._status_cv:
-            before = self._status_time
-        self.command(P.GetStatus())
-        st = self.wait_status(lambda s: True, timeout_s, newer_than=before)
-        return st
+            while ack.acked_seq not in self._replies:
+                left = end - self.clock()
+                if left <= 0:
+                    raise LinkTimeout(f"no STATUS after the ACK of GET_STATUS seq {ack.acked_seq}")
+                self._status_cv.wait(left)
+            return self._replies.pop(ack.acked_seq)
 
     def wait_status(
         self,

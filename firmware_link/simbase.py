@@ -193,6 +193,7 @@ class BaseCore:
         return out
 
     def _handle(self, frame: P.Frame, now: float) -> list[bytes]:
+        self._check_deadlines(now)  # a frame that arrives after a deadline does not undo it
         self.rx_frames += 1
         self.last_valid = now  # any CRC-valid frame proves the host is alive
         key = (frame.seq, struct.pack("<B", frame.type) + frame.payload)
@@ -285,10 +286,8 @@ class BaseCore:
         return P.Result.UNKNOWN_TYPE, 0  # pragma: no cover - every host type handled above
 
     # ------------------------------------------------------------------ time
-    def tick(self, now: float) -> list[bytes]:
-        """Advance to ``now``: deadman, TTL, pattern executor, drivetrain, periodic STATUS."""
-        dt = max(0.0, now - self.last_tick)
-        self.last_tick = now
+    def _check_deadlines(self, now: float) -> None:
+        """Deadman and TTL; run on every tick *and* before a frame is handled."""
         S = P.State
         # (EPS: compare times as the firmware's integer milliseconds do, immune to float rounding)
         if self.state != S.FAILSAFE and now - self.last_valid > self.params[P.Param.DEADMAN_MS] / 1000 + EPS:
@@ -299,6 +298,13 @@ class BaseCore:
             self._halt()
             self.faults |= P.Fault.TTL_EXPIRED
             self.state = self._stopped_state()
+
+    def tick(self, now: float) -> list[bytes]:
+        """Advance to ``now``: deadman, TTL, pattern executor, drivetrain, periodic STATUS."""
+        dt = max(0.0, now - self.last_tick)
+        self.last_tick = now
+        S = P.State
+        self._check_deadlines(now)
         if self.state == S.SEARCHING and self.executor is not None:
             vmax = self.params[P.Param.MAX_SPEED_MM_S] / 1000
             wmax = self.params[P.Param.MAX_ANGULAR_MRAD_S] / 1000
@@ -318,8 +324,10 @@ class BaseCore:
             self.drivetrain.set_velocity(self.v_cmd, self.w_cmd)
         self.drivetrain.step(dt)
         out: list[bytes] = []
-        if now - self.last_status >= self.params[P.Param.STATUS_PERIOD_MS] / 1000 - EPS:
-            self.last_status = now
+        period = self.params[P.Param.STATUS_PERIOD_MS] / 1000
+        if now - self.last_status >= period - EPS:
+            # on a fixed grid, so a late thread does not lower the rate; no bursts to catch up
+            self.last_status = now if now - self.last_status > 2 * period else self.last_status + period
             out.append(self._frame(self.status(now)))
         return out
 

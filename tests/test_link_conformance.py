@@ -102,6 +102,7 @@ def test_search_go_stop_resume_drives_the_legs(link):
     assert link.go().state == P.State.SEARCHING
     track = collect(link, lambda s: s.leg >= 2 and s.along_mm >= 100, 15)
     assert link.stop().state == P.State.PAUSED
+    time.sleep(0.1)  # a real drivetrain coasts a little after the motors go off
     s1 = link.request_status()
     time.sleep(0.3)
     s2 = link.request_status()
@@ -121,58 +122,96 @@ def test_search_go_stop_resume_drives_the_legs(link):
     assert legs == sorted(legs)
 
 
+def _probe_deadman(link, quiet_s, deadman_ms):
+    """Last frame, quiet for ``quiet_s``, then one GET_STATUS; judged on the base's own clock."""
+    last = link.request_status().uptime_ms  # the base handled our last frame at this time
+    time.sleep(quiet_s)
+    st = link.request_status()
+    quiet_ms = st.uptime_ms - last
+    if quiet_ms < deadman_ms:  # must not have fired yet
+        assert st.state != P.State.FAILSAFE and not st.faults & P.Fault.DEADMAN, quiet_ms
+    elif quiet_ms > deadman_ms + 5:  # the base checks at least every 5 ms
+        assert st.state == P.State.FAILSAFE and st.faults & P.Fault.DEADMAN, quiet_ms
+        assert st.v_mm_s == 0 and st.w_mrad_s == 0
+    return quiet_ms, st
+
+
 @pytest.mark.parametrize("deadman_ms", [150, 400])
 def test_deadman_fires_within_50ms(target, deadman_ms):
     with open_link(target.url, auto_heartbeat_s=None) as link:
         if deadman_ms != 400:
             assert link.set_param(P.Param.DEADMAN_MS, deadman_ms) == deadman_ms
         assert link.get_param(P.Param.DEADMAN_MS) == deadman_ms
-        # not early: quiet for deadman - 40 ms, then a probe still finds the base armed
         link.arm()
-        time.sleep((deadman_ms - 40) / 1000)
-        st = link.request_status()
-        assert st.state == P.State.IDLE and not st.faults & P.Fault.DEADMAN
-        # on time: quiet for deadman + 50 ms, the probe finds it latched in FAILSAFE
+        early, _ = _probe_deadman(link, (deadman_ms - 40) / 1000, deadman_ms)
         link.drive(0.2, 0.0, 1.0)
-        time.sleep((deadman_ms + 50) / 1000)
-        st = link.request_status()
-        assert st.state == P.State.FAILSAFE and st.faults & P.Fault.DEADMAN
-        assert st.v_mm_s == 0
+        late, st = _probe_deadman(link, (deadman_ms + 20) / 1000, deadman_ms)
+        # (the judgement is on the base's clock; these only say the probes were informative)
+        assert early < deadman_ms + 60 and late > deadman_ms + 5
+        assert st.state == P.State.FAILSAFE
         # latched: frames alone do not re-arm, ARM does
         assert link.heartbeat().state == P.State.FAILSAFE
         assert link.arm().state == P.State.IDLE
         assert not link.request_status().faults & P.Fault.DEADMAN
 
 
+def _poll_until_idle(link, timeout_s=2.0):
+    """GET_STATUS as fast as possible until the base leaves DRIVING: [(uptime, state, v)]."""
+    out = []
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        st = link.request_status()
+        out.append((st.uptime_ms, st.state, st.v_mm_s, st.faults, st.x_mm))
+        if st.state != P.State.DRIVING:
+            return out
+        time.sleep(0.002)  # dense enough; keeps the seq space from wrapping during a test
+    raise AssertionError(f"still driving after {timeout_s} s")
+
+
 def test_drive_ttl_expiry_stops(link):
+    ttl = 250
     link.arm()
-    link.drive(0.3, 0.0, 0.25)
-    time.sleep(0.25 - 0.07)
-    st = link.request_status()
-    assert st.state == P.State.DRIVING and st.v_mm_s > 0
-    time.sleep(0.07 + 0.04)
-    st = link.request_status()
-    assert st.state == P.State.IDLE and st.faults & P.Fault.TTL_EXPIRED and st.v_mm_s == 0
-    x = st.x_mm
-    assert x > 20  # it did move
+    ua = link.request_status().uptime_ms
+    link.drive(0.3, 0.0, ttl / 1000)
+    ub = link.request_status().uptime_ms  # the DRIVE was handled in [ua, ub]
+    polls = _poll_until_idle(link)
+    driving = [p for p in polls if p[1] == P.State.DRIVING]
+    u_end, state, v, faults, x = polls[-1]
+    assert driving and max(p[0] for p in driving) <= ub + ttl + 1  # never drives past its TTL
+    assert u_end >= ua + ttl  # and did not stop early
+    assert state == P.State.IDLE and faults & P.Fault.TTL_EXPIRED and v == 0
+    assert any(p[2] > 0 for p in driving)
+    time.sleep(0.15)  # let the wheels settle, then nothing moves any more
+    x1 = link.request_status().x_mm
+    assert x1 > 20  # it did move
     time.sleep(0.1)
-    assert link.request_status().x_mm == x
+    assert abs(link.request_status().x_mm - x1) <= 1
 
 
-def test_duplicate_seq_is_acknowledged_not_executed(link):
+def test_duplicate_seq_is_acknowledged_not_executed(target):
+    with open_link(target.url, auto_heartbeat_s=None) as link:
+        _duplicate(link)
+
+
+def _duplicate(link):
+    ttl = 300
     link.arm()
-    seq = (link._seq + 128) & 0xFF  # far from the driver's own sequence numbers
-    frame = P.encode_frame(P.Drive(200, 0, 300), seq)
-    t0 = time.monotonic()
+    seq = (link._seq - 5) & 0xFF  # the driver reaches this seq again only after 250 commands
+    frame = P.encode_frame(P.Drive(200, 0, ttl), seq)
     link.send_raw(frame)
-    time.sleep(0.15)
-    link.send_raw(frame)  # a retry: must not restart the 300 ms TTL
-    time.sleep(0.05)
-    acks = [a for a in link.acks if a.acked_seq == seq]
+    time.sleep(0.02)
+    ub = link.request_status().uptime_ms  # the first copy was handled before this
+    time.sleep(0.13)
+    uc = link.request_status().uptime_ms
+    link.send_raw(frame)  # a retry: must not restart the TTL
+    polls = _poll_until_idle(link)
+    acks = [a for a in link.acks if a.acked_seq == seq and a.acked_type == P.MsgType.DRIVE]
     assert len(acks) == 2 and all(a.ok and a.state == P.State.DRIVING for a in acks)
-    time.sleep(max(0.0, t0 + 0.36 - time.monotonic()))
-    st = link.request_status()
-    assert st.state == P.State.IDLE and st.faults & P.Fault.TTL_EXPIRED  # re-executed: DRIVING
+    # Had the retry been executed, the base would still drive until >= uc + ttl.
+    driving = [p[0] for p in polls if p[1] == P.State.DRIVING]
+    assert all(u <= ub + ttl + 1 for u in driving), (ub, driving)
+    assert polls[-1][0] < uc + ttl, "stopped only when a re-executed DRIVE would have"
+    assert polls[-1][3] & P.Fault.TTL_EXPIRED
     # a *different* frame with the same seq is a new command and runs
     link.send_raw(P.encode_frame(P.Drive(100, 0, 300), seq))
     time.sleep(0.05)
@@ -220,18 +259,19 @@ def test_params(link):
     assert info.value.ack.result == P.Result.BAD_VERSION
     # limits apply to DRIVE
     link.arm()
-    link.drive(3.0, 0.0, 0.5)
-    time.sleep(0.45)
-    assert link.request_status().v_mm_s == 500
+    link.drive(3.0, 0.0, 1.0)
+    polls = _poll_until_idle(link)
+    assert max(p[2] for p in polls) == 500
 
 
 def test_status_rate_and_reboot_detection(target, link):
-    t0 = time.monotonic()
-    n0 = link.status_rx
-    first = link.request_status()  # + 1 STATUS
+    first = link.request_status()
+    n0 = len(link.statuses)
     time.sleep(1.0)
-    rate = (link.status_rx - n0 - 1) / (time.monotonic() - t0)
-    assert 17 <= rate <= 21  # STATUS_PERIOD_MS = 50: 20 Hz
+    periodic = list(link.statuses)[n0:]
+    span_s = (periodic[-1].uptime_ms - periodic[0].uptime_ms) / 1000
+    rate = (len(periodic) - 1) / span_s  # on the base's clock: host scheduling does not matter
+    assert 17 <= rate <= 21  # STATUS_PERIOD_MS = 50: 20 Hz (the spec allows 10-20)
     link.arm()
     target.reset()
     deadline = time.monotonic() + 2

@@ -2,9 +2,10 @@
  *
  * UART0 at 115200 8N1 (U2X) with interrupt-driven RX/TX rings; Timer1 gives a 1 ms tick;
  * Timer0 fast PWM drives the motors: left PWM OC0A (PD6, Arduino D6) + direction PD7 (D7),
- * right PWM OC0B (PD5, D5) + direction PB0 (D8). The watchdog resets a hung loop (the base
- * then reboots into FAILSAFE). The boot id is a hashed EEPROM boot counter. Odometry is dead
- * reckoning of the commanded (ramped) velocities: no encoder inputs yet.
+ * right PWM OC0B (PD5, D5) + direction PB0 (D8). Quadrature encoders: left A on INT0 (PD2,
+ * D2) with B on PD4 (D4), right A on INT1 (PD3, D3) with B on PB1 (D9); every edge of A is
+ * ENC_UM_PER_EDGE of wheel travel, forward when A != B after the edge. The watchdog resets a hung
+ * loop (the base then reboots into FAILSAFE). The boot id is a hashed EEPROM boot counter.
  */
 #include <avr/eeprom.h>
 #include <avr/interrupt.h>
@@ -17,8 +18,10 @@
 
 #define BAUD_UBRR 16 /* 16 MHz, U2X: 117647 baud (2.1 % from 115200, within tolerance) */
 #define MOTOR_FULL_MM_S 1500
+#define ENC_UM_PER_EDGE 500
 
 static volatile uint32_t g_ms;
+static volatile int16_t enc_left, enc_right;
 static volatile uint8_t rx_buf[128];
 static volatile uint8_t rx_head, rx_tail, rx_over;
 static volatile uint8_t tx_buf[256];
@@ -35,6 +38,27 @@ void early_init(void) {
 }
 
 ISR(TIMER1_COMPA_vect) { g_ms++; }
+
+ISR(INT0_vect) {
+    uint8_t a = (PIND >> PD2) & 1, b = (PIND >> PD4) & 1;
+    if (a != b) enc_left++; else enc_left--;
+}
+
+ISR(INT1_vect) {
+    uint8_t a = (PIND >> PD3) & 1, b = (PINB >> PB1) & 1;
+    if (a != b) enc_right++; else enc_right--;
+}
+
+uint8_t base_read_encoders(int32_t *left_um, int32_t *right_um) {
+    int16_t l, r;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+        l = enc_left; r = enc_right;
+        enc_left = enc_right = 0;
+    }
+    *left_um = (int32_t)l * ENC_UM_PER_EDGE;
+    *right_um = (int32_t)r * ENC_UM_PER_EDGE;
+    return 1;
+}
 
 ISR(USART_RX_vect) {
     uint8_t b = UDR0;
@@ -97,6 +121,13 @@ int main(void) {
     TCCR0A = _BV(COM0A1) | _BV(COM0B1) | _BV(WGM01) | _BV(WGM00);
     TCCR0B = _BV(CS01); /* /8: 7.8 kHz PWM */
     OCR0A = OCR0B = 0;
+    /* encoders: plain inputs (push-pull encoder outputs or external pull-ups; simavr also
+     * treats a pull-up write as the pin being driven), INT0/INT1 on any edge */
+    DDRD &= (uint8_t)~(_BV(PD2) | _BV(PD3) | _BV(PD4));
+    DDRB &= (uint8_t)~_BV(PB1);
+    EICRA = _BV(ISC00) | _BV(ISC10);
+    EIFR = _BV(INTF0) | _BV(INTF1);
+    EIMSK = _BV(INT0) | _BV(INT1);
     /* 1 ms tick */
     TCCR1A = 0;
     TCCR1B = _BV(WGM12) | _BV(CS11) | _BV(CS10); /* CTC, /64 */

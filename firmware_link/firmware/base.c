@@ -156,7 +156,10 @@ static uint8_t execute(base_t *b, const uint8_t *body, uint8_t len, uint32_t now
     return R_OK;
 }
 
+static void check_deadlines(base_t *b, uint32_t now);
+
 static void handle(base_t *b, const uint8_t *body, uint8_t len, uint32_t now) {
+    check_deadlines(b, now); /* a frame arriving after a deadline does not undo it */
     b->rx_frames++;
     b->last_valid_ms = now;
     for (uint8_t k = 0; k < DEDUP_DEPTH; k++) {
@@ -222,7 +225,7 @@ static void executor(base_t *b) {
 }
 
 static void control(base_t *b) {
-    /* 10 ms step: ramp, then dead-reckon the commanded velocities (midpoint heading) */
+    /* 10 ms step: ramp the command, then integrate odometry (midpoint heading) */
     if (b->state == ST_DRIVING || b->state == ST_SEARCHING) {
         int32_t a = b->params[P_MAX_ACCEL] * CONTROL_MS / 1000;
         int32_t aw = b->params[P_MAX_ACCEL] * 2 * CONTROL_MS / b->params[P_WHEEL_BASE];
@@ -232,18 +235,25 @@ static void control(base_t *b) {
         b->w_cmd = (int16_t)(b->w_cmd + clamp32((int32_t)b->w_target - b->w_cmd, aw));
         base_motors(b->v_cmd, b->w_cmd);
     }
-    int32_t dth = (int32_t)b->w_cmd * CONTROL_MS * 10; /* mrad/s * ms = urad; x10 -> 0.1 urad */
-    if (b->v_cmd != 0) {
+    int32_t dl, dr, dth, d_um;
+    if (base_read_encoders(&dl, &dr)) {
+        /* wheel odometry: d = (l + r) / 2, dtheta = (r - l) / wheel_base (0.1 urad units) */
+        d_um = (dl + dr) / 2;
+        dth = (int32_t)(((int64_t)(dr - dl) * 10000) / b->params[P_WHEEL_BASE]);
+    } else {
+        dth = (int32_t)b->w_cmd * CONTROL_MS * 10; /* mrad/s * ms = urad; x10 -> 0.1 urad */
+        d_um = (int32_t)b->v_cmd * CONTROL_MS;     /* mm/s * ms = um */
+    }
+    if (d_um != 0) {
         int32_t c, s;
         cordic_cossin(b->heading + dth / 2, &c, &s);
-        int64_t d_um = (int64_t)b->v_cmd * CONTROL_MS; /* mm/s * ms = um */
-        b->x_um += (int32_t)((d_um * c + (1L << 27)) >> 28);
-        b->y_um += (int32_t)((d_um * s + (1L << 27)) >> 28);
+        b->x_um += (int32_t)(((int64_t)d_um * c + (1L << 27)) >> 28);
+        b->y_um += (int32_t)(((int64_t)d_um * s + (1L << 27)) >> 28);
     }
     b->heading = ang_wrap(b->heading + dth);
 }
 
-void base_tick(base_t *b, uint32_t now) {
+static void check_deadlines(base_t *b, uint32_t now) {
     if (b->state != ST_FAILSAFE && (uint32_t)(now - b->last_valid_ms) > (uint32_t)b->params[P_DEADMAN]) {
         halt(b);
         b->state = ST_FAILSAFE;
@@ -254,6 +264,10 @@ void base_tick(base_t *b, uint32_t now) {
         b->faults |= F_TTL_EXPIRED;
         b->state = stopped_state(b);
     }
+}
+
+void base_tick(base_t *b, uint32_t now) {
+    check_deadlines(b, now);
     while ((uint32_t)(now - b->last_control_ms) >= CONTROL_MS) {
         b->last_control_ms += CONTROL_MS;
         if (b->state == ST_SEARCHING) {

@@ -39,6 +39,9 @@ typedef struct {
 /* Supplied by the platform. */
 void base_tx(const uint8_t *data, size_t n);
 void base_motors(int16_t v_mm_s, int16_t w_mrad_s);
+/* Wheel travel since the last call, micrometres; returns 0 if the platform has no encoders
+ * (then odometry dead-reckons the commanded velocities). */
+uint8_t base_read_encoders(int32_t *left_um, int32_t *right_um);
 
 void base_init(base_t *b, uint32_t boot_id, uint8_t reset_cause, uint32_t now_ms);
 void base_rx_byte(base_t *b, uint8_t byte, uint32_t now_ms);

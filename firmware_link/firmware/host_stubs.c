@@ -9,6 +9,7 @@ void base_tx(const uint8_t *data, size_t n) {
     for (size_t i = 0; i < n && out_len < sizeof(out_buf); i++) out_buf[out_len++] = data[i];
 }
 void base_motors(int16_t v, int16_t w) { motor_v = v; motor_w = w; }
+uint8_t base_read_encoders(int32_t *l, int32_t *r) { *l = *r = 0; return 0; } /* dead reckoning */
 
 size_t host_take_output(uint8_t *dst, size_t cap) {
     size_t n = out_len < cap ? out_len : cap;

@@ -7,6 +7,11 @@
  * (no thread, lower latency), respects the UART's XON/XOFF, and exits without uart_pty_stop()
  * (which can hang). Simulated time is kept within ~1 ms of wall time: unthrottled it runs
  * several times faster and the firmware's deadman/TTL would fire early.
+ *
+ * The harness is also the motors and wheels: it reads the PWM duty (OCR0A/OCR0B) and direction
+ * pins (PD7, PB0), runs each wheel as a first-order lag (tau 20 ms) to duty/255 * 1.5 m/s, and
+ * drives quadrature encoder signals (A on PD2/PD3, B on PD4/PB1, one step per 0.25 mm, so one
+ * A edge per 0.5 mm) into the firmware, which does its odometry from them.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -20,8 +25,10 @@
 #include <unistd.h>
 
 #include <simavr/avr_eeprom.h>
+#include <simavr/avr_ioport.h>
 #include <simavr/avr_uart.h>
 #include <simavr/sim_avr.h>
+#include <simavr/sim_cycle_timers.h>
 #include <simavr/sim_elf.h>
 
 static volatile sig_atomic_t g_quit, g_reset;
@@ -29,6 +36,49 @@ static int g_master = -1;
 static int g_xon = 1;
 static uint8_t g_out[8192];
 static size_t g_out_len;
+
+/* data-space addresses on the ATmega328P */
+#define A_PORTB 0x25
+#define A_PORTD 0x2B
+#define A_OCR0A 0x47
+#define A_OCR0B 0x48
+#define FULL_MM_S 1500.0
+#define TAU_S 0.020
+#define STEP_MM 0.25
+
+typedef struct {
+    double v, pos_mm;
+    long steps;
+    avr_irq_t *a, *b;
+} wheel_t;
+
+static const uint8_t QUAD_A[4] = {0, 1, 1, 0}, QUAD_B[4] = {0, 0, 1, 1};
+
+static void wheel_update(wheel_t *w, uint8_t duty, int reverse, double dt) {
+    double target = duty / 255.0 * FULL_MM_S * (reverse ? -1.0 : 1.0);
+    w->v += (target - w->v) * (dt / (TAU_S + dt));
+    w->pos_mm += w->v * dt;
+    long want = (long)(w->pos_mm >= 0 ? w->pos_mm / STEP_MM : w->pos_mm / STEP_MM - 1);
+    while (w->steps != want) { /* one quadrature step at a time, as a real encoder would */
+        w->steps += want > w->steps ? 1 : -1;
+        int q = (int)(((w->steps % 4) + 4) % 4);
+        avr_raise_irq(w->a, QUAD_A[q]);
+        avr_raise_irq(w->b, QUAD_B[q]);
+    }
+}
+
+static wheel_t g_left, g_right;
+#define PLANT_CYCLES 800 /* 50 us: at 1.5 m/s a wheel moves 0.075 mm, well under one step */
+
+/* A simavr cycle timer, so the plant also runs while the firmware sleeps (when simavr jumps
+ * straight to the next timer event): encoder edges are never aliased. */
+static avr_cycle_count_t plant_timer(avr_t *avr, avr_cycle_count_t when, void *param) {
+    (void)param;
+    double dt = PLANT_CYCLES / (double)avr->frequency;
+    wheel_update(&g_left, avr->data[A_OCR0A], (avr->data[A_PORTD] >> 7) & 1, dt);
+    wheel_update(&g_right, avr->data[A_OCR0B], avr->data[A_PORTB] & 1, dt);
+    return when + PLANT_CYCLES;
+}
 
 static void on_signal(int sig) { if (sig == SIGUSR1) g_reset = 1; else g_quit = 1; }
 
@@ -98,6 +148,15 @@ int main(int argc, char **argv) {
     signal(SIGPIPE, SIG_IGN);
     signal(SIGUSR1, on_signal); /* the reset button */
 
+    wheel_t *left = &g_left, *right = &g_right;
+    left->a = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2);
+    left->b = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 4);
+    right->a = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 3);
+    right->b = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 1);
+    avr_raise_irq(left->a, 0); avr_raise_irq(left->b, 0);
+    avr_raise_irq(right->a, 0); avr_raise_irq(right->b, 0);
+    avr_cycle_timer_register(avr, PLANT_CYCLES, plant_timer, NULL);
+
     const double f = (double)avr->frequency;
     const double t0 = now_s();
     const avr_cycle_count_t c0 = avr->cycle;
@@ -105,7 +164,8 @@ int main(int argc, char **argv) {
     size_t in_len = 0, in_pos = 0;
     int state = cpu_Running;
     while (!g_quit && state != cpu_Done && state != cpu_Crashed) {
-        if (g_reset) { g_reset = 0; avr_reset(avr); g_xon = 1; }
+        if (g_reset) { g_reset = 0; avr_reset(avr); g_xon = 1; left->v = right->v = 0;
+            avr_cycle_timer_register(avr, PLANT_CYCLES, plant_timer, NULL); }
         /* run ~100 us of simulated time */
         avr_cycle_count_t until = avr->cycle + 1600;
         while (avr->cycle < until && state != cpu_Done && state != cpu_Crashed) state = avr_run(avr);
@@ -130,6 +190,7 @@ int main(int argc, char **argv) {
         }
     }
     if (state == cpu_Crashed) fprintf(stderr, "harness: AVR crashed at pc=0x%x\n", avr->pc);
+    if (getenv("HARNESS_DEBUG")) fprintf(stderr, "wheels: left %.1f mm (%ld steps), right %.1f mm (%ld steps)\n", left->pos_mm, left->steps, right->pos_mm, right->steps);
     fflush(stderr);
     _exit(state == cpu_Crashed ? 3 : 0);
 }
