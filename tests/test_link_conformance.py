@@ -142,12 +142,16 @@ def test_deadman_fires_within_50ms(target, deadman_ms):
         if deadman_ms != 400:
             assert link.set_param(P.Param.DEADMAN_MS, deadman_ms) == deadman_ms
         assert link.get_param(P.Param.DEADMAN_MS) == deadman_ms
+        for _ in range(3):  # a loaded host may oversleep: retry until the probe was early
+            link.arm()
+            early, _ = _probe_deadman(link, (deadman_ms - 40) / 1000, deadman_ms)
+            if early < deadman_ms:
+                break
         link.arm()
-        early, _ = _probe_deadman(link, (deadman_ms - 40) / 1000, deadman_ms)
         link.drive(0.2, 0.0, 1.0)
         late, st = _probe_deadman(link, (deadman_ms + 20) / 1000, deadman_ms)
         # (the judgement is on the base's clock; these only say the probes were informative)
-        assert early < deadman_ms + 60 and late > deadman_ms + 5
+        assert early < deadman_ms and late > deadman_ms + 5
         assert st.state == P.State.FAILSAFE
         # latched: frames alone do not re-arm, ARM does
         assert link.heartbeat().state == P.State.FAILSAFE
@@ -227,9 +231,10 @@ def test_corrupt_frames_get_no_reply_and_are_counted(link):
     time.sleep(0.1)
     after = link.request_status()
     assert after.crc_errors - before.crc_errors == len(VEC["bad_frames"]) + 1
-    # the only ACK since then is the GET_STATUS one
+    # no ACK for any of them: the only ACKs since are for the driver's own frames
     new = list(link.acks)[n_acks:]
-    assert [a.acked_type for a in new] == [P.MsgType.GET_STATUS]
+    assert P.MsgType.GET_STATUS in [a.acked_type for a in new]
+    assert {a.acked_type for a in new} <= {P.MsgType.GET_STATUS, P.MsgType.HEARTBEAT}
     assert after.state == P.State.FAILSAFE
 
 

@@ -15,6 +15,7 @@
  */
 #define _GNU_SOURCE
 #include <errno.h>
+#include <poll.h>
 #include <fcntl.h>
 #include <signal.h>
 #include <stdio.h>
@@ -185,8 +186,10 @@ int main(int argc, char **argv) {
         double sim = (double)(avr->cycle - c0) / f;
         double ahead = sim - (now_s() - t0);
         if (ahead > 0.0002) {
+            /* wait, but wake at once if the host writes: that byte should not wait for us */
             struct timespec ts = {0, (long)(ahead * 1e9)};
-            nanosleep(&ts, NULL);
+            struct pollfd pfd = {.fd = g_master, .events = (in_pos < in_len) ? 0 : POLLIN};
+            ppoll(&pfd, 1, &ts, NULL);
         }
     }
     if (state == cpu_Crashed) fprintf(stderr, "harness: AVR crashed at pc=0x%x\n", avr->pc);
