@@ -15,7 +15,6 @@
  */
 #define _GNU_SOURCE
 #include <errno.h>
-#include <poll.h>
 #include <fcntl.h>
 #include <signal.h>
 #include <stdio.h>
@@ -26,6 +25,7 @@
 #include <unistd.h>
 
 #include <simavr/avr_eeprom.h>
+#include <simavr/avr_extint.h>
 #include <simavr/avr_ioport.h>
 #include <simavr/avr_uart.h>
 #include <simavr/sim_avr.h>
@@ -69,16 +69,32 @@ static void wheel_update(wheel_t *w, uint8_t duty, int reverse, double dt) {
 }
 
 static wheel_t g_left, g_right;
-#define PLANT_CYCLES 800 /* 50 us: at 1.5 m/s a wheel moves 0.075 mm, well under one step */
+static avr_cycle_count_t g_plant_last;
+#define PLANT_MAX_CYCLES 16000 /* re-read the PWM at least every 1 ms */
 
-/* A simavr cycle timer, so the plant also runs while the firmware sleeps (when simavr jumps
- * straight to the next timer event): encoder edges are never aliased. */
+static double next_step_s(const wheel_t *w) {
+    if (w->v == 0.0) return 1.0;
+    double edge = (w->v > 0 ? (double)(w->steps + 1) : (double)w->steps) * STEP_MM;
+    double t = (edge - w->pos_mm) / w->v;
+    return t > 0 ? t : 0.0;
+}
+
+/* A simavr cycle timer scheduled at the next encoder step (or 1 ms), so the plant also runs
+ * while the firmware sleeps, and one step at a time: the firmware's ISR always sees each A edge
+ * before the next B edge, as with a real encoder at these speeds. */
 static avr_cycle_count_t plant_timer(avr_t *avr, avr_cycle_count_t when, void *param) {
     (void)param;
-    double dt = PLANT_CYCLES / (double)avr->frequency;
+    double f = (double)avr->frequency;
+    double dt = (double)(when - g_plant_last) / f;
+    g_plant_last = when;
     wheel_update(&g_left, avr->data[A_OCR0A], (avr->data[A_PORTD] >> 7) & 1, dt);
     wheel_update(&g_right, avr->data[A_OCR0B], avr->data[A_PORTB] & 1, dt);
-    return when + PLANT_CYCLES;
+    double t = next_step_s(&g_left), tr = next_step_s(&g_right);
+    if (tr < t) t = tr;
+    avr_cycle_count_t n = (avr_cycle_count_t)(t * f) + 1;
+    if (n > PLANT_MAX_CYCLES) n = PLANT_MAX_CYCLES;
+    if (n < 64) n = 64;
+    return when + n;
 }
 
 static void on_signal(int sig) { if (sig == SIGUSR1) g_reset = 1; else g_quit = 1; }
@@ -154,9 +170,14 @@ int main(int argc, char **argv) {
     left->b = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 4);
     right->a = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 3);
     right->b = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 1);
+    /* simavr polls a low INT pin every cycle ("strict level trigger") even in any-edge mode:
+     * that made the emulation 3x slower than real time. The firmware only uses edges. */
+    avr_extint_set_strict_lvl_trig(avr, EXTINT_IRQ_OUT_INT0, 0);
+    avr_extint_set_strict_lvl_trig(avr, EXTINT_IRQ_OUT_INT1, 0);
     avr_raise_irq(left->a, 0); avr_raise_irq(left->b, 0);
     avr_raise_irq(right->a, 0); avr_raise_irq(right->b, 0);
-    avr_cycle_timer_register(avr, PLANT_CYCLES, plant_timer, NULL);
+    g_plant_last = avr->cycle;
+    avr_cycle_timer_register(avr, PLANT_MAX_CYCLES, plant_timer, NULL);
 
     const double f = (double)avr->frequency;
     const double t0 = now_s();
@@ -166,7 +187,8 @@ int main(int argc, char **argv) {
     int state = cpu_Running;
     while (!g_quit && state != cpu_Done && state != cpu_Crashed) {
         if (g_reset) { g_reset = 0; avr_reset(avr); g_xon = 1; left->v = right->v = 0;
-            avr_cycle_timer_register(avr, PLANT_CYCLES, plant_timer, NULL); }
+            g_plant_last = avr->cycle;
+            avr_cycle_timer_register(avr, PLANT_MAX_CYCLES, plant_timer, NULL); }
         /* run ~100 us of simulated time */
         avr_cycle_count_t until = avr->cycle + 1600;
         while (avr->cycle < until && state != cpu_Done && state != cpu_Crashed) state = avr_run(avr);
@@ -186,10 +208,8 @@ int main(int argc, char **argv) {
         double sim = (double)(avr->cycle - c0) / f;
         double ahead = sim - (now_s() - t0);
         if (ahead > 0.0002) {
-            /* wait, but wake at once if the host writes: that byte should not wait for us */
             struct timespec ts = {0, (long)(ahead * 1e9)};
-            struct pollfd pfd = {.fd = g_master, .events = (in_pos < in_len) ? 0 : POLLIN};
-            ppoll(&pfd, 1, &ts, NULL);
+            nanosleep(&ts, NULL);
         }
     }
     if (state == cpu_Crashed) fprintf(stderr, "harness: AVR crashed at pc=0x%x\n", avr->pc);
