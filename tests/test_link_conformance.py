@@ -124,16 +124,16 @@ def test_search_go_stop_resume_drives_the_legs(link):
 
 def _probe_deadman(link, quiet_s, deadman_ms):
     """Last frame, quiet for ``quiet_s``, then one GET_STATUS; judged on the base's own clock."""
-    last = link.request_status().uptime_ms  # the base handled our last frame at this time
+    lo = link.request_status().uptime_ms  # the base handled our last frame at or after this
+    hi = max(s.uptime_ms for s in list(link.statuses))  # ... and at or before this (retries)
     time.sleep(quiet_s)
     st = link.request_status()
-    quiet_ms = st.uptime_ms - last
-    if quiet_ms < deadman_ms:  # must not have fired yet
-        assert st.state != P.State.FAILSAFE and not st.faults & P.Fault.DEADMAN, quiet_ms
-    elif quiet_ms > deadman_ms + 5:  # the base checks at least every 5 ms
-        assert st.state == P.State.FAILSAFE and st.faults & P.Fault.DEADMAN, quiet_ms
+    if st.uptime_ms - lo < deadman_ms:  # must not have fired yet
+        assert st.state != P.State.FAILSAFE and not st.faults & P.Fault.DEADMAN, (lo, hi, st)
+    elif st.uptime_ms - hi > deadman_ms + 5:  # the base checks at least every 5 ms
+        assert st.state == P.State.FAILSAFE and st.faults & P.Fault.DEADMAN, (lo, hi, st)
         assert st.v_mm_s == 0 and st.w_mrad_s == 0
-    return quiet_ms, st
+    return st.uptime_ms - lo, st
 
 
 @pytest.mark.parametrize("deadman_ms", [150, 400])

@@ -20,6 +20,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/prctl.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -160,6 +161,8 @@ int main(int argc, char **argv) {
     printf("PTY %s\n", slave);
     fflush(stdout);
 
+    prctl(PR_SET_PDEATHSIG, SIGTERM); /* never outlive the test (or bench) that started us */
+    if (getppid() == 1) g_quit = 1;
     signal(SIGTERM, on_signal);
     signal(SIGINT, on_signal);
     signal(SIGPIPE, SIG_IGN);
