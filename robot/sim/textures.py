@@ -155,5 +155,7 @@ def texture_file(name: str) -> str:
     if name not in TEXTURES:
         raise KeyError(f"unknown texture {name!r}; known: {', '.join(sorted(TEXTURES))}")
     path = _cache_dir() / f"{name}.png"
-    cv2.imwrite(str(path), cv2.cvtColor(texture_rgb(name), cv2.COLOR_RGB2BGR))
+    # Uncompressed: PyBullet decodes it about 3x faster than a deflated PNG, once per world.
+    cv2.imwrite(str(path), cv2.cvtColor(texture_rgb(name), cv2.COLOR_RGB2BGR),
+                [cv2.IMWRITE_PNG_COMPRESSION, 0])
     return str(path)
