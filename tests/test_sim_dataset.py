@@ -120,6 +120,8 @@ def test_folder_layout_is_contract_1(tmp_path):
         sid = r["scene_id"]
         assert r["label"] in (TRAVERSABLE, NON_TRAVERSABLE)
         assert (r["distance_m"] == "") == (r["obstacle_kind"] == "")
+        near = r["distance_m"] != "" and float(r["distance_m"]) < js["threshold_m"]
+        assert r["label"] == (NON_TRAVERSABLE if near else TRAVERSABLE)  # rule holds on the file
         imgs = {k: cv2.imread(str(out / "scenes" / f"{sid}_{k}.png"), cv2.IMREAD_UNCHANGED)
                 for k in ("left", "right", "color", "disp", "mask")}
         assert imgs["left"].shape == imgs["right"].shape == (100, 160)
@@ -181,3 +183,11 @@ def test_recorded_scene_spec_rebuilds_the_same_images(tmp_path):
     with pytest.raises(Exception) as err:
         Spec.from_dict({**rec["scene"], "terrain": "lava"})
     assert "terrain" in str(err.value)
+
+
+def test_label_rule_uses_the_distance_as_written():
+    from robot.sim.world import CorridorHit
+
+    assert label_for(CorridorHit(0.4994), 0.5) == NON_TRAVERSABLE
+    assert label_for(CorridorHit(0.4996), 0.5) == TRAVERSABLE  # written as 0.500
+    assert label_for(CorridorHit(None), 0.5) == TRAVERSABLE

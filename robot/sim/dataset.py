@@ -94,8 +94,11 @@ def scene_id(index: int) -> str:
 
 def label_for(hit: CorridorHit, threshold: float) -> str:
     """The paper's rule: non-traversable when the nearest obstacle in the corridor is closer
-    than ``threshold`` metres."""
-    return NON_TRAVERSABLE if hit.distance is not None and hit.distance < threshold else TRAVERSABLE
+    than ``threshold`` metres. The distance is taken to the millimetre, as labels.csv writes
+    it, so the rule applied to the file gives the same label."""
+    if hit.distance is None:
+        return TRAVERSABLE
+    return NON_TRAVERSABLE if round(hit.distance, 3) < threshold else TRAVERSABLE
 
 
 def _rng(seed: int, index: int) -> np.random.Generator:
