@@ -129,3 +129,29 @@ def test_sim_scheme_through_open_camera_and_entry_point():
     with open_camera("sim://?seed=1&world=indoor&width=96&height=60") as cam:
         frame = cam.read()
         assert frame is not None and frame.left.dtype == np.uint8
+
+
+def test_pybullet_robot_is_a_firmware_link_drivetrain():
+    from firmware_link.drivetrain import Drivetrain
+
+    from robot.sim.drivetrain import SimDrivetrain
+
+    with build_world(5, "arena", rig=TINY) as w:
+        dt = SimDrivetrain(w)
+        assert isinstance(dt, Drivetrain)
+        dt.set_velocity(0.4, 0.0)
+        for _ in range(10):
+            dt.step(0.1)
+        x, y, th = dt.pose()
+        assert x > 0.2 and abs(y) < 0.01 and abs(th) < 0.01
+        assert w.pose().x == pytest.approx(x, abs=0.02)
+    from firmware_link.simbase import BaseCore
+
+    with build_world(5, "arena", rig=TINY) as w:
+        base = BaseCore(drivetrain=SimDrivetrain(w), boot_id=1)
+        for k in range(1, 11):
+            base.tick(0.05 * k)
+        assert w.time == pytest.approx(0.5, abs=0.01)  # the base's clock drives the world
+        assert w.pose().x == pytest.approx(0.0, abs=1e-3)  # booted in FAILSAFE: stands still
+    with SimWorld(SceneSpec(), TINY) as w, pytest.raises(SceneError):
+        SimDrivetrain(w)  # no robot in this world
