@@ -155,3 +155,19 @@ def test_pybullet_robot_is_a_firmware_link_drivetrain():
         assert w.pose().x == pytest.approx(0.0, abs=1e-3)  # booted in FAILSAFE: stands still
     with SimWorld(SceneSpec(), TINY) as w, pytest.raises(SceneError):
         SimDrivetrain(w)  # no robot in this world
+
+
+def test_obstacle_course_puts_an_obstacle_ahead_and_is_the_robot_default():
+    from robot.config import RobotConfig
+
+    url = urlsplit(RobotConfig().camera)
+    assert url.scheme == "sim"
+    with build_world(1, "obstacle-course", rig=TINY) as w:
+        hit = w.corridor(0.4)
+        assert hit.kind == "box" and hit.distance == pytest.approx(1.6 - 0.2, abs=0.05)
+        assert w.scene.room == (-8.0, 8.0, -8.0, 8.0)
+    cam = open_sim_camera(url._replace(query=url.query + "&width=96&height=60"))
+    try:
+        assert cam.read().left.shape == (60, 96)
+    finally:
+        cam.close()

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from ..errors import RobotError
 
-class SimError(Exception):
-    """Root of every error raised on purpose by :mod:`robot.sim`."""
+
+class SimError(RobotError):
+    """Root of every error raised on purpose by :mod:`robot.sim` (a :class:`RobotError`)."""
 
 
 class SceneError(SimError, ValueError):

@@ -1,4 +1,6 @@
-"""Ready-made drivable worlds from a seed: ``indoor`` room, ``outdoor`` field, walled ``arena``.
+"""Ready-made drivable worlds from a seed: ``indoor`` room, ``outdoor`` field, walled ``arena``,
+and ``obstacle-course`` (a 16 m walled square for search patterns, with one obstacle straight
+ahead of the start so that a robot driving off meets it within seconds).
 
 The robot starts at the origin facing +x with a clear disc around it; obstacles are scattered
 beyond. These are what ``sim://`` and the closed-loop robot run use.
@@ -17,7 +19,7 @@ from .rig import RigConfig
 from .scene import ObstacleSpec, SceneSpec, random_ground, random_obstacle
 from .world import SimWorld
 
-WORLD_KINDS = ("indoor", "outdoor", "arena")
+WORLD_KINDS = ("indoor", "outdoor", "arena", "obstacle-course")
 
 
 def world_scene(seed: int, kind: str = "indoor", clear_radius: float = 1.0) -> SceneSpec:
@@ -27,17 +29,20 @@ def world_scene(seed: int, kind: str = "indoor", clear_radius: float = 1.0) -> S
     rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 0x5157]))
     base = random_ground(rng, "outdoor" if kind == "outdoor" else "indoor")
     base = replace(base, terrain="flat", roughness=0.0, slope_deg=0.0)
-    if kind == "arena":
-        half = 6.0
+    obstacles: list[ObstacleSpec] = []
+    if kind in ("arena", "obstacle-course"):
+        half = 6.0 if kind == "arena" else 8.0
         base = replace(base, room=(-half, half, -half, half))
-        extent, n = half - 0.5, 14
+        extent, n = half - 0.5, (14 if kind == "arena" else 18)
+        if kind == "obstacle-course":
+            obstacles.append(random_obstacle(rng, 1.6, float(rng.uniform(-0.1, 0.1)),
+                                             kind="box", min_height=0.3, role="target"))
     elif kind == "indoor":
         x0, x1, y0, y1 = base.room or (-2, 6, -3, 3)
         base = replace(base, room=(min(x0, -2.0), max(x1, 6.0), min(y0, -3.0), max(y1, 3.0)))
         extent, n = 5.0, 8
     else:
         extent, n = 12.0, 20
-    obstacles: list[ObstacleSpec] = []
     room = base.room
     while len(obstacles) < n:
         x, y = (float(v) for v in rng.uniform(-extent, extent, 2))
