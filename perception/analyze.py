@@ -29,7 +29,6 @@ from .terrain import (
     TerrainResult,
     compute_features,
     label_pixels,
-    offline_mask,
     LABEL_GROUND,
     LABEL_NEGATIVE,
     LABEL_OBSTACLE,
@@ -85,8 +84,14 @@ def analyze_pair(
     calibration: StereoCalibration | None = None,
     *,
     min_disparity: int | None = None,
+    height_m: tuple[float, float] = (0.05, 2.0),
+    pitch_deg: tuple[float, float] = (-15.0, 40.0),
 ) -> PairAnalysis:
-    """Match a rectified pair and analyse its terrain (one frame: no tracking prior)."""
+    """Match a rectified pair and analyse its terrain (one frame: no tracking prior).
+
+    ``height_m`` and ``pitch_deg`` bound the camera pose the ground search allows when a
+    calibration is given (see :meth:`perception.terrain.GroundParams.from_camera`).
+    """
     from .stereo import StereoMatcher, StereoParams, prepare_pair
 
     params = StereoParams(
@@ -99,7 +104,9 @@ def analyze_pair(
     t0 = time.perf_counter()
     disp = StereoMatcher(params).match(left_g, right_g)
     match_ms = (time.perf_counter() - t0) * 1e3
-    result = TerrainAnalyzer(spec, calibration, track=False).analyze(disp)
+    result = TerrainAnalyzer(
+        spec, calibration, track=False, height_m=height_m, pitch_deg=pitch_deg
+    ).analyze(disp)
     return PairAnalysis(left_g, disp, result, match_ms, calibration)
 
 
@@ -142,11 +149,16 @@ def _vdisparity_picture(pa: PairAnalysis, scale: int) -> np.ndarray:
         vs = np.arange(rows, dtype=np.float64)
         g = r.ground.disparity_at(vs)
         lo, hi = r.band
-        for d, colour, thick in ((g, _GREEN, 2), (lo, _YELLOW, 1), (hi, _YELLOW, 1)):
-            ok = np.isfinite(d) & (d >= spec.min_disparity - 1)
-            pts = np.stack([x_of(d[ok]), vs[ok]], axis=1).round().astype(np.int32)
-            if len(pts) >= 2:
-                cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, colour, thick, cv2.LINE_AA)
+        # The band as a translucent green strip (the cells it holds are not features), the
+        # line itself one pixel wide so the data under it stays visible.
+        xs = np.arange(nb * scale, dtype=np.float64)[None, :]
+        x_lo, x_hi = x_of(lo)[:, None], x_of(hi)[:, None]
+        inside = (xs >= x_lo - scale / 2) & (xs <= x_hi + scale / 2)
+        img[inside] = (0.65 * img[inside] + 0.35 * np.array(_GREEN)).astype(np.uint8)
+        ok = np.isfinite(g) & (g >= spec.min_disparity - 1)
+        pts = np.stack([x_of(g[ok]), vs[ok]], axis=1).round().astype(np.int32)
+        if len(pts) >= 2:
+            cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, (0, 255, 0), 1, cv2.LINE_AA)
     label = "v-disparity" + ("" if r.ground else " (no ground)")
     cv2.putText(img, label, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, _YELLOW, 1, cv2.LINE_AA)
     return img
@@ -193,7 +205,7 @@ def render_figures(pa: PairAnalysis, out_dir: str | Path, stem: str) -> dict[str
     pics = {
         "obstacles": _obstacle_picture(pa.left, labels),
         "disparity": preview_image(pa.disp, r.spec.min_disparity + r.spec.disparity_range),
-        "vdisparity": _vdisparity_picture(pa, scale=3),
+        "vdisparity": _vdisparity_picture(pa, scale=4),
         "features": _feature_picture(pa),
     }
     pics["summary"] = np.hstack([pics["obstacles"], pics["disparity"], pics["vdisparity"], pics["features"]])
@@ -219,27 +231,39 @@ def _stem(path: str) -> str:
     return name
 
 
+def _range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
+    if not lo < hi:
+        raise argparse.ArgumentTypeError(f"expected LO < HI, got {text!r}")
+    return (lo, hi)
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from .cli import read_image
 
     try:
-        spec = FeatureSpec(
-            form=args.form, bins=args.bins if args.bins else 32, tolerance_px=args.tolerance,
-            disparity_range=args.disparity_range, min_disparity=args.min_disparity,
-            normalise="none" if args.form == "rows" else "area", roughness_m=args.roughness,
-        ) if args.form == "binned" else None
         left = read_image(args.left)
         right = read_image(args.right)
-        if spec is None:
-            spec = FeatureSpec(
-                form="rows", bins=left.shape[0], tolerance_px=args.tolerance,
-                disparity_range=args.disparity_range, min_disparity=args.min_disparity,
-                normalise="none", roughness_m=args.roughness,
-            )
+        rows_form = args.form == "rows"
+        spec = FeatureSpec(
+            form=args.form,
+            bins=left.shape[0] if rows_form else (args.bins or 32),
+            tolerance_px=args.tolerance, disparity_range=args.disparity_range,
+            min_disparity=args.min_disparity, normalise="none" if rows_form else "area",
+            bins_per_px=args.bins_per_px, roughness_m=args.roughness,
+        )
         calib = load_calibration_file(args.calib) if args.calib else None
         if spec.roughness_m is not None and calib is None:
             raise InputError("--roughness needs --calib (metres are converted with the calibration)")
-        pa = analyze_pair(left, right, spec, calib)
+        if calib is None and (args.camera_height or args.pitch):
+            raise InputError("--camera-height and --pitch need --calib")
+        pa = analyze_pair(
+            left, right, spec, calib,
+            height_m=args.camera_height or (0.05, 2.0), pitch_deg=args.pitch or (-15.0, 40.0),
+        )
         report = pa.to_json()
         if args.output:
             paths = render_figures(pa, args.output, _stem(args.left))
@@ -279,4 +303,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--form", choices=("binned", "rows"), default="binned",
                    help="feature form in the JSON (default binned: 32 strips, area-normalised)")
     p.add_argument("--bins", type=int, default=0, help="strips for the binned form (default 32)")
+    p.add_argument("--bins-per-px", type=int, default=1, choices=(1, 2, 4, 8, 16),
+                   help="sub-pixel v-disparity bins per pixel of disparity (default 1)")
+    p.add_argument("--camera-height", type=_range, metavar="LO,HI",
+                   help="camera height above the ground, metres (with --calib; default 0.05,2)")
+    p.add_argument("--pitch", type=_range, metavar="LO,HI",
+                   help="downward camera pitch, degrees (with --calib; default -15,40)")
     p.set_defaults(func=_cmd_analyze)

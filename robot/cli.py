@@ -20,6 +20,8 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.fusion_eval",
     "models.cli",
     "robot.sim.cli",
+    "robot.run",
+    "firmware_link.cli",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
@@ -28,7 +30,9 @@ BENCH_TARGETS: dict[str, str] = {
     "replay": "perception.camera.bench:bench_replay",
     "fusion": "perception.fusion_eval:bench_fusion",
     "model": "models.bench:bench_model",
+    "link": "firmware_link.bench:bench_link",
     "sim": "robot.sim.bench:bench_sim",
+    "terrain": "perception.terrain_bench:bench_terrain",
 }
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 import subprocess
@@ -70,7 +71,7 @@ def test_loop_start_and_relative_url(monkeypatch: pytest.MonkeyPatch) -> None:
     assert [f.meta["name"] for f in frames] == ["cycles", "desk", "corridor", "cycles", "desk", "corridor", "cycles"]
     seqs = [f.seq for f in frames]
     assert seqs == sorted(seqs) and len(set(seqs)) == 7
-    assert all(b.device_time > a.device_time for a, b in zip(frames, frames[1:]))
+    assert all(b.device_time > a.device_time for a, b in itertools.pairwise(frames))
     monkeypatch.chdir(DATA.parent)
     with open_camera("replay://oakd-indoor-replay?start=2") as cam:
         assert cam.read().meta["name"] == "desk"
@@ -156,7 +157,8 @@ def test_sim_dataset_layout_with_colour(tmp_path: Path) -> None:
     (tmp_path / "calibration.json").write_text(json.dumps(calib.to_dict()))
     (tmp_path / "dataset.json").write_text(json.dumps({"format": "stereotrav-sim", "version": 1,
                                                        "calibration": calib.to_dict()}))
-    (tmp_path / "labels.csv").write_text("scene_id,label,distance_m,obstacle_kind,ground_kind\n")
+    (tmp_path / "labels.csv").write_text("scene_id,label,distance_m,obstacle_kind,ground_kind\n"
+                                         "s0002,non-traversable,1.25,box,grass\n")
     imgs = {}
     for sid in ("s0001", "s0002"):
         imgs[sid] = {k: rng.integers(0, 256, (100, 160), dtype=np.uint8) for k in ("left", "right")}
@@ -174,6 +176,9 @@ def test_sim_dataset_layout_with_colour(tmp_path: Path) -> None:
         assert np.array_equal(f.left, src["left"]) and np.array_equal(f.right, src["right"])
         assert np.array_equal(f.color, src["color"])
         assert f.meta["ground_truth_disparity"].endswith("_disp.png")
+    assert "labels" not in frames[0].meta
+    assert frames[1].meta["labels"]["label"] == "non-traversable"
+    assert frames[1].meta["labels"]["distance_m"] == "1.25"
 
 
 def test_raw_images_with_opencv_calibration_are_rectified(tmp_path: Path) -> None:
@@ -259,7 +264,13 @@ def test_replay_never_imports_depthai() -> None:
     code = ("import sys; from perception.camera import open_camera;"
             f"c = open_camera('replay://{DATA}'); c.read(); c.close();"
             "print('depthai' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+    out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=60,
                          cwd=Path(__file__).parents[1])
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_calib_none_ignores_the_calibration_beside_the_images() -> None:
+    with open_camera(f"replay://{DATA}?calib=none") as cam:
+        assert cam.camera_info.calibration is None
+        assert np.array_equal(cam.read().left, _grey(DATA / "corridor_left.png"))

@@ -13,8 +13,9 @@ Layout of a recording (Foxglove opens it as is):
 - metadata ``stereotrav``: format version, camera URL, our calibration JSON.
 
 All messages of one frame carry the frame's ``seq`` in the MCAP ``sequence`` field and are written
-consecutively, so the reader groups them in file order. Images are stored rectified, so a replayed
-calibration has no maps. The protobuf schemas are built at run time from descriptors (no generated
+consecutively, so the reader groups them in file order. Images are stored as delivered (rectified,
+so the stored calibration has no maps); a recording of raw frames (``calib=none``) is rectified
+on replay with ``replay://FILE.mcap?calib=stereo.yaml``. The protobuf schemas are built at run time from descriptors (no generated
 code, no extra package beyond ``protobuf``, which ``onnx`` already needs).
 """
 
@@ -31,6 +32,7 @@ import cv2
 import numpy as np
 
 from ..calibration import StereoCalibration
+from ..calibration_io import apply_maps
 from ..errors import CameraError, FrameError
 from .base import CameraInfo, EndOfStream, Frame, Prefetcher, StereoSource, now
 
@@ -54,6 +56,16 @@ _FRAME_SCHEMA = {
         "meta": {"type": "object"},
     },
 }
+
+
+def _need_mcap() -> None:
+    try:
+        import google.protobuf  # noqa: F401
+        import mcap  # noqa: F401
+    except ImportError as exc:
+        raise CameraError(
+            f"MCAP recording needs the 'mcap' and 'protobuf' packages (pip install 'stereotrav[tools]'): {exc}"
+        ) from None
 
 
 @lru_cache(maxsize=1)
@@ -101,7 +113,7 @@ def _schemas() -> tuple[bytes, type, type]:
 def _stamp(msg: Any, t: float) -> None:
     sec = int(np.floor(t))
     msg.timestamp.seconds = sec
-    msg.timestamp.nanos = min(int(round((t - sec) * 1e9)), 999_999_999)
+    msg.timestamp.nanos = min(round((t - sec) * 1e9), 999_999_999)
 
 
 def _json_safe(meta: dict[str, Any]) -> dict[str, Any]:
@@ -131,12 +143,20 @@ class McapRecorder:
         self, path: str | Path, calibration: StereoCalibration | None, *, camera_url: str = "",
         png_level: int = 1, chunk_size: int = 1 << 20,
     ) -> None:
+        _need_mcap()
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.calibration = calibration
-        self._png = [cv2.IMWRITE_PNG_COMPRESSION, int(png_level)]
+        # Huffman-only deflate: lossless, smaller and quicker to write than the default strategy
+        # on camera images (measured here: 119 KB vs 139 KB, 13 vs 18 ms per 640x400 view)
+        self._png = [cv2.IMWRITE_PNG_COMPRESSION, int(png_level),
+                     cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
+        from concurrent.futures import ThreadPoolExecutor
+
+        # the views are encoded concurrently (imencode releases the GIL)
+        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="mcap-encode")
         self._file: BinaryIO | None = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         # PNG payloads do not compress further; small chunks keep most of a killed recording
         self._writer = Writer(self._file, compression=CompressionType.NONE, chunk_size=chunk_size)
@@ -204,7 +224,8 @@ class McapRecorder:
             self._calibration_messages(log_time, frame.device_time, seq)
         info = {"seq": int(frame.seq), "device_time": float(frame.device_time),
                 "host_time": float(frame.host_time), "parts": list(parts), "meta": _json_safe(frame.meta)}
-        encoded = {part: self._encode(img, part) for part, img in parts.items()}
+        futures = {part: self._pool.submit(self._encode, img, part) for part, img in parts.items()}
+        encoded = {part: fut.result() for part, fut in futures.items()}
         self._writer.add_message(self._frame_ch, log_time, json.dumps(info).encode(), log_time, sequence=seq)
         for part, data in encoded.items():
             m = self._img_cls()
@@ -218,6 +239,7 @@ class McapRecorder:
     def close(self) -> None:
         if self._file is None:
             return
+        self._pool.shutdown(wait=True)
         try:
             self._writer.finish()
         finally:
@@ -235,7 +257,8 @@ def record(source: StereoSource, path: str | Path, *, frames: int | None = None,
            duration_s: float | None = None, timeout: float = 2.0) -> int:
     """Record ``source`` into ``path`` until ``frames``, ``duration_s``, its end, or a stall.
 
-    A read that times out twice in a row (``2 * timeout`` without a frame) ends the recording
+    An unusable frame (:class:`FrameError`) is skipped -- the source counts it, and the gap in
+    sequence numbers is recorded. A read that times out twice in a row (``2 * timeout`` without a frame) ends the recording
     with :class:`~perception.errors.CameraError` after closing the file, so what was recorded stays
     readable. Returns the number of frames written.
     """
@@ -250,6 +273,8 @@ def record(source: StereoSource, path: str | Path, *, frames: int | None = None,
                 break
             try:
                 frame = source.read(timeout=timeout)
+            except FrameError:
+                continue  # counted by the source; its seq gap stays visible in the recording
             except EndOfStream:
                 break
             except CameraDisconnected as exc:
@@ -276,14 +301,16 @@ class McapReplay(StereoSource):
 
     def __init__(
         self, path: Path, *, rate: float = 0.0, loop: bool = False, start: int = 0,
-        calibration: StereoCalibration | None = None, prefetch: int = 4, url: str = "",
+        calibration: StereoCalibration | None = None, use_stored_calibration: bool = True,
+        prefetch: int = 4, url: str = "",
     ) -> None:
         super().__init__()
+        _need_mcap()
         self.path = path
         self.rate, self.loop, self.start = rate, loop, int(start)
         _, self._img_cls, _ = _schemas()
         meta = self._read_metadata()
-        if calibration is None and meta.get("calibration"):
+        if calibration is None and use_stored_calibration and meta.get("calibration"):
             try:
                 calibration = StereoCalibration.from_dict(
                     json.loads(meta["calibration"]), source=f"{path} ({meta.get('calibration_source', '')})"
@@ -306,6 +333,10 @@ class McapReplay(StereoSource):
         first = self._next_group()
         if first is None:
             raise CameraError(f"{path} holds no frames")
+        if calibration is not None and "left" in first[1]:
+            img = cv2.imdecode(np.frombuffer(first[1]["left"], np.uint8), cv2.IMREAD_UNCHANGED)
+            if img is not None:
+                calibration.check_image_size(img.shape[1], img.shape[0])  # CalibrationError
         self._prefetch = Prefetcher(self._jobs(first), depth=prefetch, workers=2, end=self._end)
 
     def _end(self) -> EndOfStream:
@@ -322,7 +353,7 @@ class McapReplay(StereoSource):
                 for rec in StreamReader(f, emit_chunks=True).records:
                     if isinstance(rec, Metadata) and rec.name == "stereotrav":
                         return dict(rec.metadata)
-        except Exception as exc:  # mcap raises its own assorted errors on damaged files
+        except Exception as exc:  # noqa: BLE001 - mcap raises assorted errors on damaged files
             raise CameraError(f"{self.path} is not a readable MCAP recording: {exc}") from None
         raise CameraError(f"{self.path} has no stereotrav metadata (not recorded by stereotrav record?)")
 
@@ -359,7 +390,7 @@ class McapReplay(StereoSource):
                     return info, parts
         except FrameError:
             raise
-        except Exception as exc:  # truncated or corrupt file: report once, then end
+        except Exception as exc:  # noqa: BLE001 - truncated/corrupt file: report once, then end
             self._it = iter(())
             raise FrameError(
                 f"{self.path}: recording damaged after {self.frames_read} frames: {type(exc).__name__} {exc}"
@@ -404,7 +435,16 @@ class McapReplay(StereoSource):
             images[part] = img
         if "left" not in images or "right" not in images:
             raise FrameError(f"{self.path}: frame {seq} lacks left or right")
+        if self.calibration is not None and images["left"].shape[1::-1] != self.calibration.size:
+            raise FrameError(f"{self.path}: frame {seq} is {images['left'].shape[1]}x"
+                             f"{images['left'].shape[0]}, calibration {self.calibration.size}")
         disp = images.get("disparity")
+        calib = self.calibration
+        if calib is not None and calib.maps is not None:
+            # raw frames recorded with calib=none, rectified now with the calibration given
+            images["left"], images["right"] = apply_maps(calib, images["left"], images["right"])
+            if "color" in images:
+                images["color"] = cv2.remap(images["color"], calib.maps[0], calib.maps[1], cv2.INTER_LINEAR)
         return Frame(
             left=images["left"], right=images["right"], seq=seq + seq_offset,
             device_time=float(info["device_time"]) + time_offset, host_time=now(),
