@@ -1,17 +1,18 @@
 """Closed-loop simulation: the simulated world, its stereo rig and the simulated base on a real
 pseudo-terminal, wired so that the base's motor commands move the PyBullet robot.
 
-A simulator process owns the world: the simulated base runs there in its own thread (as
-firmware would, on its own chip and clock) and steps the world through
-:class:`PyBulletDrivetrain`; frames are rendered there too (:class:`LockedSimCamera`, one lock,
-because a PyBullet client is not thread-safe) and sent to the host over a pipe. The host
-process runs the real loop and talks the real protocol over the real pty. Nothing is a mock.
+Three processes, as on a robot: the host (this one: camera client, perception, the loop and the
+link), the base (``firmware_link``'s simulated base on a real pty, like firmware on its own
+chip) and the world (PyBullet physics and the stereo renderer). The base sends its velocity
+commands to the world and gets odometry back over a pipe (:class:`ProxyDrivetrain`); the host
+asks the world for frames over another. Keeping the renderer out of the base's process means a
+slow render can never delay an ACK or trip the deadman; the host talks the real protocol over
+the real pty. Nothing is a mock.
 """
 
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -26,76 +27,6 @@ from .sim.camera import SimCamera
 from .sim.rig import RigConfig
 from .sim.scene import ObstacleSpec, SceneSpec, random_ground, random_lighting
 from .sim.world import SimWorld
-
-
-class PyBulletDrivetrain:
-    """The simulated base's drivetrain: velocity commands move the PyBullet robot.
-
-    ``pose()`` is the wheel odometry (what encoders on a real base would integrate), not the
-    ground truth, so the base's pattern executor sees the same drift a real one would.
-
-    ``max_lead_s`` keeps the simulation camera-synchronous: simulated time may run at most
-    that far ahead of the last rendered frame, so a host that is slow (a loaded machine, a
-    slow renderer) sees the world at the same frame spacing as a fast one instead of the
-    robot driving blind between frames. The base's deadman and TTL stay on wall-clock time.
-    """
-
-    def __init__(self, world: SimWorld, lock: threading.Lock, max_lead_s: float | None = 0.1) -> None:
-        self.world = world
-        self.lock = lock
-        self.max_lead_s = max_lead_s
-        self.frame_time = 0.0
-        self._v = 0.0
-        self._w = 0.0
-        self._pending = 0.0
-        self.true_path: list[tuple[float, float, float]] = []
-        #: every touch of an obstacle seen after a physics step: (sim time, x, y, kind)
-        self.collisions: list[tuple[float, float, float, str]] = []
-
-    def set_velocity(self, v_mps: float, w_radps: float) -> None:
-        self._v, self._w = float(v_mps), float(w_radps)
-
-    def step(self, dt: float) -> None:
-        self._pending += dt
-        step = self.world.physics_dt
-        if self.max_lead_s is not None:
-            room = self.frame_time + self.max_lead_s - self.world.time
-            self._pending = min(self._pending, max(room, 0.0))
-        if self._pending < step:
-            return
-        n = int(self._pending / step)
-        self._pending -= n * step
-        with self.lock:
-            self.world.step(n * step, self._v, self._w)
-            p = self.world.pose()
-            hits = self.world.contacts()
-        for c in hits:
-            if not self.collisions or self.world.time - self.collisions[-1][0] > 0.5:
-                self.collisions.append((self.world.time, p.x, p.y, c.kind))
-        if not self.true_path or math.hypot(p.x - self.true_path[-1][0], p.y - self.true_path[-1][1]) > 0.02:
-            self.true_path.append((p.x, p.y, self.world.time))
-
-    def pose(self) -> tuple[float, float, float]:
-        with self.lock:
-            o = self.world.odometry()
-        return (o.x, o.y, o.yaw)
-
-
-class LockedSimCamera(SimCamera):
-    """:class:`SimCamera` that renders under the world lock (the base thread steps it)."""
-
-    def __init__(self, world: SimWorld, lock: threading.Lock,
-                 drivetrain: PyBulletDrivetrain | None = None, **kwargs) -> None:
-        super().__init__(world, own=False, **kwargs)
-        self.lock = lock
-        self.drivetrain = drivetrain
-
-    def _read_internal(self, timeout):
-        with self.lock:
-            frame = super()._read_internal(timeout)
-            if frame is not None and self.drivetrain is not None:
-                self.drivetrain.frame_time = self.world.time
-            return frame
 
 
 @dataclass(frozen=True)
