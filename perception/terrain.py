@@ -944,8 +944,11 @@ class FeatureSpec:
         )
 
 
-#: The spec the shipped model uses: 32 strips, area-normalised, +-2 px band, 64 disparities.
-DEFAULT_SPEC = FeatureSpec()
+#: The spec the shipped model uses: 32 strips, area-normalised, +-2 px band, 96 disparities.
+#: 96, not 64: on an OAK-D-like rig at 640x400 (f ~ 441 px, B = 75 mm) the paper's 0.5 m
+#: threshold is a disparity of 66 px, and an obstacle nearer than 0.52 m would fall outside a
+#: 64-disparity search and vanish from the v-disparity instead of standing out in it.
+DEFAULT_SPEC = FeatureSpec(disparity_range=96)
 
 
 def offline_mask(
