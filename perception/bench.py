@@ -23,18 +23,22 @@ from .baselines import make_opencv_matcher, match_opencv
 from .stereo import StereoMatcher, StereoParams
 
 
-def machine_description() -> str:
-    """CPU model and core count, for benchmark reports."""
-    cpu = platform.processor() or platform.machine()
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), or what ``platform`` knows."""
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:
                 if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
+                    return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, OpenCV {cv2.__version__}"
+    return platform.processor() or platform.machine()
+
+
+def machine_description() -> str:
+    """CPU model and core count, for benchmark reports."""
+    return (f"{cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"OpenCV {cv2.__version__}")
 
 
 def load_motorcycle() -> tuple[np.ndarray, np.ndarray, np.ndarray]:

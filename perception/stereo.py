@@ -211,9 +211,8 @@ class StereoMatcher:
         if self._shape == shape:
             return
         rows, cols = shape
-        n = self.params.disparity_range
         idx_dtype = np.uint8  # disparity_range <= 256
-        cd = np.uint8
+        cd = np.uint8  # costs: uint8 with cost_doublings fractional bits
         self._ad = np.empty(shape, np.uint8)
         self._agg = [np.empty(shape, cd) for _ in range(2)]  # C(d-1), C(d), swapped each slice
         self._tmp = np.empty(shape, cd)

@@ -30,17 +30,7 @@ from .terrain import (
     vdisparity,
 )
 from .terrain_scenes import default_scene, render_scene
-
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+from .bench import cpu_model as _cpu_model
 
 
 def _time(fn: Callable[[], object], repeat: int) -> list[float]:

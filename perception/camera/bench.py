@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import tempfile
 import time
@@ -22,19 +21,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from ..bench import cpu_model as _cpu
 
 W, H = 640, 400
 PREFETCH = 4
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _source_pairs() -> tuple[list[tuple[np.ndarray, np.ndarray]], str]:
