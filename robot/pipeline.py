@@ -13,11 +13,39 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from perception import disparity as fmt
 from perception.calibration import StereoCalibration
 from perception.camera import Frame
 from perception.fusion import FusionResult, TraversabilityFuser
 from perception.stereo import StereoMatcher, StereoParams
 from perception.terrain import DEFAULT_SPEC, FeatureSpec, TerrainAnalyzer, TerrainResult
+
+
+def corridor_clearance(disp: np.ndarray, obstacle: np.ndarray, calib: StereoCalibration | None,
+                       half_width_m: float, max_range_m: float = 3.0,
+                       min_pixels: int = 150) -> float:
+    """Distance (m) to the nearest obstacle inside the robot's driving corridor.
+
+    Obstacle pixels (the terrain stage's mask, with a disparity) are back-projected with the
+    calibration; those within ``half_width_m`` of the optical axis count, and the distance is
+    the ``min_pixels``-th nearest, so a few speckles never stop the robot but a real surface
+    does. ``inf`` when fewer than ``min_pixels`` pixels are in the corridor within
+    ``max_range_m``; ``nan`` without a calibration.
+    """
+    if calib is None:
+        return float("nan")
+    if calib.size != (disp.shape[1], disp.shape[0]):
+        calib = calib.scaled(disp.shape[1], disp.shape[0])
+    rows, cols = np.nonzero(obstacle & (disp > 0))
+    if rows.size < min_pixels:
+        return float("inf")
+    d = disp[rows, cols].astype(np.float32) / fmt.DPP + calib.doffs
+    z = calib.f * calib.baseline / d
+    lateral = np.abs(cols - calib.cx) * z / calib.f
+    zc = z[(lateral <= half_width_m) & (z <= max_range_m)]
+    if zc.size < min_pixels:
+        return float("inf")
+    return float(np.partition(zc, min_pixels - 1)[min_pixels - 1])
 
 
 @dataclass
@@ -33,6 +61,8 @@ class PerceptionOutput:
     disparity_source: str
     image: np.ndarray | None = None  # the reference image the maps refer to (colour or grey)
     timings_ms: dict[str, float] = field(default_factory=dict)
+    classifier_traversable: bool = False
+    corridor_clear_m: float = float("nan")  # nearest obstacle in the driving corridor (m)
 
     @property
     def ground_found(self) -> bool:
@@ -64,6 +94,8 @@ class PerceptionPipeline:
         stereo: StereoParams | None = None,
         *,
         fuse: bool = True,
+        stop_distance_m: float = 0.5,
+        corridor_half_width_m: float = 0.25,
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.calibration = calibration
@@ -75,6 +107,8 @@ class PerceptionPipeline:
         self.terrain = TerrainAnalyzer(spec, calibration)
         self.fuser = TraversabilityFuser(calibration=calibration) if fuse else None
         self._clock = clock
+        self.stop_distance_m = stop_distance_m
+        self.corridor_half_width_m = corridor_half_width_m
 
     def reset(self) -> None:
         self.terrain.reset()
@@ -98,6 +132,9 @@ class PerceptionPipeline:
         times["terrain"] = (t2 - t1) * 1e3
         pred = self.classifier.predict(terrain.features)
         t3 = t()
+        clear_m = corridor_clearance(disp, terrain.obstacle, self.calibration,
+                                     self.corridor_half_width_m)
+        t3 = t()
         times["classifier"] = (t3 - t2) * 1e3
         fusion = None
         image = frame.color if frame.color is not None else frame.left
@@ -105,7 +142,12 @@ class PerceptionPipeline:
             fusion = self.fuser.fuse(image, disp, terrain.ground, terrain.obstacle)
             times["fusion"] = (t() - t3) * 1e3
         times["perception"] = (t() - t0) * 1e3
-        # No ground line means the classifier's features describe no floor: never go on that.
-        traversable = bool(pred.traversable) and bool(terrain.ground)
+        # The classifier says go; two geometric checks can veto it (fail safe): no ground line
+        # means the features describe no floor, and obstacle pixels nearer than the stop
+        # distance inside the corridor mean something is in the way whatever the scene looks like.
+        traversable = (bool(pred.traversable) and bool(terrain.ground)
+                       and not (clear_m < self.stop_distance_m))
         return PerceptionOutput(disp, terrain, traversable, float(pred.decision), pred.label,
-                                fusion, source, image, times)
+                                fusion, source, image, times,
+                                classifier_traversable=bool(pred.traversable),
+                                corridor_clear_m=clear_m)
