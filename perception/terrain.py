@@ -870,6 +870,11 @@ class FeatureSpec:
         far obstacles); 1 = the paper's per-row sums. Features are strip-major.
     roughness_m : float or None
         Metric band (see :func:`ground_band`); needs a calibration at run time.
+    corridor_m : float or None
+        Count only pixels inside a driving corridor of this half-width (metres) around the
+        optical axis: a pixel at column ``u`` with disparity ``d`` is ``|u - cx| * B / d``
+        metres to the side. Whole-image sums cannot tell an obstacle beside the robot's path
+        from one on it; the paper's label is about the path. Needs a calibration at run time.
     """
 
     form: str = "binned"
@@ -881,6 +886,7 @@ class FeatureSpec:
     bins_per_px: int = 1
     disparity_bins: int = 1
     roughness_m: float | None = None
+    corridor_m: float | None = None
 
     def __post_init__(self) -> None:
         if self.form not in _FORMS:
@@ -895,6 +901,8 @@ class FeatureSpec:
             raise InputError(f"FeatureSpec.disparity_bins must be in 1..disparity_range, got {self.disparity_bins!r}")
         if self.roughness_m is not None and not self.roughness_m >= 0:
             raise InputError(f"FeatureSpec.roughness_m must be >= 0 or None, got {self.roughness_m!r}")
+        if self.corridor_m is not None and not (self.corridor_m > 0 and math.isfinite(self.corridor_m)):
+            raise InputError(f"FeatureSpec.corridor_m must be > 0 or None, got {self.corridor_m!r}")
         if self.form == "binned" and self.normalise == "none":
             raise InputError("FeatureSpec: the binned form must be normalised ('area' or 'width')")
         _check_binning(self.disparity_range, self.min_disparity, self.bins_per_px)
@@ -926,8 +934,11 @@ class FeatureSpec:
         """Short stable hash of the spec (12 hex digits), equal for equal specs."""
         canon = self.to_dict()
         canon["tolerance_px"] = float(canon["tolerance_px"])
-        if canon["roughness_m"] is not None:
-            canon["roughness_m"] = float(canon["roughness_m"])
+        for key in ("roughness_m", "corridor_m"):
+            if canon[key] is not None:
+                canon[key] = float(canon[key])
+        if canon["corridor_m"] is None:
+            del canon["corridor_m"]  # specs from before the option keep their digest
         blob = json.dumps(canon, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
@@ -937,6 +948,8 @@ class FeatureSpec:
             f" (or {self.roughness_m:g} m)" if self.roughness_m is not None else ""
         )
         split = f" x {self.disparity_bins} disparity bins" if self.disparity_bins > 1 else ""
+        if self.corridor_m is not None:
+            split += f", corridor +-{self.corridor_m:g} m"
         return (
             f"{self.form} features: {self.bins} {'rows' if self.form == 'rows' else 'row strips'}"
             f"{split}, band {band}, disparities {self.min_disparity}..{self.min_disparity + self.disparity_range}"
@@ -964,6 +977,24 @@ def offline_mask(
     )
     centres = spec.min_disparity + np.arange(nb, dtype=np.float64) / spec.bins_per_px
     return (centres[None, :] < lo[:, None]) | (centres[None, :] > hi[:, None])
+
+
+def corridor_disparity(disp: np.ndarray, half_width_m: float,
+                       calibration: StereoCalibration) -> np.ndarray:
+    """``disp`` with every pixel outside the driving corridor set to INVALID.
+
+    A pixel at column ``u`` with disparity ``d`` lies ``|u - cx| * B / (d + doffs)`` metres to the
+    side of the optical axis; it is kept when that is at most ``half_width_m``.
+    """
+    disp = _check_disparity(disp, "disp")
+    rows, cols = disp.shape
+    calib = calibration if calibration.size == (cols, rows) else calibration.scaled(cols, rows)
+    # |u - cx| * B * DPP <= half_width * (d16 + doffs * DPP), per column in fixed-point units
+    need = (np.abs(np.arange(cols, dtype=np.float32) - np.float32(calib.cx))
+            * np.float32(calib.baseline * fmt.DPP / half_width_m)
+            - np.float32(calib.doffs * fmt.DPP))
+    keep = (disp.astype(np.float32) >= need[None, :]) & (disp != fmt.INVALID)
+    return np.where(keep, disp, np.int16(fmt.INVALID)).astype(fmt.DTYPE)
 
 
 def compute_features(
@@ -1141,7 +1172,13 @@ class TerrainAnalyzer:
             disp, ground, spec.tolerance_px, roughness_m=spec.roughness_m, calibration=calib
         )
         t3 = time.perf_counter()
-        feats = compute_features(vd, ground, spec, disp.shape[1], calibration=calib)
+        vd_feat = vd
+        if spec.corridor_m is not None:
+            if calib is None:
+                raise CalibrationError(f"{spec.describe()} needs a calibration (corridor in metres)")
+            vd_feat = vdisparity(corridor_disparity(disp, spec.corridor_m, calib),
+                                 spec.disparity_range, spec.min_disparity, spec.bins_per_px)
+        feats = compute_features(vd_feat, ground, spec, disp.shape[1], calibration=calib)
         t4 = time.perf_counter()
         t.update(
             vdisparity=(t1 - t0) * 1e3, ground=(t2 - t1) * 1e3, obstacle=(t3 - t2) * 1e3,

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from perception import disparity as fmt
 from perception.calibration import StereoCalibration
-from perception.errors import InputError
+from perception.errors import CalibrationError, InputError
 from perception.terrain import (
     DEFAULT_SPEC,
     LABEL_GROUND,
@@ -421,3 +421,51 @@ def test_camera_pointing_at_the_sky_gives_falsy_result_with_reason():
     res = TerrainAnalyzer(DEFAULT_SPEC, _calib(), track=False).analyze(r.disp)
     assert not res.ground and "empty" in res.ground.reason
     assert not res.obstacle.any() and np.all(res.features == 0)
+
+
+def test_corridor_disparity_keeps_exactly_the_pixels_within_the_half_width():
+    from perception.calibration import StereoCalibration
+    from perception.terrain import corridor_disparity
+
+    calib = StereoCalibration(f=400.0, cx=100.0, cy=50.0, baseline=0.1, width=200, height=100)
+    disp = np.full((100, 200), 20 * fmt.DPP, np.int16)   # 20 px: Z = 2 m everywhere
+    disp[:, :5] = fmt.INVALID
+    out = corridor_disparity(disp, 0.25, calib)
+    kept = np.flatnonzero(out[0] != fmt.INVALID)
+    # |u - cx| * B / d <= 0.25  <=>  |u - 100| <= 0.25 * 20 / 0.1 = 50
+    assert kept.min() == 50 and kept.max() == 150
+    assert (out[:, :5] == fmt.INVALID).all()
+    near = np.full((100, 200), 80 * fmt.DPP, np.int16)   # 4x nearer: the corridor spans 4x the pixels
+    assert (corridor_disparity(near, 0.25, calib) != fmt.INVALID).all()
+
+
+def test_corridor_features_ignore_an_obstacle_beside_the_path():
+    from perception.calibration import StereoCalibration
+
+    calib = StereoCalibration(f=400.0, cx=100.0, cy=50.0, baseline=0.1, width=200, height=100)
+    spec = FeatureSpec(disparity_range=64, bins=8, corridor_m=0.2)
+    whole = FeatureSpec(disparity_range=64, bins=8)
+    rows = np.arange(100)[:, None]
+    ground = np.clip((rows - 40) * 0.6, 0, None) * fmt.DPP  # a floor below row 40
+    base = np.repeat(ground, 200, axis=1).astype(np.int16)
+    base[rows[:, 0] < 41] = fmt.INVALID
+    beside = base.copy()
+    beside[50:90, 0:30] = 30 * fmt.DPP                   # a wall far to the left (|u-cx| B/d > 0.2)
+    on_path = base.copy()
+    on_path[50:90, 90:110] = 30 * fmt.DPP                # the same wall on the path
+    f = {k: TerrainAnalyzer(spec, calib, track=False).analyze(m).features
+         for k, m in (("base", base), ("beside", beside), ("on", on_path))}
+    g = {k: TerrainAnalyzer(whole, calib, track=False).analyze(m).features
+         for k, m in (("base", base), ("beside", beside))}
+    assert np.allclose(f["beside"], f["base"])           # corridor features: nothing changed
+    assert f["on"].sum() > f["base"].sum() + 0.05        # ... but the obstacle on the path shows
+    assert g["beside"].sum() > g["base"].sum() + 0.05    # whole-image features cannot tell
+
+
+def test_corridor_spec_needs_a_calibration():
+    spec = FeatureSpec(disparity_range=64, bins=8, corridor_m=0.2)
+    disp = np.full((100, 200), 16 * fmt.DPP, np.int16)
+    with pytest.raises(CalibrationError, match="corridor"):
+        TerrainAnalyzer(spec).analyze(disp)
+    with pytest.raises(InputError, match="corridor_m"):
+        FeatureSpec(corridor_m=-1.0)
