@@ -957,11 +957,15 @@ class FeatureSpec:
         )
 
 
-#: The spec the shipped model uses: 32 strips, area-normalised, +-2 px band, 96 disparities.
+#: The spec the shipped model uses: 8 row strips x 3 disparity ranges (0-31, 32-63, 64-95 px),
+#: area-normalised, +-2 px band, 96 disparities, counted inside a +-0.25 m driving corridor.
 #: 96, not 64: on an OAK-D-like rig at 640x400 (f ~ 441 px, B = 75 mm) the paper's 0.5 m
 #: threshold is a disparity of 66 px, and an obstacle nearer than 0.52 m would fall outside a
-#: 64-disparity search and vanish from the v-disparity instead of standing out in it.
-DEFAULT_SPEC = FeatureSpec(disparity_range=96)
+#: 64-disparity search and vanish from the v-disparity instead of standing out in it. The
+#: disparity split puts an edge at 64 px (0.52 m), next to the threshold; the corridor keeps
+#: obstacles beside the path from counting. Chosen by 5-fold validation on the development
+#: sim set (models/MODEL_CARD.md gives the table and the held-out figures).
+DEFAULT_SPEC = FeatureSpec(disparity_range=96, bins=8, disparity_bins=3, corridor_m=0.25)
 
 
 def offline_mask(

@@ -338,7 +338,7 @@ def test_feature_spec_round_trip_and_digest():
     assert FeatureSpec(tolerance_px=2).digest() == FeatureSpec(tolerance_px=2.0).digest()
     assert spec.digest() in spec.describe()
     # The shipped spec's digest is pinned: changing it invalidates trained models.
-    assert DEFAULT_SPEC.digest() == "b8bea4621875"
+    assert DEFAULT_SPEC.digest() == "f6402840d8b5"
 
 
 @pytest.mark.parametrize(
