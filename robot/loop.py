@@ -226,10 +226,15 @@ class RobotLoop:
             odometry_heading=odom[2] if odom else None,
             pattern_done=self._pattern_done(status), reason=reason,
         )
-        if not fresh and healthy and self.decider.mode is not Mode.STOPPED:
-            # No new frame this step but still within the camera timeout: hold course.
-            cmd = Command("drive", *self._held_drive()) if self.decider.mode in (
-                Mode.TURNING, Mode.BYPASSING) else Command("none")
+        if not fresh and healthy and not inp.pattern_done:
+            # No new frame this step, but the camera is still within its timeout: decisions are
+            # made on frames only, so hold what was last decided (a held STOP stays a STOP).
+            if self.decider.mode in (Mode.TURNING, Mode.BYPASSING):
+                cmd = Command("drive", *self._held_drive(), reason="holding")
+            elif self.decider.mode is Mode.STOPPED:
+                cmd = Command("stop", reason="holding")
+            else:
+                cmd = Command("none")
         else:
             cmd = self.decider.step(inp)
         self._send(cmd, now)

@@ -85,6 +85,13 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         harness = open_sim_harness(pattern, seed, obstacles_on_path=obstacles_on_path,
                                    deadman_ms=cfg.deadman_ms)
         camera, link = harness.camera, harness.link
+        # The simulated camera renders on request, in lock-step with the world, so its frame
+        # period is this host's own processing time: on a slow machine that alone exceeds a
+        # real camera's 0.2 s timeout. Simulated time cannot pass unseen, so allow 1 s.
+        from dataclasses import replace
+
+        cfg = replace(cfg, camera_timeout=max(cfg.camera_timeout, 1.0),
+                      ground_timeout=max(cfg.ground_timeout, 2.0))
     else:
         from firmware_link import open_link
         from perception.camera import open_camera
