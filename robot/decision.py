@@ -17,7 +17,9 @@ class Mode(enum.Enum):
     STOPPED = "stopped"      # motors stopped, waiting for good frames (or blocked)
     SEARCHING = "searching"  # the base runs its search pattern (GO sent)
     TURNING = "turning"      # detour: host turns toward the freest heading (DRIVE)
-    BYPASSING = "bypassing"  # detour: host drives ahead past the obstacle (DRIVE)
+    BYPASSING = "bypassing"  # detour: host drives out, diagonally, beside the obstacle (DRIVE)
+    RETURNING = "returning"  # detour: host turns back to the pattern's direction (DRIVE)
+    PASSING = "passing"      # detour: host drives on, parallel to the leg, past it (DRIVE)
     DONE = "done"
 
 
@@ -32,6 +34,7 @@ class DecisionParams:
     turn_rate_radps: float = 0.6
     heading_tolerance_rad: float = 0.12
     bypass_distance_m: float = 0.8
+    pass_distance_m: float = 0.9       # then parallel to the leg, past the obstacle
     min_turn_rad: float = 0.8          # turn at least this far: clears the robot's half-width
     bypass_speed_mps: float = 0.15
     max_turn_s: float = 6.0
@@ -75,6 +78,7 @@ class StopGoDecider:
         self.turn_target: float = 0.0
         self.turned: float = 0.0
         self.turn_from: float | None = None
+        self.path_heading: float | None = None  # odometry heading when the detour began
         self._last_t: float | None = None
         self.stops = 0
         self.detours = 0
@@ -98,7 +102,7 @@ class StopGoDecider:
             self.blocked_since = None
             return self._stop(inp, inp.reason or "unhealthy input")
 
-        if self.mode in (Mode.TURNING, Mode.BYPASSING):
+        if self.mode in (Mode.TURNING, Mode.BYPASSING, Mode.RETURNING, Mode.PASSING):
             return self._detour(inp, dt)
 
         if not inp.traversable:
@@ -127,20 +131,37 @@ class StopGoDecider:
         self.turn_target = sign * min(max(abs(best), self.params.min_turn_rad), math.pi / 2)
         self.turned = 0.0
         self.turn_from = inp.odometry_heading
+        if self.path_heading is None:
+            self.path_heading = inp.odometry_heading
         return self._turn_cmd("turn toward freest heading")
 
     def _turn_cmd(self, reason: str) -> Command:
         sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0
         return Command("drive", 0.0, sign * self.params.turn_rate_radps, reason=reason)
 
+    def _turn_progress(self, inp: Inputs, dt: float) -> None:
+        if self.turn_from is not None and inp.odometry_heading is not None:
+            # Odometry says how far the base really turned (robust to a slow loop).
+            self.turned = _wrap(inp.odometry_heading - self.turn_from)
+        else:
+            self.turned += dt * self.params.turn_rate_radps * (1 if self.turn_target >= 0 else -1)
+
+    def _travelled(self, inp: Inputs) -> float:
+        sx, sy = self.bypass_start or inp.odometry_xy
+        ox, oy = inp.odometry_xy
+        return math.hypot(ox - sx, oy - sy)
+
+    def _rejoin(self) -> Command:
+        self.mode = Mode.SEARCHING
+        self.path_heading = None
+        return Command("go", reason="rejoin pattern")
+
     def _detour(self, inp: Inputs, dt: float) -> Command:
+        """Turn out toward the freer side, drive out beside the obstacle, turn back to the leg's
+        direction, drive on past it, then give the pattern back to the base."""
         p = self.params
         if self.mode is Mode.TURNING:
-            if self.turn_from is not None and inp.odometry_heading is not None:
-                # Odometry says how far the base really turned (robust to a slow loop).
-                self.turned = _wrap(inp.odometry_heading - self.turn_from)
-            else:
-                self.turned += dt * p.turn_rate_radps * (1 if self.turn_target >= 0 else -1)
+            self._turn_progress(inp, dt)
             facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
             if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
                 self.mode = Mode.BYPASSING
@@ -151,13 +172,35 @@ class StopGoDecider:
                 self.turn_target = self.turned + (0.8 if self.turn_target >= 0 else -0.8)
                 self.turn_started = inp.now
             return self._turn_cmd("turning")
-        # BYPASSING
+        if self.mode is Mode.RETURNING:
+            self._turn_progress(inp, dt)
+            if abs(self.turn_target - self.turned) <= p.heading_tolerance_rad or \
+                    inp.now - (self.turn_started or inp.now) > p.max_turn_s:
+                if not inp.traversable:
+                    # Still in the way along the leg: go out further.
+                    self.blocked_since = inp.now
+                    return self._start_turn(inp) if inp.best_heading_rad is not None else \
+                        self._stop(inp, "blocked while turning back")
+                self.mode = Mode.PASSING
+                self.bypass_start = inp.odometry_xy
+                return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
+            return self._turn_cmd("turning back")
+        # BYPASSING or PASSING: straight ahead while clear
         if not inp.traversable:
             self.blocked_since = inp.now
-            return self._start_turn(inp) if inp.best_heading_rad is not None else self._stop(inp, "blocked during bypass")
-        sx, sy = self.bypass_start or inp.odometry_xy
-        ox, oy = inp.odometry_xy
-        if ((ox - sx) ** 2 + (oy - sy) ** 2) ** 0.5 >= p.bypass_distance_m:
-            self.mode = Mode.SEARCHING
-            return Command("go", reason="rejoin pattern")
-        return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
+            return self._start_turn(inp) if inp.best_heading_rad is not None else \
+                self._stop(inp, "blocked during detour")
+        if self.mode is Mode.BYPASSING:
+            if self._travelled(inp) < p.bypass_distance_m:
+                return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
+            if self.path_heading is None or inp.odometry_heading is None:
+                return self._rejoin()
+            self.mode = Mode.RETURNING
+            self.turn_started = inp.now
+            self.turn_from = inp.odometry_heading
+            self.turned = 0.0
+            self.turn_target = _wrap(self.path_heading - inp.odometry_heading)
+            return self._turn_cmd("turn back to the leg")
+        if self._travelled(inp) < p.pass_distance_m:
+            return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
+        return self._rejoin()

@@ -229,7 +229,7 @@ class RobotLoop:
         if not fresh and healthy and not inp.pattern_done:
             # No new frame this step, but the camera is still within its timeout: decisions are
             # made on frames only, so hold what was last decided (a held STOP stays a STOP).
-            if self.decider.mode in (Mode.TURNING, Mode.BYPASSING):
+            if self.decider.mode in (Mode.TURNING, Mode.BYPASSING, Mode.RETURNING, Mode.PASSING):
                 cmd = Command("drive", *self._held_drive(), reason="holding")
             elif self.decider.mode is Mode.STOPPED:
                 cmd = Command("stop", reason="holding")

@@ -281,7 +281,7 @@ class SimHarness:
 
 def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
                      obstacles_on_path: int = 2, distractors: int = 4,
-                     deadman_ms: int = 400, max_lead_s: float | None = 0.1) -> SimHarness:
+                     deadman_ms: int = 400, max_lead_s: float | None = 0.2) -> SimHarness:
     """Start the world and base processes for ``seed``; connect to the base over the pty."""
     import multiprocessing as mp
 

@@ -50,7 +50,30 @@ def test_blocked_long_enough_turns_then_bypasses_then_rejoins():
     cmd = d.step(_go(t + 0.1, odometry_xy=(0.2, 0.0)))
     assert cmd.kind == "drive"
     cmd = d.step(_go(t + 0.2, odometry_xy=(0.55, 0.0)))
+    # without odometry heading the host cannot turn back to the leg: it rejoins at once
     assert cmd.kind == "go" and d.mode is Mode.SEARCHING
+
+
+def test_detour_turns_back_to_the_leg_and_passes_before_rejoining():
+    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+                       heading_tolerance_rad=0.05, bypass_distance_m=0.5, pass_distance_m=0.6)
+    d = StopGoDecider(p)
+    d.step(_go(0.0, odometry_heading=0.0))
+    d.step(Inputs(now=0.1, healthy=True, traversable=False, best_heading_rad=0.3,
+                  odometry_heading=0.0))
+    assert d.mode is Mode.TURNING and d.turn_target == 0.8
+    d.step(_go(0.2, odometry_heading=0.8))                        # faced out: bypass
+    assert d.mode is Mode.BYPASSING
+    cmd = d.step(_go(0.3, odometry_heading=0.8, odometry_xy=(0.35, 0.36)))
+    assert d.mode is Mode.RETURNING and cmd.w_radps < 0           # turning back, to the right
+    cmd = d.step(_go(0.4, odometry_heading=0.4, odometry_xy=(0.35, 0.36)))
+    assert d.mode is Mode.RETURNING
+    cmd = d.step(_go(0.5, odometry_heading=0.01, odometry_xy=(0.35, 0.36)))
+    assert d.mode is Mode.PASSING and cmd.v_mps > 0 and cmd.w_radps == 0
+    cmd = d.step(_go(0.6, odometry_heading=0.0, odometry_xy=(0.7, 0.36)))
+    assert cmd.kind == "drive"
+    cmd = d.step(_go(0.7, odometry_heading=0.0, odometry_xy=(1.0, 0.36)))
+    assert cmd.kind == "go" and d.mode is Mode.SEARCHING and d.path_heading is None
 
 
 def test_detour_turn_uses_odometry_heading_and_a_minimum_angle():
