@@ -7,6 +7,11 @@
  * (no thread, lower latency), respects the UART's XON/XOFF, and exits without uart_pty_stop()
  * (which can hang). Simulated time is kept within ~1 ms of wall time: unthrottled it runs
  * several times faster and the firmware's deadman/TTL would fire early.
+ *
+ * The harness is also the motors and wheels: it reads the PWM duty (OCR0A/OCR0B) and direction
+ * pins (PD7, PB0), runs each wheel as a first-order lag (tau 20 ms) to duty/255 * 1.5 m/s, and
+ * drives quadrature encoder signals (A on PD2/PD3, B on PD4/PB1, one step per 0.25 mm, so one
+ * A edge per 0.5 mm) into the firmware, which does its odometry from them.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -15,13 +20,17 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/prctl.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
 
 #include <simavr/avr_eeprom.h>
+#include <simavr/avr_extint.h>
+#include <simavr/avr_ioport.h>
 #include <simavr/avr_uart.h>
 #include <simavr/sim_avr.h>
+#include <simavr/sim_cycle_timers.h>
 #include <simavr/sim_elf.h>
 
 static volatile sig_atomic_t g_quit, g_reset;
@@ -29,6 +38,65 @@ static int g_master = -1;
 static int g_xon = 1;
 static uint8_t g_out[8192];
 static size_t g_out_len;
+
+/* data-space addresses on the ATmega328P */
+#define A_PORTB 0x25
+#define A_PORTD 0x2B
+#define A_OCR0A 0x47
+#define A_OCR0B 0x48
+#define FULL_MM_S 1500.0
+#define TAU_S 0.020
+#define STEP_MM 0.25
+
+typedef struct {
+    double v, pos_mm;
+    long steps;
+    avr_irq_t *a, *b;
+} wheel_t;
+
+static const uint8_t QUAD_A[4] = {0, 1, 1, 0}, QUAD_B[4] = {0, 0, 1, 1};
+
+static void wheel_update(wheel_t *w, uint8_t duty, int reverse, double dt) {
+    double target = duty / 255.0 * FULL_MM_S * (reverse ? -1.0 : 1.0);
+    w->v += (target - w->v) * (dt / (TAU_S + dt));
+    w->pos_mm += w->v * dt;
+    long want = (long)(w->pos_mm >= 0 ? w->pos_mm / STEP_MM : w->pos_mm / STEP_MM - 1);
+    while (w->steps != want) { /* one quadrature step at a time, as a real encoder would */
+        w->steps += want > w->steps ? 1 : -1;
+        int q = (int)(((w->steps % 4) + 4) % 4);
+        avr_raise_irq(w->a, QUAD_A[q]);
+        avr_raise_irq(w->b, QUAD_B[q]);
+    }
+}
+
+static wheel_t g_left, g_right;
+static avr_cycle_count_t g_plant_last;
+#define PLANT_MAX_CYCLES 16000 /* re-read the PWM at least every 1 ms */
+
+static double next_step_s(const wheel_t *w) {
+    if (w->v == 0.0) return 1.0;
+    double edge = (w->v > 0 ? (double)(w->steps + 1) : (double)w->steps) * STEP_MM;
+    double t = (edge - w->pos_mm) / w->v;
+    return t > 0 ? t : 0.0;
+}
+
+/* A simavr cycle timer scheduled at the next encoder step (or 1 ms), so the plant also runs
+ * while the firmware sleeps, and one step at a time: the firmware's ISR always sees each A edge
+ * before the next B edge, as with a real encoder at these speeds. */
+static avr_cycle_count_t plant_timer(avr_t *avr, avr_cycle_count_t when, void *param) {
+    (void)param;
+    double f = (double)avr->frequency;
+    double dt = (double)(when - g_plant_last) / f;
+    g_plant_last = when;
+    wheel_update(&g_left, avr->data[A_OCR0A], (avr->data[A_PORTD] >> 7) & 1, dt);
+    wheel_update(&g_right, avr->data[A_OCR0B], avr->data[A_PORTB] & 1, dt);
+    double t = next_step_s(&g_left), tr = next_step_s(&g_right);
+    if (tr < t) t = tr;
+    avr_cycle_count_t n = (avr_cycle_count_t)(t * f) + 1;
+    if (n > PLANT_MAX_CYCLES) n = PLANT_MAX_CYCLES;
+    if (n < 64) n = 64;
+    return when + n;
+}
 
 static void on_signal(int sig) { if (sig == SIGUSR1) g_reset = 1; else g_quit = 1; }
 
@@ -93,10 +161,26 @@ int main(int argc, char **argv) {
     printf("PTY %s\n", slave);
     fflush(stdout);
 
+    prctl(PR_SET_PDEATHSIG, SIGTERM); /* never outlive the test (or bench) that started us */
+    if (getppid() == 1) g_quit = 1;
     signal(SIGTERM, on_signal);
     signal(SIGINT, on_signal);
     signal(SIGPIPE, SIG_IGN);
     signal(SIGUSR1, on_signal); /* the reset button */
+
+    wheel_t *left = &g_left, *right = &g_right;
+    left->a = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2);
+    left->b = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 4);
+    right->a = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 3);
+    right->b = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 1);
+    /* simavr polls a low INT pin every cycle ("strict level trigger") even in any-edge mode:
+     * that made the emulation 3x slower than real time. The firmware only uses edges. */
+    avr_extint_set_strict_lvl_trig(avr, EXTINT_IRQ_OUT_INT0, 0);
+    avr_extint_set_strict_lvl_trig(avr, EXTINT_IRQ_OUT_INT1, 0);
+    avr_raise_irq(left->a, 0); avr_raise_irq(left->b, 0);
+    avr_raise_irq(right->a, 0); avr_raise_irq(right->b, 0);
+    g_plant_last = avr->cycle;
+    avr_cycle_timer_register(avr, PLANT_MAX_CYCLES, plant_timer, NULL);
 
     const double f = (double)avr->frequency;
     const double t0 = now_s();
@@ -105,7 +189,9 @@ int main(int argc, char **argv) {
     size_t in_len = 0, in_pos = 0;
     int state = cpu_Running;
     while (!g_quit && state != cpu_Done && state != cpu_Crashed) {
-        if (g_reset) { g_reset = 0; avr_reset(avr); g_xon = 1; }
+        if (g_reset) { g_reset = 0; avr_reset(avr); g_xon = 1; left->v = right->v = 0;
+            g_plant_last = avr->cycle;
+            avr_cycle_timer_register(avr, PLANT_MAX_CYCLES, plant_timer, NULL); }
         /* run ~100 us of simulated time */
         avr_cycle_count_t until = avr->cycle + 1600;
         while (avr->cycle < until && state != cpu_Done && state != cpu_Crashed) state = avr_run(avr);
@@ -130,6 +216,7 @@ int main(int argc, char **argv) {
         }
     }
     if (state == cpu_Crashed) fprintf(stderr, "harness: AVR crashed at pc=0x%x\n", avr->pc);
+    if (getenv("HARNESS_DEBUG")) fprintf(stderr, "wheels: left %.1f mm (%ld steps), right %.1f mm (%ld steps)\n", left->pos_mm, left->steps, right->pos_mm, right->steps);
     fflush(stderr);
     _exit(state == cpu_Crashed ? 3 : 0);
 }
