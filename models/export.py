@@ -326,8 +326,16 @@ def export_model(
     err = float(np.max(np.abs(got - expected))) if len(expected) else 0.0
     scale = max(1.0, float(np.max(np.abs(expected))) if len(expected) else 1.0)
     if err > DECISION_TOLERANCE * scale:
+        hint = ""
+        if isinstance(clf, KNeighborsClassifier):
+            # Seen on real features: many scenes share one vector (e.g. an empty corridor is all
+            # zeros), and onnxruntime's TopK and scikit-learn pick different equidistant neighbours.
+            n_unique = len(np.unique(X_train, axis=0))
+            hint = (f" (k-NN with distance ties: {len(X_train) - n_unique} training vectors "
+                    f"duplicate others, and the two break ties differently)")
         raise ExportError(
-            f"exported {classifier} decision values differ from scikit-learn by up to {err:.3g}"
+            f"exported {classifier} decision values differ from scikit-learn by up to "
+            f"{err:.3g}{hint}"
         )
     sk_labels = pipeline.predict(X_train.astype(np.float64))
     graph = runtime.graph_labels(X_train)

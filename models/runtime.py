@@ -315,6 +315,15 @@ class TraversabilityClassifier:
         model = self.info.feature_spec
         if expected == model:
             return
+        # A spec class that gained a field since the model was written fills in its default
+        # (the behaviour the model was trained with): compare through the caller's class.
+        builder = getattr(type(expected_spec), "from_dict", None)
+        if builder is not None:
+            try:
+                if spec_to_dict(builder(model)) == expected:
+                    return
+            except Exception:  # noqa: BLE001 - unknown keys etc.: a genuine mismatch
+                pass
         keys = sorted(set(expected) | set(model))
         diffs = [
             f"{k}: model {model.get(k, '<absent>')!r} != configured {expected.get(k, '<absent>')!r}"

@@ -96,6 +96,19 @@ def test_missing_key_in_spec_is_a_mismatch(model_path):
         TraversabilityClassifier.load(model_path, d)
 
 
+@dataclass(frozen=True)
+class NewerSpec(Spec):
+    """The spec class after gaining a field whose default is the old behaviour."""
+
+    corridor_m: float | None = None
+
+
+def test_field_added_later_with_default_still_matches(model_path):
+    TraversabilityClassifier.load(model_path, NewerSpec())
+    with pytest.raises(ModelSpecMismatch, match="corridor_m"):
+        TraversabilityClassifier.load(model_path, NewerSpec(corridor_m=0.25))
+
+
 def test_missing_file(tmp_path):
     with pytest.raises(ModelNotFound):
         TraversabilityClassifier.load(tmp_path / "nope.onnx", SPEC)
