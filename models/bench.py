@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from perception.bench import cpu_model as _cpu
 
 
@@ -47,6 +48,7 @@ def bench_model(argv: list[str]) -> int:
     import sklearn
 
     from . import train
+    from .errors import ExportError
     from .export import export_model
     from .runtime import TraversabilityClassifier
 
@@ -93,15 +95,19 @@ def bench_model(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for name in train.CLASSIFIERS:
             pipe = train.fit(name, X, y)
-            path = export_model(pipe, Path(tmp) / f"{name}.onnx", spec=spec, X_train=X,
-                                y_train=y, classifier=name)
+            try:
+                path = export_model(pipe, Path(tmp) / f"{name}.onnx", spec=spec, X_train=X,
+                                    y_train=y, classifier=name)
+            except ExportError as exc:
+                print(f"{name:<8} not exportable with parity on these features: {exc}")
+                continue
             clf = TraversabilityClassifier.load(path, spec)
             sess = clf._session  # the bare session: the runtime's own overhead shown separately
             decide = (pipe.decision_function if name != "knn" else pipe.predict_proba)
             methods = {
-                "sk_predict": lambda r: pipe.predict(r[None, :]),
-                "sk_decision": lambda r: decide(r[None, :]),
-                "ort": lambda r: sess.run(["decision"], {"features": r[None, :]}),
+                "sk_predict": lambda r, pipe=pipe: pipe.predict(r[None, :]),
+                "sk_decision": lambda r, decide=decide: decide(r[None, :]),
+                "ort": lambda r, sess=sess: sess.run(["decision"], {"features": r[None, :]}),
                 "runtime": clf.predict,
             }
             rows = {"sk_predict": probe64, "sk_decision": probe64, "ort": probe, "runtime": probe}

@@ -36,7 +36,13 @@ from sklearn.preprocessing import MinMaxScaler, StandardScaler
 from sklearn.svm import SVC
 
 from .errors import ExportError
-from .runtime import LABELS, MODEL_FORMAT, MODEL_FORMAT_VERSION, TraversabilityClassifier, spec_to_dict
+from .runtime import (
+    LABELS,
+    MODEL_FORMAT,
+    MODEL_FORMAT_VERSION,
+    TraversabilityClassifier,
+    spec_to_dict,
+)
 from .train import decision_values
 
 __all__ = ["export_model", "to_onnx", "training_digest"]
@@ -303,7 +309,7 @@ def export_model(
         "pipeline": [name for name, _ in pipeline.steps],
         "training_set_digest": training_digest(X_train, y_train, spec),
         "training_set": dict(training_set or {})
-        | {"n": int(len(y_train)), "n_traversable": int((y_train == 1).sum())},
+        | {"n": len(y_train), "n_traversable": int((y_train == 1).sum())},
         "stereo_params": dict(stereo_params) if stereo_params is not None else None,
         "validation": dict(validation or {}),
         **_versions(),
@@ -328,11 +334,12 @@ def export_model(
     if err > DECISION_TOLERANCE * scale:
         hint = ""
         if isinstance(clf, KNeighborsClassifier):
-            # Seen on real features: many scenes share one vector (e.g. an empty corridor is all
-            # zeros), and onnxruntime's TopK and scikit-learn pick different equidistant neighbours.
+            # Seen on real features (many zeros): onnxruntime ranks neighbours by float32
+            # distances, scikit-learn by float64, and equal or near-equal distances come out in
+            # a different order, so the k-th neighbour differs.
             n_unique = len(np.unique(X_train, axis=0))
-            hint = (f" (k-NN with distance ties: {len(X_train) - n_unique} training vectors "
-                    f"duplicate others, and the two break ties differently)")
+            hint = (f" (k-NN with tied or near-tied neighbour distances, {len(X_train) - n_unique}"
+                    f" duplicate training vectors: the two rank them differently)")
         raise ExportError(
             f"exported {classifier} decision values differ from scikit-learn by up to "
             f"{err:.3g}{hint}"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -68,7 +69,7 @@ def by_distance(distance_m: np.ndarray, y: np.ndarray, pred: np.ndarray,
     edges = [0.0, *[e for e in edges if e > 0], math.inf]
     rows = []
     finite = np.isfinite(d)
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in pairwise(edges):
         mask = finite & (d >= lo) & (d < hi)
         label = f"{lo:.2f}-{hi:.2f} m" if math.isfinite(hi) else f">= {lo:.2f} m"
         rows.append(_row(label, mask, y, pred))

@@ -153,7 +153,7 @@ def _describe(spec_dict: dict[str, Any], like: Any = None) -> str:
     if builder is not None and hasattr(like, "describe"):
         try:
             return f"{builder(spec_dict).describe()} {text}"
-        except Exception:  # noqa: BLE001 - a spec from another version may not rebuild
+        except Exception:  # noqa: BLE001, S110 - a spec from another version may not rebuild
             pass
     return text
 
@@ -322,7 +322,7 @@ class TraversabilityClassifier:
             try:
                 if spec_to_dict(builder(model)) == expected:
                     return
-            except Exception:  # noqa: BLE001 - unknown keys etc.: a genuine mismatch
+            except Exception:  # noqa: BLE001, S110 - unknown keys etc.: a genuine mismatch
                 pass
         keys = sorted(set(expected) | set(model))
         diffs = [
@@ -440,7 +440,7 @@ def read_model_info(path: str | Path) -> ModelInfo:
     opts.log_severity_level = 3
     try:
         sess = ort.InferenceSession(str(p), sess_options=opts, providers=["CPUExecutionProvider"])
-    except Exception as exc:  # noqa: BLE001 - onnxruntime's pybind error types
+    except Exception as exc:
         raise ModelFileError(
             f"{p} is not a loadable ONNX model ({type(exc).__name__}: {str(exc).strip()[:300]})"
         ) from exc

@@ -44,8 +44,8 @@ __all__ = [
     "GridResult",
     "cross_validate",
     "decision_values",
-    "format_table1",
     "format_grid",
+    "format_table1",
     "grid_search",
     "make_classifier",
     "paper_params",
@@ -267,7 +267,7 @@ def cross_validate(
     return CVResult(
         classifier=name,
         scheme=label,
-        n=int(len(y)),
+        n=len(y),
         correct=int((y_pred == y).sum()),
         confusion=_confusion(y, y_pred),
         fold_accuracies=folds_acc,

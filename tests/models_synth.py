@@ -29,7 +29,7 @@ def render_scene(rng: np.random.Generator, width: int = 160, height: int = 120,
     disp = np.broadcast_to(np.clip((v - horizon) * slope, 0.0, None), (height, width)).copy()
     if obstacle_distance_m is not None:
         d_obs = F_PX * BASELINE_M / obstacle_distance_m
-        base = int(round(horizon + d_obs / slope))  # ground row with the obstacle's disparity
+        base = round(horizon + d_obs / slope)  # ground row with the obstacle's disparity
         base = min(base, height - 1)
         top = max(0, base - int(1.2 * d_obs) - 10)
         x0 = int(rng.integers(width // 5, width // 2))

@@ -12,8 +12,9 @@ import pytest
 
 pytest.importorskip("perception.terrain")
 
-from models_synth import make_folder  # noqa: E402
-from robot.cli import main  # noqa: E402
+from models_synth import make_folder
+
+from robot.cli import main
 
 
 @pytest.fixture(scope="module")
@@ -94,9 +95,8 @@ def test_shipped_model_loads_with_its_spec_and_classifies():
     """The shipped models/traversability.onnx: loads with the runtime and gives finite decisions."""
     from pathlib import Path
 
-    from perception.terrain import FeatureSpec
-
     from models.runtime import TraversabilityClassifier, read_model_info
+    from perception.terrain import FeatureSpec
 
     path = Path(__file__).resolve().parents[1] / "models" / "traversability.onnx"
     if not path.is_file():

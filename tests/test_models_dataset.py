@@ -7,10 +7,10 @@ import json
 
 import numpy as np
 import pytest
+from models_synth import make_folder
 
 from models.dataset import build_features, read_folder
 from models.errors import DatasetError
-from models_synth import make_folder
 
 TOY = "models_synth:toy_extractor"
 SPEC = {"form": "binned", "bins": 6}
