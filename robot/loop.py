@@ -203,11 +203,14 @@ class RobotLoop:
         status = self._status(now)
         if status is not None and self.pattern_started and int(status.state) == FAILSAFE_STATE:
             self._recover_failsafe(status)
-        reasons = [r for r in (self.camera_health.why_not(now), self.ground_health.why_not(now),
-                               self.link_health.why_not(now)) if r]
+        # Camera and link health gate everything. A missing ground line is not a sensor fault:
+        # it is what an obstacle filling the view looks like, so it makes the frame
+        # non-traversable (STOP) while still letting a detour rotate in place to look for a
+        # free heading; forward motion needs a frame with ground that says go.
+        reasons = [r for r in (self.camera_health.why_not(now), self.link_health.why_not(now)) if r]
         cur = self.last_output
         fresh = out is not None
-        if out is not None and out.fusion is not None:
+        if out is not None and out.fusion is not None and out.fusion.steering is not None:
             self._last_steer = out.fusion.steering
         steer = self._last_steer
         odom = None
@@ -217,7 +220,12 @@ class RobotLoop:
                 reasons.append("base in FAILSAFE")
         healthy = not reasons
         traversable = bool(cur.traversable) if (cur is not None and fresh) else False
-        reason = "; ".join(reasons) if reasons else ("clear" if traversable else "obstacle ahead")
+        if reasons:
+            reason = "; ".join(reasons)
+        elif traversable:
+            reason = "clear"
+        else:
+            reason = self.ground_health.why_not(now) or "obstacle ahead"
         inp = Inputs(
             now=now, healthy=healthy, traversable=traversable,
             best_heading_rad=steer.best_heading_rad if steer else None,

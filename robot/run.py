@@ -90,8 +90,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         # real camera's 0.2 s timeout. Simulated time cannot pass unseen, so allow 1 s.
         from dataclasses import replace
 
-        cfg = replace(cfg, camera_timeout=max(cfg.camera_timeout, 1.0),
-                      ground_timeout=max(cfg.ground_timeout, 2.0))
+        cfg = replace(cfg, camera_timeout=max(cfg.camera_timeout, 1.0))
     else:
         from firmware_link import open_link
         from perception.camera import open_camera
