@@ -3,12 +3,13 @@
 ``SimTarget`` serves the Python simulated base on a real pseudo-terminal; ``FirmwareTarget``
 runs the C firmware on an emulated ATmega328P under simavr (built once per test session into a
 temporary directory by :mod:`firmware_link.emulator`, its UART bridged to a pty by
-``tests/firmware/harness.c``). Both expose ``url`` (``serial://<pty>``), ``reset()`` and ``close()``.
+``tests/firmware/harness.c``). ``HardwareTarget`` is a real base on ``STEREOTRAV_SERIAL_PORT``. All expose ``url`` (``serial://<pty>``), ``reset()`` and ``close()``.
 """
 
 from __future__ import annotations
 
 import functools
+import os
 import subprocess
 from pathlib import Path
 
@@ -66,4 +67,22 @@ class FirmwareTarget:
         self.emu.close()
 
 
-TARGETS = {"sim": SimTarget, "firmware": FirmwareTarget}
+class HardwareTarget:
+    """A real base on ``STEREOTRAV_SERIAL_PORT`` (e.g. an Arduino running the firmware)."""
+
+    name = "hw"
+
+    def __init__(self) -> None:
+        port = os.environ.get("STEREOTRAV_SERIAL_PORT")
+        if not port:
+            pytest.skip("set STEREOTRAV_SERIAL_PORT=/dev/serial/by-id/... to test a real base")
+        self.url = f"serial://{port}"
+
+    def reset(self) -> None:
+        pytest.skip("cannot press the reset button of a real base from here")
+
+    def close(self) -> None:
+        pass
+
+
+TARGETS = {"sim": SimTarget, "firmware": FirmwareTarget, "hw": HardwareTarget}

@@ -1,4 +1,5 @@
-"""One conformance suite, run against the Python simulated base and the C firmware under simavr.
+"""One conformance suite, run against the Python simulated base and the C firmware under simavr
+(and a real base when ``STEREOTRAV_SERIAL_PORT`` names one).
 
 Every test talks to the base through a real pseudo-terminal with the host driver, as a robot
 would; the firmware runs on an emulated ATmega328P throttled to wall-clock time.
@@ -22,7 +23,8 @@ from link_fixtures import TARGETS
 VEC = json.loads((Path(gen_vectors.__file__).with_name("vectors") / "protocol_vectors.json").read_text())
 
 
-@pytest.fixture(params=["sim", pytest.param("firmware", marks=pytest.mark.firmware)])
+@pytest.fixture(params=["sim", pytest.param("firmware", marks=pytest.mark.firmware),
+                        pytest.param("hw", marks=pytest.mark.serial_hw)])
 def target(request):
     t = TARGETS[request.param]()
     yield t
