@@ -103,3 +103,31 @@ def test_same_answers(clib, script):
     pos_py = [(s.x_mm, s.y_mm) for s in out_py if isinstance(s, P.Status)]
     for (xc, yc), (xp, yp) in zip(pos_c, pos_py):
         assert abs(xc - xp) <= 60 and abs(yc - yp) <= 60  # 10 ms vs 1 ms integration
+
+
+@pytest.mark.parametrize("zero_rate", [1 / 200, 1 / 20])
+def test_c_decoder_fuzz_agrees_with_python(clib, zero_rate):
+    """Random bytes into the C base: it never crashes, answers exactly the CRC-valid frames the
+    Python decoder finds in the same stream, and counts exactly the frames it rejects."""
+    import numpy as np
+
+    rng = np.random.default_rng(int(1 / zero_rate))
+    data = rng.integers(1, 256, 1_000_000, dtype=np.uint8)
+    data[rng.random(data.size) < zero_rate] = 0
+    stream = data.tobytes()
+    c = CBase(clib, 1)
+    clib.host_crc_errors.restype = ctypes.c_uint16
+    clib.host_rx_frames.restype = ctypes.c_uint16
+    out = b""
+    for i in range(0, len(stream), 4096):
+        chunk = stream[i:i + 4096]
+        clib.host_feed(c.mem, chunk, len(chunk), ctypes.c_uint32(0))
+        out += c._out()
+    items = P.Decoder().feed(stream)
+    py_valid = sum(isinstance(x, P.Frame) for x in items)
+    py_errors = len(items) - py_valid
+    acks = [m for m in _parse(out) if isinstance(m, P.Ack)]
+    assert py_errors > 1000
+    assert clib.host_crc_errors(c.mem) == py_errors & 0xFFFF
+    assert clib.host_rx_frames(c.mem) == py_valid
+    assert len(acks) == py_valid  # every ACK answers a CRC-valid frame, nothing else

@@ -19,3 +19,10 @@ size_t host_take_output(uint8_t *dst, size_t cap) {
 }
 size_t host_base_size(void) { return sizeof(base_t); }
 int16_t host_motor_v(void) { return motor_v; }
+
+/* Feed a whole buffer (fuzz tests: one ctypes call instead of one per byte). */
+void host_feed(base_t *b, const uint8_t *data, size_t n, uint32_t now_ms) {
+    for (size_t i = 0; i < n; i++) base_rx_byte(b, data[i], now_ms);
+}
+uint16_t host_crc_errors(const base_t *b) { return b->crc_errors; }
+uint16_t host_rx_frames(const base_t *b) { return b->rx_frames; }
