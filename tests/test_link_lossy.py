@@ -70,3 +70,87 @@ def test_every_stop_lands_within_100ms(seed, record_property):
         assert len(executed - before) > 250  # (seq wraps: distinct (seq, type, payload) only)
     finally:
         link.close()
+
+
+class NoisyRelay:
+    """A noisy wire between a new pty (for the host) and an existing serial device."""
+
+    def __init__(self, device: str, channel) -> None:
+        import os
+        import select
+        import threading
+        import tty
+
+        self.channel = channel
+        self.master, slave = os.openpty()
+        tty.setraw(slave)
+        self._slave = slave
+        self.path = os.ttyname(slave)
+        self.dev = os.open(device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(self.dev)
+        os.set_blocking(self.master, False)
+        self._stop = threading.Event()
+
+        def run() -> None:
+            while not self._stop.is_set():
+                r, _, _ = select.select([self.master, self.dev], [], [], 0.02)
+                for src, dst in ((self.master, self.dev), (self.dev, self.master)):
+                    if src in r:
+                        try:
+                            data = os.read(src, 4096)
+                            os.write(dst, self.channel.apply(data))
+                        except OSError:
+                            pass
+
+        self._thread = threading.Thread(target=run, daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        import os
+
+        self._stop.set()
+        self._thread.join(1)
+        for fd in (self.master, self._slave, self.dev):
+            os.close(fd)
+
+
+@pytest.mark.firmware
+def test_stop_to_the_c_firmware_through_a_noisy_wire():
+    """The same noise between the host and the C firmware under simavr."""
+    from firmware_link.transports import NoisyChannel
+    from link_fixtures import FirmwareTarget
+
+    target = FirmwareTarget()
+    relay = NoisyRelay(target.emu.port_path, NoisyChannel(1e-3, 1e-3, 1e-3, seed=3))
+    link = open_link(f"serial://{relay.path}")
+    try:
+        for _ in range(20):
+            try:
+                link.arm()
+                break
+            except Exception:  # noqa: BLE001
+                continue
+        lat = []
+        for i in range(200):
+            if i % 5 == 0:
+                try:
+                    link.drive(0.2, 0.0, 0.3)
+                except Exception:  # noqa: BLE001
+                    pass
+            t = time.perf_counter()
+            ack = link.stop()
+            lat.append(time.perf_counter() - t)
+            assert ack.ok and ack.state != P.State.DRIVING
+        share = sum(x <= 0.1 for x in lat) / len(lat)
+        ch = relay.channel
+        st = link.request_status()
+        print(f"\nfirmware: {len(lat)} STOPs, {share:.1%} within 100 ms, median "
+              f"{statistics.median(lat) * 1e3:.2f} ms, worst {max(lat) * 1e3:.1f} ms; retries "
+              f"{link.health.retries}; flipped {ch.flipped} bits, dropped {ch.dropped}, inserted "
+              f"{ch.inserted}; base CRC errors {st.crc_errors}")
+        assert share == 1.0, f"worst STOP took {max(lat) * 1000:.1f} ms"
+        assert ch.flipped > 10 and st.crc_errors > 0  # the noise was real and seen by the C
+    finally:
+        link.close()
+        relay.close()
+        target.close()
