@@ -116,5 +116,6 @@ def bench_link(argv: list[str]) -> int:
     finally:
         if emu is not None:
             emu.close()
-    print("wire time alone at 115200 baud: STOP 6 bytes + ACK 14 bytes = 1.74 ms")
+    # STOP 6 bytes + ACK 14 bytes at 117647 baud (UBRR 16 with U2X at 16 MHz)
+    print("wire time alone: 20 bytes 8N1 = 1.70 ms (simavr times 11 bits a byte: 1.87 ms)")
     return 0

@@ -134,9 +134,9 @@ int main(void) {
     OCR1A = 249;
     TIMSK1 = _BV(OCIE1A);
     /* UART */
+    UCSR0A = _BV(U2X0); /* before UBRR: simavr computes the baud rate when UBRR is written */
     UBRR0H = 0;
     UBRR0L = BAUD_UBRR;
-    UCSR0A = _BV(U2X0);
     UCSR0C = _BV(UCSZ01) | _BV(UCSZ00);
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
     wdt_enable(WDTO_120MS);

@@ -195,13 +195,15 @@ int main(int argc, char **argv) {
         /* run ~100 us of simulated time */
         avr_cycle_count_t until = avr->cycle + 1600;
         while (avr->cycle < until && state != cpu_Done && state != cpu_Crashed) state = avr_run(avr);
-        /* host -> AVR, one byte at a time while the UART has room */
+        /* host -> AVR */
         if (in_pos == in_len) {
             ssize_t n = read(g_master, in, sizeof in);
             in_len = n > 0 ? (size_t)n : 0;
             in_pos = 0;
         }
-        if (in_pos < in_len && g_xon) avr_raise_irq(to_avr, in[in_pos++]);
+        /* all we have, while the UART FIFO has room (it raises XOFF when full): bytes then
+         * arrive at the baud rate, not one per loop turn (a sleeping AVR makes a turn ~1 ms) */
+        while (in_pos < in_len && g_xon) avr_raise_irq(to_avr, in[in_pos++]);
         /* AVR -> host */
         if (g_out_len) {
             ssize_t n = write(g_master, g_out, g_out_len);
