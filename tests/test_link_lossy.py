@@ -152,7 +152,12 @@ def test_stop_to_the_c_firmware_through_a_noisy_wire():
             lat.append(_timed_stop(link))
         share = sum(x <= 0.1 for x in lat) / len(lat)
         ch = relay.channel
-        st = link.request_status()
+        for _ in range(20):  # its 41-byte reply is corrupted about one time in four
+            try:
+                st = link.request_status()
+                break
+            except LinkTimeout:
+                continue
         print(f"\nfirmware: {len(lat)} STOPs, {share:.1%} within 100 ms, median "
               f"{statistics.median(lat) * 1e3:.2f} ms, worst {max(lat) * 1e3:.1f} ms; retries "
               f"{link.health.retries}; flipped {ch.flipped} bits, dropped {ch.dropped}, inserted "
