@@ -96,6 +96,7 @@ class PerceptionPipeline:
         fuse: bool = True,
         stop_distance_m: float = 0.5,
         corridor_half_width_m: float = 0.25,
+        min_valid_fraction: float = 0.05,
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.calibration = calibration
@@ -109,6 +110,7 @@ class PerceptionPipeline:
         self._clock = clock
         self.stop_distance_m = stop_distance_m
         self.corridor_half_width_m = corridor_half_width_m
+        self.min_valid_fraction = min_valid_fraction
 
     def reset(self) -> None:
         self.terrain.reset()
@@ -142,11 +144,14 @@ class PerceptionPipeline:
             fusion = self.fuser.fuse(image, disp, terrain.ground, terrain.obstacle)
             times["fusion"] = (t() - t3) * 1e3
         times["perception"] = (t() - t0) * 1e3
-        # The classifier says go; two geometric checks can veto it (fail safe): no ground line
-        # means the features describe no floor, and obstacle pixels nearer than the stop
-        # distance inside the corridor mean something is in the way whatever the scene looks like.
+        # The classifier says go; three checks can veto it (fail safe): no ground line means the
+        # features describe no floor; obstacle pixels nearer than the stop distance inside the
+        # corridor mean something is in the way whatever the scene looks like; and a map with
+        # almost no disparity means the camera is blind -- also what a surface closer than the
+        # search range looks like (its disparities are out of range, so it vanishes).
         traversable = (bool(pred.traversable) and bool(terrain.ground)
-                       and not (clear_m < self.stop_distance_m))
+                       and not (clear_m < self.stop_distance_m)
+                       and terrain.valid_fraction >= self.min_valid_fraction)
         return PerceptionOutput(disp, terrain, traversable, float(pred.decision), pred.label,
                                 fusion, source, image, times,
                                 classifier_traversable=bool(pred.traversable),

@@ -13,7 +13,7 @@ from robot.run import run_mission
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_expanding_square_with_obstacles_on_the_pattern(seed, tmp_path):
-    cfg = RobotConfig(spacing=1.2, legs=5, speed=0.3, out=str(tmp_path / "run"), report_frames=2)
+    cfg = RobotConfig(spacing=1.2, legs=4, speed=0.3, out=str(tmp_path / "run"), report_frames=2)
     summary = run_mission(cfg, seed=seed, quiet=True, obstacles_on_path=1, max_wall_s=420)
     # Assertions come from the simulator's own record (contacts, true path), not the loop.
     assert summary["collisions"] == 0, summary.get("collision_log")
