@@ -20,7 +20,11 @@ class Mode(enum.Enum):
     BYPASSING = "bypassing"  # detour: host drives out, diagonally, beside the obstacle (DRIVE)
     RETURNING = "returning"  # detour: host turns back to the pattern's direction (DRIVE)
     PASSING = "passing"      # detour: host drives on, parallel to the leg, past it (DRIVE)
+    MERGING = "merging"      # detour: host angles back onto the leg's line (DRIVE)
     DONE = "done"
+
+
+DETOUR_MODES = (Mode.TURNING, Mode.BYPASSING, Mode.RETURNING, Mode.PASSING, Mode.MERGING)
 
 
 def _wrap(a: float) -> float:
@@ -79,6 +83,8 @@ class StopGoDecider:
         self.turned: float = 0.0
         self.turn_from: float | None = None
         self.path_heading: float | None = None  # odometry heading when the detour began
+        self.out_angle = 0.0                    # signed angle of the way out, for the way back
+        self._merging = False                   # the current BYPASSING leg is the way back
         self._last_t: float | None = None
         self.stops = 0
         self.detours = 0
@@ -102,7 +108,7 @@ class StopGoDecider:
             self.blocked_since = None
             return self._stop(inp, inp.reason or "unhealthy input")
 
-        if self.mode in (Mode.TURNING, Mode.BYPASSING, Mode.RETURNING, Mode.PASSING):
+        if self.mode in DETOUR_MODES:
             return self._detour(inp, dt)
 
         if not inp.traversable:
@@ -129,6 +135,8 @@ class StopGoDecider:
         best = float(inp.best_heading_rad or 0.0)
         sign = 1.0 if best >= 0 else -1.0
         self.turn_target = sign * min(max(abs(best), self.params.min_turn_rad), math.pi / 2)
+        self.out_angle = self.turn_target
+        self._merging = False
         self.turned = 0.0
         self.turn_from = inp.odometry_heading
         if self.path_heading is None:
@@ -154,6 +162,7 @@ class StopGoDecider:
     def _rejoin(self) -> Command:
         self.mode = Mode.SEARCHING
         self.path_heading = None
+        self._merging = False
         return Command("go", reason="rejoin pattern")
 
     def _detour(self, inp: Inputs, dt: float) -> Command:
@@ -172,16 +181,17 @@ class StopGoDecider:
                 self.turn_target = self.turned + (0.8 if self.turn_target >= 0 else -0.8)
                 self.turn_started = inp.now
             return self._turn_cmd("turning")
-        if self.mode is Mode.RETURNING:
+        if self.mode in (Mode.RETURNING, Mode.MERGING):
             self._turn_progress(inp, dt)
             if abs(self.turn_target - self.turned) <= p.heading_tolerance_rad or \
                     inp.now - (self.turn_started or inp.now) > p.max_turn_s:
                 if not inp.traversable:
-                    # Still in the way along the leg: go out further.
+                    # Still in the way: go out further.
                     self.blocked_since = inp.now
                     return self._start_turn(inp) if inp.best_heading_rad is not None else \
                         self._stop(inp, "blocked while turning back")
-                self.mode = Mode.PASSING
+                self.mode = Mode.PASSING if self.mode is Mode.RETURNING else Mode.BYPASSING
+                self._merging = self.mode is Mode.BYPASSING
                 self.bypass_start = inp.odometry_xy
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
             return self._turn_cmd("turning back")
@@ -193,14 +203,19 @@ class StopGoDecider:
         if self.mode is Mode.BYPASSING:
             if self._travelled(inp) < p.bypass_distance_m:
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
-            if self.path_heading is None or inp.odometry_heading is None:
+            if self.path_heading is None or inp.odometry_heading is None or self._merging:
+                # Back on the leg's line (or no heading to find it by): the base takes over.
                 return self._rejoin()
-            self.mode = Mode.RETURNING
-            self.turn_started = inp.now
-            self.turn_from = inp.odometry_heading
-            self.turned = 0.0
-            self.turn_target = _wrap(self.path_heading - inp.odometry_heading)
-            return self._turn_cmd("turn back to the leg")
+            return self._turn_to(inp, self.path_heading, Mode.RETURNING, "turn back to the leg")
         if self._travelled(inp) < p.pass_distance_m:
             return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
-        return self._rejoin()
+        # Past it: angle back onto the leg's line, mirroring the way out, then hand over.
+        return self._turn_to(inp, self.path_heading - self.out_angle, Mode.MERGING, "merge back")
+
+    def _turn_to(self, inp: Inputs, heading: float, mode: Mode, reason: str) -> Command:
+        self.mode = mode
+        self.turn_started = inp.now
+        self.turn_from = inp.odometry_heading
+        self.turned = 0.0
+        self.turn_target = _wrap(heading - inp.odometry_heading)
+        return self._turn_cmd(reason)

@@ -20,7 +20,7 @@ from perception.camera.base import EndOfStream
 from perception.errors import PerceptionError
 
 from .config import RobotConfig
-from .decision import Command, DecisionParams, Inputs, Mode, StopGoDecider
+from .decision import DETOUR_MODES, Command, DecisionParams, Inputs, Mode, StopGoDecider
 from .health import StreamHealth
 from .pipeline import PerceptionOutput, PerceptionPipeline
 
@@ -237,7 +237,7 @@ class RobotLoop:
         if not fresh and healthy and not inp.pattern_done:
             # No new frame this step, but the camera is still within its timeout: decisions are
             # made on frames only, so hold what was last decided (a held STOP stays a STOP).
-            if self.decider.mode in (Mode.TURNING, Mode.BYPASSING, Mode.RETURNING, Mode.PASSING):
+            if self.decider.mode in DETOUR_MODES:
                 cmd = Command("drive", *self._held_drive(), reason="holding")
             elif self.decider.mode is Mode.STOPPED:
                 cmd = Command("stop", reason="holding")

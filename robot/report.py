@@ -82,7 +82,7 @@ def write_report(out: Path, summary: dict[str, Any], stages_ms: dict[str, list[f
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable))
     lines = ["# stereotrav run", ""]
     for key in ("result", "mission", "camera", "link", "duration_s", "frames_processed", "fps",
-                "coverage", "pattern_length_m", "driven_length_m", "stops", "detours",
+                "coverage", "coverage_strict", "pattern_length_m", "driven_length_m", "stops", "detours",
                 "collisions", "link_errors", "final_state"):
         if key in summary:
             lines.append(f"- **{key}**: {_fmt(summary[key])}")

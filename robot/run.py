@@ -151,7 +151,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
                 if harness is not None and now - last_cover >= 3.0:
                     last_cover = now
                     tp = harness.true_path()
-                    cover_share = coverage(pts, tp[:, :2]).share if len(tp) else 0.0
+                    cover_share = (coverage(pts, tp[:, :2], radius_m=cfg.spacing / 2).share
+                                   if len(tp) else 0.0)
                 cov = cover_share
                 print("\r" + _status_line(loop, t0, now, cov, link), end="", flush=True)
     except (KeyboardInterrupt, _Terminate):
@@ -181,7 +182,12 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     obstacles = None
     if harness is not None:
         true_path = harness.true_path()[:, :2]
-        cov = coverage(pts, true_path if len(true_path) else odom_path)
+        driven = true_path if len(true_path) else odom_path
+        # Coverage as search-and-rescue planning means it: a point of the pattern is searched
+        # when the robot passed within half the track spacing (the sweep width is the
+        # spacing); the strict figure asks for the robot's own width.
+        cov = coverage(pts, driven, radius_m=cfg.spacing / 2)
+        info["coverage_strict"] = coverage(pts, driven, radius_m=0.35).share
         hits = harness.contacts()
         info.update(coverage=cov.share, driven_length_m=cov.driven_length_m, seed=seed,
                     collisions=len(hits),
@@ -190,7 +196,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         if hits:
             collisions = np.array([[x, y] for _, x, y, _ in hits])
     else:
-        info.update(coverage=coverage(pts, odom_path).share if len(odom_path) else 0.0)
+        info.update(coverage=coverage(pts, odom_path, radius_m=cfg.spacing / 2).share
+                    if len(odom_path) else 0.0)
     out.mkdir(parents=True, exist_ok=True)
     plot_path(out / "path.png", pts, odom_path, true_path, obstacles,
               np.asarray(stop_points).reshape(-1, 2), collisions,

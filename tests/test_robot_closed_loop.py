@@ -18,6 +18,7 @@ def test_expanding_square_with_obstacles_on_the_pattern(seed, tmp_path):
     # Assertions come from the simulator's own record (contacts, true path), not the loop.
     assert summary["collisions"] == 0, summary.get("collision_log")
     assert summary["result"] == "completed", summary["result"]
-    assert summary["coverage"] >= 0.90, summary["coverage"]
+    # coverage: pattern points within half the track spacing (the sweep width) of the true path
+    assert summary["coverage"] >= 0.90, (summary["coverage"], summary["coverage_strict"])
     assert summary["stops"] >= 1  # the obstacle on the pattern really was in the way
     assert (tmp_path / "run" / "path.png").is_file()

@@ -73,6 +73,10 @@ def test_detour_turns_back_to_the_leg_and_passes_before_rejoining():
     cmd = d.step(_go(0.6, odometry_heading=0.0, odometry_xy=(0.7, 0.36)))
     assert cmd.kind == "drive"
     cmd = d.step(_go(0.7, odometry_heading=0.0, odometry_xy=(1.0, 0.36)))
+    assert d.mode is Mode.MERGING and cmd.w_radps < 0             # angle back onto the line
+    cmd = d.step(_go(0.8, odometry_heading=-0.8, odometry_xy=(1.0, 0.36)))
+    assert d.mode is Mode.BYPASSING and cmd.v_mps > 0
+    cmd = d.step(_go(0.9, odometry_heading=-0.8, odometry_xy=(1.35, 0.0)))
     assert cmd.kind == "go" and d.mode is Mode.SEARCHING and d.path_heading is None
 
 
