@@ -157,6 +157,9 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
                 print("\r" + _status_line(loop, t0, now, cov, link), end="", flush=True)
     except (KeyboardInterrupt, _Terminate):
         result = "interrupted"
+    except Exception as exc:  # noqa: BLE001 - stop, keep what was recorded, report the cause
+        log.error("mission aborted: %s", exc)
+        result = f"aborted: {type(exc).__name__}: {exc}"
     finally:
         loop.safe_stop()
         if prev is not None:
