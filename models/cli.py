@@ -208,9 +208,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    from .train import CLASSIFIERS, SCALERS
+#: The choices of models.train, spelled out here so that building the CLI never imports
+#: scikit-learn (a robot computer runs `stereotrav run` without it); a test keeps them equal.
+CLASSIFIERS = ("poly", "linear", "rbf", "knn")
+SCALERS = ("standard", "minmax", "none")
 
+
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="validate the four classifiers and export one to ONNX")
     _add_feature_arguments(p)
     p.add_argument("--classifier", choices=CLASSIFIERS, default="poly",
