@@ -167,8 +167,8 @@ class RobotLoop:
         state = int(getattr(status, "state", -1))
         if legs and leg > 0:
             self._seen_progress = True
-        # The base returns to IDLE (1) after the last leg.
-        return self._seen_progress and legs > 0 and leg >= legs and state == 1
+        # The base returns to IDLE after the last leg.
+        return self._seen_progress and legs > 0 and leg >= legs and state == int(State.IDLE)
 
     def step(self, read_timeout: float | None = None) -> StepRecord:
         cfg = self.cfg
