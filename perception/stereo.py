@@ -335,19 +335,19 @@ class StereoMatcher:
         # lowest terms and S = sum_d SAD(d) over the candidates inside the right image.
         t = Fraction(p.certainty_threshold).limit_denominator(1000)
         q, r = t.denominator, t.numerator
-        lhs = cv2.multiply(ssum.astype(np.int32), q, dtype=cv2.CV_32S)
-        rhs = cv2.multiply(best.astype(np.int32), (q + r) * n, dtype=cv2.CV_32S)
-        ok = cv2.compare(lhs, rhs, cv2.CMP_GE)
-        # cert = 0 (all candidates equal, e.g. a blank wall) is never certain, also when c0 = 0.
-        s32 = ssum.astype(np.int32)
-        c0n = cv2.multiply(best.astype(np.int32), n, dtype=cv2.CV_32S)
-        ok = cv2.bitwise_and(ok, cv2.compare(s32, c0n, cv2.CMP_GT))
+        # Both conditions are thresholds on S that depend only on c0 (uint8): one table gives
+        # the smallest S that passes, ceil((q + r) * n * c0 / q) and n * c0 + 1 (cert > 0 -- a
+        # blank wall, where every candidate costs the same, is never certain).
+        c0s = np.arange(256, dtype=np.int64)
+        need = np.maximum(-((-(q + r) * n * c0s) // q), n * c0s + 1)
+        lut = np.minimum(need, 65535).astype(np.uint16)  # S <= 256 * 252 < 65535: never passes
+        ok = cv2.compare(ssum, cv2.LUT(best, lut), cv2.CMP_GE)
         # Columns left of the full range see fewer candidates: redo them with their own count.
         edge = min(cols, dmin + n - 1)
         if edge > 0:
             n_valid = np.clip(np.arange(edge) - dmin + 1, 0, n)[None, :]
             c0e = best[:, :edge].astype(np.int32) * n_valid
-            se = s32[:, :edge]
+            se = ssum[:, :edge].astype(np.int32)
             ok[:, :edge] = np.where(
                 (se * q >= (q + r) * c0e) & (se > c0e) & (n_valid > 0), 255, 0,
             )
