@@ -757,6 +757,14 @@ def ground_band(
     return lo, hi
 
 
+def _band_fixed_point(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-row band limits (pixels) as int16 column vectors in DPP units, rounded inwards, so
+    the integer disparity map is compared without converting it."""
+    lo_fp = np.clip(np.ceil(lo * fmt.DPP), -32767, 32767).astype(np.int16)[:, None]
+    hi_fp = np.clip(np.floor(hi * fmt.DPP), -32767, 32767).astype(np.int16)[:, None]
+    return lo_fp, hi_fp
+
+
 def label_pixels(
     disp_int16: np.ndarray,
     ground: GroundLine,
@@ -784,9 +792,7 @@ def label_pixels(
     if not ground:
         out[valid] = LABEL_OBSTACLE
         return out
-    # Compare in the fixed-point domain: integer maps against per-row integer limits.
-    lo_fp = np.clip(np.ceil(lo * fmt.DPP), -32767, 32767).astype(np.int16)[:, None]
-    hi_fp = np.clip(np.floor(hi * fmt.DPP), -32767, 32767).astype(np.int16)[:, None]
+    lo_fp, hi_fp = _band_fixed_point(lo, hi)
     above = disp > hi_fp
     # Rows with an empty band (above the horizon) are "above": higher than the camera.
     below = (disp < lo_fp) & valid & ~above
@@ -829,8 +835,7 @@ def obstacle_mask(
             raise InputError(f"tolerance_px must be finite and >= 0, got {tolerance_px!r}")
         return disp != fmt.INVALID
     lo, hi = ground_band(ground, rows, tolerance_px, roughness_m=roughness_m, calibration=calibration)
-    lo_fp = np.clip(np.ceil(lo * fmt.DPP), -32767, 32767).astype(np.int16)[:, None]
-    hi_fp = np.clip(np.floor(hi * fmt.DPP), -32767, 32767).astype(np.int16)[:, None]
+    lo_fp, hi_fp = _band_fixed_point(lo, hi)
     # INVALID (-32768) is below every lo_fp, so mask it out once.
     return ((disp > hi_fp) | (disp < lo_fp)) & (disp != fmt.INVALID)
 
