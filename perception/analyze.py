@@ -37,13 +37,15 @@ from .terrain import (
 __all__ = ["PairAnalysis", "analyze_pair", "load_calibration_file", "render_figures", "register"]
 
 
-def load_calibration_file(path: str | Path) -> StereoCalibration:
-    """Load a calibration with the camera package's loaders when present, else our JSON."""
-    try:
-        from .calibration_io import load_calibration  # type: ignore[attr-defined]
-    except ImportError:
-        return StereoCalibration.load_json(path)
-    return load_calibration(path)
+def load_calibration_file(
+    path: str | Path, image_size: tuple[int, int] | None = None
+) -> StereoCalibration:
+    """Load a calibration in any format :mod:`perception.calibration_io` reads; ``path`` may be
+    ``left.yaml,right.yaml`` (two ROS camera_info files). ``image_size`` (w, h) of the images
+    fills in formats that do not store one (KITTI ``calib.txt``) and is checked against the rest."""
+    from .calibration_io import load_calibration
+
+    return load_calibration(path, image_size=image_size)
 
 
 @dataclass(frozen=True)
@@ -280,7 +282,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
             min_disparity=args.min_disparity, normalise="none" if rows_form else "area",
             bins_per_px=args.bins_per_px, roughness_m=args.roughness,
         )
-        calib = load_calibration_file(args.calib) if args.calib else camera_calib
+        size = (int(left.shape[1]), int(left.shape[0]))
+        calib = load_calibration_file(args.calib, size) if args.calib else camera_calib
         if spec.roughness_m is not None and calib is None:
             raise InputError("--roughness needs --calib (metres are converted with the calibration)")
         if calib is None and (args.camera_height or args.pitch):
@@ -338,7 +341,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         " its calibration is used unless --calib is given")
     p.add_argument("--frame", type=int, default=0, help="with --camera: which frame (default 0)")
     p.add_argument("--camera-timeout", type=float, default=5.0, help="with --camera: seconds per frame")
-    p.add_argument("--calib", help="calibration file (fx/f, cx, cy, baseline, width, height)")
+    p.add_argument("--calib", help="calibration: any format perception.calibration_io reads "
+                   "(KITTI calib.txt takes the size from the images), or LEFT.yaml,RIGHT.yaml "
+                   "(two ROS camera_info files)")
     p.add_argument("-o", "--output", metavar="DIR", help="write the pictures and JSON here")
     p.add_argument("--color", help="colour left image (BGR, registered to LEFT) for the fusion map;"
                    " default: the grey left image")

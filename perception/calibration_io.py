@@ -42,6 +42,7 @@ __all__ = [
     "load_kitti",
     "parse_kitti",
     "save_opencv_stereo",
+    "split_calibration_arg",
 ]
 
 PathLike = str | Path
@@ -54,6 +55,20 @@ _D2_KEYS = ("D2", "distCoeffs2", "dist_coeffs_right", "right_distortion")
 
 # --------------------------------------------------------------------------------------------
 # entry point
+
+
+def split_calibration_arg(text: PathLike | Sequence[PathLike]) -> Path | list[Path]:
+    """A ``--calib`` / ``calib=`` value as one path or a left/right pair (``L.yaml,R.yaml``).
+
+    A comma only separates files when the whole text is not itself an existing file.
+    """
+    if isinstance(text, (list, tuple)):
+        return [Path(p) for p in text]
+    s = str(text)
+    if "," in s and not Path(s).exists():
+        parts = [Path(p.strip()) for p in s.split(",") if p.strip()]
+        return parts if len(parts) > 1 else parts[0]
+    return Path(s)
 
 
 def load_calibration(
@@ -92,6 +107,7 @@ def load_calibration(
     CalibrationError
         Missing, unreadable or unrecognised file, or inconsistent contents.
     """
+    path_or_paths = split_calibration_arg(path_or_paths)
     if isinstance(path_or_paths, (list, tuple)):
         paths = [Path(p) for p in path_or_paths]
         if len(paths) == 1:
@@ -151,8 +167,10 @@ def _read_document(path: Path) -> dict[str, Any]:
         raise CalibrationError(f"calibration file not found: {path}")
     try:
         text = path.read_text(errors="strict")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"cannot read calibration {path}: {exc}") from None
+    except UnicodeDecodeError:
+        raise CalibrationError(f"cannot read calibration {path}: not a text file") from None
+    except OSError as exc:
+        raise CalibrationError(f"cannot read calibration {path}: {exc.strerror or exc}") from None
     stripped = text.lstrip()
     if stripped.startswith("{"):
         try:
@@ -170,14 +188,24 @@ def _read_filestorage(path: Path, text: str) -> Any:
     # OpenCV's YAML parser wants the %YAML header only for its own files; ROS files lack it and
     # parse fine. Going through memory also sidesteps suffix-based format guessing.
     fmt = cv2.FILE_STORAGE_FORMAT_XML if text.lstrip().startswith("<") else cv2.FILE_STORAGE_FORMAT_YAML
+    # OpenCV's parser reports some malformed text as a SystemError (a C++ exception that
+    # escaped its Python binding) rather than cv2.error: any failure here means "not a file
+    # we can read", so it becomes one CalibrationError naming the file.
     try:
         fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY | fmt)
-    except cv2.error as exc:
-        raise CalibrationError(f"cannot parse calibration {path}: {str(exc).strip()[:200]}") from None
+    except Exception as exc:  # noqa: BLE001 - cv2.error, SystemError, ...
+        detail = str(exc).strip().splitlines()[-1][:160] if isinstance(exc, cv2.error) else ""
+        raise CalibrationError(
+            f"cannot parse calibration {path}: not JSON, KITTI text, or YAML/XML that OpenCV reads"
+            + (f" ({detail})" if detail else "")
+        ) from None
     try:
         if not fs.isOpened():
             raise CalibrationError(f"cannot parse calibration {path}")
-        return _node_to_py(fs.root())
+        try:
+            return _node_to_py(fs.root())
+        except Exception as exc:  # noqa: BLE001
+            raise CalibrationError(f"cannot parse calibration {path}: {type(exc).__name__}") from None
     finally:
         fs.release()
 

@@ -331,3 +331,80 @@ def test_missing_garbage_and_unknown_files(tmp_path: Path) -> None:
                                                    "width": 10, "height": 10}))
     with pytest.raises(CalibrationError, match="baseline"):
         load_calibration(tmp_path / "neg.json")
+
+
+
+# ------------------------------------------------------------------------------------------
+# --calib on the command line: KITTI size from the images, ROS pairs, unreadable files
+
+KITTI_DIR = Path(__file__).parent / "data" / "kitti"
+
+
+def _analyze(capsys, *argv: str) -> tuple[int, str, str]:
+    import argparse
+
+    from perception.analyze import register
+
+    parser = argparse.ArgumentParser(prog="stereotrav")
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["analyze", *argv])
+    rc = args.func(args)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def _small_kitti_pair(tmp_path: Path) -> tuple[str, str]:
+    # the bottom-left of a real KITTI frame: road and parked cars, quick to match
+    paths = []
+    for side in ("left", "right"):
+        img = cv2.imread(str(KITTI_DIR / f"raw_0060_{side}.png"), 0)
+        p = tmp_path / f"k_{side}.png"
+        cv2.imwrite(str(p), img)
+        paths.append(str(p))
+    return paths[0], paths[1]
+
+
+def test_kitti_odometry_calib_takes_the_image_size_from_the_images(tmp_path: Path, capsys) -> None:
+    left, right = _small_kitti_pair(tmp_path)
+    rc, out, err = _analyze(capsys, left, right, "--calib", str(KITTI_DIR / "raw_calib_odometry_style.txt"),
+                            "--json")
+    assert rc == 0, err
+    report = json.loads(out)
+    assert report["image_size"] == [1242, 375]
+    assert report["ground"]["found"]
+
+
+def test_calib_accepts_a_pair_of_ros_camera_info_files(tmp_path: Path) -> None:
+    K = np.array([[721.5377, 0, 609.5593], [0, 721.5377, 172.854], [0, 0, 1]])
+    Pl = np.hstack([K, np.zeros((3, 1))])
+    Pr = Pl.copy()
+    Pr[0, 3] = -387.5744
+    (tmp_path / "l.yaml").write_text(_ros_yaml("l", K, np.zeros(5), np.eye(3), Pl, (1242, 375)))
+    (tmp_path / "r.yaml").write_text(_ros_yaml("r", K, np.zeros(5), np.eye(3), Pr, (1242, 375)))
+    from perception.analyze import load_calibration_file
+
+    arg = f"{tmp_path / 'l.yaml'},{tmp_path / 'r.yaml'}"
+    c = load_calibration_file(arg, (1242, 375))
+    assert c.baseline == pytest.approx(387.5744 / 721.5377) and c.size == (1242, 375)
+    # the same string through the generic loader (camera URLs, fusion-eval --calibration)
+    assert load_calibration(arg).to_dict() == c.to_dict()
+
+
+@pytest.mark.parametrize("kind", ["text", "png", "missing", "pair_missing", "yaml_garbage"])
+def test_unreadable_calibration_is_one_line_naming_the_file_exit_2(tmp_path: Path, capsys, kind) -> None:
+    left, right = _small_kitti_pair(tmp_path)
+    bad = {
+        "text": tmp_path / "notes.txt",
+        "png": Path(left),
+        "missing": tmp_path / "nope.yaml",
+        "pair_missing": tmp_path / "l.yaml",
+        "yaml_garbage": tmp_path / "g.yaml",
+    }[kind]
+    (tmp_path / "notes.txt").write_text("# field notes\nThis is not: a calibration [\n  at all }\n")
+    (tmp_path / "g.yaml").write_text("%YAML:1.0\n---\nK1: !!opencv-matrix\n   rows: [\n")
+    arg = f"{bad},{tmp_path / 'r.yaml'}" if kind == "pair_missing" else str(bad)
+    rc, out, err = _analyze(capsys, left, right, "--calib", arg)
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert str(bad) in lines[0]

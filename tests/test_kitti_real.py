@@ -1,0 +1,40 @@
+"""Real KITTI road frames (tests/data/kitti, CC BY-NC-SA 3.0): the ground line that
+``stereotrav analyze`` finds must be that of a camera 1.65 m above the road."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import pytest
+
+from perception.calibration_io import load_calibration
+
+KITTI = Path(__file__).parent / "data" / "kitti"
+KITTI_CAMERA_HEIGHT_M = 1.65  # KITTI's published mounting height of the stereo rig
+
+
+def _analyze_json(capsys, *argv: str) -> dict:
+    from perception.analyze import register
+
+    parser = argparse.ArgumentParser(prog="stereotrav")
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["analyze", *argv, "--json"])
+    assert args.func(args) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.mark.parametrize("calib", ["raw_calib_cam_to_cam.txt", "raw_calib_odometry_style.txt"])
+def test_analyze_kitti_ground_line_is_a_camera_1_65_m_high(capsys, calib) -> None:
+    cal_path = KITTI / calib
+    report = _analyze_json(capsys, str(KITTI / "raw_0060_left.png"), str(KITTI / "raw_0060_right.png"),
+                           "--calib", str(cal_path), "--disparity-range", "128")
+    cal = load_calibration(cal_path, image_size=(1242, 375))
+    g = report["ground"]
+    assert g["found"], g
+    # flat road: d(v) = B / h * (v - v_horizon), so the slope is baseline / height
+    expected = cal.baseline / KITTI_CAMERA_HEIGHT_M
+    assert abs(g["slope"] - expected) <= 0.15 * expected, (g["slope"], expected)
+    assert abs(g["horizon_row"] - cal.cy) <= 40, (g["horizon_row"], cal.cy)
+    assert abs(g["camera_height_m"] - KITTI_CAMERA_HEIGHT_M) <= 0.15 * KITTI_CAMERA_HEIGHT_M
