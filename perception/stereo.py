@@ -226,8 +226,10 @@ class StereoMatcher:
         self._mask = [np.empty(shape, np.uint8), np.empty(shape, np.uint8)]
         self._mask_r = np.empty(shape, np.uint8)
         self._sum = np.empty(shape, np.uint16)  # sum over d of truncated, scaled |L - R|
-        self._colsf = np.repeat(np.arange(cols, dtype=np.float32)[None, :], rows, axis=0)
-        self._rowsf = np.repeat(np.arange(rows, dtype=np.float32)[:, None], cols, axis=1)
+        self._colsi = np.repeat(np.arange(cols, dtype=np.int16)[None, :], rows, axis=0)
+        # Integer (CV_16SC2) remap table for the left-right check: x - d*, y.
+        self._mapxy = np.empty((rows, cols, 2), np.int16)
+        self._mapxy[..., 1] = np.arange(rows, dtype=np.int16)[:, None]
         self._shape = shape
 
     # -- stages ----------------------------------------------------------------------------
@@ -238,9 +240,11 @@ class StereoMatcher:
         gain = self.params.log_gain
         if gain == 0:
             return img
-        # One pass of the integer LoG kernel (exact: integer weights on uint8 fit float32), then
-        # the superposition with a dyadic weight (gain / 16, or / 256 for the 5-tap prefilter),
-        # which OpenCV's saturating arithmetic also computes exactly before rounding.
+        # One pass of the integer LoG kernel (exact: integer weights on uint8, every partial sum
+        # below 2**24, so float32 accumulation cannot round), then the superposition with a
+        # dyadic weight (gain / 16, or / 256 for the 5-tap prefilter), rounded half to even.
+        # Both OpenCV calls are pinned against perception.stereo_reference by tests (the
+        # superposition exhaustively over every uint8 x int16 input).
         lap = cv2.filter2D(img, cv2.CV_16S, self._log_kernel, borderType=cv2.BORDER_REPLICATE)
         return cv2.addWeighted(img.astype(np.int16), 1.0, lap, -gain / self._log_norm, 0.0,
                                dtype=cv2.CV_8U)
@@ -353,18 +357,25 @@ class StereoMatcher:
             )
         # Left-right check: the right-referenced winner at x - d* must agree. Pixels whose
         # match falls outside the right image read the border value and fail.
+        # Integer coordinates throughout: a CV_16SC2 table with INTER_NEAREST is a plain gather.
+        xs = self._mapxy[..., 0]
+        np.subtract(self._colsi, idx, out=xs, casting="unsafe")
+        if dmin:
+            xs -= dmin
         if p.lr_tolerance >= 0:
-            mapx = cv2.subtract(self._colsf, idx.astype(np.float32) + float(dmin))
-            back = cv2.remap(idx_r, mapx, self._rowsf, cv2.INTER_NEAREST,
+            back = cv2.remap(idx_r, self._mapxy, None, cv2.INTER_NEAREST,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=LR_BORDER)
             lr_ok = cv2.compare(cv2.absdiff(idx, back), p.lr_tolerance, cv2.CMP_LE)
             ok = cv2.bitwise_and(ok, lr_ok)
         else:
-            ok = cv2.bitwise_and(ok, cv2.compare(self._colsf, idx.astype(np.float32) + dmin, cv2.CMP_GE))
+            ok = cv2.bitwise_and(ok, cv2.compare(xs, 0, cv2.CMP_GE))
         disp = (idx.astype(np.int16) + dmin) * fmt.DPP
         if p.subpixel:
             # Parabola through (d*-1, d*, d*+1): offset = (cm - cp) / (2 (cm + cp - 2 c0)), in
-            # DPP steps; cv2.divide rounds to nearest and gives 0 where the curvature is 0.
+            # DPP steps; cv2.divide rounds to nearest (halves to even) and gives 0 where the
+            # curvature is 0. It divides in floating point, but every quotient it can see here
+            # (|num| <= 255 * DPP / 2, |den| <= 510) is checked against the integer rule in
+            # tests/test_stereo_reference.py, exhaustively.
             c0 = best.astype(np.int16)
             cmi = cm.astype(np.int16)
             cpi = cp.astype(np.int16)
