@@ -23,6 +23,8 @@ The parameters use ROS ``stereo_image_proc`` names where one applies.
 
 from __future__ import annotations
 
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 from fractions import Fraction
 
@@ -193,18 +195,62 @@ def prepare_pair(left: np.ndarray, right: np.ndarray, params: StereoParams) -> t
     return out[0], out[1]
 
 
+class _BandBuffers:
+    """Scratch images for one row band (one set per worker thread)."""
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self.shape = shape
+        u8 = np.uint8
+        self.ad = np.empty(shape, u8)
+        self.agg = [np.empty(shape, u8) for _ in range(2)]  # C(d-1), C(d), swapped each slice
+        self.tmp = np.empty(shape, u8)
+        self.tmp16 = [np.empty(shape, np.uint16) for _ in range(2)]
+        self.ssum = np.empty(shape, np.uint16)  # sum over d of truncated, scaled |L - R|
+        self.mask = [np.empty(shape, u8), np.empty(shape, u8)]
+        self.mask_r = np.empty(shape, u8)
+
+
 class StereoMatcher:
     """Reusable matcher: holds the parameters and scratch buffers for one image size.
 
     ``match(left, right)`` returns the fixed-point disparity of the left image (int16, ``DPP``
     per pixel, ``INVALID`` where rejected). Keep one instance per camera to reuse buffers.
+
+    The image is matched in row bands (``band_rows`` rows each, plus the aggregation window's
+    halo of replicated or neighbouring rows), so that a band's dozen scratch images stay in the
+    CPU cache; ``threads`` > 1 matches bands in parallel (OpenCV and numpy release the GIL).
+    Neither changes a single output bit: every band computes exactly the rows the whole image
+    would.
     """
 
-    def __init__(self, params: StereoParams | None = None) -> None:
+    def __init__(self, params: StereoParams | None = None, *, threads: int = 1,
+                 band_rows: int | None = None) -> None:
         self.params = params or StereoParams()
+        if not isinstance(threads, (int, np.integer)) or threads < 1:
+            raise InputError(f"threads must be an integer >= 1, got {threads!r}")
+        if band_rows is not None and (not isinstance(band_rows, (int, np.integer)) or band_rows < 1):
+            raise InputError(f"band_rows must be an integer >= 1, got {band_rows!r}")
+        self.threads = int(threads)
+        self.band_rows = band_rows
         self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
+        self._halo = (self.params.correlation_window_size - 1) // 2
         self._log_kernel, self._log_norm = _log_kernel(self.params.prefilter_size)
         self._shape: tuple[int, int] | None = None
+        self._pool = None
+        self._local = threading.local()
+        self._tmp = None
+
+    def close(self) -> None:
+        """Stop the worker threads (also done when the matcher is garbage-collected)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __del__(self) -> None:  # pragma: no cover - interpreter shutdown order varies
+        try:
+            self.close()
+        except Exception:
+            pass
 
     # -- buffers ---------------------------------------------------------------------------
     def _ensure_buffers(self, shape: tuple[int, int]) -> None:
@@ -212,25 +258,41 @@ class StereoMatcher:
             return
         rows, cols = shape
         idx_dtype = np.uint8  # disparity_range <= 256
-        cd = np.uint8  # costs: uint8 with cost_doublings fractional bits
-        self._ad = np.empty(shape, np.uint8)
-        self._agg = [np.empty(shape, cd) for _ in range(2)]  # C(d-1), C(d), swapped each slice
-        self._tmp = np.empty(shape, cd)
-        self._best = np.empty(shape, cd)
-        self._best_r = np.empty(shape, cd)
+        self._best = np.empty(shape, np.uint8)
+        self._best_r = np.empty(shape, np.uint8)
         self._idx = np.empty(shape, idx_dtype)
         self._idx_r = np.empty(shape, idx_dtype)
-        self._zeros = np.zeros(shape, idx_dtype)
-        self._cm = np.empty(shape, cd)
-        self._cp = np.empty(shape, cd)
-        self._mask = [np.empty(shape, np.uint8), np.empty(shape, np.uint8)]
-        self._mask_r = np.empty(shape, np.uint8)
-        self._sum = np.empty(shape, np.uint16)  # sum over d of truncated, scaled |L - R|
+        self._cm = np.empty(shape, np.uint8)
+        self._cp = np.empty(shape, np.uint8)
+        self._sum = np.empty(shape, np.uint16)  # aggregated sum over d (the mean's numerator)
         self._colsi = np.repeat(np.arange(cols, dtype=np.int16)[None, :], rows, axis=0)
         # Integer (CV_16SC2) remap table for the left-right check: x - d*, y.
         self._mapxy = np.empty((rows, cols, 2), np.int16)
         self._mapxy[..., 1] = np.arange(rows, dtype=np.int16)[:, None]
+        self._bands = self._plan_bands(rows, cols)
         self._shape = shape
+
+    def _plan_bands(self, rows: int, cols: int) -> list[tuple[int, int]]:
+        if self.band_rows is not None:
+            h = self.band_rows
+        elif self.threads == 1:
+            h = rows  # measured: one thread gains nothing from bands, only halo work
+        else:
+            # Two bands per thread balance the load; no thinner than four halos (the halo
+            # rows are matched twice).
+            h = max(4 * self._halo, 16, -(-rows // (2 * self.threads)))
+        h = max(1, min(h, rows))
+        n = -(-rows // h)
+        # equal bands (the last one no thinner than the others by more than a row)
+        edges = [round(i * rows / n) for i in range(n + 1)]
+        return [(edges[i], edges[i + 1]) for i in range(n) if edges[i + 1] > edges[i]]
+
+    def _buffers(self, rows: int, cols: int) -> _BandBuffers:
+        buf = getattr(self._local, "buf", None)
+        if buf is None or buf.shape[0] < rows or buf.shape[1] != cols:
+            buf = _BandBuffers((rows, cols))
+            self._local.buf = buf
+        return buf
 
     # -- stages ----------------------------------------------------------------------------
     def enhance(self, img: np.ndarray) -> np.ndarray:
@@ -252,7 +314,10 @@ class StereoMatcher:
     def _aggregate(self, src: np.ndarray, dst: np.ndarray, tmp: np.ndarray | None = None) -> np.ndarray:
         """Binomial-weighted window sum (normalised) of ``src`` into ``dst`` (same dtype)."""
         passes = self._passes
-        tmp = self._tmp if tmp is None else tmp
+        if tmp is None:
+            if self._tmp is None or self._tmp.shape != src.shape or self._tmp.dtype != src.dtype:
+                self._tmp = np.empty_like(src)
+            tmp = self._tmp
         cur = src
         for i, k in enumerate(passes):
             # Alternate buffers so that the last pass lands in dst.
@@ -270,66 +335,99 @@ class StereoMatcher:
         self._ensure_buffers((rows, cols))
         le = self.enhance(left)
         re = self.enhance(right)
+        dmax = p.min_disparity + p.disparity_range - 1
+        halo = self._halo
+        # The right image is padded on the left so that R(x - d) is a plain view for every d.
+        # No rows are padded: each aggregation pass replicates its *own* input's edge rows, so
+        # a band at the image's top or bottom must end there too (padding once would differ).
+        lpad = le
+        rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
+        for buf in (self._best, self._best_r, self._cm, self._cp):
+            buf.fill(255)
+        self._idx.fill(0)
+        self._idx_r.fill(0)
+        bands = self._bands
+        if self.threads > 1 and len(bands) > 1:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="stereo-band")
+            for f in [self._pool.submit(self._match_band, lpad, rpad, a, b) for a, b in bands]:
+                f.result()
+        else:
+            for a, b in bands:
+                self._match_band(lpad, rpad, a, b)
+        return self._finish(self._idx, self._idx_r, self._best, self._cm, self._cp, self._sum,
+                            rows, cols)
+
+    def _match_band(self, lpad: np.ndarray, rpad: np.ndarray, a: int, b: int) -> None:
+        """Winner search for output rows ``a:b``, from input rows ``a - halo : b + halo`` (cut
+        at the image edges). Inside the image a halo as tall as the window's radius (the sum of
+        the passes' radii) makes the band's rows exactly the whole image's."""
+        p = self.params
+        halo = self._halo
+        rows, cols = lpad.shape
+        top, bottom = max(0, a - halo), min(rows, b + halo)
+        hb, hin = b - a, bottom - top
+        buf = self._buffers(hin, cols)
         dmin, n = p.min_disparity, p.disparity_range
         dmax = dmin + n - 1
-        # Right image padded on the left so that R(x - d) is a plain view for every d.
-        rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
+        sl = slice(0, hin)
+        inner = slice(a - top, a - top + hb)
+        le = lpad[top:bottom]
+        re = rpad[top:bottom]
+        ad, tmp, ssum = buf.ad[sl], buf.tmp[sl], buf.ssum[sl]
+        agg_prev, agg_cur = buf.agg[0][sl], buf.agg[1][sl]
+        mask_prev, mask_cur = buf.mask[0][:hb], buf.mask[1][:hb]
+        mask_r = buf.mask_r[:hb]
+        best, best_r = self._best[a:b], self._best_r[a:b]
+        idx, idx_r = self._idx[a:b], self._idx_r[a:b]
+        cm, cp = self._cm[a:b], self._cp[a:b]
+        ssum.fill(0)
+        mask_prev.fill(0)
         # |L - R| is stretched by 2^k with saturation (which truncates it at 255 >> k), so the
         # integer Gaussian passes keep k fractional bits.
+        # |L - R| is stretched by 2^k with saturation (which truncates it at 255 >> k), so the
+        # integer Gaussian passes keep k fractional bits. (Two saturating adds beat cv2.LUT.)
         doublings = p.cost_doublings
-
-        ad, best, best_r = self._ad, self._best, self._best_r
-        idx, idx_r, zeros = self._idx, self._idx_r, self._zeros
-        cm, cp, ssum = self._cm, self._cp, self._sum
-        mask_prev, mask_cur = self._mask
-        mask_r = self._mask_r
-        best.fill(255)
-        best_r.fill(255)
-        idx.fill(0)
-        idx_r.fill(0)
-        ssum.fill(0)
-        cm.fill(255)
-        cp.fill(255)
-        mask_prev.fill(0)
-        agg_prev, agg_cur = self._agg
-
         for k in range(n):
             d = dmin + k
-            cv2.absdiff(le, rpad[:, dmax - d: dmax - d + cols], dst=ad)
-            # Saturating doublings: min(|L - R| * 2^k, 255) truncates at cost_truncation and
-            # stretches in the same operation.
+            cv2.absdiff(le, re[:, dmax - d: dmax - d + cols], dst=ad)
             for _ in range(doublings):
                 cv2.add(ad, ad, dst=ad)
             # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
-            # aggregating once afterwards saves a wide accumulator per slice.
+            # aggregating once afterwards saves a wide accumulator per slice. Left pixels
+            # x < d have no partner in the right image at this disparity: they count for
+            # nothing in the mean and can never win.
             if d > 0:
-                # Left pixels x < d have no partner in the right image at this disparity:
-                # they count for nothing in the mean and can never win.
                 ad[:, :d] = 0
                 np.add(ssum, ad, out=ssum)
                 ad[:, :d] = BORDER_COST
             else:
                 np.add(ssum, ad, out=ssum)
-            c = self._aggregate(ad, agg_cur)
-            # Left-referenced running minimum (strict: ties keep the smaller disparity).
+            c = self._aggregate(ad, agg_cur, tmp)[inner]
+            # Left-referenced running minimum (strict: ties keep the smaller disparity). The
+            # winners' mask becomes "k where new winner, else 0" (min with k); as k only grows,
+            # max(idx, mask) then writes k exactly at the new winners. (At k = 0 the mask is all
+            # zero, which only loses the d*+1 cost of winners at d = 0, never used.)
             cv2.compare(c, best, cv2.CMP_LT, dst=mask_cur)
             cv2.min(c, best, dst=best)
-            cv2.add(zeros, k, dst=idx, mask=mask_cur)
+            cv2.min(mask_cur, k, dst=mask_cur)
+            cv2.max(idx, mask_cur, dst=idx)
             if k > 0:
-                cv2.copyTo(agg_prev, mask_cur, cm)      # cost at d*-1 for new winners
-                cv2.copyTo(c, mask_prev, cp)            # cost at d*+1 for last slice's winners
+                cv2.copyTo(agg_prev[inner], mask_cur, cm)   # cost at d*-1 for new winners
+                cv2.copyTo(c, mask_prev, cp)                # cost at d*+1 for last slice's winners
             # Right-referenced: right pixel xr matches left pixel xr + d.
             w = cols - d
             if w > 0:
-                cs, br, mr = c[:, d:], best_r[:, :w], mask_r[:, :w]
+                cs, br, mr, ir = c[:, d:], best_r[:, :w], mask_r[:, :w], idx_r[:, :w]
                 cv2.compare(cs, br, cv2.CMP_LT, dst=mr)
                 cv2.min(cs, br, dst=br)
-                cv2.add(zeros[:, :w], k, dst=idx_r[:, :w], mask=mr)
+                cv2.min(mr, k, dst=mr)
+                cv2.max(ir, mr, dst=ir)
             agg_prev, agg_cur = agg_cur, agg_prev
             mask_prev, mask_cur = mask_cur, mask_prev
-
-        mean_sum = self._aggregate(ssum, np.empty_like(ssum), np.empty_like(ssum))  # sum_d SAD(d)
-        return self._finish(idx, idx_r, best, cm, cp, mean_sum, rows, cols)
+        # sum_d SAD(d), aggregated like the costs
+        t0, t1 = buf.tmp16[0][sl], buf.tmp16[1][sl]
+        self._sum[a:b] = self._aggregate(ssum, t0, t1)[inner]
 
     def _finish(self, idx, idx_r, best, cm, cp, ssum, rows, cols) -> np.ndarray:
         """Certainty test, left-right check and sub-pixel refinement, in integer arithmetic."""

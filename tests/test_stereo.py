@@ -161,3 +161,24 @@ def test_image_smaller_than_window_is_refused():
     with pytest.raises(InputError, match="smaller than the correlation window"):
         compute_disparity(np.zeros((5, 100), np.uint8), np.zeros((5, 100), np.uint8),
                           StereoParams(disparity_range=16))
+
+
+@pytest.mark.parametrize("threads, band_rows", [(1, 5), (1, 33), (2, None), (2, 9), (3, 40)])
+def test_row_bands_and_threads_change_no_output_bit(motorcycle, threads, band_rows):
+    left, right, _ = motorcycle
+    left, right = left[:150, :400], right[:150, :400]
+    for params in (StereoParams(disparity_range=48), StereoParams(disparity_range=48, aggregation="binomial",
+                                                                  correlation_window_size=11)):
+        whole = StereoMatcher(params, band_rows=150).match(left, right)
+        m = StereoMatcher(params, threads=threads, band_rows=band_rows)
+        try:
+            np.testing.assert_array_equal(m.match(left, right), whole)
+            np.testing.assert_array_equal(m.match(left, right), whole)  # buffers reused
+        finally:
+            m.close()
+
+
+@pytest.mark.parametrize("kwargs", [{"threads": 0}, {"threads": 1.5}, {"band_rows": 0}])
+def test_bad_matcher_options_are_named(kwargs):
+    with pytest.raises(InputError, match=next(iter(kwargs))):
+        StereoMatcher(StereoParams(), **kwargs)
