@@ -39,7 +39,7 @@ BORDER_COST = 255
 #: Index read by the left-right check where the match falls outside the right image.
 LR_BORDER = 255
 
-__all__ = ["StereoParams", "StereoMatcher", "compute_disparity", "prepare_pair"]
+__all__ = ["PRESETS", "StereoParams", "StereoMatcher", "compute_disparity", "preset", "prepare_pair"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,24 @@ class StereoParams:
         more than ``speckle_range`` are removed (0 disables), as in ROS.
     speckle_range : int
         Largest disparity difference, pixels, inside one speckle region.
+    cost : str
+        ``"sad"`` (the paper: truncated absolute difference, window-averaged) or ``"census"``
+        (Hamming distance of ``(2r+1)^2 - 1``-bit census codes summed over the window:
+        insensitive to the gain and offset differences between two real cameras).
+    census_radius : int
+        ``r`` of the census window (1..3).
+    scanline_paths : int
+        0 (the paper: window aggregation only), 2 (vertical) or 4 (and horizontal) paths of
+        semi-global aggregation over the window costs (Hirschmueller's recursion, integers).
+    scanline_p1, scanline_p2 : int
+        Penalties of that recursion for a disparity step of one pixel and of more.
+    uniqueness_ratio : int
+        Percent by which every disparity more than one pixel from the winner must cost more
+        than the winner (0 disables). Used with ``cost="census"`` or scanline paths.
+
+    ``cost="sad"`` with ``scanline_paths=0`` is the paper's matcher (the default, unchanged);
+    anything else runs the cost-volume path :meth:`StereoMatcher._match_volume`. See
+    :func:`preset` for the named configurations.
     """
 
     min_disparity: int = 0
@@ -90,6 +108,12 @@ class StereoParams:
     subpixel: bool = True
     speckle_size: int = 100
     speckle_range: int = 4
+    cost: str = "sad"
+    census_radius: int = 2
+    scanline_paths: int = 0
+    scanline_p1: int = 60
+    scanline_p2: int = 600
+    uniqueness_ratio: int = 0
 
     def __post_init__(self) -> None:
         def need(cond: bool, name: str, msg: str) -> None:
@@ -119,6 +143,12 @@ class StereoParams:
         need(self.disparity_range <= 256, "disparity_range", "must be <= 256")
         need(self.speckle_size >= 0, "speckle_size", "must be >= 0")
         need(self.speckle_range >= 0, "speckle_range", "must be >= 0")
+        need(self.cost in ("sad", "census"), "cost", "must be 'sad' or 'census'")
+        need(1 <= self.census_radius <= 3, "census_radius", "must be in 1..3")
+        need(self.scanline_paths in (0, 2, 4), "scanline_paths", "must be 0, 2 or 4")
+        need(0 <= self.scanline_p1 <= self.scanline_p2 <= 4000, "scanline_p1",
+             "need 0 <= scanline_p1 <= scanline_p2 <= 4000")
+        need(0 <= self.uniqueness_ratio <= 100, "uniqueness_ratio", "must be in 0..100")
 
     @property
     def cost_truncation(self) -> int:
@@ -129,6 +159,36 @@ class StereoParams:
     def max_disparity(self) -> int:
         """Largest disparity searched, pixels."""
         return self.min_disparity + self.disparity_range - 1
+
+    @property
+    def uses_volume(self) -> bool:
+        """True when the cost-volume path runs (census cost or scanline aggregation)."""
+        return self.cost != "sad" or self.scanline_paths > 0
+
+    @property
+    def census_bits(self) -> int:
+        return (2 * self.census_radius + 1) ** 2 - 1
+
+
+#: Named configurations (``preset(name)``), for the robot's ``matcher`` key and the benchmarks.
+#: ``kostavelis`` is the paper's matcher, the default the shipped classifier was trained on;
+#: ``scanline`` is tuned on real KITTI road frames (census cost, four scanline paths,
+#: uniqueness), where the paper's window-only SAD leaves the road surface half empty.
+PRESETS: dict[str, dict] = {
+    "kostavelis": {},
+    "scanline": {
+        "cost": "census", "census_radius": 2, "correlation_window_size": 5, "log_gain": 0,
+        "scanline_paths": 4, "scanline_p1": 60, "scanline_p2": 600, "uniqueness_ratio": 10,
+        "certainty_threshold": 0.0, "lr_tolerance": 1, "speckle_size": 100, "speckle_range": 4,
+    },
+}
+
+
+def preset(name: str, **overrides) -> StereoParams:
+    """The named configuration (see :data:`PRESETS`), with ``overrides`` applied."""
+    if name not in PRESETS:
+        raise InputError(f"unknown stereo preset {name!r}; expected one of {sorted(PRESETS)}")
+    return StereoParams(**{**PRESETS[name], **overrides})
 
 
 def _binomial_passes(window: int) -> list[int]:
@@ -329,9 +389,22 @@ class StereoMatcher:
         return cur
 
     def match(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Fixed-point disparity of the left image (int16, DPP per pixel, INVALID = none)."""
+        return self._run(left, right, False)[0]
+
+    def match_with_confidence(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(disparity, confidence)``: the confidence image is the certainty ratio
+        ``(mean_d C(d) - C(d*)) / C(d*)`` as uint8, ``min(255, floor(64 * ratio))`` (64 = a
+        ratio of 1; the paper's threshold 0.30 is 19), 0 where the mean is not above the
+        winner, for every pixel (also those the checks rejected), for fusion and display."""
+        return self._run(left, right, True)
+
+    def _run(self, left: np.ndarray, right: np.ndarray, want_conf: bool):
         p = self.params
         left, right = prepare_pair(left, right, p)
         rows, cols = left.shape
+        if p.uses_volume:
+            return self._match_volume(left, right, want_conf)
         self._ensure_buffers((rows, cols))
         le = self.enhance(left)
         re = self.enhance(right)
@@ -355,8 +428,15 @@ class StereoMatcher:
         else:
             for a, b in bands:
                 self._match_band(lpad, rpad, a, b)
-        return self._finish(self._idx, self._idx_r, self._best, self._cm, self._cp, self._sum,
+        disp = self._finish(self._idx, self._idx_r, self._best, self._cm, self._cp, self._sum,
                             rows, cols)
+        conf = _confidence(self._sum, self._best, self._n_valid(cols)) if want_conf else None
+        return disp, conf
+
+    def _n_valid(self, cols: int) -> np.ndarray:
+        """Candidates inside the right image per column, (1, cols) int32."""
+        p = self.params
+        return np.clip(np.arange(cols) - p.min_disparity + 1, 0, p.disparity_range)[None, :].astype(np.int32)
 
     def _match_band(self, lpad: np.ndarray, rpad: np.ndarray, a: int, b: int) -> None:
         """Winner search for output rows ``a:b``, from input rows ``a - halo : b + halo`` (cut
@@ -489,6 +569,223 @@ class StereoMatcher:
         if p.speckle_size > 0:
             cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
         return out
+
+
+    # -- cost-volume path: census cost and scanline aggregation ----------------------------
+    def _census(self, img: np.ndarray) -> np.ndarray:
+        """Census codes (bit j = neighbour j darker than the centre; borders replicated):
+        uint32, or uint64 for the 48 bits of radius 3."""
+        r = self.params.census_radius
+        pad = cv2.copyMakeBorder(img, r, r, r, r, cv2.BORDER_REPLICATE)
+        rows, cols = img.shape
+        dt = np.uint32 if self.params.census_bits <= 32 else np.uint64
+        code = np.zeros((rows, cols), dt)
+        bit = 0
+        lt = np.empty((rows, cols), np.uint8)
+        for dy in range(2 * r + 1):
+            for dx in range(2 * r + 1):
+                if dy == r and dx == r:
+                    continue
+                cv2.compare(pad[dy: dy + rows, dx: dx + cols], img, cv2.CMP_LT, dst=lt)
+                code |= (lt & 1).astype(dt) << dt(bit)
+                bit += 1
+        return code
+
+    def _window_costs(self, left: np.ndarray, right: np.ndarray,
+                      transposed: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Window costs C[y, k, x] (int16) of every candidate ``d = min_disparity + k``, and
+        with ``transposed`` the same costs as C[x, k, y] (for the horizontal scanlines)."""
+        p = self.params
+        rows, cols = left.shape
+        dmin, n = p.min_disparity, p.disparity_range
+        dmax = dmin + n - 1
+        vol = np.empty((rows, n, cols), np.int16)
+        volt = np.empty((cols, n, rows), np.int16) if transposed else None
+        w = p.correlation_window_size
+        if p.cost == "census":
+            cl = self._census(left)
+            cr = np.pad(self._census(right), ((0, 0), (dmax, 0)), mode="edge")
+            nbits = p.census_bits
+            x = np.empty((rows, cols), cl.dtype)
+            ham = np.empty((rows, cols), np.uint8)
+            box = np.empty((rows, cols), np.int16)
+            for k in range(n):
+                d = dmin + k
+                np.bitwise_xor(cl, cr[:, dmax - d: dmax - d + cols], out=x)
+                np.bitwise_count(x, out=ham)
+                if d > 0:
+                    ham[:, :d] = nbits  # no partner in the right image: as unlike as can be
+                # unnormalised integer window sum (no rounding): <= 48 * 49 < 32768
+                cv2.boxFilter(ham, cv2.CV_16S, (w, w), dst=box, normalize=False,
+                              borderType=cv2.BORDER_REPLICATE)
+                vol[:, k, :] = box
+                if volt is not None:
+                    volt[:, k, :] = cv2.transpose(box)
+        else:
+            le, re = self.enhance(left), self.enhance(right)
+            rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
+            ad = np.empty((rows, cols), np.uint8)
+            agg, tmp = np.empty_like(ad), np.empty_like(ad)
+            for k in range(n):
+                d = dmin + k
+                cv2.absdiff(le, rpad[:, dmax - d: dmax - d + cols], dst=ad)
+                for _ in range(p.cost_doublings):
+                    cv2.add(ad, ad, dst=ad)
+                if d > 0:
+                    ad[:, :d] = BORDER_COST
+                c = self._aggregate(ad, agg, tmp)
+                vol[:, k, :] = c
+                if volt is not None:
+                    volt[:, k, :] = cv2.transpose(c)
+        return vol, volt
+
+    def _sweep(self, v: np.ndarray) -> np.ndarray:
+        """Both directions of Hirschmueller's recursion along axis 0 of ``v`` (steps, n, m):
+        ``L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d+-1) + P1, min_d L(p-r) + P2) - min_d L(p-r)``,
+        summed (int16: every L stays below C_max + P2, the sum of four below 32768)."""
+        p = self.params
+        p1, p2 = np.int16(p.scanline_p1), np.int16(p.scanline_p2)
+        out = np.zeros(v.shape, np.int16)
+        steps, n, m = v.shape
+        a = np.empty((n, m), np.int16)
+        t = np.empty((n, m), np.int16)
+        bufs = [np.empty((n, m), np.int16), np.empty((n, m), np.int16)]
+        mn = np.empty((1, m), np.int16)
+        mp = np.empty((1, m), np.int16)
+        for order in (range(steps), range(steps - 1, -1, -1)):
+            prev = None
+            for j, i in enumerate(order):
+                c = v[i]
+                if prev is None:
+                    cur = bufs[0]
+                    cur[...] = c
+                else:
+                    cur = bufs[j & 1]
+                    np.minimum.reduce(prev, axis=0, out=mn[0])
+                    np.add(mn, p2, out=mp)
+                    np.minimum(prev, mp, out=a)
+                    np.add(prev, p1, out=t)
+                    np.minimum(a[1:], t[:-1], out=a[1:])
+                    np.minimum(a[:-1], t[1:], out=a[:-1])
+                    np.subtract(a, mn, out=a)
+                    np.add(a, c, out=cur)
+                np.add(out[i], cur, out=out[i])
+                prev = cur
+        return out
+
+    def _scanlines(self, vol: np.ndarray, volt: np.ndarray | None) -> np.ndarray:
+        """Sum over the scanline paths: vertical ones on ``vol[y]`` = (n, cols), horizontal ones
+        on the transposed volume; the two run in two threads when ``threads`` > 1."""
+        if volt is None:
+            return self._sweep(vol)
+        if self.threads > 1:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="stereo-band")
+            fv = self._pool.submit(self._sweep, vol)
+            sh = self._sweep(volt)
+            sv = fv.result()
+        else:
+            sv, sh = self._sweep(vol), self._sweep(volt)
+        for k in range(vol.shape[1]):
+            cv2.add(sv[:, k, :], cv2.transpose(sh[:, k, :]), dst=sv[:, k, :])
+        return sv
+
+    def _match_volume(self, left: np.ndarray, right: np.ndarray, want_conf: bool):
+        p = self.params
+        rows, cols = left.shape
+        n, dmin = p.disparity_range, p.min_disparity
+        vol, volt = self._window_costs(left, right, p.scanline_paths == 4)
+        if p.scanline_paths:
+            vol = self._scanlines(vol, volt)
+            volt = None
+        # winners along k (first of the smallest: ties keep the smaller disparity)
+        idx = np.argmin(vol, axis=1).astype(np.uint8 if n <= 256 else np.int16)
+        idx_i = idx.astype(np.intp)[:, None, :]
+        best = np.take_along_axis(vol, idx_i, axis=1)[:, 0, :]
+        # right-referenced winners: right pixel xr sees left pixel xr + d
+        big = np.iinfo(np.int16).max
+        best_r = np.full((rows, cols), big, np.int16)
+        idx_r = np.zeros((rows, cols), np.uint8)
+        zeros = np.zeros((rows, cols), np.uint8)
+        mask = np.empty((rows, cols), np.uint8)
+        for k in range(n):
+            d = dmin + k
+            w = cols - d
+            if w <= 0:
+                break
+            cs, br, mr = vol[:, k, d:], best_r[:, :w], mask[:, :w]
+            cv2.compare(cs, br, cv2.CMP_LT, dst=mr)
+            cv2.min(cs, br, dst=br)
+            cv2.add(zeros[:, :w], k, dst=idx_r[:, :w], mask=mr)
+        ok = np.ones((rows, cols), bool)
+        # uniqueness: every candidate more than one step from the winner costs u % more
+        if p.uniqueness_ratio:
+            second = np.full((rows, cols), big, np.int16)
+            tmp = np.empty((rows, cols), np.int16)
+            far = np.empty((rows, cols), np.uint8)
+            for k in range(n):
+                cv2.absdiff(idx, k, dst=far)
+                cv2.compare(far, 1, cv2.CMP_GT, dst=far)
+                cv2.min(second, vol[:, k, :], dst=tmp)
+                cv2.copyTo(tmp, far, second)
+            ok &= second.astype(np.int64) * 100 >= best.astype(np.int64) * (100 + p.uniqueness_ratio)
+        # certainty against the mean over all candidates
+        total = vol.sum(axis=1, dtype=np.int64)
+        t = Fraction(p.certainty_threshold).limit_denominator(1000)
+        q, r = t.denominator, t.numerator
+        c0n = best.astype(np.int64) * n
+        ok &= (total * q >= (q + r) * c0n) & (total > c0n)
+        # left-right check (integer gather)
+        xs = np.arange(cols)[None, :] - idx.astype(np.int64) - dmin
+        inside = xs >= 0
+        if p.lr_tolerance >= 0:
+            back = np.take_along_axis(idx_r, np.clip(xs, 0, cols - 1), axis=1).astype(np.int64)
+            back[~inside] = LR_BORDER
+            ok &= np.abs(idx.astype(np.int64) - back) <= p.lr_tolerance
+        else:
+            ok &= inside
+        disp = (idx.astype(np.int32) + dmin) * fmt.DPP
+        if p.subpixel:
+            k_i = idx.astype(np.intp)
+            cm = np.take_along_axis(vol, np.clip(k_i - 1, 0, n - 1)[:, None, :], axis=1)[:, 0, :]
+            cp = np.take_along_axis(vol, np.clip(k_i + 1, 0, n - 1)[:, None, :], axis=1)[:, 0, :]
+            off = _div_round_half_even((cm.astype(np.int32) - cp) * (fmt.DPP // 2),
+                                       cm.astype(np.int32) + cp - 2 * best.astype(np.int32))
+            np.clip(off, -(fmt.DPP // 2), fmt.DPP // 2, out=off)
+            off[(idx == 0) | (idx == n - 1)] = 0
+            disp += off
+        out = np.where(ok, disp, fmt.INVALID).astype(fmt.DTYPE)
+        if p.speckle_size > 0:
+            cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
+        conf = None
+        if want_conf:
+            conf = _confidence(total, best, np.full((1, cols), n, np.int64))
+        return out, conf
+
+
+def _div_round_half_even(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """Integer ``num / den`` rounded half to even, 0 where ``den == 0`` (int32 arrays)."""
+    num = np.asarray(num, np.int32)
+    den = np.asarray(den, np.int32)
+    neg = (num < 0) != (den < 0)
+    a, d = np.abs(num), np.abs(den)
+    safe = np.where(d == 0, 1, d)
+    q, r = np.divmod(a, safe)
+    q += (2 * r > safe) | ((2 * r == safe) & (q & 1 == 1))
+    q = np.where(neg, -q, q)
+    q[d == 0] = 0
+    return q
+
+
+def _confidence(total: np.ndarray, best: np.ndarray, n_valid: np.ndarray) -> np.ndarray:
+    """Certainty ratio as uint8: ``min(255, floor(64 * (S - n c0) / (n c0)))``, 255 where
+    ``c0 = 0`` and ``S > 0``, 0 where ``S <= n c0`` (S = summed cost over the candidates)."""
+    S = total.astype(np.int64)
+    c0n = best.astype(np.int64) * n_valid
+    diff = S - c0n
+    ratio = np.where(c0n > 0, (64 * np.maximum(diff, 0)) // np.maximum(c0n, 1), 255)
+    ratio[diff <= 0] = 0
+    return np.minimum(ratio, 255).astype(np.uint8)
 
 
 def compute_disparity(left: np.ndarray, right: np.ndarray, params: StereoParams | None = None) -> np.ndarray:

@@ -42,8 +42,12 @@ __all__ = [
     "cost_volume",
     "div_round_half_even",
     "enhance",
+    "census_hamming",
     "lr_check",
     "match",
+    "match_volume",
+    "scanlines",
+    "window_costs",
     "subpixel_offset",
     "winners",
 ]
@@ -231,6 +235,8 @@ def match(left: np.ndarray, right: np.ndarray, params: StereoParams | None = Non
           *, with_confidence: bool = False):
     """The whole matcher, stage by stage, on the stored cost volume (slow; tests only)."""
     p = params or StereoParams()
+    if p.uses_volume:
+        return match_volume(left, right, p, with_confidence=with_confidence)
     left, right = prepare_pair(left, right, p)
     le, re = enhance(left, p), enhance(right, p)
     win, mean = cost_volume(le, re, p)
@@ -251,4 +257,110 @@ def match(left: np.ndarray, right: np.ndarray, params: StereoParams | None = Non
         cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
     if with_confidence:
         return out, confidence(ssum, best, p)
+    return out
+
+
+# -- the cost-volume path (census cost, scanline aggregation, uniqueness) ----------------------
+
+
+def census_hamming(left: np.ndarray, right: np.ndarray, params: StereoParams) -> np.ndarray:
+    """Per-candidate Hamming distance of census codes, (n, h, w) int64; ``census_bits`` where
+    the match falls outside the right image."""
+    p = params
+    h, w = left.shape
+    cl, cr = _census(left, p.census_radius), _census(right, p.census_radius)
+    out = np.empty((p.disparity_range, h, w), I64)
+    for k in range(p.disparity_range):
+        d = p.min_disparity + k
+        ham = np.full((h, w), p.census_bits, I64)
+        if d < w:
+            ham[:, d:] = (cl[:, d:] != cr[:, : w - d]).sum(axis=-1)
+        out[k] = ham
+    return out
+
+
+def window_costs(left: np.ndarray, right: np.ndarray, params: StereoParams) -> np.ndarray:
+    """Window costs of the cost-volume path, (n, h, w): census Hamming distances summed over
+    the window (unnormalised), or the paper's aggregated truncated differences."""
+    p = params
+    if p.cost == "census":
+        ham = census_hamming(left, right, p)
+        ones = np.ones(p.correlation_window_size, I64)
+        return np.stack([_window_sum(c, ones) for c in ham])
+    win, _ = cost_volume(enhance(left, p), enhance(right, p), p)
+    return np.stack([aggregate(c, p, 255) for c in win])
+
+
+def scanlines(vol: np.ndarray, params: StereoParams) -> np.ndarray:
+    """Sum of Hirschmueller's recursion along the vertical (and, with 4 paths, horizontal)
+    scanlines, each path starting from the plain costs at the image edge."""
+    p = params
+    p1, p2 = p.scanline_p1, p.scanline_p2
+    n, h, w = vol.shape
+
+    def path(v: np.ndarray) -> np.ndarray:  # v: (steps, n, m), recursion along axis 0
+        out = np.empty_like(v)
+        out[0] = v[0]
+        for i in range(1, v.shape[0]):
+            prev = out[i - 1]
+            mn = prev.min(axis=0, keepdims=True)
+            up = np.full_like(prev, np.iinfo(I64).max // 4)
+            dn = up.copy()
+            up[1:] = prev[:-1] + p1
+            dn[:-1] = prev[1:] + p1
+            out[i] = v[i] + np.minimum(np.minimum(prev, mn + p2), np.minimum(up, dn)) - mn
+        return out
+
+    by_rows = vol.transpose(1, 0, 2)  # (h, n, w)
+    total = path(by_rows) + path(by_rows[::-1])[::-1]
+    total = total.transpose(1, 0, 2)
+    if p.scanline_paths == 4:
+        by_cols = vol.transpose(2, 0, 1)  # (w, n, h)
+        horiz = path(by_cols) + path(by_cols[::-1])[::-1]
+        total = total + horiz.transpose(1, 2, 0)
+    return total
+
+
+def match_volume(left: np.ndarray, right: np.ndarray, params: StereoParams,
+                 *, with_confidence: bool = False):
+    """The cost-volume path, stage by stage (slow; tests only)."""
+    p = params
+    left, right = prepare_pair(left, right, p)
+    n, dmin = p.disparity_range, p.min_disparity
+    vol = window_costs(left, right, p)
+    if p.scanline_paths:
+        vol = scanlines(vol, p)
+    assert vol.max() < 32767, "the fast path keeps these costs in int16"
+    idx = np.argmin(vol, axis=0)
+    best = np.take_along_axis(vol, idx[None], axis=0)[0]
+    h, w = idx.shape
+    right_ref = np.full_like(vol, np.iinfo(I64).max)
+    for k in range(n):
+        d = dmin + k
+        if d < w:
+            right_ref[k, :, : w - d] = vol[k, :, d:]
+    idx_r = np.argmin(right_ref, axis=0)
+    ok = np.ones((h, w), bool)
+    if p.uniqueness_ratio:
+        far = np.abs(np.arange(n)[:, None, None] - idx[None]) > 1
+        second = np.where(far, vol, 32767).min(axis=0)
+        ok &= second * 100 >= best * (100 + p.uniqueness_ratio)
+    total = vol.sum(axis=0)
+    t = Fraction(p.certainty_threshold).limit_denominator(1000)
+    q, r = t.denominator, t.numerator
+    ok &= (total * q >= (q + r) * n * best) & (total > n * best)
+    ok &= lr_check(idx, idx_r, p)
+    disp = (idx + dmin) * fmt.DPP
+    if p.subpixel:
+        cm = np.take_along_axis(vol, np.clip(idx - 1, 0, n - 1)[None], axis=0)[0]
+        cp = np.take_along_axis(vol, np.clip(idx + 1, 0, n - 1)[None], axis=0)[0]
+        disp = disp + np.where((idx == 0) | (idx == n - 1), 0, subpixel_offset(cm, best, cp))
+    out = np.where(ok, disp, fmt.INVALID).astype(fmt.DTYPE)
+    if p.speckle_size > 0:
+        cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
+    if with_confidence:
+        S, c0n = total, best * n
+        ratio = np.where(c0n > 0, (64 * np.maximum(S - c0n, 0)) // np.maximum(c0n, 1), 255)
+        conf = np.minimum(np.where(S > c0n, ratio, 0), 255).astype(np.uint8)
+        return out, conf
     return out

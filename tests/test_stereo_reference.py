@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from perception import stereo_reference as ref
-from perception.stereo import AGGREGATIONS, StereoMatcher, StereoParams, _log_kernel
+from perception.errors import InputError
+from perception.stereo import AGGREGATIONS, StereoMatcher, StereoParams, _log_kernel, preset
 
 DATA = Path(__file__).parent / "data"
 KITTI = DATA / "kitti"
@@ -74,6 +75,53 @@ def test_fast_path_equals_integer_reference_bit_for_bit(pair, config):
     # and the comparison is not vacuous: real pairs give disparities
     if pair != "random_unrelated":
         assert (fast != -32768).mean() > 0.2
+
+
+VOLUME_CONFIGS = {
+    "scanline": {},
+    "scanline_vertical": {"scanline_paths": 2},
+    "census_window_only": {"scanline_paths": 0, "correlation_window_size": 7, "census_radius": 1},
+    "sad_scanline": {"cost": "sad", "correlation_window_size": 9, "log_gain": 6},
+    "offset_certainty": {"min_disparity": 3, "uniqueness_ratio": 0, "certainty_threshold": 0.2,
+                         "census_radius": 3, "subpixel": False},
+}
+
+
+@pytest.mark.parametrize("config", list(VOLUME_CONFIGS))
+@pytest.mark.parametrize("pair", ["kitti2015_000001", "oakd_living_room", "random_shift"])
+def test_cost_volume_path_equals_integer_reference_with_confidence(pair, config):
+    left, right = PAIRS[pair]
+    p = preset("scanline", disparity_range=32, **VOLUME_CONFIGS[config])
+    threads = 2 if config == "scanline" else 1  # the two scanline directions in parallel
+    m = StereoMatcher(p, threads=threads)
+    try:
+        fast, fast_conf = m.match_with_confidence(left, right)
+    finally:
+        m.close()
+    slow, slow_conf = ref.match(left, right, p, with_confidence=True)
+    np.testing.assert_array_equal(fast, slow)
+    np.testing.assert_array_equal(fast_conf, slow_conf)
+    assert (fast != -32768).mean() > 0.2
+
+
+@pytest.mark.parametrize("pair", ["kitti2015_000000", "random_shift"])
+def test_confidence_image_of_the_default_equals_the_reference(pair):
+    left, right = PAIRS[pair]
+    p = StereoParams(disparity_range=48)
+    disp, conf = StereoMatcher(p).match_with_confidence(left, right)
+    slow, slow_conf = ref.match(left, right, p, with_confidence=True)
+    np.testing.assert_array_equal(disp, slow)
+    np.testing.assert_array_equal(conf, slow_conf)
+    assert conf.dtype == np.uint8 and conf.shape == left.shape
+    np.testing.assert_array_equal(disp, StereoMatcher(p).match(left, right))
+    # the certainty test is a threshold on this ratio: every kept pixel has conf >= 64 * 0.30
+    assert conf[disp != -32768].min() >= int(64 * 0.30)
+    assert np.unique(conf).size > 20
+
+
+def test_unknown_preset_is_named():
+    with pytest.raises(InputError, match="unknown stereo preset 'fast'"):
+        preset("fast")
 
 
 def test_every_stage_of_the_reference_matches_the_fast_stage():
