@@ -1,9 +1,10 @@
-"""``stereotrav bench stereo``: our matcher against OpenCV's StereoBM and SGBM_3WAY.
+"""``stereotrav bench stereo``: our matchers against OpenCV's StereoBM and SGBM_3WAY.
 
-Speed on real images at 640x400 with 64 disparities, one thread, runs interleaved so that the
-ratios come from the same conditions; accuracy (coverage, bad1, bad2) on Middlebury 2014
-Motorcycle from scikit-image. Prints absolute medians, the two ratios, peak extra memory of
-ours, and the machine.
+Speed on the bundled real OAK-D pair at 640x400/64 and 1242x375/128 (KITTI's size), the
+default (``kostavelis``) and the ``scanline`` preset on one thread and on all cores, all runs
+interleaved so that the ratios come from the same conditions, with the load average (the
+machine may be shared). ``--accuracy``: coverage and bad-2px on Middlebury 2014 Motorcycle
+(from scikit-image) and on real KITTI frames with ground truth (``--real-dev DIR``).
 """
 
 from __future__ import annotations
@@ -11,16 +12,19 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import sys
 import time
-import tracemalloc
+from collections.abc import Callable
 from importlib import resources
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from . import disparity as fmt
 from .baselines import make_opencv_matcher, match_opencv
-from .stereo import StereoMatcher, StereoParams
+from .errors import InputError
+from .stereo import StereoMatcher, StereoParams, preset
 
 
 def cpu_model() -> str:
@@ -73,52 +77,161 @@ def demo_pair(size: tuple[int, int] = (640, 400)) -> tuple[np.ndarray, np.ndarra
             cv2.resize(right, size, interpolation=cv2.INTER_AREA))
 
 
-def bench_stereo(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="stereotrav bench stereo")
-    ap.add_argument("--repeats", type=int, default=15)
-    ap.add_argument("--disparity-range", type=int, default=64)
-    args = ap.parse_args(argv or [])
-    cv2.setNumThreads(1)
-    n = args.disparity_range
-    left, right = demo_pair()
-    ours = StereoMatcher(StereoParams(disparity_range=n))
+def _size(text: str) -> tuple[int, int, int]:
+    try:
+        w, h, n = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxHxN (e.g. 640x400x64), got {text!r}") from None
+    return w, h, n
+
+
+def find_gt_frames(root: str | Path) -> list[tuple[str, Path, Path, Path]]:
+    """``(name, left, right, disp)`` for every ``*_left.png`` under ``root`` with a
+    ``*_right.png`` and a KITTI ``*_disp.png`` (uint16, x 256, 0 = none) beside it."""
+    out = []
+    for left in sorted(Path(root).rglob("*_left.png")):
+        stem = left.name[: -len("_left.png")]
+        right, disp = left.with_name(stem + "_right.png"), left.with_name(stem + "_disp.png")
+        if right.is_file() and disp.is_file():
+            out.append((f"{left.parent.name}/{stem}", left, right, disp))
+    return out
+
+
+def _load_gt(disp: Path) -> np.ndarray:
+    png = cv2.imread(str(disp), cv2.IMREAD_UNCHANGED)
+    if png is None or png.dtype != np.uint16:
+        raise InputError(f"{disp}: not a KITTI 16-bit disparity PNG")
+    gt = png.astype(np.float32) / 256.0
+    gt[png == 0] = np.nan
+    return gt
+
+
+def _matchers(n: int, threads: int = 1) -> dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]]:
+    ours = StereoMatcher(StereoParams(disparity_range=n), threads=threads)
+    scan = StereoMatcher(preset("scanline", disparity_range=n), threads=threads)
+    return {
+        "kostavelis": ours.match,
+        "scanline": scan.match,
+        "StereoBM(15)": lambda l, r: match_opencv(l, r, "bm", n),
+        "SGBM_3WAY(5)": lambda l, r: match_opencv(l, r, "sgbm", n),
+    }
+
+
+def _load() -> str:
+    try:
+        return "load average %.2f %.2f %.2f" % os.getloadavg()
+    except OSError:  # pragma: no cover
+        return "load average unknown"
+
+
+def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
+    w, h, n = size
+    left, right = demo_pair((w, h))
+    cores = os.cpu_count() or 1
+    mats = {
+        "kostavelis 1 thread": StereoMatcher(StereoParams(disparity_range=n)),
+        f"kostavelis {cores} threads": StereoMatcher(StereoParams(disparity_range=n), threads=cores),
+        "scanline 1 thread": StereoMatcher(preset("scanline", disparity_range=n)),
+        f"scanline {cores} threads": StereoMatcher(preset("scanline", disparity_range=n), threads=cores),
+    }
     bm = make_opencv_matcher("bm", n)
     sgbm = make_opencv_matcher("sgbm", n)
-    runs = {
-        "ours": lambda: ours.match(left, right),
-        "StereoBM(15)": lambda: bm.compute(left, right),
-        "SGBM_3WAY(5)": lambda: sgbm.compute(left, right),
-    }
+    runs: dict[str, Callable[[], object]] = {k: (lambda m=m: m.match(left, right)) for k, m in mats.items()}
+    runs["StereoBM(15)"] = lambda: bm.compute(left, right)
+    runs["SGBM_3WAY(5)"] = lambda: sgbm.compute(left, right)
     times: dict[str, list[float]] = {k: [] for k in runs}
     for fn in runs.values():
-        fn()  # warm-up: buffers, code paths
-    for _ in range(args.repeats):
+        fn()  # warm-up: buffers, thread pools, code paths
+    for _ in range(repeats):
         for name, fn in runs.items():
             t0 = time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t0)
+    for m in mats.values():
+        m.close()
     med = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
-    tracemalloc.start()
-    StereoMatcher(StereoParams(disparity_range=n)).match(left, right)
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-
-    print(f"machine: {machine_description()}")
-    print(f"speed: 640x400, {n} disparities, 1 thread, {args.repeats} interleaved runs (median ms)")
+    bm_ms, sg_ms = med["StereoBM(15)"], med["SGBM_3WAY(5)"]
+    print(f"speed: {w}x{h}, {n} disparities, {repeats} interleaved runs (median ms); OpenCV on one "
+          f"thread; {_load()} on {cores} cores (shared machine: compare the ratios of one run)")
     for k, v in med.items():
-        print(f"  {k:14s} {v:7.2f} ms")
-    print(f"  ours / StereoBM   = {med['ours'] / med['StereoBM(15)']:.2f}x  (goal <= 2.5)")
-    print(f"  ours / SGBM_3WAY  = {med['ours'] / med['SGBM_3WAY(5)']:.2f}x  (goal < 1)")
-    print(f"  peak extra memory of ours (fresh matcher, tracemalloc): {peak / 2**20:.1f} MiB")
+        print(f"  {k:22s} {v:8.2f} ms   {v / bm_ms:5.2f}x StereoBM  {v / sg_ms:5.2f}x SGBM_3WAY")
+    one, many = med["kostavelis 1 thread"], med[f"kostavelis {cores} threads"]
+    print(f"  kostavelis 1 thread: {one / bm_ms:.2f}x StereoBM (goal <= 2.5), "
+          f"{one / sg_ms:.2f}x SGBM_3WAY (goal < 1); all cores {one / many:.2f}x faster (goal >= 1.7)")
+    s1, sn = med["scanline 1 thread"], med[f"scanline {cores} threads"]
+    print(f"  scanline 1 thread: {s1 / bm_ms:.2f}x StereoBM, {s1 / sg_ms:.2f}x SGBM_3WAY; "
+          f"all cores {s1 / sn:.2f}x faster")
+    return med
 
+
+def _accuracy_table(title: str, frames, n: int) -> dict[str, dict[str, float]]:
+    """Per frame and mean coverage / bad2 of each matcher; returns the means."""
+    mats = _matchers(n)
+    rows: dict[str, list[dict[str, float]]] = {k: [] for k in mats}
+    print(title)
+    for name, left, right, gt in frames:
+        line = [f"  {name:24s}"]
+        for k, fn in mats.items():
+            a = accuracy(fn(left, right), gt)
+            rows[k].append(a)
+            line.append(f"{k} {a['coverage']:.3f}/{a['bad2']:.4f}")
+        print("  ".join(line))
+    means = {}
+    for k, v in rows.items():
+        means[k] = {m: float(np.mean([a[m] for a in v])) for m in ("coverage", "bad2", "bad1")}
+        print(f"  mean {k:14s} coverage {means[k]['coverage']:.3f}  bad2 {means[k]['bad2']:.4f}  "
+              f"bad1 {means[k]['bad1']:.4f}")
+    return means
+
+
+def bench_stereo(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="stereotrav bench stereo")
+    ap.add_argument("--repeats", type=int, default=9, help="interleaved timed runs per size")
+    ap.add_argument("--sizes", type=_size, nargs="+", default=[(640, 400, 64), (1242, 375, 128)],
+                    metavar="WxHxN", help="image sizes and disparity counts (default 640x400x64 "
+                    "1242x375x128)")
+    ap.add_argument("--no-speed", action="store_true", help="skip the timing runs")
+    ap.add_argument("--accuracy", action="store_true",
+                    help="coverage and bad-2px on Middlebury Motorcycle and on the real KITTI "
+                         "frames of --real-dev")
+    ap.add_argument("--real-dev", metavar="DIR",
+                    help="folder with real frames *_left.png, *_right.png, *_disp.png (KITTI "
+                         "uint16 GT), searched recursively")
+    ap.add_argument("--kitti-disparities", type=int, default=128)
+    args = ap.parse_args(argv or [])
+    cv2.setNumThreads(1)
+    print(f"machine: {machine_description()}")
+    if not args.no_speed:
+        for size in args.sizes:
+            _speed(size, args.repeats if size[0] * size[2] <= 640 * 64 else max(3, args.repeats // 2))
+    if not args.accuracy:
+        return 0
     ml, mr, gt = load_motorcycle()
-    print(f"accuracy: Middlebury 2014 Motorcycle {ml.shape[1]}x{ml.shape[0]}, {n} disparities")
-    res = {
-        "ours": StereoMatcher(StereoParams(disparity_range=n)).match(ml, mr),
-        "StereoBM(15)": match_opencv(ml, mr, "bm", n),
-        "SGBM_3WAY(5)": match_opencv(ml, mr, "sgbm", n),
-    }
-    for k, d in res.items():
-        a = accuracy(d, gt)
-        print(f"  {k:14s} coverage {a['coverage']:.3f}  bad2 {a['bad2']:.4f}  bad1 {a['bad1']:.4f}")
+    mid = _accuracy_table(f"accuracy: Middlebury 2014 Motorcycle {ml.shape[1]}x{ml.shape[0]}, 64 "
+                          "disparities (coverage/bad2)", [("motorcycle", ml, mr, gt)], 64)
+    sg = mid["SGBM_3WAY(5)"]["bad2"]
+    for k in ("kostavelis", "scanline"):
+        verdict = "met" if mid[k]["bad2"] <= sg else "missed"
+        print(f"  Middlebury {k}: bad2 {mid[k]['bad2']:.4f} vs SGBM_3WAY {sg:.4f} (goal <=): {verdict}")
+    if not args.real_dev:
+        print("KITTI real frames: skipped (pass --real-dev DIR)")
+        return 0
+    found = find_gt_frames(args.real_dev)
+    if not found:
+        print(f"stereotrav bench stereo: no *_left/_right/_disp.png frames under {args.real_dev}",
+              file=sys.stderr)
+        return 2
+    frames = []
+    for name, lp, rp, dp in found:
+        frames.append((name, cv2.imread(str(lp), cv2.IMREAD_GRAYSCALE),
+                       cv2.imread(str(rp), cv2.IMREAD_GRAYSCALE), _load_gt(dp)))
+    n = args.kitti_disparities
+    res = _accuracy_table(f"accuracy: {len(frames)} real KITTI frames under {args.real_dev}, {n} "
+                          "disparities (coverage/bad2 on pixels with ground truth)", frames, n)
+    sg = res["SGBM_3WAY(5)"]["bad2"]
+    for k in ("kostavelis", "scanline"):
+        cov, b2 = res[k]["coverage"], res[k]["bad2"]
+        verdict = "met" if cov >= 0.80 and b2 <= sg + 0.01 else "missed"
+        print(f"  KITTI {k}: coverage {cov:.3f} (goal >= 0.80), bad2 {b2:.4f} vs SGBM_3WAY "
+              f"{sg:.4f} + 0.01 (goal <=): {verdict}")
     return 0

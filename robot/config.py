@@ -20,6 +20,8 @@ from .errors import ConfigError
 ENV_PREFIX = "STEREOTRAV_"
 
 MISSIONS = ("expanding-square", "sector", "parallel-track")
+#: Disparity sources for ``matcher`` (see robot.pipeline.make_host_matcher).
+MATCHERS = ("kostavelis", "scanline", "sgbm", "bm", "device")
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,7 @@ class RobotConfig:
     area_length: float = 8.0              # m, parallel track
     duration: float = 0.0                 # s, 0 = until the pattern is done
     disparity_range: int = 64
+    matcher: str = "kostavelis"           # the features the shipped classifier was trained on
     resume_frames: int = 3
     blocked_timeout: float = 1.5          # s blocked before a detour
     camera_timeout: float = 0.2           # s without a frame -> STOP
@@ -53,6 +56,7 @@ class RobotConfig:
     def __post_init__(self) -> None:
         checks = [
             (self.mission in MISSIONS, "mission", f"must be one of {', '.join(MISSIONS)}"),
+            (self.matcher in MATCHERS, "matcher", f"must be one of {', '.join(MATCHERS)}"),
             (self.spacing > 0, "spacing", "must be > 0"),
             (1 <= self.legs <= 64, "legs", "must be in 1..64"),
             (0 < self.speed <= 2.0, "speed", "must be in (0, 2] m/s"),

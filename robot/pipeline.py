@@ -17,7 +17,7 @@ from perception import disparity as fmt
 from perception.calibration import StereoCalibration
 from perception.camera import Frame
 from perception.fusion import FusionResult, TraversabilityFuser
-from perception.stereo import StereoMatcher, StereoParams
+from perception.stereo import StereoMatcher, StereoParams, preset
 from perception.terrain import DEFAULT_SPEC, FeatureSpec, TerrainAnalyzer, TerrainResult
 
 
@@ -69,6 +69,28 @@ class PerceptionOutput:
         return bool(self.terrain.ground)
 
 
+def make_host_matcher(name: str, spec: FeatureSpec) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
+    """The host disparity for the robot's ``matcher`` key: ``kostavelis`` (the paper's matcher,
+    what the shipped classifier was trained on), ``scanline`` (the preset tuned on real road
+    frames), OpenCV's ``sgbm`` / ``bm``, or ``device`` (None: the camera must supply it)."""
+    from perception.errors import InputError
+
+    kw = {"min_disparity": spec.min_disparity, "disparity_range": spec.disparity_range}
+    if name == "kostavelis":
+        return StereoMatcher(StereoParams(**kw)).match
+    if name == "scanline":
+        return StereoMatcher(preset("scanline", **kw)).match
+    if name in ("sgbm", "bm"):
+        from perception.baselines import make_opencv_matcher, match_opencv
+
+        m = make_opencv_matcher(name, spec.disparity_range, spec.min_disparity)
+        return lambda left, right: match_opencv(left, right, name, spec.disparity_range,
+                                                spec.min_disparity, matcher=m)
+    if name == "device":
+        return None
+    raise InputError(f"unknown matcher {name!r}; expected kostavelis, scanline, sgbm, bm or device")
+
+
 class PerceptionPipeline:
     """Perception for one camera.
 
@@ -82,6 +104,10 @@ class PerceptionPipeline:
         Features the classifier was trained on.
     stereo : StereoParams, optional
         Host matcher parameters; defaults use ``spec.disparity_range``.
+    matcher : str
+        Host disparity source (:func:`make_host_matcher`; ignored when ``stereo`` is given). A
+        frame that carries a device disparity uses it whatever this says; with ``"device"`` a
+        frame without one gets no disparity at all (so no ground, so STOP).
     fuse : bool
         Compute the colour/depth fused map (steering) every frame.
     """
@@ -94,6 +120,7 @@ class PerceptionPipeline:
         stereo: StereoParams | None = None,
         *,
         fuse: bool = True,
+        matcher: str = "kostavelis",
         stop_distance_m: float = 0.5,
         corridor_half_width_m: float = 0.25,
         min_valid_fraction: float = 0.05,
@@ -102,9 +129,13 @@ class PerceptionPipeline:
         self.calibration = calibration
         self.classifier = classifier
         self.spec = spec
-        self.matcher = StereoMatcher(
-            stereo or StereoParams(min_disparity=spec.min_disparity, disparity_range=spec.disparity_range)
-        )
+        self.matcher_name = matcher if stereo is None else "custom"
+        if stereo is not None:
+            self.matcher = StereoMatcher(stereo)
+            self._host = self.matcher.match
+        else:
+            self._host = make_host_matcher(matcher, spec)
+            self.matcher = getattr(self._host, "__self__", None)
         self.terrain = TerrainAnalyzer(spec, calibration)
         self.fuser = TraversabilityFuser(calibration=calibration) if fuse else None
         self._clock = clock
@@ -126,7 +157,10 @@ class PerceptionPipeline:
         if frame.disparity is not None:
             disp, source = frame.disparity, "device"
         else:
-            disp, source = self.matcher.match(frame.left, frame.right), "host"
+            if self._host is None:  # matcher = device, and this frame has none
+                disp, source = np.full(frame.left.shape[:2], fmt.INVALID, fmt.DTYPE), "none"
+            else:
+                disp, source = self._host(frame.left, frame.right), "host"
         t1 = t()
         times["disparity"] = (t1 - t0) * 1e3
         terrain = self.terrain.analyze(disp)

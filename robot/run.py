@@ -102,7 +102,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             camera.close()
             raise
     calib = camera.camera_info.calibration
-    pipeline = PerceptionPipeline(calib, classifier, spec)
+    pipeline = PerceptionPipeline(calib, classifier, spec, matcher=cfg.matcher)
     frames_kept: list[tuple[str, np.ndarray]] = []
     stop_points: list[tuple[float, float]] = []
     keep_every = 25
@@ -233,7 +233,7 @@ def _main_thread() -> bool:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     overrides = {k: getattr(args, k) for k in ("camera", "link", "model", "mission", "spacing",
-                                                 "legs", "speed", "duration", "out")}
+                                                 "legs", "speed", "duration", "out", "matcher")}
     try:
         cfg = load_config(overrides, os.environ, args.config)
     except ConfigError as exc:
@@ -273,6 +273,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=float, help="speed along the pattern, m/s")
     p.add_argument("--duration", type=float, help="stop after this many seconds (0 = until done)")
     p.add_argument("--out", help="report folder (default out/run)")
+    p.add_argument("--matcher", help="host disparity: kostavelis (default) | scanline | sgbm | bm | device")
     p.add_argument("--config", help="TOML config file (else $STEREOTRAV_CONFIG)")
     p.add_argument("--seed", type=int, default=1, help="simulated world seed (default 1)")
     p.add_argument("--quiet", action="store_true", help="no live status line")
