@@ -57,6 +57,7 @@ class PairAnalysis:
     result: TerrainResult
     match_ms: float
     calibration: StereoCalibration | None
+    confidence: np.ndarray | None = None  # certainty ratio as uint8 (StereoMatcher.match_with_confidence)
 
     def to_json(self) -> dict[str, Any]:
         r = self.result
@@ -104,12 +105,12 @@ def analyze_pair(
     if calibration is not None:
         calibration.check_image_size(left_g.shape[1], left_g.shape[0])
     t0 = time.perf_counter()
-    disp = StereoMatcher(params).match(left_g, right_g)
+    disp, confidence = StereoMatcher(params).match_with_confidence(left_g, right_g)
     match_ms = (time.perf_counter() - t0) * 1e3
     result = TerrainAnalyzer(
         spec, calibration, track=False, height_m=height_m, pitch_deg=pitch_deg
     ).analyze(disp)
-    return PairAnalysis(left_g, disp, result, match_ms, calibration)
+    return PairAnalysis(left_g, disp, result, match_ms, calibration, confidence)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -211,6 +212,8 @@ def render_figures(pa: PairAnalysis, out_dir: str | Path, stem: str) -> dict[str
         "features": _feature_picture(pa),
     }
     pics["summary"] = np.hstack([pics["obstacles"], pics["disparity"], pics["vdisparity"], pics["features"]])
+    if pa.confidence is not None:
+        pics["confidence"] = pa.confidence  # grey: 64 = certainty ratio 1, 255 = 4 or more
     paths = {}
     for name, img in pics.items():
         p = out / f"{stem}_{name}.png"

@@ -38,3 +38,21 @@ def test_analyze_kitti_ground_line_is_a_camera_1_65_m_high(capsys, calib) -> Non
     assert abs(g["slope"] - expected) <= 0.15 * expected, (g["slope"], expected)
     assert abs(g["horizon_row"] - cal.cy) <= 40, (g["horizon_row"], cal.cy)
     assert abs(g["camera_height_m"] - KITTI_CAMERA_HEIGHT_M) <= 0.15 * KITTI_CAMERA_HEIGHT_M
+
+
+def test_analyze_writes_the_confidence_image_beside_the_disparity(tmp_path, capsys) -> None:
+    import cv2
+    import numpy as np
+
+    left = cv2.imread(str(KITTI / "k15_000000_crop_left.png"), 0)
+    right = cv2.imread(str(KITTI / "k15_000000_crop_right.png"), 0)
+    cv2.imwrite(str(tmp_path / "k_left.png"), left)
+    cv2.imwrite(str(tmp_path / "k_right.png"), right)
+    report = _analyze_json(capsys, str(tmp_path / "k_left.png"), str(tmp_path / "k_right.png"),
+                           "-o", str(tmp_path / "out"))
+    conf = cv2.imread(str(tmp_path / "out" / "k_confidence.png"), cv2.IMREAD_UNCHANGED)
+    disp = cv2.imread(str(tmp_path / "out" / "k_disparity.png"), cv2.IMREAD_UNCHANGED)
+    assert conf is not None and conf.dtype == np.uint8 and conf.shape == left.shape
+    assert disp is not None and disp.shape[:2] == left.shape
+    assert report["image_size"] == [left.shape[1], left.shape[0]]
+    assert np.unique(conf).size > 10  # a ratio, not a mask
