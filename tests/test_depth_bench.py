@@ -30,7 +30,7 @@ def test_bench_depth_on_a_rendered_scene(tmp_path, capsys):
     assert len(med) >= 4
     near, far = min(med), max(med)
     assert med[far] > 3 * med[near]  # depth error of stereo grows with distance
-    assert "median" in capsys.readouterr().out
+    assert "kostavelis med/p90" in capsys.readouterr().out
 
 
 def test_bench_depth_refuses_an_unknown_matcher(capsys):
