@@ -24,17 +24,17 @@ import numpy as np
 from .calibration import StereoCalibration
 from .errors import InputError, PerceptionError
 from .terrain import (
+    LABEL_GROUND,
+    LABEL_NEGATIVE,
+    LABEL_OBSTACLE,
     FeatureSpec,
     TerrainAnalyzer,
     TerrainResult,
     compute_features,
     label_pixels,
-    LABEL_GROUND,
-    LABEL_NEGATIVE,
-    LABEL_OBSTACLE,
 )
 
-__all__ = ["PairAnalysis", "analyze_pair", "load_calibration_file", "render_figures", "register"]
+__all__ = ["PairAnalysis", "analyze_pair", "load_calibration_file", "register", "render_figures"]
 
 
 def load_calibration_file(

@@ -119,7 +119,8 @@ def _matchers(n: int, threads: int = 1) -> dict[str, Callable[[np.ndarray, np.nd
 
 def _load() -> str:
     try:
-        return "load average %.2f %.2f %.2f" % os.getloadavg()
+        one, five, fifteen = os.getloadavg()
+        return f"load average {one:.2f} {five:.2f} {fifteen:.2f}"
     except OSError:  # pragma: no cover
         return "load average unknown"
 

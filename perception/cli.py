@@ -57,15 +57,16 @@ def preview_image(disp: np.ndarray, max_disparity: float | None = None) -> np.nd
 
 def _cmd_disparity(args: argparse.Namespace) -> int:
     from .baselines import match_opencv
-    from .stereo import StereoMatcher, StereoParams
+    from .stereo import StereoMatcher
 
     try:
         left = read_image(args.left)
         right = read_image(args.right)
-        if args.method == "kostavelis":
-            params = StereoParams(
-                min_disparity=args.min_disparity, disparity_range=args.disparity_range
-            )
+        if args.method in ("kostavelis", "scanline"):
+            from .stereo import preset
+
+            params = preset(args.method, min_disparity=args.min_disparity,
+                            disparity_range=args.disparity_range)
             disp = StereoMatcher(params).match(left, right)
         else:
             disp = match_opencv(left, right, args.method, args.disparity_range, args.min_disparity)
@@ -116,7 +117,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, help="OUT.npy (float32, NaN=none) or OUT.png (KITTI uint16)")
     p.add_argument("--disparity-range", type=int, default=64, help="number of disparities (default 64)")
     p.add_argument("--min-disparity", type=int, default=0, help="smallest disparity (default 0)")
-    p.add_argument("--method", choices=("kostavelis", "sgbm", "bm"), default="kostavelis")
+    p.add_argument("--method", choices=("kostavelis", "scanline", "sgbm", "bm"), default="kostavelis",
+                   help="kostavelis: the paper's matcher (default); scanline: census + scanline "
+                        "preset tuned on real road frames; sgbm / bm: OpenCV's")
     p.add_argument("--preview", action="store_true", help="also write a colour-mapped PNG")
     p.set_defaults(func=_cmd_disparity)
     from .analyze import register as register_analyze

@@ -23,6 +23,7 @@ The parameters use ROS ``stereo_image_proc`` names where one applies.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
@@ -39,7 +40,7 @@ BORDER_COST = 255
 #: Index read by the left-right check where the match falls outside the right image.
 LR_BORDER = 255
 
-__all__ = ["PRESETS", "StereoParams", "StereoMatcher", "compute_disparity", "preset", "prepare_pair"]
+__all__ = ["PRESETS", "StereoMatcher", "StereoParams", "compute_disparity", "prepare_pair", "preset"]
 
 
 @dataclass(frozen=True)
@@ -307,10 +308,8 @@ class StereoMatcher:
             self._pool = None
 
     def __del__(self) -> None:  # pragma: no cover - interpreter shutdown order varies
-        try:
+        with contextlib.suppress(Exception):  # interpreter shutdown: modules may be gone
             self.close()
-        except Exception:
-            pass
 
     # -- buffers ---------------------------------------------------------------------------
     def _ensure_buffers(self, shape: tuple[int, int]) -> None:
@@ -409,7 +408,6 @@ class StereoMatcher:
         le = self.enhance(left)
         re = self.enhance(right)
         dmax = p.min_disparity + p.disparity_range - 1
-        halo = self._halo
         # The right image is padded on the left so that R(x - d) is a plain view for every d.
         # No rows are padded: each aggregation pass replicates its *own* input's edge rows, so
         # a band at the image's top or bottom must end there too (padding once would differ).

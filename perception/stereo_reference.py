@@ -37,18 +37,18 @@ from .stereo import (
 
 __all__ = [
     "aggregate",
+    "census_hamming",
     "certainty_ok",
     "confidence",
     "cost_volume",
     "div_round_half_even",
     "enhance",
-    "census_hamming",
     "lr_check",
     "match",
     "match_volume",
     "scanlines",
-    "window_costs",
     "subpixel_offset",
+    "window_costs",
     "winners",
 ]
 
@@ -171,7 +171,7 @@ def winners(costs: np.ndarray, right: bool = False, min_disparity: int = 0) -> t
     """First index of the smallest cost below ``255`` (else 0) and that cost (else 255), along
     the disparity axis. ``right=True``: right-referenced (right pixel xr sees left xr + d,
     ``d = min_disparity + index``)."""
-    n, h, w = costs.shape
+    n, _, w = costs.shape
     if right:
         c = np.full_like(costs, 255)
         for k in range(n):
@@ -199,7 +199,7 @@ def certainty_ok(ssum: np.ndarray, best: np.ndarray, params: StereoParams) -> np
 def lr_check(idx: np.ndarray, idx_r: np.ndarray, params: StereoParams) -> np.ndarray:
     """Right-referenced winner at ``x - d*`` within ``lr_tolerance`` (``LR_BORDER`` outside)."""
     p = params
-    h, w = idx.shape
+    w = idx.shape[1]
     xs = np.arange(w)[None, :] - idx.astype(I64) - p.min_disparity
     inside = xs >= 0
     if p.lr_tolerance < 0:
@@ -296,7 +296,6 @@ def scanlines(vol: np.ndarray, params: StereoParams) -> np.ndarray:
     scanlines, each path starting from the plain costs at the image edge."""
     p = params
     p1, p2 = p.scanline_p1, p.scanline_p2
-    n, h, w = vol.shape
 
     def path(v: np.ndarray) -> np.ndarray:  # v: (steps, n, m), recursion along axis 0
         out = np.empty_like(v)

@@ -36,7 +36,7 @@ class _Terminate(Exception):
     pass
 
 
-def _on_sigterm(signum, frame):  # noqa: ARG001
+def _on_sigterm(signum, frame):
     raise _Terminate()
 
 
@@ -80,7 +80,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     simulated = cfg.camera.startswith("sim://") and cfg.link.startswith("pty://")
     harness = None
     if simulated:
-        from .simulation import open_sim_harness, obstacle_footprints
+        from .simulation import obstacle_footprints, open_sim_harness
 
         harness = open_sim_harness(pattern, seed, obstacles_on_path=obstacles_on_path,
                                    deadman_ms=cfg.deadman_ms)

@@ -403,7 +403,7 @@ def test_unreadable_calibration_is_one_line_naming_the_file_exit_2(tmp_path: Pat
     (tmp_path / "notes.txt").write_text("# field notes\nThis is not: a calibration [\n  at all }\n")
     (tmp_path / "g.yaml").write_text("%YAML:1.0\n---\nK1: !!opencv-matrix\n   rows: [\n")
     arg = f"{bad},{tmp_path / 'r.yaml'}" if kind == "pair_missing" else str(bad)
-    rc, out, err = _analyze(capsys, left, right, "--calib", arg)
+    rc, _out, err = _analyze(capsys, left, right, "--calib", arg)
     assert rc == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err

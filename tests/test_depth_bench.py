@@ -25,7 +25,8 @@ def test_bench_depth_on_a_rendered_scene(tmp_path, capsys):
     rc = bench_depth(["--scenes", "1", "--matchers", "kostavelis", "--out", str(tmp_path)])
     assert rc == 0
     assert (tmp_path / "depth_error.png").stat().st_size > 10_000
-    rows = [r for r in csv.DictReader(open(tmp_path / "depth_error.csv")) if r["count"] != "0"]
+    with open(tmp_path / "depth_error.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["count"] != "0"]
     med = {float(r["lo_m"]): float(r["median_m"]) for r in rows if r["median_m"] != "nan"}
     assert len(med) >= 4
     near, far = min(med), max(med)

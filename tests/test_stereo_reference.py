@@ -125,7 +125,7 @@ def test_unknown_preset_is_named():
 
 
 def test_every_stage_of_the_reference_matches_the_fast_stage():
-    left, right = PAIRS["kitti2015_000000"]
+    left = PAIRS["kitti2015_000000"][0]
     p = StereoParams(disparity_range=48)
     m = StereoMatcher(p)
     np.testing.assert_array_equal(m.enhance(left), ref.enhance(left, p))
