@@ -637,55 +637,73 @@ class StereoMatcher:
                     volt[:, k, :] = cv2.transpose(c)
         return vol, volt
 
-    def _sweep(self, v: np.ndarray) -> np.ndarray:
-        """Both directions of Hirschmueller's recursion along axis 0 of ``v`` (steps, n, m):
-        ``L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d+-1) + P1, min_d L(p-r) + P2) - min_d L(p-r)``,
-        summed (int16: every L stays below C_max + P2, the sum of four below 32768)."""
+    def _sweep(self, v: np.ndarray, reverse: bool, out: np.ndarray) -> np.ndarray:
+        """One direction of Hirschmueller's recursion along axis 0 of ``v`` (steps, n, m),
+        added into ``out``:
+        ``L(p, d) = C(p, d) + min(q(d), q(d+-1) + P1, P2)`` with ``q = L(p-r) - min_d L(p-r)``
+        (the usual form with the minimum subtracted first; int16: every L stays below
+        C_max + P2, the sum of four paths below 32768)."""
         p = self.params
-        p1, p2 = np.int16(p.scanline_p1), np.int16(p.scanline_p2)
-        out = np.zeros(v.shape, np.int16)
+        p1, p2 = int(p.scanline_p1), int(p.scanline_p2)
         steps, n, m = v.shape
+        q = np.empty((n, m), np.int16)
         a = np.empty((n, m), np.int16)
         t = np.empty((n, m), np.int16)
         bufs = [np.empty((n, m), np.int16), np.empty((n, m), np.int16)]
         mn = np.empty((1, m), np.int16)
-        mp = np.empty((1, m), np.int16)
-        for order in (range(steps), range(steps - 1, -1, -1)):
-            prev = None
-            for j, i in enumerate(order):
-                c = v[i]
-                if prev is None:
-                    cur = bufs[0]
-                    cur[...] = c
-                else:
-                    cur = bufs[j & 1]
-                    np.minimum.reduce(prev, axis=0, out=mn[0])
-                    np.add(mn, p2, out=mp)
-                    np.minimum(prev, mp, out=a)
-                    np.add(prev, p1, out=t)
-                    np.minimum(a[1:], t[:-1], out=a[1:])
-                    np.minimum(a[:-1], t[1:], out=a[:-1])
-                    np.subtract(a, mn, out=a)
-                    np.add(a, c, out=cur)
-                np.add(out[i], cur, out=out[i])
-                prev = cur
+        order = range(steps - 1, -1, -1) if reverse else range(steps)
+        prev = None
+        for j, i in enumerate(order):
+            c = v[i]
+            cur = bufs[j & 1]
+            if prev is None:
+                cur[...] = c
+            else:
+                np.minimum.reduce(prev, axis=0, out=mn[0])
+                np.subtract(prev, mn, out=q)
+                cv2.min(q, p2, dst=a)
+                cv2.add(q, p1, dst=t)
+                cv2.min(a[1:], t[:-1], dst=a[1:])
+                cv2.min(a[:-1], t[1:], dst=a[:-1])
+                cv2.add(a, c, dst=cur)
+            cv2.add(out[i], cur, dst=out[i])
+            prev = cur
         return out
 
     def _scanlines(self, vol: np.ndarray, volt: np.ndarray | None) -> np.ndarray:
         """Sum over the scanline paths: vertical ones on ``vol[y]`` = (n, cols), horizontal ones
-        on the transposed volume; the two run in two threads when ``threads`` > 1."""
-        if volt is None:
-            return self._sweep(vol)
+        on the transposed volume. With ``threads`` > 1 two workers each take one vertical and
+        one horizontal direction (equal work), each into its own sums."""
+        sv = np.zeros(vol.shape, np.int16)
+        sh = None if volt is None else np.zeros(volt.shape, np.int16)
         if self.threads > 1:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="stereo-band")
-            fv = self._pool.submit(self._sweep, vol)
-            sh = self._sweep(volt)
-            sv = fv.result()
+            sv2 = np.zeros(vol.shape, np.int16)
+            sh2 = None if volt is None else np.zeros(volt.shape, np.int16)
+
+            def half(reverse: bool, o_v: np.ndarray, o_h: np.ndarray | None) -> None:
+                self._sweep(vol, reverse, o_v)
+                if volt is not None:
+                    self._sweep(volt, reverse, o_h)
+
+            f = self._pool.submit(half, True, sv2, sh2)
+            half(False, sv, sh)
+            f.result()
+            cv2.add(sv.reshape(sv.shape[0], -1), sv2.reshape(sv.shape[0], -1),
+                    dst=sv.reshape(sv.shape[0], -1))
+            if volt is not None:
+                cv2.add(sh.reshape(sh.shape[0], -1), sh2.reshape(sh.shape[0], -1),
+                        dst=sh.reshape(sh.shape[0], -1))
+            del sv2, sh2
         else:
-            sv, sh = self._sweep(vol), self._sweep(volt)
-        for k in range(vol.shape[1]):
-            cv2.add(sv[:, k, :], cv2.transpose(sh[:, k, :]), dst=sv[:, k, :])
+            for reverse in (False, True):
+                self._sweep(vol, reverse, sv)
+                if volt is not None:
+                    self._sweep(volt, reverse, sh)
+        if volt is not None:
+            for k in range(vol.shape[1]):
+                cv2.add(sv[:, k, :], cv2.transpose(sh[:, k, :]), dst=sv[:, k, :])
         return sv
 
     def _match_volume(self, left: np.ndarray, right: np.ndarray, want_conf: bool):
