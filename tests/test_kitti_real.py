@@ -56,3 +56,38 @@ def test_analyze_writes_the_confidence_image_beside_the_disparity(tmp_path, caps
     assert disp is not None and disp.shape[:2] == left.shape
     assert report["image_size"] == [left.shape[1], left.shape[0]]
     assert np.unique(conf).size > 10  # a ratio, not a mask
+
+
+def _crop(i: str):
+    import cv2
+    import numpy as np
+
+    left = cv2.imread(str(KITTI / f"k15_{i}_crop_left.png"), 0)
+    right = cv2.imread(str(KITTI / f"k15_{i}_crop_right.png"), 0)
+    png = cv2.imread(str(KITTI / f"k15_{i}_crop_disp.png"), cv2.IMREAD_UNCHANGED)
+    gt = png.astype(np.float32) / 256
+    gt[png == 0] = np.nan
+    return left, right, gt
+
+
+@pytest.mark.parametrize("frame", ["000000", "000001"])
+def test_scanline_preset_fills_the_real_road_where_the_paper_matcher_does_not(frame) -> None:
+    from perception.bench import accuracy
+    from perception.stereo import StereoMatcher, StereoParams, preset
+
+    left, right, gt = _crop(frame)
+    paper = accuracy(StereoMatcher(StereoParams(disparity_range=96)).match(left, right), gt)
+    scan = accuracy(StereoMatcher(preset("scanline", disparity_range=96)).match(left, right), gt)
+    assert scan["coverage"] >= 0.70 and scan["coverage"] >= 1.8 * paper["coverage"], (scan, paper)
+    assert scan["bad2"] <= min(paper["bad2"], 0.07), (scan, paper)
+
+
+def test_scanline_preset_on_middlebury_is_no_worse_than_sgbm(motorcycle) -> None:
+    from perception.baselines import match_opencv
+    from perception.bench import accuracy
+    from perception.stereo import StereoMatcher, preset
+
+    left, right, gt = motorcycle
+    scan = accuracy(StereoMatcher(preset("scanline", disparity_range=64)).match(left, right), gt)
+    sgbm = accuracy(match_opencv(left, right, "sgbm", 64), gt)
+    assert scan["bad2"] <= sgbm["bad2"] and scan["coverage"] >= 0.85, (scan, sgbm)
