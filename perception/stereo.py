@@ -637,15 +637,16 @@ class StereoMatcher:
                     volt[:, k, :] = cv2.transpose(c)
         return vol, volt
 
-    def _sweep(self, v: np.ndarray, reverse: bool, out: np.ndarray) -> np.ndarray:
-        """One direction of Hirschmueller's recursion along axis 0 of ``v`` (steps, n, m),
-        added into ``out``:
+    def _sweep(self, v: np.ndarray, reverse: bool, out: np.ndarray, cols: slice = slice(None)) -> None:
+        """One direction of Hirschmueller's recursion along axis 0 of ``v`` (steps, n, m), for
+        the lines ``cols`` of axis 2, added into ``out``:
         ``L(p, d) = C(p, d) + min(q(d), q(d+-1) + P1, P2)`` with ``q = L(p-r) - min_d L(p-r)``
         (the usual form with the minimum subtracted first; int16: every L stays below
         C_max + P2, the sum of four paths below 32768)."""
         p = self.params
         p1, p2 = int(p.scanline_p1), int(p.scanline_p2)
-        steps, n, m = v.shape
+        steps, n, _ = v.shape
+        m = len(range(*cols.indices(v.shape[2])))
         q = np.empty((n, m), np.int16)
         a = np.empty((n, m), np.int16)
         t = np.empty((n, m), np.int16)
@@ -654,7 +655,7 @@ class StereoMatcher:
         order = range(steps - 1, -1, -1) if reverse else range(steps)
         prev = None
         for j, i in enumerate(order):
-            c = v[i]
+            c = v[i][:, cols]
             cur = bufs[j & 1]
             if prev is None:
                 cur[...] = c
@@ -666,41 +667,34 @@ class StereoMatcher:
                 cv2.min(a[1:], t[:-1], dst=a[1:])
                 cv2.min(a[:-1], t[1:], dst=a[:-1])
                 cv2.add(a, c, dst=cur)
-            cv2.add(out[i], cur, dst=out[i])
+            o = out[i][:, cols]
+            cv2.add(o, cur, dst=o)
             prev = cur
-        return out
 
     def _scanlines(self, vol: np.ndarray, volt: np.ndarray | None) -> np.ndarray:
         """Sum over the scanline paths: vertical ones on ``vol[y]`` = (n, cols), horizontal ones
-        on the transposed volume. With ``threads`` > 1 two workers each take one vertical and
-        one horizontal direction (equal work), each into its own sums."""
+        on the transposed volume. With ``threads`` > 1 the lines are split between two workers
+        (disjoint columns of the sums: no extra memory, equal work)."""
         sv = np.zeros(vol.shape, np.int16)
         sh = None if volt is None else np.zeros(volt.shape, np.int16)
+
+        def part(k: int, parts: int) -> None:
+            for v, o in ((vol, sv), (volt, sh)):
+                if v is None:
+                    continue
+                m = v.shape[2]
+                lines = slice(m * k // parts, m * (k + 1) // parts)
+                for reverse in (False, True):
+                    self._sweep(v, reverse, o, lines)
+
         if self.threads > 1:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="stereo-band")
-            sv2 = np.zeros(vol.shape, np.int16)
-            sh2 = None if volt is None else np.zeros(volt.shape, np.int16)
-
-            def half(reverse: bool, o_v: np.ndarray, o_h: np.ndarray | None) -> None:
-                self._sweep(vol, reverse, o_v)
-                if volt is not None:
-                    self._sweep(volt, reverse, o_h)
-
-            f = self._pool.submit(half, True, sv2, sh2)
-            half(False, sv, sh)
+            f = self._pool.submit(part, 1, 2)
+            part(0, 2)
             f.result()
-            cv2.add(sv.reshape(sv.shape[0], -1), sv2.reshape(sv.shape[0], -1),
-                    dst=sv.reshape(sv.shape[0], -1))
-            if volt is not None:
-                cv2.add(sh.reshape(sh.shape[0], -1), sh2.reshape(sh.shape[0], -1),
-                        dst=sh.reshape(sh.shape[0], -1))
-            del sv2, sh2
         else:
-            for reverse in (False, True):
-                self._sweep(vol, reverse, sv)
-                if volt is not None:
-                    self._sweep(volt, reverse, sh)
+            part(0, 1)
         if volt is not None:
             for k in range(vol.shape[1]):
                 cv2.add(sv[:, k, :], cv2.transpose(sh[:, k, :]), dst=sv[:, k, :])
