@@ -141,24 +141,34 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     runs["StereoBM(15)"] = lambda: bm.compute(left, right)
     runs["SGBM_3WAY(5)"] = lambda: sgbm.compute(left, right)
     times: dict[str, list[float]] = {k: [] for k in runs}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
     for fn in runs.values():
         fn()  # warm-up: buffers, thread pools, code paths
     for _ in range(repeats):
         for name, fn in runs.items():
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t0)
+            cpu[name].append(time.process_time() - c0)
     for m in mats.values():
         m.close()
     med = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
+    cpu_med = {k: float(np.median(v)) * 1e3 for k, v in cpu.items()}
     bm_ms, sg_ms = med["StereoBM(15)"], med["SGBM_3WAY(5)"]
     print(f"speed: {w}x{h}, {n} disparities, {repeats} interleaved runs (median ms); OpenCV on one "
           f"thread; {_load()} on {cores} cores (shared machine: compare the ratios of one run)")
+    bm_cpu, sg_cpu = cpu_med["StereoBM(15)"], cpu_med["SGBM_3WAY(5)"]
+    print("  (wall clock; in brackets the process CPU time, which a loaded machine disturbs less --"
+          " for one-thread runs the better figure, for several threads the sum over them)")
     for k, v in med.items():
-        print(f"  {k:22s} {v:8.2f} ms   {v / bm_ms:5.2f}x StereoBM  {v / sg_ms:5.2f}x SGBM_3WAY")
+        c = cpu_med[k]
+        print(f"  {k:22s} {v:8.2f} ms   {v / bm_ms:5.2f}x StereoBM  {v / sg_ms:5.2f}x SGBM_3WAY"
+              f"   [cpu {c:8.2f} ms  {c / bm_cpu:5.2f}x  {c / sg_cpu:5.2f}x]")
     one, many = med["kostavelis 1 thread"], med[f"kostavelis {cores} threads"]
+    one_cpu = cpu_med["kostavelis 1 thread"]
     print(f"  kostavelis 1 thread: {one / bm_ms:.2f}x StereoBM (goal <= 2.5), "
-          f"{one / sg_ms:.2f}x SGBM_3WAY (goal < 1); all cores {one / many:.2f}x faster (goal >= 1.7)")
+          f"{one / sg_ms:.2f}x SGBM_3WAY (goal < 1) [cpu {one_cpu / bm_cpu:.2f}x, "
+          f"{one_cpu / sg_cpu:.2f}x]; all cores {one / many:.2f}x faster (goal >= 1.7)")
     s1, sn = med["scanline 1 thread"], med[f"scanline {cores} threads"]
     print(f"  scanline 1 thread: {s1 / bm_ms:.2f}x StereoBM, {s1 / sg_ms:.2f}x SGBM_3WAY; "
           f"all cores {s1 / sn:.2f}x faster")

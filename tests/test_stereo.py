@@ -182,3 +182,13 @@ def test_row_bands_and_threads_change_no_output_bit(motorcycle, threads, band_ro
 def test_bad_matcher_options_are_named(kwargs):
     with pytest.raises(InputError, match=next(iter(kwargs))):
         StereoMatcher(StereoParams(), **kwargs)
+
+
+def test_bench_stereo_prints_both_matchers_one_thread_and_all_cores(capsys):
+    from perception.bench import bench_stereo
+
+    assert bench_stereo(["--sizes", "160x100x16", "--repeats", "1"]) == 0
+    out = capsys.readouterr().out
+    for name in ("kostavelis 1 thread", "scanline 1 thread", "StereoBM(15)", "SGBM_3WAY(5)",
+                 "load average", "goal <= 2.5", "goal >= 1.7"):
+        assert name in out, name
