@@ -91,3 +91,15 @@ def test_scanline_preset_on_middlebury_is_no_worse_than_sgbm(motorcycle) -> None
     scan = accuracy(StereoMatcher(preset("scanline", disparity_range=64)).match(left, right), gt)
     sgbm = accuracy(match_opencv(left, right, "sgbm", 64), gt)
     assert scan["bad2"] <= sgbm["bad2"] and scan["coverage"] >= 0.85, (scan, sgbm)
+
+
+@pytest.mark.slow
+def test_bench_stereo_accuracy_reads_real_frames_with_ground_truth(capsys) -> None:
+    from perception.bench import bench_stereo, find_gt_frames
+
+    assert len(find_gt_frames(KITTI)) == 2
+    assert bench_stereo(["--no-speed", "--accuracy", "--real-dev", str(KITTI),
+                         "--kitti-disparities", "96"]) == 0
+    out = capsys.readouterr().out
+    assert "Middlebury scanline" in out and "KITTI scanline: coverage" in out
+    assert "2 real KITTI frames" in out
