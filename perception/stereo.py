@@ -337,9 +337,9 @@ class StereoMatcher:
         elif self.threads == 1:
             h = rows  # measured: one thread gains nothing from bands, only halo work
         else:
-            # Two bands per thread balance the load; no thinner than four halos (the halo
-            # rows are matched twice).
-            h = max(4 * self._halo, 16, -(-rows // (2 * self.threads)))
+            # One band per thread: measured, more bands only add halo rows (matched twice)
+            # and thread hand-offs. No thinner than four halos.
+            h = max(4 * self._halo, 16, -(-rows // self.threads))
         h = max(1, min(h, rows))
         n = -(-rows // h)
         # equal bands (the last one no thinner than the others by more than a row)
