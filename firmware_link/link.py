@@ -86,9 +86,11 @@ class Link:
     stop_retry_s, stop_deadline_s : float
         STOP is resent every ``stop_retry_s`` until ACKed or ``stop_deadline_s`` passed.
     auto_heartbeat_s : float or None
-        If set, the reader thread sends a HEARTBEAT when nothing went out for this long
-        (the caller's loop may also call :meth:`heartbeat`). ``None`` disables it, which lets
-        a test watch the base's deadman fire.
+        If set, the reader thread sends a HEARTBEAT when nothing went out for this long. This
+        is for interactive tools and tests only: it keeps the deadman fed even when the caller
+        has hung, so a control loop must pass ``None`` and send its own heartbeats (the robot
+        loop does, and switches it off on any link it is given). ``None`` lets a test watch the
+        base's deadman fire.
     reconnect_s : float
         Interval between reopen attempts after a disconnect.
     on_reboot : callable, optional
@@ -387,6 +389,16 @@ class Link:
 
     def get_param(self, param: P.Param | int) -> int:
         return self.command(P.GetParam(int(param))).value
+
+    def status_age(self) -> tuple[P.Status | None, float | None]:
+        """The latest STATUS and how long ago (s, on this link's clock) it arrived at the host.
+
+        Freshness is judged on the STATUS's own receive time, never on when the caller asks."""
+        with self._status_cv:
+            st, t = self._status, self._status_time
+        if st is None or t is None:
+            return None, None
+        return st, max(0.0, self.clock() - t)
 
     def status(self, max_age_s: float | None = None) -> P.Status | None:
         """The latest STATUS (``None`` if none yet, or older than ``max_age_s``)."""

@@ -138,6 +138,8 @@ class BaseCore:
         self.last_valid = now
         self.last_tick = now
         self.last_status = now
+        #: base-clock time the deadman last latched FAILSAFE (None: never), for tests and tools
+        self.deadman_time: float | None = None
         # The last DEDUP_DEPTH CRC-valid frames and their ACKs: a retry is answered, not re-run,
         # even if a heartbeat slipped in between the original and the retry.
         self._recent: list[tuple[tuple[int, bytes], P.Ack]] = []
@@ -294,6 +296,7 @@ class BaseCore:
             self._halt()
             self.state = S.FAILSAFE
             self.faults |= P.Fault.DEADMAN
+            self.deadman_time = now
         if self.state == S.DRIVING and now >= self.drive_until - EPS:
             self._halt()
             self.faults |= P.Fault.TTL_EXPIRED

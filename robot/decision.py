@@ -1,6 +1,8 @@
 """Stop/go with hysteresis, and the detour state machine the loop drives.
 
-Pure and clocked by the caller. One bad frame stops at once; ``resume_frames`` good frames in a
+Pure and clocked by the caller, and it decides on measured data only: a GO or any detour step
+needs odometry (the loop passes it only from a fresh STATUS); without it the decider STOPs.
+One bad frame stops at once; ``resume_frames`` good frames in a
 row are needed to go again. When the way stays blocked for ``blocked_timeout_s`` the decider asks
 for a detour: turn toward the freest heading, drive a short way while it stays clear, then hand
 the pattern back to the base.
@@ -53,8 +55,8 @@ class Inputs:
     traversable: bool             # classifier (and, when available, fused map) says go
     best_heading_rad: float | None = None   # freest heading, + = left (counter-clockwise)
     free_ahead_m: float | None = None       # free distance straight ahead
-    odometry_xy: tuple[float, float] = (0.0, 0.0)
-    odometry_heading: float | None = None  # rad; turns are measured with it when known
+    odometry_xy: tuple[float, float] | None = None  # None: no fresh STATUS
+    odometry_heading: float | None = None  # rad; None: no fresh STATUS
     pattern_done: bool = False
     reason: str = ""
 
@@ -107,6 +109,10 @@ class StopGoDecider:
             # Unhealthy inputs always stop, and never count as "blocked by an obstacle".
             self.blocked_since = None
             return self._stop(inp, inp.reason or "unhealthy input")
+        if inp.odometry_xy is None or inp.odometry_heading is None:
+            # Never move on invented data: a detour or a GO needs to know where the base is.
+            self.blocked_since = None
+            return self._stop(inp, "no fresh odometry")
 
         if self.mode in DETOUR_MODES:
             return self._detour(inp, dt)
@@ -132,7 +138,7 @@ class StopGoDecider:
         self.mode = Mode.TURNING
         self.detours += 1
         self.turn_started = inp.now
-        best = float(inp.best_heading_rad or 0.0)
+        best = float(inp.best_heading_rad)
         sign = 1.0 if best >= 0 else -1.0
         self.turn_target = sign * min(max(abs(best), self.params.min_turn_rad), math.pi / 2)
         self.out_angle = self.turn_target

@@ -1,7 +1,10 @@
 """Per-input stream health, as openpilot's ``SubMaster`` keeps it: alive, rate and valid.
 
 Pure: every query takes ``now`` (seconds on the loop's clock), so a recorded run replays
-deterministically. The loop STOPs when any input it needs is not healthy.
+deterministically. Each message is stamped with its *own* receive time (when a STATUS reached
+the host, when a frame arrived), never with the time the loop got round to looking at it, so a
+loop that looks late cannot make a stale input look fresh. The loop STOPs when any input it
+needs is not healthy.
 """
 
 from __future__ import annotations
@@ -39,13 +42,16 @@ class StreamHealth:
         self.invalid_count = 0
 
     def update(self, now: float, valid: bool = True) -> None:
-        """Record one message at ``now``; ``valid`` is the message's own verdict."""
-        self.last_time = now
+        """Record one message received at ``now``; ``valid`` is the message's own verdict.
+
+        ``now`` is the message's receive time; an older stamp never moves the times back."""
+        self.last_time = now if self.last_time is None else max(self.last_time, now)
         self.count += 1
         self.valid = bool(valid)
         if valid:
-            self.last_valid_time = now
-            self._stamps.append(now)
+            if self.last_valid_time is None or now >= self.last_valid_time:
+                self.last_valid_time = now
+                self._stamps.append(now)
         else:
             self.invalid_count += 1
 

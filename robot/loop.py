@@ -2,8 +2,14 @@
 
 Every input is injected (``camera``, ``link``, ``pipeline``, ``clock``) so the same loop runs on
 the robot, against the simulated base on a pseudo-terminal, and in deterministic replay.
-Stream health decides first: a stale or invalid camera, a ground line missing for too long, or
-a link without fresh base status means STOP. Per-stage timings are kept for every frame.
+Stream health decides first: a stale or invalid camera, or a link without fresh base status
+means STOP. Per-stage timings are kept for every frame.
+
+The loop is the only owner of the base's liveness: every HEARTBEAT and command comes from
+:meth:`RobotLoop.step` (the link's own auto heartbeat is switched off), and the one wait in a
+step, the camera read, is sliced so that a live loop sends at least every ``HEARTBEAT_S`` of
+wall time. A loop that hangs anywhere else (perception, a stuck call) sends nothing, and the
+base's deadman stops the motors.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_link.protocol import State
+from models.errors import ModelError
 from perception.camera.base import EndOfStream
 from perception.errors import PerceptionError
 
@@ -28,9 +35,25 @@ log = logging.getLogger(__name__)
 
 #: How often a held command is repeated on the wire (s). DRIVE is re-sent every step.
 STOP_REPEAT_S = 0.25
+#: Longest gap between two frames to the base while the loop is alive (wall s).
 HEARTBEAT_S = 0.1
+#: The camera read is waited for in slices of this much (wall s), with a heartbeat between.
+READ_SLICE_S = 0.05
 FAILSAFE_STATE = int(State.FAILSAFE)
 DRIVE_TTL_S = 0.3
+
+
+@dataclass
+class FailsafeEvent:
+    """The base latched FAILSAFE (or rebooted): when, why, and what the host did about it."""
+
+    t: float
+    cause: str
+    action: str
+    rearmed_t: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"t": self.t, "cause": self.cause, "action": self.action, "rearmed_t": self.rearmed_t}
 
 
 @dataclass
@@ -66,30 +89,55 @@ class RobotLoop:
     link : firmware_link Link (``stop/go/arm/search/drive/heartbeat/status``)
     pipeline : PerceptionPipeline
     config : RobotConfig
-    clock : callable returning seconds (monotonic); injected for replay.
+    clock : callable returning seconds (monotonic); injected for replay and simulation (there
+        it is the simulated time, so the same world gives the same decisions on any machine).
+    poll_status : bool
+        Ask the base for its STATUS every step (GET_STATUS) instead of using the periodic one:
+        the lock-step simulation does this so the STATUS a decision sees does not depend on
+        thread timing.
+    read_timeout_s : float, optional
+        Wall-clock bound on the camera wait in one step (default ``camera_timeout / 2``).
+    wall : callable
+        The wall clock the heartbeat cadence is kept on (the base's deadman runs on real time).
     """
 
     def __init__(self, camera, link, pipeline: PerceptionPipeline, config: RobotConfig, *,
                  clock: Callable[[], float] = time.monotonic,
                  decision: DecisionParams | None = None,
-                 on_step: Callable[[StepRecord, PerceptionOutput | None], None] | None = None) -> None:
+                 on_step: Callable[[StepRecord, PerceptionOutput | None], None] | None = None,
+                 poll_status: bool = False, read_timeout_s: float | None = None,
+                 wall: Callable[[], float] = time.monotonic) -> None:
         self.camera = camera
         self.link = link
         self.pipeline = pipeline
         self.cfg = config
         self.clock = clock
+        self.wall = wall
+        self.poll_status = poll_status
+        self.read_timeout_s = config.camera_timeout / 2 if read_timeout_s is None else read_timeout_s
+        if getattr(link, "auto_heartbeat_s", None) is not None:
+            # One owner of liveness: a helper thread that heartbeats would keep the deadman fed
+            # while this loop hangs.
+            link.auto_heartbeat_s = None
         self.decider = StopGoDecider(decision or DecisionParams(
             resume_frames=config.resume_frames, blocked_timeout_s=config.blocked_timeout))
         self.camera_health = StreamHealth("camera", config.camera_timeout)
-        self.ground_health = StreamHealth("ground", config.ground_timeout)
         self.link_health = StreamHealth("link", config.link_timeout)
         self.on_step = on_step
         self.records: list[StepRecord] = []
         self.last_output: PerceptionOutput | None = None
         self._last_cmd: str | None = None
-        self._last_send = -math.inf
+        self._last_send = -math.inf      # loop clock, for STOP repeats
+        self._last_tx_wall = -math.inf   # wall clock, for the deadman
+        self._status_stamp: float | None = None
+        self._status_seen = None
         self.link_errors = 0
+        self.perception_errors = 0
         self.failsafe_recoveries = 0
+        self.failsafe_events: list[FailsafeEvent] = []
+        self._in_failsafe = False
+        self._reboots_seen = int(getattr(link, "reboots", 0) or 0)
+        self._healthy_since: float | None = None
         self.camera_ended = False
         self._last_steer = None
         self._pattern = None
@@ -97,24 +145,22 @@ class RobotLoop:
         self._seen_progress = False
 
     # -- commands ------------------------------------------------------------------------
+    def _tx(self, fn, *args) -> None:
+        fn(*args)
+        self._last_tx_wall = self.wall()
+
     def _send(self, cmd: Command, now: float) -> None:
         link = self.link
         try:
             if cmd.kind == "stop":
                 if self._last_cmd != "stop" or now - self._last_send >= STOP_REPEAT_S:
-                    link.stop()
-                    self._last_send = now
-                elif now - self._last_send >= HEARTBEAT_S:
-                    link.heartbeat()
+                    self._tx(link.stop)
                     self._last_send = now
             elif cmd.kind == "go":
-                link.go()
+                self._tx(link.go)
                 self._last_send = now
             elif cmd.kind == "drive":
-                link.drive(cmd.v_mps, cmd.w_radps, DRIVE_TTL_S)
-                self._last_send = now
-            elif now - self._last_send >= HEARTBEAT_S:
-                link.heartbeat()
+                self._tx(link.drive, cmd.v_mps, cmd.w_radps, DRIVE_TTL_S)
                 self._last_send = now
             if cmd.kind != "none":
                 self._last_cmd = cmd.kind
@@ -122,25 +168,55 @@ class RobotLoop:
             self.link_errors += 1
             self._last_cmd = None  # resend next step
             log.warning("link: %s failed: %s", cmd.kind, exc)
+        self._keepalive()
+
+    def _keepalive(self) -> None:
+        """A HEARTBEAT if nothing went to the base for ``HEARTBEAT_S`` of wall time."""
+        if self.wall() - self._last_tx_wall < HEARTBEAT_S:
+            return
+        try:
+            self._tx(self.link.heartbeat)
+        except Exception as exc:  # noqa: BLE001 - a dead link shows in its health
+            self.link_errors += 1
+            self._last_tx_wall = self.wall()  # do not hammer a dead port every slice
+            log.warning("link: heartbeat failed: %s", exc)
 
     def start(self, pattern, attempts: int = 5) -> None:
-        """Arm the base and hand it the search pattern (it stays stopped until GO).
+        """Set the deadman, arm the base and hand it the search pattern (stopped until GO).
 
-        Each command is retried (the link already resends with the same seq within one
-        attempt); a base that stays silent raises the link's typed error."""
-        for send in (self.link.stop, self.link.arm, lambda: self.link.search(pattern)):
+        ``deadman_ms`` is written with SET_PARAM and read back with GET_PARAM: a base that
+        does not hold the value the config asks for refuses the mission. Each command is
+        retried (the link already resends with the same seq within one attempt); a base that
+        stays silent raises the link's typed error."""
+        from firmware_link.protocol import Param
+
+        from .errors import RobotError
+
+        def set_deadman():
+            want = int(self.cfg.deadman_ms)
+            self.link.set_param(Param.DEADMAN_MS, want)
+            got = int(self.link.get_param(Param.DEADMAN_MS))
+            if got != want:
+                raise RobotError(f"base reports DEADMAN_MS = {got} after SET_PARAM {want}")
+
+        steps = [self.link.stop]
+        if hasattr(self.link, "set_param"):
+            steps.append(set_deadman)
+        steps += [self.link.arm, lambda: self.link.search(pattern)]
+        for send in steps:
             for i in range(attempts):
                 try:
-                    send()
+                    self._tx(send)
                     break
                 except Exception as exc:  # noqa: BLE001 - re-raised on the last attempt
-                    if i == attempts - 1:
+                    if i == attempts - 1 or isinstance(exc, RobotError):
                         raise
                     log.warning("mission start: %s; retrying", exc)
         self._pattern = pattern
         self.pattern_started = True
         self._last_cmd = "stop"
         self._last_send = self.clock()
+        self._reboots_seen = int(getattr(self.link, "reboots", 0) or 0)
 
     def safe_stop(self) -> None:
         """Stop the motors; used on exit, Ctrl-C and SIGTERM. Never raises."""
@@ -149,14 +225,50 @@ class RobotLoop:
         except Exception as exc:  # noqa: BLE001
             log.error("could not send STOP on exit: %s", exc)
 
-    # -- one iteration ---------------------------------------------------------------------
+    # -- inputs --------------------------------------------------------------------------
+    def _read_frame(self, timeout: float):
+        """Wait up to ``timeout`` wall seconds for a frame, heartbeating between slices."""
+        end = self.wall() + timeout
+        while True:
+            left = end - self.wall()
+            try:
+                frame = self.camera.read(timeout=max(0.0, min(READ_SLICE_S, left)))
+            except EndOfStream:
+                self.camera_ended = True
+                return None
+            except PerceptionError as exc:
+                log.warning("camera: %s", exc)
+                return None
+            if frame is not None or left <= READ_SLICE_S:
+                return frame
+            self._keepalive()
+
     def _status(self, now: float):
+        """The base's STATUS if it is fresh (received within ``link_timeout``), else None.
+
+        Freshness is judged on the time the STATUS reached the host, on the loop's clock."""
+        link = self.link
+        status, stamp = None, None
         try:
-            status = self.link.status(max_age_s=self.cfg.link_timeout)
-        except Exception:  # noqa: BLE001
+            if self.poll_status:
+                status = link.request_status()
+                stamp = now
+                self._last_tx_wall = self.wall()
+            elif hasattr(link, "status_age"):
+                status, age = link.status_age()
+                if status is not None:
+                    stamp = now - age
+            else:
+                status = link.status(max_age_s=self.cfg.link_timeout)
+                stamp = now if status is not None else None
+        except Exception as exc:  # noqa: BLE001 - a link failure is a health event
+            log.debug("status: %s", exc)
             status = None
-        if status is not None:
-            self.link_health.update(now, valid=True)
+        if status is not None and status is not self._status_seen:
+            self._status_seen = status
+            self.link_health.update(stamp, valid=True)
+        if status is None or not self.link_health.alive(now):
+            return None
         return status
 
     def _pattern_done(self, status) -> bool:
@@ -170,21 +282,17 @@ class RobotLoop:
         # The base returns to IDLE after the last leg.
         return self._seen_progress and legs > 0 and leg >= legs and state == int(State.IDLE)
 
+    # -- one iteration ---------------------------------------------------------------------
     def step(self, read_timeout: float | None = None) -> StepRecord:
         cfg = self.cfg
-        timeout = cfg.camera_timeout / 2 if read_timeout is None else read_timeout
+        timeout = self.read_timeout_s if read_timeout is None else read_timeout
         out: PerceptionOutput | None = None
         seq = None
-        frame = None
         t_read = time.perf_counter()
-        try:
-            frame = self.camera.read(timeout=timeout)
-        except EndOfStream:
-            self.camera_ended = True
-        except PerceptionError as exc:
-            log.warning("camera: %s", exc)
+        frame = self._read_frame(timeout)
         read_ms = (time.perf_counter() - t_read) * 1e3
-        now = self.clock()
+        now = self.clock()  # the frame's arrival on the loop's clock
+        perception_error = None
         if frame is not None:
             seq = frame.seq
             try:
@@ -194,20 +302,25 @@ class RobotLoop:
                         or frame.seq % max(cfg.fuse_every, 1) == 0)
                 out = self.pipeline.process(frame, fuse=fuse)
                 self.camera_health.update(now, valid=True)
-                self.ground_health.update(now, valid=out.ground_found)
-            except PerceptionError as exc:
-                log.warning("perception: %s", exc)
+            except (PerceptionError, ModelError) as exc:  # also FeatureError
+                # A frame perception cannot judge is a bad input, not the end of the mission:
+                # STOP now and carry on when frames are good again.
+                self.perception_errors += 1
+                perception_error = f"perception: {type(exc).__name__}: {exc}"
+                log.warning("%s", perception_error)
                 self.camera_health.update(now, valid=False)
         if out is not None:
             self.last_output = out
         status = self._status(now)
-        if status is not None and self.pattern_started and int(status.state) == FAILSAFE_STATE:
-            self._recover_failsafe(status)
+        self._watch_failsafe(status, now)
         # Camera and link health gate everything. A missing ground line is not a sensor fault:
         # it is what an obstacle filling the view looks like, so it makes the frame
         # non-traversable (STOP) while still letting a detour rotate in place to look for a
         # free heading; forward motion needs a frame with ground that says go.
-        reasons = [r for r in (self.camera_health.why_not(now), self.link_health.why_not(now)) if r]
+        reasons = [r for r in (perception_error, self.camera_health.why_not(now),
+                               self.link_health.why_not(now)) if r]
+        if status is None and not any(r.startswith("link") for r in reasons):
+            reasons.append("link: no fresh STATUS")
         cur = self.last_output
         fresh = out is not None
         if out is not None and out.fusion is not None and out.fusion.steering is not None:
@@ -219,18 +332,22 @@ class RobotLoop:
             if int(status.state) == FAILSAFE_STATE:
                 reasons.append("base in FAILSAFE")
         healthy = not reasons
+        self._track_healthy(healthy or reasons == ["base in FAILSAFE"], now)
         traversable = bool(cur.traversable) if (cur is not None and fresh) else False
         if reasons:
             reason = "; ".join(reasons)
         elif traversable:
             reason = "clear"
+        elif cur is not None and fresh and not cur.ground_found:
+            reason = "no ground line"
         else:
-            reason = self.ground_health.why_not(now) or "obstacle ahead"
+            reason = "obstacle ahead"
+        # Decisions on measured data only: no odometry -> not healthy (above), never (0, 0).
         inp = Inputs(
             now=now, healthy=healthy, traversable=traversable,
             best_heading_rad=steer.best_heading_rad if steer else None,
             free_ahead_m=steer.free_ahead_m if steer else None,
-            odometry_xy=(odom[0], odom[1]) if odom else (0.0, 0.0),
+            odometry_xy=(odom[0], odom[1]) if odom else None,
             odometry_heading=odom[2] if odom else None,
             pattern_done=self._pattern_done(status), reason=reason,
         )
@@ -258,21 +375,66 @@ class RobotLoop:
             self.on_step(rec, out)
         return rec
 
-    def _recover_failsafe(self, status) -> None:
-        """The base latched FAILSAFE (deadman, reboot): re-arm it and hand the pattern back.
+    # -- FAILSAFE and re-arm -------------------------------------------------------------
+    def _track_healthy(self, inputs_ok: bool, now: float) -> None:
+        if not inputs_ok:
+            self._healthy_since = None
+        elif self._healthy_since is None:
+            self._healthy_since = now
+
+    def _watch_failsafe(self, status, now: float) -> None:
+        """Note every FAILSAFE (and reboot) with its cause; re-arm only as the policy says."""
+        from firmware_link.protocol import Fault
+
+        reboots = int(getattr(self.link, "reboots", 0) or 0)
+        rebooted = reboots > self._reboots_seen
+        self._reboots_seen = reboots
+        in_fs = status is not None and int(status.state) == FAILSAFE_STATE
+        if self.pattern_started and (rebooted or (in_fs and not self._in_failsafe)):
+            faults = int(getattr(status, "faults", 0) or 0) if status is not None else 0
+            if rebooted or faults & Fault.BOOT:
+                cause = f"base rebooted (boot id {getattr(self.link, 'boot_id', '?')})"
+            elif faults & Fault.DEADMAN:
+                cause = "deadman: the base heard nothing valid for deadman_ms"
+            else:
+                cause = "base in FAILSAFE"
+            action = ("STOP and hold; not re-armed (rearm = never: an operator re-arms)"
+                      if self.cfg.rearm == "never" else
+                      f"STOP and hold; re-arm after {self.cfg.rearm_after_s:g} s of healthy inputs")
+            self.failsafe_events.append(FailsafeEvent(now, cause, action))
+            log.warning("FAILSAFE at t=%.2f: %s; %s", now, cause, action)
+            self.decider.mode = Mode.STOPPED
+            self.decider.good_streak = 0
+        if in_fs or rebooted:
+            self._in_failsafe = True
+        if status is not None and not in_fs and not rebooted:
+            self._in_failsafe = False
+        if in_fs and self.pattern_started and self.cfg.rearm == "healthy" and \
+                self._healthy_since is not None and now - self._healthy_since >= self.cfg.rearm_after_s:
+            self._rearm(status, now)
+
+    @property
+    def failsafe_latched(self) -> bool:
+        """The base is in FAILSAFE and this loop will not re-arm it (policy "never")."""
+        return self._in_failsafe and self.cfg.rearm == "never"
+
+    def _rearm(self, status, now: float) -> None:
+        """Re-arm a base in FAILSAFE and hand the pattern back if it lost it (reboot).
 
         Motion only resumes through the normal stop/go path (GO after good frames)."""
-        if not self.cfg.auto_rearm:
-            return
         try:
-            self.link.stop()
-            self.link.arm()
+            self._tx(self.link.stop)
+            self._tx(self.link.arm)
             if self._pattern is not None and not int(getattr(status, "legs", 0) or 0):
-                self.link.search(self._pattern)
+                self._tx(self.link.search, self._pattern)
+                self._seen_progress = False
             self.failsafe_recoveries += 1
             self.decider.mode = Mode.STOPPED
             self.decider.good_streak = 0
             self._last_cmd = "stop"
+            self._healthy_since = None
+            if self.failsafe_events:
+                self.failsafe_events[-1].rearmed_t = now
             log.warning("base was in FAILSAFE: re-armed (%d)", self.failsafe_recoveries)
         except Exception as exc:  # noqa: BLE001
             self.link_errors += 1
@@ -302,6 +464,8 @@ class RobotLoop:
             "stops": self.decider.stops,
             "detours": self.decider.detours,
             "link_errors": self.link_errors,
+            "perception_errors": self.perception_errors,
             "failsafe_recoveries": self.failsafe_recoveries,
+            "failsafe_events": [e.as_dict() for e in self.failsafe_events],
             "stages_ms": stages,
         }

@@ -97,7 +97,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
 
         camera = open_camera(cfg.camera)
         try:
-            link = open_link(cfg.link)
+            link = open_link(cfg.link, auto_heartbeat_s=None)  # the loop owns liveness
         except BaseException:
             camera.close()
             raise

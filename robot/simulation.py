@@ -307,7 +307,7 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
         port = host_base.recv()
         camera = SimProcessCamera(host_world, StereoCalibration.from_dict(calib, source="sim"),
                                   seed, fps)
-        link = open_link(f"serial://{port}")
+        link = open_link(f"serial://{port}", auto_heartbeat_s=None)  # the loop owns liveness
     except BaseException:
         world.kill()
         base.kill()

@@ -44,11 +44,34 @@ def test_bad_file_keys_are_named(tmp_path, content, match):
         load_config(env={}, file=f)
 
 
-def test_bad_environment_is_named():
-    with pytest.raises(ConfigError, match="STEREOTRAV_SPED"):
-        load_config(env={"STEREOTRAV_SPED": "1"})
-    with pytest.raises(ConfigError, match="'realtime'"):
-        load_config(env={"STEREOTRAV_REALTIME": "maybe"})
+def test_bad_environment_value_is_named():
+    with pytest.raises(ConfigError, match="'legs'.*STEREOTRAV_LEGS"):
+        load_config(env={"STEREOTRAV_LEGS": "many"})
+
+
+def test_other_project_variables_never_block_a_run(caplog):
+    env = {"STEREOTRAV_CACHE": "/tmp/cache", "STEREOTRAV_EXTRAS": "test",
+           "STEREOTRAV_SPED": "1", "STEREOTRAV_REALTIME": "maybe", "STEREOTRAV_SPEED": "0.5"}
+    with caplog.at_level("WARNING", logger="robot.config"):
+        cfg = load_config(env=env)
+    assert cfg.speed == 0.5  # a real key still counts
+    text = caplog.text
+    assert "STEREOTRAV_SPED" in text and "STEREOTRAV_SPEED?" in text  # a typo is pointed out
+    assert "STEREOTRAV_REALTIME" in text and "STEREOTRAV_CACHE" not in text
+
+
+def test_keys_that_did_nothing_are_refused_with_the_reason(tmp_path):
+    f = tmp_path / "old.toml"
+    f.write_text("ground_timeout = 1.0\n")
+    with pytest.raises(ConfigError, match="'ground_timeout'.*removed"):
+        load_config(env={}, file=f)
+
+
+def test_rearm_policy_is_explicit():
+    assert RobotConfig().rearm == "never"  # PROTOCOL.md section 6: the host does not re-arm
+    assert load_config(env={"STEREOTRAV_REARM": "healthy"}).rearm == "healthy"
+    with pytest.raises(ConfigError, match="'rearm'"):
+        RobotConfig(rearm="always")
 
 
 def test_missing_file_is_named(tmp_path):

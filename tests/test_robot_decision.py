@@ -4,15 +4,22 @@ from robot.decision import DecisionParams, Inputs, Mode, StopGoDecider
 from robot.health import StreamHealth
 
 
+def _in(**kw):
+    """Inputs with odometry (the loop gives the decider odometry only from a fresh STATUS)."""
+    kw.setdefault("odometry_xy", (0.0, 0.0))
+    kw.setdefault("odometry_heading", 0.0)
+    return Inputs(**kw)
+
+
 def _go(t, **kw):
-    return Inputs(now=t, healthy=True, traversable=True, **kw)
+    return _in(now=t, healthy=True, traversable=True, **kw)
 
 
 def test_one_bad_frame_stops_several_good_resume():
     d = StopGoDecider(DecisionParams(resume_frames=3, blocked_timeout_s=100))
     kinds = [d.step(_go(0.1 * i)).kind for i in range(4)]
     assert kinds == ["stop", "stop", "go", "none"]
-    assert d.step(Inputs(now=0.5, healthy=True, traversable=False)).kind == "stop"
+    assert d.step(_in(now=0.5, healthy=True, traversable=False)).kind == "stop"
     assert d.mode is Mode.STOPPED
     kinds = [d.step(_go(0.6 + 0.1 * i)).kind for i in range(3)]
     assert kinds == ["stop", "stop", "go"]
@@ -23,7 +30,7 @@ def test_unhealthy_input_always_stops_and_never_detours():
     d = StopGoDecider(DecisionParams(resume_frames=1, blocked_timeout_s=0.2))
     assert d.step(_go(0.0)).kind == "go"
     for i in range(10):
-        cmd = d.step(Inputs(now=0.1 * (i + 1), healthy=False, traversable=False,
+        cmd = d.step(_in(now=0.1 * (i + 1), healthy=False, traversable=False,
                             best_heading_rad=1.0, reason="camera: stale"))
         assert cmd.kind == "stop" and "camera" in cmd.reason
     assert d.detours == 0
@@ -37,21 +44,41 @@ def test_blocked_long_enough_turns_then_bypasses_then_rejoins():
     t = 0.0
     for _ in range(5):
         t += 0.1
-        cmd = d.step(Inputs(now=t, healthy=True, traversable=False, best_heading_rad=0.4))
+        cmd = d.step(_in(now=t, healthy=True, traversable=False, best_heading_rad=0.4))
         assert cmd.kind == "stop"
     t += 0.1
-    cmd = d.step(Inputs(now=t, healthy=True, traversable=False, best_heading_rad=0.4))
+    cmd = d.step(_in(now=t, healthy=True, traversable=False, best_heading_rad=0.4))
     assert cmd.kind == "drive" and cmd.w_radps > 0 and cmd.v_mps == 0
     assert d.mode is Mode.TURNING and d.detours == 1
-    for _ in range(4):  # 0.4 rad at 1 rad/s
+    for i in range(4):  # 0.4 rad at 1 rad/s, as the odometry reports it
         t += 0.1
-        cmd = d.step(Inputs(now=t, healthy=True, traversable=True, best_heading_rad=0.0))
+        cmd = d.step(_in(now=t, healthy=True, traversable=True, best_heading_rad=0.0,
+                         odometry_heading=0.1 * (i + 1)))
     assert d.mode is Mode.BYPASSING and cmd.kind == "drive" and cmd.v_mps > 0
-    cmd = d.step(_go(t + 0.1, odometry_xy=(0.2, 0.0)))
+    cmd = d.step(_go(t + 0.1, odometry_xy=(0.2, 0.0), odometry_heading=0.4))
     assert cmd.kind == "drive"
-    cmd = d.step(_go(t + 0.2, odometry_xy=(0.55, 0.0)))
-    # without odometry heading the host cannot turn back to the leg: it rejoins at once
-    assert cmd.kind == "go" and d.mode is Mode.SEARCHING
+    cmd = d.step(_go(t + 0.2, odometry_xy=(0.55, 0.0), odometry_heading=0.4))
+    # out far enough: turn back toward the leg's direction
+    assert cmd.kind == "drive" and d.mode is Mode.RETURNING and cmd.w_radps < 0
+
+
+def test_no_odometry_never_moves_and_never_crashes():
+    """STATUS late during a detour: no (0, 0), no None heading inside the detour, a STOP."""
+    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+                       heading_tolerance_rad=0.05, bypass_distance_m=0.5, pass_distance_m=0.6)
+    for mode in (Mode.TURNING, Mode.BYPASSING, Mode.RETURNING, Mode.PASSING, Mode.MERGING,
+                 Mode.STOPPED):
+        d = StopGoDecider(p)
+        d.step(_go(0.0))
+        d.step(_in(now=0.1, healthy=True, traversable=False, best_heading_rad=0.3))
+        d.mode, d.path_heading, d.bypass_start = mode, 0.0, (0.0, 0.0)
+        for xy, heading in (((1.0, 1.0), None), (None, 0.2), (None, None)):
+            cmd = d.step(Inputs(now=0.2, healthy=True, traversable=True, best_heading_rad=0.3,
+                                odometry_xy=xy, odometry_heading=heading))
+            assert cmd.kind == "stop" and "odometry" in cmd.reason, (mode, cmd)
+            assert d.mode is Mode.STOPPED
+    d = StopGoDecider(DecisionParams(resume_frames=1))
+    assert d.step(Inputs(now=0.0, healthy=True, traversable=True)).kind == "stop"  # no GO
 
 
 def test_detour_turns_back_to_the_leg_and_passes_before_rejoining():
@@ -59,7 +86,7 @@ def test_detour_turns_back_to_the_leg_and_passes_before_rejoining():
                        heading_tolerance_rad=0.05, bypass_distance_m=0.5, pass_distance_m=0.6)
     d = StopGoDecider(p)
     d.step(_go(0.0, odometry_heading=0.0))
-    d.step(Inputs(now=0.1, healthy=True, traversable=False, best_heading_rad=0.3,
+    d.step(_in(now=0.1, healthy=True, traversable=False, best_heading_rad=0.3,
                   odometry_heading=0.0))
     assert d.mode is Mode.TURNING and d.turn_target == 0.8
     d.step(_go(0.2, odometry_heading=0.8))                        # faced out: bypass
@@ -84,20 +111,20 @@ def test_detour_turn_uses_odometry_heading_and_a_minimum_angle():
     d = StopGoDecider(DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
                                      heading_tolerance_rad=0.05))
     d.step(_go(0.0, odometry_heading=0.0))
-    cmd = d.step(Inputs(now=0.1, healthy=True, traversable=False, best_heading_rad=-0.1,
+    cmd = d.step(_in(now=0.1, healthy=True, traversable=False, best_heading_rad=-0.1,
                         odometry_heading=0.0))
     assert cmd.kind == "drive" and cmd.w_radps < 0   # turns right, toward the free side
     assert d.turn_target == -0.8                      # but at least the minimum angle
     # a slow loop: odometry, not elapsed time, says when the turn is done
-    cmd = d.step(Inputs(now=5.0, healthy=True, traversable=True, odometry_heading=-0.3))
+    cmd = d.step(_in(now=5.0, healthy=True, traversable=True, odometry_heading=-0.3))
     assert d.mode is Mode.TURNING
-    cmd = d.step(Inputs(now=5.1, healthy=True, traversable=True, odometry_heading=-0.79))
+    cmd = d.step(_in(now=5.1, healthy=True, traversable=True, odometry_heading=-0.79))
     assert d.mode is Mode.BYPASSING and cmd.v_mps > 0
 
 
 def test_pattern_done_stops():
     d = StopGoDecider()
-    assert d.step(Inputs(now=0, healthy=True, traversable=True, pattern_done=True)).kind == "stop"
+    assert d.step(_in(now=0, healthy=True, traversable=True, pattern_done=True)).kind == "stop"
     assert d.mode is Mode.DONE
 
 

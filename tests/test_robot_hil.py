@@ -137,7 +137,8 @@ def test_killed_host_leaves_the_base_in_failsafe_within_its_deadman(approach, tm
         from firmware_link.protocol import Param
 
         base.core.params[Param.DEADMAN_MS] = int(deadman * 1000)
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]),
+               STEREOTRAV_DEADMAN_MS=str(int(deadman * 1000)))  # the host sets it with SET_PARAM
     host = subprocess.Popen(
         [sys.executable, "-m", "robot.cli", "run", "--camera", f"replay://{approach}?loop=1",
          "--link", f"serial://{base.port_path}", "--spacing", "1.0", "--legs", "4",
@@ -154,19 +155,17 @@ def test_killed_host_leaves_the_base_in_failsafe_within_its_deadman(approach, tm
         assert host.poll() is None, host.stderr.read().decode()
         assert armed, "the host never armed the base"
         time.sleep(0.5)  # a few loop iterations with the base under host control
+        with base.lock:
+            assert base.core.params[Param.DEADMAN_MS] == int(deadman * 1000)
+        killed = base.clock()  # the base's clock (here the same monotonic clock as ours)
         host.send_signal(signal.SIGKILL)
-        killed = time.monotonic()
         host.wait(5)
-        while time.monotonic() - killed < 2.0:
-            with base.lock:
-                if base.core.state == State.FAILSAFE:
-                    break
-            time.sleep(0.005)
-        latched = time.monotonic() - killed
+        time.sleep(deadman + 0.3)
         with base.lock:
             assert base.core.state == State.FAILSAFE
             assert base.core.v_cmd == 0 and base.core.w_cmd == 0
-        assert latched <= deadman + 0.05, latched
+            fired, last_rx = base.core.deadman_time, base.core.last_valid
+        assert fired is not None and fired - killed <= deadman + 0.05, (fired - killed, last_rx - killed)
     finally:
         if host.poll() is None:
             host.kill()
@@ -183,8 +182,7 @@ def _replay_once(approach, classifier) -> list[tuple]:
         return t[0]
 
     try:
-        config = RobotConfig(resume_frames=2, blocked_timeout=1000.0, camera_timeout=10.0,
-                             ground_timeout=10.0)
+        config = RobotConfig(resume_frames=2, blocked_timeout=1000.0, camera_timeout=10.0)
         pipeline = PerceptionPipeline(camera.camera_info.calibration, classifier, DEFAULT_SPEC)
         loop = RobotLoop(camera, link, pipeline, config, clock=clock)
         loop.start(_pattern())
