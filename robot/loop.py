@@ -73,6 +73,7 @@ class StepRecord:
     reason: str
     odom: tuple[float, float, float] | None
     timings_ms: dict[str, float] = field(default_factory=dict)
+    wall: float | None = None  # wall-clock seconds (monotonic); ``t`` is the loop's clock
 
     def key(self) -> tuple:
         """The fields that must repeat exactly in a replay (no wall-clock values)."""
@@ -369,6 +370,7 @@ class RobotLoop:
             decision=(cur.decision if fresh else None), command=cmd.kind, v=cmd.v_mps,
             w=cmd.w_radps, mode=self.decider.mode.value, reason=cmd.reason or reason, odom=odom,
             timings_ms=(dict(out.timings_ms, camera=read_ms) if out is not None else {}),
+            wall=self.wall(),
         )
         self.records.append(rec)
         if self.on_step is not None:

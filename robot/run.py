@@ -48,7 +48,8 @@ def _health(link) -> Any:
 def _status_line(loop, t0: float, now: float, cover: float | None, link) -> str:
     recs = loop.records
     frames = [r for r in recs[-30:] if r.seq is not None]
-    fps = (len(frames) - 1) / (frames[-1].t - frames[0].t) if len(frames) > 1 and frames[-1].t > frames[0].t else 0.0
+    span = (frames[-1].wall - frames[0].wall) if len(frames) > 1 else 0.0
+    fps = (len(frames) - 1) / span if span > 0 else 0.0  # frames per wall second
     last = recs[-1] if recs else None
     st = loop.link.status()
     h = _health(link)
@@ -85,12 +86,6 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         harness = open_sim_harness(pattern, seed, obstacles_on_path=obstacles_on_path,
                                    deadman_ms=cfg.deadman_ms)
         camera, link = harness.camera, harness.link
-        # The simulated camera renders on request, in lock-step with the world, so its frame
-        # period is this host's own processing time: on a slow machine that alone exceeds a
-        # real camera's 0.2 s timeout. Simulated time cannot pass unseen, so allow 1 s.
-        from dataclasses import replace
-
-        cfg = replace(cfg, camera_timeout=max(cfg.camera_timeout, 1.0))
     else:
         from firmware_link import open_link
         from perception.camera import open_camera
@@ -122,9 +117,16 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
                 frames_kept.append((f"frame_{rec.seq:05d}_{rec.mode}",
                                     overlay(img, output.fusion.classes)))
 
-    loop = RobotLoop(camera, link, pipeline, cfg, on_step=on_step)
+    if harness is not None:
+        # Lock-step: the loop's clock is the simulated time, STATUS is asked for every step,
+        # and a step waits for its frame however long the host takes to render it.
+        loop = RobotLoop(camera, link, pipeline, cfg, on_step=on_step, clock=harness.clock,
+                         poll_status=True, read_timeout_s=3600.0)
+    else:
+        loop = RobotLoop(camera, link, pipeline, cfg, on_step=on_step)
     prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
-    t0 = time.monotonic()
+    t0 = loop.clock()
+    wall0 = time.monotonic()
     result = "completed"
     last_print = 0.0
     last_cover, cover_share = 0.0, None
@@ -133,23 +135,28 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         loop.start(pattern)
         while True:
             loop.step()
-            now = time.monotonic()
+            now = loop.clock()
+            wall = time.monotonic()
             if loop.done:
                 break
             if loop.camera_ended:
                 result = "camera stream ended"
                 break
+            if loop.failsafe_latched:
+                ev = loop.failsafe_events[-1] if loop.failsafe_events else None
+                result = f"base in FAILSAFE ({ev.cause if ev else 'unknown cause'}); not re-armed (rearm = never)"
+                break
             if cfg.duration and now - t0 >= cfg.duration:
                 result = "duration reached"
                 break
-            if max_wall_s is not None and now - t0 >= max_wall_s:
+            if max_wall_s is not None and wall - wall0 >= max_wall_s:
                 result = "time limit"
                 break
-            if not quiet and now - last_print >= 0.5:
-                last_print = now
+            if not quiet and wall - last_print >= 0.5:
+                last_print = wall
                 cov = None
-                if harness is not None and now - last_cover >= 3.0:
-                    last_cover = now
+                if harness is not None and wall - last_cover >= 3.0:
+                    last_cover = wall
                     tp = harness.true_path()
                     cover_share = (coverage(pts, tp[:, :2], radius_m=cfg.spacing / 2).share
                                    if len(tp) else 0.0)
@@ -166,16 +173,21 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             signal.signal(signal.SIGTERM, prev)
         if not quiet:
             print()
-    wall = time.monotonic() - t0
+    wall_s = time.monotonic() - wall0
     summary = loop.summary()
     stages = summary.pop("stages_ms")
     st = link.status()
     odom_path = np.array([r.odom[:2] for r in loop.records if r.odom is not None]).reshape(-1, 2)
     info: dict[str, Any] = {
         "result": result, "mission": cfg.mission, "camera": cfg.camera, "link": cfg.link,
-        "model": str(model_path), "duration_s": wall, "frames_processed": summary["frames"],
+        "model": str(model_path), "clock": "simulated" if harness is not None else "wall",
+        "duration_s": (loop.records[-1].t - t0) if loop.records else 0.0, "wall_s": wall_s,
+        "frames_processed": summary["frames"],
+        "wall_fps": summary["frames"] / wall_s if wall_s > 0 else 0.0,
         "fps": summary["fps"], "stops": summary["stops"], "detours": summary["detours"],
-        "link_errors": summary["link_errors"], "pattern_length_m": float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()),
+        "link_errors": summary["link_errors"], "perception_errors": summary["perception_errors"],
+        "failsafe_events": summary["failsafe_events"],
+        "failsafe_recoveries": summary["failsafe_recoveries"], "pattern_length_m": float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()),
         "final_state": (st.state.name if st is not None and hasattr(st.state, "name") else str(getattr(st, "state", None))),
         "link_health": {k: v for k, v in vars(_health(link)).items()} if hasattr(_health(link), "__dict__") else str(_health(link)),
         "config": cfg.to_dict(),
@@ -208,8 +220,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
                     f"{info['stops']} stops, {info['detours']} detours")
     summary = write_report(out, info, stages, frames_kept[: cfg.report_frames * 3])
     (out / "decisions.csv").write_text(
-        "t,seq,healthy,traversable,ground,decision,command,v,w,mode,reason\n" + "".join(
-            f"{r.t - t0:.3f},{'' if r.seq is None else r.seq},{int(r.healthy)},"
+        "t,wall,seq,healthy,traversable,ground,decision,command,v,w,mode,reason\n" + "".join(
+            f"{r.t - t0:.3f},{(r.wall or wall0) - wall0:.3f},{'' if r.seq is None else r.seq},{int(r.healthy)},"
             f"{'' if r.traversable is None else int(r.traversable)},"
             f"{'' if r.ground is None else int(r.ground)},"
             f"{'' if r.decision is None else f'{r.decision:.4f}'},{r.command},{r.v:.3f},{r.w:.3f},"
@@ -257,7 +269,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = Path(cfg.out)
     print(f"run: {summary['result']}; coverage {summary.get('coverage', 0):.1%}, "
           f"{summary['stops']} stops, {summary['detours']} detours, "
-          f"{summary.get('collisions', 0)} collisions, {summary['fps']:.1f} fps")
+          f"{summary.get('collisions', 0)} collisions, {summary.get('wall_fps', summary['fps']):.1f} fps")
     print(f"run: report in {out}/summary.md (path.png, frames/, summary.json, decisions.csv)")
     return 0 if summary["result"] in ("completed", "duration reached", "camera stream ended") else 1
 

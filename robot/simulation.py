@@ -3,16 +3,24 @@ pseudo-terminal, wired so that the base's motor commands move the PyBullet robot
 
 Three processes, as on a robot: the host (this one: camera client, perception, the loop and the
 link), the base (``firmware_link``'s simulated base on a real pty, like firmware on its own
-chip) and the world (PyBullet physics and the stereo renderer). The base sends its velocity
-commands to the world and gets odometry back over a pipe (:class:`ProxyDrivetrain`); the host
-asks the world for frames over another. Keeping the renderer out of the base's process means a
-slow render can never delay an ACK or trip the deadman; the host talks the real protocol over
-the real pty. Nothing is a mock.
+chip) and the world (PyBullet physics and the stereo renderer). The host talks the real
+protocol over the real pty. Nothing is a mock.
+
+**Simulated time, in lock-step.** The world advances only when the host asks for the next
+frame, by exactly one frame period, and it drives the base's control ticks itself: every
+``tick_steps`` physics steps it sends the base the time and the odometry, and the base's
+state machine (pattern executor, deadman, TTL, STATUS) runs on that simulated clock and answers
+with its wheel command for the next physics steps. The host's loop runs on the same clock (the
+time of the last frame, :attr:`SimHarness.clock`) and asks for STATUS with GET_STATUS every
+step. So the same seed gives the same decisions on a fast or a loaded machine: a slow host
+runs the same mission more slowly, never differently. The wall-clock deadman is proven against
+the simulated base and the C firmware on their own ptys (``tests/test_robot_failsafe.py``).
 """
 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -20,7 +28,7 @@ import numpy as np
 from firmware_link.patterns import SearchPattern, waypoints
 
 from perception.calibration import StereoCalibration
-from perception.camera.base import CameraInfo, Frame, StereoSource, now
+from perception.camera.base import CameraInfo, EndOfStream, Frame, StereoSource, now
 from perception.errors import CameraDisconnected
 
 from .sim.camera import SimCamera
@@ -102,12 +110,19 @@ def obstacle_footprints(scene: SceneSpec) -> list[dict]:
 
 
 class SimProcessCamera(StereoSource):
-    """The simulated rig as a camera, rendered in the simulator process and sent over a pipe."""
+    """The simulated rig as a camera, rendered in the simulator process and sent over a pipe.
+
+    :attr:`sim_time` is the simulated time of the last frame (the host loop's clock)."""
+
+    #: A world that has not answered a frame request for this long (wall s) has hung.
+    HUNG_S = 60.0
 
     def __init__(self, conn, calibration: StereoCalibration, seed: int, fps: float) -> None:
         super().__init__()
         self._conn = conn
         self._pending = False
+        self._asked_wall = 0.0
+        self.sim_time = 0.0
         self._info = CameraInfo(url=f"sim://?seed={seed}&world=mission", backend="sim",
                                 calibration=calibration, fps=fps, has_color=True)
 
@@ -116,120 +131,185 @@ class SimProcessCamera(StereoSource):
         return self._info
 
     def _read_internal(self, timeout):
-        if not self._pending:
-            self._conn.send(("frame",))
-            self._pending = True
-        if not self._conn.poll(timeout):
-            return None  # still rendering: the reply is taken by the next read
-        self._pending = False
-        kind, payload = self._conn.recv()
+        import time
+
+        try:
+            if not self._pending:
+                self._conn.send(("frame",))
+                self._pending = True
+                self._asked_wall = time.monotonic()
+            if not self._conn.poll(timeout):
+                if time.monotonic() - self._asked_wall > self.HUNG_S:
+                    raise EndOfStream(f"the simulator sent no frame for {self.HUNG_S:.0f} s")
+                return None  # still rendering: the reply is taken by the next read
+            self._pending = False
+            kind, payload = self._conn.recv()
+        except (EOFError, BrokenPipeError, OSError) as exc:
+            raise EndOfStream(f"the simulator process is gone ({type(exc).__name__})") from None
         if kind != "frame":
             raise CameraDisconnected(f"simulator: {payload}")
         left, right, color, seq, t, pose = payload
+        self.sim_time = float(t)
         return Frame(left=left, right=right, seq=seq, device_time=t, host_time=now(),
                      color=color, meta={"pose": pose})
 
 
-class ProxyDrivetrain:
-    """The simulated base's drivetrain when the world lives in another process: velocity
-    commands go out over a pipe, odometry comes back after every physics step."""
+class LockstepDrivetrain:
+    """The simulated base's drivetrain when the world lives in another process and drives the
+    base's ticks: the world hands in the odometry, the base's command is read back."""
 
-    def __init__(self, conn) -> None:
-        self.conn = conn
+    def __init__(self) -> None:
         self._pose = (0.0, 0.0, 0.0)
-        self._sent: tuple[float, float] | None = None
+        self.cmd = (0.0, 0.0)
 
     def set_velocity(self, v_mps: float, w_radps: float) -> None:
-        cmd = (round(float(v_mps), 4), round(float(w_radps), 4))
-        if cmd != self._sent:
-            self.conn.send(cmd)
-            self._sent = cmd
+        self.cmd = (float(v_mps), float(w_radps))
 
-    def step(self, dt: float) -> None:  # noqa: ARG002 - the world steps itself
-        while self.conn.poll():
-            self._pose = self.conn.recv()
+    def step(self, dt: float) -> None:  # noqa: ARG002 - the world integrates
+        pass
 
     def pose(self) -> tuple[float, float, float]:
         return self._pose
 
 
-def _serve_base(conn_world, conn_ready, deadman_ms: int) -> None:
-    """The base process: the simulated base on a real pty, like firmware on its own chip."""
-    from firmware_link.protocol import Param
+def _lockstep_base_class():
     from firmware_link.simbase import SimBase
 
-    base = SimBase.on_pty(drivetrain=ProxyDrivetrain(conn_world))
+    class LockstepBase(SimBase):
+        """A :class:`SimBase` whose clock is the simulated time and whose control ticks come
+        from the world (:meth:`tick_to`); its thread only serves the pty."""
+
+        def __init__(self, fd: int, **kwargs) -> None:
+            self.sim_now = 0.0
+            super().__init__(fd, clock=lambda: self.sim_now, **kwargs)
+
+        def _run(self) -> None:
+            import errno
+            import select
+            import time
+
+            while not self._stop.is_set():
+                try:
+                    r, _, _ = select.select([self.fd], [], [], 0.05)
+                except (OSError, ValueError):
+                    return
+                if not r:
+                    continue
+                try:
+                    data = os.read(self.fd, 4096)
+                except BlockingIOError:
+                    continue
+                except OSError as exc:
+                    if exc.errno != errno.EIO:
+                        return
+                    time.sleep(0.01)  # no host on the pty yet (or it closed it)
+                    continue
+                if data:
+                    with self.lock:
+                        self._write(self.core.receive(data, self.sim_now))
+
+        def tick_to(self, t: float) -> None:
+            with self.lock:
+                self.sim_now = t
+                self._write(self.core.tick(t))
+
+        def set_time(self, t: float) -> None:
+            with self.lock:
+                self.sim_now = t
+
+    return LockstepBase
+
+
+def _serve_base(conn_world, conn_host, deadman_ms: int) -> None:
+    """The base process: the simulated base on a real pty, like firmware on its own chip, its
+    clock and control ticks driven by the world (simulated time)."""
+    import signal
+    from multiprocessing.connection import wait
+
+    from firmware_link.protocol import Param
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the host's to handle
+    drive = LockstepDrivetrain()
+    base = _lockstep_base_class().on_pty(drivetrain=drive)
     base.core.params[Param.DEADMAN_MS] = int(deadman_ms)
     base.start()
-    conn_ready.send(base.port_path)
+    conn_host.send(base.port_path)
     try:
-        conn_ready.recv()  # blocks until the host closes the harness (or dies: EOFError)
-    except EOFError:
+        while True:
+            for c in wait([conn_world, conn_host]):
+                msg = c.recv()
+                if c is conn_host:
+                    return  # "close" from the host
+                kind, t, pose = msg
+                drive._pose = pose
+                if kind == "tick":
+                    base.tick_to(t)
+                else:
+                    base.set_time(t)
+                conn_world.send(drive.cmd)
+    except (EOFError, BrokenPipeError, OSError):
         pass
     finally:
         base.close()
 
 
-def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, max_lead_s: float | None,
-                 fps: float) -> None:
-    """The world process: PyBullet physics on wall-clock time (at most ``max_lead_s`` ahead of
-    the last rendered frame), the stereo renderer, and the record of collisions."""
-    import time
-    from multiprocessing.connection import wait
+def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
+                 tick_steps: int) -> None:
+    """The world process: PyBullet physics and the stereo renderer in lock-step with the host
+    (one frame period per frame request), the base's control ticks, the record of collisions."""
+    import signal
 
     from .sim.body import BodyConfig
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the host's to handle
     body = BodyConfig()
     world = SimWorld(scene, RigConfig().with_(mount_x=body.length / 2), robot=body, rng=seed)
     camera = SimCamera(world, own=False, fps=fps)
     true_path: list[tuple[float, float, float]] = []
     collisions: list[tuple[float, float, float, str]] = []
-    v = w = 0.0
-    frame_time = 0.0
-    pending = 0.0
     step = world.physics_dt
+    frame_steps = max(1, round(1.0 / (fps * step)))
+    tick_steps = max(1, min(int(tick_steps), frame_steps))
+    v = w = 0.0
+    n = 0  # physics steps so far: simulated time is n * step, exactly
     conn_host.send(("ready", world.rig.calibration().to_dict()))
-    last = time.monotonic()
+
+    def odom() -> tuple[float, float, float]:
+        o = world.odometry()
+        return (o.x, o.y, o.yaw)
+
     try:
         while True:
-            for c in wait([conn_host, conn_base], timeout=step):
-                if c is conn_base:
-                    while conn_base.poll():
-                        v, w = conn_base.recv()
-                    continue
-                msg = conn_host.recv()
-                if msg[0] == "frame":
-                    f = camera.read(timeout=None)
-                    frame_time = world.time
-                    conn_host.send(("frame", (f.left, f.right, f.color, f.seq, f.device_time,
-                                              f.meta.get("pose"))))
-                elif msg[0] == "state":
-                    pose = world.pose()
-                    conn_host.send(("state", {"true_path": list(true_path),
-                                              "collisions": list(collisions),
-                                              "pose": (pose.x, pose.y, pose.yaw),
-                                              "time": world.time}))
-                elif msg[0] == "close":
-                    return
-            now = time.monotonic()
-            pending += now - last
-            last = now
-            if max_lead_s is not None:
-                pending = min(pending, max(frame_time + max_lead_s - world.time, 0.0))
-            n = int(pending / step)
-            if n <= 0:
-                continue
-            pending -= n * step
-            world.step(n * step, v, w)
-            p = world.pose()
-            o = world.odometry()
-            conn_base.send((o.x, o.y, o.yaw))
-            if not true_path or math.hypot(p.x - true_path[-1][0], p.y - true_path[-1][1]) > 0.02:
-                true_path.append((p.x, p.y, world.time))
-            for c in world.contacts():
-                if not collisions or world.time - collisions[-1][0] > 0.5:
-                    collisions.append((world.time, p.x, p.y, c.kind))
-    except (EOFError, BrokenPipeError):
+            msg = conn_host.recv()
+            if msg[0] == "frame":
+                k = 0
+                while k < frame_steps:
+                    conn_base.send(("tick", (n + k) * step, odom()))
+                    v, w = conn_base.recv()
+                    m = min(tick_steps, frame_steps - k)
+                    world.step(m * step, v, w)
+                    k += m
+                    p = world.pose()
+                    if not true_path or math.hypot(p.x - true_path[-1][0], p.y - true_path[-1][1]) > 0.02:
+                        true_path.append((p.x, p.y, world.time))
+                    for c in world.contacts():
+                        if not collisions or world.time - collisions[-1][0] > 0.5:
+                            collisions.append((world.time, p.x, p.y, c.kind))
+                n += frame_steps
+                conn_base.send(("time", n * step, odom()))  # commands now land at frame time
+                conn_base.recv()
+                f = camera.read(timeout=None)
+                conn_host.send(("frame", (f.left, f.right, f.color, f.seq, n * step,
+                                          f.meta.get("pose"))))
+            elif msg[0] == "state":
+                pose = world.pose()
+                conn_host.send(("state", {"true_path": list(true_path),
+                                          "collisions": list(collisions),
+                                          "pose": (pose.x, pose.y, pose.yaw),
+                                          "time": n * step}))
+            elif msg[0] == "close":
+                return
+    except (EOFError, BrokenPipeError, OSError):
         pass
     finally:
         world.close()
@@ -248,6 +328,10 @@ class SimHarness:
     conn: object
     base_conn: object
     port_path: str
+
+    def clock(self) -> float:
+        """Simulated seconds: the time of the last frame (the host loop's clock here)."""
+        return self.camera.sim_time
 
     def _state(self) -> dict:
         if self.camera._pending:  # a frame request is in flight: take its reply first
@@ -281,7 +365,7 @@ class SimHarness:
 
 def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
                      obstacles_on_path: int = 2, distractors: int = 4,
-                     deadman_ms: int = 400, max_lead_s: float | None = 0.2) -> SimHarness:
+                     deadman_ms: int = 400, tick_steps: int = 2) -> SimHarness:
     """Start the world and base processes for ``seed``; connect to the base over the pty."""
     import multiprocessing as mp
 
@@ -293,7 +377,7 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
     base_world, world_base = ctx.Pipe()
     host_base, base_host = ctx.Pipe()
     world = ctx.Process(target=_serve_world, daemon=True, name=f"stereotrav-world-{seed}",
-                        args=(world_host, world_base, scene, seed, max_lead_s, fps))
+                        args=(world_host, world_base, scene, seed, fps, tick_steps))
     base = ctx.Process(target=_serve_base, daemon=True, name="stereotrav-base",
                        args=(base_world, base_host, deadman_ms))
     world.start()
