@@ -3,7 +3,9 @@ world with obstacles on an expanding-square search, the simulated base behind a 
 pseudo-terminal speaking the real protocol, the simulated stereo camera and the shipped ONNX
 model. With ``--camera``/``--link`` the same loop drives a real robot.
 
-Ctrl-C and SIGTERM stop the motors before exiting; the base's deadman covers a harder death.
+Ctrl-C (SIGINT, to this process or its whole group) and SIGTERM send STOP, write the report
+and exit with 130 / 143; the simulator's child processes ignore both and end when closed. The
+base's deadman covers a harder death.
 """
 
 from __future__ import annotations
@@ -33,11 +35,15 @@ def shipped_model_path() -> Path:
 
 
 class _Terminate(Exception):
-    pass
+    """SIGTERM, raised in the main thread like KeyboardInterrupt."""
 
 
 def _on_sigterm(signum, frame):  # noqa: ARG001
     raise _Terminate()
+
+
+#: exit status for a run ended by a signal (128 + signal number, as a shell reports it)
+EXIT_SIGINT, EXIT_SIGTERM = 128 + signal.SIGINT, 128 + signal.SIGTERM
 
 
 def _health(link) -> Any:
@@ -128,6 +134,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     t0 = loop.clock()
     wall0 = time.monotonic()
     result = "completed"
+    exit_code = None
     last_print = 0.0
     last_cover, cover_share = 0.0, None
     pts = pattern_polyline(pattern)
@@ -162,15 +169,17 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
                                    if len(tp) else 0.0)
                 cov = cover_share
                 print("\r" + _status_line(loop, t0, now, cov, link), end="", flush=True)
-    except (KeyboardInterrupt, _Terminate):
-        result = "interrupted"
+    except KeyboardInterrupt:
+        result, exit_code = "interrupted (SIGINT)", EXIT_SIGINT
+    except _Terminate:
+        result, exit_code = "interrupted (SIGTERM)", EXIT_SIGTERM
     except Exception as exc:  # noqa: BLE001 - stop, keep what was recorded, report the cause
         log.error("mission aborted: %s", exc)
         result = f"aborted: {type(exc).__name__}: {exc}"
     finally:
+        # A second Ctrl-C must not cost the STOP or the report: both signals wait until done.
+        held = _hold_signals()
         loop.safe_stop()
-        if prev is not None:
-            signal.signal(signal.SIGTERM, prev)
         if not quiet:
             print()
     wall_s = time.monotonic() - wall0
@@ -233,8 +242,23 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             link.close()
         with contextlib.suppress(Exception):
             camera.close()
+    for sig, h in held.items():
+        signal.signal(sig, h)
+    if prev is not None:
+        signal.signal(signal.SIGTERM, prev)
     summary["records"] = loop.records
+    summary["exit_code"] = exit_code
     return summary
+
+
+def _hold_signals() -> dict:
+    """Ignore SIGINT and SIGTERM (main thread only); returns the handlers to restore."""
+    if not _main_thread():
+        return {}
+    held = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in held:
+        signal.signal(s, signal.SIG_IGN)
+    return held
 
 
 def _main_thread() -> bool:
@@ -252,8 +276,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"stereotrav run: {exc}", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
     try:
         summary = run_mission(cfg, seed=args.seed, quiet=args.quiet)
+    except KeyboardInterrupt:  # before the mission started: nothing moved, nothing to report
+        print("stereotrav run: interrupted before the mission started", file=sys.stderr)
+        return EXIT_SIGINT
+    except _Terminate:
+        print("stereotrav run: terminated before the mission started", file=sys.stderr)
+        return EXIT_SIGTERM
     except (RobotError, OSError) as exc:
         print(f"stereotrav run: {exc}", file=sys.stderr)
         return 2
@@ -266,11 +297,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(f"stereotrav run: {exc}", file=sys.stderr)
             return 2
         raise
+    finally:
+        if prev is not None:
+            signal.signal(signal.SIGTERM, prev)
     out = Path(cfg.out)
     print(f"run: {summary['result']}; coverage {summary.get('coverage', 0):.1%}, "
           f"{summary['stops']} stops, {summary['detours']} detours, "
           f"{summary.get('collisions', 0)} collisions, {summary.get('wall_fps', summary['fps']):.1f} fps")
     print(f"run: report in {out}/summary.md (path.png, frames/, summary.json, decisions.csv)")
+    if summary.get("exit_code"):
+        return summary["exit_code"]
     return 0 if summary["result"] in ("completed", "duration reached", "camera stream ended") else 1
 
 

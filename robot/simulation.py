@@ -228,7 +228,8 @@ def _serve_base(conn_world, conn_host, deadman_ms: int) -> None:
 
     from firmware_link.protocol import Param
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the host's to handle
+    for sig in (signal.SIGINT, signal.SIGTERM):  # the host's to handle
+        signal.signal(sig, signal.SIG_IGN)
     drive = LockstepDrivetrain()
     base = _lockstep_base_class().on_pty(drivetrain=drive)
     base.core.params[Param.DEADMAN_MS] = int(deadman_ms)
@@ -261,7 +262,8 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
 
     from .sim.body import BodyConfig
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the host's to handle
+    for sig in (signal.SIGINT, signal.SIGTERM):  # the host's to handle
+        signal.signal(sig, signal.SIG_IGN)
     body = BodyConfig()
     world = SimWorld(scene, RigConfig().with_(mount_x=body.length / 2), robot=body, rng=seed)
     camera = SimCamera(world, own=False, fps=fps)
@@ -380,8 +382,19 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
                         args=(world_host, world_base, scene, seed, fps, tick_steps))
     base = ctx.Process(target=_serve_base, daemon=True, name="stereotrav-base",
                        args=(base_world, base_host, deadman_ms))
-    world.start()
-    base.start()
+    # The children ignore SIGINT and SIGTERM from birth (a Ctrl-C reaches the whole process
+    # group): the host stops the base and closes them; if the host dies, their pipes close.
+    import signal
+
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
+    try:
+        for s in saved:
+            signal.signal(s, signal.SIG_IGN)
+        world.start()
+        base.start()
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
     for c in (world_host, world_base, base_world, base_host):
         c.close()
     try:
@@ -397,3 +410,9 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
         base.kill()
         raise
     return SimHarness(camera, link, scene, (world, base), host_world, host_base, port)
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()

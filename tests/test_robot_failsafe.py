@@ -1,0 +1,525 @@
+"""Fault injection on the robot loop over real pseudo-terminals: the simulated base (and, where
+avr-gcc and simavr are installed, the C firmware under simavr) against real perception and the
+shipped ONNX model. Every time limit is judged on the base's clock: STATUS ``uptime_ms`` and
+``rx_frames`` for the firmware, the simulated base's own clock (the same monotonic clock this
+process reads) for the Python base.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from firmware_link import open_link
+from firmware_link import protocol as P
+from firmware_link.protocol import Param, State
+from firmware_link.simbase import BaseCore, SimBase
+from models.errors import FeatureError
+from models.runtime import TraversabilityClassifier
+from perception.camera import open_camera
+from perception.camera.base import StereoSource, now
+from perception.terrain import DEFAULT_SPEC
+from robot.config import RobotConfig
+from robot.errors import RobotError
+from robot.loop import RobotLoop
+from robot.mission import pattern_from_config
+from robot.pipeline import PerceptionPipeline
+from robot.run import shipped_model_path
+
+from robot_fixtures import render_approach
+
+FAR = 6  # frames 0..5 of the approach: the box 1.7-2.2 m ahead (traversable)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def approach(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("approach")
+    render_approach(folder)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def classifier():
+    return TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
+
+
+class ClearView(StereoSource):
+    """The approach's far (clear) frames, served in a loop with fresh seq and stamps, at most
+    ``fps``; ``stalled`` makes it deliver nothing (a camera that hangs)."""
+
+    def __init__(self, folder: Path, fps: float = 10.0) -> None:
+        super().__init__()
+        src = open_camera(f"replay://{folder}")
+        self.frames = [src.read(timeout=1.0) for _ in range(FAR)]
+        self._info = src.camera_info
+        src.close()
+        self.period = 1.0 / fps
+        self.n = 0
+        self.next_due = 0.0
+        self.stalled = False
+        self.delivered_at: float | None = None
+
+    @property
+    def camera_info(self):
+        return self._info
+
+    def _read_internal(self, timeout):
+        t = time.monotonic()
+        if self.stalled or t < self.next_due:
+            wait = (timeout or 0.0) if self.stalled else min(self.next_due - t, timeout or 0.0)
+            time.sleep(max(wait, 0.0))
+            if self.stalled or time.monotonic() < self.next_due:
+                return None
+        f = self.frames[self.n % len(self.frames)]
+        self.n += 1
+        self.next_due = time.monotonic() + self.period
+        self.delivered_at = time.monotonic()
+        return dataclasses.replace(f, seq=self.n, host_time=now())
+
+
+#: Where the deadman is not what a test is about, it is long enough for a live loop on a
+#: machine shared by many (perception alone can take 0.5 s of wall time here under load).
+RELAXED_DEADMAN_MS = 2500
+#: Where it is: a live loop must keep it fed, a hung one must not; judged relative to it.
+DEADMAN_MS = 1000
+
+
+def _loop(camera, link, classifier, **cfg) -> RobotLoop:
+    config = RobotConfig(**{"resume_frames": 2, "blocked_timeout": 1000.0,
+                            "deadman_ms": RELAXED_DEADMAN_MS, **cfg})
+    pipeline = PerceptionPipeline(camera.camera_info.calibration, classifier, DEFAULT_SPEC)
+    return RobotLoop(camera, link, pipeline, config)
+
+
+def _pattern():
+    return pattern_from_config(RobotConfig(spacing=1.0, legs=4, speed=0.2))
+
+
+def _base_state(link) -> State | None:
+    st, _ = link.status_age()
+    return None if st is None else State(int(st.state))
+
+
+def _step_until(loop, pred, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        loop.step()
+        if pred():
+            return True
+    return False
+
+
+def _deadman_on_base_clock(statuses, deadman_ms: int) -> tuple[int, int]:
+    """From the STATUS frames the base sent (its own clock, ``uptime_ms``, and its count of
+    frames received, ``rx_frames``), check that the deadman fired within deadman + 50 ms of
+    the last frame the base received, and not before deadman. Returns the bracket (ms) of the
+    latency: (at least, at most)."""
+    sts = sorted(statuses, key=lambda s: s.uptime_ms)
+    armed = next(i for i, s in enumerate(sts) if s.state != State.FAILSAFE)  # after the boot
+    sts = sts[armed:]
+    fs = next(i for i, s in enumerate(sts) if s.state == State.FAILSAFE)
+    assert sts[fs].faults & P.Fault.DEADMAN, sts[fs]
+    # the status where rx_frames took its final value: the last frame arrived in (prev, this]
+    final = sts[fs].rx_frames
+    r = next(i for i, s in enumerate(sts) if s.rx_frames == final)
+    assert r >= 1, "no STATUS from before the last frame: cannot bracket it"
+    last_lo, last_hi = sts[r - 1].uptime_ms, sts[r].uptime_ms
+    for s in sts[r:fs]:  # not early: still armed up to the deadman after the last frame
+        assert s.uptime_ms - last_lo < deadman_ms + 5 or s.state == State.FAILSAFE
+        assert s.uptime_ms - last_hi >= deadman_ms or s.state != State.FAILSAFE, s
+    late = [s for s in sts if s.uptime_ms > last_hi + deadman_ms + 50]
+    assert late, "no STATUS late enough to judge"
+    assert all(s.state == State.FAILSAFE and s.v_mm_s == 0 for s in late), \
+        [(s.uptime_ms - last_hi, s.state) for s in late[:3]]
+    return sts[fs - 1].uptime_ms - last_hi, sts[fs].uptime_ms - last_lo
+
+
+def _target(kind):
+    from link_fixtures import FirmwareTarget, SimTarget
+
+    return SimTarget() if kind == "sim" else FirmwareTarget()
+
+
+@pytest.mark.parametrize("kind", ["sim", pytest.param("firmware", marks=pytest.mark.firmware)])
+def test_a_step_that_hangs_lets_the_deadman_fire(kind, approach, classifier):
+    """The loop hangs inside perception: nothing else (no helper thread) feeds the deadman."""
+    deadman = DEADMAN_MS
+    target = _target(kind)
+    camera = ClearView(approach)
+    link = open_link(target.url)  # with the driver's default auto heartbeat: the loop turns it off
+    try:
+        loop = _loop(camera, link, classifier, deadman_ms=deadman)
+        loop.start(_pattern())
+        assert link.get_param(Param.DEADMAN_MS) == deadman  # set by the loop, read back
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
+        for _ in range(5):  # a live loop keeps the base going
+            loop.step()
+        assert _base_state(link) == State.SEARCHING
+        release = threading.Event()
+        real = loop.pipeline.process
+        loop.pipeline.process = lambda *a, **k: (release.wait(10), real(*a, **k))[1]
+        hung = threading.Thread(target=loop.step, daemon=True)
+        hung.start()
+        time.sleep((deadman + 400) / 1000)
+        sts = list(link.statuses)
+        release.set()
+        hung.join(5)
+        lo, hi = _deadman_on_base_clock(sts, deadman)
+        print(f"{kind}: deadman fired {lo}..{hi} ms after the last frame (deadman {deadman} ms)")
+    finally:
+        link.close()
+        camera.close()
+        target.close()
+
+
+def test_frozen_host_process_lets_the_deadman_fire(approach, tmp_path):
+    """SIGSTOP freezes the whole host, threads and all: the base must stop on its own."""
+    deadman = DEADMAN_MS
+    base = SimBase.on_pty().start()
+    env = dict(os.environ, PYTHONPATH=str(ROOT), STEREOTRAV_DEADMAN_MS=str(deadman))
+    host = subprocess.Popen(
+        [sys.executable, "-m", "robot.cli", "run", "--camera", f"replay://{approach}?loop=1",
+         "--link", f"serial://{base.port_path}", "--spacing", "1.0", "--legs", "4",
+         "--out", str(tmp_path / "run"), "--quiet"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        end = time.monotonic() + 90
+        while time.monotonic() < end and host.poll() is None:
+            with base.lock:
+                if base.core.state != State.FAILSAFE:
+                    break
+            time.sleep(0.02)
+        assert host.poll() is None, host.stderr.read().decode()
+        time.sleep(1.0)  # the loop running, the base under its control
+        with base.lock:
+            assert base.core.state != State.FAILSAFE
+            assert base.core.params[Param.DEADMAN_MS] == deadman
+        frozen = base.clock()
+        host.send_signal(signal.SIGSTOP)
+        time.sleep((deadman + 300) / 1000)
+        with base.lock:
+            fired, last_rx, state = base.core.deadman_time, base.core.last_valid, base.core.state
+            v = base.core.v_cmd
+        assert state == State.FAILSAFE and v == 0
+        assert last_rx - frozen <= 0.02  # nothing but frames already on the wire
+        assert fired - last_rx <= deadman / 1000 + 0.05, fired - last_rx
+        assert fired - frozen <= deadman / 1000 + 0.05, fired - frozen
+    finally:
+        host.send_signal(signal.SIGKILL)
+        host.wait(5)
+        base.close()
+
+
+def test_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(approach, classifier):
+    link = open_link("pty://")
+    base = link.sim_base
+    camera = ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier, camera_timeout=0.1)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+        camera.stalled = True
+        last = camera.delivered_at
+        stopped = None
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            loop.step()
+            with base.lock:
+                if base.core.state != State.SEARCHING:
+                    stopped = base.clock()
+                    break
+        assert stopped is not None, "still driving 2 s after the camera stalled"
+        # (the last frame's own processing is part of it: no check can run during it)
+        last_ms = sum(loop.records[-2].timings_ms.get(k, 0) for k in ("perception", "fusion"))
+        assert stopped - last <= 0.2, (stopped - last, f"last frame's perception {last_ms:.0f} ms")
+        assert "camera" in loop.records[-1].reason
+        camera.stalled = False
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 5.0), \
+            [r.reason for r in loop.records[-5:]]
+        assert loop.records[-1].command == "go"
+    finally:
+        link.close()
+        camera.close()
+
+
+def test_status_stopped_while_the_base_still_receives_stops_within_link_timeout(approach, classifier):
+    link = open_link("pty://")
+    base = link.sim_base
+    camera = ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier, link_timeout=0.3)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+        with base.lock:
+            base.core.last_status = math.inf  # the base goes on receiving, but sends no STATUS
+        t_steps = []
+        stopped = None
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            a = time.monotonic()
+            loop.step()
+            t_steps.append(time.monotonic() - a)
+            with base.lock:
+                if base.core.state != State.SEARCHING:
+                    stopped = base.clock()
+                    break
+        assert stopped is not None
+        last_status = link._status_time  # when the last STATUS reached the host
+        frame = max(t_steps)  # one loop period
+        assert stopped - last_status <= 0.3 + frame, (stopped - last_status, frame)
+        assert "link" in loop.records[-1].reason
+        with base.lock:
+            assert base.core.state != State.FAILSAFE  # the loop kept the deadman fed
+    finally:
+        link.close()
+        camera.close()
+
+
+class _Rewire:
+    """The base's wire, cut and joined again: the same base (core and clock) behind a new pty,
+    reached by the host through a symlink that is moved like a re-plugged adapter's name."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.core = BaseCore(now=time.monotonic())
+        self.path = tmp / "base-port"
+        self.base = SimBase.on_pty(core=self.core).start()
+        os.symlink(self.base.port_path, self.path)
+
+    def cut(self) -> None:
+        old = self.base
+        self.base = SimBase.on_pty(core=self.core)  # same core: it keeps its clock and state
+        self.base._thread = threading.Thread(target=self.base._run, daemon=True)
+        self.base._thread.start()  # no start(): no BOOT frame, no deadman reset
+        old._stop.set()
+        old._thread.join(1)
+        for fd in old._close_fds:
+            os.close(fd)
+        old._close_fds = ()
+
+    def join(self) -> None:
+        tmp = self.path.with_suffix(".new")
+        os.symlink(self.base.port_path, tmp)
+        os.replace(tmp, self.path)
+
+    def close(self) -> None:
+        self.base.close()
+
+
+@pytest.mark.parametrize("rearm", ["never", "healthy"])
+def test_link_cut_fails_safe_and_reconnect_follows_the_rearm_policy(rearm, approach, classifier,
+                                                                    tmp_path):
+    deadman = DEADMAN_MS
+    wire = _Rewire(tmp_path)
+    camera = ClearView(approach)
+    link = open_link(f"serial://{wire.path}")
+    try:
+        loop = _loop(camera, link, classifier, deadman_ms=deadman, rearm=rearm, rearm_after_s=0.5)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: wire.core.state == State.SEARCHING, 10.0)
+        cut_at = time.monotonic()
+        wire.cut()
+        assert _step_until(loop, lambda: not link.health.connected and
+                           time.monotonic() - cut_at > (deadman + 100) / 1000, 5.0)
+        with wire.base.lock:
+            assert wire.core.state == State.FAILSAFE and wire.core.faults & P.Fault.DEADMAN
+            assert wire.core.deadman_time - cut_at <= deadman / 1000 + 0.05
+        assert loop.records[-1].command == "stop" and "link" in loop.records[-1].reason
+        wire.join()
+        assert _step_until(loop, lambda: link.health.connected and loop.failsafe_events, 5.0)
+        ev = loop.failsafe_events[-1]
+        assert "deadman" in ev.cause
+        if rearm == "never":
+            _step_until(loop, lambda: False, 1.5)
+            assert wire.core.state == State.FAILSAFE and loop.failsafe_latched
+            assert ev.rearmed_t is None and "not re-armed" in ev.action
+            assert all(r.command == "stop" for r in loop.records[-5:])
+        else:
+            assert _step_until(loop, lambda: wire.core.state == State.SEARCHING, 5.0)
+            assert ev.rearmed_t is not None and ev.rearmed_t - ev.t >= 0.5
+            assert link.reboots == 0  # the same base, not a reboot
+    finally:
+        link.close()
+        camera.close()
+        wire.close()
+
+
+@pytest.mark.parametrize("rearm", ["never", "healthy"])
+def test_base_reboot_is_detected_stopped_and_the_mission_resent_per_policy(rearm, approach,
+                                                                         classifier):
+    link = open_link("pty://")
+    base = link.sim_base
+    camera = ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier, rearm=rearm, rearm_after_s=0.5)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+        with base.lock:  # power cycle: a new core, new boot id, no pattern, BOOT frame
+            base.core = BaseCore(now=base.clock())
+            base._write(base.core.boot_frames())
+            fresh = base.core
+        assert _step_until(loop, lambda: loop.failsafe_events, 3.0)
+        assert link.reboots == 1 and "rebooted" in loop.failsafe_events[-1].cause
+        _step_until(loop, lambda: False, 0.3)
+        with base.lock:
+            assert any(t == P.MsgType.STOP for _, t, _ in fresh.journal)  # STOP to the new boot
+        if rearm == "never":
+            _step_until(loop, lambda: False, 1.0)
+            assert fresh.state == State.FAILSAFE and fresh.executor is None
+            assert loop.failsafe_latched
+        else:
+            assert _step_until(loop, lambda: fresh.state == State.SEARCHING, 5.0)
+            with base.lock:
+                types = [t for _, t, _ in fresh.journal]
+            assert P.MsgType.SEARCH in types and types.index(P.MsgType.ARM) < types.index(P.MsgType.SEARCH)
+            assert fresh.executor is not None and fresh.executor.legs == 4
+    finally:
+        link.close()
+        camera.close()
+
+
+def test_bit_errors_on_the_link_during_a_whole_mission(approach, classifier):
+    """1e-3 bit errors both ways (about one frame in ten corrupted): the mission completes."""
+    link = open_link("loop://?ber=1e-3&seed=3")
+    camera = ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier)
+        loop.start(pattern_from_config(RobotConfig(spacing=0.3, legs=3, speed=0.3)))
+        end = time.monotonic() + 60
+        while not loop.done and time.monotonic() < end:
+            loop.step()
+        h = link.health
+        assert loop.done, (loop.records[-1], h)
+        assert h.crc_errors > 0 and link.sim_base.core.crc_errors > 0  # errors really happened
+        with link.sim_base.lock:
+            assert link.sim_base.core.state != State.FAILSAFE
+    finally:
+        link.close()
+        camera.close()
+
+
+class _FlakyPipeline:
+    """A real pipeline whose classifier fails (FeatureError) for frames ``bad``."""
+
+    def __init__(self, inner, bad: range) -> None:
+        self.inner, self.bad = inner, bad
+
+    def process(self, frame, **kw):
+        if frame.seq in self.bad:
+            raise FeatureError(f"feature vector of frame {frame.seq} has NaN")
+        return self.inner.process(frame, **kw)
+
+
+def test_model_error_mid_mission_stops_and_carries_on(approach, classifier):
+    link = open_link("pty://")
+    base = link.sim_base
+    camera = ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier)
+        loop.pipeline = _FlakyPipeline(loop.pipeline, range(8, 11))
+        loop.start(_pattern())
+        seen = []
+        for _ in range(20):
+            rec = loop.step(read_timeout=1.0)
+            with base.lock:
+                seen.append((rec, base.core.state))
+        bad = [(r, s) for r, s in seen if r.seq in range(8, 11)]
+        assert bad and all(r.command == "stop" and "FeatureError" in r.reason and
+                           s != State.SEARCHING for r, s in bad)
+        after = [(r, s) for r, s in seen if r.seq is not None and r.seq > 12]
+        assert any(s == State.SEARCHING for _, s in after)
+        assert loop.perception_errors == 3
+    finally:
+        link.close()
+        camera.close()
+
+
+def test_a_base_that_does_not_take_the_deadman_refuses_the_mission(approach, classifier):
+    link = open_link("pty://")
+    camera = ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier, deadman_ms=450)
+        link.get_param = lambda p: 400  # a base that ignores SET_PARAM
+        with pytest.raises(RobotError, match="DEADMAN_MS = 400"):
+            loop.start(_pattern())
+    finally:
+        link.close()
+        camera.close()
+
+
+def _run_host(args, tmp_path, **kw):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-m", "robot.cli", "run", *args,
+                             "--out", str(tmp_path / "run")], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
+
+
+def test_sigterm_stops_the_base_writes_the_report_and_exits_143(approach, tmp_path):
+    base = SimBase.on_pty().start()
+    host = _run_host(["--camera", f"replay://{approach}?loop=1", "--link",
+                      f"serial://{base.port_path}", "--quiet"], tmp_path)
+    try:
+        end = time.monotonic() + 90
+        while time.monotonic() < end and host.poll() is None:
+            with base.lock:
+                if base.core.state != State.FAILSAFE:
+                    break
+            time.sleep(0.02)
+        time.sleep(1.0)
+        with base.lock:
+            n = len(base.core.journal)
+        host.send_signal(signal.SIGTERM)
+        out, err = host.communicate(timeout=60)
+        assert host.returncode == 143, err
+        assert "Traceback" not in err, err
+        with base.lock:
+            tail = [t for _, t, _ in list(base.core.journal)[n:]]
+            assert P.MsgType.STOP in tail and base.core.state not in (State.SEARCHING, State.DRIVING)
+        import json
+
+        summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+        assert summary["result"] == "interrupted (SIGTERM)"
+        assert (tmp_path / "run" / "decisions.csv").read_text().count("\n") > 2
+    finally:
+        if host.poll() is None:
+            host.kill()
+        base.close()
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_the_process_group_of_a_simulated_run(tmp_path):
+    """Ctrl-C in a terminal reaches the host and the simulator's children alike."""
+    host = _run_host(["--duration", "600"], tmp_path)
+    try:
+        # wait for the live status line: the mission is running
+        buf = ""
+        end = time.monotonic() + 180
+        os.set_blocking(host.stdout.fileno(), False)
+        while time.monotonic() < end and "searching" not in buf and host.poll() is None:
+            time.sleep(0.2)
+            try:
+                buf += host.stdout.read() or ""
+            except (BlockingIOError, TypeError):
+                pass
+        assert "searching" in buf or "stopped" in buf, buf
+        os.killpg(host.pid, signal.SIGINT)
+        os.set_blocking(host.stdout.fileno(), True)
+        out, err = host.communicate(timeout=120)
+        assert host.returncode == 130, err
+        assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+        import json
+
+        summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+        assert summary["result"] == "interrupted (SIGINT)"
+    finally:
+        if host.poll() is None:
+            os.killpg(host.pid, signal.SIGKILL)
