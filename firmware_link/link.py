@@ -408,8 +408,11 @@ class Link:
             return None
         return st
 
-    def request_status(self, timeout_s: float = 0.2) -> P.Status:
-        """GET_STATUS and return the STATUS the base sent in reply (not a periodic one)."""
+    def request_status(self, timeout_s: float = 1.0) -> P.Status:
+        """GET_STATUS and return the STATUS the base sent in reply (not a periodic one).
+
+        The base sends the STATUS right after the ACK, so ``timeout_s`` only has to cover a host
+        that is slow to read it (a loaded machine stalls the reader thread for 100s of ms)."""
         ack = self.command(P.GetStatus())
         end = self.clock() + timeout_s
         with self._status_cv:

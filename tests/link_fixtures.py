@@ -52,6 +52,30 @@ def need_firmware() -> tuple[Path, Path, Path]:
     return p["elf"], p["host_lib"], p["harness"]
 
 
+@functools.lru_cache(maxsize=1)
+def _build_host() -> Path:
+    import tempfile
+
+    out = Path(tempfile.mkdtemp(prefix="stereotrav-fw-host-"))
+    subprocess.run(["make", "-s", "-C", str(emulator.FIRMWARE_DIR), f"BUILD={out}", "host"],
+                   check=True, capture_output=True, text=True)
+    return out / "libbase_host.so"
+
+
+def need_host_lib() -> Path:
+    """The firmware's portable C compiled for this host (``libbase_host.so``): needs only
+    ``cc`` and ``make``, not avr-gcc or simavr. Skips with the reason if they are missing."""
+    import shutil
+
+    for tool in ("cc", "make"):
+        if shutil.which(tool) is None:
+            pytest.skip(f"{tool} not installed: the host-compiled firmware tests need a C compiler")
+    try:
+        return _build_host()
+    except subprocess.CalledProcessError as exc:  # a build error is a failure, not a skip
+        pytest.fail(f"host build of the firmware failed: {exc.stderr or exc.stdout}")
+
+
 class FirmwareTarget:
     name = "firmware"
 

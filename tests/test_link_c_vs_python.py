@@ -13,14 +13,14 @@ from hypothesis import strategies as st
 from firmware_link import protocol as P
 from firmware_link.drivetrain import KinematicDiffDrive
 from firmware_link.simbase import BaseCore
-from link_fixtures import need_firmware
+from link_fixtures import need_host_lib
 
 pytestmark = pytest.mark.firmware
 
 
 @pytest.fixture(scope="module")
 def clib():
-    _, so, _ = need_firmware()
+    so = need_host_lib()  # only cc: no avr-gcc or simavr needed
     lib = ctypes.CDLL(str(so))
     lib.host_base_size.restype = ctypes.c_size_t
     lib.host_take_output.restype = ctypes.c_size_t

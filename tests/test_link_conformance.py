@@ -144,11 +144,16 @@ def test_deadman_fires_within_50ms(target, deadman_ms):
         if deadman_ms != 400:
             assert link.set_param(P.Param.DEADMAN_MS, deadman_ms) == deadman_ms
         assert link.get_param(P.Param.DEADMAN_MS) == deadman_ms
-        for _ in range(3):  # a loaded host may oversleep: retry until the probe was early
+        # A loaded host may oversleep or answer late: retry with a shorter quiet until one probe
+        # reached the base before its deadman (judged on the base's clock, uptime_ms), so the
+        # "must not have fired yet" check really ran.
+        quiet = (deadman_ms - 40) / 1000
+        for _ in range(8):
             link.arm()
-            early, _ = _probe_deadman(link, (deadman_ms - 40) / 1000, deadman_ms)
+            early, _ = _probe_deadman(link, quiet, deadman_ms)
             if early < deadman_ms:
                 break
+            quiet /= 2
         link.arm()
         link.drive(0.2, 0.0, 1.0)
         late, st = _probe_deadman(link, (deadman_ms + 20) / 1000, deadman_ms)

@@ -15,7 +15,7 @@ import pytest
 from firmware_link import gen_vectors
 from firmware_link.patterns import PatternKind, SearchPattern
 from firmware_link.errors import PatternError
-from link_fixtures import need_firmware
+from link_fixtures import need_host_lib
 
 pytestmark = pytest.mark.firmware
 VDIR = Path(gen_vectors.__file__).with_name("vectors")
@@ -34,7 +34,7 @@ class Pattern(ctypes.Structure):
 
 @pytest.fixture(scope="module")
 def lib():
-    _, so, _ = need_firmware()
+    so = need_host_lib()  # only cc: no avr-gcc or simavr needed
     return ctypes.CDLL(str(so))
 
 
