@@ -523,3 +523,40 @@ def test_ctrl_c_to_the_process_group_of_a_simulated_run(tmp_path):
     finally:
         if host.poll() is None:
             os.killpg(host.pid, signal.SIGKILL)
+
+
+def _busy(n: int) -> list[subprocess.Popen]:
+    return [subprocess.Popen(["nice", "-n", "5", sys.executable, "-c", "while 1: pass"])
+            for _ in range(n)]
+
+
+@pytest.mark.slow
+def test_same_seed_same_decisions_on_an_idle_and_a_loaded_machine(tmp_path):
+    """The simulation runs on simulated time: two busy processes beside one of the runs change
+    how long it takes, not what it decides."""
+    from robot.run import run_mission
+
+    def run(name):
+        cfg = RobotConfig(duration=4.0, out=str(tmp_path / name), report_frames=0)
+        s = run_mission(cfg, seed=3, quiet=True)
+        recs = [(round(r.t, 3), *r.key(), None if r.decision is None else round(r.decision, 4),
+                 None if r.odom is None else tuple(round(v, 3) for v in r.odom), r.reason)
+                for r in s["records"]]
+        return recs, s
+
+    first, s1 = run("idle")
+    hogs = _busy(2)
+    try:
+        second, s2 = run("loaded")
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    assert len(first) >= 40 and first[-1][0] >= 4.0  # simulated seconds
+    assert {r[5] for r in first} >= {"stop", "go"}  # it decided something
+    assert first == second
+    assert not s1["failsafe_events"] and not s2["failsafe_events"]
+    csv1 = [line.split(",", 2)[::2] for line in (tmp_path / "idle" / "decisions.csv").read_text().splitlines()]
+    csv2 = [line.split(",", 2)[::2] for line in (tmp_path / "loaded" / "decisions.csv").read_text().splitlines()]
+    assert csv1[0] == ["t", "seq,healthy,traversable,ground,decision,command,v,w,mode,reason"]
+    assert csv1 == csv2  # identical apart from the wall column
