@@ -287,6 +287,11 @@ class RobotLoop:
     def step(self, read_timeout: float | None = None) -> StepRecord:
         cfg = self.cfg
         timeout = self.read_timeout_s if read_timeout is None else read_timeout
+        last = self.camera_health.last_valid_time
+        if read_timeout is None and timeout <= cfg.camera_timeout and last is not None:
+            # Real time: wait no longer than until the camera goes stale, so the STOP for a
+            # stalled camera goes out as soon as it is due.
+            timeout = min(timeout, max(0.0, last + cfg.camera_timeout - self.clock()) + 0.005)
         out: PerceptionOutput | None = None
         seq = None
         t_read = time.perf_counter()

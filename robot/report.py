@@ -81,11 +81,21 @@ def write_report(out: Path, summary: dict[str, Any], stages_ms: dict[str, list[f
     summary["frames"] = names
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable))
     lines = ["# stereotrav run", ""]
-    for key in ("result", "mission", "camera", "link", "duration_s", "frames_processed", "fps",
-                "coverage", "coverage_strict", "pattern_length_m", "driven_length_m", "stops", "detours",
-                "collisions", "link_errors", "final_state"):
+    for key in ("result", "mission", "camera", "link", "clock", "duration_s", "wall_s",
+                "frames_processed", "fps", "wall_fps", "coverage", "coverage_strict",
+                "coverage_strict_beyond_detours", "pattern_length_m", "driven_length_m", "stops",
+                "detours", "collisions", "link_errors", "perception_errors", "final_state"):
         if key in summary:
             lines.append(f"- **{key}**: {_fmt(summary[key])}")
+    events = summary.get("failsafe_events") or []
+    lines += ["", "## FAILSAFE events", ""]
+    if not events:
+        lines.append("None: the base never latched FAILSAFE during the mission.")
+    else:
+        lines += ["| t (s) | cause | action | re-armed at (s) |", "|---:|---|---|---:|"]
+        for e in events:
+            re_t = "-" if e.get("rearmed_t") is None else f"{e['rearmed_t']:.2f}"
+            lines.append(f"| {e['t']:.2f} | {e['cause']} | {e['action']} | {re_t} |")
     lines += ["", "![path](path.png)", "", "## Per-stage latency (ms)", "",
               "| stage | median | p90 | max | n |", "|---|---:|---:|---:|---:|"]
     for r in table:

@@ -195,7 +195,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         "wall_fps": summary["frames"] / wall_s if wall_s > 0 else 0.0,
         "fps": summary["fps"], "stops": summary["stops"], "detours": summary["detours"],
         "link_errors": summary["link_errors"], "perception_errors": summary["perception_errors"],
-        "failsafe_events": summary["failsafe_events"],
+        "failsafe_events": [dict(e, t=e["t"] - t0, rearmed_t=None if e["rearmed_t"] is None
+                                 else e["rearmed_t"] - t0) for e in summary["failsafe_events"]],
         "failsafe_recoveries": summary["failsafe_recoveries"], "pattern_length_m": float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()),
         "final_state": (st.state.name if st is not None and hasattr(st.state, "name") else str(getattr(st, "state", None))),
         "link_health": {k: v for k, v in vars(_health(link)).items()} if hasattr(_health(link), "__dict__") else str(_health(link)),
@@ -217,6 +218,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
                     collisions=len(hits),
                     collision_log=[{"t": t, "x": x, "y": y, "kind": k} for t, x, y, k in hits][:20])
         obstacles = obstacle_footprints(harness.scene)
+        on_path = [(o["x"], o["y"]) for o in obstacles if o.get("role") == "on-path"]
+        info["coverage_strict_beyond_detours"] = _strict_beyond(pts, driven, on_path)
         if hits:
             collisions = np.array([[x, y] for _, x, y, _ in hits])
     else:
@@ -259,6 +262,32 @@ def _hold_signals() -> dict:
     for s in held:
         signal.signal(s, signal.SIG_IGN)
     return held
+
+
+#: Pattern points farther than this from an obstacle on it are outside any detour.
+DETOUR_REACH_M = 1.6
+
+
+def _strict_beyond(pts: np.ndarray, driven: np.ndarray, obstacles_xy, reach_m: float = DETOUR_REACH_M,
+                   radius_m: float = 0.35) -> float:
+    """Strict coverage (the robot's width) of the pattern outside the detours: a detour that
+    rejoins the leg just past its obstacle leaves this at 100 %; one that cuts a corner or
+    rejoins far down the leg does not."""
+    from .mission import _resample
+
+    samples = _resample(np.asarray(pts, float), 0.05)
+    if len(obstacles_xy):
+        ob = np.asarray(obstacles_xy, float)
+        far = (((samples[:, None, :] - ob[None]) ** 2).sum(axis=2) > reach_m ** 2).all(axis=1)
+        samples = samples[far]
+    if not len(samples) or len(driven) == 0:
+        return 0.0
+    dense = _resample(np.asarray(driven, float), 0.05) if len(driven) > 1 else np.asarray(driven, float)
+    covered = np.zeros(len(samples), bool)
+    for start in range(0, len(dense), 2048):
+        chunk = dense[start:start + 2048]
+        covered |= (((samples[:, None, :] - chunk[None]) ** 2).sum(axis=2) <= radius_m ** 2).any(axis=1)
+    return float(covered.mean())
 
 
 def _main_thread() -> bool:

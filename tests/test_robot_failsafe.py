@@ -214,6 +214,8 @@ def test_frozen_host_process_lets_the_deadman_fire(approach, tmp_path):
         assert last_rx - frozen <= 0.02  # nothing but frames already on the wire
         assert fired - last_rx <= deadman / 1000 + 0.05, fired - last_rx
         assert fired - frozen <= deadman / 1000 + 0.05, fired - frozen
+        print(f"frozen host: deadman fired {(fired - frozen) * 1e3:.0f} ms after SIGSTOP, "
+              f"{(fired - last_rx) * 1e3:.0f} ms after the last frame (deadman {deadman} ms)")
     finally:
         host.send_signal(signal.SIGKILL)
         host.wait(5)
@@ -243,6 +245,8 @@ def test_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(approach, cl
         last_ms = sum(loop.records[-2].timings_ms.get(k, 0) for k in ("perception", "fusion"))
         assert stopped - last <= 0.2, (stopped - last, f"last frame's perception {last_ms:.0f} ms")
         assert "camera" in loop.records[-1].reason
+        print(f"camera stall: STOP at the base {(stopped - last) * 1e3:.0f} ms after the last "
+              f"frame (its perception {last_ms:.0f} ms)")
         camera.stalled = False
         assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 5.0), \
             [r.reason for r in loop.records[-5:]]
@@ -277,6 +281,8 @@ def test_status_stopped_while_the_base_still_receives_stops_within_link_timeout(
         last_status = link._status_time  # when the last STATUS reached the host
         frame = max(t_steps)  # one loop period
         assert stopped - last_status <= 0.3 + frame, (stopped - last_status, frame)
+        print(f"STATUS silence: STOP at the base {(stopped - last_status) * 1e3:.0f} ms after the "
+              f"last STATUS arrived (link_timeout 300 ms, loop period {frame * 1e3:.0f} ms)")
         assert "link" in loop.records[-1].reason
         with base.lock:
             assert base.core.state != State.FAILSAFE  # the loop kept the deadman fed
@@ -333,6 +339,8 @@ def test_link_cut_fails_safe_and_reconnect_follows_the_rearm_policy(rearm, appro
         with wire.base.lock:
             assert wire.core.state == State.FAILSAFE and wire.core.faults & P.Fault.DEADMAN
             assert wire.core.deadman_time - cut_at <= deadman / 1000 + 0.05
+            print(f"link cut: deadman fired {(wire.core.deadman_time - cut_at) * 1e3:.0f} ms "
+                  f"after the cut (deadman {deadman} ms)")
         assert loop.records[-1].command == "stop" and "link" in loop.records[-1].reason
         wire.join()
         assert _step_until(loop, lambda: link.health.connected and loop.failsafe_events, 5.0)
@@ -398,7 +406,7 @@ def test_bit_errors_on_the_link_during_a_whole_mission(approach, classifier):
         while not loop.done and time.monotonic() < end:
             loop.step()
         h = link.health
-        assert loop.done, (loop.records[-1], h)
+        assert loop.done, (loop.records[-3:], h, loop.failsafe_events)
         assert h.crc_errors > 0 and link.sim_base.core.crc_errors > 0  # errors really happened
         with link.sim_base.lock:
             assert link.sim_base.core.state != State.FAILSAFE
