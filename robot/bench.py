@@ -71,7 +71,8 @@ def bench_loop(argv: list[str] | None = None) -> int:
                 out = pipe.process(f, fuse=(rep * len(fs) + i) % fuse_every == 0)
                 t1 = time.perf_counter()
                 steer = out.fusion.steering if out.fusion is not None else None
-                decider.step(Inputs(now=rep * 10 + i * 0.1, healthy=True,
+                decider.step(Inputs(now=rep * 10 + i * 0.1, healthy=True, odometry_xy=(0.0, 0.0),
+                                    odometry_heading=0.0,
                                     traversable=out.traversable,
                                     best_heading_rad=steer.best_heading_rad if steer else None))
                 t2 = time.perf_counter()

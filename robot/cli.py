@@ -34,6 +34,7 @@ BENCH_TARGETS: dict[str, str] = {
     "sim": "robot.sim.bench:bench_sim",
     "terrain": "perception.terrain_bench:bench_terrain",
     "loop": "robot.bench:bench_loop",
+    "soak": "robot.soak:bench_soak",
 }
 
 

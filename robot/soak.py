@@ -1,0 +1,114 @@
+"""``stereotrav bench soak``: the whole robot loop for many frames against the simulated base on
+a real pty, watching for leaks and slow-downs: resident memory, open file descriptors and the
+step latency (p50/p99) of the first thousand frames against the last thousand.
+
+Frames are rendered once and replayed from memory as fast as the loop takes them, with
+device-style disparity attached (as an OAK-D with ``disparity=device`` delivers), so a long soak
+is quick and measures the loop, the link and the base, not the renderer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import time
+
+import numpy as np
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+def bench_soak(argv: list[str] | None = None) -> int:
+    import cv2
+
+    from firmware_link import open_link
+    from models.runtime import TraversabilityClassifier
+    from perception.camera.base import CameraInfo, StereoSource, now
+    from perception.terrain import DEFAULT_SPEC
+
+    from .bench import _frames
+    from .config import RobotConfig
+    from .loop import RobotLoop
+    from .mission import pattern_from_config
+    from .pipeline import PerceptionPipeline
+    from .run import shipped_model_path
+
+    ap = argparse.ArgumentParser(prog="stereotrav bench soak")
+    ap.add_argument("--frames", type=int, default=10000)
+    ap.add_argument("--window", type=int, default=1000, help="frames compared at start and end")
+    args = ap.parse_args(argv or [])
+    if args.frames < 2 * args.window:
+        ap.error("--frames must be at least twice --window")
+    cv2.setNumThreads(1)
+    frames, calib = _frames(8)
+    clf = TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
+    pipe = PerceptionPipeline(calib, clf, DEFAULT_SPEC)
+    frames = [dataclasses.replace(f, disparity=pipe.matcher.match(f.left, f.right)) for f in frames]
+
+    class Replay(StereoSource):
+        def __init__(self) -> None:
+            super().__init__()
+            self.n = 0
+
+        @property
+        def camera_info(self):
+            return CameraInfo(url="soak://", backend="memory", calibration=calib, fps=30.0,
+                              has_color=True, has_device_disparity=True)
+
+        def _read_internal(self, timeout):
+            f = frames[self.n % len(frames)]
+            self.n += 1
+            return dataclasses.replace(f, seq=self.n, host_time=now())
+
+    link = open_link("pty://")
+    camera = Replay()
+    cfg = RobotConfig(spacing=2.0, legs=64, blocked_timeout=1000.0, deadman_ms=2000)
+    loop = RobotLoop(camera, link, pipe, cfg)
+    lat: list[float] = []
+    rss: list[float] = []
+    fds: list[int] = []
+    t_start = time.monotonic()
+    try:
+        loop.start(pattern_from_config(cfg))
+        for i in range(args.frames):
+            a = time.perf_counter()
+            loop.step()
+            lat.append(time.perf_counter() - a)
+            if i % 100 == 99:
+                rss.append(_rss_mb())
+                fds.append(_fds())
+            if len(loop.records) > 2 * args.window:
+                del loop.records[: args.window]  # the report keeps them; a soak must not
+    finally:
+        loop.safe_stop()
+        link.close()
+    wall = time.monotonic() - t_start
+    w = args.window
+    first, last = np.asarray(lat[:w]) * 1e3, np.asarray(lat[-w:]) * 1e3
+    k = max(1, w // 100)  # samples per window
+    rss_growth = float(np.median(rss[-k:]) - np.median(rss[k:2 * k])) if len(rss) >= 3 * k else float("nan")
+    fd_growth = int(max(fds[-k:]) - max(fds[:k]))
+    p50a, p99a, p50b, p99b = (float(np.percentile(first, 50)), float(np.percentile(first, 99)),
+                              float(np.percentile(last, 50)), float(np.percentile(last, 99)))
+    print(f"soak: {args.frames} loop steps in {wall:.0f} s ({args.frames / wall:.1f} steps/s), "
+          f"load average {os.getloadavg()[0]:.1f} (machine shared)")
+    print(f"  resident memory: {rss[0]:.1f} MB after 100 steps, {rss[-1]:.1f} MB at the end; "
+          f"growth after the first {w} steps {rss_growth:+.1f} MB (goal < 20 MB)")
+    print(f"  open file descriptors: {fds[0]} -> {fds[-1]} (growth {fd_growth:+d}; goal 0)")
+    print(f"  step latency first {w}: p50 {p50a:.1f} ms, p99 {p99a:.1f} ms; last {w}: "
+          f"p50 {p50b:.1f} ms, p99 {p99b:.1f} ms; p99 ratio last/first {p99b / p99a:.2f} "
+          f"(goal within 1.20)")
+    print(f"  link errors {loop.link_errors}, FAILSAFE events {len(loop.failsafe_events)}, "
+          f"stops {loop.decider.stops}")
+    return 0
