@@ -139,6 +139,7 @@ class RobotLoop:
         self._in_failsafe = False
         self._reboots_seen = int(getattr(link, "reboots", 0) or 0)
         self._healthy_since: float | None = None
+        self._pre_start_status = None
         self.camera_ended = False
         self._last_steer = None
         self._pattern = None
@@ -218,6 +219,9 @@ class RobotLoop:
         self._last_cmd = "stop"
         self._last_send = self.clock()
         self._reboots_seen = int(getattr(self.link, "reboots", 0) or 0)
+        # A periodic STATUS that was already here when the ARM was acknowledged may still say
+        # FAILSAFE (the boot's): only STATUS sent after the ARM speaks for the armed base.
+        self._pre_start_status = self.link.status_age()[0] if hasattr(self.link, "status_age") else None
 
     def safe_stop(self) -> None:
         """Stop the motors; used on exit, Ctrl-C and SIGTERM. Never raises."""
@@ -335,7 +339,7 @@ class RobotLoop:
         odom = None
         if status is not None:
             odom = (status.x_mm / 1000.0, status.y_mm / 1000.0, status.heading_mrad / 1000.0)
-            if int(status.state) == FAILSAFE_STATE:
+            if int(status.state) == FAILSAFE_STATE and status is not self._pre_start_status:
                 reasons.append("base in FAILSAFE")
         healthy = not reasons
         self._track_healthy(healthy or reasons == ["base in FAILSAFE"], now)
@@ -396,7 +400,8 @@ class RobotLoop:
         reboots = int(getattr(self.link, "reboots", 0) or 0)
         rebooted = reboots > self._reboots_seen
         self._reboots_seen = reboots
-        in_fs = status is not None and int(status.state) == FAILSAFE_STATE
+        in_fs = (status is not None and int(status.state) == FAILSAFE_STATE
+                 and status is not self._pre_start_status)
         if self.pattern_started and (rebooted or (in_fs and not self._in_failsafe)):
             faults = int(getattr(status, "faults", 0) or 0) if status is not None else 0
             if rebooted or faults & Fault.BOOT:
