@@ -282,7 +282,7 @@ class Link:
             return self._seq
 
     def _send_new(self, msg: P.Message) -> None:
-        """Fire and forget (used by the reader thread: it must never wait for an ACK)."""
+        """Fire and forget (never waits for an ACK)."""
         self._write(P.encode_frame(msg, self._next_seq()))
 
     def command(
@@ -368,6 +368,15 @@ class Link:
 
     def heartbeat(self) -> P.Ack:
         return self.command(P.Heartbeat())
+
+    def send_heartbeat(self) -> None:
+        """One HEARTBEAT from the caller's thread, not waiting for its ACK: the deadman needs
+        only the frame, and a control loop must not block on it (link health comes from STATUS)."""
+        if self._closed:
+            raise LinkClosed("link is closed")
+        if not self._connected:
+            raise LinkDisconnected(f"{self.transport.description} is disconnected")
+        self._send_new(P.Heartbeat())
 
     def search(self, pattern: SearchPattern) -> P.Ack:
         """Load ``pattern`` (the base starts it on :meth:`go`); ACK ``value`` = number of legs."""

@@ -177,7 +177,8 @@ class RobotLoop:
         if self.wall() - self._last_tx_wall < HEARTBEAT_S:
             return
         try:
-            self._tx(self.link.heartbeat)
+            # fire and forget when the link can: only the frame feeds the deadman
+            self._tx(getattr(self.link, "send_heartbeat", None) or self.link.heartbeat)
         except Exception as exc:  # noqa: BLE001 - a dead link shows in its health
             self.link_errors += 1
             self._last_tx_wall = self.wall()  # do not hammer a dead port every slice

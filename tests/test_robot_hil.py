@@ -44,7 +44,9 @@ def classifier():
 
 
 def _loop(camera, link, classifier, **cfg) -> RobotLoop:
-    config = RobotConfig(resume_frames=2, blocked_timeout=1000.0, **cfg)
+    # The deadman is not what these tests are about: long enough for a live loop on a shared,
+    # loaded machine (tests/test_robot_failsafe.py proves the deadman itself).
+    config = RobotConfig(**{"resume_frames": 2, "blocked_timeout": 1000.0, "deadman_ms": 2500, **cfg})
     pipeline = PerceptionPipeline(camera.camera_info.calibration, classifier, DEFAULT_SPEC)
     return RobotLoop(camera, link, pipeline, config)
 
@@ -182,7 +184,8 @@ def _replay_once(approach, classifier) -> list[tuple]:
         return t[0]
 
     try:
-        config = RobotConfig(resume_frames=2, blocked_timeout=1000.0, camera_timeout=10.0)
+        config = RobotConfig(resume_frames=2, blocked_timeout=1000.0, camera_timeout=10.0,
+                             deadman_ms=2500)
         pipeline = PerceptionPipeline(camera.camera_info.calibration, classifier, DEFAULT_SPEC)
         loop = RobotLoop(camera, link, pipeline, config, clock=clock)
         loop.start(_pattern())
