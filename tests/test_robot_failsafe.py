@@ -465,7 +465,7 @@ def test_a_base_that_does_not_take_the_deadman_refuses_the_mission(approach, cla
 
 
 def _run_host(args, tmp_path, **kw):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=str(ROOT), STEREOTRAV_DEADMAN_MS=str(RELAXED_DEADMAN_MS))
     return subprocess.Popen([sys.executable, "-m", "robot.cli", "run", *args,
                              "--out", str(tmp_path / "run")], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
