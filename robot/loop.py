@@ -130,7 +130,6 @@ class RobotLoop:
         self._last_cmd: str | None = None
         self._last_send = -math.inf      # loop clock, for STOP repeats
         self._last_tx_wall = -math.inf   # wall clock, for the deadman
-        self._status_stamp: float | None = None
         self._status_seen = None
         self.link_errors = 0
         self.perception_errors = 0
@@ -302,24 +301,30 @@ class RobotLoop:
         t_read = time.perf_counter()
         frame = self._read_frame(timeout)
         read_ms = (time.perf_counter() - t_read) * 1e3
-        now = self.clock()  # the frame's arrival on the loop's clock
+        now = self.clock()
         perception_error = None
+        stamp = now
         if frame is not None:
             seq = frame.seq
+            host_time = getattr(frame, "host_time", None)
+            if host_time and not self.poll_status:
+                # Judged on when the frame reached this host (a frame that waited in a queue
+                # is that much older), expressed on the loop's clock.
+                stamp = now - min(max(0.0, self.wall() - host_time), 10.0)
             try:
                 # Steering needs the fused map only while stopped or going around; while the
                 # base runs the pattern, every fuse_every-th frame keeps it fresh.
                 fuse = (self.decider.mode is not Mode.SEARCHING
                         or frame.seq % max(cfg.fuse_every, 1) == 0)
                 out = self.pipeline.process(frame, fuse=fuse)
-                self.camera_health.update(now, valid=True)
+                self.camera_health.update(stamp, valid=True)
             except (PerceptionError, ModelError) as exc:  # also FeatureError
                 # A frame perception cannot judge is a bad input, not the end of the mission:
                 # STOP now and carry on when frames are good again.
                 self.perception_errors += 1
                 perception_error = f"perception: {type(exc).__name__}: {exc}"
                 log.warning("%s", perception_error)
-                self.camera_health.update(now, valid=False)
+                self.camera_health.update(stamp, valid=False)
         if out is not None:
             self.last_output = out
         status = self._status(now)
