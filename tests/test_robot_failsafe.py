@@ -568,3 +568,29 @@ def test_same_seed_same_decisions_on_an_idle_and_a_loaded_machine(tmp_path):
     csv2 = [line.split(",", 2)[::2] for line in (tmp_path / "loaded" / "decisions.csv").read_text().splitlines()]
     assert csv1[0] == ["t", "seq,healthy,traversable,ground,decision,command,v,w,mode,reason"]
     assert csv1 == csv2  # identical apart from the wall column
+
+
+@pytest.mark.firmware
+def test_firmware_reboot_is_detected_and_the_mission_resent(approach, classifier):
+    """The C firmware under simavr, reset button pressed mid-mission (rearm = healthy)."""
+    target = _target("firmware")
+    camera = ClearView(approach)
+    link = open_link(target.url)
+    try:
+        loop = _loop(camera, link, classifier, rearm="healthy", rearm_after_s=0.5)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
+        boot = link.boot_id
+        target.reset()
+        assert _step_until(loop, lambda: loop.failsafe_events, 5.0)
+        assert link.reboots == 1 and link.boot_id != boot
+        assert "rebooted" in loop.failsafe_events[-1].cause
+        assert any(r.command == "stop" and not r.healthy for r in loop.records[-3:])
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 8.0)
+        st, _ = link.status_age()
+        assert st.legs == 4 and st.boot_id == link.boot_id  # the pattern was sent to the new boot
+        assert loop.failsafe_events[-1].rearmed_t is not None
+    finally:
+        link.close()
+        camera.close()
+        target.close()
