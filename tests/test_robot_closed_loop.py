@@ -14,7 +14,8 @@ from robot.run import run_mission
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_expanding_square_with_obstacles_on_the_pattern(seed, tmp_path):
     cfg = RobotConfig(spacing=1.2, legs=4, speed=0.3, out=str(tmp_path / "run"), report_frames=2)
-    summary = run_mission(cfg, seed=seed, quiet=True, obstacles_on_path=1, max_wall_s=420)
+    # (simulated time: a slow machine takes longer, the wall limit only guards against a hang)
+    summary = run_mission(cfg, seed=seed, quiet=True, obstacles_on_path=1, max_wall_s=1500)
     # Assertions come from the simulator's own record (contacts, true path), not the loop.
     assert summary["collisions"] == 0, summary.get("collision_log")
     assert summary["result"] == "completed", summary["result"]
