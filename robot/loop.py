@@ -378,7 +378,17 @@ class RobotLoop:
                 cmd = Command("none")
         else:
             cmd = self.decider.step(inp)
+        errors = self.link_errors
         self._send(cmd, now)
+        if self.poll_status and self.link_errors > errors:
+            # Lock-step: before the world moves on, the base must have handled what was sent;
+            # a GET_STATUS answered is a barrier (the base handles frames in order).
+            for _ in range(3):
+                try:
+                    self.link.request_status()
+                    break
+                except Exception as exc:  # noqa: BLE001
+                    log.warning("link: barrier GET_STATUS failed: %s", exc)
         rec = StepRecord(
             t=now, seq=seq, healthy=healthy, traversable=(cur.traversable if fresh else None),
             ground=(cur.ground_found if fresh else None),

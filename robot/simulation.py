@@ -404,7 +404,11 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
         port = host_base.recv()
         camera = SimProcessCamera(host_world, StereoCalibration.from_dict(calib, source="sim"),
                                   seed, fps)
-        link = open_link(f"serial://{port}", auto_heartbeat_s=None)  # the loop owns liveness
+        # The loop owns liveness (no auto heartbeat). ACK waits are generous: in lock-step an
+        # acknowledged command is one the base executed at this frame's simulated time, and a
+        # loaded host must not give up on an ACK that is merely late.
+        link = open_link(f"serial://{port}", auto_heartbeat_s=None, ack_timeout_s=0.5,
+                         stop_retry_s=0.05, stop_deadline_s=3.0)
     except BaseException:
         world.kill()
         base.kill()
