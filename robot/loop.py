@@ -256,7 +256,15 @@ class RobotLoop:
         status, stamp = None, None
         try:
             if self.poll_status:
-                status = link.request_status()
+                # Lock-step: the base is there and only slow when the host is loaded; a late
+                # answer is waited for (bounded), so the decision does not depend on the load.
+                for attempt in range(5):
+                    try:
+                        status = link.request_status()
+                        break
+                    except Exception:  # noqa: BLE001 - re-raised after the last attempt
+                        if attempt == 4:
+                            raise
                 stamp = now
                 self._last_tx_wall = self.wall()
             elif hasattr(link, "status_age"):
