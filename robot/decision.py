@@ -88,6 +88,7 @@ class StopGoDecider:
         self.out_angle = 0.0                    # signed angle of the way out, for the way back
         self._merging = False                   # the current BYPASSING leg is the way back
         self._last_t: float | None = None
+        self.held_detour: Mode | None = None   # a detour stopped by bad inputs, to resume
         self.stops = 0
         self.detours = 0
 
@@ -103,16 +104,23 @@ class StopGoDecider:
         dt = 0.0 if self._last_t is None else max(0.0, inp.now - self._last_t)
         self._last_t = inp.now
         if inp.pattern_done:
+            self.held_detour = None
             self.mode = Mode.DONE
             return Command("stop", reason="pattern done")
-        if not inp.healthy:
-            # Unhealthy inputs always stop, and never count as "blocked by an obstacle".
+        if not inp.healthy or inp.odometry_xy is None or inp.odometry_heading is None:
+            # Unhealthy inputs always stop, and never count as "blocked by an obstacle"; never
+            # move on invented data (a detour step or a GO needs to know where the base is).
+            # A detour interrupted here is resumed, not abandoned: a GO from beside the
+            # obstacle would send the base diagonally back to its leg, into the obstacle.
             self.blocked_since = None
-            return self._stop(inp, inp.reason or "unhealthy input")
-        if inp.odometry_xy is None or inp.odometry_heading is None:
-            # Never move on invented data: a detour or a GO needs to know where the base is.
-            self.blocked_since = None
-            return self._stop(inp, "no fresh odometry")
+            if self.mode in DETOUR_MODES:
+                self.held_detour = self.mode
+            reason = (inp.reason or "unhealthy input") if not inp.healthy else "no fresh odometry"
+            return self._stop(inp, reason)
+        if self.held_detour is not None and self.mode is Mode.STOPPED:
+            self.mode, self.held_detour = self.held_detour, None
+            self._last_t = inp.now
+            return self._detour(inp, 0.0)
 
         if self.mode in DETOUR_MODES:
             return self._detour(inp, dt)
@@ -166,6 +174,7 @@ class StopGoDecider:
         return math.hypot(ox - sx, oy - sy)
 
     def _rejoin(self) -> Command:
+        self.held_detour = None
         self.mode = Mode.SEARCHING
         self.path_heading = None
         self._merging = False

@@ -441,6 +441,7 @@ class RobotLoop:
             log.warning("FAILSAFE at t=%.2f: %s; %s", now, cause, action)
             self.decider.mode = Mode.STOPPED
             self.decider.good_streak = 0
+            self.decider.held_detour = None  # odometry may have restarted: no detour to resume
         if in_fs or rebooted:
             self._in_failsafe = True
         if status is not None and not in_fs and not rebooted:
@@ -467,6 +468,7 @@ class RobotLoop:
             self.failsafe_recoveries += 1
             self.decider.mode = Mode.STOPPED
             self.decider.good_streak = 0
+            self.decider.held_detour = None  # odometry may have restarted: no detour to resume
             self._last_cmd = "stop"
             self._healthy_since = None
             if self.failsafe_events:

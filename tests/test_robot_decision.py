@@ -77,6 +77,7 @@ def test_no_odometry_never_moves_and_never_crashes():
                                 odometry_xy=xy, odometry_heading=heading))
             assert cmd.kind == "stop" and "odometry" in cmd.reason, (mode, cmd)
             assert d.mode is Mode.STOPPED
+        d.held_detour = None
     d = StopGoDecider(DecisionParams(resume_frames=1))
     assert d.step(Inputs(now=0.0, healthy=True, traversable=True)).kind == "stop"  # no GO
 
@@ -142,3 +143,21 @@ def test_stream_health_alive_rate_valid():
     for i in range(5):
         slow.update(1.0 * i)
     assert not slow.freq_ok(4.0) and "rate" in slow.why_not(4.0)
+
+
+def test_a_detour_interrupted_by_bad_inputs_resumes_instead_of_rejoining():
+    """A late STATUS beside the obstacle: STOP, then go on around it (a GO from there would
+    send the base diagonally back to its leg, into the obstacle)."""
+    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+                       heading_tolerance_rad=0.05, bypass_distance_m=0.5, pass_distance_m=0.6)
+    d = StopGoDecider(p)
+    d.step(_go(0.0))
+    d.step(_in(now=0.1, healthy=True, traversable=False, best_heading_rad=0.3))
+    d.step(_go(0.2, odometry_heading=0.8))
+    assert d.mode is Mode.BYPASSING
+    cmd = d.step(_in(now=0.3, healthy=False, traversable=True, reason="link: no fresh STATUS"))
+    assert cmd.kind == "stop" and d.mode is Mode.STOPPED
+    cmd = d.step(Inputs(now=0.4, healthy=True, traversable=True))  # no odometry yet
+    assert cmd.kind == "stop"
+    cmd = d.step(_go(0.5, odometry_heading=0.8, odometry_xy=(0.1, 0.1)))
+    assert cmd.kind == "drive" and cmd.v_mps > 0 and d.mode is Mode.BYPASSING  # not "go"
