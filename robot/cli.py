@@ -35,6 +35,7 @@ BENCH_TARGETS: dict[str, str] = {
     "terrain": "perception.terrain_bench:bench_terrain",
     "loop": "robot.bench:bench_loop",
     "depth": "robot.depth_bench:bench_depth",
+    "soak": "robot.soak:bench_soak",
 }
 
 

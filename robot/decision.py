@@ -1,6 +1,8 @@
 """Stop/go with hysteresis, and the detour state machine the loop drives.
 
-Pure and clocked by the caller. One bad frame stops at once; ``resume_frames`` good frames in a
+Pure and clocked by the caller, and it decides on measured data only: a GO or any detour step
+needs odometry (the loop passes it only from a fresh STATUS); without it the decider STOPs.
+One bad frame stops at once; ``resume_frames`` good frames in a
 row are needed to go again. When the way stays blocked for ``blocked_timeout_s`` the decider asks
 for a detour: turn toward the freest heading, drive a short way while it stays clear, then hand
 the pattern back to the base.
@@ -53,8 +55,8 @@ class Inputs:
     traversable: bool             # classifier (and, when available, fused map) says go
     best_heading_rad: float | None = None   # freest heading, + = left (counter-clockwise)
     free_ahead_m: float | None = None       # free distance straight ahead
-    odometry_xy: tuple[float, float] = (0.0, 0.0)
-    odometry_heading: float | None = None  # rad; turns are measured with it when known
+    odometry_xy: tuple[float, float] | None = None  # None: no fresh STATUS
+    odometry_heading: float | None = None  # rad; None: no fresh STATUS
     pattern_done: bool = False
     reason: str = ""
 
@@ -86,6 +88,7 @@ class StopGoDecider:
         self.out_angle = 0.0                    # signed angle of the way out, for the way back
         self._merging = False                   # the current BYPASSING leg is the way back
         self._last_t: float | None = None
+        self.held_detour: Mode | None = None   # a detour stopped by bad inputs, to resume
         self.stops = 0
         self.detours = 0
 
@@ -101,12 +104,23 @@ class StopGoDecider:
         dt = 0.0 if self._last_t is None else max(0.0, inp.now - self._last_t)
         self._last_t = inp.now
         if inp.pattern_done:
+            self.held_detour = None
             self.mode = Mode.DONE
             return Command("stop", reason="pattern done")
-        if not inp.healthy:
-            # Unhealthy inputs always stop, and never count as "blocked by an obstacle".
+        if not inp.healthy or inp.odometry_xy is None or inp.odometry_heading is None:
+            # Unhealthy inputs always stop, and never count as "blocked by an obstacle"; never
+            # move on invented data (a detour step or a GO needs to know where the base is).
+            # A detour interrupted here is resumed, not abandoned: a GO from beside the
+            # obstacle would send the base diagonally back to its leg, into the obstacle.
             self.blocked_since = None
-            return self._stop(inp, inp.reason or "unhealthy input")
+            if self.mode in DETOUR_MODES:
+                self.held_detour = self.mode
+            reason = (inp.reason or "unhealthy input") if not inp.healthy else "no fresh odometry"
+            return self._stop(inp, reason)
+        if self.held_detour is not None and self.mode is Mode.STOPPED:
+            self.mode, self.held_detour = self.held_detour, None
+            self._last_t = inp.now
+            return self._detour(inp, 0.0)
 
         if self.mode in DETOUR_MODES:
             return self._detour(inp, dt)
@@ -132,7 +146,7 @@ class StopGoDecider:
         self.mode = Mode.TURNING
         self.detours += 1
         self.turn_started = inp.now
-        best = float(inp.best_heading_rad or 0.0)
+        best = float(inp.best_heading_rad)
         sign = 1.0 if best >= 0 else -1.0
         self.turn_target = sign * min(max(abs(best), self.params.min_turn_rad), math.pi / 2)
         self.out_angle = self.turn_target
@@ -160,6 +174,7 @@ class StopGoDecider:
         return math.hypot(ox - sx, oy - sy)
 
     def _rejoin(self) -> Command:
+        self.held_detour = None
         self.mode = Mode.SEARCHING
         self.path_heading = None
         self._merging = False
