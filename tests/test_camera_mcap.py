@@ -12,7 +12,7 @@ import pytest
 from perception import disparity as fmt
 from perception.calibration import StereoCalibration
 from perception.camera import EndOfStream, Frame, open_camera
-from perception.camera.mcap_io import McapRecorder, record
+from perception.camera.mcap_io import McapRecorder, epoch_of, record
 from perception.errors import CameraError, FrameError
 from robot.cli import main
 
@@ -104,7 +104,9 @@ def test_channels_decode_with_only_the_schemas_in_the_file(tmp_path: Path) -> No
     name, left = seen["/stereo/left/image"]
     assert name == "foxglove.CompressedImage" and left.format == "png"
     assert np.array_equal(cv2.imdecode(np.frombuffer(left.data, np.uint8), cv2.IMREAD_UNCHANGED), src.left)
-    assert left.timestamp.seconds == 100
+    # the capture time on the Unix epoch (Frame.host_time is monotonic), not 0 or device time
+    t = left.timestamp.seconds + left.timestamp.nanos * 1e-9
+    assert t == pytest.approx(epoch_of(src.host_time), abs=1e-6) and t > 1.6e9
     name, cal = seen["/stereo/right/calibration"]
     assert name == "foxglove.CameraCalibration" and (cal.width, cal.height) == (64, 40)
     assert cal.P[3] == pytest.approx(-CALIB.f * CALIB.baseline)
@@ -211,3 +213,67 @@ def test_record_skips_an_unusable_frame_and_keeps_its_gap(tmp_path: Path) -> Non
     with open_camera(f"replay://{out}") as cam:
         assert [f.seq for f in cam] == [0, 2]
         assert cam.frames_dropped == 1
+
+
+def test_recording_hygiene_json_meta_no_empty_channels_increasing_times(tmp_path: Path) -> None:
+    """Frame metadata lands as JSON values (never reprs); only channels with messages are
+    declared; log times strictly increase per channel even for frames with equal host times."""
+    from mcap.reader import make_reader
+
+    frames = [Frame(left=np.full((40, 64), i, np.uint8), right=np.full((40, 64), i, np.uint8), seq=i,
+                    device_time=0.0, host_time=7.0,
+                    meta={"pose": np.array([[1.5, 2.0], [3.0, 4.0]]), "n": np.int64(3),
+                          "obj": object()})
+              for i in range(3)]
+    path = tmp_path / "h.mcap"
+    with McapRecorder(path, CALIB) as rec:
+        for f in frames:
+            rec.write(f)
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        counts = summary.statistics.channel_message_counts
+        declared = {c.id: c.topic for c in summary.channels.values()}
+        assert set(declared.values()) == {"/stereo/left/image", "/stereo/right/image", "/stereo/frame",
+                                          *("/stereo/left/calibration", "/stereo/right/calibration")}
+        assert all(counts.get(cid, 0) > 0 for cid in declared)
+        last: dict[str, int] = {}
+        infos = []
+        for _s, ch, m in reader.iter_messages(log_time_order=False):
+            assert m.log_time > last.get(ch.topic, 0)
+            last[ch.topic] = m.log_time
+            if ch.topic == "/stereo/frame":
+                infos.append(json.loads(m.data))
+    assert infos[0]["meta"] == {"pose": [[1.5, 2.0], [3.0, 4.0]], "n": 3}
+    assert infos[0]["meta_dropped"] == ["obj"]
+    assert "array(" not in path.read_bytes().decode("latin-1")
+
+
+def test_cli_record_says_when_frames_cannot_be_met(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "short.mcap"
+    assert main(["record", "--camera", f"replay://{DATA}", "--out", str(out), "--frames", "5"]) == 1
+    cap = capsys.readouterr()
+    assert "3 frames" in cap.out and "only 3 of the 5 frames" in cap.err
+
+
+def test_damaged_recording_replays_up_to_the_damage_and_exits_non_zero(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "r.mcap"
+    with McapRecorder(path, CALIB, chunk_size=4096) as rec:
+        for f in _frames(6):
+            rec.write(f)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    assert main(["camera", "--camera", f"replay://{cut}", "--frames", "6"]) == 1
+    cap = capsys.readouterr()
+    import re
+
+    m = re.search(r"damaged at byte (\d+) of (\d+) .*replayed the (\d+) frames", cap.err)
+    assert m, cap.err
+    offset, size, n = map(int, m.groups())
+    assert 0 < offset <= size == len(data[: int(len(data) * 0.6)])
+    assert f"read {n} frames" in cap.out and 1 <= n < 6
+    # re-recording a damaged recording says so too
+    assert main(["record", "--camera", f"replay://{cut}", "--out", str(tmp_path / "again.mcap")]) == 1
+    assert "damaged at byte" in capsys.readouterr().err

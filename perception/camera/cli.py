@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from ..errors import FrameError, PerceptionError
+from .base import EndOfStream
 
 ENV_CAMERA = "STEREOTRAV_CAMERA"
 CAMERA_HELP = (
@@ -36,11 +37,15 @@ def _cmd_record(args: argparse.Namespace) -> int:
     from .mcap_io import record
 
     t0 = time.monotonic()
+    if args.frames is not None and args.frames < 1:
+        print(f"stereotrav record: --frames must be >= 1, got {args.frames}", file=sys.stderr)
+        return 2
     try:
         with open_camera(args.camera) as cam:
             n = record(cam, args.out, frames=args.frames, duration_s=args.duration,
                        timeout=args.camera_timeout)
             stats = cam.stats()
+            damaged = getattr(cam, "damaged", None)
     except PerceptionError as exc:
         print(f"stereotrav record: {exc}", file=sys.stderr)
         return 2
@@ -48,7 +53,15 @@ def _cmd_record(args: argparse.Namespace) -> int:
     size = Path(args.out).stat().st_size
     print(f"wrote {args.out}: {n} frames in {dt:.1f} s ({size / 1e6:.1f} MB); "
           f"dropped {stats['frames_dropped']}, unusable {stats['frame_errors']}")
-    return 0
+    rc = 0
+    if damaged:
+        print(f"stereotrav record: warning: {damaged}", file=sys.stderr)
+        rc = 1
+    if args.frames is not None and n < args.frames:
+        print(f"stereotrav record: only {n} of the {args.frames} frames asked for: the camera "
+              f"{args.camera} ended after {n}", file=sys.stderr)
+        rc = 1
+    return rc
 
 
 def _save_frame(folder: Path, frame, calibration) -> None:
@@ -88,6 +101,9 @@ def _cmd_camera(args: argparse.Namespace) -> int:
             while got < args.frames:
                 try:
                     frame = cam.read(timeout=args.camera_timeout)
+                except EndOfStream:
+                    print(f"the camera ended after {got} frames")
+                    break
                 except PerceptionError as exc:
                     print(f"frame error: {exc}")
                     if not isinstance(exc, FrameError):
@@ -104,11 +120,15 @@ def _cmd_camera(args: argparse.Namespace) -> int:
                           f"device disparity={frame.disparity is not None}")
             dt = time.monotonic() - t0
             print(f"read {got} frames in {dt:.2f} s ({got / max(dt, 1e-9):.1f} fps); {cam.stats()}")
+            damaged = getattr(cam, "damaged", None)
             if args.save:
                 print(f"saved {got} pairs to {args.save} (NAME_left.png / NAME_right.png + calibration.json)")
     except PerceptionError as exc:
         print(f"stereotrav camera: {exc}", file=sys.stderr)
         return 2
+    if damaged:
+        print(f"stereotrav camera: warning: {damaged}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -1,27 +1,34 @@
-"""Record stereo frames to MCAP and replay them bit-exactly (``replay://FILE.mcap``).
+"""Record stereo frames to MCAP (through ``foxglove-sdk``) and replay them bit-exactly
+(``replay://FILE.mcap``).
 
 Layout of a recording (Foxglove opens it as is):
 
 - ``/stereo/left/image``, ``/stereo/right/image``, ``/stereo/color/image``: ``foxglove.CompressedImage``
-  (protobuf) holding lossless PNG (8-bit grey, or BGR for colour);
+  holding lossless PNG (8-bit grey, or BGR for colour), stamped with the capture time (Unix epoch);
 - ``/stereo/disparity``: the device disparity, ``foxglove.CompressedImage`` with a 16-bit PNG of the
   int16 fixed-point map reinterpreted as uint16 (channel metadata ``encoding=int16-dpp16``), so it
-  round-trips exactly (Foxglove shows it, with wrapped negative values);
+  round-trips exactly; written only by cameras that deliver one;
 - ``/stereo/left/calibration``, ``/stereo/right/calibration``: ``foxglove.CameraCalibration`` of the
   rectified pair (right ``P`` carries ``-f * baseline``), written with the first frame;
-- ``/stereo/frame``: JSON ``{seq, device_time, host_time, parts, meta}`` opening each frame;
+- ``/stereo/frame``: JSON ``{seq, device_time, host_time, capture_time, parts, meta}`` opening each
+  frame (``meta`` holds JSON values only: arrays become lists, anything else is left out and
+  named in ``meta_dropped``);
 - metadata ``stereotrav``: format version, camera URL, our calibration JSON.
 
-All messages of one frame carry the frame's ``seq`` in the MCAP ``sequence`` field and are written
-consecutively, so the reader groups them in file order. Images are stored as delivered (rectified,
-so the stored calibration has no maps); a recording of raw frames (``calib=none``) is rectified
-on replay with ``replay://FILE.mcap?calib=stereo.yaml``. The protobuf schemas are built at run time from descriptors (no generated
-code, no extra package beyond ``protobuf``, which ``onnx`` already needs).
+All messages of one frame carry the same log time (the capture time, made strictly increasing)
+and are written consecutively, so the reader groups them in file order. The foxglove-sdk writer
+writes a channel with its first message, so a recording never declares a channel it has no
+message on. Images are stored as delivered (rectified, so the stored calibration has no maps); a
+recording of raw frames (``calib=none``) is rectified on replay with
+``replay://FILE.mcap?calib=stereo.yaml``. The reader decodes the protobuf messages with the schemas
+stored in the file itself (as Foxglove does), so older recordings replay too.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import threading
 import time
 from dataclasses import replace
 from functools import lru_cache, partial
@@ -36,9 +43,10 @@ from ..calibration_io import apply_maps
 from ..errors import CameraError, FrameError
 from .base import CameraInfo, EndOfStream, Frame, Prefetcher, StereoSource, now
 
-__all__ = ["FORMAT_VERSION", "McapRecorder", "McapReplay", "record"]
+__all__ = ["FORMAT_VERSION", "McapRecorder", "McapReplay", "McapSession", "json_values", "record",
+           "RecordingDamaged"]
 
-FORMAT_VERSION = "1"
+FORMAT_VERSION = "2"
 TOPICS = {
     "left": "/stereo/left/image",
     "right": "/stereo/right/image",
@@ -52,79 +60,189 @@ _FRAME_SCHEMA = {
     "title": "stereotrav.FrameInfo",
     "properties": {
         "seq": {"type": "integer"}, "device_time": {"type": "number"},
-        "host_time": {"type": "number"}, "parts": {"type": "array", "items": {"type": "string"}},
-        "meta": {"type": "object"},
+        "host_time": {"type": "number"}, "capture_time": {"type": "number"},
+        "parts": {"type": "array", "items": {"type": "string"}},
+        "meta": {"type": "object"}, "meta_dropped": {"type": "array", "items": {"type": "string"}},
     },
 }
 
 
+@lru_cache(maxsize=16)
+def _message_class(name: str, encoding: str, data: bytes) -> type:
+    """The protobuf class of a schema stored in a recording (its FileDescriptorSet)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    if encoding != "protobuf":
+        raise FrameError(f"schema {name} is {encoding}, expected protobuf")
+    pool = descriptor_pool.DescriptorPool()
+    for fd in descriptor_pb2.FileDescriptorSet.FromString(data).file:
+        pool.Add(fd)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+def decode_message(schema: Any, data: bytes) -> Any:
+    """A protobuf message of a recording, decoded with the schema the file carries."""
+    return _message_class(schema.name, schema.encoding, bytes(schema.data)).FromString(data)
+
+
+def _decode_image(schema: Any, data: bytes) -> bytes:
+    return decode_message(schema, data).data
+
+
+class RecordingDamaged(EndOfStream):
+    """The end of a damaged recording: what came before the damage was delivered."""
+
+
 def _need_mcap() -> None:
     try:
+        import foxglove  # noqa: F401
         import google.protobuf  # noqa: F401
         import mcap  # noqa: F401
     except ImportError as exc:
         raise CameraError(
-            f"MCAP recording needs the 'mcap' and 'protobuf' packages (pip install 'stereotrav[tools]'): {exc}"
+            "MCAP recording needs the 'foxglove-sdk', 'mcap' and 'protobuf' packages "
+            f"(pip install 'stereotrav[tools]'): {exc}"
         ) from None
 
 
-@lru_cache(maxsize=1)
-def _schemas() -> tuple[bytes, type, type]:
-    """(FileDescriptorSet bytes, CompressedImage class, CameraCalibration class)."""
-    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
-
-    F = descriptor_pb2.FieldDescriptorProto
-    ts = descriptor_pb2.FileDescriptorProto()
-    timestamp_pb2.DESCRIPTOR.CopyToProto(ts)
-
-    def file(name: str, msg_name: str, fields: list[tuple[str, int, int, int]]) -> Any:
-        fdp = descriptor_pb2.FileDescriptorProto(
-            name=f"foxglove/{name}.proto", package="foxglove", syntax="proto3",
-            dependency=["google/protobuf/timestamp.proto"],
-        )
-        m = fdp.message_type.add(name=msg_name)
-        for fname, number, ftype, label in fields:
-            f = m.field.add(name=fname, number=number, type=ftype, label=label)
-            if ftype == F.TYPE_MESSAGE:
-                f.type_name = ".google.protobuf.Timestamp"
-        return fdp
-
-    opt, rep = F.LABEL_OPTIONAL, F.LABEL_REPEATED
-    img = file("CompressedImage", "CompressedImage", [
-        ("timestamp", 1, F.TYPE_MESSAGE, opt), ("frame_id", 4, F.TYPE_STRING, opt),
-        ("data", 2, F.TYPE_BYTES, opt), ("format", 3, F.TYPE_STRING, opt),
-    ])
-    cal = file("CameraCalibration", "CameraCalibration", [
-        ("timestamp", 1, F.TYPE_MESSAGE, opt), ("frame_id", 9, F.TYPE_STRING, opt),
-        ("width", 2, F.TYPE_FIXED32, opt), ("height", 3, F.TYPE_FIXED32, opt),
-        ("distortion_model", 4, F.TYPE_STRING, opt), ("D", 5, F.TYPE_DOUBLE, rep),
-        ("K", 6, F.TYPE_DOUBLE, rep), ("R", 7, F.TYPE_DOUBLE, rep), ("P", 8, F.TYPE_DOUBLE, rep),
-    ])
-    pool = descriptor_pool.DescriptorPool()
-    for fdp in (ts, img, cal):
-        pool.Add(fdp)
-    img_cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.CompressedImage"))
-    cal_cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.CameraCalibration"))
-    fds_img = descriptor_pb2.FileDescriptorSet(file=[ts, img]).SerializeToString()
-    fds_cal = descriptor_pb2.FileDescriptorSet(file=[ts, cal]).SerializeToString()
-    return (fds_img, fds_cal), img_cls, cal_cls  # type: ignore[return-value]
+def json_values(value: Any) -> tuple[Any, bool]:
+    """``value`` as plain JSON values (numpy arrays and scalars, tuples, paths converted);
+    returns ``(converted, ok)`` with ``ok`` False when something could not be (never a repr)."""
+    if value is None or isinstance(value, (bool, str)):
+        return value, True
+    if isinstance(value, (int, np.integer)):
+        return int(value), True
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return (v if math.isfinite(v) else None), True
+    if isinstance(value, np.bool_):
+        return bool(value), True
+    if isinstance(value, np.ndarray):
+        return json_values(value.tolist())
+    if isinstance(value, Path):
+        return str(value), True
+    if isinstance(value, (list, tuple)):
+        out, ok = [], True
+        for v in value:
+            c, good = json_values(v)
+            out.append(c)
+            ok &= good
+        return out, ok
+    if isinstance(value, dict):
+        out_d, ok = {}, True
+        for k, v in value.items():
+            c, good = json_values(v)
+            if good:
+                out_d[str(k)] = c
+            ok &= good
+        return out_d, ok
+    return None, False
 
 
-def _stamp(msg: Any, t: float) -> None:
-    sec = int(np.floor(t))
-    msg.timestamp.seconds = sec
-    msg.timestamp.nanos = min(round((t - sec) * 1e9), 999_999_999)
-
-
-def _json_safe(meta: dict[str, Any]) -> dict[str, Any]:
-    out = {}
+def _json_meta(meta: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    out, dropped = {}, []
     for k, v in meta.items():
+        c, ok = json_values(v)
+        if ok:
+            out[str(k)] = c
+        else:
+            dropped.append(str(k))
+    return out, dropped
+
+
+#: seconds to add to ``time.monotonic()`` (Frame.host_time) for the Unix epoch
+_EPOCH_OFFSET = time.time() - time.monotonic()
+
+
+def epoch_of(host_time: float) -> float:
+    """A monotonic host timestamp (:func:`perception.camera.base.now`) as Unix epoch seconds."""
+    return host_time + _EPOCH_OFFSET
+
+
+def timestamp(t_epoch: float):
+    from foxglove.messages import Timestamp
+
+    sec = int(math.floor(t_epoch))
+    return Timestamp(sec=sec, nsec=min(round((t_epoch - sec) * 1e9), 999_999_999))
+
+
+class McapSession:
+    """One MCAP file written with foxglove-sdk: its own logging context (so nothing else the
+    process logs lands in it), named JSON channels, and log times strictly increasing per topic.
+
+    Thread-safe: the robot recording logs link frames from the link's reader thread.
+    """
+
+    def __init__(self, path: str | Path, *, chunk_size: int = 1 << 20) -> None:
+        _need_mcap()
+        import foxglove
+        from foxglove.mcap import MCAPWriteOptions
+
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.context = foxglove.Context()
+        # PNG payloads do not compress further; small chunks keep most of a killed recording
+        opts = MCAPWriteOptions(compression=None, chunk_size=chunk_size, profile="")
         try:
-            json.dumps(v)
-            out[str(k)] = v
-        except (TypeError, ValueError):
-            out[str(k)] = repr(v)
-    return out
+            self.writer = foxglove.open_mcap(str(self.path), allow_overwrite=True,
+                                             context=self.context, writer_options=opts)
+        except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types
+            raise CameraError(f"cannot write {self.path}: {exc}") from None
+        self._lock = threading.Lock()
+        self._last: dict[str, int] = {}
+        self._channels: dict[str, Any] = {}
+        self.closed = False
+
+    def log_time(self, topic: str, t_ns: int | None = None) -> int:
+        """A log time for ``topic``: ``t_ns`` (default now), moved 1 ns past the topic's last."""
+        t = time.time_ns() if t_ns is None else int(t_ns)
+        with self._lock:
+            last = self._last.get(topic)
+            if last is not None and t <= last:
+                t = last + 1
+            self._last[topic] = t
+        return t
+
+    def channel(self, topic: str, factory) -> Any:
+        """The channel of ``topic``, made by ``factory(context=...)`` the first time."""
+        with self._lock:
+            ch = self._channels.get(topic)
+            if ch is None:
+                ch = self._channels[topic] = factory(context=self.context)
+        return ch
+
+    def json_channel(self, topic: str, schema: dict[str, Any], metadata: dict[str, str] | None = None):
+        import foxglove
+
+        def make(context):
+            return foxglove.Channel(
+                topic, message_encoding="json", context=context, metadata=metadata or {},
+                schema=foxglove.Schema(name=schema.get("title", topic), encoding="jsonschema",
+                                       data=json.dumps(schema).encode()))
+
+        return self.channel(topic, make)
+
+    def log_json(self, topic: str, schema: dict[str, Any], msg: dict[str, Any],
+                 t_ns: int | None = None) -> int:
+        t = self.log_time(topic, t_ns)
+        if not self.closed:
+            self.json_channel(topic, schema).log(json.dumps(msg).encode(), log_time=t)
+        return t
+
+    def log(self, topic: str, factory, msg: Any, t_ns: int | None = None) -> int:
+        t = self.log_time(topic, t_ns)
+        if not self.closed:
+            self.channel(topic, factory).log(msg, log_time=t)
+        return t
+
+    def write_metadata(self, name: str, values: dict[str, str]) -> None:
+        self.writer.write_metadata(name, {str(k): str(v) for k, v in values.items()})
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        self.writer.close()
 
 
 class McapRecorder:
@@ -132,22 +250,23 @@ class McapRecorder:
 
     Parameters
     ----------
-    path : output ``.mcap`` file (its folder is created)
+    path : output ``.mcap`` file (its folder is created); ignored when ``session`` is given
     calibration : rectified calibration of the frames, stored as metadata and CameraCalibration
     camera_url : where the frames came from (metadata only)
     png_level : PNG compression 0-9; 1 keeps recording cheap at camera rate (still lossless)
     chunk_size : bytes per MCAP chunk; a recording cut short keeps its complete chunks
+    session : an open :class:`McapSession` to add the camera channels to (the whole-run
+        recording); it is then closed by its owner, not by :meth:`close`
     """
 
     def __init__(
-        self, path: str | Path, calibration: StereoCalibration | None, *, camera_url: str = "",
-        png_level: int = 1, chunk_size: int = 1 << 20,
+        self, path: str | Path | None, calibration: StereoCalibration | None, *, camera_url: str = "",
+        png_level: int = 1, chunk_size: int = 1 << 20, session: McapSession | None = None,
     ) -> None:
         _need_mcap()
-        from mcap.writer import CompressionType, Writer
-
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._own = session is None
+        self.session = session or McapSession(path, chunk_size=chunk_size)  # type: ignore[arg-type]
+        self.path = self.session.path
         self.calibration = calibration
         # Huffman-only deflate: lossless, smaller and quicker to write than the default strategy
         # on camera images (measured here: 119 KB vs 139 KB, 13 vs 18 ms per 640x400 view)
@@ -157,32 +276,14 @@ class McapRecorder:
 
         # the views are encoded concurrently (imencode releases the GIL)
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="mcap-encode")
-        self._file: BinaryIO | None = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        # PNG payloads do not compress further; small chunks keep most of a killed recording
-        self._writer = Writer(self._file, compression=CompressionType.NONE, chunk_size=chunk_size)
-        self._writer.start(profile="", library="stereotrav")
-        (fds_img, fds_cal), self._img_cls, self._cal_cls = _schemas()
-        img_schema = self._writer.register_schema("foxglove.CompressedImage", "protobuf", fds_img)
-        cal_schema = self._writer.register_schema("foxglove.CameraCalibration", "protobuf", fds_cal)
-        frame_schema = self._writer.register_schema(
-            "stereotrav.FrameInfo", "jsonschema", json.dumps(_FRAME_SCHEMA).encode()
-        )
-        self._ch = {
-            part: self._writer.register_channel(
-                topic, "protobuf", img_schema,
-                metadata={"encoding": "int16-dpp16"} if part == "disparity" else {},
-            )
-            for part, topic in TOPICS.items()
-        }
-        self._frame_ch = self._writer.register_channel(FRAME_TOPIC, "json", frame_schema)
-        self._cal_ch = [self._writer.register_channel(t, "protobuf", cal_schema) for t in CALIB_TOPICS]
-        self._writer.add_metadata("stereotrav", {
+        self.session.write_metadata("stereotrav", {
             "format_version": FORMAT_VERSION,
             "camera_url": camera_url,
             "calibration": json.dumps(calibration.to_dict()) if calibration else "",
             "calibration_source": calibration.source if calibration else "",
         })
         self.frames_written = 0
+        self._closed = False
 
     def _encode(self, img: np.ndarray, what: str) -> bytes:
         ok, buf = cv2.imencode(".png", img, self._png)
@@ -190,26 +291,30 @@ class McapRecorder:
             raise FrameError(f"cannot PNG-encode the {what} image ({img.dtype}, {img.shape})")
         return buf.tobytes()
 
-    def _calibration_messages(self, log_time: int, device_time: float, seq: int) -> None:
+    def _calibration_messages(self, t_ns: int, t_epoch: float) -> None:
+        from foxglove.channels import CameraCalibrationChannel
+        from foxglove.messages import CameraCalibration
+
         c = self.calibration
         if c is None:
             return
-        for i, (ch, frame_id) in enumerate(zip(self._cal_ch, ("left", "right"), strict=True)):
-            m = self._cal_cls()
-            _stamp(m, device_time)
-            m.frame_id = frame_id
-            m.width, m.height = c.width, c.height
-            m.distortion_model = "plumb_bob"
-            m.D.extend([0.0] * 5)
+        for i, (topic, frame_id) in enumerate(zip(CALIB_TOPICS, ("left", "right"), strict=True)):
             cx = c.cx + (c.doffs if i else 0.0)
-            m.K.extend([c.f, 0, cx, 0, c.f, c.cy, 0, 0, 1])
-            m.R.extend([1, 0, 0, 0, 1, 0, 0, 0, 1])
-            m.P.extend([c.f, 0, cx, -c.f * c.baseline if i else 0.0, 0, c.f, c.cy, 0, 0, 0, 1, 0])
-            self._writer.add_message(ch, log_time, m.SerializeToString(), log_time, sequence=seq)
+            m = CameraCalibration(
+                timestamp=timestamp(t_epoch), frame_id=frame_id, width=c.width, height=c.height,
+                distortion_model="plumb_bob", D=[0.0] * 5,
+                K=[c.f, 0, cx, 0, c.f, c.cy, 0, 0, 1], R=[1, 0, 0, 0, 1, 0, 0, 0, 1],
+                P=[c.f, 0, cx, -c.f * c.baseline if i else 0.0, 0, c.f, c.cy, 0, 0, 0, 1, 0],
+            )
+            self.session.log(topic, partial(CameraCalibrationChannel, topic), m, t_ns)
 
-    def write(self, frame: Frame) -> None:
-        """Append one frame (left, right, and colour/disparity when present)."""
-        if self._file is None:
+    def write(self, frame: Frame) -> int:
+        """Append one frame (left, right, and colour/disparity when present); returns its log
+        time (ns), shared by all its messages."""
+        from foxglove.channels import CompressedImageChannel
+        from foxglove.messages import CompressedImage
+
+        if self._closed or self.session.closed:
             raise CameraError(f"recorder {self.path} is closed")
         parts = {"left": frame.left, "right": frame.right}
         if frame.color is not None:
@@ -218,33 +323,38 @@ class McapRecorder:
             if frame.disparity.dtype != np.int16:
                 raise FrameError(f"device disparity must be int16, got {frame.disparity.dtype}")
             parts["disparity"] = frame.disparity.view(np.uint16)
-        log_time = time.time_ns()
-        seq = int(frame.seq) & 0xFFFFFFFF
-        if self.frames_written == 0:
-            self._calibration_messages(log_time, frame.device_time, seq)
-        info = {"seq": int(frame.seq), "device_time": float(frame.device_time),
-                "host_time": float(frame.host_time), "parts": list(parts), "meta": _json_safe(frame.meta)}
         futures = {part: self._pool.submit(self._encode, img, part) for part, img in parts.items()}
+        t_epoch = epoch_of(frame.host_time)
+        # one log time for the whole frame, past the last one on every topic it writes to
+        t_ns = max(self.session.log_time(tp, round(t_epoch * 1e9))
+                   for tp in (FRAME_TOPIC, *(TOPICS[p] for p in parts)))
+        if self.frames_written == 0:
+            self._calibration_messages(t_ns, t_epoch)
+        meta, dropped = _json_meta(frame.meta)
+        info = {"seq": int(frame.seq), "device_time": float(frame.device_time),
+                "host_time": float(frame.host_time), "capture_time": t_epoch,
+                "parts": list(parts), "meta": meta}
+        if dropped:
+            info["meta_dropped"] = dropped
         encoded = {part: fut.result() for part, fut in futures.items()}
-        self._writer.add_message(self._frame_ch, log_time, json.dumps(info).encode(), log_time, sequence=seq)
+        self.session.log_json(FRAME_TOPIC, _FRAME_SCHEMA, info, t_ns)
+        stamp = timestamp(t_epoch)
         for part, data in encoded.items():
-            m = self._img_cls()
-            _stamp(m, frame.device_time)
-            m.frame_id = part
-            m.format = "png"
-            m.data = data
-            self._writer.add_message(self._ch[part], log_time, m.SerializeToString(), log_time, sequence=seq)
+            topic = TOPICS[part]
+            meta_ch = {"encoding": "int16-dpp16"} if part == "disparity" else {}
+            self.session.log(topic, partial(CompressedImageChannel, topic, metadata=meta_ch),
+                             CompressedImage(timestamp=stamp, frame_id=part, data=data, format="png"),
+                             t_ns)
         self.frames_written += 1
+        return t_ns
 
     def close(self) -> None:
-        if self._file is None:
+        if self._closed:
             return
+        self._closed = True
         self._pool.shutdown(wait=True)
-        try:
-            self._writer.finish()
-        finally:
-            self._file.close()
-            self._file = None
+        if self._own:
+            self.session.close()
 
     def __enter__(self) -> McapRecorder:
         return self
@@ -296,7 +406,9 @@ class McapReplay(StereoSource):
 
     The file is read on the reader's thread; PNG decoding runs ahead on the prefetch workers.
     A damaged or truncated file raises :class:`FrameError` once (what came before is delivered),
-    then the stream ends.
+    naming the byte offset and the number of frames before the damage; the stream then ends
+    with :class:`RecordingDamaged` and :attr:`damaged` holds the message, so commands can exit
+    non-zero.
     """
 
     def __init__(
@@ -308,7 +420,9 @@ class McapReplay(StereoSource):
         _need_mcap()
         self.path = path
         self.rate, self.loop, self.start = rate, loop, int(start)
-        _, self._img_cls, _ = _schemas()
+        self.damaged: str | None = None
+        self._groups = 0  # complete frames parsed from the file (the prefetcher runs ahead)
+        self._size = path.stat().st_size if path.exists() else 0
         meta = self._read_metadata()
         if calibration is None and use_stored_calibration and meta.get("calibration"):
             try:
@@ -340,6 +454,8 @@ class McapReplay(StereoSource):
         self._prefetch = Prefetcher(self._jobs(first), depth=prefetch, workers=2, end=self._end)
 
     def _end(self) -> EndOfStream:
+        if self.damaged:
+            return RecordingDamaged(self.damaged)
         return EndOfStream(f"end of recording {self.path} after {self.frames_read} frames")
 
     def _read_metadata(self) -> dict[str, str]:
@@ -367,36 +483,41 @@ class McapReplay(StereoSource):
         reader = NonSeekingReader(self._file)
         self._it = reader.iter_messages(topics=[FRAME_TOPIC, *TOPICS.values()], log_time_order=False)
 
+    def _damage(self, what: str) -> FrameError:
+        offset = self._file.tell() if self._file is not None and not self._file.closed else -1
+        self.damaged = (f"{self.path}: recording damaged at byte {offset} of {self._size} ({what}); "
+                        f"replayed the {self._groups} frames before the damage")
+        self._it = iter(())
+        return FrameError(self.damaged)
+
     def _next_group(self) -> tuple[dict[str, Any], dict[str, bytes]] | None:
         """(frame info, part -> PNG bytes) of the next frame, None at the end."""
         info = None
+        info_time = None
         parts: dict[str, bytes] = {}
         topic_part = {t: p for p, t in TOPICS.items()}
         try:
-            for _schema, channel, message in self._it:
+            for schema, channel, message in self._it:
                 if channel.topic == FRAME_TOPIC:
                     if info is not None:
                         raise FrameError(f"{self.path}: frame {info['seq']} lacks {set(info['parts']) - set(parts)}")
-                    info = json.loads(message.data)
+                    info, info_time = json.loads(message.data), message.log_time
                     if not info["parts"]:
+                        self._groups += 1
                         return info, parts
                     continue
-                if info is None or message.sequence != (int(info["seq"]) & 0xFFFFFFFF):
+                if info is None or message.log_time != info_time:
                     raise FrameError(f"{self.path}: image on {channel.topic} outside its frame")
-                m = self._img_cls()
-                m.ParseFromString(message.data)
-                parts[topic_part[channel.topic]] = m.data
+                parts[topic_part[channel.topic]] = _decode_image(schema, message.data)
                 if set(parts) >= set(info["parts"]):
+                    self._groups += 1
                     return info, parts
         except FrameError:
             raise
         except Exception as exc:  # noqa: BLE001 - truncated/corrupt file: report once, then end
-            self._it = iter(())
-            raise FrameError(
-                f"{self.path}: recording damaged after {self.frames_read} frames: {type(exc).__name__} {exc}"
-            ) from None
+            raise self._damage(f"{type(exc).__name__}: {exc}") from None
         if info is not None:
-            raise FrameError(f"{self.path}: recording ends inside frame {info['seq']}")
+            raise self._damage(f"it ends inside frame {info['seq']}")
         return None
 
     def _jobs(self, first: tuple[dict[str, Any], dict[str, bytes]]):
