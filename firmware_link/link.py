@@ -154,6 +154,9 @@ class Link:
         self._replies: dict[int, P.Status] = {}
         self._closed = False
         self._connected = False
+        #: byte taps: ``callback(direction, data, t)`` with every chunk written ("tx") or read
+        #: ("rx"), for recordings; see :meth:`add_tap`
+        self._taps: list[Callable[[str, bytes, float], None]] = []
         self.transport.open()
         self._connected = True
         self._write(b"\x00")  # flush whatever half frame the base may hold
@@ -175,6 +178,23 @@ class Link:
                 self._connected = False
                 raise LinkDisconnected(f"{self.transport.description}: {exc}") from exc
             self._last_tx = self.clock()
+            self._tap("tx", data, self._last_tx)
+
+    def add_tap(self, callback: Callable[[str, bytes, float], None]) -> None:
+        """Also hand every chunk of bytes written or read to ``callback(direction, data, t)``
+        (``t`` on the link's clock). Called on the writing thread or the reader thread: keep
+        it short; an exception in it is ignored so a recorder can never break the link."""
+        self._taps = [*self._taps, callback]
+
+    def remove_tap(self, callback: Callable[[str, bytes, float], None]) -> None:
+        self._taps = [t for t in self._taps if t is not callback]
+
+    def _tap(self, direction: str, data: bytes, t: float) -> None:
+        for tap in self._taps:
+            try:
+                tap(direction, bytes(data), t)
+            except Exception:  # noqa: BLE001 - a recorder must never break the link
+                pass
 
     def _run(self) -> None:
         while not self._stop_evt.is_set():
@@ -188,6 +208,8 @@ class Link:
                 self._connected = False
                 continue
             if data:
+                if self._taps:
+                    self._tap("rx", data, self.clock())
                 self._on_bytes(data)
             hb = self.auto_heartbeat_s
             # no extra heartbeat while a command is in flight: its retries feed the deadman

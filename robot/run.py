@@ -50,7 +50,7 @@ def _status_line(loop, t0: float, now: float, cover: float | None, link) -> str:
     frames = [r for r in recs[-30:] if r.seq is not None]
     fps = (len(frames) - 1) / (frames[-1].t - frames[0].t) if len(frames) > 1 and frames[-1].t > frames[0].t else 0.0
     last = recs[-1] if recs else None
-    st = loop.link.status()
+    st = link.status()  # the real link: the loop's may be a recording proxy
     h = _health(link)
     leg = f"{st.leg}/{st.legs}" if st is not None else "?"
     rtt = f"{h.rtt_median_s * 1e3:.1f}ms" if h.rtt_median_s else "-"
@@ -62,8 +62,12 @@ def _status_line(loop, t0: float, now: float, cover: float | None, link) -> str:
 
 
 def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, quiet: bool = False,
-                obstacles_on_path: int = 2, max_wall_s: float | None = None) -> dict[str, Any]:
-    """Run one mission with ``cfg`` and write the report; returns the summary."""
+                obstacles_on_path: int = 2, max_wall_s: float | None = None,
+                record: Path | str | None = None, live: Any = None) -> dict[str, Any]:
+    """Run one mission with ``cfg`` and write the report; returns the summary.
+
+    ``record``: also write the whole run to this MCAP file (:mod:`robot.recording`).
+    ``live``: a :class:`robot.live.LiveOptions` to serve the live view and status page."""
     from models.runtime import TraversabilityClassifier
     from perception.terrain import DEFAULT_SPEC
 
@@ -74,6 +78,16 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
 
     out = Path(out or cfg.out)
     pattern = pattern_from_config(cfg)
+    viewer = None
+    if live is not None:
+        from .live import LiveView
+
+        # started first, so a viewer can connect while the simulation starts
+        viewer = LiveView(live)
+        if not quiet:
+            print(f"live: Foxglove WebSocket ws://{live.host}:{viewer.port}"
+                  + (f", status page http://{live.host}:{viewer.web.port}/" if viewer.web else ""),
+                  flush=True)
     model_path = Path(cfg.model) if cfg.model else shipped_model_path()
     spec = DEFAULT_SPEC
     classifier = TraversabilityClassifier.load(model_path, expected_spec=spec)
@@ -122,7 +136,27 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
                 frames_kept.append((f"frame_{rec.seq:05d}_{rec.mode}",
                                     overlay(img, output.fusion.classes)))
 
-    loop = RobotLoop(camera, link, pipeline, cfg, on_step=on_step)
+    recorder = None
+    loop_camera, loop_link, loop_clock = camera, link, time.monotonic
+    if record is not None:
+        from .recording import RunRecorder
+
+        recorder = RunRecorder(record, calibration=calib, camera_url=camera.camera_info.url,
+                               run_meta={"config": cfg.to_dict(), "seed": seed,
+                                         "model": str(model_path), "simulated": simulated,
+                                         "obstacles_on_path": obstacles_on_path})
+        loop_camera, loop_link, loop_clock = recorder.wrap(camera, link, loop_clock)
+    hooks = [h for h in (on_step, recorder.on_step if recorder else None,
+                         viewer.on_step if viewer else None) if h is not None]
+
+    def step_hooks(rec, output):
+        for h in hooks:
+            h(rec, output)
+
+    loop = RobotLoop(loop_camera, loop_link, pipeline, cfg, clock=loop_clock, on_step=step_hooks)
+    if viewer is not None:
+        viewer.attach(loop, link=link, camera=camera, calibration=calib,
+                      pattern=pattern_polyline(pattern))
     prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
     t0 = time.monotonic()
     result = "completed"
@@ -135,6 +169,9 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             loop.step()
             now = time.monotonic()
             if loop.done:
+                break
+            if viewer is not None and viewer.stop_requested:
+                result = "stopped from the status page"
                 break
             if loop.camera_ended:
                 result = "camera stream ended"
@@ -162,6 +199,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         result = f"aborted: {type(exc).__name__}: {exc}"
     finally:
         loop.safe_stop()
+        if viewer is not None:
+            viewer.close()
         if prev is not None:
             signal.signal(signal.SIGTERM, prev)
         if not quiet:
@@ -214,6 +253,9 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             f"{'' if r.ground is None else int(r.ground)},"
             f"{'' if r.decision is None else f'{r.decision:.4f}'},{r.command},{r.v:.3f},{r.w:.3f},"
             f"{r.mode},\"{r.reason}\"\n" for r in loop.records))
+    if recorder is not None:
+        recorder.close({k: v for k, v in summary.items() if k not in ("latency", "config")})
+        summary["recording"] = str(recorder.path)
     if harness is not None:
         harness.close()
     else:
@@ -240,8 +282,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"stereotrav run: {exc}", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    live = None
+    if args.live:
+        from .live import LiveOptions
+
+        live = LiveOptions(port=args.live_port, host=args.live_host or "127.0.0.1",
+                           web_port=args.web_port)
     try:
-        summary = run_mission(cfg, seed=args.seed, quiet=args.quiet)
+        summary = run_mission(cfg, seed=args.seed, quiet=args.quiet, record=args.record, live=live)
     except (RobotError, OSError) as exc:
         print(f"stereotrav run: {exc}", file=sys.stderr)
         return 2
@@ -259,6 +307,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"{summary['stops']} stops, {summary['detours']} detours, "
           f"{summary.get('collisions', 0)} collisions, {summary['fps']:.1f} fps")
     print(f"run: report in {out}/summary.md (path.png, frames/, summary.json, decisions.csv)")
+    if summary.get("recording"):
+        print(f"run: recording in {summary['recording']} (replay-check it with "
+              f"'stereotrav replay-check {summary['recording']}')")
     return 0 if summary["result"] in ("completed", "duration reached", "camera stream ended") else 1
 
 
@@ -276,4 +327,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", help="TOML config file (else $STEREOTRAV_CONFIG)")
     p.add_argument("--seed", type=int, default=1, help="simulated world seed (default 1)")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--record", metavar="FILE.mcap",
+                   help="record the whole run (frames, perception, decisions, link bytes, STATUS)")
+    p.add_argument("--live", action="store_true",
+                   help="serve the live view (Foxglove WebSocket) and the status page")
+    p.add_argument("--live-port", type=int, default=8765, help="Foxglove WebSocket port (default 8765)")
+    p.add_argument("--live-host", metavar="ADDR",
+                   help="interface the live servers listen on (default 127.0.0.1 only)")
+    p.add_argument("--web-port", type=int, default=8080, help="status page port (default 8080)")
     p.set_defaults(func=_cmd_run)

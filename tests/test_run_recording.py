@@ -1,0 +1,124 @@
+"""Whole-run recording: a simulated mission recorded with ``run --record`` opens with the
+official ``mcap`` reader, declares no empty channel, has strictly increasing log times per
+channel, and its link bytes decode to the commands the loop decided (decisions.csv)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+
+from firmware_link import protocol as P
+from robot.cli import main
+
+pytestmark = pytest.mark.slow
+
+RUN_S = 15  # the 60-s figure is from a manual run (see the README)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> tuple[Path, Path]:
+    tmp = tmp_path_factory.mktemp("rec")
+    mcap_path, out = tmp / "run.mcap", tmp / "report"
+    rc = main(["run", "--duration", str(RUN_S), "--quiet", "--out", str(out),
+               "--record", str(mcap_path)])
+    assert rc == 0
+    return mcap_path, out
+
+
+def test_recording_opens_with_the_mcap_reader_and_every_channel_has_messages(recorded) -> None:
+    from mcap.reader import make_reader
+
+    path, out = recorded
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        counts = summary.statistics.channel_message_counts
+        topics = {c.id: c.topic for c in summary.channels.values()}
+        empty = [t for cid, t in topics.items() if counts.get(cid, 0) == 0]
+        assert not empty, f"declared channels without messages: {empty}"
+        for need in ("/stereo/left/image", "/stereo/right/image", "/perception/ground",
+                     "/perception/features", "/perception/verdict", "/perception/fused_map",
+                     "/loop/step", "/loop/decision", "/link/tx", "/link/rx", "/base/status"):
+            assert need in topics.values(), need
+        last: dict[str, int] = {}
+        n = 0
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
+            assert message.log_time > last.get(channel.topic, 0), channel.topic
+            last[channel.topic] = message.log_time
+            n += 1
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert n == sum(counts.values())
+    run_meta = meta["stereotrav.run"]
+    assert json.loads(run_meta["config"])["mission"] == "expanding-square"  # JSON, not a repr
+    # true timestamps: within the run's wall-clock span, not 0 or simulation time
+    report = json.loads((out / "summary.json").read_text())
+    assert min(last.values()) > 1.6e18
+    assert report["frames_processed"] == counts[
+        next(cid for cid, t in topics.items() if t == "/stereo/frame")]
+
+
+def _steps_and_tx(path: Path):
+    from mcap.reader import make_reader
+
+    steps, tx = [], defaultdict(list)
+    with open(path, "rb") as fh:
+        for _s, ch, m in make_reader(fh).iter_messages(topics=["/loop/step", "/link/tx"],
+                                                       log_time_order=False):
+            d = json.loads(m.data)
+            if ch.topic == "/loop/step":
+                steps.append(d)
+            elif d.get("from_loop"):
+                # decode the raw bytes ourselves: the decoded field is not trusted here
+                fr = P.decode_frame(bytes.fromhex(d["raw"]))
+                if not tx[d["step"]] or tx[d["step"]][-1][0] != fr.seq:  # a resend: same seq
+                    tx[d["step"]].append((fr.seq, fr.message()))
+    return steps, tx
+
+
+def test_link_bytes_decode_to_the_commands_in_decisions_csv(recorded) -> None:
+    path, out = recorded
+    rows = list(csv.DictReader(open(out / "decisions.csv")))
+    steps, tx = _steps_and_tx(path)
+    assert len(rows) == len(steps) > 5
+    motion_seen = 0
+    for i, (row, step) in enumerate(zip(rows, steps, strict=True)):
+        assert step["step"] == i and str(step["record"]["seq"] or "") == row["seq"]
+        msgs = [m for _, m in tx[i]]
+        motion = [m for m in msgs if isinstance(m, (P.Go, P.Drive))]
+        cmd = row["command"]
+        if cmd == "drive":
+            assert len(motion) == 1 and isinstance(motion[0], P.Drive), (i, msgs)
+            assert motion[0].v_mm_s == round(float(row["v"]) * 1000)
+            assert motion[0].w_mrad_s == round(float(row["w"]) * 1000)
+        elif cmd == "go":
+            assert len(motion) == 1 and isinstance(motion[0], P.Go), (i, msgs)
+        else:
+            assert not motion, (i, cmd, msgs)
+            allowed = (P.Stop, P.Heartbeat) + ((P.Arm, P.Search) if i == 0 or cmd == "stop" else ())
+            assert all(isinstance(m, allowed) for m in msgs), (i, cmd, msgs)
+        motion_seen += len(motion)
+        # what the loop asked the link for is what went on the wire, in order
+        assert [type(m).__name__.upper() for m in msgs] == [
+            s["cmd"].upper() for s in step["sent"]], (i, msgs, step["sent"])
+    assert motion_seen > 0, "the robot never moved: nothing to compare"
+
+
+def test_base_status_decodes_from_the_rx_bytes(recorded) -> None:
+    from mcap.reader import make_reader
+
+    path, _ = recorded
+    statuses, from_bytes = [], []
+    with open(path, "rb") as fh:
+        for _s, ch, m in make_reader(fh).iter_messages(topics=["/base/status", "/link/rx"],
+                                                       log_time_order=False):
+            d = json.loads(m.data)
+            if ch.topic == "/base/status":
+                statuses.append(d["uptime_ms"])
+            elif d["type"] == "STATUS":
+                from_bytes.append(P.decode_frame(bytes.fromhex(d["raw"])).message().uptime_ms)
+    assert statuses == from_bytes and len(statuses) > RUN_S  # the base reports at 10-20 Hz
+    assert statuses == sorted(statuses)
