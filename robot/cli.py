@@ -21,6 +21,7 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "models.cli",
     "robot.sim.cli",
     "robot.run",
+    "robot.replay_check",
     "firmware_link.cli",
 )
 
@@ -34,6 +35,7 @@ BENCH_TARGETS: dict[str, str] = {
     "sim": "robot.sim.bench:bench_sim",
     "terrain": "perception.terrain_bench:bench_terrain",
     "loop": "robot.bench:bench_loop",
+    "live": "robot.live.bench:bench_live",
 }
 
 

@@ -16,8 +16,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from live_client import watch  # noqa: E402
+from robot.live.client import watch
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -122,3 +122,30 @@ def test_base_status_decodes_from_the_rx_bytes(recorded) -> None:
                 from_bytes.append(P.decode_frame(bytes.fromhex(d["raw"])).message().uptime_ms)
     assert statuses == from_bytes and len(statuses) > RUN_S  # the base reports at 10-20 Hz
     assert statuses == sorted(statuses)
+
+
+def test_replay_check_replays_the_recording_to_identical_commands(recorded, capsys) -> None:
+    path, out = recorded
+    rows = list(csv.DictReader(open(out / "decisions.csv")))
+    assert main(["replay-check", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert f"identical: {len(rows)} steps" in text, text
+
+
+@pytest.mark.parametrize("change", ["min_valid_fraction=0.99", "stereo.disparity_range=32"])
+def test_replay_check_diverges_when_a_perception_parameter_changes(recorded, capsys, change) -> None:
+    path, _ = recorded
+    assert main(["replay-check", str(path), "--set", change]) == 1
+    text = capsys.readouterr().out
+    assert "DIFFERENT" in text and "first divergence at step" in text and "frame" in text, text
+
+
+def test_replay_check_of_a_damaged_recording_says_where_and_exits_non_zero(recorded, tmp_path, capsys) -> None:
+    path, _ = recorded
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    assert main(["replay-check", str(cut)]) == 2
+    cap = capsys.readouterr()
+    assert f"damaged at byte {len(data) // 2} of {len(data) // 2}" in cap.err
+    assert "identical:" in cap.out and "up to the damage" in cap.out

@@ -17,7 +17,7 @@ Topics (layout: ``robot/live/stereotrav-layout.json``):
 =========================  ==============================================================
 ``/live/overlay``          left image, fused map overlaid (green go, red obstacle);
                            frames without a fused map show the depth-only classes
-``/live/disparity``        false-colour disparity
+``/live/disparity``        false-colour disparity (this and the next two: every other frame)
 ``/live/vdisparity``       v-disparity with the ground line (green) and band (yellow)
 ``/live/obstacle_mask``    the terrain stage's obstacle pixels
 ``/live/fused_map``        ``foxglove.Grid`` on the ground plane, frame ``base_link``
@@ -57,6 +57,7 @@ class LiveOptions:
     web_port: int | None = 8080  # None: no status page
     jpeg_quality: int = 80
     backlog: int = 16  # messages queued per viewer before the oldest is dropped
+    step: int = 2  # images to the viewer at 1/step resolution: a quarter of the pixels to encode
 
 
 class StopLatch:
@@ -270,6 +271,7 @@ class LiveView:
             return
         from perception.fusion import overlay
 
+        k = max(int(self.options.step), 1)
         img = out.image if out.image is not None else out.disparity
         if out.fusion is not None:
             classes = out.fusion.classes
@@ -277,16 +279,19 @@ class LiveView:
             classes = np.where(out.terrain.obstacle, 2, np.where(out.disparity > 0, 1, 0)).astype(np.uint8)
         if classes.shape != img.shape[:2]:
             classes = cv2.resize(classes, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST)
-        over = overlay(img, classes)
-        cv2.putText(over, f"{rec.command} {rec.mode}", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
-                    (255, 255, 255), 2)
+        small = cv2.resize(img, (img.shape[1] // k, img.shape[0] // k), interpolation=cv2.INTER_AREA)
+        over = overlay(small, classes[::k, ::k][: small.shape[0], : small.shape[1]])
+        cv2.putText(over, f"{rec.command} {rec.mode}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    (255, 255, 255), 1)
         jpeg = self._image(self.ch_overlay, over, t)
         self.latest["jpeg"] = jpeg
         self.latest["seq"] = rec.seq
-        if self.ch_disp.has_sinks():
-            self._image(self.ch_disp, views.disparity_colour(out.disparity), t)
+        # the three diagnostic views every other frame: they are for a person, and the picture
+        # and map that matter go out with every frame
+        if self.ch_disp.has_sinks() and self.steps_rendered % 2 == 0:
+            self._image(self.ch_disp, views.disparity_colour(out.disparity[::k, ::k]), t)
             self._image(self.ch_vdisp, views.vdisparity_image(out.terrain), t, "png")
-            self._image(self.ch_mask, views.mask_image(out.terrain.obstacle), t, "png")
+            self._image(self.ch_mask, views.mask_image(out.terrain.obstacle[::k, ::k]), t, "png")
         grid = views.ground_grid(out.disparity, classes, self.calibration)
         if grid is not None:
             self.ch_grid.log(views.grid_message(grid, t), log_time=time.time_ns())

@@ -1,4 +1,5 @@
-"""A plain Foxglove WebSocket client for the live-view tests (``websockets``, no Foxglove code):
+"""A plain Foxglove WebSocket client (``websockets``, no Foxglove code) for the live-view tests
+and ``stereotrav bench live``:
 subscribes to every advertised channel and counts (and, for protobuf, decodes) what arrives."""
 
 from __future__ import annotations
