@@ -82,26 +82,29 @@ class _Tape:
 
     def __init__(self) -> None:
         self.clock: list[float] = []
+        self.wall: list[float] = []
         self.reads: list[dict[str, Any]] = []
-        self.status: list[dict[str, Any] | None] = []
+        self.status: list[Any] = []  # what each STATUS query returned, in call order
         self.sent: list[dict[str, Any]] = []
+        self.attrs: list[Any] = []  # link attributes the loop read (reboots, boot_id)
 
     def take(self) -> dict[str, Any]:
-        out = {"clock": self.clock, "reads": self.reads, "status": self.status, "sent": self.sent}
+        out = {"clock": self.clock, "wall": self.wall, "reads": self.reads, "status": self.status,
+               "sent": self.sent, "attrs": self.attrs}
         self.__init__()
         return out
 
 
 class RecordingClock:
-    """The loop's clock, noting each value it returns on the loop's thread."""
+    """One of the loop's clocks, noting each value it returns on the loop's thread."""
 
-    def __init__(self, clock, tape: _Tape, thread: int) -> None:
-        self._clock, self._tape, self._thread = clock, tape, thread
+    def __init__(self, clock, tape: _Tape, thread: int, which: str = "clock") -> None:
+        self._clock, self._tape, self._thread, self._which = clock, tape, thread, which
 
     def __call__(self) -> float:
         t = self._clock()
         if threading.get_ident() == self._thread:
-            self._tape.clock.append(float(t))
+            getattr(self._tape, self._which).append(float(t))
         return t
 
 
@@ -134,18 +137,48 @@ class RecordingCamera:
         return getattr(self._camera, name)
 
 
-class RecordingLink:
-    """The link as the loop sees it: STATUS handed to the loop and commands sent are noted."""
+def _status_entry(st) -> dict[str, Any] | None:
+    return None if st is None else message_dict(st)
 
-    COMMANDS = ("stop", "go", "arm", "heartbeat", "search", "drive")
+
+class RecordingLink:
+    """The link as the loop sees it: the STATUS handed to the loop, the link attributes it
+    read and the commands it sent (with their outcome) are noted; setting an attribute (the
+    loop switches the link's own heartbeat off) goes to the real link."""
+
+    COMMANDS = ("stop", "go", "arm", "heartbeat", "search", "drive", "set_param", "get_param")
+    ATTRS = ("reboots", "boot_id")
 
     def __init__(self, link, tape: _Tape) -> None:
-        self._link, self._tape = link, tape
+        object.__setattr__(self, "_link", link)
+        object.__setattr__(self, "_tape", tape)
+
+    def __setattr__(self, name: str, value) -> None:
+        setattr(self._link, name, value)
+
+    def _query(self, name: str, fn, *args, **kwargs):
+        try:
+            res = fn(*args, **kwargs)
+        except Exception as exc:
+            self._tape.status.append({"q": name, "error": type(exc).__name__, "message": str(exc)})
+            raise
+        if name == "status_age":
+            st, age = res
+            self._tape.status.append({"q": name, "status": _status_entry(st), "age": age})
+        else:
+            self._tape.status.append({"q": name, "status": _status_entry(res)})
+        return res
 
     def status(self, max_age_s: float | None = None):
-        st = self._link.status(max_age_s=max_age_s)
-        self._tape.status.append(None if st is None else message_dict(st))
-        return st
+        return self._query("status", self._link.status, max_age_s=max_age_s)
+
+    def request_status(self, *args, **kwargs):
+        return self._query("request_status", self._link.request_status, *args, **kwargs)
+
+    @property
+    def status_age(self):
+        fn = self._link.status_age  # AttributeError (no such method) is what hasattr() sees
+        return partial(self._query, "status_age", fn)
 
     def _command(self, name: str, *args):
         entry: dict[str, Any] = {"cmd": name}
@@ -162,13 +195,19 @@ class RecordingLink:
             self._tape.sent.append(entry)
             raise
         entry["ok"] = True
+        if name == "get_param":
+            entry["value"] = int(ack)
         self._tape.sent.append(entry)
         return ack
 
     def __getattr__(self, name: str):
         if name in self.COMMANDS:
+            getattr(self._link, name)  # hasattr() must see what the real link has
             return partial(self._command, name)
-        return getattr(self._link, name)
+        value = getattr(self._link, name)
+        if name in self.ATTRS:
+            self._tape.attrs.append(value)
+        return value
 
 
 class RunRecorder:
@@ -199,13 +238,14 @@ class RunRecorder:
         self.closed = False
 
     # -- wiring -----------------------------------------------------------------------------
-    def wrap(self, camera, link, clock=time.monotonic):
-        """(camera, link, clock) for the loop; also taps the link's bytes when it can."""
+    def wrap(self, camera, link, clock=time.monotonic, wall=time.monotonic):
+        """(camera, link, clock, wall clock) for the loop; also taps the link's bytes."""
         if hasattr(link, "add_tap"):
             link.add_tap(self._on_bytes)
             self._link = link
         return (RecordingCamera(camera, self), RecordingLink(link, self.tape),
-                RecordingClock(clock, self.tape, self._thread))
+                RecordingClock(clock, self.tape, self._thread),
+                RecordingClock(wall, self.tape, self._thread, "wall"))
 
     # -- link bytes (writer or reader thread) ---------------------------------------------
     def _on_bytes(self, direction: str, data: bytes, t: float) -> None:  # noqa: ARG002

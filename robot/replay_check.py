@@ -95,6 +95,8 @@ def load_run(path: Path) -> RunRecording:
 class _Tapes:
     def __init__(self, steps: list[dict[str, Any]]) -> None:
         self.clock = deque(v for s in steps for v in s["clock"])
+        self.wall = deque(v for s in steps for v in s.get("wall", []))
+        self.attrs = deque(v for s in steps for v in s.get("attrs", []))
         self.reads = deque(r for s in steps for r in s["reads"])
         self.status = deque(st for s in steps for st in s["status"])
         self.sent_recorded = [c for s in steps for c in s["sent"]]
@@ -102,13 +104,14 @@ class _Tapes:
 
 
 class ReplayClock:
-    def __init__(self, tapes: _Tapes) -> None:
-        self.tapes = tapes
+    def __init__(self, tapes: _Tapes, which: str = "clock") -> None:
+        self.tape: deque = getattr(tapes, which)
+        self.which = which
 
     def __call__(self) -> float:
-        if not self.tapes.clock:
-            raise _Exhausted("the loop read the clock more often than recorded")
-        return self.tapes.clock.popleft()
+        if not self.tape:
+            raise _Exhausted(f"the loop read its {self.which} clock more often than recorded")
+        return self.tape.popleft()
 
 
 class ReplayCamera:
@@ -152,11 +155,50 @@ class ReplayLink:
     def __init__(self, tapes: _Tapes) -> None:
         self.tapes = tapes
 
-    def status(self, max_age_s: float | None = None):  # noqa: ARG002 - freshness was recorded
+    def _query(self, name: str):
         if not self.tapes.status:
             raise _Exhausted("the loop asked for STATUS more often than recorded")
         d = self.tapes.status.popleft()
-        return None if d is None else status_from_dict(d)
+        if d is None or "q" not in d:  # a bare STATUS (or None) from status()
+            d = {"q": "status", "status": d}
+        if d["q"] != name:
+            raise _Exhausted(f"the loop asked for STATUS with {name}(), recorded {d['q']}()")
+        if "error" in d:
+            raise LinkError(f"(replayed) {d['error']}: {d.get('message')}")
+        st = None if d["status"] is None else status_from_dict(d["status"])
+        return (st, d.get("age")) if name == "status_age" else st
+
+    def status(self, max_age_s: float | None = None):  # noqa: ARG002 - freshness was recorded
+        return self._query("status")
+
+    def request_status(self, timeout_s: float = 0.2):  # noqa: ARG002
+        return self._query("request_status")
+
+    def status_age(self):
+        return self._query("status_age")
+
+    def _attr(self, name: str):
+        if not self.tapes.attrs:
+            raise _Exhausted(f"the loop read link.{name} more often than recorded")
+        return self.tapes.attrs.popleft()
+
+    @property
+    def reboots(self):
+        return self._attr("reboots")
+
+    @property
+    def boot_id(self):
+        return self._attr("boot_id")
+
+    def set_param(self, param, value):
+        self._command("set_param", param, value)
+        return int(value)
+
+    def get_param(self, param):
+        self._command("get_param", param)
+        rec = self.tapes.sent_recorded[len(self.tapes.sent) - 1] \
+            if len(self.tapes.sent) <= len(self.tapes.sent_recorded) else {}
+        return int(rec.get("value", 0))
 
     def _command(self, name: str, *args) -> P.Ack:
         entry: dict[str, Any] = {"cmd": name}
@@ -270,7 +312,9 @@ def replay_check(path: str | Path, *, overrides: dict[str, str] | None = None,
     pipeline = PerceptionPipeline(calib, classifier, spec, stereo_params, **kwargs)
     tapes = _Tapes(run.steps)
     camera = ReplayCamera(tapes, source)
-    loop = RobotLoop(camera, ReplayLink(tapes), pipeline, cfg, clock=ReplayClock(tapes))
+    loop_kw = dict(run.meta.get("loop") or {})
+    loop = RobotLoop(camera, ReplayLink(tapes), pipeline, cfg, clock=ReplayClock(tapes),
+                     wall=ReplayClock(tapes, "wall"), **loop_kw)
     result = ReplayResult(steps=0, frames=0, identical=True, damaged=run.damaged)
     recorded_sent = tapes.sent_recorded
 

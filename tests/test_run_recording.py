@@ -87,7 +87,9 @@ def test_link_bytes_decode_to_the_commands_in_decisions_csv(recorded) -> None:
     motion_seen = 0
     for i, (row, step) in enumerate(zip(rows, steps, strict=True)):
         assert step["step"] == i and str(step["record"]["seq"] or "") == row["seq"]
-        msgs = [m for _, m in tx[i]]
+        polls = [m for _, m in tx[i] if isinstance(m, P.GetStatus)]
+        msgs = [m for _, m in tx[i] if not isinstance(m, P.GetStatus)]
+        assert len(polls) == sum(q.get("q") == "request_status" for q in step["status"])
         motion = [m for m in msgs if isinstance(m, (P.Go, P.Drive))]
         cmd = row["command"]
         if cmd == "drive":
@@ -98,11 +100,12 @@ def test_link_bytes_decode_to_the_commands_in_decisions_csv(recorded) -> None:
             assert len(motion) == 1 and isinstance(motion[0], P.Go), (i, msgs)
         else:
             assert not motion, (i, cmd, msgs)
-            allowed = (P.Stop, P.Heartbeat) + ((P.Arm, P.Search) if i == 0 or cmd == "stop" else ())
+            allowed = (P.Stop, P.Heartbeat) + ((P.Arm, P.Search) if cmd == "stop" else ()) + (
+                (P.SetParam, P.GetParam) if i == 0 else ())
             assert all(isinstance(m, allowed) for m in msgs), (i, cmd, msgs)
         motion_seen += len(motion)
         # what the loop asked the link for is what went on the wire, in order
-        assert [type(m).__name__.upper() for m in msgs] == [
+        assert [m.TYPE.name for m in msgs] == [
             s["cmd"].upper() for s in step["sent"]], (i, msgs, step["sent"])
     assert motion_seen > 0, "the robot never moved: nothing to compare"
 
