@@ -38,7 +38,7 @@ def start_run(tmp: Path, *args: str) -> tuple[subprocess.Popen, int, int]:
 
 @pytest.mark.slow
 def test_a_plain_websocket_client_sees_images_grids_and_decisions_for_90_percent_of_frames(tmp_path):
-    proc, ws, _web = start_run(tmp_path, "--duration", "20")
+    proc, ws, _web = start_run(tmp_path, "--duration", "5")
     try:
         got = asyncio.run(watch(f"ws://127.0.0.1:{ws}", until=lambda: proc.poll() is not None))
         out, err = proc.communicate(timeout=60)

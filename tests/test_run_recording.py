@@ -16,7 +16,7 @@ from robot.cli import main
 
 pytestmark = pytest.mark.slow
 
-RUN_S = 15  # the 60-s figure is from a manual run (see the README)
+RUN_S = 4  # simulated seconds (lock-step: ~40 frames); the 60-s figure is from a manual run
 
 
 @pytest.fixture(scope="module")

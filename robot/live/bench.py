@@ -44,12 +44,12 @@ def _run(out: Path, duration: float, seed: int, live: bool) -> tuple[float, int,
     if proc.returncode != 0:
         raise SystemExit(f"bench live: run failed: {err[-1500:]}")
     s = json.loads((out / "summary.json").read_text())
-    return float(s["fps"]), int(s["frames_processed"]), counts
+    return float(s.get("wall_fps", s["fps"])), int(s["frames_processed"]), counts
 
 
 def bench_live(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="stereotrav bench live", description=__doc__)
-    ap.add_argument("--duration", type=float, default=30.0, help="seconds per run (default 30)")
+    ap.add_argument("--duration", type=float, default=8.0, help="simulated seconds per run (default 8)")
     ap.add_argument("--pairs", type=int, default=2, help="A/B pairs (default 2)")
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
