@@ -255,9 +255,24 @@ def _frame_from_camera(url: str, index: int, timeout: float):
         return frame, source.camera_info.calibration
 
 
+#: ``analyze --camera URL --live`` is served by the robot package (the live view needs the
+#: classifier and the loop's views); it registers ``fn(args) -> int`` here when its commands
+#: are loaded, so perception imports nothing from robot.
+LIVE_HOOK = None
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from .cli import read_image
 
+    if getattr(args, "live", False):
+        if not args.camera:
+            print("stereotrav analyze: --live needs --camera URL", file=sys.stderr)
+            return 2
+        if LIVE_HOOK is None:
+            print("stereotrav analyze: --live needs the robot package (stereotrav's robot/)",
+                  file=sys.stderr)
+            return 2
+        return int(LIVE_HOOK(args))
     try:
         camera_calib = None
         color = None
@@ -338,6 +353,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                         " its calibration is used unless --calib is given")
     p.add_argument("--frame", type=int, default=0, help="with --camera: which frame (default 0)")
     p.add_argument("--camera-timeout", type=float, default=5.0, help="with --camera: seconds per frame")
+    p.add_argument("--live", action="store_true",
+                   help="with --camera: analyze every frame and serve the live view and status "
+                        "page (as 'run --live') until the camera ends or Ctrl-C")
+    p.add_argument("--live-port", type=int, default=8765, help="Foxglove WebSocket port (default 8765)")
+    p.add_argument("--live-host", metavar="ADDR", help="interface to listen on (default 127.0.0.1)")
+    p.add_argument("--web-port", type=int, default=8080, help="status page port (default 8080)")
+    p.add_argument("--live-frames", type=int, default=None, metavar="N",
+                   help="with --live: stop after N frames")
     p.add_argument("--calib", help="calibration file (fx/f, cx, cy, baseline, width, height)")
     p.add_argument("-o", "--output", metavar="DIR", help="write the pictures and JSON here")
     p.add_argument("--color", help="colour left image (BGR, registered to LEFT) for the fusion map;"

@@ -108,3 +108,23 @@ def test_a_viewer_can_only_watch(tmp_path):
         view.close()
         link.close()
         base.close()
+
+
+def test_analyze_camera_live_serves_every_frame(tmp_path):
+    """``analyze --camera URL --live`` on a real recorded pair (OAK-D indoor), paced at 5 fps."""
+    ws, web = free_port(), free_port()
+    data = ROOT / "tests" / "data" / "oakd-indoor-replay"
+    cmd = [sys.executable, "-m", "robot.cli", "analyze", "--camera", f"replay://{data}?loop=1&rate=1&fps=5",
+           "--live", "--live-port", str(ws), "--web-port", str(web), "--live-frames", "15"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        got = asyncio.run(watch(f"ws://127.0.0.1:{ws}", until=lambda: proc.poll() is not None))
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "15 frames" in out
+    # the first frames may go out before the client has subscribed; most must arrive
+    assert 10 <= got.counts["/live/overlay"] <= 15, dict(got.counts)
+    assert 10 <= got.counts["/live/fused_map"] <= 15 and got.counts["/live/decision"] >= 10
