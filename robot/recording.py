@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_link import protocol as P
-from perception.camera.mcap_io import McapRecorder, McapSession, epoch_of, json_values
+from perception.camera.mcap_io import McapRecorder, McapSession, json_values
 from perception.errors import PerceptionError
 
 from .live import views
@@ -324,7 +324,3 @@ class RunRecorder:
         self.closed = True
         self.camera.close()
         self.session.close()
-
-
-def frame_time_epoch(frame) -> float:
-    return epoch_of(frame.host_time)

@@ -248,11 +248,11 @@ class ReplayResult:
 
 def _pipeline_kwargs(overrides: dict[str, str]):
     """``--set`` values: PerceptionPipeline keyword arguments and ``stereo.FIELD`` values."""
+    import inspect
+
     from perception.stereo import StereoParams
 
     from .pipeline import PerceptionPipeline
-
-    import inspect
 
     allowed = {n for n, p in inspect.signature(PerceptionPipeline.__init__).parameters.items()
                if p.kind is p.KEYWORD_ONLY and n not in ("clock",)}
