@@ -243,6 +243,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         "link_health": {k: v for k, v in vars(_health(link)).items()} if hasattr(_health(link), "__dict__") else str(_health(link)),
         "config": cfg.to_dict(),
     }
+    if viewer is not None:
+        info["live"] = viewer.stats()
     true_path = None
     collisions = np.empty((0, 2))
     obstacles = None

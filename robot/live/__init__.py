@@ -144,6 +144,7 @@ class LiveView:
         self.steps_seen = 0
         self.steps_rendered = 0
         self.steps_dropped = 0
+        self.render_cpu_ms: list[float] = []  # the worker's CPU time per step it handled
         self._path: list[tuple[float, float]] = []
         self._loop = None
         self.latest: dict[str, Any] = {"jpeg": None, "step": None}
@@ -241,10 +242,12 @@ class LiveView:
                 item, self._slot = self._slot, None
             if item is None or self._closing:
                 continue
+            c0 = time.thread_time()
             try:
                 self._render(*item)
             except Exception as exc:  # noqa: BLE001 - a bad frame must not end the viewer
                 log.warning("live view: %s", exc)
+            self.render_cpu_ms.append((time.thread_time() - c0) * 1e3)
 
     def _jpeg(self, img: np.ndarray) -> bytes:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.options.jpeg_quality])
@@ -377,6 +380,13 @@ class LiveView:
         self.ch_tf.log(FrameTransforms(transforms=[FrameTransform(
             timestamp=ts, parent_frame_id=views.WORLD_FRAME, child_frame_id=views.ROBOT_FRAME,
             translation=Vector3(x=x, y=y, z=0.0), rotation=q)]), log_time=now_ns)
+
+    def stats(self) -> dict[str, Any]:
+        """What the viewer cost and got: steps seen, rendered, dropped, worker CPU per step."""
+        cpu = np.asarray(self.render_cpu_ms or [0.0])
+        return {"steps_seen": self.steps_seen, "frames_rendered": self.steps_rendered,
+                "steps_dropped": self.steps_dropped, "worker_cpu_ms_median": float(np.median(cpu)),
+                "worker_cpu_ms_total": float(cpu.sum())}
 
     def close(self) -> None:
         if self._closing:
