@@ -359,6 +359,11 @@ def replay_check(path: str | Path, *, overrides: dict[str, str] | None = None,
 
 
 def _cmd_replay_check(args: argparse.Namespace) -> int:
+    import logging
+
+    # the replayed loop repeats the run's warnings (a lost ACK, a bad frame): they are the
+    # recording's, not news
+    logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
     overrides: dict[str, str] = {}
     for item in args.set or []:
         key, sep, value = item.partition("=")
