@@ -336,6 +336,9 @@ def replay_check(path: str | Path, *, overrides: dict[str, str] | None = None,
                 result.damaged = result.damaged or str(exc)
                 result.notes.append(f"stopped at step {i}: {exc}")
                 break
+            if got.t != rec_r["t"]:
+                return diverged(i, rec_r["seq"], f"the loop's clock read {got.t!r}, recorded "
+                                f"{rec_r['t']!r} (the recording's clock tape does not fit this loop)")
             if tuple(got.key()) != _key(rec_r):
                 names = ("seq", "healthy", "traversable", "ground", "command", "v", "w", "mode")
                 diff = ", ".join(f"{n} {a!r} -> {b!r}" for n, a, b in

@@ -143,7 +143,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     # step, and a step waits for its frame however long the host takes to render it.
     loop_kw: dict[str, Any] = (dict(poll_status=True, read_timeout_s=3600.0)
                                if harness is not None else {})
-    loop_clock = harness.clock if harness is not None else time.monotonic
+    loop_clock = clock = harness.clock if harness is not None else time.monotonic
     loop_wall = time.monotonic
     if record is not None:
         from .recording import RunRecorder
@@ -168,7 +168,9 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         viewer.attach(loop, link=link, camera=camera, calibration=calib,
                       pattern=pattern_polyline(pattern))
     prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
-    t0 = loop.clock()
+    # run.py reads the clock itself, not through the loop's (maybe recording) one: a replay
+    # gives the loop exactly the clock values the loop read
+    t0 = clock()
     wall0 = time.monotonic()
     result = "completed"
     exit_code = None
@@ -179,7 +181,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         loop.start(pattern)
         while True:
             loop.step()
-            now = loop.clock()
+            now = clock()
             wall = time.monotonic()
             if loop.done:
                 break
