@@ -267,8 +267,11 @@ class LiveView:
         return data
 
     def _render(self, rec, out, t: float) -> None:
+        # time.sleep(0) between the stages hands the GIL back to the loop's thread at once
         self._health(rec, t)
+        time.sleep(0)
         self._scene(rec, t)
+        time.sleep(0)
         self.latest["step"] = views.step_json(rec)
         if out is None or not self._watched():
             return
@@ -287,6 +290,7 @@ class LiveView:
         cv2.putText(over, f"{rec.command} {rec.mode}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (255, 255, 255), 1)
         jpeg = self._image(self.ch_overlay, over, t)
+        time.sleep(0)
         self.latest["jpeg"] = jpeg
         self.latest["seq"] = rec.seq
         # the three diagnostic views every other frame: they are for a person, and the picture
@@ -295,6 +299,7 @@ class LiveView:
             self._image(self.ch_disp, views.disparity_colour(out.disparity[::k, ::k]), t)
             self._image(self.ch_vdisp, views.vdisparity_image(out.terrain), t, "png")
             self._image(self.ch_mask, views.mask_image(out.terrain.obstacle[::k, ::k]), t, "png")
+        time.sleep(0)
         grid = views.ground_grid(out.disparity, classes, self.calibration)
         if grid is not None:
             self.ch_grid.log(views.grid_message(grid, t), log_time=time.time_ns())
@@ -369,10 +374,13 @@ class LiveView:
             arrows=[ArrowPrimitive(pose=Pose(position=Vector3(x=x, y=y, z=0.05), orientation=q),
                                    shaft_length=0.3, shaft_diameter=0.06, head_length=0.12,
                                    head_diameter=0.14, color=Color(r=0.1, g=0.4, b=1.0, a=1.0))])]
-        if len(self._path) > 1:
+        # the pattern never changes and the path grows slowly: both every 10th step (entities
+        # with an id stay shown until replaced)
+        self._scene_n = getattr(self, "_scene_n", -1) + 1
+        if len(self._path) > 1 and self._scene_n % 10 == 0:
             entities.append(SceneEntity(timestamp=ts, frame_id=views.WORLD_FRAME, id="driven",
                                         lines=[line(self._path, (0.1, 0.5, 1.0, 1.0), 0.04)]))
-        if self.pattern is not None and len(self.pattern) > 1:
+        if self.pattern is not None and len(self.pattern) > 1 and self._scene_n % 10 == 0:
             entities.append(SceneEntity(timestamp=ts, frame_id=views.WORLD_FRAME, id="pattern",
                                         lines=[line(self.pattern[:, :2], (0.6, 0.6, 0.6, 0.8), 0.02)]))
         now_ns = time.time_ns()

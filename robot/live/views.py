@@ -56,7 +56,10 @@ def ground_grid(disp: np.ndarray, classes: np.ndarray, calib, *, cell_m: float =
     iy = np.floor((-x_right + half_width_m) / cell_m)
     ok &= (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
     grid = np.zeros((nx, ny), np.uint8)
-    np.maximum.at(grid, (ix[ok].astype(np.intp), iy[ok].astype(np.intp)), c[ok])
+    ix, iy, c = ix[ok].astype(np.intp), iy[ok].astype(np.intp), c[ok]
+    for cls in (1, 2):  # obstacles written last: an obstacle anywhere in a cell wins
+        sel = c == cls
+        grid[ix[sel], iy[sel]] = cls
     return grid
 
 
