@@ -110,6 +110,7 @@ def test_a_viewer_can_only_watch(tmp_path):
         base.close()
 
 
+@pytest.mark.slow
 def test_analyze_camera_live_serves_every_frame(tmp_path):
     """``analyze --camera URL --live`` on a real recorded pair (OAK-D indoor), paced at 5 fps."""
     ws, web = free_port(), free_port()
