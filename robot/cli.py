@@ -36,6 +36,7 @@ BENCH_TARGETS: dict[str, str] = {
     "terrain": "perception.terrain_bench:bench_terrain",
     "loop": "robot.bench:bench_loop",
     "live": "robot.live.bench:bench_live",
+    "soak": "robot.soak:bench_soak",
 }
 
 

@@ -130,7 +130,6 @@ class RobotLoop:
         self._last_cmd: str | None = None
         self._last_send = -math.inf      # loop clock, for STOP repeats
         self._last_tx_wall = -math.inf   # wall clock, for the deadman
-        self._status_stamp: float | None = None
         self._status_seen = None
         self.link_errors = 0
         self.perception_errors = 0
@@ -139,6 +138,7 @@ class RobotLoop:
         self._in_failsafe = False
         self._reboots_seen = int(getattr(link, "reboots", 0) or 0)
         self._healthy_since: float | None = None
+        self._pre_start_status = None
         self.camera_ended = False
         self._last_steer = None
         self._pattern = None
@@ -176,7 +176,8 @@ class RobotLoop:
         if self.wall() - self._last_tx_wall < HEARTBEAT_S:
             return
         try:
-            self._tx(self.link.heartbeat)
+            # fire and forget when the link can: only the frame feeds the deadman
+            self._tx(getattr(self.link, "send_heartbeat", None) or self.link.heartbeat)
         except Exception as exc:  # noqa: BLE001 - a dead link shows in its health
             self.link_errors += 1
             self._last_tx_wall = self.wall()  # do not hammer a dead port every slice
@@ -218,6 +219,9 @@ class RobotLoop:
         self._last_cmd = "stop"
         self._last_send = self.clock()
         self._reboots_seen = int(getattr(self.link, "reboots", 0) or 0)
+        # A periodic STATUS that was already here when the ARM was acknowledged may still say
+        # FAILSAFE (the boot's): only STATUS sent after the ARM speaks for the armed base.
+        self._pre_start_status = self.link.status_age()[0] if hasattr(self.link, "status_age") else None
 
     def safe_stop(self) -> None:
         """Stop the motors; used on exit, Ctrl-C and SIGTERM. Never raises."""
@@ -252,7 +256,15 @@ class RobotLoop:
         status, stamp = None, None
         try:
             if self.poll_status:
-                status = link.request_status()
+                # Lock-step: the base is there and only slow when the host is loaded; a late
+                # answer is waited for (bounded), so the decision does not depend on the load.
+                for attempt in range(5):
+                    try:
+                        status = link.request_status()
+                        break
+                    except Exception:  # noqa: BLE001 - re-raised after the last attempt
+                        if attempt == 4:
+                            raise
                 stamp = now
                 self._last_tx_wall = self.wall()
             elif hasattr(link, "status_age"):
@@ -287,29 +299,40 @@ class RobotLoop:
     def step(self, read_timeout: float | None = None) -> StepRecord:
         cfg = self.cfg
         timeout = self.read_timeout_s if read_timeout is None else read_timeout
+        last = self.camera_health.last_valid_time
+        if read_timeout is None and timeout <= cfg.camera_timeout and last is not None:
+            # Real time: wait no longer than until the camera goes stale, so the STOP for a
+            # stalled camera goes out as soon as it is due.
+            timeout = min(timeout, max(0.0, last + cfg.camera_timeout - self.clock()) + 0.005)
         out: PerceptionOutput | None = None
         seq = None
         t_read = time.perf_counter()
         frame = self._read_frame(timeout)
         read_ms = (time.perf_counter() - t_read) * 1e3
-        now = self.clock()  # the frame's arrival on the loop's clock
+        now = self.clock()
         perception_error = None
+        stamp = now
         if frame is not None:
             seq = frame.seq
+            host_time = getattr(frame, "host_time", None)
+            if host_time and not self.poll_status:
+                # Judged on when the frame reached this host (a frame that waited in a queue
+                # is that much older), expressed on the loop's clock.
+                stamp = now - min(max(0.0, self.wall() - host_time), 10.0)
             try:
                 # Steering needs the fused map only while stopped or going around; while the
                 # base runs the pattern, every fuse_every-th frame keeps it fresh.
                 fuse = (self.decider.mode is not Mode.SEARCHING
                         or frame.seq % max(cfg.fuse_every, 1) == 0)
                 out = self.pipeline.process(frame, fuse=fuse)
-                self.camera_health.update(now, valid=True)
+                self.camera_health.update(stamp, valid=True)
             except (PerceptionError, ModelError) as exc:  # also FeatureError
                 # A frame perception cannot judge is a bad input, not the end of the mission:
                 # STOP now and carry on when frames are good again.
                 self.perception_errors += 1
                 perception_error = f"perception: {type(exc).__name__}: {exc}"
                 log.warning("%s", perception_error)
-                self.camera_health.update(now, valid=False)
+                self.camera_health.update(stamp, valid=False)
         if out is not None:
             self.last_output = out
         status = self._status(now)
@@ -330,7 +353,7 @@ class RobotLoop:
         odom = None
         if status is not None:
             odom = (status.x_mm / 1000.0, status.y_mm / 1000.0, status.heading_mrad / 1000.0)
-            if int(status.state) == FAILSAFE_STATE:
+            if int(status.state) == FAILSAFE_STATE and status is not self._pre_start_status:
                 reasons.append("base in FAILSAFE")
         healthy = not reasons
         self._track_healthy(healthy or reasons == ["base in FAILSAFE"], now)
@@ -363,7 +386,17 @@ class RobotLoop:
                 cmd = Command("none")
         else:
             cmd = self.decider.step(inp)
+        errors = self.link_errors
         self._send(cmd, now)
+        if self.poll_status and self.link_errors > errors:
+            # Lock-step: before the world moves on, the base must have handled what was sent;
+            # a GET_STATUS answered is a barrier (the base handles frames in order).
+            for _ in range(3):
+                try:
+                    self.link.request_status()
+                    break
+                except Exception as exc:  # noqa: BLE001
+                    log.warning("link: barrier GET_STATUS failed: %s", exc)
         rec = StepRecord(
             t=now, seq=seq, healthy=healthy, traversable=(cur.traversable if fresh else None),
             ground=(cur.ground_found if fresh else None),
@@ -391,7 +424,8 @@ class RobotLoop:
         reboots = int(getattr(self.link, "reboots", 0) or 0)
         rebooted = reboots > self._reboots_seen
         self._reboots_seen = reboots
-        in_fs = status is not None and int(status.state) == FAILSAFE_STATE
+        in_fs = (status is not None and int(status.state) == FAILSAFE_STATE
+                 and status is not self._pre_start_status)
         if self.pattern_started and (rebooted or (in_fs and not self._in_failsafe)):
             faults = int(getattr(status, "faults", 0) or 0) if status is not None else 0
             if rebooted or faults & Fault.BOOT:

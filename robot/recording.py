@@ -146,7 +146,8 @@ class RecordingLink:
     read and the commands it sent (with their outcome) are noted; setting an attribute (the
     loop switches the link's own heartbeat off) goes to the real link."""
 
-    COMMANDS = ("stop", "go", "arm", "heartbeat", "search", "drive", "set_param", "get_param")
+    COMMANDS = ("stop", "go", "arm", "heartbeat", "send_heartbeat", "search", "drive",
+                "set_param", "get_param")
     ATTRS = ("reboots", "boot_id")
 
     def __init__(self, link, tape: _Tape) -> None:

@@ -229,6 +229,9 @@ class ReplayLink:
     def heartbeat(self):
         return self._command("heartbeat")
 
+    def send_heartbeat(self):
+        self._command("send_heartbeat")
+
     def search(self, pattern):
         return self._command("search", pattern)
 

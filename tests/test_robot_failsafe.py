@@ -214,6 +214,8 @@ def test_frozen_host_process_lets_the_deadman_fire(approach, tmp_path):
         assert last_rx - frozen <= 0.02  # nothing but frames already on the wire
         assert fired - last_rx <= deadman / 1000 + 0.05, fired - last_rx
         assert fired - frozen <= deadman / 1000 + 0.05, fired - frozen
+        print(f"frozen host: deadman fired {(fired - frozen) * 1e3:.0f} ms after SIGSTOP, "
+              f"{(fired - last_rx) * 1e3:.0f} ms after the last frame (deadman {deadman} ms)")
     finally:
         host.send_signal(signal.SIGKILL)
         host.wait(5)
@@ -243,6 +245,8 @@ def test_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(approach, cl
         last_ms = sum(loop.records[-2].timings_ms.get(k, 0) for k in ("perception", "fusion"))
         assert stopped - last <= 0.2, (stopped - last, f"last frame's perception {last_ms:.0f} ms")
         assert "camera" in loop.records[-1].reason
+        print(f"camera stall: STOP at the base {(stopped - last) * 1e3:.0f} ms after the last "
+              f"frame (its perception {last_ms:.0f} ms)")
         camera.stalled = False
         assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 5.0), \
             [r.reason for r in loop.records[-5:]]
@@ -277,6 +281,8 @@ def test_status_stopped_while_the_base_still_receives_stops_within_link_timeout(
         last_status = link._status_time  # when the last STATUS reached the host
         frame = max(t_steps)  # one loop period
         assert stopped - last_status <= 0.3 + frame, (stopped - last_status, frame)
+        print(f"STATUS silence: STOP at the base {(stopped - last_status) * 1e3:.0f} ms after the "
+              f"last STATUS arrived (link_timeout 300 ms, loop period {frame * 1e3:.0f} ms)")
         assert "link" in loop.records[-1].reason
         with base.lock:
             assert base.core.state != State.FAILSAFE  # the loop kept the deadman fed
@@ -333,6 +339,8 @@ def test_link_cut_fails_safe_and_reconnect_follows_the_rearm_policy(rearm, appro
         with wire.base.lock:
             assert wire.core.state == State.FAILSAFE and wire.core.faults & P.Fault.DEADMAN
             assert wire.core.deadman_time - cut_at <= deadman / 1000 + 0.05
+            print(f"link cut: deadman fired {(wire.core.deadman_time - cut_at) * 1e3:.0f} ms "
+                  f"after the cut (deadman {deadman} ms)")
         assert loop.records[-1].command == "stop" and "link" in loop.records[-1].reason
         wire.join()
         assert _step_until(loop, lambda: link.health.connected and loop.failsafe_events, 5.0)
@@ -398,7 +406,7 @@ def test_bit_errors_on_the_link_during_a_whole_mission(approach, classifier):
         while not loop.done and time.monotonic() < end:
             loop.step()
         h = link.health
-        assert loop.done, (loop.records[-1], h)
+        assert loop.done, (loop.records[-3:], h, loop.failsafe_events)
         assert h.crc_errors > 0 and link.sim_base.core.crc_errors > 0  # errors really happened
         with link.sim_base.lock:
             assert link.sim_base.core.state != State.FAILSAFE
@@ -457,7 +465,7 @@ def test_a_base_that_does_not_take_the_deadman_refuses_the_mission(approach, cla
 
 
 def _run_host(args, tmp_path, **kw):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=str(ROOT), STEREOTRAV_DEADMAN_MS=str(RELAXED_DEADMAN_MS))
     return subprocess.Popen([sys.executable, "-m", "robot.cli", "run", *args,
                              "--out", str(tmp_path / "run")], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
@@ -523,3 +531,66 @@ def test_ctrl_c_to_the_process_group_of_a_simulated_run(tmp_path):
     finally:
         if host.poll() is None:
             os.killpg(host.pid, signal.SIGKILL)
+
+
+def _busy(n: int) -> list[subprocess.Popen]:
+    return [subprocess.Popen(["nice", "-n", "5", sys.executable, "-c", "while 1: pass"])
+            for _ in range(n)]
+
+
+@pytest.mark.slow
+def test_same_seed_same_decisions_on_an_idle_and_a_loaded_machine(tmp_path):
+    """The simulation runs on simulated time: two busy processes beside one of the runs change
+    how long it takes, not what it decides."""
+    from robot.run import run_mission
+
+    def run(name):
+        cfg = RobotConfig(duration=4.0, out=str(tmp_path / name), report_frames=0)
+        s = run_mission(cfg, seed=3, quiet=True)
+        recs = [(round(r.t, 3), *r.key(), None if r.decision is None else round(r.decision, 4),
+                 None if r.odom is None else tuple(round(v, 3) for v in r.odom), r.reason)
+                for r in s["records"]]
+        return recs, s
+
+    first, s1 = run("idle")
+    hogs = _busy(2)
+    try:
+        second, s2 = run("loaded")
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    assert len(first) >= 40 and first[-1][0] >= 4.0  # simulated seconds
+    assert {r[5] for r in first} >= {"stop", "go"}  # it decided something
+    assert first == second
+    assert not s1["failsafe_events"] and not s2["failsafe_events"]
+    csv1 = [line.split(",", 2)[::2] for line in (tmp_path / "idle" / "decisions.csv").read_text().splitlines()]
+    csv2 = [line.split(",", 2)[::2] for line in (tmp_path / "loaded" / "decisions.csv").read_text().splitlines()]
+    assert csv1[0] == ["t", "seq,healthy,traversable,ground,decision,command,v,w,mode,reason"]
+    assert csv1 == csv2  # identical apart from the wall column
+
+
+@pytest.mark.firmware
+def test_firmware_reboot_is_detected_and_the_mission_resent(approach, classifier):
+    """The C firmware under simavr, reset button pressed mid-mission (rearm = healthy)."""
+    target = _target("firmware")
+    camera = ClearView(approach)
+    link = open_link(target.url)
+    try:
+        loop = _loop(camera, link, classifier, rearm="healthy", rearm_after_s=0.5)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
+        boot = link.boot_id
+        target.reset()
+        assert _step_until(loop, lambda: loop.failsafe_events, 5.0)
+        assert link.reboots == 1 and link.boot_id != boot
+        assert "rebooted" in loop.failsafe_events[-1].cause
+        assert any(r.command == "stop" and not r.healthy for r in loop.records[-3:])
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 8.0)
+        st, _ = link.status_age()
+        assert st.legs == 4 and st.boot_id == link.boot_id  # the pattern was sent to the new boot
+        assert loop.failsafe_events[-1].rearmed_t is not None
+    finally:
+        link.close()
+        camera.close()
+        target.close()

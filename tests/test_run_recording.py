@@ -106,7 +106,7 @@ def test_link_bytes_decode_to_the_commands_in_decisions_csv(recorded) -> None:
         motion_seen += len(motion)
         # what the loop asked the link for is what went on the wire, in order
         assert [m.TYPE.name for m in msgs] == [
-            s["cmd"].upper() for s in step["sent"]], (i, msgs, step["sent"])
+            s["cmd"].upper().removeprefix("SEND_") for s in step["sent"]], (i, msgs, step["sent"])
     assert motion_seen > 0, "the robot never moved: nothing to compare"
 
 
