@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from collections import defaultdict
 from pathlib import Path
 
@@ -21,6 +22,11 @@ RUN_S = 4  # simulated seconds (lock-step: ~40 frames); the 60-s figure is from 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> tuple[Path, Path]:
+    # STEREOTRAV_CHECK_RECORDING=run.mcap:REPORT_DIR checks a recording made by hand (the 60-s run)
+    given = os.environ.get("STEREOTRAV_CHECK_RECORDING")
+    if given:
+        rec, _, report = given.partition(":")
+        return Path(rec), Path(report)
     tmp = tmp_path_factory.mktemp("rec")
     mcap_path, out = tmp / "run.mcap", tmp / "report"
     rc = main(["run", "--duration", str(RUN_S), "--quiet", "--out", str(out),
@@ -123,7 +129,7 @@ def test_base_status_decodes_from_the_rx_bytes(recorded) -> None:
                 statuses.append(d["uptime_ms"])
             elif d["type"] == "STATUS":
                 from_bytes.append(P.decode_frame(bytes.fromhex(d["raw"])).message().uptime_ms)
-    assert statuses == from_bytes and len(statuses) > RUN_S  # the base reports at 10-20 Hz
+    assert statuses == from_bytes and len(statuses) > 5  # the base reports at 10-20 Hz
     assert statuses == sorted(statuses)
 
 
