@@ -101,6 +101,7 @@ def test_a_viewer_can_only_watch(tmp_path):
         # nothing answered with parameter values or a service response; the server said no
         assert not [o for o in got.other if o.get("op") in ("parameterValues", "serviceCallResponse")]
         assert got.status and all(s.get("level") in (1, 2) for s in got.status), got.status
+        print("server refused with:", [s.get("message") for s in got.status])
         assert "/cmd_vel" not in {c["topic"] for c in got.channels.values()}
         assert tx == []
         assert (base.core.state, base.core.armed if hasattr(base.core, "armed") else None) == before
