@@ -21,6 +21,7 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "models.cli",
     "robot.sim.cli",
     "robot.run",
+    "robot.replay_check",
     "firmware_link.cli",
 )
 
@@ -35,6 +36,7 @@ BENCH_TARGETS: dict[str, str] = {
     "terrain": "perception.terrain_bench:bench_terrain",
     "loop": "robot.bench:bench_loop",
     "depth": "robot.depth_bench:bench_depth",
+    "live": "robot.live.bench:bench_live",
     "soak": "robot.soak:bench_soak",
 }
 
