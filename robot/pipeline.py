@@ -1,12 +1,20 @@
-"""One frame through perception: disparity -> terrain -> classifier -> fused map.
+"""One frame through perception: disparity -> terrain -> classifier + vetoes -> fused map.
 
 :class:`PerceptionPipeline` owns the per-camera state (matcher buffers, ground-line tracking,
 ground-colour tracking) and times every stage. It takes the device's disparity when the frame
 carries one (OAK-D ``disparity=device``) and runs the host matcher otherwise.
+
+The classifier's go can be vetoed (:func:`frame_vetoes`, names in :data:`VETOES`): no ground
+line, a blind camera, an obstacle standing in the corridor nearer than the stop distance, or
+missing ground (a hole, drop or stair down) nearer than that. Distances are measured the way
+the label measures them: forward along the ground from the point below the camera, with the
+camera's height and pitch taken from the ground line (:mod:`perception.ground_frame`), not as
+depth along a pitched optical axis.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -17,14 +25,207 @@ from perception import disparity as fmt
 from perception.calibration import StereoCalibration
 from perception.camera import Frame
 from perception.fusion import FusionResult, TraversabilityFuser
+from perception.ground_frame import GroundFrame, ground_frame
 from perception.stereo import StereoMatcher, StereoParams
 from perception.terrain import DEFAULT_SPEC, FeatureSpec, TerrainAnalyzer, TerrainResult
+
+#: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
+VETO_NO_GROUND = "no-ground"
+VETO_BLIND = "blind"
+VETO_OBSTACLE = "obstacle-in-corridor"
+VETO_NEGATIVE = "negative-obstacle"
+VETOES: tuple[str, ...] = (VETO_NO_GROUND, VETO_BLIND, VETO_OBSTACLE, VETO_NEGATIVE)
+
+
+@dataclass(frozen=True)
+class VetoParams:
+    """When a frame's geometry overrules the classifier's go.
+
+    Attributes
+    ----------
+    stop_distance_m : float
+        Nearer than this (along the ground, from below the camera) an obstacle or missing
+        ground stops the robot: the label's threshold.
+    corridor_half_width_m : float
+        Half the width of the driving corridor (the robot's half-width plus a margin).
+    min_valid_fraction : float
+        Fewer pixels with a disparity: the camera is blind (covered, no texture, or a surface
+        nearer than the search range fills the view).
+    min_height_m, max_height_m : float
+        Obstacle points count between these heights above the ground. Lower is rough ground
+        and the error of the fitted floor; higher than 0.30 m (below the 0.40 m camera) a
+        mismatched far wall reads as a point at camera height just ahead, while anything that
+        stands on the ground in the corridor shows pixels in between.
+    min_pixels : int
+        Pixels (at 640x400, scaled with the map's area) an obstacle or a patch of missing
+        ground must have to count: speckle never stops the robot, a surface does.
+    negative_margin_m : float
+        The camera sees the ground only from some distance on (about 0.49 m for the sim rig);
+        missing ground is looked for up to ``max(stop_distance_m, nearest visible ground +
+        negative_margin_m)``, so a drop nearer than what the camera can see still stops it.
+    mount_height_m, mount_pitch_deg : float or None
+        How the camera is mounted on the robot (height of the optical centre above the floor
+        the wheels stand on, downward pitch). Without them the floor is only the fitted ground
+        line -- and in front of a drop the line fits the *lower* floor, which then looks like
+        ordinary ground seen from higher up. With them, the robot's own floor is checked too,
+        and replaces the fitted one when the two disagree by more than
+        ``mount_height_slack_m`` / ``mount_pitch_slack_deg``.
+    floor_tolerance : float
+        A pixel seen this much (relative disparity) farther than the floor is missing ground.
+    """
+
+    stop_distance_m: float = 0.5
+    corridor_half_width_m: float = 0.25
+    min_valid_fraction: float = 0.05
+    min_height_m: float = 0.06
+    max_height_m: float = 0.30
+    min_pixels: int = 150
+    negative_margin_m: float = 0.03
+    mount_height_m: float | None = None
+    mount_pitch_deg: float | None = None
+    floor_tolerance: float = 0.15
+    mount_height_slack_m: float = 0.06
+    mount_pitch_slack_deg: float = 3.0
+
+    def __post_init__(self) -> None:
+        if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
+            raise ValueError("VetoParams: give both mount_height_m and mount_pitch_deg, or neither")
+        if self.mount_height_m is not None and not self.mount_height_m > 0:
+            raise ValueError(f"VetoParams: mount_height_m must be > 0, got {self.mount_height_m!r}")
+
+    def pixels_for(self, shape: tuple[int, int]) -> int:
+        return max(4, int(round(self.min_pixels * shape[0] * shape[1] / (640 * 400))))
+
+
+@dataclass(frozen=True)
+class VetoResult:
+    """The vetoes of one frame and the distances behind them (metres, ``inf`` = none seen,
+    ``nan`` = not measurable: no calibration or no ground line)."""
+
+    vetoes: tuple[str, ...]
+    obstacle_m: float
+    negative_m: float
+    checked: tuple[str, ...]
+
+
+def _kth_nearest(values: np.ndarray, k: int) -> float:
+    if values.size < k:
+        return float("inf")
+    return float(np.partition(values, k - 1)[k - 1])
+
+
+def obstacle_clearance(disp: np.ndarray, frame: GroundFrame, params: VetoParams) -> float:
+    """Forward distance along the ground to the nearest obstacle standing in the corridor:
+    pixels whose 3-D point lies inside the corridor between the height limits above the
+    frame's floor; the ``min_pixels``-th nearest (``inf`` if too few)."""
+    c = frame.calibration
+    # Only points nearer than a few stop distances can matter: skip the far ones cheaply.
+    near_fp = int(c.f * c.baseline / (3.0 * params.stop_distance_m + 0.5) * fmt.DPP)
+    _, _, fwd, lat, hgt = frame.of_map(disp, disp > near_fp)
+    inside = ((np.abs(lat) <= params.corridor_half_width_m) & (hgt >= params.min_height_m)
+              & (hgt <= params.max_height_m) & (fwd > 0))
+    return _kth_nearest(fwd[inside], params.pixels_for(disp.shape))
+
+
+def missing_ground_clearance(disp: np.ndarray, floor_disparity: np.ndarray, frame: GroundFrame,
+                             params: VetoParams) -> float:
+    """Forward distance to the nearest missing ground in the corridor.
+
+    ``floor_disparity`` is the floor's disparity per image row (pixels; <= 0 above the
+    horizon). Pixels seen more than ``floor_tolerance`` (relative) farther than that floor
+    -- into a hole, over a drop, down stairs -- are placed where their ray meets the floor,
+    i.e. where the floor should have been; the ``min_pixels``-th nearest of those inside the
+    corridor (``inf`` if too few). Relative, not the band's +-2 px: near the camera a floor
+    fitted on rough ground is a few pixels off, while a hole's bottom is tens of percent
+    farther.
+    """
+    g = np.asarray(floor_disparity, np.float64)
+    lim = np.where(g > 0, g * (1.0 - params.floor_tolerance), -np.inf)
+    lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
+    low = (disp > 0) & (disp.astype(np.int32) < lim_fp)
+    rows, cols = np.nonzero(low)
+    pf, pl = frame.plane_points(rows, cols)
+    sel = (np.abs(pl) <= params.corridor_half_width_m) & np.isfinite(pf)
+    return _kth_nearest(pf[sel], params.pixels_for(disp.shape))
+
+
+def floor_disparity(frame: GroundFrame, rows: int) -> np.ndarray:
+    """Disparity (pixels) of the frame's floor plane on each image row."""
+    c = frame.calibration
+    v = np.arange(rows, dtype=np.float64)
+    p = frame.pitch_rad
+    return c.baseline / frame.height_m * ((v - c.cy) * math.cos(p) + c.f * math.sin(p)) - c.doffs
+
+
+def nearest_visible_ground_m(frame: GroundFrame, rows: int) -> float:
+    """Forward distance where the bottom image row's central ray meets the ground plane."""
+    c = frame.calibration
+    f, _ = frame.plane_points(np.array([rows - 1]), np.array([int(round(c.cx))]))
+    return float(f[0])
+
+
+def mount_frame(calibration: StereoCalibration, params: VetoParams, shape: tuple[int, int]
+                ) -> GroundFrame | None:
+    """The floor the robot stands on, from the camera's mounting (None if not given)."""
+    if params.mount_height_m is None or params.mount_pitch_deg is None:
+        return None
+    rows, cols = shape
+    cal = calibration if calibration.size == (cols, rows) else calibration.scaled(cols, rows)
+    return GroundFrame(cal, float(params.mount_height_m), math.radians(params.mount_pitch_deg))
+
+
+def _consistent(fitted: GroundFrame, mount: GroundFrame, params: VetoParams) -> bool:
+    return (abs(fitted.height_m - mount.height_m) <= params.mount_height_slack_m
+            and abs(math.degrees(fitted.pitch_rad - mount.pitch_rad)) <= params.mount_pitch_slack_deg)
+
+
+def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCalibration | None,
+                 params: VetoParams = VetoParams()) -> VetoResult:
+    """Which vetoes overrule a go on this frame (empty tuple: none).
+
+    Without a calibration only ``no-ground`` and ``blind`` can be checked (``checked`` says
+    which were); the metric ones need the rig's geometry. The floor the distances and heights
+    are measured against is the fitted ground line's; with a known mounting, the mounting's
+    whenever the fitted line disagrees with it (in front of a large hole or a drop the line
+    fits the lower floor).
+    """
+    vetoes: list[str] = []
+    checked = [VETO_NO_GROUND, VETO_BLIND]
+    if not terrain.ground:
+        vetoes.append(VETO_NO_GROUND)
+    if terrain.valid_fraction < params.min_valid_fraction:
+        vetoes.append(VETO_BLIND)
+    obstacle_m = negative_m = float("nan")
+    if calibration is not None:
+        checked += [VETO_OBSTACLE, VETO_NEGATIVE]
+        fitted = ground_frame(terrain.ground, calibration, disp.shape)
+        mount = mount_frame(calibration, params, disp.shape)
+        floor = fitted
+        if mount is not None and (fitted is None or not _consistent(fitted, mount, params)):
+            floor = mount
+        if floor is not None:
+            obstacle_m = obstacle_clearance(disp, floor, params)
+            reach = max(params.stop_distance_m,
+                        nearest_visible_ground_m(floor, disp.shape[0]) + params.negative_margin_m)
+            negative_m = missing_ground_clearance(
+                disp, floor_disparity(floor, disp.shape[0]), floor, params)
+            if mount is not None and floor is not mount:
+                negative_m = min(negative_m, missing_ground_clearance(
+                    disp, floor_disparity(mount, disp.shape[0]), mount, params))
+            if obstacle_m < params.stop_distance_m:
+                vetoes.append(VETO_OBSTACLE)
+            if negative_m < reach:
+                vetoes.append(VETO_NEGATIVE)
+    return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked))
 
 
 def corridor_clearance(disp: np.ndarray, obstacle: np.ndarray, calib: StereoCalibration | None,
                        half_width_m: float, max_range_m: float = 3.0,
                        min_pixels: int = 150) -> float:
-    """Distance (m) to the nearest obstacle inside the robot's driving corridor.
+    """Depth (m) along the optical axis to the nearest obstacle inside the driving corridor.
+
+    The first veto's measure, kept for callers without a ground line; the pipeline measures
+    along the ground instead (:func:`obstacle_clearance`).
 
     Obstacle pixels (the terrain stage's mask, with a disparity) are back-projected with the
     calibration; those within ``half_width_m`` of the optical axis count, and the distance is
@@ -62,7 +263,10 @@ class PerceptionOutput:
     image: np.ndarray | None = None  # the reference image the maps refer to (colour or grey)
     timings_ms: dict[str, float] = field(default_factory=dict)
     classifier_traversable: bool = False
-    corridor_clear_m: float = float("nan")  # nearest obstacle in the driving corridor (m)
+    corridor_clear_m: float = float("nan")  # nearest obstacle in the corridor, along the ground (m)
+    vetoes: tuple[str, ...] = ()  # names from VETOES that overruled (or would overrule) a go
+    negative_clear_m: float = float("nan")  # nearest missing ground in the corridor (m)
+    vetoes_checked: tuple[str, ...] = ()
 
     @property
     def ground_found(self) -> bool:
@@ -84,6 +288,10 @@ class PerceptionPipeline:
         Host matcher parameters; defaults use ``spec.disparity_range``.
     fuse : bool
         Compute the colour/depth fused map (steering) every frame.
+    stop_distance_m, corridor_half_width_m, min_valid_fraction : float
+        Shorthands for the same :class:`VetoParams` fields (used when ``vetoes`` is None).
+    vetoes : VetoParams, optional
+        When the geometry overrules the classifier (give the camera's mounting here).
     """
 
     def __init__(
@@ -98,6 +306,7 @@ class PerceptionPipeline:
         corridor_half_width_m: float = 0.25,
         min_valid_fraction: float = 0.05,
         clock: Callable[[], float] = time.perf_counter,
+        vetoes: VetoParams | None = None,
     ) -> None:
         self.calibration = calibration
         self.classifier = classifier
@@ -108,9 +317,9 @@ class PerceptionPipeline:
         self.terrain = TerrainAnalyzer(spec, calibration)
         self.fuser = TraversabilityFuser(calibration=calibration) if fuse else None
         self._clock = clock
-        self.stop_distance_m = stop_distance_m
-        self.corridor_half_width_m = corridor_half_width_m
-        self.min_valid_fraction = min_valid_fraction
+        self.veto_params = vetoes or VetoParams(
+            stop_distance_m=stop_distance_m, corridor_half_width_m=corridor_half_width_m,
+            min_valid_fraction=min_valid_fraction)
 
     def reset(self) -> None:
         self.terrain.reset()
@@ -133,9 +342,7 @@ class PerceptionPipeline:
         t2 = t()
         times["terrain"] = (t2 - t1) * 1e3
         pred = self.classifier.predict(terrain.features)
-        t3 = t()
-        clear_m = corridor_clearance(disp, terrain.obstacle, self.calibration,
-                                     self.corridor_half_width_m)
+        veto = frame_vetoes(disp, terrain, self.calibration, self.veto_params)
         t3 = t()
         times["classifier"] = (t3 - t2) * 1e3
         fusion = None
@@ -144,15 +351,14 @@ class PerceptionPipeline:
             fusion = self.fuser.fuse(image, disp, terrain.ground, terrain.obstacle)
             times["fusion"] = (t() - t3) * 1e3
         times["perception"] = (t() - t0) * 1e3
-        # The classifier says go; three checks can veto it (fail safe): no ground line means the
-        # features describe no floor; obstacle pixels nearer than the stop distance inside the
-        # corridor mean something is in the way whatever the scene looks like; and a map with
-        # almost no disparity means the camera is blind -- also what a surface closer than the
-        # search range looks like (its disparities are out of range, so it vanishes).
-        traversable = (bool(pred.traversable) and bool(terrain.ground)
-                       and not (clear_m < self.stop_distance_m)
-                       and terrain.valid_fraction >= self.min_valid_fraction)
+        # The classifier says go; the geometry can veto it (fail safe): no ground line means the
+        # features describe no floor; a blind map is also what a surface closer than the search
+        # range looks like (its disparities are out of range, so it vanishes); an obstacle or
+        # missing ground in the corridor nearer than the stop distance is in the way whatever
+        # the scene looks like to the classifier.
+        traversable = bool(pred.traversable) and not veto.vetoes
         return PerceptionOutput(disp, terrain, traversable, float(pred.decision), pred.label,
                                 fusion, source, image, times,
                                 classifier_traversable=bool(pred.traversable),
-                                corridor_clear_m=clear_m)
+                                corridor_clear_m=veto.obstacle_m, vetoes=veto.vetoes,
+                                negative_clear_m=veto.negative_m, vetoes_checked=veto.checked)

@@ -32,3 +32,132 @@ def test_corridor_clearance_ignores_speckle_and_needs_a_calibration():
     obstacle[200:205, 318:322] = True
     assert corridor_clearance(disp, obstacle, CAL, 0.25) == float("inf")
     assert np.isnan(corridor_clearance(disp, obstacle, None, 0.25))
+
+
+# -- vetoes in the label's geometry ------------------------------------------------------------
+
+import math  # noqa: E402
+
+import pytest  # noqa: E402
+
+from perception.camera import Frame  # noqa: E402
+from perception.terrain import DEFAULT_SPEC, TerrainAnalyzer  # noqa: E402
+from perception.terrain_scenes import Box, Pit, Scene, render_scene  # noqa: E402
+from robot.pipeline import (  # noqa: E402
+    VETO_NEGATIVE,
+    VETO_OBSTACLE,
+    PerceptionPipeline,
+    VetoParams,
+    frame_vetoes,
+)
+
+SIM_CAL = StereoCalibration(f=440.0, cx=320.0, cy=199.0, baseline=0.075, width=640, height=400)
+MOUNT = VetoParams(mount_height_m=0.40, mount_pitch_deg=15.0)
+
+
+def _scene_vetoes(params=VetoParams(), **things):
+    sc = Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0, **things)
+    r = render_scene(sc, noise_px=0.15, rng=1)
+    t = TerrainAnalyzer(DEFAULT_SPEC, SIM_CAL, track=False).analyze(r.disp)
+    return r, t, frame_vetoes(r.disp, t, SIM_CAL, params)
+
+
+@pytest.mark.parametrize("front,stops", [(0.40, True), (0.46, True), (0.49, True),
+                                         (0.52, False), (0.60, False)])
+def test_obstacle_veto_measures_along_the_ground_from_below_the_camera(front, stops):
+    box = Box(x=(-0.1, 0.1), z=(front, front + 0.3), height=0.3)
+    r, t, v = _scene_vetoes(boxes=(box,))
+    assert (VETO_OBSTACLE in v.vetoes) == stops
+    assert v.obstacle_m == pytest.approx(front, abs=0.015)
+    # Depth along the optical axis of a camera pitched 15 degrees down reads the same box
+    # farther than the label's distance (the old veto's measure).
+    axis = corridor_clearance(r.disp, t.obstacle, SIM_CAL, 0.25)
+    assert axis > v.obstacle_m + 0.005
+
+
+def test_obstacle_beside_the_corridor_and_a_flat_floor_do_not_veto():
+    for things in ({}, {"boxes": (Box(x=(0.3, 0.6), z=(0.4, 0.7), height=0.3),)}):
+        _, t, v = _scene_vetoes(MOUNT, **things)
+        assert t.ground and v.vetoes == ()
+
+
+@pytest.mark.parametrize("near,stops", [(0.30, True), (0.45, True), (0.55, False), (0.70, False)])
+def test_holes_and_drops_in_the_corridor_veto_with_the_mounting(near, stops):
+    hole = Pit(x=(-0.3, 0.3), z=(near, near + 0.6), depth=0.4)
+    drop = Pit(x=(-1.0, 1.0), z=(near, 6.0), depth=0.5)
+    for pit in (hole, drop):
+        _, _, v = _scene_vetoes(MOUNT, pits=(pit,))
+        assert (VETO_NEGATIVE in v.vetoes) == stops, (pit, v)
+        assert VETO_OBSTACLE not in v.vetoes
+        # Missing ground is placed where the floor should have been seen: from the bottom
+        # row's reach (0.486 m for this rig) or the hole's near edge, whichever is farther.
+        assert v.negative_m == pytest.approx(max(near, 0.486), abs=0.02)
+
+
+def test_a_drop_fills_the_view_with_the_lower_floor_so_only_the_mounting_sees_it():
+    drop = Pit(x=(-1.0, 1.0), z=(0.3, 6.0), depth=0.5)
+    _, t, v = _scene_vetoes(VetoParams(), pits=(drop,))
+    h, _ = t.ground.camera_pose(SIM_CAL)
+    assert h > 0.8  # the fitted floor is the lower one
+    assert VETO_NEGATIVE not in v.vetoes  # documented limit without the mounting
+    _, _, v = _scene_vetoes(MOUNT, pits=(drop,))
+    assert VETO_NEGATIVE in v.vetoes
+
+
+class _AlwaysGo:
+    def predict(self, features):
+        from models.runtime import Prediction
+
+        return Prediction("traversable", True, 1.0)
+
+
+def test_pipeline_output_names_the_vetoes_and_keeps_its_interface():
+    box = Box(x=(-0.1, 0.1), z=(0.45, 0.75), height=0.3)
+    r = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0, boxes=(box,)),
+                     noise_px=0.15, rng=1)
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysGo(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    img = np.zeros((400, 640), np.uint8)
+    out = pipe.process(Frame(img, img, 0, 0.0, 0.0, disparity=r.disp), fuse=False)
+    assert out.classifier_traversable and not out.traversable
+    assert out.vetoes == (VETO_OBSTACLE,)
+    assert out.corridor_clear_m == pytest.approx(0.45, abs=0.015)
+    clear = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0), rng=1)
+    out = pipe.process(Frame(img, img, 1, 0.0, 0.0, disparity=clear.disp), fuse=False)
+    assert out.traversable and out.vetoes == () and math.isinf(out.corridor_clear_m)
+    # No calibration: only the vetoes that need no geometry are checked.
+    out = PerceptionPipeline(None, _AlwaysGo(), DEFAULT_SPEC.__class__(), fuse=False).process(
+        Frame(img, img, 2, 0.0, 0.0, disparity=r.disp), fuse=False)
+    assert out.vetoes_checked == ("no-ground", "blind")
+
+
+@pytest.mark.slow
+def test_vetoes_on_rendered_sim_scenes():
+    """A box at 0.46 m and a drop at 0.40 m in PyBullet, through our matcher: both stop; the
+    same box at 0.62 m does not."""
+    from robot.sim.rig import RigConfig
+    from robot.sim.scene import HoleSpec, ObstacleSpec, SceneSpec
+    from robot.sim.world import SimWorld
+
+    rig = RigConfig(noise_sigma=1.0)
+    cal = rig.calibration()
+    pipe = PerceptionPipeline(cal, _AlwaysGo(), DEFAULT_SPEC, fuse=False,
+                              vetoes=VetoParams(mount_height_m=rig.mount_height,
+                                                mount_pitch_deg=rig.pitch_deg))
+
+    def verdict(scene):
+        with SimWorld(scene, rig, rng=np.random.default_rng(3)) as w:
+            r = w.render_stereo(rng=np.random.default_rng(3))
+        pipe.reset()
+        return pipe.process(Frame(r.left, r.right, 0, 0.0, 0.0), fuse=False)
+
+    def box(front):
+        return SceneSpec(setting="outdoor", ground="gravel", obstacles=(
+            ObstacleSpec("box", front + 0.15, 0.0, 0.0, (0.3, 0.4, 0.3), role="target"),))
+
+    near = verdict(box(0.46))
+    assert VETO_OBSTACLE in near.vetoes and near.corridor_clear_m == pytest.approx(0.46, abs=0.03)
+    far = verdict(box(0.62))
+    assert far.vetoes == () and far.corridor_clear_m == pytest.approx(0.62, abs=0.03)
+    drop = verdict(SceneSpec(setting="outdoor", ground="grass",
+                             holes=(HoleSpec(0.40, 60.0, -60.0, 60.0, 0.5, "drop"),)))
+    assert VETO_NEGATIVE in drop.vetoes

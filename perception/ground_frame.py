@@ -1,0 +1,91 @@
+"""Pixels in the ground's frame: forward distance along the ground, lateral offset, height.
+
+The traversability label (Kostavelis et al.'s 0.5 m rule, ``robot/sim/DATASET.md``) measures
+the distance forward *along the ground from the point below the camera*, not the depth along
+the optical axis: for a camera pitched 15 degrees down the two differ by several centimetres
+at 0.5 m, which is the whole margin of the threshold. This module turns a pixel with a
+disparity into that frame, with the camera's height and pitch taken from the fitted ground line
+(:meth:`perception.terrain.GroundLine.camera_pose`) and the calibration, so the vetoes and the
+features measure what the label measures. Roll is ignored (the ground line has none).
+
+Frame: ``forward`` along the ground ahead of the point below the camera, ``lateral`` to the
+right, ``height`` above the ground plane (negative below it), metres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import disparity as fmt
+from .calibration import StereoCalibration
+
+__all__ = ["GroundFrame", "ground_frame"]
+
+
+@dataclass(frozen=True)
+class GroundFrame:
+    """A camera's pose over the ground plane, and the pixel conversions it allows.
+
+    ``calibration`` is the one of the disparity map (same size); ``height_m`` the optical
+    centre's height above the plane; ``pitch_rad`` the downward pitch of the optical axis.
+    """
+
+    calibration: StereoCalibration
+    height_m: float
+    pitch_rad: float
+
+    def points(self, rows: np.ndarray, cols: np.ndarray, disp_px: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(forward, lateral, height)`` in metres of pixels ``(rows, cols)`` with disparity
+        ``disp_px`` (pixels, float; must be > 0 after ``doffs``)."""
+        c = self.calibration
+        z = c.f * c.baseline / (np.asarray(disp_px, np.float32) + np.float32(c.doffs))
+        y_down = (rows.astype(np.float32) - np.float32(c.cy)) * z / np.float32(c.f)
+        lateral = (cols.astype(np.float32) - np.float32(c.cx)) * z / np.float32(c.f)
+        cp, sp = np.float32(math.cos(self.pitch_rad)), np.float32(math.sin(self.pitch_rad))
+        forward = z * cp - y_down * sp
+        down = z * sp + y_down * cp
+        return forward, lateral, np.float32(self.height_m) - down
+
+    def plane_points(self, rows: np.ndarray, cols: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """``(forward, lateral)`` where each pixel's ray meets the ground plane; ``inf``
+        for rays at or above the horizon. This is where the ground *should* be seen: a pixel
+        that sees something below the band there marks missing ground at that distance."""
+        c = self.calibration
+        ry = (rows.astype(np.float32) - np.float32(c.cy)) / np.float32(c.f)
+        rx = (cols.astype(np.float32) - np.float32(c.cx)) / np.float32(c.f)
+        cp, sp = np.float32(math.cos(self.pitch_rad)), np.float32(math.sin(self.pitch_rad))
+        down = sp + ry * cp  # per unit of camera depth
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(down > 1e-6, np.float32(self.height_m) / down, np.inf)
+            forward = np.where(np.isfinite(t), t * (cp - ry * sp), np.inf)
+            lateral = np.where(np.isfinite(t), t * rx, np.inf)
+        return forward.astype(np.float32), lateral.astype(np.float32)
+
+    def of_map(self, disp_int16: np.ndarray, select: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(rows, cols, forward, lateral, height)`` of the pixels of ``select`` (bool mask)
+        that carry a positive disparity in the fixed-point map."""
+        rows, cols = np.nonzero(select & (disp_int16 > 0))
+        d = disp_int16[rows, cols].astype(np.float32) / np.float32(fmt.DPP)
+        fwd, lat, hgt = self.points(rows, cols, d)
+        return rows, cols, fwd, lat, hgt
+
+
+def ground_frame(ground, calibration: StereoCalibration | None, shape: tuple[int, int]
+                 ) -> GroundFrame | None:
+    """The :class:`GroundFrame` of a fitted ground line on a map of ``shape`` (rows, cols);
+    None without a calibration or a ground line, or for an implausible pose."""
+    if calibration is None or not ground:
+        return None
+    rows, cols = shape
+    if calibration.size != (cols, rows):
+        calibration = calibration.scaled(cols, rows)
+    h, pitch = ground.camera_pose(calibration)
+    if not (math.isfinite(h) and h > 0 and math.isfinite(pitch)):
+        return None
+    return GroundFrame(calibration, float(h), float(pitch))
