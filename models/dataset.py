@@ -16,6 +16,11 @@ worker processes with a progress bar. Each scene's feature vector is cached as a
 parameters, the calibration, a digest of the perception source code that produced it, and the
 SHA-256 of the two input images: change any of them and the scene is recomputed; add scenes and
 only the new ones are. A damaged cache entry is recomputed, never trusted.
+
+The matcher's output is cached apart (:func:`cached_disparity`, keyed on the matcher
+parameters, the matcher's source and the two images, lossless 16-bit PNG), because it costs
+most of a scene and does not change when only the feature code does: trying another feature
+spec, or editing ``perception/terrain.py``, re-runs the cheap stages only.
 """
 
 from __future__ import annotations
@@ -56,7 +61,10 @@ REQUIRED_COLUMNS = ("scene_id", "label")
 EXTRACTOR_VERSION = 1
 
 #: Source files whose content is part of the cache key (the code that turns a pair into features).
-_HASHED_MODULES = ("perception.disparity", "perception.stereo", "perception.terrain")
+_HASHED_MODULES = ("perception.disparity", "perception.stereo", "perception.terrain",
+                   "perception.ground_frame")
+#: ... and of the disparity cache key (the matcher alone).
+_MATCHER_MODULES = ("perception.disparity", "perception.stereo")
 
 #: ``"module:function"`` building the default extractor (see :func:`pipeline_extractor`).
 DEFAULT_EXTRACTOR = "models.dataset:pipeline_extractor"
@@ -233,6 +241,47 @@ class Extractor:
         raise NotImplementedError
 
 
+def disparity_cache_dir(cache_root: str | Path | None = None) -> Path:
+    """Root of the disparity cache: a sibling ``disparity/`` of the feature cache."""
+    root = Path(cache_root) if cache_root is not None else default_cache_dir()
+    return root.parent / "disparity" if root.name == "features" else root / "disparity"
+
+
+def _matcher_key(params: Any) -> str:
+    blob = _canonical({"stereo": {k: getattr(params, k) for k in sorted(vars(params))},
+                       "code": _source_digest(_MATCHER_MODULES)})
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def cached_disparity(matcher: Any, left: np.ndarray, right: np.ndarray,
+                     cache: Path | None) -> np.ndarray:
+    """``matcher.match(left, right)``, read from / written to the disparity cache ``cache``
+    (a folder, see :func:`disparity_cache_dir`; None = no cache). A damaged entry is
+    recomputed."""
+    import cv2
+
+    from perception import disparity as fmt
+
+    if cache is None:
+        return matcher.match(left, right)
+    folder = cache / _matcher_key(matcher.params)
+    h = hashlib.sha256(np.ascontiguousarray(left).tobytes())
+    h.update(np.ascontiguousarray(right).tobytes())
+    h.update(repr((left.shape, right.shape)).encode())
+    path = folder / f"{h.hexdigest()[:32]}.png"
+    if path.is_file():
+        png = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if png is not None and png.dtype == np.uint16 and png.shape == left.shape[:2]:
+            return png.view(np.int16)
+    disp = matcher.match(left, right)
+    if disp.dtype == fmt.DTYPE:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f".{path.stem}.{os.getpid()}.png"
+        if cv2.imwrite(str(tmp), np.ascontiguousarray(disp).view(np.uint16)):
+            tmp.replace(path)
+    return disp
+
+
 class PipelineExtractor(Extractor):
     """The robot's own pipeline: :class:`~perception.stereo.StereoMatcher` then a fresh
     :class:`~perception.terrain.TerrainAnalyzer` per scene (scenes are independent, so no
@@ -254,6 +303,8 @@ class PipelineExtractor(Extractor):
         )
         self._matcher = StereoMatcher(self.stereo_params)
         self._analyzer_cls = TerrainAnalyzer
+        #: Folder of the disparity cache (set by :func:`build_features`; None = no cache).
+        self.disparity_cache: Path | None = None
         self.key = _canonical({
             "extractor": "pipeline",
             "version": EXTRACTOR_VERSION,
@@ -267,7 +318,7 @@ class PipelineExtractor(Extractor):
     def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         if self.calibration is not None:
             self.calibration.check_image_size(left.shape[1], left.shape[0])
-        disp = self._matcher.match(left, right)
+        disp = cached_disparity(self._matcher, left, right, self.disparity_cache)
         analyzer = self._analyzer_cls(self.spec, calibration=self.calibration)
         return np.asarray(analyzer.analyze(disp).features, dtype=np.float32)
 
@@ -333,7 +384,7 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(factory: str, spec: Any, stereo: dict[str, Any] | None,
-                 calibration: dict[str, Any] | None) -> None:
+                 calibration: dict[str, Any] | None, disparity_cache: str | None = None) -> None:
     # One OpenCV thread per worker: the workers are the parallelism.
     try:
         import cv2
@@ -341,7 +392,10 @@ def _init_worker(factory: str, spec: Any, stereo: dict[str, Any] | None,
         cv2.setNumThreads(1)
     except ImportError:  # pragma: no cover
         pass
-    _WORKER["extractor"] = _resolve(factory)(spec, stereo, calibration)
+    ext = _resolve(factory)(spec, stereo, calibration)
+    if disparity_cache is not None and hasattr(ext, "disparity_cache"):
+        ext.disparity_cache = Path(disparity_cache)
+    _WORKER["extractor"] = ext
 
 
 def _compute(scene: SceneRecord) -> tuple[str, np.ndarray | str]:
@@ -477,6 +531,9 @@ def build_features(
     key_digest = hashlib.sha256(local.key.encode()).hexdigest()[:20]
     cache_root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     cache = cache_root / key_digest
+    disp_cache = disparity_cache_dir(cache_root) if use_cache else None
+    if hasattr(local, "disparity_cache"):
+        local.disparity_cache = disp_cache
 
     scene_keys: dict[str, str] = {}
     inputs = hashlib.sha256()
@@ -527,7 +584,8 @@ def build_features(
             try:
                 with ProcessPoolExecutor(
                     max_workers=n_workers, mp_context=ctx, initializer=_init_worker,
-                    initargs=(extractor, spec_dict, stereo_params, folder.calibration),
+                    initargs=(extractor, spec_dict, stereo_params, folder.calibration,
+                              None if disp_cache is None else str(disp_cache)),
                 ) as pool:
                     for sid, result in pool.map(_compute, todo, chunksize=chunk):
                         accept(sid, result)

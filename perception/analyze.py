@@ -5,6 +5,11 @@ on a rectified pair and writes the figures of Kostavelis et al. (Fig. 5/6) that 
 faster than numbers: the reference image with obstacle pixels in red (below-ground pixels in
 magenta, ground in faint green), the sparse disparity map, the v-disparity image with the ground
 line and its tolerance band, and the per-row feature histogram, plus a side-by-side summary.
+
+With a model installed, the JSON also carries ``"verdict"``: what the robot loop would decide on
+this pair alone, computed by the robot's own pipeline (found through the ``stereotrav.verdict``
+entry point, so perception imports nothing from ``robot``; see ``robot/verdict.py`` for the rig
+assumptions without a calibration).
 """
 
 from __future__ import annotations
@@ -34,7 +39,36 @@ from .terrain import (
     LABEL_OBSTACLE,
 )
 
-__all__ = ["PairAnalysis", "analyze_pair", "load_calibration_file", "render_figures", "register"]
+__all__ = ["PairAnalysis", "analyze_pair", "load_calibration_file", "pair_verdict", "render_figures",
+           "register"]
+
+VERDICT_ENTRY_POINT_GROUP = "stereotrav.verdict"
+
+
+def pair_verdict(left: np.ndarray, right: np.ndarray, calibration: StereoCalibration | None,
+                 **options: Any) -> dict[str, Any]:
+    """The robot's single-frame verdict on a pair, from the installed ``stereotrav.verdict``
+    provider: ``{"traversable", "classifier", "decision", "vetoes", ...}``.
+
+    Raises :class:`InputError` when no provider is installed."""
+    import importlib
+    from importlib.metadata import entry_points
+
+    eps = list(entry_points(group=VERDICT_ENTRY_POINT_GROUP))
+    if not eps:
+        raise InputError("no verdict provider installed (entry point group "
+                         f"{VERDICT_ENTRY_POINT_GROUP!r}; the robot package provides one)")
+    module, _, attr = eps[0].value.partition(":")
+    fn = getattr(importlib.import_module(module), attr)
+    return fn(left, right, calibration, **options)
+
+
+def format_verdict(v: dict[str, Any]) -> str:
+    """A verdict in one line."""
+    why = f" (vetoes: {', '.join(v['vetoes'])})" if v.get("vetoes") else ""
+    return (f"verdict: {'GO' if v['traversable'] else 'STOP'}{why}; classifier "
+            f"{'go' if v['classifier'] else 'stop'} (decision {v['decision']:+.3f}); "
+            f"rig {v.get('rig', '?')}, vetoes checked: {', '.join(v.get('vetoes_checked', []))}")
 
 
 def load_calibration_file(path: str | Path) -> StereoCalibration:
@@ -255,6 +289,40 @@ def _frame_from_camera(url: str, index: int, timeout: float):
         return frame, source.camera_info.calibration
 
 
+def _verdict(left: np.ndarray, right: np.ndarray, calib: StereoCalibration | None,
+             args: argparse.Namespace) -> dict[str, Any]:
+    """The verdict on the pair as given (the robot's own matcher and feature spec, not this
+    command's analysis options). A model that cannot be loaded is a one-line error."""
+    options: dict[str, Any] = {}
+    if args.model:
+        options["model"] = args.model
+    if args.mount:
+        options["mount"] = args.mount
+    try:
+        return pair_verdict(left, right, calib, **options)
+    except PerceptionError:
+        raise
+    except Exception as exc:  # the model's own typed errors (models.errors) name the problem
+        if type(exc).__module__.startswith("models"):
+            raise InputError(f"verdict: {exc}") from None
+        raise
+
+
+def _mount(text: str) -> tuple[float, float]:
+    h, p = _range_pair(text)
+    if not h > 0:
+        raise argparse.ArgumentTypeError(f"mount height must be > 0 m, got {h}")
+    return (h, p)
+
+
+def _range_pair(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two numbers A,B, got {text!r}") from None
+    return (a, b)
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from .cli import read_image
 
@@ -290,6 +358,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
             height_m=args.camera_height or (0.05, 2.0), pitch_deg=args.pitch or (-15.0, 40.0),
         )
         report = pa.to_json()
+        if not args.no_verdict:
+            report["verdict"] = _verdict(left, right, calib, args)
         # Colour + depth fusion map (perception.fusion): summary in the JSON, overlay picture.
         from .fusion_eval import fusion_report
 
@@ -319,6 +389,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
                   + (f"; best heading {st['best_heading_rad']:+.2f} rad "
                      f"({st['best_free_m']:.2f} m free), {st['free_ahead_m']:.2f} m free ahead"
                      if st else (f" ({fu['reason']})" if fu["reason"] else "")))
+            if "verdict" in report:
+                print(format_verdict(report["verdict"]))
             for k, p in report.get("files", {}).items():
                 print(f"wrote {p}")
     except PerceptionError as exc:
@@ -357,4 +429,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="camera height above the ground, metres (with --calib; default 0.05,2)")
     p.add_argument("--pitch", type=_range, metavar="LO,HI",
                    help="downward camera pitch, degrees (with --calib; default -15,40)")
+    v = p.add_argument_group("verdict (the robot's single-frame stop/go on this pair)")
+    v.add_argument("--model", default=None,
+                   help="traversability model for the verdict (default: the shipped one)")
+    v.add_argument("--mount", type=_mount, default=None, metavar="HEIGHT_M,PITCH_DEG",
+                   help="camera mounting on the robot: enables the floor-below-the-robot check "
+                        "(without --calib the assumed rig's 0.40,15 is used)")
+    v.add_argument("--no-verdict", action="store_true", help="skip the verdict")
     p.set_defaults(func=_cmd_analyze)

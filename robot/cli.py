@@ -21,6 +21,7 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "models.cli",
     "robot.sim.cli",
     "robot.run",
+    "robot.verdict",
     "firmware_link.cli",
 )
 
