@@ -49,13 +49,22 @@ def _features(args: argparse.Namespace, spec: Any, stereo_params: dict[str, Any]
     return ds
 
 
-def _load_spec(path: Path | None) -> Any:
+#: ``--spec`` names: the named specs of perception.terrain.
+SPEC_NAMES = ("default", "ground", "corridor", "paper")
+
+
+def _load_spec(path: Path | str | None) -> Any:
+    from perception import terrain
     from perception.terrain import DEFAULT_SPEC, FeatureSpec
 
     if path is None:
         return DEFAULT_SPEC
+    name = str(path)
+    if name in SPEC_NAMES:
+        return {"default": DEFAULT_SPEC, "ground": terrain.GROUND_SPEC,
+                "corridor": terrain.CORRIDOR_SPEC, "paper": terrain.PAPER_SPEC}[name]
     try:
-        return FeatureSpec.from_dict(json.loads(path.read_text()))
+        return FeatureSpec.from_dict(json.loads(Path(path).read_text()))
     except (OSError, ValueError) as exc:
         raise ModelError(f"cannot read feature spec {path}: {exc}") from exc
 
@@ -123,6 +132,25 @@ def _cmd_train(args: argparse.Namespace) -> int:
             validation["grid_search"] = {g.classifier: {"nested_accuracy": round(g.nested_accuracy, 4),
                                                         "best_params": g.best_params} for g in grid}
             report_doc["grid_search"] = [g.summary() for g in grid]
+        threshold = args.decision_threshold
+        if args.false_go_target is not None:
+            from . import operating
+
+            held = train.cross_validate(args.classifier, ds.X, ds.y, scheme="kfold",
+                                        folds=args.folds, seed=args.seed, scaler=args.scaler,
+                                        n_jobs=args.jobs)
+            op = operating.choose_threshold(held.decision, ds.y, args.false_go_target)
+            threshold = op.threshold
+            fg0, fs0 = operating.rates(held.decision, ds.y, 0.0)
+            print(f"\noperating point ({held.scheme} held-out decisions of {args.classifier}): "
+                  f"false-go target {100 * op.target:.1f} % -> threshold {op.threshold:+.3f}: "
+                  f"false go {100 * op.false_go_rate:.2f} %, false stop {100 * op.false_stop_rate:.2f} % "
+                  f"(at 0: false go {100 * fg0:.2f} %, false stop {100 * fs0:.2f} %)")
+            validation["operating_point"] = {**op.to_dict(), "scheme": held.scheme}
+            if args.det_plot:
+                operating.plot_det(held.decision, ds.y, op, args.det_plot,
+                                   title=f"{args.classifier} on {Path(ds.root).name} ({held.scheme})")
+                print(f"wrote {args.det_plot}")
         pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler)
         stereo = None
         try:
@@ -134,7 +162,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             stereo = None
         out = export_model(
             pipe, args.out, spec=spec, X_train=ds.X, y_train=ds.y, classifier=args.classifier,
-            validation=validation, decision_threshold=args.decision_threshold,
+            validation=validation, decision_threshold=threshold,
             label_threshold_m=threshold_m, stereo_params=stereo, training_set=ds.provenance(),
         )
         print(f"\nwrote {out} ({out.stat().st_size} bytes): {args.classifier}, "
@@ -183,11 +211,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"accuracy on {ds.root}: {100 * acc:.2f} % ({int((pred == ds.y).sum())}/{len(ds)}), "
               f"decision threshold {threshold:+.3f}")
         cm = report.confusion(ds.y, pred)
+        n_blocked, n_clear = cm[0][0] + cm[0][1], cm[1][0] + cm[1][1]
+        print(f"false-go rate: {100 * cm[0][1] / max(1, n_blocked):.2f} % ({cm[0][1]}/{n_blocked} blocked scenes called traversable)")
+        print(f"false-stop rate: {100 * cm[1][0] / max(1, n_clear):.2f} % ({cm[1][0]}/{n_clear} clear scenes called blocked)")
         print(report.format_confusion(cm))
         print("\n".join(_analysis(ds, pred, decision, float(threshold_m))))
         if args.json:
             doc = {
                 "model": str(args.model), "data": ds.provenance(), "accuracy": acc,
+                "false_go_rate": cm[0][1] / max(1, n_blocked),
+                "false_stop_rate": cm[1][0] / max(1, n_clear),
                 "confusion": cm, "decision_threshold": threshold,
                 "by_distance": report.by_distance(ds.distance_m, ds.y, pred, float(threshold_m)),
                 "misclassified": [ds.scene_ids[i] for i in np.flatnonzero(pred != ds.y)],
@@ -195,6 +228,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(doc, indent=2, default=str) + "\n")
             print(f"wrote {args.json}")
+        if args.plot:
+            from .plots import plot_errors
+
+            plot_errors(ds, pred, float(threshold_m), args.plot,
+                        title=f"{Path(args.model).name} on {Path(ds.root).name}")
+            print(f"wrote {args.plot}")
     except ModelError as exc:
         print(f"stereotrav evaluate: {exc}", file=sys.stderr)
         return 2
@@ -205,6 +244,30 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             print(f"stereotrav evaluate: {exc}", file=sys.stderr)
             return 2
         raise
+    return 0
+
+
+def _cmd_learning_curve(args: argparse.Namespace) -> int:
+    from .dataset import build_features
+    from .plots import learning_curve, plot_learning_curve
+
+    try:
+        spec = _load_spec(args.spec)
+        ds = _features(args, spec)
+        val = build_features(args.val, spec, cache_dir=args.cache, use_cache=not args.no_cache,
+                             workers=args.workers, progress=not args.no_progress)
+        sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
+        rows = learning_curve(ds, val, sizes, classifier=args.classifier, scaler=args.scaler,
+                              repeats=args.repeats)
+        for r in rows:
+            print(f"n={r['n']:>5}: accuracy {100 * r['accuracy']:.2f} % +- {100 * r['accuracy_std']:.2f}, "
+                  f"false go {100 * r['false_go_rate']:.2f} %, false stop {100 * r['false_stop_rate']:.2f} %")
+        plot_learning_curve(rows, args.out, title=f"{args.classifier}, {getattr(spec, 'form', '?')} "
+                            f"features; validation {Path(val.root).name} ({len(val)} scenes)")
+        print(f"wrote {args.out}")
+    except ModelError as exc:
+        print(f"stereotrav learning-curve: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -220,8 +283,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--classifier", choices=CLASSIFIERS, default="poly",
                    help="classifier to export (default poly: degree 2, C=100, gamma=0.1)")
     p.add_argument("--out", required=True, type=Path, help="MODEL.onnx to write")
-    p.add_argument("--spec", type=Path, default=None,
-                   help="FeatureSpec JSON (default: perception.terrain.DEFAULT_SPEC)")
+    p.add_argument("--spec", default=None,
+                   help=f"feature spec: one of {', '.join(SPEC_NAMES)} or a FeatureSpec JSON file "
+                        "(default: perception.terrain.DEFAULT_SPEC)")
     p.add_argument("--validate", choices=("auto", "both", "loo", "kfold", "none"), default="auto",
                    help="validation schemes (auto: LOO and k-fold up to 2000 scenes, else k-fold)")
     p.add_argument("--folds", type=int, default=10, help="k of stratified k-fold (default 10)")
@@ -231,6 +295,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also run a nested grid search over C/gamma/k (reported separately)")
     p.add_argument("--decision-threshold", type=float, default=0.0,
                    help="decision above which the runtime says traversable (default 0)")
+    p.add_argument("--false-go-target", type=float, default=None, metavar="RATE",
+                   help="choose the decision threshold on k-fold held-out decisions so that at most "
+                        "this share of blocked scenes is called traversable (e.g. 0.02); stored "
+                        "in the model file")
+    p.add_argument("--det-plot", type=Path, default=None, metavar="PNG",
+                   help="with --false-go-target: write the DET curve with the operating point")
     p.add_argument("--seed", type=int, default=0, help="seed of the k-fold shuffles")
     p.add_argument("--jobs", type=int, default=1, help="parallel fits during validation")
     p.add_argument("--report", type=Path, default=None, help="also write figures as JSON")
@@ -239,9 +309,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("evaluate", help="run an exported model (onnxruntime) over a labelled folder")
     e.add_argument("--model", required=True, type=Path, help="MODEL.onnx")
     _add_feature_arguments(e)
-    e.add_argument("--spec", type=Path, default=None,
-                   help="feature spec perception is configured with (default: the model's own)")
+    e.add_argument("--spec", default=None,
+                   help="feature spec perception is configured with: a name "
+                        f"({', '.join(SPEC_NAMES)}) or JSON file (default: the model's own)")
     e.add_argument("--decision-threshold", type=float, default=None,
                    help="override the model's decision threshold")
     e.add_argument("--json", type=Path, default=None, help="also write figures as JSON")
+    e.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="also draw the error rate by obstacle distance and by kind")
     e.set_defaults(func=_cmd_evaluate)
+
+    lc = sub.add_parser("learning-curve",
+                        help="accuracy and false go on a validation folder against training-set size")
+    _add_feature_arguments(lc)
+    lc.add_argument("--val", required=True, type=Path, help="labelled validation folder")
+    lc.add_argument("--spec", default=None, help=f"feature spec ({', '.join(SPEC_NAMES)} or JSON)")
+    lc.add_argument("--classifier", choices=CLASSIFIERS, default="rbf")
+    lc.add_argument("--scaler", choices=SCALERS, default="minmax")
+    lc.add_argument("--sizes", default="50,100,200,400,700,1000,1400,1900",
+                    help="training-set sizes (first N scenes, balanced by construction)")
+    lc.add_argument("--repeats", type=int, default=3,
+                    help="random subsets per size (the first N when 1)")
+    lc.add_argument("--out", required=True, type=Path, help="PNG to write")
+    lc.set_defaults(func=_cmd_learning_curve)

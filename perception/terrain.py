@@ -39,7 +39,13 @@ from .calibration import StereoCalibration
 from .errors import CalibrationError, InputError
 
 __all__ = [
+    "CORRIDOR_SPEC",
     "DEFAULT_SPEC",
+    "GROUND_SPEC",
+    "PAPER_SPEC",
+    "blind_features",
+    "ground_features",
+    "paper_spec",
     "FeatureSpec",
     "GroundLine",
     "GroundParams",
@@ -844,7 +850,11 @@ def obstacle_mask(
 # Features
 # ---------------------------------------------------------------------------------------------
 
-_FORMS = ("rows", "binned")
+_FORMS = ("rows", "binned", "ground")
+_TUPLE_FIELDS = ("distance_edges_m", "height_m")
+#: Fields added after models were shipped: left out of the digest at their defaults.
+_LATER_FIELDS: dict[str, Any] = {"distance_edges_m": [], "height_m": [0.04, 0.45],
+                                 "floor_tolerance": 0.15, "blind_strips": 0}
 _NORMALISE = ("none", "width", "area")
 
 
@@ -875,6 +885,17 @@ class FeatureSpec:
         far obstacles); 1 = the paper's per-row sums. Features are strip-major.
     roughness_m : float or None
         Metric band (see :func:`ground_band`); needs a calibration at run time.
+    distance_edges_m : tuple of float
+        ``"ground"`` form: edges of the forward-distance bins (metres along the ground from
+        below the camera, see :mod:`perception.ground_frame`), dense around the label's 0.5 m.
+    height_m : (float, float)
+        ``"ground"`` form: points between these heights above the fitted floor are obstacles.
+    floor_tolerance : float
+        ``"ground"`` form: a pixel seen this much (relative disparity) farther than the floor is
+        missing ground; within it on either side, floor.
+    blind_strips : int
+        ``"ground"`` form: horizontal strips of the image's central half whose share of pixels
+        without a disparity is reported (a surface nearer than the search range is blind).
     corridor_m : float or None
         Count only pixels inside a driving corridor of this half-width (metres) around the
         optical axis: a pixel at column ``u`` with disparity ``d`` is ``|u - cx| * B / d``
@@ -892,8 +913,26 @@ class FeatureSpec:
     disparity_bins: int = 1
     roughness_m: float | None = None
     corridor_m: float | None = None
+    distance_edges_m: tuple[float, ...] = ()
+    height_m: tuple[float, float] = (0.04, 0.45)
+    floor_tolerance: float = 0.15
+    blind_strips: int = 0
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "distance_edges_m", tuple(float(e) for e in self.distance_edges_m))
+        object.__setattr__(self, "height_m", tuple(float(e) for e in self.height_m))
+        if self.form == "ground":
+            e = self.distance_edges_m
+            if len(e) < 1 or any(b <= a for a, b in zip(e, e[1:])) or e[0] <= 0:
+                raise InputError(f"FeatureSpec.distance_edges_m must increase from > 0, got {e!r}")
+            if self.corridor_m is None:
+                raise InputError("FeatureSpec: the ground form needs corridor_m")
+            if len(self.height_m) != 2 or not 0 <= self.height_m[0] < self.height_m[1]:
+                raise InputError(f"FeatureSpec.height_m must be (lo, hi), 0 <= lo < hi, got {self.height_m!r}")
+            if not 0 < self.floor_tolerance < 1:
+                raise InputError(f"FeatureSpec.floor_tolerance must be in (0, 1), got {self.floor_tolerance!r}")
+        if int(self.blind_strips) != self.blind_strips or self.blind_strips < 0:
+            raise InputError(f"FeatureSpec.blind_strips must be an integer >= 0, got {self.blind_strips!r}")
         if self.form not in _FORMS:
             raise InputError(f"FeatureSpec.form must be one of {_FORMS}, got {self.form!r}")
         if self.normalise not in _NORMALISE:
@@ -915,10 +954,15 @@ class FeatureSpec:
     @property
     def n_features(self) -> int:
         """Length of the feature vector."""
-        return int(self.bins) * int(self.disparity_bins)
+        if self.form == "ground":
+            return 3 * (len(self.distance_edges_m) + 1) + 3 + int(self.blind_strips)
+        return int(self.bins) * int(self.disparity_bins) + int(self.blind_strips)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"version": 1, **asdict(self)}
+        d = asdict(self)
+        for k in _TUPLE_FIELDS:
+            d[k] = list(d[k])
+        return {"version": 1, **d}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> FeatureSpec:
@@ -944,6 +988,9 @@ class FeatureSpec:
                 canon[key] = float(canon[key])
         if canon["corridor_m"] is None:
             del canon["corridor_m"]  # specs from before the option keep their digest
+        for key, default in _LATER_FIELDS.items():
+            if canon.get(key) == default:
+                del canon[key]
         blob = json.dumps(canon, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
@@ -952,6 +999,15 @@ class FeatureSpec:
         band = f"+-{self.tolerance_px:g} px" + (
             f" (or {self.roughness_m:g} m)" if self.roughness_m is not None else ""
         )
+        if self.form == "ground":
+            return (
+                f"ground features: obstacle / floor / missing-floor shares in "
+                f"{len(self.distance_edges_m) + 1} forward-distance bins (edges "
+                f"{', '.join(f'{e:g}' for e in self.distance_edges_m)} m), heights "
+                f"{self.height_m[0]:g}-{self.height_m[1]:g} m, corridor +-{self.corridor_m:g} m, floor "
+                f"+-{self.floor_tolerance:.0%}, {self.blind_strips} blind strips, disparities "
+                f"{self.min_disparity}..{self.min_disparity + self.disparity_range} [{self.digest()}]"
+            )
         split = f" x {self.disparity_bins} disparity bins" if self.disparity_bins > 1 else ""
         if self.corridor_m is not None:
             split += f", corridor +-{self.corridor_m:g} m"
@@ -970,7 +1026,27 @@ class FeatureSpec:
 #: disparity split puts an edge at 64 px (0.52 m), next to the threshold; the corridor keeps
 #: obstacles beside the path from counting. Chosen by 5-fold validation on the development
 #: sim set (models/MODEL_CARD.md gives the table and the held-out figures).
-DEFAULT_SPEC = FeatureSpec(disparity_range=96, bins=8, disparity_bins=3, corridor_m=0.25)
+CORRIDOR_SPEC = FeatureSpec(disparity_range=96, bins=8, disparity_bins=3, corridor_m=0.25)
+
+
+def paper_spec(rows: int = 400, disparity_range: int = 96) -> FeatureSpec:
+    """Kostavelis et al.'s own features: per image row, the raw count of v-disparity pixels
+    outside the +-2 px band, ``rows`` values (one per row of the map: resolution-bound)."""
+    return FeatureSpec(form="rows", bins=int(rows), tolerance_px=2.0,
+                       disparity_range=disparity_range, normalise="none")
+
+
+#: The paper's per-row form at the robot's 640x400 and 96 disparities (Table 1 reproduction).
+PAPER_SPEC = paper_spec(400, 96)
+
+#: Features in the label's geometry (:func:`ground_features`): obstacle / floor / missing-floor
+#: shares of the +-0.25 m corridor in 11 forward-distance bins, dense around 0.5 m, the fitted
+#: floor's pose and support, and the blind share of 4 image strips: 40 values.
+GROUND_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m=0.25,
+                          distance_edges_m=(0.3, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7, 0.85, 1.0, 1.5),
+                          blind_strips=4)
+
+DEFAULT_SPEC = CORRIDOR_SPEC
 
 
 def offline_mask(
@@ -1037,6 +1113,9 @@ def compute_features(
     (spec.n_features,) float32
         Strip-major (then disparity bin) values; see :class:`FeatureSpec` for the scaling.
     """
+    if spec.form == "ground":
+        raise InputError("the 'ground' feature form needs the disparity map: use "
+                         "TerrainAnalyzer.analyze or ground_features")
     vd = np.asarray(vdisp)
     if vd.ndim != 2:
         raise InputError(f"vdisp must be 2-D (rows, bins), got shape {vd.shape}")
@@ -1074,6 +1153,75 @@ def compute_features(
     elif spec.normalise == "area":
         strips = strips / (float(image_width) * strip_rows[:, None])
     return strips.ravel().astype(np.float32)
+
+
+def blind_features(disp: np.ndarray, strips: int) -> np.ndarray:
+    """Share of pixels without a disparity in ``strips`` horizontal strips (top first) of the
+    image's central half of columns: what a surface nearer than the search range, a covered
+    lens or a textureless view looks like -- "nothing seen", never "free space"."""
+    rows, cols = disp.shape
+    c0, c1 = cols // 4, cols - cols // 4
+    invalid = (disp[:, c0:c1] == fmt.INVALID).sum(axis=1).astype(np.float64)
+    edges = (np.arange(strips + 1) * rows) // strips
+    per = np.add.reduceat(invalid, edges[:-1])
+    return (per / (np.diff(edges) * float(c1 - c0))).astype(np.float32)
+
+
+def ground_features(disp: np.ndarray, ground: GroundLine, spec: FeatureSpec,
+                    calibration: StereoCalibration) -> np.ndarray:
+    """The ``"ground"`` feature form: what the label asks, in the label's geometry.
+
+    The label is "an obstacle standing in the robot's corridor, or missing ground there,
+    nearer than 0.5 m along the ground". With the camera pose from the ground line, every
+    pixel with a disparity inside the corridor (``spec.corridor_m``) is placed on the ground
+    (:mod:`perception.ground_frame`) and counted, per forward-distance bin, as
+
+    * obstacle: its 3-D point is ``spec.height_m`` above the floor (binned by its forward
+      distance);
+    * floor: within ``spec.floor_tolerance`` of the floor's disparity;
+    * missing floor: farther than that (a hole, drop or stairs down), binned where its ray
+      meets the floor -- where the floor should have been.
+
+    Each count is a share of the image's pixels, square-rooted (a few pixels of a near object
+    count, a wall does not drown everything). Three more values describe the fitted floor:
+    the camera height (m) and pitch (rad) it implies and its support -- in front of a drop the
+    line fits the lower floor, which reads as a camera mounted too high. Without a ground
+    line the obstacle bins are 1 (the fail-safe reading: nothing is known to be floor) and the
+    others 0.
+    """
+    from .ground_frame import ground_frame
+
+    nb = len(spec.distance_edges_m) + 1
+    out = np.zeros((3, nb), np.float64)
+    frame = ground_frame(ground, calibration, disp.shape)
+    if frame is None:
+        out[0] = 1.0
+        return np.concatenate([out.ravel(), [0.0, 0.0, 0.0]]).astype(np.float32)
+    area = float(disp.size)
+    edges = np.asarray(spec.distance_edges_m, np.float32)
+    far = np.float32(max(3.0, 2 * float(edges[-1])))
+    hw = np.float32(spec.corridor_m)
+    rows, cols = np.nonzero(disp > 0)
+    d = disp[rows, cols].astype(np.float32) / np.float32(fmt.DPP)
+    fwd, lat, hgt = frame.points(rows, cols, d)
+    lo, hi = spec.height_m
+    obst = (np.abs(lat) <= hw) & (hgt >= lo) & (hgt <= hi) & (fwd > 0) & (fwd < far)
+    out[0] = np.bincount(np.searchsorted(edges, fwd[obst]), minlength=nb)[:nb]
+    # Floor / missing floor against the plane's disparity on each pixel's row.
+    c = frame.calibration
+    p = frame.pitch_rad
+    g = (c.baseline / frame.height_m * ((rows - c.cy) * math.cos(p) + c.f * math.sin(p))
+         - c.doffs).astype(np.float32)
+    ok = g > 0
+    pf, pl = frame.plane_points(rows, cols)
+    in_corr = ok & (np.abs(pl) <= hw) & (pf < far)
+    tol = np.float32(spec.floor_tolerance)
+    floor = in_corr & (np.abs(d - g) <= tol * g)
+    missing = in_corr & (d < (1 - tol) * g)
+    out[1] = np.bincount(np.searchsorted(edges, pf[floor]), minlength=nb)[:nb]
+    out[2] = np.bincount(np.searchsorted(edges, pf[missing]), minlength=nb)[:nb]
+    pose = [min(frame.height_m, 5.0), frame.pitch_rad, float(ground.score)]
+    return np.concatenate([np.sqrt(out / area).ravel(), pose]).astype(np.float32)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1181,13 +1329,18 @@ class TerrainAnalyzer:
             disp, ground, spec.tolerance_px, roughness_m=spec.roughness_m, calibration=calib
         )
         t3 = time.perf_counter()
-        vd_feat = vd
-        if spec.corridor_m is not None:
-            if calib is None:
-                raise CalibrationError(f"{spec.describe()} needs a calibration (corridor in metres)")
-            vd_feat = vdisparity(corridor_disparity(disp, spec.corridor_m, calib),
-                                 spec.disparity_range, spec.min_disparity, spec.bins_per_px)
-        feats = compute_features(vd_feat, ground, spec, disp.shape[1], calibration=calib)
+        if spec.corridor_m is not None and calib is None:
+            raise CalibrationError(f"{spec.describe()} needs a calibration (corridor in metres)")
+        if spec.form == "ground":
+            feats = ground_features(disp, ground, spec, calib)
+        else:
+            vd_feat = vd
+            if spec.corridor_m is not None:
+                vd_feat = vdisparity(corridor_disparity(disp, spec.corridor_m, calib),
+                                     spec.disparity_range, spec.min_disparity, spec.bins_per_px)
+            feats = compute_features(vd_feat, ground, spec, disp.shape[1], calibration=calib)
+        if spec.blind_strips:
+            feats = np.concatenate([feats, blind_features(disp, spec.blind_strips)])
         t4 = time.perf_counter()
         t.update(
             vdisparity=(t1 - t0) * 1e3, ground=(t2 - t1) * 1e3, obstacle=(t3 - t2) * 1e3,

@@ -108,6 +108,16 @@ class VetoResult:
     checked: tuple[str, ...]
 
 
+def veto_params_for(camera_info, **overrides) -> VetoParams:
+    """Veto parameters for a camera: its mounting when the source knows it
+    (``CameraInfo.extra["mount"] = [height_m, pitch_deg]``, e.g. the simulator's rig)."""
+    mount = (getattr(camera_info, "extra", None) or {}).get("mount")
+    if mount is not None and len(mount) == 2:
+        overrides.setdefault("mount_height_m", float(mount[0]))
+        overrides.setdefault("mount_pitch_deg", float(mount[1]))
+    return VetoParams(**overrides)
+
+
 def _kth_nearest(values: np.ndarray, k: int) -> float:
     if values.size < k:
         return float("inf")

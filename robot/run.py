@@ -69,7 +69,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
 
     from .loop import RobotLoop
     from .mission import coverage, pattern_from_config, pattern_polyline
-    from .pipeline import PerceptionPipeline
+    from .pipeline import PerceptionPipeline, veto_params_for
     from .report import plot_path, write_report
 
     out = Path(out or cfg.out)
@@ -102,7 +102,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             camera.close()
             raise
     calib = camera.camera_info.calibration
-    pipeline = PerceptionPipeline(calib, classifier, spec)
+    pipeline = PerceptionPipeline(calib, classifier, spec,
+                                  vetoes=veto_params_for(camera.camera_info))
     frames_kept: list[tuple[str, np.ndarray]] = []
     stop_points: list[tuple[float, float]] = []
     keep_every = 25

@@ -191,3 +191,68 @@ def test_label_rule_uses_the_distance_as_written():
     assert label_for(CorridorHit(0.4994), 0.5) == NON_TRAVERSABLE
     assert label_for(CorridorHit(0.4996), 0.5) == TRAVERSABLE  # written as 0.500
     assert label_for(CorridorHit(None), 0.5) == TRAVERSABLE
+
+
+# -- hold-outs: texture families and obstacle kinds training never saw --------------------------
+
+from robot.sim.dataset import NEGATIVE_KINDS, _rng, draw_scene  # noqa: E402
+
+
+def _draws(cfg, n=60):
+    out = []
+    for i in range(n):
+        scene, _, d = draw_scene(cfg, _rng(cfg.seed, i), i % 2 == 0)
+        out.append((scene, d))
+    return out
+
+
+def _target_kind(scene):
+    for o in scene.obstacles:
+        if o.role == "target":
+            return o.kind
+    return scene.holes[0].kind if scene.holes else None
+
+
+def test_excluded_textures_and_kinds_are_never_drawn():
+    cfg = DatasetConfig(scenes=60, seed=21, rig=SMALL, exclude_textures=frozenset({"grass", "wood"}),
+                        exclude_kinds=frozenset({"cylinder", "hole"}))
+    kinds = set()
+    for scene, _ in _draws(cfg):
+        used = {scene.ground, scene.wall_texture} | {o.texture for o in scene.obstacles}
+        assert not used & {"grass", "wood"}, used
+        assert not {o.kind for o in scene.obstacles} & {"cylinder"}
+        assert all(h.kind != "hole" for h in scene.holes)
+        kinds.add(_target_kind(scene))
+    assert "drop" in kinds and "box" in kinds  # the rest is still drawn
+
+
+def test_only_textures_and_only_kinds_fix_the_ground_and_the_deciding_obstacle():
+    cfg = DatasetConfig(scenes=40, seed=22, rig=SMALL, only_textures=frozenset({"grass"}),
+                        only_kinds=frozenset({"hole", "cylinder"}))
+    for scene, d in _draws(cfg, 40):
+        assert scene.ground == "grass" and scene.setting == "outdoor"
+        if d is not None:
+            assert _target_kind(scene) in {"hole", "cylinder"}
+    # Holes and drops are outdoor kinds: an indoor-only ground set falls back to positive kinds.
+    cfg = DatasetConfig(scenes=20, seed=23, rig=SMALL, only_textures=frozenset({"wood"}))
+    for scene, d in _draws(cfg, 20):
+        assert scene.setting == "indoor" and _target_kind(scene) not in NEGATIVE_KINDS
+
+
+def test_hold_outs_are_validated_and_recorded(tmp_path, capsys):
+    with pytest.raises(DatasetError, match="unknown ground textures"):
+        DatasetConfig(exclude_textures=frozenset({"lava"}))
+    with pytest.raises(DatasetError, match="no obstacle kind"):
+        DatasetConfig(only_kinds=frozenset({"box"}), exclude_kinds=frozenset({"box"}))
+    from robot.cli import main
+
+    out = tmp_path / "held"
+    assert main(["dataset", "sim", "--out", str(out), "--scenes", "2", "--seed", "4",
+                 "--width", "160", "--height", "100", "--only-kinds", "drop",
+                 "--exclude-textures", "brick,dirt", "--no-progress"]) == 0
+    js = json.loads((out / "dataset.json").read_text())
+    assert js["holdout"]["only_kinds"] == ["drop"]
+    assert js["holdout"]["exclude_textures"] == ["brick", "dirt"]
+    rows = list(csv.DictReader(open(out / "labels.csv")))
+    assert rows[0]["obstacle_kind"] == "drop"
+    assert all(r["ground_kind"].split("-")[0] not in ("brick", "dirt") for r in rows)

@@ -42,7 +42,9 @@ class SimCamera(StereoSource):
         self._next_due = now()
         self._info = CameraInfo(url=url, backend="sim", calibration=world.rig.calibration(),
                                 fps=self._fps, has_color=True, has_device_disparity=False,
-                                extra={"world": world.scene.setting})
+                                extra={"world": world.scene.setting,
+                                       # the vetoes' floor-below-the-robot check (robot.pipeline)
+                                       "mount": [world.rig.mount_height, world.rig.pitch_deg]})
 
     @property
     def camera_info(self) -> CameraInfo:

@@ -41,6 +41,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sim.add_argument("--no-noise", action="store_true",
                      help="no sensor noise (the right camera's gain mismatch stays)")
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
+    hold = sim.add_argument_group("hold-outs (generalisation tests on what training never saw)")
+    hold.add_argument("--exclude-textures", type=_csv, default=None, metavar="A,B",
+                      help="never draw these textures (ground, obstacles, walls): "
+                           "grass, gravel, dirt, brick, wood, concrete, pavers")
+    hold.add_argument("--only-textures", type=_csv, default=None, metavar="A,B",
+                      help="draw the ground only from these textures")
+    hold.add_argument("--exclude-kinds", type=_csv, default=None, metavar="A,B",
+                      help="never draw these obstacle kinds, deciding or not: "
+                           "box, wall, curb, cylinder, object, hole, drop")
+    hold.add_argument("--only-kinds", type=_csv, default=None, metavar="A,B",
+                      help="draw every obstacle from these kinds only")
     sim.set_defaults(func=_cmd_sim)
     sheet = sub.add_parser("sheet", help="contact sheet PNG of a dataset folder with labels")
     sheet.add_argument("folder", help="dataset folder (labels.csv + scenes/)")
@@ -51,6 +62,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sheet.set_defaults(func=_cmd_sheet)
 
 
+def _csv(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
 def _cmd_sim(args: argparse.Namespace) -> int:
     from .dataset import DatasetConfig, generate
     from .rig import RigConfig
@@ -59,7 +74,11 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         rig = RigConfig(width=args.width, height=args.height,
                         noise_sigma=0.0 if args.no_noise else 1.0)
         cfg = DatasetConfig(scenes=args.scenes, seed=args.seed, threshold=args.threshold,
-                            corridor_width=args.corridor_width, rig=rig)
+                            corridor_width=args.corridor_width, rig=rig,
+                            exclude_textures=frozenset(args.exclude_textures or ()),
+                            only_textures=None if args.only_textures is None else frozenset(args.only_textures),
+                            exclude_kinds=frozenset(args.exclude_kinds or ()),
+                            only_kinds=None if args.only_kinds is None else frozenset(args.only_kinds))
         meta = generate(args.out, cfg, workers=args.workers, progress=not args.no_progress)
     except SimError as exc:
         print(f"stereotrav dataset sim: {exc}", file=sys.stderr)

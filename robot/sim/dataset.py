@@ -31,7 +31,15 @@ from perception import disparity as fmt
 
 from .errors import DatasetError, SceneError
 from .rig import RigConfig
-from .scene import HoleSpec, ObstacleSpec, SceneSpec, random_ground, random_obstacle
+from .scene import (
+    OBSTACLE_KINDS,
+    HoleSpec,
+    ObstacleSpec,
+    SceneSpec,
+    random_ground,
+    random_obstacle,
+)
+from .textures import GROUND_INDOOR, GROUND_OUTDOOR
 from .world import MASK_NEGATIVE, CorridorHit, SimWorld
 
 FORMAT = "stereotrav-sim"
@@ -40,6 +48,27 @@ LABEL_COLUMNS = ("scene_id", "label", "distance_m", "obstacle_kind", "ground_kin
                  "setting", "terrain", "n_obstacles", "camera_height_m", "camera_pitch_deg",
                  "noise_sigma", "visible_px", "attempts")
 TRAVERSABLE, NON_TRAVERSABLE = "traversable", "non-traversable"
+
+#: Ground texture families a dataset can hold out (``--exclude-textures`` / ``--only-textures``).
+GROUND_TEXTURES: tuple[str, ...] = tuple(dict.fromkeys(GROUND_INDOOR + GROUND_OUTDOOR))
+#: Kinds of the deciding obstacle a dataset can hold out (``--exclude-kinds`` / ``--only-kinds``):
+#: the positive kinds of :data:`robot.sim.scene.OBSTACLE_KINDS` and the negative ones.
+NEGATIVE_KINDS: tuple[str, ...] = ("hole", "drop")
+TARGET_KINDS: tuple[str, ...] = OBSTACLE_KINDS + NEGATIVE_KINDS
+#: Draw weights of the deciding obstacle's kind: small objects and negative obstacles, the
+#: failures of the first model, are drawn more often than boxes and walls.
+_KIND_WEIGHTS: dict[str, float] = {"box": 0.2, "wall": 0.09, "curb": 0.09, "cylinder": 0.14,
+                                   "object": 0.23, "hole": 0.125, "drop": 0.125}
+
+
+def _names(values: Any, allowed: tuple[str, ...], what: str) -> frozenset[str] | None:
+    if values is None:
+        return None
+    out = frozenset(str(v).strip() for v in values if str(v).strip())
+    unknown = sorted(out - set(allowed))
+    if unknown:
+        raise DatasetError(f"unknown {what} {unknown}; choose from {', '.join(allowed)}")
+    return out
 
 
 @dataclass(frozen=True)
@@ -62,8 +91,23 @@ class DatasetConfig:
     clear_fraction: float = 0.25
     rig: RigConfig = RigConfig(noise_sigma=1.0)
     max_attempts: int = 40
+    exclude_textures: frozenset[str] = frozenset()
+    only_textures: frozenset[str] | None = None
+    exclude_kinds: frozenset[str] = frozenset()
+    only_kinds: frozenset[str] | None = None
 
     def __post_init__(self) -> None:
+        for name, allowed, what in (("exclude_textures", GROUND_TEXTURES, "ground textures"),
+                                    ("only_textures", GROUND_TEXTURES, "ground textures"),
+                                    ("exclude_kinds", TARGET_KINDS, "obstacle kinds"),
+                                    ("only_kinds", TARGET_KINDS, "obstacle kinds")):
+            val = getattr(self, name)
+            if val is not None:
+                object.__setattr__(self, name, _names(val, allowed, what))
+        if not self.grounds():
+            raise DatasetError("the texture hold-outs leave no ground texture to draw")
+        if not self.target_kinds():
+            raise DatasetError("the kind hold-outs leave no obstacle kind to draw")
         if int(self.scenes) < 1:
             raise DatasetError(f"scenes must be >= 1, got {self.scenes!r}")
         if not (0.2 <= self.threshold <= 2.5):
@@ -72,6 +116,28 @@ class DatasetConfig:
             raise DatasetError(f"corridor width must be 0.1..2 m, got {self.corridor_width!r}")
         if self.lookahead <= self.threshold:
             raise DatasetError("lookahead must exceed the threshold")
+
+    def grounds(self) -> frozenset[str]:
+        """Ground textures this set may draw."""
+        base = self.only_textures if self.only_textures is not None else frozenset(GROUND_TEXTURES)
+        return frozenset(base - self.exclude_textures)
+
+    def target_kinds(self) -> tuple[str, ...]:
+        """Kinds the deciding obstacle may be (in :data:`TARGET_KINDS` order)."""
+        keep = self.only_kinds if self.only_kinds is not None else frozenset(TARGET_KINDS)
+        return tuple(k for k in TARGET_KINDS if k in keep and k not in self.exclude_kinds)
+
+    def distractor_kinds(self) -> tuple[str, ...]:
+        """Positive kinds for obstacles beside or beyond the corridor: never an excluded kind;
+        with ``only_kinds`` the allowed positive ones (none when only negative kinds are)."""
+        return tuple(k for k in self.target_kinds() if k in OBSTACLE_KINDS)
+
+    def holdout(self) -> dict[str, Any]:
+        """The hold-out settings as recorded in ``dataset.json``."""
+        def lst(v: frozenset[str] | None) -> list[str] | None:
+            return None if v is None else sorted(v)
+        return {"exclude_textures": lst(self.exclude_textures), "only_textures": lst(self.only_textures),
+                "exclude_kinds": lst(self.exclude_kinds), "only_kinds": lst(self.only_kinds)}
 
 
 @dataclass(frozen=True)
@@ -112,48 +178,92 @@ def _place_beside(rng: np.random.Generator, o: ObstacleSpec, width: float) -> Ob
     return replace(o, y=side * (width / 2 + r + 0.05 + float(rng.exponential(0.6))))
 
 
+def _distance(rng: np.random.Generator, cfg: DatasetConfig, nontrav: bool) -> float | None:
+    """Intended distance of the deciding obstacle; None = clear corridor.
+
+    Non-traversable: a third just under the threshold (0.8 t .. t), a fifth very near
+    (0.4 t .. 0.6 t: 0.2-0.3 m, where surfaces leave the disparity search), the rest anywhere
+    in [0.4 t, t). Traversable: a quarter clear, a third just beyond (t .. 1.2 t), the rest
+    out to t + 2 m with more mass near t. The first model failed exactly there.
+    """
+    thr = cfg.threshold
+    if nontrav:
+        r = rng.uniform()
+        lo = max(0.15, 0.4 * thr)
+        if r < 0.33:
+            return float(rng.uniform(0.8 * thr, thr))
+        if r < 0.53:
+            return float(rng.uniform(lo, max(lo + 0.01, 0.6 * thr)))
+        return float(rng.uniform(lo, thr))
+    if rng.uniform() < cfg.clear_fraction:
+        return None
+    if rng.uniform() < 0.35:
+        return float(rng.uniform(thr, 1.2 * thr))
+    return float(thr + (min(cfg.lookahead, thr + 2.0) - thr) * rng.uniform() ** 1.7)
+
+
+def _kind(rng: np.random.Generator, kinds: tuple[str, ...]) -> str:
+    w = np.array([_KIND_WEIGHTS[k] for k in kinds], dtype=np.float64)
+    return str(kinds[int(rng.choice(len(kinds), p=w / w.sum()))])
+
+
 def draw_scene(cfg: DatasetConfig, rng: np.random.Generator, nontrav: bool
                ) -> tuple[SceneSpec, RigConfig, float | None]:
-    """One random scene intended to be non-traversable (or not), and the intended distance."""
-    base = random_ground(rng)
+    """One random scene intended to be non-traversable (or not), and the intended distance.
+
+    The deciding obstacle's kind is drawn first (holes and drops only outdoors: the terrain
+    model cuts them into the ground), then a ground the hold-outs allow, so a hold-out set
+    (``only_kinds``/``only_textures``) holds nothing else and an excluding set nothing of it.
+    """
+    d = _distance(rng, cfg, nontrav)
+    kinds = cfg.target_kinds()
+    kind = _kind(rng, kinds) if d is not None else None
+    grounds, ex_tex = cfg.grounds(), cfg.exclude_textures
+    outdoor_ok = any(t in grounds for t in GROUND_OUTDOOR)
+    indoor_ok = any(t in grounds for t in GROUND_INDOOR)
+    if kind in NEGATIVE_KINDS and not outdoor_ok:
+        positive = tuple(k for k in kinds if k not in NEGATIVE_KINDS)
+        if not positive:
+            raise DatasetError("holes and drops are outdoor kinds: the texture hold-outs "
+                               "leave no outdoor ground for them")
+        kind = _kind(rng, positive)
+    setting = "outdoor" if kind in NEGATIVE_KINDS else None
+    if setting is None and not (indoor_ok and outdoor_ok):
+        setting = "indoor" if indoor_ok else "outdoor"
+    base = random_ground(rng, setting, grounds=grounds, exclude_textures=ex_tex)
     rig = cfg.rig.with_(
         mount_height=cfg.rig.mount_height + float(rng.uniform(-0.02, 0.02)),
         pitch_deg=cfg.rig.pitch_deg + float(rng.uniform(-1.5, 1.5)),
         noise_sigma=float(rng.uniform(0.5, 2.0)) * (cfg.rig.noise_sigma > 0),
         gain_right=float(rng.uniform(0.94, 1.06)), offset_right=float(rng.uniform(-3, 3)),
     )
-    thr, width = cfg.threshold, cfg.corridor_width
-    if nontrav:
-        d: float | None = float(rng.uniform(max(0.15, 0.4 * thr), thr))
-    elif rng.uniform() < cfg.clear_fraction:
-        d = None
-    else:  # more mass just beyond the threshold: the hard cases
-        d = float(thr + (min(cfg.lookahead, thr + 2.0) - thr) * rng.uniform() ** 1.7)
+    width = cfg.corridor_width
     obstacles: list[ObstacleSpec] = []
     holes: list[HoleSpec] = []
-    if d is not None:
-        if base.setting == "outdoor" and rng.uniform() < 0.2:
-            if rng.uniform() < 0.5:
-                y0 = float(rng.uniform(-width, 0.0))
-                holes.append(HoleSpec(d, d + float(rng.uniform(0.4, 1.2)), y0,
-                                      y0 + width + float(rng.uniform(0.2, 1.0)),
-                                      float(rng.uniform(0.25, 0.6)), "hole"))
-            else:
-                holes.append(HoleSpec(d, 60.0, -60.0, 60.0, float(rng.uniform(0.3, 1.0)), "drop"))
-        else:
-            # Tall enough that part of it shows above the bottom edge of the image.
-            low = math.radians(rig.lowest_ray_deg())
-            h_min = max(0.04, rig.mount_height - d * math.tan(low) + 0.06)
-            obstacles.append(random_obstacle(
-                rng, d, float(rng.uniform(-0.35, 0.35) * width), min_height=h_min,
-                max_height=max(1.5, h_min + 0.2), role="target"))
-    for _ in range(int(rng.integers(0, 5))):
-        o = random_obstacle(rng, float(rng.uniform(0.3, 5.0)), 0.0)
+    if d is not None and kind == "hole":
+        y0 = float(rng.uniform(-width, 0.0))
+        holes.append(HoleSpec(d, d + float(rng.uniform(0.4, 1.2)), y0,
+                              y0 + width + float(rng.uniform(0.2, 1.0)),
+                              float(rng.uniform(0.25, 0.6)), "hole"))
+    elif d is not None and kind == "drop":
+        holes.append(HoleSpec(d, 60.0, -60.0, 60.0, float(rng.uniform(0.3, 1.0)), "drop"))
+    elif d is not None:
+        # Tall enough that part of it shows above the bottom edge of the image.
+        low = math.radians(rig.lowest_ray_deg())
+        h_min = max(0.04, rig.mount_height - d * math.tan(low) + 0.06)
+        obstacles.append(random_obstacle(
+            rng, d, float(rng.uniform(-0.35, 0.35) * width), kind=kind, min_height=h_min,
+            max_height=max(1.5, h_min + 0.2), role="target", exclude_textures=ex_tex))
+    side = cfg.distractor_kinds()
+    for _ in range(int(rng.integers(0, 5)) if side else 0):
+        o = random_obstacle(rng, float(rng.uniform(0.3, 5.0)), 0.0, kind=_kind(rng, side),
+                            exclude_textures=ex_tex)
         obstacles.append(_place_beside(rng, o, width))
-    if base.room is None and rng.uniform() < 0.6:  # things far off, in or out of the corridor
+    if side and base.room is None and rng.uniform() < 0.6:  # things far off, in or out of the corridor
         for _ in range(int(rng.integers(1, 3))):
             obstacles.append(random_obstacle(rng, float(rng.uniform(cfg.lookahead + 0.5, 9.0)),
-                                             float(rng.uniform(-3, 3))))
+                                             float(rng.uniform(-3, 3)), kind=_kind(rng, side),
+                                             exclude_textures=ex_tex))
     scene = replace(base, obstacles=tuple(obstacles), holes=tuple(holes))
     return scene, rig, d
 
@@ -234,6 +344,7 @@ def dataset_meta(cfg: DatasetConfig, counts: dict[str, int]) -> dict[str, Any]:
                          "3": "negative obstacle"},
         "disparity_png": "KITTI uint16, disparity x 256, 0 = none; left view",
         "rig": asdict(cfg.rig), "generator": "robot.sim.dataset",
+        "holdout": cfg.holdout(),
     }
 
 

@@ -219,25 +219,44 @@ def random_lighting(rng: np.random.Generator, setting: str) -> Lighting:
     )
 
 
-def random_ground(rng: np.random.Generator, setting: str | None = None) -> SceneSpec:
-    """A random ground (no obstacles): indoor floors are flat or gently rough; outdoor any."""
-    setting = setting or ("indoor" if rng.uniform() < 0.5 else "outdoor")
+def _allowed(names: tuple[str, ...], grounds: frozenset[str] | None) -> tuple[str, ...]:
+    return names if grounds is None else tuple(n for n in names if n in grounds)
+
+
+def random_ground(rng: np.random.Generator, setting: str | None = None, *,
+                  grounds: frozenset[str] | None = None,
+                  exclude_textures: frozenset[str] = frozenset()) -> SceneSpec:
+    """A random ground (no obstacles): indoor floors are flat or gently rough; outdoor any.
+
+    ``grounds`` limits the ground texture to those names (the setting follows: grass only
+    grows outdoors); ``exclude_textures`` removes textures from every draw, walls included
+    (texture hold-outs, see ``robot/sim/DATASET.md``).
+    """
+    indoor = _allowed(tuple(t for t in GROUND_INDOOR if t not in exclude_textures), grounds)
+    outdoor = _allowed(tuple(t for t in GROUND_OUTDOOR if t not in exclude_textures), grounds)
+    if setting is None:
+        if not indoor or not outdoor:
+            setting = "indoor" if indoor else "outdoor"
+        else:
+            setting = "indoor" if rng.uniform() < 0.5 else "outdoor"
+    if not (indoor if setting == "indoor" else outdoor):
+        raise SceneError(f"no {setting} ground texture is left after the texture hold-outs")
     if setting == "indoor":
-        ground = str(rng.choice(GROUND_INDOOR))
+        ground = str(rng.choice(indoor))
         terrain = "flat" if rng.uniform() < 0.8 else "rough"
         rough = float(rng.uniform(0.003, 0.01)) if terrain == "rough" else 0.0
         slope = 0.0
         x1 = float(rng.uniform(4.0, 7.0))
         room = (float(-rng.uniform(1.0, 2.0)), x1, float(-rng.uniform(2.0, 4.0)),
                 float(rng.uniform(2.0, 4.0)))
-        wall_tex = str(rng.choice(["plaster", "brick", "concrete", "wood"]))
+        wall_tex = str(rng.choice(_pick(["plaster", "brick", "concrete", "wood"], exclude_textures)))
     else:
-        ground = str(rng.choice(GROUND_OUTDOOR))
+        ground = str(rng.choice(outdoor))
         terrain = str(rng.choice(["flat", "sloped", "rough"], p=[0.25, 0.3, 0.45]))
         rough = float(rng.uniform(0.01, 0.04)) if terrain == "rough" else float(rng.uniform(0, 0.01))
         slope = float(rng.uniform(-10, 10)) if terrain == "sloped" else 0.0
         room = None
-        wall_tex = "brick"
+        wall_tex = _pick(["brick", "plaster", "concrete"], exclude_textures)[0]
     return SceneSpec(
         setting=setting, ground=ground, terrain=terrain, roughness=rough, slope_deg=slope,
         slope_dir=float(rng.uniform(-0.5, 0.5)), bumps=int(rng.integers(0, 2**31 - 1)),
@@ -246,11 +265,24 @@ def random_ground(rng: np.random.Generator, setting: str | None = None) -> Scene
 
 
 _BOX_TEXTURES = ("cardboard", "wood", "metal", "plaster", "concrete")
+_ANY_SURFACE = ("cardboard", "metal", "plaster", "concrete", "wood", "brick", "pavers")
+
+
+def _pick(names: list[str] | tuple[str, ...], exclude: frozenset[str]) -> list[str]:
+    """``names`` without the excluded textures; when none is left, any surface texture that is
+    not excluded (a hold-out must never fall back to a held-out texture)."""
+    kept = [n for n in names if n not in exclude]
+    if not kept:
+        kept = [n for n in _ANY_SURFACE if n not in exclude]
+    if not kept:
+        raise SceneError("every obstacle texture is held out")
+    return kept
 
 
 def random_obstacle(
     rng: np.random.Generator, x: float, y: float, *, kind: str | None = None,
     min_height: float = 0.05, max_height: float = 1.5, role: str = "distractor",
+    exclude_textures: frozenset[str] = frozenset(),
 ) -> ObstacleSpec:
     """An obstacle of a random kind whose footprint starts at forward coordinate ``x``.
 
@@ -268,7 +300,7 @@ def random_obstacle(
         return float(math.exp(rng.uniform(math.log(a), math.log(b))))
 
     yaw = float(rng.uniform(-0.5, 0.5))
-    tex = str(rng.choice(_BOX_TEXTURES))
+    tex = str(rng.choice(_pick(_BOX_TEXTURES, exclude_textures)))
     tint = tuple(float(v) for v in rng.uniform(0.6, 1.0, 3)) + (1.0,)
     model = ""
     if kind == "box":
@@ -276,15 +308,15 @@ def random_obstacle(
     elif kind == "wall":
         size = (float(rng.uniform(0.08, 0.2)), float(rng.uniform(1.0, 3.0)), height(0.3, 1.5))
         yaw = float(rng.uniform(-0.3, 0.3))
-        tex = str(rng.choice(["brick", "plaster", "concrete"]))
+        tex = str(rng.choice(_pick(["brick", "plaster", "concrete"], exclude_textures)))
     elif kind == "curb":
         size = (float(rng.uniform(0.12, 0.3)), float(rng.uniform(1.0, 3.0)), height(0.04, 0.15))
         yaw = float(rng.uniform(-0.2, 0.2))
-        tex = str(rng.choice(["concrete", "pavers"]))
+        tex = str(rng.choice(_pick(["concrete", "pavers"], exclude_textures)))
     elif kind == "cylinder":
         d = float(rng.uniform(0.08, 0.5))
         size = (d, d, height(0.1, 1.2))
-        tex = str(rng.choice(["metal", "concrete", "cardboard", "plaster"]))
+        tex = str(rng.choice(_pick(["metal", "concrete", "cardboard", "plaster"], exclude_textures)))
     else:
         model = str(rng.choice(list(PYBULLET_OBJECTS)))
         h = height(0.12, 0.8)
