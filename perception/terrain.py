@@ -1201,14 +1201,24 @@ def ground_features(disp: np.ndarray, ground: GroundLine, spec: FeatureSpec,
     edges = np.asarray(spec.distance_edges_m, np.float32)
     far = np.float32(max(3.0, 2 * float(edges[-1])))
     hw = np.float32(spec.corridor_m)
-    rows, cols = np.nonzero(disp > 0)
+    # Only pixels that can fall in the corridor: their 3-D point (obstacles, floor) or the
+    # point where their ray meets the floor (missing floor) within the half-width. Both tests
+    # are per column / per row bounds, so the rest of the map is never converted.
+    c = frame.calibration
+    rows_n, cols_n = disp.shape
+    du = np.abs(np.arange(cols_n, dtype=np.float32) - np.float32(c.cx))
+    need = du * np.float32(c.baseline * fmt.DPP / float(hw)) - np.float32(c.doffs * fmt.DPP)
+    cp, sp = math.cos(frame.pitch_rad), math.sin(frame.pitch_rad)
+    down = sp + (np.arange(rows_n, dtype=np.float64) - c.cy) / c.f * cp
+    half = np.where(down > 1e-6, float(hw) * c.f * down / frame.height_m, 0.0).astype(np.float32)
+    sel = (disp > 0) & ((disp.astype(np.float32) >= need[None, :]) | (du[None, :] <= half[:, None]))
+    rows, cols = np.nonzero(sel)
     d = disp[rows, cols].astype(np.float32) / np.float32(fmt.DPP)
     fwd, lat, hgt = frame.points(rows, cols, d)
     lo, hi = spec.height_m
     obst = (np.abs(lat) <= hw) & (hgt >= lo) & (hgt <= hi) & (fwd > 0) & (fwd < far)
     out[0] = np.bincount(np.searchsorted(edges, fwd[obst]), minlength=nb)[:nb]
     # Floor / missing floor against the plane's disparity on each pixel's row.
-    c = frame.calibration
     p = frame.pitch_rad
     g = (c.baseline / frame.height_m * ((rows - c.cy) * math.cos(p) + c.f * math.sin(p))
          - c.doffs).astype(np.float32)

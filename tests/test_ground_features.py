@@ -1,0 +1,82 @@
+"""The ground feature form (GROUND_SPEC) on ray-cast scenes, and the operating point choice."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from perception import disparity as fmt
+from perception.calibration import StereoCalibration
+from perception.errors import InputError
+from perception.terrain import (
+    GROUND_SPEC,
+    PAPER_SPEC,
+    FeatureSpec,
+    TerrainAnalyzer,
+    blind_features,
+    compute_features,
+)
+from perception.terrain_scenes import Box, Pit, Scene, render_scene
+
+CAL = StereoCalibration(f=440.0, cx=320.0, cy=199.0, baseline=0.075, width=640, height=400)
+NB = len(GROUND_SPEC.distance_edges_m) + 1
+
+
+def _feats(**things):
+    r = render_scene(Scene(calibration=CAL, height_m=0.40, pitch_deg=15.0, **things),
+                     noise_px=0.15, rng=2)
+    return TerrainAnalyzer(GROUND_SPEC, CAL, track=False).analyze(r.disp).features
+
+
+def _bin(d_m: float) -> int:
+    return int(np.searchsorted(GROUND_SPEC.distance_edges_m, d_m))
+
+
+def test_layout_and_a_box_lands_in_its_distance_bin():
+    f = _feats()
+    assert f.shape == (GROUND_SPEC.n_features,) == (3 * NB + 3 + 4,)
+    assert f[:NB].sum() == 0 and f[2 * NB:3 * NB].sum() == 0  # flat floor: no obstacle, none missing
+    assert f[NB:2 * NB].sum() > 0.5
+    h, pitch, score = f[3 * NB:3 * NB + 3]
+    assert h == pytest.approx(0.40, abs=0.01) and np.degrees(pitch) == pytest.approx(15, abs=0.3)
+    for front in (0.42, 0.47, 0.53):
+        f = _feats(boxes=(Box(x=(-0.1, 0.1), z=(front, front + 0.3), height=0.3),))
+        obst = f[:NB]
+        assert int(np.argmax(obst)) == _bin(front + 0.005), (front, obst)
+    beside = _feats(boxes=(Box(x=(0.35, 0.6), z=(0.45, 0.75), height=0.3),))
+    assert beside[:NB].sum() == 0
+
+
+def test_a_hole_reads_as_missing_floor_where_the_floor_should_be():
+    f = _feats(pits=(Pit(x=(-0.3, 0.3), z=(0.7, 1.3), depth=0.4),))
+    missing = f[2 * NB:3 * NB]
+    assert missing[_bin(0.75)] > 0 and missing[: _bin(0.65)].sum() == 0
+    # A drop filling the view: the line fits the lower floor, which reads as a camera too high.
+    drop = _feats(pits=(Pit(x=(-2, 2), z=(0.3, 6.0), depth=0.5),))
+    assert drop[3 * NB] > 0.8
+
+
+def test_blind_share_and_errors():
+    disp = np.full((400, 640), fmt.INVALID, np.int16)
+    disp[:200] = 16 * 10
+    assert blind_features(disp, 4).tolist() == [0.0, 0.0, 1.0, 1.0]
+    with pytest.raises(InputError, match="ground"):
+        compute_features(np.zeros((400, 96), np.int32), None, GROUND_SPEC, 640)
+    with pytest.raises(InputError, match="corridor_m"):
+        FeatureSpec(form="ground", distance_edges_m=(0.5,))
+    assert FeatureSpec.from_dict(GROUND_SPEC.to_dict()) == GROUND_SPEC
+    assert PAPER_SPEC.form == "rows" and PAPER_SPEC.n_features == 400
+
+
+def test_operating_point_meets_the_false_go_target_on_its_data():
+    from models.operating import choose_threshold, rates
+
+    rng = np.random.default_rng(0)
+    y = np.r_[np.zeros(200, int), np.ones(200, int)]
+    dec = np.r_[rng.normal(-1, 1, 200), rng.normal(1, 1, 200)]
+    fg0, _ = rates(dec, y, 0.0)
+    op = choose_threshold(dec, y, 0.02)
+    assert fg0 > 0.1 and op.false_go_rate <= 0.02 and op.threshold > 0
+    assert rates(dec, y, op.threshold) == (op.false_go_rate, op.false_stop_rate)
+    # The next blocked scene above the threshold would break the target.
+    assert (dec[y == 0] > op.threshold).sum() == int(0.02 * 200)

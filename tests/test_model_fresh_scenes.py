@@ -1,0 +1,69 @@
+"""Evidence in CI: the shipped model on scenes rendered fresh with a seed nothing was tuned on.
+
+60 PyBullet scenes (seed 4242, never used for training, threshold choice or tuning) are
+rendered, run through our matcher and terrain features, and classified by the shipped ONNX
+model through onnxruntime, alone and with the pipeline's vetoes. Rendering and features are
+deterministic for a seed, so the figures are exact, not timings. About a minute on two free
+cores.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED = REPO / "models" / "traversability.onnx"
+SEED = 4242
+SCENES = 60
+
+#: Figures on these 60 scenes when the shipped model was made (MODEL_CARD.md): the test
+#: fails if a change to the matcher, the features or the model makes them worse.
+MIN_ACCURACY = 0.90
+MAX_FALSE_GO = 0.05
+MAX_VERDICT_FALSE_GO = 0.034  # at most 1 of the 30 blocked scenes
+MAX_VERDICT_FALSE_STOP = 0.20
+
+
+@pytest.fixture(scope="module")
+def fresh(tmp_path_factory):
+    from robot.sim.dataset import DatasetConfig, generate
+
+    root = tmp_path_factory.mktemp("fresh")
+    out = root / f"seed{SEED}"
+    generate(out, DatasetConfig(scenes=SCENES, seed=SEED), workers=2, progress=False)
+    return out, root / "cache"  # one cache: the matcher runs once per scene
+
+
+@pytest.mark.slow
+def test_shipped_model_accuracy_and_false_go_on_fresh_scenes(fresh):
+    from models.dataset import build_features
+    from models.runtime import TraversabilityClassifier
+    from perception.terrain import DEFAULT_SPEC
+
+    clf = TraversabilityClassifier.load(SHIPPED, DEFAULT_SPEC)
+    folder, cache = fresh
+    ds = build_features(folder, DEFAULT_SPEC, cache_dir=cache, workers=2, progress=False)
+    go = clf.predict_labels(ds.X)
+    y = ds.y.astype(bool)
+    accuracy = float((go == y).mean())
+    false_go = float((go & ~y).sum() / (~y).sum())
+    print(f"seed {SEED}, {len(y)} scenes: accuracy {accuracy:.3f}, false go {false_go:.3f}")
+    assert (~y).sum() == SCENES // 2
+    assert accuracy >= MIN_ACCURACY
+    assert false_go <= MAX_FALSE_GO
+
+
+@pytest.mark.slow
+def test_robot_verdict_false_go_on_fresh_scenes(fresh):
+    from robot.verdict import evaluate_folder, summarise
+
+    folder, cache = fresh
+    res = evaluate_folder(folder, model=SHIPPED, mount=(0.40, 15.0), cache=cache, progress=False)
+    s = summarise(res["scenes"])["traversable"]
+    print(f"verdict: false go {s['false_go']}/30, false stop {s['false_stop']}/30")
+    assert s["false_go_rate"] <= MAX_VERDICT_FALSE_GO
+    assert s["false_stop_rate"] <= MAX_VERDICT_FALSE_STOP
+    assert np.isclose(s["accuracy"], 1 - (s["false_go"] + s["false_stop"]) / SCENES)
