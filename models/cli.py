@@ -23,8 +23,11 @@ from .errors import ModelError
 
 def _add_feature_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("features")
-    g.add_argument("--data", required=True, type=Path,
-                   help="labelled folder: labels.csv, calibration.json, scenes/<id>_left|right.png")
+    g.add_argument("--data", required=True, type=Path, nargs="+",
+                   help="labelled folder(s): labels.csv, calibration.json, "
+                        "scenes/<id>_left|right.png; several are combined")
+    g.add_argument("--limit", type=int, default=None,
+                   help="use only the first N scenes (e.g. Table 1 on the paper's scale)")
     g.add_argument("--workers", type=int, default=None,
                    help="feature worker processes (default: CPU count, at most 4)")
     g.add_argument("--cache", type=Path, default=None,
@@ -34,12 +37,14 @@ def _add_feature_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _features(args: argparse.Namespace, spec: Any, stereo_params: dict[str, Any] | None = None):
-    from .dataset import build_features
+    from .dataset import build_features, concat_datasets, subset
 
-    ds = build_features(
-        args.data, spec, stereo_params=stereo_params, cache_dir=args.cache,
+    ds = concat_datasets([build_features(
+        d, spec, stereo_params=stereo_params, cache_dir=args.cache,
         use_cache=not args.no_cache, workers=args.workers, progress=not args.no_progress,
-    )
+    ) for d in args.data])
+    if args.limit:
+        ds = subset(ds, int(args.limit))
     n_t = int((ds.y == 1).sum())
     print(
         f"features: {len(ds)} scenes ({n_t} traversable, {len(ds) - n_t} non-traversable) x "
