@@ -92,6 +92,16 @@ def _analysis(ds: Any, pred: np.ndarray, decision: np.ndarray, threshold_m: floa
     return out
 
 
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The exported classifier's settings that differ from the paper's (``--C``, ``--gamma``)."""
+    out: dict[str, Any] = {}
+    if getattr(args, "C", None) is not None:
+        out["C"] = float(args.C)
+    if getattr(args, "gamma", None) is not None:
+        out["gamma"] = float(args.gamma)
+    return out
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from . import train
     from .export import export_model
@@ -143,7 +153,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
             held = train.cross_validate(args.classifier, ds.X, ds.y, scheme="kfold",
                                         folds=args.folds, seed=args.seed, scaler=args.scaler,
-                                        n_jobs=args.jobs)
+                                        n_jobs=args.jobs, **_overrides(args))
             op = operating.choose_threshold(held.decision, ds.y, args.false_go_target)
             threshold = op.threshold
             fg0, fs0 = operating.rates(held.decision, ds.y, 0.0)
@@ -156,7 +166,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 operating.plot_det(held.decision, ds.y, op, args.det_plot,
                                    title=f"{args.classifier} on {Path(ds.root).name} ({held.scheme})")
                 print(f"wrote {args.det_plot}")
-        pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler)
+        pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler, **_overrides(args))
         stereo = None
         try:
             from .dataset import PipelineExtractor
@@ -304,6 +314,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="choose the decision threshold on k-fold held-out decisions so that at most "
                         "this share of blocked scenes is called traversable (e.g. 0.02); stored "
                         "in the model file")
+    p.add_argument("--C", type=float, default=None,
+                   help="the exported classifier's C (default: the paper's 100; Table 1 keeps the paper's)")
+    p.add_argument("--gamma", type=float, default=None,
+                   help="the exported classifier's gamma (poly/rbf; default: the paper's 0.1)")
     p.add_argument("--det-plot", type=Path, default=None, metavar="PNG",
                    help="with --false-go-target: write the DET curve with the operating point")
     p.add_argument("--seed", type=int, default=0, help="seed of the k-fold shuffles")

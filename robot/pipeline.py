@@ -46,6 +46,10 @@ class VetoParams:
     stop_distance_m : float
         Nearer than this (along the ground, from below the camera) an obstacle or missing
         ground stops the robot: the label's threshold.
+    obstacle_margin_m : float
+        An obstacle this much beyond the stop distance still stops: the measured distance is a
+        couple of centimetres off near 0.5 m (fitted floor, disparity steps); on the training
+        set a 2 cm margin caught 7 of the 16 blocked scenes no veto saw, for 4 of 200 clear ones.
     corridor_half_width_m : float
         Half the width of the driving corridor (the robot's half-width plus a margin).
     min_valid_fraction : float
@@ -75,6 +79,7 @@ class VetoParams:
     """
 
     stop_distance_m: float = 0.5
+    obstacle_margin_m: float = 0.02
     corridor_half_width_m: float = 0.25
     min_valid_fraction: float = 0.05
     min_height_m: float = 0.06
@@ -222,7 +227,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
             if mount is not None and floor is not mount:
                 negative_m = min(negative_m, missing_ground_clearance(
                     disp, floor_disparity(mount, disp.shape[0]), mount, params))
-            if obstacle_m < params.stop_distance_m:
+            if obstacle_m < params.stop_distance_m + params.obstacle_margin_m:
                 vetoes.append(VETO_OBSTACLE)
             if negative_m < reach:
                 vetoes.append(VETO_NEGATIVE)

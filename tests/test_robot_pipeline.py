@@ -63,7 +63,7 @@ def _scene_vetoes(params=VetoParams(), **things):
 
 
 @pytest.mark.parametrize("front,stops", [(0.40, True), (0.46, True), (0.49, True),
-                                         (0.52, False), (0.60, False)])
+                                         (0.51, True), (0.53, False), (0.60, False)])
 def test_obstacle_veto_measures_along_the_ground_from_below_the_camera(front, stops):
     box = Box(x=(-0.1, 0.1), z=(front, front + 0.3), height=0.3)
     r, t, v = _scene_vetoes(boxes=(box,))
