@@ -273,7 +273,7 @@ def _cmd_learning_curve(args: argparse.Namespace) -> int:
                              workers=args.workers, progress=not args.no_progress)
         sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
         rows = learning_curve(ds, val, sizes, classifier=args.classifier, scaler=args.scaler,
-                              repeats=args.repeats)
+                              repeats=args.repeats, **_overrides(args))
         for r in rows:
             print(f"n={r['n']:>5}: accuracy {100 * r['accuracy']:.2f} % +- {100 * r['accuracy_std']:.2f}, "
                   f"false go {100 * r['false_go_rate']:.2f} %, false stop {100 * r['false_stop_rate']:.2f} %")
@@ -347,6 +347,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     lc.add_argument("--scaler", choices=SCALERS, default="minmax")
     lc.add_argument("--sizes", default="50,100,200,400,700,1000,1400,1900",
                     help="training-set sizes (first N scenes, balanced by construction)")
+    lc.add_argument("--C", type=float, default=None, help="classifier C (default the paper's)")
+    lc.add_argument("--gamma", type=float, default=None, help="classifier gamma (default the paper's)")
     lc.add_argument("--repeats", type=int, default=3,
                     help="random subsets per size (the first N when 1)")
     lc.add_argument("--out", required=True, type=Path, help="PNG to write")

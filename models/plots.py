@@ -26,7 +26,8 @@ def _pyplot():
 
 
 def learning_curve(train_ds: Any, val_ds: Any, sizes: Sequence[int], *, classifier: str = "rbf",
-                   scaler: str = "minmax", repeats: int = 3, seed: int = 0) -> list[dict[str, Any]]:
+                   scaler: str = "minmax", repeats: int = 3, seed: int = 0,
+                   **overrides: Any) -> list[dict[str, Any]]:
     """Accuracy / false go / false stop on ``val_ds`` of ``classifier`` fitted on class-balanced
     random subsets of ``train_ds`` of each size (``repeats`` subsets each; mean and spread)."""
     from . import train
@@ -46,7 +47,7 @@ def learning_curve(train_ds: Any, val_ds: Any, sizes: Sequence[int], *, classifi
                 k0 = min(len(idx0), n // 2)
                 sel = np.concatenate([rng.choice(idx0, k0, replace=False),
                                       rng.choice(idx1, min(len(idx1), n - k0), replace=False)])
-            pipe = train.fit(classifier, X[sel], y[sel], scaler=scaler)
+            pipe = train.fit(classifier, X[sel], y[sel], scaler=scaler, **overrides)
             pred = (train.decision_values(pipe, val_ds.X.astype(np.float64)) > 0).astype(np.int64)
             accs.append(float((pred == yv).mean()))
             fgs.append(float(((pred == 1) & (yv == 0)).sum() / max(1, (yv == 0).sum())))

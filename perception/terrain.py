@@ -1018,14 +1018,11 @@ class FeatureSpec:
         )
 
 
-#: The spec the shipped model uses: 8 row strips x 3 disparity ranges (0-31, 32-63, 64-95 px),
-#: area-normalised, +-2 px band, 96 disparities, counted inside a +-0.25 m driving corridor.
-#: 96, not 64: on an OAK-D-like rig at 640x400 (f ~ 441 px, B = 75 mm) the paper's 0.5 m
-#: threshold is a disparity of 66 px, and an obstacle nearer than 0.52 m would fall outside a
-#: 64-disparity search and vanish from the v-disparity instead of standing out in it. The
-#: disparity split puts an edge at 64 px (0.52 m), next to the threshold; the corridor keeps
-#: obstacles beside the path from counting. Chosen by 5-fold validation on the development
-#: sim set (models/MODEL_CARD.md gives the table and the held-out figures).
+#: The first shipped model's spec (kept by name): 8 row strips x 3 disparity ranges (0-31, 32-63,
+#: 64-95 px), area-normalised, +-2 px band, 96 disparities, counted inside a +-0.25 m driving
+#: corridor. 96, not 64: on an OAK-D-like rig at 640x400 (f ~ 441 px, B = 75 mm) the paper's
+#: 0.5 m threshold is a disparity of 66 px, and an obstacle nearer than 0.52 m would fall outside
+#: a 64-disparity search and vanish from the v-disparity instead of standing out in it.
 CORRIDOR_SPEC = FeatureSpec(disparity_range=96, bins=8, disparity_bins=3, corridor_m=0.25)
 
 
@@ -1046,7 +1043,9 @@ GROUND_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m=
                           distance_edges_m=(0.3, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7, 0.85, 1.0, 1.5),
                           blind_strips=4)
 
-DEFAULT_SPEC = CORRIDOR_SPEC
+#: The spec the shipped model uses: GROUND_SPEC, chosen by 10-fold validation on the training
+#: sets (models/MODEL_CARD.md: 94.0 % vs the corridor form's and the paper's per-row form's).
+DEFAULT_SPEC = GROUND_SPEC
 
 
 def offline_mask(
