@@ -19,12 +19,13 @@ SHIPPED = REPO / "models" / "traversability.onnx"
 SEED = 4242
 SCENES = 60
 
-#: Figures on these 60 scenes when the shipped model was made (MODEL_CARD.md): the test
-#: fails if a change to the matcher, the features or the model makes them worse.
-MIN_ACCURACY = 0.90
-MAX_FALSE_GO = 0.05
-MAX_VERDICT_FALSE_GO = 0.034  # at most 1 of the 30 blocked scenes
-MAX_VERDICT_FALSE_STOP = 0.20
+#: The issue's goals, at this set's granularity (30 blocked, 30 clear). Measured when the model
+#: was shipped (MODEL_CARD.md): accuracy 58/60, false go 1/30, verdict false go 0/30, false
+#: stop 2/30. The test fails if a change to the matcher, features, vetoes or model is worse.
+MIN_ACCURACY = 0.95
+MAX_FALSE_GO = 1 / 30  # <= 3 %: at most one blocked scene called traversable
+MAX_VERDICT_FALSE_GO = 0.0  # <= 1 % of 30 blocked scenes: none
+MAX_VERDICT_FALSE_STOP = 0.10
 
 
 @pytest.fixture(scope="module")
