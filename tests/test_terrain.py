@@ -337,8 +337,12 @@ def test_feature_spec_round_trip_and_digest():
     # int vs float tolerance is the same spec.
     assert FeatureSpec(tolerance_px=2).digest() == FeatureSpec(tolerance_px=2.0).digest()
     assert spec.digest() in spec.describe()
-    # The shipped spec's digest is pinned: changing it invalidates trained models.
-    assert DEFAULT_SPEC.digest() == "f6402840d8b5"
+    # The shipped spec's digest is pinned: changing it invalidates trained models; the first
+    # shipped spec keeps its digest under its name (fields added later drop out at defaults).
+    assert DEFAULT_SPEC.digest() == "7dd68e75a822"
+    from perception.terrain import CORRIDOR_SPEC
+
+    assert CORRIDOR_SPEC.digest() == "f6402840d8b5"
 
 
 @pytest.mark.parametrize(
@@ -418,9 +422,15 @@ def test_nothing_above_the_horizon_is_ground():
 def test_camera_pointing_at_the_sky_gives_falsy_result_with_reason():
     r = render_scene(Scene(_calib(), 0.5, -40.0), texture_fraction=0.6, rng=9)
     assert not (r.labels > 0).any()  # the floor is out of view; the sky has no disparity
-    res = TerrainAnalyzer(DEFAULT_SPEC, _calib(), track=False).analyze(r.disp)
+    from perception.terrain import CORRIDOR_SPEC, GROUND_SPEC
+
+    res = TerrainAnalyzer(CORRIDOR_SPEC, _calib(), track=False).analyze(r.disp)
     assert not res.ground and "empty" in res.ground.reason
     assert not res.obstacle.any() and np.all(res.features == 0)
+    # The ground form reads nothing seen as obstructed and blind, never as free space.
+    res = TerrainAnalyzer(GROUND_SPEC, _calib(), track=False).analyze(r.disp)
+    nb = len(GROUND_SPEC.distance_edges_m) + 1
+    assert not res.ground and np.all(res.features[:nb] == 1) and np.all(res.features[-4:] == 1)
 
 
 def test_corridor_disparity_keeps_exactly_the_pixels_within_the_half_width():
