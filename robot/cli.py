@@ -22,6 +22,7 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "robot.sim.cli",
     "robot.run",
     "robot.replay_check",
+    "robot.verdict",
     "firmware_link.cli",
 )
 
