@@ -97,17 +97,22 @@ class SerialTransport(Transport):
 
 
 class NoisyChannel:
-    """Corrupts a byte stream: bit flips (per bit), byte drops and inserted random bytes."""
+    """Corrupts a byte stream: bit flips (per bit), byte drops and inserted random bytes.
+
+    Each direction draws from its own seeded generator, so the corruption of one direction does
+    not depend on how the reader and writer threads interleave (a seed gives the same errors)."""
 
     def __init__(self, ber: float = 0.0, drop: float = 0.0, insert: float = 0.0, seed: int = 0):
         self.ber, self.drop, self.insert = ber, drop, insert
         self.rng = random.Random(seed)
+        self._rngs = {0: self.rng, 1: random.Random(seed ^ 0x5EED5EED)}
         self.flipped = self.dropped = self.inserted = 0
 
-    def apply(self, data: bytes) -> bytes:
+    def apply(self, data: bytes, direction: int = 0) -> bytes:
+        """Corrupt ``data`` travelling in ``direction`` (0 = host to base, 1 = base to host)."""
         if not (self.ber or self.drop or self.insert):
             return data
-        rng = self.rng
+        rng = self._rngs[direction]
         out = bytearray()
         for b in data:
             if self.insert and rng.random() < self.insert:
@@ -154,7 +159,7 @@ class LoopTransport(Transport):
         data = self._host.recv(4096)
         if not data:
             raise OSError("loop base closed")
-        return self.channel.apply(data) if self.channel else data
+        return self.channel.apply(data, 1) if self.channel else data
 
     def write(self, data: bytes) -> None:
         if self._host is None:
