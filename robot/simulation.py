@@ -182,8 +182,8 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, max_lead_s: 
     body = BodyConfig()
     world = SimWorld(scene, RigConfig().with_(mount_x=body.length / 2), robot=body, rng=seed)
     camera = SimCamera(world, own=False, fps=fps)
+    # Collisions and falls are checked by the world after every physics step (world.safety).
     true_path: list[tuple[float, float, float]] = []
-    collisions: list[tuple[float, float, float, str]] = []
     v = w = 0.0
     frame_time = 0.0
     pending = 0.0
@@ -206,7 +206,12 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, max_lead_s: 
                 elif msg[0] == "state":
                     pose = world.pose()
                     conn_host.send(("state", {"true_path": list(true_path),
-                                              "collisions": list(collisions),
+                                              "collisions": [(t, x, y, k) for e, t, x, y, k in
+                                                             world.safety.events if e == "collision"],
+                                              "falls": [(t, x, y, k) for e, t, x, y, k in
+                                                        world.safety.events if e == "fall"],
+                                              "physics_steps": world.safety.steps,
+                                              "max_tilt_deg": world.safety.max_tilt_deg,
                                               "pose": (pose.x, pose.y, pose.yaw),
                                               "time": world.time}))
                 elif msg[0] == "close":
@@ -226,9 +231,6 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, max_lead_s: 
             conn_base.send((o.x, o.y, o.yaw))
             if not true_path or math.hypot(p.x - true_path[-1][0], p.y - true_path[-1][1]) > 0.02:
                 true_path.append((p.x, p.y, world.time))
-            for c in world.contacts():
-                if not collisions or world.time - collisions[-1][0] > 0.5:
-                    collisions.append((world.time, p.x, p.y, c.kind))
     except (EOFError, BrokenPipeError):
         pass
     finally:
@@ -260,6 +262,15 @@ class SimHarness:
     def contacts(self) -> list[tuple[float, float, float, str]]:
         """Obstacle touches recorded during the whole run: (sim time, x, y, kind)."""
         return self._state()["collisions"]
+
+    def falls(self) -> list[tuple[float, float, float, str]]:
+        """Falls recorded during the whole run (a wheel > 5 cm below the ground it started
+        on, or roll/pitch beyond the body's limit): (sim time, x, y, what)."""
+        return self._state()["falls"]
+
+    def safety(self) -> dict:
+        """The world's whole safety record: collisions, falls, physics steps, max tilt."""
+        return self._state()
 
     def true_path(self) -> np.ndarray:
         return np.asarray(self._state()["true_path"], dtype=float).reshape(-1, 3)

@@ -98,7 +98,8 @@ def test_robot_carries_the_rig():
         moved = w.pose().x
     assert moved > 0.2
     assert after[0] - before[0] == pytest.approx(moved, abs=0.02)
-    assert after[2] == pytest.approx(TINY.mount_height, abs=1e-6)
+    # The wheeled body stands on its wheels and casters: level within a few millimetres.
+    assert after[2] == pytest.approx(TINY.mount_height, abs=0.005)
 
 
 def test_sim_camera_backend_frames_and_errors():

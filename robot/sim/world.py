@@ -13,7 +13,7 @@ Ground truth per render: metric depth of the left view, disparity in the fixed-p
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -23,7 +23,7 @@ from perception import disparity as fmt
 from perception.calibration import StereoCalibration
 
 from . import rig as rigmod
-from .body import BodyConfig, DiffDriveBody, Pose2D
+from .body import BodyConfig, DiffDriveBody, Pose2D, WheeledBody
 from .errors import SceneError, WorldClosedError
 from .meshes import box_mesh, cylinder_mesh, grid_mesh
 from .rig import CameraPose, RigConfig
@@ -56,6 +56,34 @@ class StereoRender:
     seg: np.ndarray
     calibration: StereoCalibration
     time: float = 0.0
+
+
+#: A wheel this far below the nominal ground under it has gone into a hole or off a drop.
+FALL_DEPTH_M = 0.05
+
+
+@dataclass
+class SafetyRecord:
+    """Falls and collisions seen by :meth:`SimWorld.step`, checked after every physics step.
+
+    ``events`` holds ``(kind, time, x, y, what)`` with ``kind`` ``"collision"`` or ``"fall"``;
+    a new event of the same kind is logged once the previous one is more than 0.5 s old (one
+    long scrape is one collision). ``steps`` counts the physics steps checked.
+    """
+
+    events: list[tuple[str, float, float, float, str]] = field(default_factory=list)
+    steps: int = 0
+    max_tilt_deg: float = 0.0
+    min_wheel_margin: float = math.inf
+    _last: dict[str, float] = field(default_factory=dict)
+
+    def note(self, kind: str, t: float, pose: Pose2D, what: str) -> None:
+        if t - self._last.get(kind, -math.inf) > 0.5:
+            self.events.append((kind, float(t), float(pose.x), float(pose.y), what))
+        self._last[kind] = t
+
+    def count(self, kind: str) -> int:
+        return sum(1 for e in self.events if e[0] == kind)
 
 
 @dataclass(frozen=True)
@@ -207,11 +235,13 @@ class SimWorld:
                 for link in range(-1, p.getNumJoints(bid, physicsClientId=self.client)):
                     p.setCollisionFilterGroupMask(bid, link, _GROUP_OBSTACLE, 0xFFFF,
                                                   physicsClientId=self.client)
-            self.body: DiffDriveBody | None = None
+            self.body: DiffDriveBody | WheeledBody | None = None
+            self.safety = SafetyRecord()
             if with_body:
                 cfg = robot if isinstance(robot, BodyConfig) else BodyConfig()
                 gz = float(self.terrain.height(start.x, start.y))
-                self.body = DiffDriveBody(self.client, cfg, start, gz, self.rng)
+                kind = WheeledBody if cfg.model == "wheeled" else DiffDriveBody
+                self.body = kind(self.client, cfg, start, gz, self.rng)
                 self.kinds[self.body.body] = "robot"
         except BaseException:
             self.close()
@@ -267,6 +297,8 @@ class SimWorld:
                     flags=p.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=self.client)
         gid = self._mesh_body(mesh, sc.ground, (1, 1, 1, 1), col, [0, 0, 0], [0, 0, 0, 1])
         p.setCollisionFilterGroupMask(gid, -1, _GROUP_GROUND, 0xFFFF, physicsClientId=self.client)
+        # Bullet multiplies the two bodies' coefficients: 1 here leaves the wheels' own.
+        p.changeDynamics(gid, -1, lateralFriction=1.0, physicsClientId=self.client)
         self.kinds[gid] = "ground"
         return gid
 
@@ -329,7 +361,7 @@ class SimWorld:
         if self._closed:
             raise WorldClosedError("this SimWorld is closed")
 
-    def _need_body(self) -> DiffDriveBody:
+    def _need_body(self) -> DiffDriveBody | WheeledBody:
         self._check()
         if self.body is None:
             raise SceneError("this world has no robot (build it with robot=True)")
@@ -344,12 +376,53 @@ class SimWorld:
         if not (math.isfinite(v) and math.isfinite(w)):
             raise SceneError(f"command must be finite, got v={v!r} w={w!r}")
         body.command(v, w)
+        self._advance(body, dt)
+
+    def step_wheels(self, dt: float, v_left: float, v_right: float) -> None:
+        """Advance ``dt`` seconds with the two wheels driven at these surface speeds (m/s):
+        what a motor driver's PWM does (wheeled body only)."""
+        body = self._need_body()
+        if not isinstance(body, WheeledBody):
+            raise SceneError("step_wheels needs the wheeled body")
+        if not (dt > 0 and math.isfinite(dt) and math.isfinite(v_left) and math.isfinite(v_right)):
+            raise SceneError(f"bad wheel step dt={dt!r} v_left={v_left!r} v_right={v_right!r}")
+        body.command_wheels(v_left, v_right)
+        self._advance(body, dt)
+
+    def _advance(self, body: DiffDriveBody | WheeledBody, dt: float) -> None:
         n = max(1, int(round(dt / self.physics_dt)))
         for _ in range(n):
             body.substep(self.physics_dt)
             p.stepSimulation(physicsClientId=self.client)
-            body.settle()
-        self.time += n * self.physics_dt
+            if isinstance(body, WheeledBody):
+                body.after_step()
+            else:
+                body.settle()
+            self.time += self.physics_dt
+            self._check_safety(body)
+
+    def _check_safety(self, body: DiffDriveBody | WheeledBody) -> None:
+        """Falls and collisions after every physics step, from the simulator's own state."""
+        rec = self.safety
+        rec.steps += 1
+        pose = body.pose()
+        for c in p.getContactPoints(bodyA=body.body, physicsClientId=self.client):
+            other = c[2]
+            if other != self.ground_id:
+                rec.note("collision", self.time, pose, self.kinds.get(other, "unknown"))
+        if not isinstance(body, WheeledBody):
+            return
+        pts = body.wheel_points()
+        nominal = self.terrain.height(pts[:, 0], pts[:, 1])
+        sunk = float(np.max(nominal - pts[:, 2]))
+        rec.min_wheel_margin = min(rec.min_wheel_margin, -sunk)
+        if sunk > FALL_DEPTH_M:
+            rec.note("fall", self.time, pose, f"wheel {sunk * 100:.0f} cm below the ground")
+        roll, pitch = body.roll_pitch()
+        tilt = math.degrees(max(abs(roll), abs(pitch)))
+        rec.max_tilt_deg = max(rec.max_tilt_deg, tilt)
+        if tilt > body.cfg.max_tilt_deg:
+            rec.note("fall", self.time, pose, f"tilted {tilt:.0f} deg")
 
     def pose(self) -> Pose2D:
         """True planar pose of the robot (or the fixed rig pose without a robot)."""
@@ -379,7 +452,12 @@ class SimWorld:
     # -- rendering ----------------------------------------------------------------------------
 
     def camera_pose(self, pose: Pose2D | None = None) -> CameraPose:
-        """The rig's pose when the robot stands at ``pose`` (default: where it is)."""
+        """The rig's pose when the robot stands at ``pose`` (default: where it is; on the
+        wheeled body the rig is fixed to the chassis, so it pitches and rolls with it)."""
+        if pose is None and isinstance(self.body, WheeledBody):
+            R = self.body.rotation()
+            off = np.array([self.rig.mount_x, 0.0, self.rig.mount_height - self.body.z_rest])
+            return CameraPose(position=self.body.position() + R @ off, rotation=R)
         pose = pose or self.pose()
         R = self.terrain.frame(pose)
         ground = np.array([pose.x, pose.y, float(self.terrain.height(pose.x, pose.y))])
