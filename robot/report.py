@@ -26,8 +26,10 @@ def latency_table(stages_ms: dict[str, list[float]]) -> list[dict[str, float | s
 def plot_path(path_png: Path, pattern: np.ndarray, odom_path: np.ndarray,
               true_path: np.ndarray | None = None, obstacles: list[dict[str, Any]] | None = None,
               stops: np.ndarray | None = None, collisions: np.ndarray | None = None,
-              title: str = "") -> Path:
-    """Pattern, driven path (odometry and, in simulation, ground truth), obstacles, stop points."""
+              title: str = "", falls: np.ndarray | None = None) -> Path:
+    """Top-down map: pattern, driven path (odometry and, in simulation, ground truth),
+    obstacles, holes/drops/stairs (black hatched), rough patches (tan), hills (dotted circles:
+    brown up, cyan down), stop points, collisions and falls."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -37,6 +39,21 @@ def plot_path(path_png: Path, pattern: np.ndarray, odom_path: np.ndarray,
     fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
     for o in obstacles or []:
         x, y = o["x"], o["y"]
+        shape = o.get("shape")
+        if shape in ("hole", "patch"):
+            sx, sy = o["size"][:2]
+            hole = shape == "hole"
+            ax.add_patch(Rectangle((x - sx / 2, y - sy / 2), sx, sy, facecolor="black" if hole
+                                   else "tan", alpha=0.35 if hole else 0.3, hatch="xx" if hole else "..",
+                                   edgecolor="black" if hole else "peru", lw=0.8))
+            if hole:
+                ax.annotate(f"{o.get('role', 'hole')} {o.get('depth', 0):.2f} m", (x, y),
+                            fontsize=6, ha="center", va="center")
+            continue
+        if shape == "hill":
+            ax.add_patch(Circle((x, y), o["radius"], fill=False, ls=":", lw=1,
+                                color="tab:brown" if o.get("height", 0) > 0 else "tab:cyan"))
+            continue
         if o.get("shape") == "cylinder":
             ax.add_patch(Circle((x, y), o.get("radius", 0.2), color="tab:red", alpha=0.5))
         else:
@@ -53,6 +70,8 @@ def plot_path(path_png: Path, pattern: np.ndarray, odom_path: np.ndarray,
         ax.plot(stops[:, 0], stops[:, 1], "o", ms=5, color="tab:orange", label="stops")
     if collisions is not None and len(collisions):
         ax.plot(collisions[:, 0], collisions[:, 1], "x", ms=9, color="black", label="collision")
+    if falls is not None and len(falls):
+        ax.plot(falls[:, 0], falls[:, 1], "v", ms=9, color="tab:purple", label="fall")
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
     ax.set_xlabel("x (m)")
@@ -83,7 +102,7 @@ def write_report(out: Path, summary: dict[str, Any], stages_ms: dict[str, list[f
     lines = ["# stereotrav run", ""]
     for key in ("result", "mission", "camera", "link", "duration_s", "frames_processed", "fps",
                 "coverage", "coverage_strict", "pattern_length_m", "driven_length_m", "stops", "detours",
-                "collisions", "link_errors", "final_state"):
+                "collisions", "falls", "world", "base", "link_errors", "final_state"):
         if key in summary:
             lines.append(f"- **{key}**: {_fmt(summary[key])}")
     lines += ["", "![path](path.png)", "", "## Per-stage latency (ms)", "",

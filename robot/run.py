@@ -61,9 +61,27 @@ def _status_line(loop, t0: float, now: float, cover: float | None, link) -> str:
             f"crc {h.crc_errors}")
 
 
+def sim_world_name(cfg: RobotConfig, world: str | None) -> str:
+    """The simulated mission world: ``world``, else ``sim://?world=NAME`` when NAME is a mission
+    world, else ``flat`` (the quick default)."""
+    from urllib.parse import parse_qs, urlsplit
+
+    from .sim.missions import MISSION_WORLDS
+
+    if world is None:
+        named = parse_qs(urlsplit(cfg.camera).query).get("world", [""])[-1]
+        world = named if named in MISSION_WORLDS else "flat"
+    if world not in MISSION_WORLDS:
+        raise ConfigError(f"world must be one of {', '.join(MISSION_WORLDS)}, got {world!r}")
+    return world
+
+
 def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, quiet: bool = False,
-                obstacles_on_path: int = 2, max_wall_s: float | None = None) -> dict[str, Any]:
-    """Run one mission with ``cfg`` and write the report; returns the summary."""
+                obstacles_on_path: int = 2, max_wall_s: float | None = None,
+                world: str | None = None, base: str = "sim") -> dict[str, Any]:
+    """Run one mission with ``cfg`` and write the report; returns the summary. In simulation
+    ``world`` names the mission world and ``base`` is ``sim`` (the Python simulated base) or
+    ``firmware`` (the C firmware under simavr)."""
     from models.runtime import TraversabilityClassifier
     from perception.terrain import DEFAULT_SPEC
 
@@ -82,8 +100,9 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     if simulated:
         from .simulation import open_sim_harness, obstacle_footprints
 
+        world = sim_world_name(cfg, world)
         harness = open_sim_harness(pattern, seed, obstacles_on_path=obstacles_on_path,
-                                   deadman_ms=cfg.deadman_ms)
+                                   deadman_ms=cfg.deadman_ms, world=world, base=base)
         camera, link = harness.camera, harness.link
         # The simulated camera renders on request, in lock-step with the world, so its frame
         # period is this host's own processing time: on a slow machine that alone exceeds a
@@ -182,6 +201,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     }
     true_path = None
     collisions = np.empty((0, 2))
+    fall_pts = np.empty((0, 2))
     obstacles = None
     if harness is not None:
         true_path = harness.true_path()[:, :2]
@@ -191,13 +211,18 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         # spacing); the strict figure asks for the robot's own width.
         cov = coverage(pts, driven, radius_m=cfg.spacing / 2)
         info["coverage_strict"] = coverage(pts, driven, radius_m=0.35).share
-        hits = harness.contacts()
+        safety = harness.safety()
+        hits, falls = safety["collisions"], safety["falls"]
         info.update(coverage=cov.share, driven_length_m=cov.driven_length_m, seed=seed,
-                    collisions=len(hits),
-                    collision_log=[{"t": t, "x": x, "y": y, "kind": k} for t, x, y, k in hits][:20])
+                    collisions=len(hits), falls=len(falls), world=world, base=base,
+                    physics_steps=safety["physics_steps"], max_tilt_deg=safety["max_tilt_deg"],
+                    collision_log=[{"t": t, "x": x, "y": y, "kind": k} for t, x, y, k in hits][:20],
+                    fall_log=[{"t": t, "x": x, "y": y, "what": k} for t, x, y, k in falls][:20])
         obstacles = obstacle_footprints(harness.scene)
         if hits:
             collisions = np.array([[x, y] for _, x, y, _ in hits])
+        if falls:
+            fall_pts = np.array([[x, y] for _, x, y, _ in falls])
     else:
         info.update(coverage=coverage(pts, odom_path, radius_m=cfg.spacing / 2).share
                     if len(odom_path) else 0.0)
@@ -205,7 +230,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     plot_path(out / "path.png", pts, odom_path, true_path, obstacles,
               np.asarray(stop_points).reshape(-1, 2), collisions,
               title=f"{cfg.mission}: {info.get('coverage', 0):.0%} covered, "
-                    f"{info['stops']} stops, {info['detours']} detours")
+                    f"{info['stops']} stops, {info['detours']} detours", falls=fall_pts)
     summary = write_report(out, info, stages, frames_kept[: cfg.report_frames * 3])
     (out / "decisions.csv").write_text(
         "t,seq,healthy,traversable,ground,decision,command,v,w,mode,reason\n" + "".join(
@@ -241,7 +266,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 2
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
-        summary = run_mission(cfg, seed=args.seed, quiet=args.quiet)
+        summary = run_mission(cfg, seed=args.seed, quiet=args.quiet, world=args.world,
+                              base=args.base)
     except (RobotError, OSError) as exc:
         print(f"stereotrav run: {exc}", file=sys.stderr)
         return 2
@@ -257,7 +283,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = Path(cfg.out)
     print(f"run: {summary['result']}; coverage {summary.get('coverage', 0):.1%}, "
           f"{summary['stops']} stops, {summary['detours']} detours, "
-          f"{summary.get('collisions', 0)} collisions, {summary['fps']:.1f} fps")
+          f"{summary.get('collisions', 0)} collisions, {summary.get('falls', 0)} falls, "
+          f"{summary['fps']:.1f} fps")
     print(f"run: report in {out}/summary.md (path.png, frames/, summary.json, decisions.csv)")
     return 0 if summary["result"] in ("completed", "duration reached", "camera stream ended") else 1
 
@@ -276,4 +303,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", help="TOML config file (else $STEREOTRAV_CONFIG)")
     p.add_argument("--seed", type=int, default=1, help="simulated world seed (default 1)")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--world", help="simulated mission world: flat (default), hills, rough, "
+                                   "holes, terrain, stairs")
+    p.add_argument("--base", choices=("sim", "firmware"), default="sim",
+                   help="simulated base: the Python one (default) or the C firmware under simavr")
     p.set_defaults(func=_cmd_run)

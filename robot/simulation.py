@@ -90,8 +90,17 @@ def _distance_to_polyline(p: np.ndarray, pts: np.ndarray) -> float:
 
 
 def obstacle_footprints(scene: SceneSpec) -> list[dict]:
-    """Obstacles as plain dicts for the report's map."""
-    out = []
+    """Obstacles, holes/drops/stairs and hills as plain dicts for the report's map."""
+    out: list[dict] = []
+    for h in scene.holes:
+        out.append({"x": (h.x0 + h.x1) / 2, "y": (h.y0 + h.y1) / 2, "shape": "hole",
+                    "size": (h.x1 - h.x0, h.y1 - h.y0), "depth": h.depth, "role": h.kind})
+    for h in scene.hills:
+        out.append({"x": h.x, "y": h.y, "shape": "hill", "radius": 1.5 * h.sigma,
+                    "height": h.height, "role": "hill"})
+    for pt in scene.patches:
+        out.append({"x": (pt.x0 + pt.x1) / 2, "y": (pt.y0 + pt.y1) / 2, "shape": "patch",
+                    "size": (pt.x1 - pt.x0, pt.y1 - pt.y0), "role": "rough"})
     for o in scene.obstacles:
         if o.kind == "cylinder":
             out.append({"x": o.x, "y": o.y, "shape": "cylinder", "radius": o.size[0] / 2,
@@ -290,15 +299,27 @@ class SimHarness:
                     proc.kill()
 
 
+def world_scene_for(world: str, seed: int, pattern: SearchPattern, obstacles_on_path: int = 2,
+                    distractors: int = 4) -> SceneSpec:
+    """The mission world ``world`` (a name of :data:`robot.sim.missions.MISSION_WORLDS`)."""
+    from .sim.missions import terrain_scene
+
+    if world == "flat":
+        return mission_scene(MissionWorldSpec(seed, obstacles_on_path, distractors), pattern)
+    return terrain_scene(world, seed, np.asarray(waypoints(pattern), float))
+
+
 def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
                      obstacles_on_path: int = 2, distractors: int = 4,
-                     deadman_ms: int = 400, max_lead_s: float | None = 0.2) -> SimHarness:
-    """Start the world and base processes for ``seed``; connect to the base over the pty."""
+                     deadman_ms: int = 400, max_lead_s: float | None = 0.2,
+                     world: str = "flat", base: str = "sim") -> SimHarness:
+    """Start the world and base processes for ``seed``; connect to the base over the pty.
+    ``world`` names the mission world (:data:`robot.sim.missions.MISSION_WORLDS`)."""
     import multiprocessing as mp
 
     from firmware_link import open_link
 
-    scene = mission_scene(MissionWorldSpec(seed, obstacles_on_path, distractors), pattern)
+    scene = world_scene_for(world, seed, pattern, obstacles_on_path, distractors)
     ctx = mp.get_context("spawn")
     host_world, world_host = ctx.Pipe()
     base_world, world_base = ctx.Pipe()

@@ -123,6 +123,42 @@ class HoleSpec:
 
 
 @dataclass(frozen=True)
+class HillSpec:
+    """A smooth hill (``height`` > 0) or hollow (< 0): ``height * exp(-r^2 / (2 sigma^2))``
+    around ``(x, y)``; its steepest slope is ``0.61 * |height| / sigma``."""
+
+    x: float
+    y: float
+    height: float
+    sigma: float
+
+    def __post_init__(self) -> None:
+        if not (self.sigma > 0):
+            raise SceneError(f"hill sigma must be positive, got {self.sigma!r}")
+
+    @property
+    def max_slope_deg(self) -> float:
+        return math.degrees(math.atan(math.exp(-0.5) * abs(self.height) / self.sigma))
+
+
+@dataclass(frozen=True)
+class PatchSpec:
+    """A rough patch: bumps of ``roughness`` metres (standard deviation) inside
+    ``[x0, x1] x [y0, y1]``, fading in over ``fade`` metres at the edges."""
+
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+    roughness: float
+    fade: float = 0.3
+
+    def __post_init__(self) -> None:
+        if not (self.x1 > self.x0 and self.y1 > self.y0 and 0 < self.roughness <= 0.1):
+            raise SceneError(f"patch needs x1 > x0, y1 > y0 and 0 < roughness <= 0.1: {self}")
+
+
+@dataclass(frozen=True)
 class Lighting:
     """Directional light (PyBullet Tiny renderer) and exposure of the cameras."""
 
@@ -142,7 +178,9 @@ class SceneSpec:
     ``terrain`` is ``"flat"``, ``"sloped"`` or ``"rough"``; ``roughness`` the standard deviation
     of the height field in metres; ``slope_deg``/``slope_dir`` the incline and its downhill-to-
     uphill direction; ``bumps`` the seed of the height field. ``room`` (indoor only) is the
-    ``(x_min, x_max, y_min, y_max)`` of walls around the floor, or None outdoors.
+    ``(x_min, x_max, y_min, y_max)`` of walls around the floor, or None outdoors. ``hills``
+    and ``patches`` add local slopes and rough ground; ``fine_area`` is where the ground mesh
+    is fine (default: the 7.5 x 8 m in front of the origin).
     """
 
     setting: str = "indoor"
@@ -157,6 +195,9 @@ class SceneSpec:
     lighting: Lighting = field(default_factory=Lighting)
     room: tuple[float, float, float, float] | None = None
     wall_texture: str = "plaster"
+    hills: tuple[HillSpec, ...] = ()
+    patches: tuple[PatchSpec, ...] = ()
+    fine_area: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.setting not in ("indoor", "outdoor"):
@@ -187,6 +228,8 @@ class SceneSpec:
                 for o in d.get("obstacles", ())
             )
             d["holes"] = tuple(HoleSpec(**h) for h in d.get("holes", ()))
+            d["hills"] = tuple(HillSpec(**h) for h in d.get("hills", ()))
+            d["patches"] = tuple(PatchSpec(**h) for h in d.get("patches", ()))
             lt = dict(d.get("lighting", {}))
             for k in ("direction", "color"):
                 if k in lt:
@@ -194,6 +237,8 @@ class SceneSpec:
             d["lighting"] = Lighting(**lt)
             if d.get("room") is not None:
                 d["room"] = tuple(d["room"])
+            if d.get("fine_area") is not None:
+                d["fine_area"] = tuple(d["fine_area"])
             return cls(**d)
         except TypeError as exc:
             raise SceneError(f"bad scene description: {exc}") from None

@@ -109,7 +109,8 @@ class CorridorHit:
 
 
 class Terrain:
-    """The ground's height field: smooth random bumps, a slope, and holes cut into it."""
+    """The ground's height field: smooth random bumps (everywhere, or in rough patches), a
+    slope, hills and hollows, and holes cut into it."""
 
     def __init__(self, scene: SceneSpec) -> None:
         self.scene = scene
@@ -120,6 +121,7 @@ class Terrain:
         self._kx, self._ky = 2 * math.pi / lam * np.cos(ang), 2 * math.pi / lam * np.sin(ang)
         self._ph = rng.uniform(0, 2 * math.pi, k)
         amp = lam / np.sqrt(np.sum(lam**2) / 2.0)  # unit standard deviation overall
+        self._unit_amp = amp
         self._amp = amp * scene.roughness
         s = math.tan(math.radians(scene.slope_deg))
         self._sx, self._sy = s * math.cos(scene.slope_dir), s * math.sin(scene.slope_dir)
@@ -128,9 +130,17 @@ class Terrain:
         """Nominal ground height (without holes) at world ``x, y`` (any matching shapes)."""
         x, y = np.asarray(x, float), np.asarray(y, float)
         z = self._sx * x + self._sy * y
-        if self.scene.roughness > 0:
+        if self.scene.roughness > 0 or self.scene.patches:
             arg = x[..., None] * self._kx + y[..., None] * self._ky + self._ph
-            z = z + np.sin(arg) @ self._amp
+            field = np.sin(arg) @ self._unit_amp
+            rough = np.full(np.broadcast(x, y).shape, float(self.scene.roughness))
+            for pt in self.scene.patches:
+                wx = np.clip(np.minimum(x - pt.x0, pt.x1 - x) / pt.fade, 0, 1)
+                wy = np.clip(np.minimum(y - pt.y0, pt.y1 - y) / pt.fade, 0, 1)
+                rough = rough + pt.roughness * wx * wy
+            z = z + field * rough
+        for h in self.scene.hills:
+            z = z + h.height * np.exp(-((x - h.x) ** 2 + (y - h.y) ** 2) / (2 * h.sigma ** 2))
         return z
 
     def in_hole(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -275,13 +285,15 @@ class SimWorld:
         else:
             lo_x, hi_x, lo_y, hi_y = -20.0, 45.0, -40.0, 40.0
             fine = (-0.5, 7.0, -4.0, 4.0)
+            if sc.fine_area is not None:
+                fine = sc.fine_area
         eps = 0.002
         ex, ey = [], []
         for h in sc.holes:
             ex += [h.x0, h.x0 + eps, h.x1 - eps, h.x1]
             ey += [h.y0, h.y0 + eps, h.y1 - eps, h.y1]
         # The Tiny renderer's cost grows with the triangle count: fine only where bumps need it.
-        step = 0.05 if sc.roughness > 0.004 else 0.12
+        step = 0.05 if (sc.roughness > 0.004 or sc.patches) else (0.08 if sc.hills else 0.12)
         xs = _grid_axis(lo_x, hi_x, fine[0], fine[1], step, ex, self.start.x, 0.04)
         ys = _grid_axis(lo_y, hi_y, fine[2], fine[3], 1.6 * step, ey, self.start.y, 0.04)
         X, Y = np.meshgrid(xs, ys, indexing="ij")
@@ -289,7 +301,8 @@ class SimWorld:
         mesh = grid_mesh(xs, ys, Z, TEXTURES[sc.ground].size_m)
         col = -1
         if collision:
-            if sc.terrain == "flat" and sc.roughness == 0 and not sc.holes:
+            if (sc.terrain == "flat" and sc.roughness == 0 and not sc.holes and not sc.hills
+                    and not sc.patches):
                 col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=self.client)
             else:
                 col = p.createCollisionShape(

@@ -1,6 +1,8 @@
 """Ready-made drivable worlds from a seed: ``indoor`` room, ``outdoor`` field, walled ``arena``,
-and ``obstacle-course`` (a 16 m walled square for search patterns, with one obstacle straight
-ahead of the start so that a robot driving off meets it within seconds).
+``obstacle-course`` (a 16 m walled square for search patterns, with one obstacle straight
+ahead of the start so that a robot driving off meets it within seconds), and the outdoor
+terrain worlds of :mod:`robot.sim.missions` (``hills``, ``rough``, ``holes``, ``terrain``,
+``stairs``).
 
 The robot starts at the origin facing +x with a clear disc around it; obstacles are scattered
 beyond. These are what ``sim://`` and the closed-loop robot run use.
@@ -19,13 +21,27 @@ from .rig import RigConfig
 from .scene import ObstacleSpec, SceneSpec, random_ground, random_obstacle
 from .world import SimWorld
 
-WORLD_KINDS = ("indoor", "outdoor", "arena", "obstacle-course")
+from .missions import MISSION_WORLDS, terrain_scene
+
+#: The outdoor terrain worlds of :mod:`robot.sim.missions` are drivable worlds too (laid out
+#: around the default expanding-square search: 2 m spacing, 6 legs).
+TERRAIN_KINDS = tuple(n for n in MISSION_WORLDS if n != "flat")
+WORLD_KINDS = ("indoor", "outdoor", "arena", "obstacle-course") + TERRAIN_KINDS
+
+
+def default_pattern_points() -> np.ndarray:
+    """Corner points of the main job's default search (expanding square, 2 m, 6 legs)."""
+    from firmware_link.patterns import PatternKind, SearchPattern, waypoints
+
+    return np.asarray(waypoints(SearchPattern(PatternKind.EXPANDING_SQUARE, 2.0, 6, 0.3, 0.0)), float)
 
 
 def world_scene(seed: int, kind: str = "indoor", clear_radius: float = 1.0) -> SceneSpec:
     """The scene of world ``kind`` for ``seed`` (flat ground, so the body drives cleanly)."""
     if kind not in WORLD_KINDS:
         raise SceneError(f"world must be one of {', '.join(WORLD_KINDS)}, got {kind!r}")
+    if kind in TERRAIN_KINDS:
+        return terrain_scene(kind, seed, default_pattern_points())
     rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 0x5157]))
     base = random_ground(rng, "outdoor" if kind == "outdoor" else "indoor")
     base = replace(base, terrain="flat", roughness=0.0, slope_deg=0.0)
