@@ -231,6 +231,11 @@ class GroundParams:
         With a prior, the refit must stay within this relative slope change and this shift of
         the line (pixels of disparity, anywhere on the inlier rows) to count as tracked;
         otherwise the full search runs.
+    near_support : float
+        The line must hold at least this share of the counts on its nearest (bottom) 30 % of
+        rows: a tracked line that no longer does is dropped (the ground moved: pitch, roll, a
+        slope), and a whole-image line that does not gives way to a search of the near rows
+        (source ``"near"``). 0 disables both.
     min_ground_disparity_px : float
         Cells below this disparity are left out of the fit: failed matches pile up at zero
         disparity, and ground that far away says little about the plane.
@@ -257,6 +262,7 @@ class GroundParams:
     votes_per_row: int = 12
     track_slope_tolerance: float = 0.15
     track_shift_px: float = 3.0
+    near_support: float = 0.35
     min_ground_disparity_px: float = 1.0
     candidates: int = 8
     below_penalty: float = 1.0
@@ -566,6 +572,59 @@ def _check_line(
     return ("", support, span, below)
 
 
+def _near_share(cum: np.ndarray, s: float, c: float, tol_b: float, span: tuple[int, int],
+                fraction: float = 0.3) -> float:
+    """Share of the counts on the bottom ``fraction`` of a line's rows that lie in its band:
+    how well the line explains the ground nearest the camera."""
+    r0, r1 = span
+    if r1 < r0:
+        return 0.0
+    rows, nb = cum.shape[0], cum.shape[1] - 1
+    lo_row = max(r0, int(round(r1 - fraction * (r1 - r0 + 1))))
+    ri = np.arange(lo_row, min(r1, rows - 1) + 1)
+    centre = s * ri + c
+    lo = np.clip(np.ceil(centre - tol_b).astype(np.int64), 0, nb)
+    hi = np.clip(np.floor(centre + tol_b).astype(np.int64) + 1, 0, nb)
+    band = np.where(hi > lo, cum[ri, hi] - cum[ri, lo], 0).sum()
+    allc = cum[ri, nb].sum()
+    return float(band / allc) if allc > 0 else 0.0
+
+
+def _near_ground(vd: np.ndarray, cum: np.ndarray, params: GroundParams, s_lo: float, s_hi: float,
+                 h_lo: float, h_hi: float, tol_b: float, bpp: int, total: float,
+                 far: GroundLine) -> tuple[float, float, float, tuple[int, int], float] | None:
+    """The ground under the robot when the best whole-image line does not explain it.
+
+    On a crest, at the foot of a slope or after the body pitched on a bump the image holds two
+    planes; the far one can win the whole-image vote while the robot stands on the near one.
+    Search again on the rows below the far line's nearest rows; accept a line that explains
+    the near rows (``params.near_support``) with enough rows and disparity span of its own.
+    """
+    rows = vd.shape[0]
+    start = int(max(0, min(far.rows[1] - 0.3 * (far.rows[1] - far.rows[0] + 1), rows * 0.5)))
+    sub = vd[start:]
+    if sub.shape[0] < 8:
+        return None
+    peaks = _hough(sub, params, s_lo, s_hi, h_lo - start, h_hi - start, n_peaks=params.candidates,
+                   bins_per_px=bpp)
+    best = None
+    for s, c, _ in peaks:
+        ref = _refine(sub, s, c, tol_b, bins_per_px=bpp)
+        if ref is None:
+            continue
+        s1, c1 = ref[0], ref[1] - ref[0] * start  # back to full-image rows
+        reason, support, span, _ = _check_line(
+            cum, s1, c1, tol_b, replace(params, min_support=0.0,
+                                         min_rows_fraction=params.min_rows_fraction / 2),
+            bpp, total, s_lo, s_hi, h_lo, h_hi)
+        if reason or span[1] < span[0]:
+            continue
+        share = _near_share(cum, s1, c1, tol_b, span)
+        if share >= params.near_support and (best is None or share > best[4]):
+            best = (s1, c1, support, span, share)
+    return best
+
+
 def fit_ground_line(
     vdisp: np.ndarray,
     params: GroundParams | None = None,
@@ -656,7 +715,18 @@ def fit_ground_line(
             shift = max(abs((s1 - s0) * v + (c1 - c0)) for v in (r0, r1)) / bpp
             if abs(s1 - s0) <= params.track_slope_tolerance * abs(s0) and shift <= params.track_shift_px:
                 line, _ = evaluate(s1, c1, "tracked")
-                if line:
+                # The prior must still describe the ground nearest the robot: after a pitch
+                # or roll change (a bump, the foot of a slope) the refit can stay close to the
+                # old line on the far ground while the near ground has moved off it. Then a
+                # search of the near rows that explains them clearly better takes over.
+                share = _near_share(cum, s1, c1, tol_b, line.rows) if line else 0.0
+                if line and share >= params.near_support:
+                    if share < 0.8 and params.near_support > 0:
+                        near = _near_ground(vd, cum, params, s_lo, s_hi, h_lo, h_hi, tol_b, bpp,
+                                            total, line)
+                        if near is not None and near[4] >= share + 0.15:
+                            sp, cp = to_px(near[0], near[1])
+                            return GroundLine(True, sp, cp, "", near[2], near[3], "near")
                     return line
 
     peaks = _hough(vd, params, s_lo, s_hi, h_lo, h_hi, n_peaks=params.candidates, bins_per_px=bpp)
@@ -670,6 +740,11 @@ def fit_ground_line(
         # refinement and the checks is the ground.
         line, _ = evaluate(ref[0], ref[1], "hough")
         if line:
+            if params.near_support > 0 and _near_share(cum, ref[0], ref[1], tol_b, line.rows) < params.near_support:
+                near = _near_ground(vd, cum, params, s_lo, s_hi, h_lo, h_hi, tol_b, bpp, total, line)
+                if near is not None and near[4] > _near_share(cum, ref[0], ref[1], tol_b, line.rows):
+                    sp, cp = to_px(near[0], near[1])
+                    return GroundLine(True, sp, cp, "", near[2], near[3], "near")
             return line
         why = why or line.reason
     if not peaks:
@@ -1093,12 +1168,61 @@ class TerrainResult:
     spec: FeatureSpec
     valid_fraction: float
     band: tuple[np.ndarray, np.ndarray] = field(repr=False, default=(np.empty(0), np.empty(0)))
+    #: Ground disparity change per image column (pixels of disparity per pixel) that the
+    #: analysis took out before the v-disparity: the camera's roll over the ground. The ground
+    #: at pixel ``(u, v)`` is ``ground.disparity_at(v) + lateral_slope * (u - u0)``, ``u0`` the
+    #: image centre column.
+    lateral_slope: float = 0.0
 
     @property
     def obstacle_fraction(self) -> float:
         """Share of the pixels with a disparity that are obstacles (1.0 without ground)."""
         valid = self.valid_fraction * self.obstacle.size
         return float(self.obstacle.sum() / valid) if valid > 0 else 1.0
+
+
+#: Lateral slopes below this (pixels of disparity per column) are left alone.
+_MIN_LATERAL = 1e-4
+
+
+def _remove_lateral(disp: np.ndarray, g_u: float) -> np.ndarray:
+    """``disp`` with ``g_u * (u - centre)`` pixels of disparity taken off each column (fixed
+    point, rounded; invalid pixels stay invalid, results at or below 0 become invalid)."""
+    if abs(g_u) < _MIN_LATERAL:
+        return disp
+    cols = disp.shape[1]
+    off = np.rint(g_u * fmt.DPP * (np.arange(cols) - (cols - 1) / 2.0)).astype(np.int32)
+    out = disp.astype(np.int32) - off[None, :]
+    bad = (disp == fmt.INVALID) | (out <= 0)
+    out = np.clip(out, 0, np.iinfo(np.int16).max).astype(np.int16)
+    out[bad] = fmt.INVALID
+    return out
+
+
+def _lateral_slope(disp: np.ndarray, ground: GroundLine, window_px: float, step: int = 4) -> float:
+    """Least-squares slope (pixels of disparity per column) of the ground pixels' residual
+    from the line across the image, on every ``step``-th row and column of the line's rows."""
+    r0, r1 = ground.rows
+    if r1 - r0 < 4:
+        return 0.0
+    sub = disp[r0: r1 + 1: step, ::step]
+    vv = np.arange(r0, r1 + 1, step, dtype=np.float64)[:, None]
+    uu = np.arange(0, disp.shape[1], step, dtype=np.float64)[None, :] - (disp.shape[1] - 1) / 2.0
+    ok = sub != fmt.INVALID
+    res = np.where(ok, sub / fmt.DPP, np.nan) - (ground.slope * vv + ground.intercept)
+    sel = ok & (np.abs(res) <= window_px)
+    if np.count_nonzero(sel) < 50:
+        return 0.0
+    u = np.broadcast_to(uu, sel.shape)[sel]
+    r = res[sel]
+    # Each row's own offset is the line's business: regress within rows (demeaned per row).
+    rowid = np.broadcast_to(np.arange(sel.shape[0])[:, None], sel.shape)[sel]
+    cnt = np.bincount(rowid, minlength=sel.shape[0]).astype(np.float64)
+    mu_u = np.bincount(rowid, u, sel.shape[0]) / np.maximum(cnt, 1)
+    mu_r = np.bincount(rowid, r, sel.shape[0]) / np.maximum(cnt, 1)
+    du, dr = u - mu_u[rowid], r - mu_r[rowid]
+    den = float(np.sum(du * du))
+    return float(np.sum(du * dr) / den) if den > 0 else 0.0
 
 
 class TerrainAnalyzer:
@@ -1135,11 +1259,13 @@ class TerrainAnalyzer:
         self._height_m, self._pitch_deg = height_m, pitch_deg
         self.track = track
         self._prior: GroundLine | None = None
+        self._lateral = 0.0
         self._calib_for: tuple[tuple[int, int], StereoCalibration | None, GroundParams] | None = None
 
     def reset(self) -> None:
-        """Forget the tracking prior."""
+        """Forget the tracking prior (ground line and lateral slope)."""
         self._prior = None
+        self._lateral = 0.0
 
     def _setup(self, shape: tuple[int, int]) -> tuple[StereoCalibration | None, GroundParams]:
         if self._calib_for is not None and self._calib_for[0] == shape:
@@ -1161,20 +1287,42 @@ class TerrainAnalyzer:
         return calib, params
 
     def analyze(self, disp_int16: np.ndarray) -> TerrainResult:
-        """Run every stage on one fixed-point map ``(rows, cols)`` int16."""
+        """Run every stage on one fixed-point map ``(rows, cols)`` int16.
+
+        When the camera rolls over the ground (a wheel on a bump, a side slope) the ground's
+        disparity changes along each row and a v-disparity line cannot hold it. The analyzer
+        keeps an estimate of that lateral slope (from the previous frame when tracking, else 0),
+        takes it out of the map before the v-disparity (integer column offsets), re-estimates
+        it from the ground pixels and, when it changed by more than half a pixel of disparity at
+        the image edge, runs the fit once more: the estimate follows a real roll change within
+        the frame instead of holding on to the old one.
+        """
         disp = _check_disparity(disp_int16, "disp_int16")
         spec = self.spec
         calib, params = self._setup(disp.shape)
         t = {}
         t0 = time.perf_counter()
-        vd = vdisparity(disp, spec.disparity_range, spec.min_disparity, spec.bins_per_px)
-        t1 = time.perf_counter()
-        ground = fit_ground_line(
-            vd, params, self._prior if self.track else None,
-            bins_per_px=spec.bins_per_px, min_disparity=spec.min_disparity,
-            image_width=disp.shape[1],
-        )
-        t2 = time.perf_counter()
+        g_u = self._lateral if self.track else 0.0
+        half = disp.shape[1] / 2.0
+        for attempt in range(3):
+            work = _remove_lateral(disp, g_u)
+            vd = vdisparity(work, spec.disparity_range, spec.min_disparity, spec.bins_per_px)
+            t1 = time.perf_counter()
+            ground = fit_ground_line(
+                vd, params, self._prior if self.track else None,
+                bins_per_px=spec.bins_per_px, min_disparity=spec.min_disparity,
+                image_width=disp.shape[1],
+            )
+            t2 = time.perf_counter()
+            if not ground or attempt == 2:
+                break
+            dg = _lateral_slope(work, ground, 2.0 * max(spec.tolerance_px, params.inlier_tolerance_px))
+            if abs(dg) * half < 0.5:
+                break
+            g_u += dg
+        if not ground:
+            g_u = 0.0
+        disp = work
         rows = disp.shape[0]
         band = ground_band(ground, rows, spec.tolerance_px, roughness_m=spec.roughness_m, calibration=calib)
         obstacle = obstacle_mask(
@@ -1194,8 +1342,9 @@ class TerrainAnalyzer:
             features=(t4 - t3) * 1e3, total=(t4 - t0) * 1e3,
         )
         self._prior = ground if ground else None
+        self._lateral = g_u
         valid_fraction = float(np.count_nonzero(disp != fmt.INVALID)) / disp.size
-        return TerrainResult(vd, ground, obstacle, feats, t, spec, valid_fraction, band)
+        return TerrainResult(vd, ground, obstacle, feats, t, spec, valid_fraction, band, g_u)
 
     def with_spec(self, spec: FeatureSpec) -> TerrainAnalyzer:
         """A fresh analyzer with another spec and the same calibration and search."""

@@ -51,14 +51,17 @@ class Scene:
     boxes: tuple[Box, ...] = ()
     pits: tuple[Pit, ...] = ()
     wall_z: float | None = None  # a fronto-parallel wall this far ahead (m), or none
+    roll_deg: float = 0.0  # rotation about the optical axis (positive: the image turns clockwise)
 
     @property
     def true_line(self) -> tuple[float, float]:
-        """``(slope, intercept)`` of the floor in v-disparity, pixels of disparity."""
+        """``(slope, intercept)`` of the floor in v-disparity, pixels of disparity (with roll:
+        the line of the centre column)."""
         c = self.calibration
         p = math.radians(self.pitch_deg)
+        cr = math.cos(math.radians(self.roll_deg))
         k = c.baseline / self.height_m
-        return (k * math.cos(p), k * (c.f * math.sin(p) - c.cy * math.cos(p)))
+        return (k * math.cos(p) * cr, k * (c.f * math.sin(p) - c.cy * math.cos(p) * cr))
 
 
 @dataclass(frozen=True)
@@ -115,6 +118,9 @@ def render_scene(
     rows, cols = c.height, c.width
     u, v = np.meshgrid(np.arange(cols, dtype=np.float64), np.arange(rows, dtype=np.float64))
     rx, ry = (u - c.cx) / c.f, (v - c.cy) / c.f
+    if scene.roll_deg:
+        a = math.radians(scene.roll_deg)
+        rx, ry = math.cos(a) * rx - math.sin(a) * ry, math.sin(a) * rx + math.cos(a) * ry
     p = math.radians(scene.pitch_deg)
     # World: x right, y up, z forward; camera at (0, h, 0); ray parameter t = camera depth.
     dx = rx

@@ -158,6 +158,8 @@ class WheeledBody:
     #: Centre of mass in the chassis frame (PyBullet reports the base's pose there): 1.5 cm behind
     #: the axle, so most of the weight stays on the wheels up and down a 15 degree slope.
     _COM = (-0.015, 0.0, 0.0)
+    #: Most a caster carries before its spring gives (the robot weighs about 78 N).
+    CASTER_FORCE_N = 30.0
 
     def __init__(self, client: int, cfg: BodyConfig, start: Pose2D, ground_z: float,
                  rng: np.random.Generator | None = None) -> None:
@@ -201,7 +203,9 @@ class WheeledBody:
             linkInertialFramePositions=[[0, 0, 0]] * 4,
             linkInertialFrameOrientations=[[0, 0, 0, 1]] * 4,
             linkParentIndices=[0, 0, 0, 0],
-            linkJointTypes=[p.JOINT_REVOLUTE, p.JOINT_REVOLUTE, p.JOINT_FIXED, p.JOINT_FIXED],
+            # Casters on sprung prismatic joints: rigid ones would hold the wheels off the ground
+            # in every dip (the robot high-centres on its casters where a slope begins).
+            linkJointTypes=[p.JOINT_REVOLUTE, p.JOINT_REVOLUTE, p.JOINT_PRISMATIC, p.JOINT_PRISMATIC],
             # The axis is in the joint (= child link) frame, turned by wheel_orn.
             linkJointAxis=[[0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 0, 1]],
         )
@@ -215,9 +219,15 @@ class WheeledBody:
                              spinningFriction=0.0, physicsClientId=client)
             p.setJointMotorControl2(self.body, j, p.VELOCITY_CONTROL, targetVelocity=0.0,
                                     force=c.wheel_torque, physicsClientId=client)
-        for j in (2, 3):  # ball casters: roll freely (modelled as frictionless)
+        for j in (2, 3):  # ball casters: roll freely (modelled as frictionless), sprung
             p.changeDynamics(self.body, j, lateralFriction=0.0, rollingFriction=0.0,
-                             spinningFriction=0.0, physicsClientId=client)
+                             spinningFriction=0.0, jointLowerLimit=-0.01, jointUpperLimit=0.04,
+                             physicsClientId=client)
+            # A force-limited position motor is the spring: up to CASTER_FORCE_N the caster
+            # holds its place, beyond that it gives way and the wheels keep their load.
+            p.setJointMotorControl2(self.body, j, p.POSITION_CONTROL, targetPosition=0.0,
+                                    force=self.CASTER_FORCE_N, positionGain=0.2,
+                                    physicsClientId=client)
         p.changeDynamics(self.body, -1, lateralFriction=0.3, physicsClientId=client)
         # Wheel spin that moves the robot forward: local +z of the turned wheel is robot -y,
         # so a positive joint velocity rolls the wheel backwards.

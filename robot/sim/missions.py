@@ -5,7 +5,7 @@ pattern's legs), and is listed by name in :data:`MISSION_WORLDS` for ``stereotra
 NAME`` and ``sim://?world=NAME``:
 
 ``flat``     the quick default: flat field, boxes on the legs (:func:`robot.simulation.mission_scene`)
-``hills``    hills and hollows up to 15 degrees crossing the legs, a rough patch
+``hills``    ridges and ditches up to 15 degrees across the legs (some crossed at an angle), a rough patch
 ``rough``    rough patches on the legs, curbs beside them
 ``holes``    a hole and a drop (a pit with a ledge) on the legs, flat ground
 ``terrain``  all of it: slopes, rough ground, a hole and a drop on the legs, curbs beside
@@ -76,28 +76,22 @@ def _hazard_on_leg(rng: np.random.Generator, leg: tuple[np.ndarray, np.ndarray],
     return HoleSpec(x0 + n[0], x1 + n[0], y0 + n[1], y1 + n[1], depth, kind=kind)
 
 
-def _hills(rng: np.random.Generator, pts: np.ndarray, n: int) -> list[HillSpec]:
+def _hills(rng: np.random.Generator, legs: list, n: int) -> list[HillSpec]:
+    """Ridges and ditches across legs: driven over, a ramp up to 15 degrees and down again
+    (the body pitches), crossed at an angle also a side slope (it rolls)."""
     out: list[HillSpec] = []
-    lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
-    tries = 0
-    while len(out) < n and tries < 100:
-        tries += 1
-        c = rng.uniform(lo, hi)
-        sigma = float(rng.uniform(0.9, 1.5))
-        slope = float(rng.uniform(9.0, MAX_SLOPE_DEG))
+    for a, b in legs[:n]:
+        seg = float(np.linalg.norm(b - a))
+        d = (b - a) / seg
+        c = a + float(rng.uniform(0.35, 0.65)) * seg * d
+        sigma = float(rng.uniform(0.45, 0.7))
+        slope = float(rng.uniform(10.0, MAX_SLOPE_DEG))
         h = math.tan(math.radians(slope)) * sigma / math.exp(-0.5)
-        # Keep the peak off the legs (the legs cross its flanks: pitch and roll both change).
-        if distance_to_polyline(c, pts) < 0.6 * sigma:
-            continue
-        if any(math.hypot(c[0] - o.x, c[1] - o.y) < 1.5 * (sigma + o.sigma) for o in out):
-            continue
-        out.append(HillSpec(float(c[0]), float(c[1]), h * (1 if rng.uniform() < 0.6 else -1), sigma))
+        # The ridge runs across the leg, turned up to 25 degrees off square (a side slope).
+        yaw = math.atan2(d[1], d[0]) + math.pi / 2 + float(rng.uniform(-0.45, 0.45))
+        out.append(HillSpec(float(c[0]), float(c[1]), h * (1 if rng.uniform() < 0.7 else -1),
+                            sigma, length=float(rng.uniform(3.0, 5.0)), yaw=yaw))
     return out
-
-
-def _max_slope_deg(hills: list[HillSpec]) -> float:
-    # Separated hills' gradients barely add; the sum bounds it.
-    return math.degrees(math.atan(sum(math.tan(math.radians(h.max_slope_deg)) for h in hills) or 0.0))
 
 
 def _curbs(rng: np.random.Generator, pts: np.ndarray, n: int) -> list[ObstacleSpec]:
@@ -145,7 +139,9 @@ def terrain_scene(name: str, seed: int, pattern_points: np.ndarray) -> SceneSpec
     holes: list[HoleSpec] = []
     obstacles: list[ObstacleSpec] = []
     if name in ("hills", "terrain"):
-        hills = _hills(rng, pts, 3 if name == "hills" else 2)
+        short = _legs(pts, 1.0)
+        hills = _hills(rng, [short[int(i)] for i in rng.permutation(len(short))],
+                       3 if name == "hills" else 1)
     if name in ("hills", "rough", "terrain"):
         patches = _patches(rng, order[::-1] or _legs(pts, 0.5), 2 if name == "rough" else 1)
     if name in ("rough", "terrain"):
@@ -164,8 +160,6 @@ def terrain_scene(name: str, seed: int, pattern_points: np.ndarray) -> SceneSpec
         holes = [HoleSpec(edge + k * tread, edge + 8.0, -width / 2, width / 2, riser, kind="stairs")
                  for k in range(n)]
         obstacles += _curbs(rng, np.array([[0.0, 0.0], [edge - 1.0, 0.0]]), 2)
-    if hills and _max_slope_deg(hills) > MAX_SLOPE_DEG + 1e-6:
-        hills = hills[:1]
     lo = np.minimum(pts.min(axis=0), 0.0) - 2.0
     hi = np.maximum(pts.max(axis=0), 0.0) + 3.0
     fine = (float(lo[0]), float(max(hi[0], 7.0)), float(min(lo[1], -4.0)), float(max(hi[1], 4.0)))

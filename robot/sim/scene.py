@@ -124,13 +124,18 @@ class HoleSpec:
 
 @dataclass(frozen=True)
 class HillSpec:
-    """A smooth hill (``height`` > 0) or hollow (< 0): ``height * exp(-r^2 / (2 sigma^2))``
-    around ``(x, y)``; its steepest slope is ``0.61 * |height| / sigma``."""
+    """A smooth hill (``height`` > 0) or hollow (< 0) around ``(x, y)``: a Gaussian profile
+    ``height * exp(-a^2 / (2 sigma^2))`` across its ridge line, which runs ``length`` metres
+    in direction ``yaw`` (0 = a round hill) and rounds off the same way at its ends. Its
+    steepest slope is ``0.61 * |height| / sigma``; driven across, a long ridge is a ramp up
+    and down with little sideways curvature."""
 
     x: float
     y: float
     height: float
     sigma: float
+    length: float = 0.0
+    yaw: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.sigma > 0):

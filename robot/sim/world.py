@@ -140,7 +140,11 @@ class Terrain:
                 rough = rough + pt.roughness * wx * wy
             z = z + field * rough
         for h in self.scene.hills:
-            z = z + h.height * np.exp(-((x - h.x) ** 2 + (y - h.y) ** 2) / (2 * h.sigma ** 2))
+            c, s = math.cos(h.yaw), math.sin(h.yaw)
+            along = (x - h.x) * c + (y - h.y) * s
+            across = -(x - h.x) * s + (y - h.y) * c
+            along = np.maximum(np.abs(along) - h.length / 2, 0.0)
+            z = z + h.height * np.exp(-(along ** 2 + across ** 2) / (2 * h.sigma ** 2))
         return z
 
     def in_hole(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -293,7 +297,7 @@ class SimWorld:
             ex += [h.x0, h.x0 + eps, h.x1 - eps, h.x1]
             ey += [h.y0, h.y0 + eps, h.y1 - eps, h.y1]
         # The Tiny renderer's cost grows with the triangle count: fine only where bumps need it.
-        step = 0.05 if (sc.roughness > 0.004 or sc.patches) else (0.08 if sc.hills else 0.12)
+        step = 0.05 if sc.roughness > 0.004 else (0.07 if sc.patches else (0.1 if sc.hills else 0.12))
         xs = _grid_axis(lo_x, hi_x, fine[0], fine[1], step, ex, self.start.x, 0.04)
         ys = _grid_axis(lo_y, hi_y, fine[2], fine[3], 1.6 * step, ey, self.start.y, 0.04)
         X, Y = np.meshgrid(xs, ys, indexing="ij")
