@@ -3,7 +3,9 @@ world with obstacles on an expanding-square search, the simulated base behind a 
 pseudo-terminal speaking the real protocol, the simulated stereo camera and the shipped ONNX
 model. With ``--camera``/``--link`` the same loop drives a real robot.
 
-Ctrl-C and SIGTERM stop the motors before exiting; the base's deadman covers a harder death.
+Ctrl-C (SIGINT, to this process or its whole group) and SIGTERM send STOP, write the report
+and exit with 130 / 143; the simulator's child processes ignore both and end when closed. The
+base's deadman covers a harder death.
 """
 
 from __future__ import annotations
@@ -33,11 +35,15 @@ def shipped_model_path() -> Path:
 
 
 class _Terminate(Exception):
-    pass
+    """SIGTERM, raised in the main thread like KeyboardInterrupt."""
 
 
 def _on_sigterm(signum, frame):  # noqa: ARG001
     raise _Terminate()
+
+
+#: exit status for a run ended by a signal (128 + signal number, as a shell reports it)
+EXIT_SIGINT, EXIT_SIGTERM = 128 + signal.SIGINT, 128 + signal.SIGTERM
 
 
 def _health(link) -> Any:
@@ -48,7 +54,8 @@ def _health(link) -> Any:
 def _status_line(loop, t0: float, now: float, cover: float | None, link) -> str:
     recs = loop.records
     frames = [r for r in recs[-30:] if r.seq is not None]
-    fps = (len(frames) - 1) / (frames[-1].t - frames[0].t) if len(frames) > 1 and frames[-1].t > frames[0].t else 0.0
+    span = (frames[-1].wall - frames[0].wall) if len(frames) > 1 else 0.0
+    fps = (len(frames) - 1) / span if span > 0 else 0.0  # frames per wall second
     last = recs[-1] if recs else None
     st = loop.link.status()
     h = _health(link)
@@ -104,19 +111,13 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         harness = open_sim_harness(pattern, seed, obstacles_on_path=obstacles_on_path,
                                    deadman_ms=cfg.deadman_ms, world=world, base=base)
         camera, link = harness.camera, harness.link
-        # The simulated camera renders on request, in lock-step with the world, so its frame
-        # period is this host's own processing time: on a slow machine that alone exceeds a
-        # real camera's 0.2 s timeout. Simulated time cannot pass unseen, so allow 1 s.
-        from dataclasses import replace
-
-        cfg = replace(cfg, camera_timeout=max(cfg.camera_timeout, 1.0))
     else:
         from firmware_link import open_link
         from perception.camera import open_camera
 
         camera = open_camera(cfg.camera)
         try:
-            link = open_link(cfg.link)
+            link = open_link(cfg.link, auto_heartbeat_s=None)  # the loop owns liveness
         except BaseException:
             camera.close()
             raise
@@ -141,10 +142,18 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
                 frames_kept.append((f"frame_{rec.seq:05d}_{rec.mode}",
                                     overlay(img, output.fusion.classes)))
 
-    loop = RobotLoop(camera, link, pipeline, cfg, on_step=on_step)
+    if harness is not None:
+        # Lock-step: the loop's clock is the simulated time, STATUS is asked for every step,
+        # and a step waits for its frame however long the host takes to render it.
+        loop = RobotLoop(camera, link, pipeline, cfg, on_step=on_step, clock=harness.clock,
+                         poll_status=True, read_timeout_s=3600.0)
+    else:
+        loop = RobotLoop(camera, link, pipeline, cfg, on_step=on_step)
     prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
-    t0 = time.monotonic()
+    t0 = loop.clock()
+    wall0 = time.monotonic()
     result = "completed"
+    exit_code = None
     last_print = 0.0
     last_cover, cover_share = 0.0, None
     pts = pattern_polyline(pattern)
@@ -152,49 +161,61 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         loop.start(pattern)
         while True:
             loop.step()
-            now = time.monotonic()
+            now = loop.clock()
+            wall = time.monotonic()
             if loop.done:
                 break
             if loop.camera_ended:
                 result = "camera stream ended"
                 break
+            if loop.failsafe_latched:
+                ev = loop.failsafe_events[-1] if loop.failsafe_events else None
+                result = f"base in FAILSAFE ({ev.cause if ev else 'unknown cause'}); not re-armed (rearm = never)"
+                break
             if cfg.duration and now - t0 >= cfg.duration:
                 result = "duration reached"
                 break
-            if max_wall_s is not None and now - t0 >= max_wall_s:
+            if max_wall_s is not None and wall - wall0 >= max_wall_s:
                 result = "time limit"
                 break
-            if not quiet and now - last_print >= 0.5:
-                last_print = now
+            if not quiet and wall - last_print >= 0.5:
+                last_print = wall
                 cov = None
-                if harness is not None and now - last_cover >= 3.0:
-                    last_cover = now
+                if harness is not None and wall - last_cover >= 3.0:
+                    last_cover = wall
                     tp = harness.true_path()
                     cover_share = (coverage(pts, tp[:, :2], radius_m=cfg.spacing / 2).share
                                    if len(tp) else 0.0)
                 cov = cover_share
                 print("\r" + _status_line(loop, t0, now, cov, link), end="", flush=True)
-    except (KeyboardInterrupt, _Terminate):
-        result = "interrupted"
+    except KeyboardInterrupt:
+        result, exit_code = "interrupted (SIGINT)", EXIT_SIGINT
+    except _Terminate:
+        result, exit_code = "interrupted (SIGTERM)", EXIT_SIGTERM
     except Exception as exc:  # noqa: BLE001 - stop, keep what was recorded, report the cause
         log.error("mission aborted: %s", exc)
         result = f"aborted: {type(exc).__name__}: {exc}"
     finally:
+        # A second Ctrl-C must not cost the STOP or the report: both signals wait until done.
+        held = _hold_signals()
         loop.safe_stop()
-        if prev is not None:
-            signal.signal(signal.SIGTERM, prev)
         if not quiet:
             print()
-    wall = time.monotonic() - t0
+    wall_s = time.monotonic() - wall0
     summary = loop.summary()
     stages = summary.pop("stages_ms")
     st = link.status()
     odom_path = np.array([r.odom[:2] for r in loop.records if r.odom is not None]).reshape(-1, 2)
     info: dict[str, Any] = {
         "result": result, "mission": cfg.mission, "camera": cfg.camera, "link": cfg.link,
-        "model": str(model_path), "duration_s": wall, "frames_processed": summary["frames"],
+        "model": str(model_path), "clock": "simulated" if harness is not None else "wall",
+        "duration_s": (loop.records[-1].t - t0) if loop.records else 0.0, "wall_s": wall_s,
+        "frames_processed": summary["frames"],
+        "wall_fps": summary["frames"] / wall_s if wall_s > 0 else 0.0,
         "fps": summary["fps"], "stops": summary["stops"], "detours": summary["detours"],
-        "link_errors": summary["link_errors"], "pattern_length_m": float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()),
+        "link_errors": summary["link_errors"], "perception_errors": summary["perception_errors"],
+        "failsafe_events": summary["failsafe_events"],
+        "failsafe_recoveries": summary["failsafe_recoveries"], "pattern_length_m": float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()),
         "final_state": (st.state.name if st is not None and hasattr(st.state, "name") else str(getattr(st, "state", None))),
         "link_health": {k: v for k, v in vars(_health(link)).items()} if hasattr(_health(link), "__dict__") else str(_health(link)),
         "config": cfg.to_dict(),
@@ -233,8 +254,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
                     f"{info['stops']} stops, {info['detours']} detours", falls=fall_pts)
     summary = write_report(out, info, stages, frames_kept[: cfg.report_frames * 3])
     (out / "decisions.csv").write_text(
-        "t,seq,healthy,traversable,ground,decision,command,v,w,mode,reason\n" + "".join(
-            f"{r.t - t0:.3f},{'' if r.seq is None else r.seq},{int(r.healthy)},"
+        "t,wall,seq,healthy,traversable,ground,decision,command,v,w,mode,reason\n" + "".join(
+            f"{r.t - t0:.3f},{(r.wall or wall0) - wall0:.3f},{'' if r.seq is None else r.seq},{int(r.healthy)},"
             f"{'' if r.traversable is None else int(r.traversable)},"
             f"{'' if r.ground is None else int(r.ground)},"
             f"{'' if r.decision is None else f'{r.decision:.4f}'},{r.command},{r.v:.3f},{r.w:.3f},"
@@ -246,8 +267,23 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             link.close()
         with contextlib.suppress(Exception):
             camera.close()
+    for sig, h in held.items():
+        signal.signal(sig, h)
+    if prev is not None:
+        signal.signal(signal.SIGTERM, prev)
     summary["records"] = loop.records
+    summary["exit_code"] = exit_code
     return summary
+
+
+def _hold_signals() -> dict:
+    """Ignore SIGINT and SIGTERM (main thread only); returns the handlers to restore."""
+    if not _main_thread():
+        return {}
+    held = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in held:
+        signal.signal(s, signal.SIG_IGN)
+    return held
 
 
 def _main_thread() -> bool:
@@ -265,9 +301,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"stereotrav run: {exc}", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
     try:
         summary = run_mission(cfg, seed=args.seed, quiet=args.quiet, world=args.world,
                               base=args.base)
+    except KeyboardInterrupt:  # before the mission started: nothing moved, nothing to report
+        print("stereotrav run: interrupted before the mission started", file=sys.stderr)
+        return EXIT_SIGINT
+    except _Terminate:
+        print("stereotrav run: terminated before the mission started", file=sys.stderr)
+        return EXIT_SIGTERM
     except (RobotError, OSError) as exc:
         print(f"stereotrav run: {exc}", file=sys.stderr)
         return 2
@@ -280,12 +323,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(f"stereotrav run: {exc}", file=sys.stderr)
             return 2
         raise
+    finally:
+        if prev is not None:
+            signal.signal(signal.SIGTERM, prev)
     out = Path(cfg.out)
     print(f"run: {summary['result']}; coverage {summary.get('coverage', 0):.1%}, "
           f"{summary['stops']} stops, {summary['detours']} detours, "
           f"{summary.get('collisions', 0)} collisions, {summary.get('falls', 0)} falls, "
-          f"{summary['fps']:.1f} fps")
+          f"{summary.get('wall_fps', summary['fps']):.1f} fps")
     print(f"run: report in {out}/summary.md (path.png, frames/, summary.json, decisions.csv)")
+    if summary.get("exit_code"):
+        return summary["exit_code"]
     return 0 if summary["result"] in ("completed", "duration reached", "camera stream ended") else 1
 
 
