@@ -421,7 +421,19 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
     host_base, base_host = ctx.Pipe()
     world = ctx.Process(target=_serve_world, daemon=True, name=f"stereotrav-world-{seed}",
                         args=(world_host, world_base, scene, seed, fps, tick_steps))
-    base = ctx.Process(target=_serve_base, daemon=True, name="stereotrav-base",
+    if base == "firmware":
+        from firmware_link.emulator import missing
+
+        from .errors import RobotError
+        from .sim.firmware_base import serve_firmware_base
+
+        why = missing()
+        if why:
+            raise RobotError(f"--base firmware needs the AVR toolchain and simavr: {why}")
+        serve = serve_firmware_base
+    else:
+        serve = _serve_base
+    base = ctx.Process(target=serve, daemon=True, name=f"stereotrav-base-{base}",
                        args=(base_world, base_host, deadman_ms))
     # The children ignore SIGINT and SIGTERM from birth (a Ctrl-C reaches the whole process
     # group): the host stops the base and closes them; if the host dies, their pipes close.
@@ -439,13 +451,26 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
     for c in (world_host, world_base, base_world, base_host):
         c.close()
     try:
-        if not host_world.poll(90) or not host_base.poll(90):
+        if not host_world.poll(90) or not host_base.poll(180):
             raise RuntimeError("the simulator processes did not start within 90 s")
         _, calib = host_world.recv()
         port = host_base.recv()
+        if isinstance(port, tuple):  # ("error", why) from the firmware base
+            from .errors import RobotError
+
+            raise RobotError(port[1])
         camera = SimProcessCamera(host_world, StereoCalibration.from_dict(calib, source="sim"),
                                   seed, fps)
         link = open_link(f"serial://{port}", auto_heartbeat_s=None)  # the loop owns liveness
+        if base == "firmware":
+            # The firmware's odometry divides by its wheel base: tell it the body's track,
+            # and give it the host's deadman (the Python base gets it at start-up).
+            from firmware_link.protocol import Param
+
+            from .sim.body import BodyConfig
+
+            link.set_param(Param.WHEEL_BASE_MM, round(BodyConfig().track * 1000))
+            link.set_param(Param.DEADMAN_MS, int(deadman_ms))
     except BaseException:
         world.kill()
         base.kill()

@@ -1,8 +1,17 @@
 /* Test harness (not shipped; links GPL-3 simavr): runs the base firmware on an emulated
  * ATmega328P with UART0 bridged to a host pseudo-terminal, throttled to wall-clock time.
  *
- *   harness FIRMWARE.elf [-b BOOT_SEED]      (SIGUSR1 presses the reset button)
+ *   harness FIRMWARE.elf [-b BOOT_SEED] [-l]  (SIGUSR1 presses the reset button)
  * prints "PTY /dev/pts/N" on stdout, then serves until SIGTERM/SIGINT (or the AVR crashes).
+ *
+ * With -l (lock-step, external plant) the wheels are someone else's (the PyBullet robot of
+ * stereotrav's closed-loop simulation) and simulated time is theirs too: no wall-clock
+ * throttle and no wheel model. Each line "A T_US LEFT_UM RIGHT_UM" on stdin runs the AVR up to
+ * simulated time T_US while the two wheels' travel moves linearly to LEFT_UM / RIGHT_UM
+ * (quadrature edges into the encoder pins, one at a time); the harness then answers
+ * "P DUTY_L REV_L DUTY_R REV_R AVR_US" on stdout: the motor outputs the firmware sets. Between
+ * lines the AVR runs only while UART bytes are moving (a few ms ahead at most, caught up by
+ * the next line), so the host's commands are answered while the world waits.
  * Our own bridge instead of simavr's uart_pty part: it polls the pty from the simulation loop
  * (no thread, lower latency), respects the UART's XON/XOFF, and exits without uart_pty_stop()
  * (which can hang). Simulated time is kept within ~1 ms of wall time: unthrottled it runs
@@ -21,6 +30,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/prctl.h>
+#include <sys/select.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -34,6 +44,7 @@
 #include <simavr/sim_elf.h>
 
 static volatile sig_atomic_t g_quit, g_reset;
+static int g_lockstep;
 static int g_master = -1;
 static int g_xon = 1;
 static uint8_t g_out[8192];
@@ -116,11 +127,26 @@ static double now_s(void) {
     return (double)ts.tv_sec + ts.tv_nsec * 1e-9;
 }
 
+/* Lock-step mode: one quadrature step of wheel w towards position want (in steps). */
+static void quad_step(wheel_t *w, long want) {
+    w->steps += want > w->steps ? 1 : -1;
+    int q = (int)(((w->steps % 4) + 4) % 4);
+    avr_raise_irq(w->a, QUAD_A[q]);
+    avr_raise_irq(w->b, QUAD_B[q]);
+}
+
+static long um_to_steps(double um) {
+    double s = um / (STEP_MM * 1000.0);
+    return (long)(s >= 0 ? s : s - 1);
+}
+
 int main(int argc, char **argv) {
-    if (argc < 2) { fprintf(stderr, "usage: %s FIRMWARE.elf [-b SEED]\n", argv[0]); return 2; }
+    if (argc < 2) { fprintf(stderr, "usage: %s FIRMWARE.elf [-b SEED] [-l]\n", argv[0]); return 2; }
     uint32_t seed = (uint32_t)time(NULL) ^ (uint32_t)getpid();
-    for (int i = 2; i + 1 < argc; i++)
-        if (!strcmp(argv[i], "-b")) seed = (uint32_t)strtoul(argv[++i], NULL, 0);
+    for (int i = 2; i < argc; i++) {
+        if (!strcmp(argv[i], "-b") && i + 1 < argc) seed = (uint32_t)strtoul(argv[++i], NULL, 0);
+        else if (!strcmp(argv[i], "-l")) g_lockstep = 1;
+    }
 
     elf_firmware_t fw;
     memset(&fw, 0, sizeof fw);
@@ -180,7 +206,7 @@ int main(int argc, char **argv) {
     avr_raise_irq(left->a, 0); avr_raise_irq(left->b, 0);
     avr_raise_irq(right->a, 0); avr_raise_irq(right->b, 0);
     g_plant_last = avr->cycle;
-    avr_cycle_timer_register(avr, PLANT_MAX_CYCLES, plant_timer, NULL);
+    if (!g_lockstep) avr_cycle_timer_register(avr, PLANT_MAX_CYCLES, plant_timer, NULL);
 
     const double f = (double)avr->frequency;
     const double t0 = now_s();
@@ -188,6 +214,90 @@ int main(int argc, char **argv) {
     uint8_t in[512];
     size_t in_len = 0, in_pos = 0;
     int state = cpu_Running;
+    if (g_lockstep) {
+        fcntl(0, F_SETFL, fcntl(0, F_GETFL) | O_NONBLOCK);
+        char line[256];
+        size_t line_len = 0;
+        int pending = 0;               /* an "A" line being executed */
+        avr_cycle_count_t to_cyc = 0, from_cyc = 0;
+        double from_l = 0, from_r = 0, to_l = 0, to_r = 0;
+        avr_cycle_count_t busy_until = 0; /* keep running this long after UART traffic */
+        while (!g_quit && state != cpu_Done && state != cpu_Crashed) {
+            if (!pending) { /* the next command line, if any */
+                ssize_t n = read(0, line + line_len, sizeof line - 1 - line_len);
+                if (n == 0) break; /* the bridge is gone */
+                if (n > 0) line_len += (size_t)n;
+                char *nl = memchr(line, '\n', line_len);
+                if (nl) {
+                    *nl = 0;
+                    double t_us, l_um, r_um;
+                    if (sscanf(line, "A %lf %lf %lf", &t_us, &l_um, &r_um) == 3) {
+                        from_cyc = avr->cycle;
+                        from_l = to_l; from_r = to_r;
+                        to_l = l_um; to_r = r_um;
+                        to_cyc = c0 + (avr_cycle_count_t)(t_us * 1e-6 * f);
+                        pending = 1;
+                    }
+                    size_t used = (size_t)(nl - line) + 1;
+                    memmove(line, nl + 1, line_len - used);
+                    line_len -= used;
+                }
+            }
+            int uart_busy = in_pos < in_len || g_out_len > 0 || avr->cycle < busy_until;
+            if (pending || uart_busy) {
+                avr_cycle_count_t until = avr->cycle + 1600;
+                if (pending && to_cyc > avr->cycle && until > to_cyc) until = to_cyc;
+                while (avr->cycle < until && state != cpu_Done && state != cpu_Crashed) state = avr_run(avr);
+                if (pending) {
+                    double span = (double)(to_cyc > from_cyc ? to_cyc - from_cyc : 1);
+                    double a = to_cyc > from_cyc ? (double)(avr->cycle - from_cyc) / span : 1.0;
+                    if (a > 1.0) a = 1.0;
+                    wheel_t *ws[2] = {left, right};
+                    double pl[2] = {from_l + a * (to_l - from_l), from_r + a * (to_r - from_r)};
+                    for (int k = 0; k < 2; k++) {
+                        long want = um_to_steps(pl[k]);
+                        while (ws[k]->steps != want && state != cpu_Done && state != cpu_Crashed) {
+                            quad_step(ws[k], want);
+                            /* let the encoder ISR see this edge before the next one */
+                            avr_cycle_count_t u2 = avr->cycle + 200;
+                            while (avr->cycle < u2 && state != cpu_Done && state != cpu_Crashed) state = avr_run(avr);
+                        }
+                    }
+                    if (avr->cycle >= to_cyc) {
+                        pending = 0;
+                        printf("P %u %u %u %u %.0f\n", avr->data[A_OCR0A], (avr->data[A_PORTD] >> 7) & 1,
+                               avr->data[A_OCR0B], avr->data[A_PORTB] & 1,
+                               (double)(avr->cycle - c0) / f * 1e6);
+                        fflush(stdout);
+                    }
+                }
+            } else {
+                /* idle: wait for a command or UART bytes (the AVR's time stands still) */
+                fd_set rf;
+                FD_ZERO(&rf);
+                FD_SET(0, &rf);
+                FD_SET(g_master, &rf);
+                struct timeval tv = {0, 2000};
+                select(g_master + 1, &rf, NULL, NULL, &tv);
+            }
+            if (in_pos == in_len) {
+                ssize_t n = read(g_master, in, sizeof in);
+                in_len = n > 0 ? (size_t)n : 0;
+                in_pos = 0;
+                if (in_len) busy_until = avr->cycle + 48000; /* 3 ms to answer */
+            }
+            while (in_pos < in_len && g_xon) avr_raise_irq(to_avr, in[in_pos++]);
+            if (g_out_len) {
+                ssize_t n = write(g_master, g_out, g_out_len);
+                if (n > 0) { memmove(g_out, g_out + n, g_out_len - (size_t)n); g_out_len -= (size_t)n; }
+                busy_until = avr->cycle + 16000;
+            }
+            if (g_reset) { g_reset = 0; avr_reset(avr); g_xon = 1; }
+        }
+        if (state == cpu_Crashed) fprintf(stderr, "harness: AVR crashed at pc=0x%x\n", avr->pc);
+        fflush(stderr);
+        _exit(state == cpu_Crashed ? 3 : 0);
+    }
     while (!g_quit && state != cpu_Done && state != cpu_Crashed) {
         if (g_reset) { g_reset = 0; avr_reset(avr); g_xon = 1; left->v = right->v = 0;
             g_plant_last = avr->cycle;
