@@ -233,6 +233,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         # spacing); the strict figure asks for the robot's own width.
         cov = coverage(pts, driven, radius_m=cfg.spacing / 2)
         info["coverage_strict"] = coverage(pts, driven, radius_m=0.35).share
+        info["true_path"] = [[round(float(x), 3), round(float(y), 3)] for x, y in true_path]
         safety = harness.safety()
         hits, falls = safety["collisions"], safety["falls"]
         info.update(coverage=cov.share, driven_length_m=cov.driven_length_m, seed=seed,

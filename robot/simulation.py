@@ -126,14 +126,17 @@ class SimProcessCamera(StereoSource):
     #: A world that has not answered a frame request for this long (wall s) has hung.
     HUNG_S = 60.0
 
-    def __init__(self, conn, calibration: StereoCalibration, seed: int, fps: float) -> None:
+    def __init__(self, conn, calibration: StereoCalibration, seed: int, fps: float,
+                 mount: tuple[float, float] | None = None) -> None:
         super().__init__()
         self._conn = conn
         self._pending = False
         self._asked_wall = 0.0
         self.sim_time = 0.0
+        # The rig's mounting (height above the wheels' floor, pitch) as sim:// reports it.
         self._info = CameraInfo(url=f"sim://?seed={seed}&world=mission", backend="sim",
-                                calibration=calibration, fps=fps, has_color=True)
+                                calibration=calibration, fps=fps, has_color=True,
+                                extra={"mount": list(mount)} if mount else {})
 
     @property
     def camera_info(self) -> CameraInfo:
@@ -283,7 +286,8 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
     tick_steps = max(1, min(int(tick_steps), frame_steps))
     v = w = 0.0
     n = 0  # physics steps so far: simulated time is n * step, exactly
-    conn_host.send(("ready", world.rig.calibration().to_dict()))
+    conn_host.send(("ready", world.rig.calibration().to_dict(),
+                    (world.rig.mount_height, world.rig.pitch_deg)))
 
     def odom() -> tuple[float, float, float]:
         o = world.odometry()
@@ -453,14 +457,14 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
     try:
         if not host_world.poll(90) or not host_base.poll(180):
             raise RuntimeError("the simulator processes did not start within 90 s")
-        _, calib = host_world.recv()
+        _, calib, mount = host_world.recv()
         port = host_base.recv()
         if isinstance(port, tuple):  # ("error", why) from the firmware base
             from .errors import RobotError
 
             raise RobotError(port[1])
         camera = SimProcessCamera(host_world, StereoCalibration.from_dict(calib, source="sim"),
-                                  seed, fps)
+                                  seed, fps, mount=mount)
         link = open_link(f"serial://{port}", auto_heartbeat_s=None)  # the loop owns liveness
         if base == "firmware":
             # The firmware's odometry divides by its wheel base: tell it the body's track,

@@ -1,0 +1,94 @@
+"""Missions on real terrain: the wheeled robot (PyBullet wheels, motors, contacts) runs the
+whole closed loop over seeded outdoor worlds with ridges up to 15 degrees, rough patches,
+curbs, a hole and a drop on the pattern, and in front of a flight of stairs going down; and the
+C firmware under simavr drives the same robot. Every assertion comes from the simulator's own
+record (true path, contacts and falls checked after every physics step), not from the loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware_link.emulator import missing as firmware_missing
+from robot.config import RobotConfig
+from robot.mission import pattern_from_config, pattern_polyline
+from robot.run import run_mission
+from robot.sim.missions import negative_obstacles_on_path, path_entered
+from robot.simulation import world_scene_for
+
+
+def _cfg(tmp_path, **kw) -> RobotConfig:
+    base = dict(spacing=1.2, legs=4, speed=0.3, out=str(tmp_path / "run"), report_frames=2)
+    base.update(kw)
+    return RobotConfig(**base)
+
+
+def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern():
+    cfg = RobotConfig(spacing=1.2, legs=4, speed=0.3)
+    pattern = pattern_from_config(cfg)
+    pts = pattern_polyline(pattern)
+    for seed in (21, 22, 23):
+        scene = world_scene_for("terrain", seed, pattern)
+        kinds = sorted(h.kind for h in negative_obstacles_on_path(scene, pts))
+        assert kinds == ["drop", "hole"], (seed, kinds)
+        assert scene.hills and max(h.max_slope_deg for h in scene.hills) <= 15.0 + 1e-9
+        assert min(h.max_slope_deg for h in scene.hills) >= 10.0
+        assert scene.patches and scene.ground in ("grass", "gravel", "dirt")
+        assert world_scene_for("terrain", seed, pattern) == scene  # seeded
+    stairs = world_scene_for("stairs", 5, pattern)
+    depths = sorted({h.x0 for h in stairs.holes})
+    assert len(depths) >= 4 and all(h.kind == "stairs" for h in stairs.holes)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [21, 22, 23])
+def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
+    cfg = _cfg(tmp_path)
+    summary = run_mission(cfg, seed=seed, quiet=True, max_wall_s=900, world="terrain")
+    pattern = pattern_from_config(cfg)
+    scene = world_scene_for("terrain", seed, pattern)
+    path = np.asarray(summary["true_path"], float).reshape(-1, 2)
+    on_path = negative_obstacles_on_path(scene, pattern_polyline(pattern))
+    entered = [h.kind for h in on_path if path_entered(h, path)]
+    report = {k: summary.get(k) for k in ("result", "coverage_strict", "collisions", "falls",
+                                          "stops", "detours", "fall_log", "collision_log")}
+    assert summary["falls"] == 0, report
+    assert summary["collisions"] == 0, report
+    assert entered == [], (entered, report)  # the robot's centre never went over a hole or drop
+    assert summary["result"] == "completed", report
+    assert summary["coverage_strict"] >= 0.85, report
+    assert summary["physics_steps"] > 0 and (tmp_path / "run" / "path.png").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(10))
+def test_stairs_down_the_robot_stops_before_the_first_step(seed, tmp_path):
+    # A 3 m first leg straight at stairs that begin 1.6-2.2 m ahead and span the field.
+    cfg = _cfg(tmp_path, spacing=3.0, legs=1, duration=25.0)
+    summary = run_mission(cfg, seed=seed, quiet=True, max_wall_s=600, world="stairs")
+    scene = world_scene_for("stairs", seed, pattern_from_config(cfg))
+    edge = min(h.x0 for h in scene.holes)
+    path = np.asarray(summary["true_path"], float).reshape(-1, 2)
+    wheel_reach = 0.07  # the wheels' axle is the pose; their rims reach this far forward
+    assert summary["falls"] == 0, summary.get("fall_log")
+    assert path[:, 0].max() + wheel_reach < edge, (path[:, 0].max(), edge)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(firmware_missing() is not None, reason=f"firmware base: {firmware_missing()}")
+def test_firmware_base_drives_the_flat_mission_like_the_python_base(tmp_path):
+    """``--base firmware``: the C firmware under simavr runs the pattern; its PWM drives the
+    PyBullet wheels and the wheel joints feed its encoders. Its path must match the Python
+    base's within the pattern's strict tolerance (0.35 m) on the same seeded world."""
+    runs = {}
+    for base in ("sim", "firmware"):
+        cfg = _cfg(tmp_path / base, legs=3)
+        s = run_mission(cfg, seed=4, quiet=True, max_wall_s=900, world="flat",
+                        obstacles_on_path=0, base=base)
+        assert s["collisions"] == 0 and s["falls"] == 0, (base, s.get("collision_log"))
+        assert s["result"] == "completed", (base, s["result"])
+        runs[base] = np.asarray(s["true_path"], float).reshape(-1, 2)
+    a, b = runs["sim"], runs["firmware"]
+    d_ab = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
+    hausdorff = max(d_ab.min(axis=1).max(), d_ab.min(axis=0).max())
+    assert hausdorff <= 0.35, hausdorff
