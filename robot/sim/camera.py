@@ -1,7 +1,7 @@
 """``sim://`` camera backend: the stereo rig of a simulated world as a :class:`StereoSource`.
 
 URL: ``sim://?seed=0&world=indoor&width=640&height=400&fps=10&noise=1`` (all optional).
-``world`` is ``indoor``, ``outdoor`` or ``arena`` (see :func:`robot.sim.worlds.build_world`).
+``world`` is any of :data:`robot.sim.worlds.WORLD_KINDS` (see :func:`robot.sim.worlds.build_world`).
 Each :meth:`read` renders the rig where the robot now stands; a closed-loop caller drives the
 robot through :attr:`SimCamera.world` (``world.step(dt, v, w)``). With ``advance=1`` every read
 first advances the world by one frame period at the last commanded velocity, so a plain
@@ -21,7 +21,8 @@ from .errors import SimError
 from .rig import RigConfig
 from .world import SimWorld
 
-URL_FORM = "sim://?seed=<int>&world=indoor|outdoor|arena&width=<px>&height=<px>&fps=<hz>&noise=<sigma>"
+URL_FORM = ("sim://?seed=<int>&world=indoor|outdoor|arena|obstacle-course|hills|rough|holes|terrain|stairs"
+            "&width=<px>&height=<px>&fps=<hz>&noise=<sigma>")
 _KEYS = {"seed", "world", "width", "height", "fps", "noise", "advance", "realtime"}
 
 
