@@ -72,6 +72,7 @@ def test_stairs_down_the_robot_stops_before_the_first_step(seed, tmp_path):
     wheel_reach = 0.07  # the wheels' axle is the pose; their rims reach this far forward
     assert summary["falls"] == 0, summary.get("fall_log")
     assert path[:, 0].max() + wheel_reach < edge, (path[:, 0].max(), edge)
+    assert path[:, 0].max() > edge - 1.2, (path[:, 0].max(), edge)  # it did drive up to them
 
 
 @pytest.mark.slow

@@ -24,9 +24,10 @@ from robot.sim.worlds import build_world
 TINY = RigConfig(width=96, height=60)
 
 
-def test_driven_straight_at_a_wall_reports_a_collision():
+@pytest.mark.parametrize("model", ["wheeled", "box"])
+def test_driven_straight_at_a_wall_reports_a_collision(model):
     wall = ObstacleSpec("wall", 1.05, 0.0, 0.0, (0.1, 2.0, 0.8))  # near face at x = 1.0
-    with SimWorld(SceneSpec(obstacles=(wall,)), TINY, robot=True) as w:
+    with SimWorld(SceneSpec(obstacles=(wall,)), TINY, robot=BodyConfig(model=model)) as w:
         assert w.contacts() == []
         hit_at = None
         for k in range(80):
@@ -37,9 +38,15 @@ def test_driven_straight_at_a_wall_reports_a_collision():
         contacts = w.contacts()
         assert contacts and contacts[0].kind == "wall" and contacts[0].normal_force > 0
         pose, odom = w.pose(), w.odometry()
+        # The per-physics-step record saw it too: one long push is one collision event.
+        assert w.safety.count("collision") == 1 and w.safety.count("fall") == 0
     half = BodyConfig().length / 2
     assert pose.x == pytest.approx(1.0 - half, abs=0.02)  # stopped at the wall
-    assert odom.x > pose.x + 0.5  # the wheels kept turning: odometry overshoots
+    if model == "box":
+        assert odom.x > pose.x + 0.5  # commanded wheel speeds kept integrating: overshoot
+    else:
+        # The motors stall against the wall (torque below the tyres' grip): the encoders stop.
+        assert odom.x == pytest.approx(pose.x, abs=0.05)
 
 
 def test_driven_in_a_circle_returns_near_start_by_odometry():

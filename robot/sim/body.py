@@ -49,7 +49,7 @@ class BodyConfig:
     wheel_radius: float = 0.07
     wheel_width: float = 0.04
     track: float = 0.26
-    wheel_torque: float = 3.0
+    wheel_torque: float = 2.5
     friction: float = 1.0
     max_tilt_deg: float = 30.0
 
@@ -141,6 +141,16 @@ class DiffDriveBody:
         return Pose2D(*self._odom)
 
 
+def _quaternion(R: np.ndarray) -> list[float]:
+    """(x, y, z, w) of a rotation matrix (columns: the body's axes in the world)."""
+    m = np.asarray(R, float)
+    w = math.sqrt(max(0.0, 1.0 + m[0, 0] + m[1, 1] + m[2, 2])) / 2
+    x = math.copysign(math.sqrt(max(0.0, 1.0 + m[0, 0] - m[1, 1] - m[2, 2])) / 2, m[2, 1] - m[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1.0 - m[0, 0] + m[1, 1] - m[2, 2])) / 2, m[0, 2] - m[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1.0 - m[0, 0] - m[1, 1] + m[2, 2])) / 2, m[1, 0] - m[0, 1])
+    return [x, y, z, w]
+
+
 def _rotation(orn) -> np.ndarray:
     return np.asarray(p.getMatrixFromQuaternion(orn), float).reshape(3, 3)
 
@@ -162,7 +172,8 @@ class WheeledBody:
     CASTER_FORCE_N = 30.0
 
     def __init__(self, client: int, cfg: BodyConfig, start: Pose2D, ground_z: float,
-                 rng: np.random.Generator | None = None) -> None:
+                 rng: np.random.Generator | None = None,
+                 frame: np.ndarray | None = None) -> None:
         self.client = client
         self.cfg = cfg
         c = cfg
@@ -210,9 +221,15 @@ class WheeledBody:
             linkJointAxis=[[0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 0, 1]],
         )
         self.z0 = ground_z + self.z_rest
+        # Standing on the ground under it (``frame``: columns forward, left, up), not level
+        # and half inside a slope.
+        R = np.eye(3) if frame is None else np.asarray(frame, float)
+        orn = _quaternion(R) if frame is not None else p.getQuaternionFromEuler([0, 0, start.yaw])
+        # (basePosition is the link frame's origin; PyBullet reports the centre of mass later)
+        origin = np.array([start.x, start.y, ground_z]) + R[:, 2] * self.z_rest
         self.body = p.createMultiBody(
-            max(c.mass - 0.9, 1.0), col, vis, basePosition=[start.x, start.y, self.z0],
-            baseOrientation=p.getQuaternionFromEuler([0, 0, start.yaw]),
+            max(c.mass - 0.9, 1.0), col, vis, basePosition=origin.tolist(),
+            baseOrientation=orn,
             baseInertialFramePosition=list(self._COM), physicsClientId=client, **links)
         for j in (self.LEFT, self.RIGHT):
             p.changeDynamics(self.body, j, lateralFriction=c.friction, rollingFriction=0.0,

@@ -254,8 +254,11 @@ class SimWorld:
             if with_body:
                 cfg = robot if isinstance(robot, BodyConfig) else BodyConfig()
                 gz = float(self.terrain.height(start.x, start.y))
-                kind = WheeledBody if cfg.model == "wheeled" else DiffDriveBody
-                self.body = kind(self.client, cfg, start, gz, self.rng)
+                if cfg.model == "wheeled":
+                    self.body = WheeledBody(self.client, cfg, start, gz, self.rng,
+                                            frame=self.terrain.frame(start))
+                else:
+                    self.body = DiffDriveBody(self.client, cfg, start, gz, self.rng)
                 self.kinds[self.body.body] = "robot"
         except BaseException:
             self.close()
