@@ -57,6 +57,7 @@ __all__ = [
     "label_pixels",
     "obstacle_mask",
     "offline_mask",
+    "remove_lateral_slope",
     "vdisparity",
 ]
 
@@ -1329,7 +1330,8 @@ class TerrainResult:
     #: Ground disparity change per image column (pixels of disparity per pixel) that the
     #: analysis took out before the v-disparity: the camera's roll over the ground. The ground
     #: at pixel ``(u, v)`` is ``ground.disparity_at(v) + lateral_slope * (u - u0)``, ``u0`` the
-    #: image centre column.
+    #: image centre column; ``remove_lateral_slope(disp, lateral_slope)`` is the map the line
+    #: and the obstacle image were computed on (what ground-geometry checks should compare).
     lateral_slope: float = 0.0
 
     @property
@@ -1343,7 +1345,7 @@ class TerrainResult:
 _MIN_LATERAL = 1e-4
 
 
-def _remove_lateral(disp: np.ndarray, g_u: float) -> np.ndarray:
+def remove_lateral_slope(disp: np.ndarray, g_u: float) -> np.ndarray:
     """``disp`` with ``g_u * (u - centre)`` pixels of disparity taken off each column (fixed
     point, rounded; invalid pixels stay invalid, results at or below 0 become invalid)."""
     if abs(g_u) < _MIN_LATERAL:
@@ -1463,7 +1465,7 @@ class TerrainAnalyzer:
         g_u = self._lateral if self.track else 0.0
         half = disp.shape[1] / 2.0
         for attempt in range(3):
-            work = _remove_lateral(disp, g_u)
+            work = remove_lateral_slope(disp, g_u)
             vd = vdisparity(work, spec.disparity_range, spec.min_disparity, spec.bins_per_px)
             t1 = time.perf_counter()
             ground = fit_ground_line(
