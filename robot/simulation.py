@@ -437,8 +437,8 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
         serve = serve_firmware_base
     else:
         serve = _serve_base
-    base = ctx.Process(target=serve, daemon=True, name=f"stereotrav-base-{base}",
-                       args=(base_world, base_host, deadman_ms))
+    base_proc = ctx.Process(target=serve, daemon=True, name=f"stereotrav-base-{base}",
+                            args=(base_world, base_host, deadman_ms))
     # The children ignore SIGINT and SIGTERM from birth (a Ctrl-C reaches the whole process
     # group): the host stops the base and closes them; if the host dies, their pipes close.
     import signal
@@ -448,7 +448,7 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
         for s in saved:
             signal.signal(s, signal.SIG_IGN)
         world.start()
-        base.start()
+        base_proc.start()
     finally:
         for s, h in saved.items():
             signal.signal(s, h)
@@ -477,9 +477,9 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
             link.set_param(Param.DEADMAN_MS, int(deadman_ms))
     except BaseException:
         world.kill()
-        base.kill()
+        base_proc.kill()
         raise
-    return SimHarness(camera, link, scene, (world, base), host_world, host_base, port)
+    return SimHarness(camera, link, scene, (world, base_proc), host_world, host_base, port)
 
 
 def _main_thread() -> bool:
