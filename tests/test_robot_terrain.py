@@ -93,3 +93,23 @@ def test_firmware_base_drives_the_flat_mission_like_the_python_base(tmp_path):
     d_ab = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
     hausdorff = max(d_ab.min(axis=1).max(), d_ab.min(axis=0).max())
     assert hausdorff <= 0.35, hausdorff
+
+
+def test_world_names_from_the_flag_or_the_sim_url():
+    from urllib.parse import urlsplit
+
+    from robot.errors import ConfigError
+    from robot.run import sim_world_name
+    from robot.sim.camera import open_sim_camera
+
+    assert sim_world_name(RobotConfig(), None) == "flat"  # the quick default
+    assert sim_world_name(RobotConfig(camera="sim://?world=hills"), None) == "hills"
+    assert sim_world_name(RobotConfig(), "stairs") == "stairs"
+    with pytest.raises(ConfigError, match="world must be one of"):
+        sim_world_name(RobotConfig(), "moon")
+    cam = open_sim_camera(urlsplit("sim://?seed=2&world=stairs&width=96&height=60"))
+    try:
+        assert cam.read().left.shape == (60, 96)
+        assert any(h.kind == "stairs" for h in cam.world.scene.holes)
+    finally:
+        cam.close()
