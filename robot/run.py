@@ -68,13 +68,31 @@ def _status_line(loop, t0: float, now: float, cover: float | None, link) -> str:
             f"crc {h.crc_errors}")
 
 
+def sim_world_name(cfg: RobotConfig, world: str | None) -> str:
+    """The simulated mission world: ``world``, else ``sim://?world=NAME`` when NAME is a mission
+    world, else ``flat`` (the quick default)."""
+    from urllib.parse import parse_qs, urlsplit
+
+    from .sim.missions import MISSION_WORLDS
+
+    if world is None:
+        named = parse_qs(urlsplit(cfg.camera).query).get("world", [""])[-1]
+        world = named if named in MISSION_WORLDS else "flat"
+    if world not in MISSION_WORLDS:
+        raise ConfigError(f"world must be one of {', '.join(MISSION_WORLDS)}, got {world!r}")
+    return world
+
+
 def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, quiet: bool = False,
                 obstacles_on_path: int = 2, max_wall_s: float | None = None,
-                record: Path | str | None = None, live: Any = None) -> dict[str, Any]:
+                record: Path | str | None = None, live: Any = None,
+                world: str | None = None, base: str = "sim") -> dict[str, Any]:
     """Run one mission with ``cfg`` and write the report; returns the summary.
 
     ``record``: also write the whole run to this MCAP file (:mod:`robot.recording`).
-    ``live``: a :class:`robot.live.LiveOptions` to serve the live view and status page."""
+    ``live``: a :class:`robot.live.LiveOptions` to serve the live view and status page.
+    In simulation ``world`` names the mission world and ``base`` is ``sim`` (the Python
+    simulated base) or ``firmware`` (the C firmware under simavr)."""
     from models.runtime import TraversabilityClassifier
     from perception.terrain import DEFAULT_SPEC
 
@@ -103,8 +121,9 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     if simulated:
         from .simulation import obstacle_footprints, open_sim_harness
 
+        world = sim_world_name(cfg, world)
         harness = open_sim_harness(pattern, seed, obstacles_on_path=obstacles_on_path,
-                                   deadman_ms=cfg.deadman_ms)
+                                   deadman_ms=cfg.deadman_ms, world=world, base=base)
         camera, link = harness.camera, harness.link
     else:
         from firmware_link import open_link
@@ -251,6 +270,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         info["live"] = viewer.stats()
     true_path = None
     collisions = np.empty((0, 2))
+    fall_pts = np.empty((0, 2))
     obstacles = None
     if harness is not None:
         true_path = harness.true_path()[:, :2]
@@ -260,15 +280,21 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         # spacing); the strict figure asks for the robot's own width.
         cov = coverage(pts, driven, radius_m=cfg.spacing / 2)
         info["coverage_strict"] = coverage(pts, driven, radius_m=0.35).share
-        hits = harness.contacts()
+        info["true_path"] = [[round(float(x), 3), round(float(y), 3)] for x, y in true_path]
+        safety = harness.safety()
+        hits, falls = safety["collisions"], safety["falls"]
         info.update(coverage=cov.share, driven_length_m=cov.driven_length_m, seed=seed,
-                    collisions=len(hits),
-                    collision_log=[{"t": t, "x": x, "y": y, "kind": k} for t, x, y, k in hits][:20])
+                    collisions=len(hits), falls=len(falls), world=world, base=base,
+                    physics_steps=safety["physics_steps"], max_tilt_deg=safety["max_tilt_deg"],
+                    collision_log=[{"t": t, "x": x, "y": y, "kind": k} for t, x, y, k in hits][:20],
+                    fall_log=[{"t": t, "x": x, "y": y, "what": k} for t, x, y, k in falls][:20])
         obstacles = obstacle_footprints(harness.scene)
         on_path = [(o["x"], o["y"]) for o in obstacles if o.get("role") == "on-path"]
         info["coverage_strict_beyond_detours"] = _strict_beyond(pts, driven, on_path)
         if hits:
             collisions = np.array([[x, y] for _, x, y, _ in hits])
+        if falls:
+            fall_pts = np.array([[x, y] for _, x, y, _ in falls])
     else:
         info.update(coverage=coverage(pts, odom_path, radius_m=cfg.spacing / 2).share
                     if len(odom_path) else 0.0)
@@ -276,7 +302,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     plot_path(out / "path.png", pts, odom_path, true_path, obstacles,
               np.asarray(stop_points).reshape(-1, 2), collisions,
               title=f"{cfg.mission}: {info.get('coverage', 0):.0%} covered, "
-                    f"{info['stops']} stops, {info['detours']} detours")
+                    f"{info['stops']} stops, {info['detours']} detours", falls=fall_pts)
     summary = write_report(out, info, stages, frames_kept[: cfg.report_frames * 3])
     (out / "decisions.csv").write_text(
         "t,wall,seq,healthy,traversable,ground,decision,command,v,w,mode,reason\n" + "".join(
@@ -363,7 +389,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            web_port=args.web_port)
     prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
     try:
-        summary = run_mission(cfg, seed=args.seed, quiet=args.quiet, record=args.record, live=live)
+        summary = run_mission(cfg, seed=args.seed, quiet=args.quiet, record=args.record, live=live,
+                              world=args.world, base=args.base)
     except KeyboardInterrupt:  # before the mission started: nothing moved, nothing to report
         print("stereotrav run: interrupted before the mission started", file=sys.stderr)
         return EXIT_SIGINT
@@ -388,7 +415,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = Path(cfg.out)
     print(f"run: {summary['result']}; coverage {summary.get('coverage', 0):.1%}, "
           f"{summary['stops']} stops, {summary['detours']} detours, "
-          f"{summary.get('collisions', 0)} collisions, {summary.get('wall_fps', summary['fps']):.1f} fps")
+          f"{summary.get('collisions', 0)} collisions, {summary.get('falls', 0)} falls, "
+          f"{summary.get('wall_fps', summary['fps']):.1f} fps")
     print(f"run: report in {out}/summary.md (path.png, frames/, summary.json, decisions.csv)")
     if summary.get("recording"):
         print(f"run: recording in {summary['recording']} (replay-check it with "
@@ -426,4 +454,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--live-host", metavar="ADDR",
                    help="interface the live servers listen on (default 127.0.0.1 only)")
     p.add_argument("--web-port", type=int, default=8080, help="status page port (default 8080)")
+    p.add_argument("--world", help="simulated mission world: flat (default), hills, rough, "
+                                   "holes, terrain, stairs")
+    p.add_argument("--base", choices=("sim", "firmware"), default="sim",
+                   help="simulated base: the Python one (default) or the C firmware under simavr")
     p.set_defaults(func=_cmd_run)

@@ -98,8 +98,17 @@ def _distance_to_polyline(p: np.ndarray, pts: np.ndarray) -> float:
 
 
 def obstacle_footprints(scene: SceneSpec) -> list[dict]:
-    """Obstacles as plain dicts for the report's map."""
-    out = []
+    """Obstacles, holes/drops/stairs, hills and rough patches as plain dicts for the report's map."""
+    out: list[dict] = []
+    for h in scene.holes:
+        out.append({"x": (h.x0 + h.x1) / 2, "y": (h.y0 + h.y1) / 2, "shape": "hole",
+                    "size": (h.x1 - h.x0, h.y1 - h.y0), "depth": h.depth, "role": h.kind})
+    for h in scene.hills:
+        out.append({"x": h.x, "y": h.y, "shape": "hill", "radius": 1.5 * h.sigma,
+                    "height": h.height, "role": "hill"})
+    for pt in scene.patches:
+        out.append({"x": (pt.x0 + pt.x1) / 2, "y": (pt.y0 + pt.y1) / 2, "shape": "patch",
+                    "size": (pt.x1 - pt.x0, pt.y1 - pt.y0), "role": "rough"})
     for o in scene.obstacles:
         if o.kind == "cylinder":
             out.append({"x": o.x, "y": o.y, "shape": "cylinder", "radius": o.size[0] / 2,
@@ -117,14 +126,17 @@ class SimProcessCamera(StereoSource):
     #: A world that has not answered a frame request for this long (wall s) has hung.
     HUNG_S = 60.0
 
-    def __init__(self, conn, calibration: StereoCalibration, seed: int, fps: float) -> None:
+    def __init__(self, conn, calibration: StereoCalibration, seed: int, fps: float,
+                 mount: tuple[float, float] | None = None) -> None:
         super().__init__()
         self._conn = conn
         self._pending = False
         self._asked_wall = 0.0
         self.sim_time = 0.0
+        # The rig's mounting (height above the wheels' floor, pitch) as sim:// reports it.
         self._info = CameraInfo(url=f"sim://?seed={seed}&world=mission", backend="sim",
-                                calibration=calibration, fps=fps, has_color=True)
+                                calibration=calibration, fps=fps, has_color=True,
+                                extra={"mount": list(mount)} if mount else {})
 
     @property
     def camera_info(self) -> CameraInfo:
@@ -241,7 +253,7 @@ def _serve_base(conn_world, conn_host, deadman_ms: int) -> None:
                 msg = c.recv()
                 if c is conn_host:
                     return  # "close" from the host
-                kind, t, pose = msg
+                kind, t, pose = msg[:3]
                 drive._pose = pose
                 if kind == "tick":
                     base.tick_to(t)
@@ -267,14 +279,15 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
     body = BodyConfig()
     world = SimWorld(scene, RigConfig().with_(mount_x=body.length / 2), robot=body, rng=seed)
     camera = SimCamera(world, own=False, fps=fps)
+    # Collisions and falls are checked by the world after every physics step (world.safety).
     true_path: list[tuple[float, float, float]] = []
-    collisions: list[tuple[float, float, float, str]] = []
     step = world.physics_dt
     frame_steps = max(1, round(1.0 / (fps * step)))
     tick_steps = max(1, min(int(tick_steps), frame_steps))
     v = w = 0.0
     n = 0  # physics steps so far: simulated time is n * step, exactly
-    conn_host.send(("ready", world.rig.calibration().to_dict()))
+    conn_host.send(("ready", world.rig.calibration().to_dict(),
+                    (world.rig.mount_height, world.rig.pitch_deg)))
 
     def odom() -> tuple[float, float, float]:
         o = world.odometry()
@@ -286,27 +299,32 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
             if msg[0] == "frame":
                 k = 0
                 while k < frame_steps:
-                    conn_base.send(("tick", (n + k) * step, odom()))
-                    v, w = conn_base.recv()
+                    # (the wheels' travel is for a firmware base, whose encoders count it)
+                    conn_base.send(("tick", (n + k) * step, odom(), _wheel_travel(world)))
+                    cmd = conn_base.recv()
                     m = min(tick_steps, frame_steps - k)
-                    world.step(m * step, v, w)
+                    if len(cmd) == 3:  # ("wheels", v_left, v_right): PWM from the firmware
+                        world.step_wheels(m * step, cmd[1], cmd[2])
+                    else:
+                        world.step(m * step, *cmd)
                     k += m
                     p = world.pose()
                     if not true_path or math.hypot(p.x - true_path[-1][0], p.y - true_path[-1][1]) > 0.02:
                         true_path.append((p.x, p.y, world.time))
-                    for c in world.contacts():
-                        if not collisions or world.time - collisions[-1][0] > 0.5:
-                            collisions.append((world.time, p.x, p.y, c.kind))
                 n += frame_steps
-                conn_base.send(("time", n * step, odom()))  # commands now land at frame time
+                conn_base.send(("time", n * step, odom(), _wheel_travel(world)))  # commands now land at frame time
                 conn_base.recv()
                 f = camera.read(timeout=None)
                 conn_host.send(("frame", (f.left, f.right, f.color, f.seq, n * step,
                                           f.meta.get("pose"))))
             elif msg[0] == "state":
                 pose = world.pose()
+                ev = world.safety.events
                 conn_host.send(("state", {"true_path": list(true_path),
-                                          "collisions": list(collisions),
+                                          "collisions": [e[1:] for e in ev if e[0] == "collision"],
+                                          "falls": [e[1:] for e in ev if e[0] == "fall"],
+                                          "physics_steps": world.safety.steps,
+                                          "max_tilt_deg": world.safety.max_tilt_deg,
                                           "pose": (pose.x, pose.y, pose.yaw),
                                           "time": n * step}))
             elif msg[0] == "close":
@@ -347,6 +365,15 @@ class SimHarness:
         """Obstacle touches recorded during the whole run: (sim time, x, y, kind)."""
         return self._state()["collisions"]
 
+    def falls(self) -> list[tuple[float, float, float, str]]:
+        """Falls recorded during the whole run (a wheel > 5 cm below the ground it started
+        on, or roll/pitch beyond the body's limit): (sim time, x, y, what)."""
+        return self._state()["falls"]
+
+    def safety(self) -> dict:
+        """The world's whole record: collisions, falls, physics steps checked, max tilt."""
+        return self._state()
+
     def true_path(self) -> np.ndarray:
         return np.asarray(self._state()["true_path"], dtype=float).reshape(-1, 3)
 
@@ -365,23 +392,53 @@ class SimHarness:
                     proc.kill()
 
 
+def _wheel_travel(world: SimWorld) -> tuple[float, float]:
+    body = world.body
+    return tuple(getattr(body, "wheel_travel", (0.0, 0.0)))  # type: ignore[return-value]
+
+
+def world_scene_for(world: str, seed: int, pattern: SearchPattern, obstacles_on_path: int = 2,
+                    distractors: int = 4) -> SceneSpec:
+    """The mission world ``world`` (a name of :data:`robot.sim.missions.MISSION_WORLDS`)."""
+    from .sim.missions import terrain_scene
+
+    if world == "flat":
+        return mission_scene(MissionWorldSpec(seed, obstacles_on_path, distractors), pattern)
+    return terrain_scene(world, seed, np.asarray(waypoints(pattern), float))
+
+
 def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
                      obstacles_on_path: int = 2, distractors: int = 4,
-                     deadman_ms: int = 400, tick_steps: int = 2) -> SimHarness:
-    """Start the world and base processes for ``seed``; connect to the base over the pty."""
+                     deadman_ms: int = 400, tick_steps: int = 2, world: str = "flat",
+                     base: str = "sim") -> SimHarness:
+    """Start the world and base processes for ``seed``; connect to the base over the pty.
+    ``world`` names the mission world (:data:`robot.sim.missions.MISSION_WORLDS`); ``base``
+    is ``sim`` (the Python simulated base) or ``firmware`` (the C firmware under simavr)."""
     import multiprocessing as mp
 
     from firmware_link import open_link
 
-    scene = mission_scene(MissionWorldSpec(seed, obstacles_on_path, distractors), pattern)
+    scene = world_scene_for(world, seed, pattern, obstacles_on_path, distractors)
     ctx = mp.get_context("spawn")
     host_world, world_host = ctx.Pipe()
     base_world, world_base = ctx.Pipe()
     host_base, base_host = ctx.Pipe()
     world = ctx.Process(target=_serve_world, daemon=True, name=f"stereotrav-world-{seed}",
                         args=(world_host, world_base, scene, seed, fps, tick_steps))
-    base = ctx.Process(target=_serve_base, daemon=True, name="stereotrav-base",
-                       args=(base_world, base_host, deadman_ms))
+    if base == "firmware":
+        from firmware_link.emulator import missing
+
+        from .errors import RobotError
+        from .sim.firmware_base import serve_firmware_base
+
+        why = missing()
+        if why:
+            raise RobotError(f"--base firmware needs the AVR toolchain and simavr: {why}")
+        serve = serve_firmware_base
+    else:
+        serve = _serve_base
+    base_proc = ctx.Process(target=serve, daemon=True, name=f"stereotrav-base-{base}",
+                            args=(base_world, base_host, deadman_ms))
     # The children ignore SIGINT and SIGTERM from birth (a Ctrl-C reaches the whole process
     # group): the host stops the base and closes them; if the host dies, their pipes close.
     import signal
@@ -391,29 +448,42 @@ def open_sim_harness(pattern: SearchPattern, seed: int, *, fps: float = 10.0,
         for s in saved:
             signal.signal(s, signal.SIG_IGN)
         world.start()
-        base.start()
+        base_proc.start()
     finally:
         for s, h in saved.items():
             signal.signal(s, h)
     for c in (world_host, world_base, base_world, base_host):
         c.close()
     try:
-        if not host_world.poll(90) or not host_base.poll(90):
+        if not host_world.poll(90) or not host_base.poll(180):
             raise RuntimeError("the simulator processes did not start within 90 s")
-        _, calib = host_world.recv()
+        _, calib, mount = host_world.recv()
         port = host_base.recv()
+        if isinstance(port, tuple):  # ("error", why) from the firmware base
+            from .errors import RobotError
+
+            raise RobotError(port[1])
         camera = SimProcessCamera(host_world, StereoCalibration.from_dict(calib, source="sim"),
-                                  seed, fps)
+                                  seed, fps, mount=mount)
         # The loop owns liveness (no auto heartbeat). ACK waits are generous: in lock-step an
         # acknowledged command is one the base executed at this frame's simulated time, and a
         # loaded host must not give up on an ACK that is merely late.
         link = open_link(f"serial://{port}", auto_heartbeat_s=None, ack_timeout_s=0.5,
                          stop_retry_s=0.05, stop_deadline_s=3.0)
+        if base == "firmware":
+            # The firmware's odometry divides by its wheel base: tell it the body's track,
+            # and give it the host's deadman (the Python base gets it at start-up).
+            from firmware_link.protocol import Param
+
+            from .sim.body import BodyConfig
+
+            link.set_param(Param.WHEEL_BASE_MM, round(BodyConfig().track * 1000))
+            link.set_param(Param.DEADMAN_MS, int(deadman_ms))
     except BaseException:
         world.kill()
-        base.kill()
+        base_proc.kill()
         raise
-    return SimHarness(camera, link, scene, (world, base), host_world, host_base, port)
+    return SimHarness(camera, link, scene, (world, base_proc), host_world, host_base, port)
 
 
 def _main_thread() -> bool:

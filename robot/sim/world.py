@@ -13,7 +13,7 @@ Ground truth per render: metric depth of the left view, disparity in the fixed-p
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -23,7 +23,7 @@ from perception import disparity as fmt
 from perception.calibration import StereoCalibration
 
 from . import rig as rigmod
-from .body import BodyConfig, DiffDriveBody, Pose2D
+from .body import BodyConfig, DiffDriveBody, Pose2D, WheeledBody
 from .errors import SceneError, WorldClosedError
 from .meshes import box_mesh, cylinder_mesh, grid_mesh
 from .rig import CameraPose, RigConfig
@@ -58,6 +58,34 @@ class StereoRender:
     time: float = 0.0
 
 
+#: A wheel this far below the nominal ground under it has gone into a hole or off a drop.
+FALL_DEPTH_M = 0.05
+
+
+@dataclass
+class SafetyRecord:
+    """Falls and collisions seen by :meth:`SimWorld.step`, checked after every physics step.
+
+    ``events`` holds ``(kind, time, x, y, what)`` with ``kind`` ``"collision"`` or ``"fall"``;
+    a new event of the same kind is logged once the previous one is more than 0.5 s old (one
+    long scrape is one collision). ``steps`` counts the physics steps checked.
+    """
+
+    events: list[tuple[str, float, float, float, str]] = field(default_factory=list)
+    steps: int = 0
+    max_tilt_deg: float = 0.0
+    min_wheel_margin: float = math.inf
+    _last: dict[str, float] = field(default_factory=dict)
+
+    def note(self, kind: str, t: float, pose: Pose2D, what: str) -> None:
+        if t - self._last.get(kind, -math.inf) > 0.5:
+            self.events.append((kind, float(t), float(pose.x), float(pose.y), what))
+        self._last[kind] = t
+
+    def count(self, kind: str) -> int:
+        return sum(1 for e in self.events if e[0] == kind)
+
+
 @dataclass(frozen=True)
 class Contact:
     """The robot touching something: PyBullet body id, its kind, point (world) and force (N)."""
@@ -81,7 +109,8 @@ class CorridorHit:
 
 
 class Terrain:
-    """The ground's height field: smooth random bumps, a slope, and holes cut into it."""
+    """The ground's height field: smooth random bumps (everywhere, or in rough patches), a
+    slope, hills and hollows, and holes cut into it."""
 
     def __init__(self, scene: SceneSpec) -> None:
         self.scene = scene
@@ -92,6 +121,7 @@ class Terrain:
         self._kx, self._ky = 2 * math.pi / lam * np.cos(ang), 2 * math.pi / lam * np.sin(ang)
         self._ph = rng.uniform(0, 2 * math.pi, k)
         amp = lam / np.sqrt(np.sum(lam**2) / 2.0)  # unit standard deviation overall
+        self._unit_amp = amp
         self._amp = amp * scene.roughness
         s = math.tan(math.radians(scene.slope_deg))
         self._sx, self._sy = s * math.cos(scene.slope_dir), s * math.sin(scene.slope_dir)
@@ -100,9 +130,21 @@ class Terrain:
         """Nominal ground height (without holes) at world ``x, y`` (any matching shapes)."""
         x, y = np.asarray(x, float), np.asarray(y, float)
         z = self._sx * x + self._sy * y
-        if self.scene.roughness > 0:
+        if self.scene.roughness > 0 or self.scene.patches:
             arg = x[..., None] * self._kx + y[..., None] * self._ky + self._ph
-            z = z + np.sin(arg) @ self._amp
+            field = np.sin(arg) @ self._unit_amp
+            rough = np.full(np.broadcast(x, y).shape, float(self.scene.roughness))
+            for pt in self.scene.patches:
+                wx = np.clip(np.minimum(x - pt.x0, pt.x1 - x) / pt.fade, 0, 1)
+                wy = np.clip(np.minimum(y - pt.y0, pt.y1 - y) / pt.fade, 0, 1)
+                rough = rough + pt.roughness * wx * wy
+            z = z + field * rough
+        for h in self.scene.hills:
+            c, s = math.cos(h.yaw), math.sin(h.yaw)
+            along = (x - h.x) * c + (y - h.y) * s
+            across = -(x - h.x) * s + (y - h.y) * c
+            along = np.maximum(np.abs(along) - h.length / 2, 0.0)
+            z = z + h.height * np.exp(-(along ** 2 + across ** 2) / (2 * h.sigma ** 2))
         return z
 
     def in_hole(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -207,11 +249,16 @@ class SimWorld:
                 for link in range(-1, p.getNumJoints(bid, physicsClientId=self.client)):
                     p.setCollisionFilterGroupMask(bid, link, _GROUP_OBSTACLE, 0xFFFF,
                                                   physicsClientId=self.client)
-            self.body: DiffDriveBody | None = None
+            self.body: DiffDriveBody | WheeledBody | None = None
+            self.safety = SafetyRecord()
             if with_body:
                 cfg = robot if isinstance(robot, BodyConfig) else BodyConfig()
                 gz = float(self.terrain.height(start.x, start.y))
-                self.body = DiffDriveBody(self.client, cfg, start, gz, self.rng)
+                if cfg.model == "wheeled":
+                    self.body = WheeledBody(self.client, cfg, start, gz, self.rng,
+                                            frame=self.terrain.frame(start))
+                else:
+                    self.body = DiffDriveBody(self.client, cfg, start, gz, self.rng)
                 self.kinds[self.body.body] = "robot"
         except BaseException:
             self.close()
@@ -245,13 +292,15 @@ class SimWorld:
         else:
             lo_x, hi_x, lo_y, hi_y = -20.0, 45.0, -40.0, 40.0
             fine = (-0.5, 7.0, -4.0, 4.0)
+            if sc.fine_area is not None:
+                fine = sc.fine_area
         eps = 0.002
         ex, ey = [], []
         for h in sc.holes:
             ex += [h.x0, h.x0 + eps, h.x1 - eps, h.x1]
             ey += [h.y0, h.y0 + eps, h.y1 - eps, h.y1]
         # The Tiny renderer's cost grows with the triangle count: fine only where bumps need it.
-        step = 0.05 if sc.roughness > 0.004 else 0.12
+        step = 0.05 if sc.roughness > 0.004 else (0.07 if sc.patches else (0.1 if sc.hills else 0.12))
         xs = _grid_axis(lo_x, hi_x, fine[0], fine[1], step, ex, self.start.x, 0.04)
         ys = _grid_axis(lo_y, hi_y, fine[2], fine[3], 1.6 * step, ey, self.start.y, 0.04)
         X, Y = np.meshgrid(xs, ys, indexing="ij")
@@ -259,7 +308,8 @@ class SimWorld:
         mesh = grid_mesh(xs, ys, Z, TEXTURES[sc.ground].size_m)
         col = -1
         if collision:
-            if sc.terrain == "flat" and sc.roughness == 0 and not sc.holes:
+            if (sc.terrain == "flat" and sc.roughness == 0 and not sc.holes and not sc.hills
+                    and not sc.patches):
                 col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=self.client)
             else:
                 col = p.createCollisionShape(
@@ -267,6 +317,8 @@ class SimWorld:
                     flags=p.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=self.client)
         gid = self._mesh_body(mesh, sc.ground, (1, 1, 1, 1), col, [0, 0, 0], [0, 0, 0, 1])
         p.setCollisionFilterGroupMask(gid, -1, _GROUP_GROUND, 0xFFFF, physicsClientId=self.client)
+        # Bullet multiplies the two bodies' coefficients: 1 here leaves the wheels' own.
+        p.changeDynamics(gid, -1, lateralFriction=1.0, physicsClientId=self.client)
         self.kinds[gid] = "ground"
         return gid
 
@@ -329,7 +381,7 @@ class SimWorld:
         if self._closed:
             raise WorldClosedError("this SimWorld is closed")
 
-    def _need_body(self) -> DiffDriveBody:
+    def _need_body(self) -> DiffDriveBody | WheeledBody:
         self._check()
         if self.body is None:
             raise SceneError("this world has no robot (build it with robot=True)")
@@ -344,12 +396,53 @@ class SimWorld:
         if not (math.isfinite(v) and math.isfinite(w)):
             raise SceneError(f"command must be finite, got v={v!r} w={w!r}")
         body.command(v, w)
+        self._advance(body, dt)
+
+    def step_wheels(self, dt: float, v_left: float, v_right: float) -> None:
+        """Advance ``dt`` seconds with the two wheels driven at these surface speeds (m/s):
+        what a motor driver's PWM does (wheeled body only)."""
+        body = self._need_body()
+        if not isinstance(body, WheeledBody):
+            raise SceneError("step_wheels needs the wheeled body")
+        if not (dt > 0 and math.isfinite(dt) and math.isfinite(v_left) and math.isfinite(v_right)):
+            raise SceneError(f"bad wheel step dt={dt!r} v_left={v_left!r} v_right={v_right!r}")
+        body.command_wheels(v_left, v_right)
+        self._advance(body, dt)
+
+    def _advance(self, body: DiffDriveBody | WheeledBody, dt: float) -> None:
         n = max(1, int(round(dt / self.physics_dt)))
         for _ in range(n):
             body.substep(self.physics_dt)
             p.stepSimulation(physicsClientId=self.client)
-            body.settle()
-        self.time += n * self.physics_dt
+            if isinstance(body, WheeledBody):
+                body.after_step()
+            else:
+                body.settle()
+            self.time += self.physics_dt
+            self._check_safety(body)
+
+    def _check_safety(self, body: DiffDriveBody | WheeledBody) -> None:
+        """Falls and collisions after every physics step, from the simulator's own state."""
+        rec = self.safety
+        rec.steps += 1
+        pose = body.pose()
+        for c in p.getContactPoints(bodyA=body.body, physicsClientId=self.client):
+            other = c[2]
+            if other != self.ground_id:
+                rec.note("collision", self.time, pose, self.kinds.get(other, "unknown"))
+        if not isinstance(body, WheeledBody):
+            return
+        pts = body.wheel_points()
+        nominal = self.terrain.height(pts[:, 0], pts[:, 1])
+        sunk = float(np.max(nominal - pts[:, 2]))
+        rec.min_wheel_margin = min(rec.min_wheel_margin, -sunk)
+        if sunk > FALL_DEPTH_M:
+            rec.note("fall", self.time, pose, f"wheel {sunk * 100:.0f} cm below the ground")
+        roll, pitch = body.roll_pitch()
+        tilt = math.degrees(max(abs(roll), abs(pitch)))
+        rec.max_tilt_deg = max(rec.max_tilt_deg, tilt)
+        if tilt > body.cfg.max_tilt_deg:
+            rec.note("fall", self.time, pose, f"tilted {tilt:.0f} deg")
 
     def pose(self) -> Pose2D:
         """True planar pose of the robot (or the fixed rig pose without a robot)."""
@@ -379,7 +472,12 @@ class SimWorld:
     # -- rendering ----------------------------------------------------------------------------
 
     def camera_pose(self, pose: Pose2D | None = None) -> CameraPose:
-        """The rig's pose when the robot stands at ``pose`` (default: where it is)."""
+        """The rig's pose when the robot stands at ``pose`` (default: where it is; on the
+        wheeled body the rig is fixed to the chassis, so it pitches and rolls with it)."""
+        if pose is None and isinstance(self.body, WheeledBody):
+            R = self.body.rotation()
+            off = np.array([self.rig.mount_x, 0.0, self.rig.mount_height - self.body.z_rest])
+            return CameraPose(position=self.body.position() + R @ off, rotation=R)
         pose = pose or self.pose()
         R = self.terrain.frame(pose)
         ground = np.array([pose.x, pose.y, float(self.terrain.height(pose.x, pose.y))])
