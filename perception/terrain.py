@@ -1400,6 +1400,11 @@ class TerrainAnalyzer:
         Overrides the search entirely.
     track : bool
         Use the previous frame's ground line as a prior (reset with :meth:`reset`).
+    roll : bool
+        Estimate and take out the ground's lateral slope (camera roll) before the fit (see
+        :meth:`analyze`). Off by default: on the real OAK-D ``living_room`` pair the estimate is
+        pulled by furniture near the floor and the refit labels a hand-marked obstacle 47 %
+        obstacle instead of 82 %; the analytic roll sequences need it on.
     """
 
     def __init__(
@@ -1409,6 +1414,7 @@ class TerrainAnalyzer:
         ground_params: GroundParams | None = None,
         *,
         track: bool = True,
+        roll: bool = False,
         height_m: tuple[float, float] = (0.05, 2.0),
         pitch_deg: tuple[float, float] = (-15.0, 40.0),
     ) -> None:
@@ -1417,6 +1423,7 @@ class TerrainAnalyzer:
         self._explicit_params = ground_params
         self._height_m, self._pitch_deg = height_m, pitch_deg
         self.track = track
+        self.roll = roll
         self._prior: GroundLine | None = None
         self._lateral = 0.0
         self._calib_for: tuple[tuple[int, int], StereoCalibration | None, GroundParams] | None = None
@@ -1461,9 +1468,10 @@ class TerrainAnalyzer:
         calib, params = self._setup(disp.shape)
         t = {}
         t0 = time.perf_counter()
-        g_u = self._lateral if self.track else 0.0
+        g_u = self._lateral if (self.track and self.roll) else 0.0
         half = disp.shape[1] / 2.0
-        for attempt in range(3):
+        found = None  # the last (ground, work, vd, g_u) whose fit found ground
+        for attempt in range(3 if self.roll else 1):
             work = remove_lateral_slope(disp, g_u)
             vd = vdisparity(work, spec.disparity_range, spec.min_disparity, spec.bins_per_px)
             t1 = time.perf_counter()
@@ -1473,7 +1481,14 @@ class TerrainAnalyzer:
                 image_width=disp.shape[1],
             )
             t2 = time.perf_counter()
-            if not ground or attempt == 2:
+            # A refit on the de-rolled map that loses the ground keeps the fit that had it.
+            if found is not None and not ground:
+                ground, work, vd, g_u = found
+                break
+            if not ground:
+                break
+            found = (ground, work, vd, g_u)
+            if attempt == 2 or not self.roll:
                 break
             dg = _lateral_slope(work, ground, 2.0 * max(spec.tolerance_px, params.inlier_tolerance_px))
             if abs(dg) * half < 0.5:
@@ -1513,6 +1528,6 @@ class TerrainAnalyzer:
     def with_spec(self, spec: FeatureSpec) -> TerrainAnalyzer:
         """A fresh analyzer with another spec and the same calibration and search."""
         return TerrainAnalyzer(
-            spec, self.calibration, self._explicit_params, track=self.track,
+            spec, self.calibration, self._explicit_params, track=self.track, roll=self.roll,
             height_m=self._height_m, pitch_deg=self._pitch_deg,
         )

@@ -21,7 +21,7 @@ BOX = (Box((-0.3, 0.2), (2.0, 2.4), 0.4),)
 
 
 def _run(seq, track=True):
-    an = TerrainAnalyzer(DEFAULT_SPEC, CALIB, track=track)
+    an = TerrainAnalyzer(DEFAULT_SPEC, CALIB, track=track, roll=True)
     out = []
     for k, (pitch, roll) in enumerate(seq):
         sc = Scene(CALIB, HEIGHT, pitch, roll_deg=roll, boxes=BOX)
@@ -58,7 +58,7 @@ def test_a_sudden_pitch_change_is_followed_not_held():
         v = np.arange(r.ground.rows[0], r.ground.rows[1] + 1)
         assert np.max(np.abs(r.ground.disparity_at(v) - (s * v + c))) <= 0.3, sc.pitch_deg
     # ... and the roll estimate is dropped with the line when the ground is lost.
-    an = TerrainAnalyzer(DEFAULT_SPEC, CALIB)
+    an = TerrainAnalyzer(DEFAULT_SPEC, CALIB, roll=True)
     an.analyze(render_scene(Scene(CALIB, HEIGHT, 15, roll_deg=8), texture_fraction=0.6, rng=1).disp)
     assert an._lateral != 0
     lost = an.analyze(np.full((400, 640), fmt.INVALID, np.int16))
@@ -79,7 +79,7 @@ def test_rendered_ridge_crossing_keeps_the_near_ground_ground():
     scene = SceneSpec(setting="outdoor", ground="grass", fine_area=(-1, 6, -3, 3),
                       hills=(HillSpec(2.0, 0.0, h, 0.6, length=5.0, yaw=math.pi / 2 + 0.35),))
     rng = np.random.default_rng(0)
-    an = TerrainAnalyzer(DEFAULT_SPEC, rig.calibration())
+    an = TerrainAnalyzer(DEFAULT_SPEC, rig.calibration(), roll=True)
     false_share, pitch, roll = [], [], []
     with SimWorld(scene, rig, robot=BodyConfig(), rng=0) as w:
         for _ in range(34):
