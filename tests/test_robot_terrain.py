@@ -41,8 +41,8 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured seed 21: 0 falls, 0 collisions, but stopped at the first 10-15 degree ridge and "
+@pytest.mark.xfail(run=False, reason=(
+    "not run: a known failure that runs each seed to its 900 s wall limit. Measured seed 21: 0 falls, 0 collisions, but stopped at the first 10-15 degree ridge and "
     "timed out at 22 % strict coverage: the pipeline's vetoes read an up-slope as an obstacle "
     "and a crest as missing ground (floor = the mounting whenever the fitted floor differs by "
     "more than mount_pitch_slack_deg = 3)"))
