@@ -197,6 +197,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     last_print = 0.0
     last_cover, cover_share = 0.0, None
     pts = pattern_polyline(pattern)
+    page_stop_wall = None
     try:
         loop.start(pattern)
         while True:
@@ -206,8 +207,16 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             if loop.done:
                 break
             if viewer is not None and viewer.stop_requested:
-                result = "stopped from the status page"
-                break
+                # The latched loop keeps sending STOP and reading STATUS; end once the base has
+                # reported standing still for a second (or after 5 s), so the report and the
+                # recording show the stop taking effect.
+                page_stop_wall = page_stop_wall if page_stop_wall is not None else wall
+                st = link.status()
+                still = st is not None and st.v_mm_s == 0 and st.w_mrad_s == 0
+                if (still and wall - page_stop_wall >= 1.0) or wall - page_stop_wall >= 5.0:
+                    result = "stopped from the status page"
+                    break
+                continue
             if loop.camera_ended:
                 result = "camera stream ended"
                 break
