@@ -109,11 +109,6 @@ def plot_det(decision: np.ndarray, y: np.ndarray, point: OperatingPoint | None, 
     ax.set_ylim(0, 40)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper right")
-    if title:
-        ax.set_title(title, fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    from .plots import save_figure
+
+    return save_figure(fig, ax, path, title)

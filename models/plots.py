@@ -75,14 +75,7 @@ def plot_learning_curve(rows: list[dict[str, Any]], path: str | Path, *, title: 
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    if title:
-        ax.set_title(title, fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, ax, path, title)
 
 
 def _kind_family(kind: str) -> str:
@@ -128,6 +121,20 @@ def plot_errors(ds: Any, pred: np.ndarray, threshold_m: float, path: str | Path,
     a2.set_ylim(0, top)
     if title:
         fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def save_figure(fig: Any, ax: Any, path: str | Path, title: str | None = None) -> Path:
+    """Title (small), tight layout, write ``path`` (folders made) and close the figure."""
+    import matplotlib.pyplot as plt
+
+    if title:
+        ax.set_title(title, fontsize=8)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
