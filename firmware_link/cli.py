@@ -11,7 +11,6 @@ import threading
 import time
 
 from . import protocol as P
-from .errors import LinkError
 
 
 def _cmd_base_sim(args: argparse.Namespace) -> int:
@@ -61,23 +60,19 @@ def _cmd_base_sim(args: argparse.Namespace) -> int:
 def _cmd_link_ping(args: argparse.Namespace) -> int:
     from . import open_link
 
-    try:
-        with open_link(args.url) as link:
-            ack = link.hello()
-            print(f"base boot id {ack.value & 0xFFFFFFFF:#010x}, state {ack.state.name}")
-            rtt = []
-            for _ in range(args.count):
-                t = time.perf_counter()
-                link.heartbeat()
-                rtt.append(time.perf_counter() - t)
-            st = link.request_status()
-            print(f"{args.count} heartbeats: median {statistics.median(rtt) * 1e3:.2f} ms, "
-                  f"max {max(rtt) * 1e3:.2f} ms")
-            print(f"status: {st}")
-            print(f"health: {link.health}")
-    except LinkError as exc:
-        print(f"stereotrav link-ping: {exc}", file=sys.stderr)
-        return 1
+    with open_link(args.url) as link:
+        ack = link.hello()
+        print(f"base boot id {ack.value & 0xFFFFFFFF:#010x}, state {ack.state.name}")
+        rtt = []
+        for _ in range(args.count):
+            t = time.perf_counter()
+            link.heartbeat()
+            rtt.append(time.perf_counter() - t)
+        st = link.request_status()
+        print(f"{args.count} heartbeats: median {statistics.median(rtt) * 1e3:.2f} ms, "
+              f"max {max(rtt) * 1e3:.2f} ms")
+        print(f"status: {st}")
+        print(f"health: {link.health}")
     return 0
 
 

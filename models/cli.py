@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -106,96 +105,85 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from . import train
     from .export import export_model
 
+    spec = _load_spec(args.spec)
+    ds = _features(args, spec)
+    train.check_training_set(ds.X, ds.y)
+    threshold_m = ds.threshold_m if ds.threshold_m is not None else 0.5
+    schemes = {"auto": ("loo", "kfold") if len(ds) <= 2000 else ("kfold",),
+               "both": ("loo", "kfold"), "loo": ("loo",), "kfold": ("kfold",),
+               "none": ()}[args.validate]
+    validation: dict[str, Any] = {}
+    report_doc: dict[str, Any] = {"dataset": ds.provenance(), "spec": ds.spec}
+    if schemes:
+        results = train.validate_all(ds.X, ds.y, schemes=schemes, folds=args.folds,
+                                     seed=args.seed, scaler=args.scaler, n_jobs=args.jobs)
+        print()
+        print(train.format_table1(results, ds.y, title=f"validation on {ds.root}"))
+        chosen = results[args.classifier]
+        first = chosen[schemes[0]]
+        print(f"\n{args.classifier} {first.scheme}: held-out predictions")
+        print("\n".join(_analysis(ds, first.y_pred, first.decision, threshold_m)))
+        validation = {
+            "dataset": ds.provenance(),
+            "scaler": args.scaler,
+            "chosen": {s: r.summary() for s, r in chosen.items()},
+            "table1": {name: {r.scheme: round(100 * r.accuracy, 2) for r in res.values()}
+                       for name, res in results.items()},
+            "paper_table1": train.PAPER_TABLE1,
+        }
+        report_doc["validation"] = {n: {s: r.summary() for s, r in res.items()}
+                                    for n, res in results.items()}
+        report_doc["misclassified"] = {
+            n: [ds.scene_ids[i] for i in np.flatnonzero(res[schemes[0]].y_pred != ds.y)]
+            for n, res in results.items()
+        }
+    if args.grid:
+        grid = [train.grid_search(n, ds.X, ds.y, seed=args.seed, scaler=args.scaler,
+                                  n_jobs=args.jobs) for n in train.CLASSIFIERS]
+        print()
+        print(train.format_grid(grid))
+        validation["grid_search"] = {g.classifier: {"nested_accuracy": round(g.nested_accuracy, 4),
+                                                    "best_params": g.best_params} for g in grid}
+        report_doc["grid_search"] = [g.summary() for g in grid]
+    threshold = args.decision_threshold
+    if args.false_go_target is not None:
+        from . import operating
+
+        held = train.cross_validate(args.classifier, ds.X, ds.y, scheme="kfold",
+                                    folds=args.folds, seed=args.seed, scaler=args.scaler,
+                                    n_jobs=args.jobs, **_overrides(args))
+        op = operating.choose_threshold(held.decision, ds.y, args.false_go_target)
+        threshold = op.threshold
+        fg0, fs0 = operating.rates(held.decision, ds.y, 0.0)
+        print(f"\noperating point ({held.scheme} held-out decisions of {args.classifier}): "
+              f"false-go target {100 * op.target:.1f} % -> threshold {op.threshold:+.3f}: "
+              f"false go {100 * op.false_go_rate:.2f} %, false stop {100 * op.false_stop_rate:.2f} % "
+              f"(at 0: false go {100 * fg0:.2f} %, false stop {100 * fs0:.2f} %)")
+        validation["operating_point"] = {**op.to_dict(), "scheme": held.scheme}
+        if args.det_plot:
+            operating.plot_det(held.decision, ds.y, op, args.det_plot,
+                               title=f"{args.classifier} on {Path(ds.root).name} ({held.scheme})")
+            print(f"wrote {args.det_plot}")
+    pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler, **_overrides(args))
+    stereo = None
     try:
-        spec = _load_spec(args.spec)
-        ds = _features(args, spec)
-        train.check_training_set(ds.X, ds.y)
-        threshold_m = ds.threshold_m if ds.threshold_m is not None else 0.5
-        schemes = {"auto": ("loo", "kfold") if len(ds) <= 2000 else ("kfold",),
-                   "both": ("loo", "kfold"), "loo": ("loo",), "kfold": ("kfold",),
-                   "none": ()}[args.validate]
-        validation: dict[str, Any] = {}
-        report_doc: dict[str, Any] = {"dataset": ds.provenance(), "spec": ds.spec}
-        if schemes:
-            results = train.validate_all(ds.X, ds.y, schemes=schemes, folds=args.folds,
-                                         seed=args.seed, scaler=args.scaler, n_jobs=args.jobs)
-            print()
-            print(train.format_table1(results, ds.y, title=f"validation on {ds.root}"))
-            chosen = results[args.classifier]
-            first = chosen[schemes[0]]
-            print(f"\n{args.classifier} {first.scheme}: held-out predictions")
-            print("\n".join(_analysis(ds, first.y_pred, first.decision, threshold_m)))
-            validation = {
-                "dataset": ds.provenance(),
-                "scaler": args.scaler,
-                "chosen": {s: r.summary() for s, r in chosen.items()},
-                "table1": {name: {r.scheme: round(100 * r.accuracy, 2) for r in res.values()}
-                           for name, res in results.items()},
-                "paper_table1": train.PAPER_TABLE1,
-            }
-            report_doc["validation"] = {n: {s: r.summary() for s, r in res.items()}
-                                        for n, res in results.items()}
-            report_doc["misclassified"] = {
-                n: [ds.scene_ids[i] for i in np.flatnonzero(res[schemes[0]].y_pred != ds.y)]
-                for n, res in results.items()
-            }
-        if args.grid:
-            grid = [train.grid_search(n, ds.X, ds.y, seed=args.seed, scaler=args.scaler,
-                                      n_jobs=args.jobs) for n in train.CLASSIFIERS]
-            print()
-            print(train.format_grid(grid))
-            validation["grid_search"] = {g.classifier: {"nested_accuracy": round(g.nested_accuracy, 4),
-                                                        "best_params": g.best_params} for g in grid}
-            report_doc["grid_search"] = [g.summary() for g in grid]
-        threshold = args.decision_threshold
-        if args.false_go_target is not None:
-            from . import operating
+        from .dataset import PipelineExtractor
 
-            held = train.cross_validate(args.classifier, ds.X, ds.y, scheme="kfold",
-                                        folds=args.folds, seed=args.seed, scaler=args.scaler,
-                                        n_jobs=args.jobs, **_overrides(args))
-            op = operating.choose_threshold(held.decision, ds.y, args.false_go_target)
-            threshold = op.threshold
-            fg0, fs0 = operating.rates(held.decision, ds.y, 0.0)
-            print(f"\noperating point ({held.scheme} held-out decisions of {args.classifier}): "
-                  f"false-go target {100 * op.target:.1f} % -> threshold {op.threshold:+.3f}: "
-                  f"false go {100 * op.false_go_rate:.2f} %, false stop {100 * op.false_stop_rate:.2f} % "
-                  f"(at 0: false go {100 * fg0:.2f} %, false stop {100 * fs0:.2f} %)")
-            validation["operating_point"] = {**op.to_dict(), "scheme": held.scheme}
-            if args.det_plot:
-                operating.plot_det(held.decision, ds.y, op, args.det_plot,
-                                   title=f"{args.classifier} on {Path(ds.root).name} ({held.scheme})")
-                print(f"wrote {args.det_plot}")
-        pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler, **_overrides(args))
+        ext = PipelineExtractor(spec, None, None)
+        stereo = {k: getattr(ext.stereo_params, k) for k in sorted(vars(ext.stereo_params))}
+    except Exception:  # noqa: BLE001 - informational only
         stereo = None
-        try:
-            from .dataset import PipelineExtractor
-
-            ext = PipelineExtractor(spec, None, None)
-            stereo = {k: getattr(ext.stereo_params, k) for k in sorted(vars(ext.stereo_params))}
-        except Exception:  # noqa: BLE001 - informational only
-            stereo = None
-        out = export_model(
-            pipe, args.out, spec=spec, X_train=ds.X, y_train=ds.y, classifier=args.classifier,
-            validation=validation, decision_threshold=threshold,
-            label_threshold_m=threshold_m, stereo_params=stereo, training_set=ds.provenance(),
-        )
-        print(f"\nwrote {out} ({out.stat().st_size} bytes): {args.classifier}, "
-              f"trained on all {len(ds)} scenes, checked against scikit-learn")
-        if args.report:
-            args.report.parent.mkdir(parents=True, exist_ok=True)
-            args.report.write_text(json.dumps(report_doc, indent=2, default=str) + "\n")
-            print(f"wrote {args.report}")
-    except ModelError as exc:
-        print(f"stereotrav train: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # perception's own errors (bad spec, calibration) are typed too
-        from perception.errors import PerceptionError
-
-        if isinstance(exc, PerceptionError):
-            print(f"stereotrav train: {exc}", file=sys.stderr)
-            return 2
-        raise
+    out = export_model(
+        pipe, args.out, spec=spec, X_train=ds.X, y_train=ds.y, classifier=args.classifier,
+        validation=validation, decision_threshold=threshold,
+        label_threshold_m=threshold_m, stereo_params=stereo, training_set=ds.provenance(),
+    )
+    print(f"\nwrote {out} ({out.stat().st_size} bytes): {args.classifier}, "
+          f"trained on all {len(ds)} scenes, checked against scikit-learn")
+    if args.report:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(json.dumps(report_doc, indent=2, default=str) + "\n")
+        print(f"wrote {args.report}")
     return 0
 
 
@@ -203,62 +191,51 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from . import report
     from .runtime import TraversabilityClassifier, read_model_info
 
-    try:
-        info = read_model_info(args.model)
-        if args.spec is not None:
-            spec: Any = _load_spec(args.spec)
-        else:
-            from perception.terrain import FeatureSpec
+    info = read_model_info(args.model)
+    if args.spec is not None:
+        spec: Any = _load_spec(args.spec)
+    else:
+        from perception.terrain import FeatureSpec
 
-            spec = FeatureSpec.from_dict(info.feature_spec)
-        clf = TraversabilityClassifier.load(args.model, spec)
-        stereo = info.metadata.get("stereo_params")
-        ds = _features(args, spec, stereo if isinstance(stereo, dict) else None)
-        decision = clf.decision_function(ds.X)
-        threshold = clf.decision_threshold if args.decision_threshold is None else args.decision_threshold
-        pred = (decision > threshold).astype(np.int64)
-        acc = float((pred == ds.y).mean())
-        threshold_m = ds.threshold_m if ds.threshold_m is not None else (
-            info.metadata.get("label_threshold_m") or 0.5)
-        print(f"\nmodel {args.model}: {info.classifier}, trained on "
-              f"{info.metadata.get('training_set', {}).get('n', '?')} scenes "
-              f"(digest {info.metadata.get('training_set_digest', '?')})")
-        print(f"accuracy on {ds.root}: {100 * acc:.2f} % ({int((pred == ds.y).sum())}/{len(ds)}), "
-              f"decision threshold {threshold:+.3f}")
-        cm = report.confusion(ds.y, pred)
-        n_blocked, n_clear = cm[0][0] + cm[0][1], cm[1][0] + cm[1][1]
-        print(f"false-go rate: {100 * cm[0][1] / max(1, n_blocked):.2f} % ({cm[0][1]}/{n_blocked} blocked scenes called traversable)")
-        print(f"false-stop rate: {100 * cm[1][0] / max(1, n_clear):.2f} % ({cm[1][0]}/{n_clear} clear scenes called blocked)")
-        print(report.format_confusion(cm))
-        print("\n".join(_analysis(ds, pred, decision, float(threshold_m))))
-        if args.json:
-            doc = {
-                "model": str(args.model), "data": ds.provenance(), "accuracy": acc,
-                "false_go_rate": cm[0][1] / max(1, n_blocked),
-                "false_stop_rate": cm[1][0] / max(1, n_clear),
-                "confusion": cm, "decision_threshold": threshold,
-                "by_distance": report.by_distance(ds.distance_m, ds.y, pred, float(threshold_m)),
-                "misclassified": [ds.scene_ids[i] for i in np.flatnonzero(pred != ds.y)],
-            }
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(doc, indent=2, default=str) + "\n")
-            print(f"wrote {args.json}")
-        if args.plot:
-            from .plots import plot_errors
+        spec = FeatureSpec.from_dict(info.feature_spec)
+    clf = TraversabilityClassifier.load(args.model, spec)
+    stereo = info.metadata.get("stereo_params")
+    ds = _features(args, spec, stereo if isinstance(stereo, dict) else None)
+    decision = clf.decision_function(ds.X)
+    threshold = clf.decision_threshold if args.decision_threshold is None else args.decision_threshold
+    pred = (decision > threshold).astype(np.int64)
+    acc = float((pred == ds.y).mean())
+    threshold_m = ds.threshold_m if ds.threshold_m is not None else (
+        info.metadata.get("label_threshold_m") or 0.5)
+    print(f"\nmodel {args.model}: {info.classifier}, trained on "
+          f"{info.metadata.get('training_set', {}).get('n', '?')} scenes "
+          f"(digest {info.metadata.get('training_set_digest', '?')})")
+    print(f"accuracy on {ds.root}: {100 * acc:.2f} % ({int((pred == ds.y).sum())}/{len(ds)}), "
+          f"decision threshold {threshold:+.3f}")
+    cm = report.confusion(ds.y, pred)
+    n_blocked, n_clear = cm[0][0] + cm[0][1], cm[1][0] + cm[1][1]
+    print(f"false-go rate: {100 * cm[0][1] / max(1, n_blocked):.2f} % ({cm[0][1]}/{n_blocked} blocked scenes called traversable)")
+    print(f"false-stop rate: {100 * cm[1][0] / max(1, n_clear):.2f} % ({cm[1][0]}/{n_clear} clear scenes called blocked)")
+    print(report.format_confusion(cm))
+    print("\n".join(_analysis(ds, pred, decision, float(threshold_m))))
+    if args.json:
+        doc = {
+            "model": str(args.model), "data": ds.provenance(), "accuracy": acc,
+            "false_go_rate": cm[0][1] / max(1, n_blocked),
+            "false_stop_rate": cm[1][0] / max(1, n_clear),
+            "confusion": cm, "decision_threshold": threshold,
+            "by_distance": report.by_distance(ds.distance_m, ds.y, pred, float(threshold_m)),
+            "misclassified": [ds.scene_ids[i] for i in np.flatnonzero(pred != ds.y)],
+        }
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(doc, indent=2, default=str) + "\n")
+        print(f"wrote {args.json}")
+    if args.plot:
+        from .plots import plot_errors
 
-            plot_errors(ds, pred, float(threshold_m), args.plot,
-                        title=f"{Path(args.model).name} on {Path(ds.root).name}")
-            print(f"wrote {args.plot}")
-    except ModelError as exc:
-        print(f"stereotrav evaluate: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:
-        from perception.errors import PerceptionError
-
-        if isinstance(exc, PerceptionError):
-            print(f"stereotrav evaluate: {exc}", file=sys.stderr)
-            return 2
-        raise
+        plot_errors(ds, pred, float(threshold_m), args.plot,
+                    title=f"{Path(args.model).name} on {Path(ds.root).name}")
+        print(f"wrote {args.plot}")
     return 0
 
 
@@ -266,23 +243,19 @@ def _cmd_learning_curve(args: argparse.Namespace) -> int:
     from .dataset import build_features
     from .plots import learning_curve, plot_learning_curve
 
-    try:
-        spec = _load_spec(args.spec)
-        ds = _features(args, spec)
-        val = build_features(args.val, spec, cache_dir=args.cache, use_cache=not args.no_cache,
-                             workers=args.workers, progress=not args.no_progress)
-        sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
-        rows = learning_curve(ds, val, sizes, classifier=args.classifier, scaler=args.scaler,
-                              repeats=args.repeats, **_overrides(args))
-        for r in rows:
-            print(f"n={r['n']:>5}: accuracy {100 * r['accuracy']:.2f} % +- {100 * r['accuracy_std']:.2f}, "
-                  f"false go {100 * r['false_go_rate']:.2f} %, false stop {100 * r['false_stop_rate']:.2f} %")
-        plot_learning_curve(rows, args.out, title=f"{args.classifier}, {getattr(spec, 'form', '?')} "
-                            f"features; validation {Path(val.root).name} ({len(val)} scenes)")
-        print(f"wrote {args.out}")
-    except ModelError as exc:
-        print(f"stereotrav learning-curve: {exc}", file=sys.stderr)
-        return 2
+    spec = _load_spec(args.spec)
+    ds = _features(args, spec)
+    val = build_features(args.val, spec, cache_dir=args.cache, use_cache=not args.no_cache,
+                         workers=args.workers, progress=not args.no_progress)
+    sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
+    rows = learning_curve(ds, val, sizes, classifier=args.classifier, scaler=args.scaler,
+                          repeats=args.repeats, **_overrides(args))
+    for r in rows:
+        print(f"n={r['n']:>5}: accuracy {100 * r['accuracy']:.2f} % +- {100 * r['accuracy_std']:.2f}, "
+              f"false go {100 * r['false_go_rate']:.2f} %, false stop {100 * r['false_stop_rate']:.2f} %")
+    plot_learning_curve(rows, args.out, title=f"{args.classifier}, {getattr(spec, 'form', '?')} "
+                        f"features; validation {Path(val.root).name} ({len(val)} scenes)")
+    print(f"wrote {args.out}")
     return 0
 
 

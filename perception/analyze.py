@@ -346,77 +346,73 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             return 2
         return int(LIVE_HOOK(args))
-    try:
-        camera_calib = None
-        color = None
-        if args.camera:
-            if args.left or args.right:
-                raise InputError("give either LEFT RIGHT or --camera URL, not both")
-            frame, camera_calib = _frame_from_camera(args.camera, args.frame, args.camera_timeout)
-            left, right, color = frame.left, frame.right, frame.color
-            args.left = f"frame_{frame.seq:06d}"
-        elif args.left and args.right:
-            left = read_image(args.left)
-            right = read_image(args.right)
-        else:
-            raise InputError("analyze needs LEFT RIGHT image files or --camera URL")
-        rows_form = args.form == "rows"
-        spec = FeatureSpec(
-            form=args.form,
-            bins=left.shape[0] if rows_form else (args.bins or 32),
-            tolerance_px=args.tolerance, disparity_range=args.disparity_range,
-            min_disparity=args.min_disparity, normalise="none" if rows_form else "area",
-            bins_per_px=args.bins_per_px, roughness_m=args.roughness,
-        )
-        size = (int(left.shape[1]), int(left.shape[0]))
-        calib = load_calibration_file(args.calib, size) if args.calib else camera_calib
-        if spec.roughness_m is not None and calib is None:
-            raise InputError("--roughness needs --calib (metres are converted with the calibration)")
-        if calib is None and (args.camera_height or args.pitch):
-            raise InputError("--camera-height and --pitch need --calib")
-        pa = analyze_pair(
-            left, right, spec, calib,
-            height_m=args.camera_height or (0.05, 2.0), pitch_deg=args.pitch or (-15.0, 40.0),
-        )
-        report = pa.to_json()
-        if not args.no_verdict:
-            report["verdict"] = _verdict(left, right, calib, args)
-        # Colour + depth fusion map (perception.fusion): summary in the JSON, overlay picture.
-        from .fusion_eval import fusion_report
+    camera_calib = None
+    color = None
+    if args.camera:
+        if args.left or args.right:
+            raise InputError("give either LEFT RIGHT or --camera URL, not both")
+        frame, camera_calib = _frame_from_camera(args.camera, args.frame, args.camera_timeout)
+        left, right, color = frame.left, frame.right, frame.color
+        args.left = f"frame_{frame.seq:06d}"
+    elif args.left and args.right:
+        left = read_image(args.left)
+        right = read_image(args.right)
+    else:
+        raise InputError("analyze needs LEFT RIGHT image files or --camera URL")
+    rows_form = args.form == "rows"
+    spec = FeatureSpec(
+        form=args.form,
+        bins=left.shape[0] if rows_form else (args.bins or 32),
+        tolerance_px=args.tolerance, disparity_range=args.disparity_range,
+        min_disparity=args.min_disparity, normalise="none" if rows_form else "area",
+        bins_per_px=args.bins_per_px, roughness_m=args.roughness,
+    )
+    size = (int(left.shape[1]), int(left.shape[0]))
+    calib = load_calibration_file(args.calib, size) if args.calib else camera_calib
+    if spec.roughness_m is not None and calib is None:
+        raise InputError("--roughness needs --calib (metres are converted with the calibration)")
+    if calib is None and (args.camera_height or args.pitch):
+        raise InputError("--camera-height and --pitch need --calib")
+    pa = analyze_pair(
+        left, right, spec, calib,
+        height_m=args.camera_height or (0.05, 2.0), pitch_deg=args.pitch or (-15.0, 40.0),
+    )
+    report = pa.to_json()
+    if not args.no_verdict:
+        report["verdict"] = _verdict(left, right, calib, args)
+    # Colour + depth fusion map (perception.fusion): summary in the JSON, overlay picture.
+    from .fusion_eval import fusion_report
 
-        reference = (read_image(args.color, cv2.IMREAD_COLOR) if args.color
-                     else color if color is not None else pa.left)
-        report["fusion"], fusion_files = fusion_report(
-            reference, pa.disp, pa.result, calib, args.output, _stem(args.left))
-        if args.output:
-            paths = render_figures(pa, args.output, _stem(args.left))
-            paths.update(fusion_files)
-            jpath = Path(args.output) / f"{_stem(args.left)}.json"
-            jpath.write_text(json.dumps(report, indent=1))
-            report["files"] = {k: str(v) for k, v in paths.items()}
-        if args.json:
-            print(json.dumps(report))
-        else:
-            g = pa.result.ground
-            line = (f"ground d = {g.slope:.4f} * v + {g.intercept:.2f} (score {g.score:.2f})"
-                    if g else f"no ground: {g.reason}")
-            print(f"{line}; obstacles {report['obstacle_fraction']:.1%} of pixels with a disparity;"
-                  f" terrain {pa.result.timings_ms['total']:.1f} ms, match {pa.match_ms:.0f} ms")
-            fu = report["fusion"]
-            st = fu["steering"]
-            print(f"fusion: {fu['fractions']['obstacle']:.1%} obstacle, "
-                  f"{fu['fractions']['traversable']:.1%} traversable, "
-                  f"{fu['fractions']['unknown']:.1%} unknown"
-                  + (f"; best heading {st['best_heading_rad']:+.2f} rad "
-                     f"({st['best_free_m']:.2f} m free), {st['free_ahead_m']:.2f} m free ahead"
-                     if st else (f" ({fu['reason']})" if fu["reason"] else "")))
-            if "verdict" in report:
-                print(format_verdict(report["verdict"]))
-            for k, p in report.get("files", {}).items():
-                print(f"wrote {p}")
-    except PerceptionError as exc:
-        print(f"stereotrav analyze: {exc}", file=sys.stderr)
-        return 2
+    reference = (read_image(args.color, cv2.IMREAD_COLOR) if args.color
+                 else color if color is not None else pa.left)
+    report["fusion"], fusion_files = fusion_report(
+        reference, pa.disp, pa.result, calib, args.output, _stem(args.left))
+    if args.output:
+        paths = render_figures(pa, args.output, _stem(args.left))
+        paths.update(fusion_files)
+        jpath = Path(args.output) / f"{_stem(args.left)}.json"
+        jpath.write_text(json.dumps(report, indent=1))
+        report["files"] = {k: str(v) for k, v in paths.items()}
+    if args.json:
+        print(json.dumps(report))
+    else:
+        g = pa.result.ground
+        line = (f"ground d = {g.slope:.4f} * v + {g.intercept:.2f} (score {g.score:.2f})"
+                if g else f"no ground: {g.reason}")
+        print(f"{line}; obstacles {report['obstacle_fraction']:.1%} of pixels with a disparity;"
+              f" terrain {pa.result.timings_ms['total']:.1f} ms, match {pa.match_ms:.0f} ms")
+        fu = report["fusion"]
+        st = fu["steering"]
+        print(f"fusion: {fu['fractions']['obstacle']:.1%} obstacle, "
+              f"{fu['fractions']['traversable']:.1%} traversable, "
+              f"{fu['fractions']['unknown']:.1%} unknown"
+              + (f"; best heading {st['best_heading_rad']:+.2f} rad "
+                 f"({st['best_free_m']:.2f} m free), {st['free_ahead_m']:.2f} m free ahead"
+                 if st else (f" ({fu['reason']})" if fu["reason"] else "")))
+        if "verdict" in report:
+            print(format_verdict(report["verdict"]))
+        for k, p in report.get("files", {}).items():
+            print(f"wrote {p}")
     return 0
 
 

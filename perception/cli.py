@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from . import disparity as fmt
-from .errors import PerceptionError
 
 
 def read_image(path: str | Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
@@ -59,26 +57,22 @@ def _cmd_disparity(args: argparse.Namespace) -> int:
     from .baselines import match_opencv
     from .stereo import StereoMatcher
 
-    try:
-        left = read_image(args.left)
-        right = read_image(args.right)
-        if args.method in ("kostavelis", "scanline"):
-            from .stereo import preset
+    left = read_image(args.left)
+    right = read_image(args.right)
+    if args.method in ("kostavelis", "scanline"):
+        from .stereo import preset
 
-            params = preset(args.method, min_disparity=args.min_disparity,
-                            disparity_range=args.disparity_range)
-            disp = StereoMatcher(params).match(left, right)
-        else:
-            disp = match_opencv(left, right, args.method, args.disparity_range, args.min_disparity)
-        out = write_disparity(disp, args.output)
-        print(f"wrote {out} ({fmt.valid_mask(disp).mean():.1%} of pixels have a disparity)")
-        if args.preview:
-            prev = out.with_name(out.stem + "_preview.png")
-            cv2.imwrite(str(prev), preview_image(disp, args.min_disparity + args.disparity_range))
-            print(f"wrote {prev}")
-    except PerceptionError as exc:
-        print(f"stereotrav disparity: {exc}", file=sys.stderr)
-        return 2
+        params = preset(args.method, min_disparity=args.min_disparity,
+                        disparity_range=args.disparity_range)
+        disp = StereoMatcher(params).match(left, right)
+    else:
+        disp = match_opencv(left, right, args.method, args.disparity_range, args.min_disparity)
+    out = write_disparity(disp, args.output)
+    print(f"wrote {out} ({fmt.valid_mask(disp).mean():.1%} of pixels have a disparity)")
+    if args.preview:
+        prev = out.with_name(out.stem + "_preview.png")
+        cv2.imwrite(str(prev), preview_image(disp, args.min_disparity + args.disparity_range))
+        print(f"wrote {prev}")
     return 0
 
 

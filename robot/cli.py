@@ -4,6 +4,10 @@ Each provider module named in :data:`COMMAND_PROVIDERS` has ``register(subparser
 subcommands (each sets ``func(args) -> int``). Benchmarks are named in :data:`BENCH_TARGETS`
 as ``"module:function"`` taking ``argv`` and returning an exit code; they are imported only
 when run, so a missing optional dependency only affects its own target.
+
+Errors have one path: a command raises its package's typed error (:data:`TYPED_ERRORS`) and
+:func:`main` prints ``stereotrav COMMAND: message`` on stderr and exits 2 -- never a traceback.
+Commands catch only what they must finish despite (a partial recording to report, a frame to skip).
 """
 
 from __future__ import annotations
@@ -42,6 +46,26 @@ BENCH_TARGETS: dict[str, str] = {
 }
 
 
+def typed_errors() -> tuple[type[BaseException], ...]:
+    """The root error of each package: what a command may raise to end with one line, exit 2."""
+    from firmware_link.errors import LinkError
+    from models.errors import ModelError
+    from perception.errors import PerceptionError
+
+    from .errors import RobotError
+
+    return (PerceptionError, ModelError, LinkError, RobotError)
+
+
+def _name_commands(parser: argparse.ArgumentParser) -> None:
+    """Give every (sub)command's namespace its full name, e.g. ``stereotrav dataset sim``."""
+    for action in parser._actions:  # argparse has no public walk over subparsers
+        if isinstance(action, argparse._SubParsersAction):
+            for sp in action.choices.values():
+                sp.set_defaults(command_name=sp.prog)
+                _name_commands(sp)
+
+
 def _load(ref: str):
     module, _, attr = ref.partition(":")
     return getattr(importlib.import_module(module), attr)
@@ -69,6 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("target", choices=[*BENCH_TARGETS, "all"], help="what to benchmark")
     bench.add_argument("bench_args", nargs=argparse.REMAINDER, help="arguments for the target")
     bench.set_defaults(func=_run_bench)
+    _name_commands(parser)
     return parser
 
 
@@ -80,6 +105,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("stereotrav: interrupted", file=sys.stderr)
         return 130
+    except typed_errors() as exc:
+        print(f"{getattr(args, 'command_name', 'stereotrav')}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

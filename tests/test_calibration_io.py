@@ -341,14 +341,9 @@ KITTI_DIR = Path(__file__).parent / "data" / "kitti"
 
 
 def _analyze(capsys, *argv: str) -> tuple[int, str, str]:
-    import argparse
+    from robot.cli import main
 
-    from perception.analyze import register
-
-    parser = argparse.ArgumentParser(prog="stereotrav")
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["analyze", *argv])
-    rc = args.func(args)
+    rc = main(["analyze", *argv])
     out = capsys.readouterr()
     return rc, out.out, out.err
 

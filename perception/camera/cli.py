@@ -40,15 +40,11 @@ def _cmd_record(args: argparse.Namespace) -> int:
     if args.frames is not None and args.frames < 1:
         print(f"stereotrav record: --frames must be >= 1, got {args.frames}", file=sys.stderr)
         return 2
-    try:
-        with open_camera(args.camera) as cam:
-            n = record(cam, args.out, frames=args.frames, duration_s=args.duration,
-                       timeout=args.camera_timeout)
-            stats = cam.stats()
-            damaged = getattr(cam, "damaged", None)
-    except PerceptionError as exc:
-        print(f"stereotrav record: {exc}", file=sys.stderr)
-        return 2
+    with open_camera(args.camera) as cam:
+        n = record(cam, args.out, frames=args.frames, duration_s=args.duration,
+                   timeout=args.camera_timeout)
+        stats = cam.stats()
+        damaged = getattr(cam, "damaged", None)
     dt = time.monotonic() - t0
     size = Path(args.out).stat().st_size
     print(f"wrote {args.out}: {n} frames in {dt:.1f} s ({size / 1e6:.1f} MB); "
@@ -88,44 +84,40 @@ def _cmd_camera(args: argparse.Namespace) -> int:
     """Open a camera, print what it says about itself, read a few frames and report health."""
     from . import open_camera
 
-    try:
-        with open_camera(args.camera) as cam:
-            info = cam.camera_info
-            print(f"backend     {info.backend}")
-            print(f"url         {info.url}")
-            print(f"calibration {info.calibration}")
-            for k, v in info.extra.items():
-                print(f"{k:<11} {v}")
-            t0 = time.monotonic()
-            got = 0
-            while got < args.frames:
-                try:
-                    frame = cam.read(timeout=args.camera_timeout)
-                except EndOfStream:
-                    print(f"the camera ended after {got} frames")
+    with open_camera(args.camera) as cam:
+        info = cam.camera_info
+        print(f"backend     {info.backend}")
+        print(f"url         {info.url}")
+        print(f"calibration {info.calibration}")
+        for k, v in info.extra.items():
+            print(f"{k:<11} {v}")
+        t0 = time.monotonic()
+        got = 0
+        while got < args.frames:
+            try:
+                frame = cam.read(timeout=args.camera_timeout)
+            except EndOfStream:
+                print(f"the camera ended after {got} frames")
+                break
+            except PerceptionError as exc:
+                print(f"frame error: {exc}")
+                if not isinstance(exc, FrameError):
                     break
-                except PerceptionError as exc:
-                    print(f"frame error: {exc}")
-                    if not isinstance(exc, FrameError):
-                        break
-                    continue
-                if frame is None:
-                    print(f"no frame within {args.camera_timeout:g} s")
-                    continue
-                got += 1
-                if args.save:
-                    _save_frame(Path(args.save), frame, info.calibration if got == 1 else None)
-                if got == 1:
-                    print(f"frame       {frame.size[0]}x{frame.size[1]} colour={frame.color is not None} "
-                          f"device disparity={frame.disparity is not None}")
-            dt = time.monotonic() - t0
-            print(f"read {got} frames in {dt:.2f} s ({got / max(dt, 1e-9):.1f} fps); {cam.stats()}")
-            damaged = getattr(cam, "damaged", None)
+                continue
+            if frame is None:
+                print(f"no frame within {args.camera_timeout:g} s")
+                continue
+            got += 1
             if args.save:
-                print(f"saved {got} pairs to {args.save} (NAME_left.png / NAME_right.png + calibration.json)")
-    except PerceptionError as exc:
-        print(f"stereotrav camera: {exc}", file=sys.stderr)
-        return 2
+                _save_frame(Path(args.save), frame, info.calibration if got == 1 else None)
+            if got == 1:
+                print(f"frame       {frame.size[0]}x{frame.size[1]} colour={frame.color is not None} "
+                      f"device disparity={frame.disparity is not None}")
+        dt = time.monotonic() - t0
+        print(f"read {got} frames in {dt:.2f} s ({got / max(dt, 1e-9):.1f} fps); {cam.stats()}")
+        damaged = getattr(cam, "damaged", None)
+        if args.save:
+            print(f"saved {got} pairs to {args.save} (NAME_left.png / NAME_right.png + calibration.json)")
     if damaged:
         print(f"stereotrav camera: warning: {damaged}", file=sys.stderr)
         return 1
@@ -142,16 +134,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         print(f"stereotrav calibrate: --board must be COLSxROWS inner corners, got {args.board!r}",
               file=sys.stderr)
         return 2
-    try:
-        if "://" in args.source:
-            with open_camera(args.source) as cam:
-                result = calibrate_source(cam, (cols, rows), args.square, args.out,
-                                          max_pairs=args.max_pairs, max_frames=args.max_frames)
-        else:
-            result = calibrate_folder(args.source, (cols, rows), args.square, args.out)
-    except PerceptionError as exc:
-        print(f"stereotrav calibrate: {exc}", file=sys.stderr)
-        return 2
+    if "://" in args.source:
+        with open_camera(args.source) as cam:
+            result = calibrate_source(cam, (cols, rows), args.square, args.out,
+                                      max_pairs=args.max_pairs, max_frames=args.max_frames)
+    else:
+        result = calibrate_folder(args.source, (cols, rows), args.square, args.out)
     c = result.calibration
     print(f"wrote {args.out}: {result.pairs_used}/{result.pairs_total} pairs, RMS {result.rms:.3f} px; "
           f"rectified f {c.f:.1f} px, baseline {c.baseline * 1000:.1f} mm, {c.width}x{c.height}")

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 
-from .errors import SimError
 
 
 def _dataset_group(subparsers: argparse._SubParsersAction) -> argparse._SubParsersAction:
@@ -70,19 +68,15 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     from .dataset import DatasetConfig, generate
     from .rig import RigConfig
 
-    try:
-        rig = RigConfig(width=args.width, height=args.height,
-                        noise_sigma=0.0 if args.no_noise else 1.0)
-        cfg = DatasetConfig(scenes=args.scenes, seed=args.seed, threshold=args.threshold,
-                            corridor_width=args.corridor_width, rig=rig,
-                            exclude_textures=frozenset(args.exclude_textures or ()),
-                            only_textures=None if args.only_textures is None else frozenset(args.only_textures),
-                            exclude_kinds=frozenset(args.exclude_kinds or ()),
-                            only_kinds=None if args.only_kinds is None else frozenset(args.only_kinds))
-        meta = generate(args.out, cfg, workers=args.workers, progress=not args.no_progress)
-    except SimError as exc:
-        print(f"stereotrav dataset sim: {exc}", file=sys.stderr)
-        return 2
+    rig = RigConfig(width=args.width, height=args.height,
+                    noise_sigma=0.0 if args.no_noise else 1.0)
+    cfg = DatasetConfig(scenes=args.scenes, seed=args.seed, threshold=args.threshold,
+                        corridor_width=args.corridor_width, rig=rig,
+                        exclude_textures=frozenset(args.exclude_textures or ()),
+                        only_textures=None if args.only_textures is None else frozenset(args.only_textures),
+                        exclude_kinds=frozenset(args.exclude_kinds or ()),
+                        only_kinds=None if args.only_kinds is None else frozenset(args.only_kinds))
+    meta = generate(args.out, cfg, workers=args.workers, progress=not args.no_progress)
     c = meta["class_counts"]
     print(f"wrote {meta['scenes']} scenes to {args.out} in {meta['elapsed_s']:.1f} s "
           f"({c['traversable']} traversable, {c['non-traversable']} non-traversable, "
@@ -93,10 +87,6 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 def _cmd_sheet(args: argparse.Namespace) -> int:
     from .sheet import contact_sheet
 
-    try:
-        path = contact_sheet(args.folder, args.out, args.count, args.columns, every=args.every)
-    except SimError as exc:
-        print(f"stereotrav dataset sheet: {exc}", file=sys.stderr)
-        return 2
+    path = contact_sheet(args.folder, args.out, args.count, args.columns, every=args.every)
     print(path)
     return 0
