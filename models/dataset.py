@@ -20,7 +20,7 @@ only the new ones are. A damaged cache entry is recomputed, never trusted.
 The matcher's output is cached apart (:func:`cached_disparity`, keyed on the matcher
 parameters, the matcher's source and the two images, lossless 16-bit PNG), because it costs
 most of a scene and does not change when only the feature code does: trying another feature
-spec, or editing ``perception/terrain.py``, re-runs the cheap stages only.
+spec, or editing ``perception/terrain/``, re-runs the cheap stages only.
 """
 
 from __future__ import annotations
@@ -226,7 +226,12 @@ def _source_digest(modules: Sequence[str]) -> str:
         src = getattr(mod, "__file__", None)
         h.update(name.encode())
         if src and Path(src).is_file():
-            h.update(Path(src).read_bytes())
+            # A package is all of its modules, not its __init__ alone: perception.terrain's
+            # stages live in its submodules.
+            files = (sorted(Path(src).parent.rglob("*.py")) if hasattr(mod, "__path__")
+                     else [Path(src)])
+            for f in files:
+                h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
