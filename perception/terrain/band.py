@@ -16,13 +16,16 @@ from .vdisp import _check_disparity
 #: Pixel labels of :func:`label_pixels` (the same codes as the simulator's ground-truth masks).
 LABEL_NONE, LABEL_GROUND, LABEL_OBSTACLE, LABEL_NEGATIVE = 0, 1, 2, 3
 
+#: The metric band: the largest step up (and optionally down), metres (see :func:`ground_band`).
+Roughness = float | tuple[float, float] | None
+
 
 def ground_band(
     ground: GroundLine,
     rows: int,
     tolerance_px: float,
     *,
-    roughness_m: float | tuple[float, float] | None = None,
+    roughness_m: Roughness = None,
     calibration: StereoCalibration | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-row disparity limits ``(lo, hi)`` of the ground band, pixels of disparity.
@@ -78,12 +81,25 @@ def _band_fixed_point(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.nd
     return lo_fp, hi_fp
 
 
+def _fixed_band(
+    disp_int16: np.ndarray, ground: GroundLine, tolerance_px: float, roughness_m: Roughness,
+    calibration: StereoCalibration | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The checked map and the ground band's per-row limits in its fixed-point units: what
+    :func:`label_pixels` and :func:`obstacle_mask` compare each pixel with."""
+    disp = _check_disparity(disp_int16, "disp_int16")
+    lo, hi = ground_band(ground, disp.shape[0], tolerance_px, roughness_m=roughness_m,
+                         calibration=calibration)
+    lo_fp, hi_fp = _band_fixed_point(lo, hi)
+    return disp, lo_fp, hi_fp
+
+
 def label_pixels(
     disp_int16: np.ndarray,
     ground: GroundLine,
     tolerance_px: float,
     *,
-    roughness_m: float | tuple[float, float] | None = None,
+    roughness_m: Roughness = None,
     calibration: StereoCalibration | None = None,
 ) -> np.ndarray:
     """Per-pixel labels against the ground band.
@@ -97,15 +113,12 @@ def label_pixels(
         simulator's ground-truth masks. When ``ground`` is falsy every pixel with a disparity
         is ``2`` (fail safe: nothing is known to be drivable).
     """
-    disp = _check_disparity(disp_int16, "disp_int16")
-    rows = disp.shape[0]
-    lo, hi = ground_band(ground, rows, tolerance_px, roughness_m=roughness_m, calibration=calibration)
+    disp, lo_fp, hi_fp = _fixed_band(disp_int16, ground, tolerance_px, roughness_m, calibration)
     valid = disp != fmt.INVALID
     out = np.zeros(disp.shape, np.uint8)
     if not ground:
         out[valid] = LABEL_OBSTACLE
         return out
-    lo_fp, hi_fp = _band_fixed_point(lo, hi)
     above = disp > hi_fp
     # Rows with an empty band (above the horizon) are "above": higher than the camera.
     below = (disp < lo_fp) & valid & ~above
@@ -120,7 +133,7 @@ def obstacle_mask(
     ground: GroundLine,
     tolerance_px: float,
     *,
-    roughness_m: float | tuple[float, float] | None = None,
+    roughness_m: Roughness = None,
     calibration: StereoCalibration | None = None,
 ) -> np.ndarray:
     """Obstacle image: pixels with a disparity outside the ground band (both sides).
@@ -141,13 +154,8 @@ def obstacle_mask(
         True where the pixel stands above the band (obstacle) or lies below it (negative
         obstacle: hole, drop, stair edge). Pixels without a disparity are False.
     """
-    disp = _check_disparity(disp_int16, "disp_int16")
-    rows = disp.shape[0]
+    disp, lo_fp, hi_fp = _fixed_band(disp_int16, ground, tolerance_px, roughness_m, calibration)
     if not ground:
-        if not (tolerance_px >= 0 and math.isfinite(tolerance_px)):
-            raise InputError(f"tolerance_px must be finite and >= 0, got {tolerance_px!r}")
         return disp != fmt.INVALID
-    lo, hi = ground_band(ground, rows, tolerance_px, roughness_m=roughness_m, calibration=calibration)
-    lo_fp, hi_fp = _band_fixed_point(lo, hi)
     # INVALID (-32768) is below every lo_fp, so mask it out once.
     return ((disp > hi_fp) | (disp < lo_fp)) & (disp != fmt.INVALID)

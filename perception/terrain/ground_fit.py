@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -126,8 +126,23 @@ def _hough(
 
     Slope-intercept accumulator with the intercept taken at the bottom row, so its range is
     the disparity range rather than an unbounded one; votes are the square roots of the cell
-    counts; cells are grouped ``row_step`` rows at a time.
+    counts; cells are grouped ``row_step`` rows at a time. Three steps: the cells that vote,
+    the vote, the peaks.
     """
+    vv, bb, ww, rs = _voting_cells(vd, params)
+    if vv.size < 3:
+        return []
+    acc, slopes, cvals, v_bot = _vote(vd.shape[0], vd.shape[1], vv, bb, ww, rs, params,
+                                      s_lo, s_hi, h_lo, h_hi, bins_per_px)
+    return _peaks(acc, slopes, cvals, v_bot, n_peaks)
+
+
+def _voting_cells(
+    vd: np.ndarray, params: GroundParams,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The cells that vote: rows summed ``row_step`` at a time, the row's clutter level taken
+    off, square-root weights, and only the strongest cells of each summed row. Returns their
+    summed-row index, bin, weight, and the rows per summed row."""
     rows, nb = vd.shape
     rs = params.row_step
     nr = rows // rs
@@ -154,8 +169,16 @@ def _hough(
     else:
         vv, bb = np.nonzero(w)
         ww = w[vv, bb]
-    if vv.size < 3:
-        return []
+    return vv, bb, ww, rs
+
+
+def _vote(
+    rows: int, nb: int, vv: np.ndarray, bb: np.ndarray, ww: np.ndarray, rs: int,
+    params: GroundParams, s_lo: float, s_hi: float, h_lo: float, h_hi: float, bins_per_px: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The accumulator ``(slopes, bottom-row intercepts)``: the cells' votes, smoothed over
+    neighbouring intercepts, less the far-envelope penalty, zero outside the horizon window.
+    Returns it with its slope samples, intercept values and the bottom row."""
     # Row of each coarse cell in full-resolution coordinates (centre of its group).
     vfull = vv.astype(np.float32) * rs + (rs - 1) / 2.0
     v_bot = float(rows - 1)
@@ -190,8 +213,14 @@ def _hough(
             acc[:, shift:] -= params.below_penalty * 2.0 * beyond[:, : nc - shift]
     acc[outside] = 0
     cvals = np.arange(nc, dtype=np.float32) - margin
-    # The strongest few peaks, each suppressing its neighbourhood: the largest one is not
-    # always the floor (a wall seen by a pitched camera is a line too), the caller decides.
+    return acc, slopes, cvals, v_bot
+
+
+def _peaks(acc: np.ndarray, slopes: np.ndarray, cvals: np.ndarray, v_bot: float,
+           n_peaks: int) -> list[tuple[float, float, float]]:
+    """The strongest few peaks of ``acc``, each clearing its neighbourhood (in place): the
+    largest one is not always the floor (a wall seen by a pitched camera is a line too), the
+    caller decides."""
     peaks: list[tuple[float, float, float]] = []
     ds = max(1, slopes.size // 16)
     for _ in range(n_peaks):
@@ -334,6 +363,11 @@ def fit_ground_line(
     With a ``prior`` (the previous frame's line) the refinement starts from the prior and the
     Hough search is skipped when the result stays close to it.
 
+    Steps: check the input and clear the cells nearer zero disparity than
+    ``params.min_ground_disparity_px``, refuse an empty map, follow the prior
+    (:func:`_track`), search the Hough candidates (:func:`_hough_ground`), and without ground
+    say why (:func:`_no_ground_reason`).
+
     Parameters
     ----------
     vdisp : (rows, bins) integer array
@@ -356,13 +390,7 @@ def fit_ground_line(
         ceiling), or a line too weak to trust. Never raises for such scenes.
     """
     params = params or GroundParams()
-    vd = np.asarray(vdisp)
-    if vd.ndim != 2 or vd.shape[0] < 2 or vd.shape[1] < 2:
-        raise InputError(f"vdisp must be a 2-D (rows, bins) array, got shape {vd.shape}")
-    if not np.issubdtype(vd.dtype, np.integer):
-        raise InputError(f"vdisp must hold integer counts, got {vd.dtype}")
-    if bins_per_px not in _ALLOWED_BINS_PER_PX:
-        raise InputError(f"bins_per_px must be one of {_ALLOWED_BINS_PER_PX}, got {bins_per_px!r}")
+    vd = _checked_vdisp(vdisp, bins_per_px)
     rows, nb = vd.shape
     first = int(math.ceil((params.min_ground_disparity_px - min_disparity) * bins_per_px - 0.5))
     if first > 0:
@@ -376,92 +404,167 @@ def fit_ground_line(
             f"empty v-disparity: only {int(total)} pixels carry a disparity in range (< {int(need)}:"
             " untextured view, sky, covered lens or everything out of the disparity range)"
         )
-    bpp = bins_per_px
+    search = _Search.of(vd, total, params, bins_per_px, min_disparity)
+    if prior is not None and prior.found:
+        line = _track(search, prior)
+        if line is not None:
+            return line
+    line, why = _hough_ground(search)
+    if line is not None:
+        return line
+    return GroundLine.none(_no_ground_reason(search, why))
 
-    def to_px(s: float, c: float) -> tuple[float, float]:
-        return s / bpp, c / bpp + min_disparity
 
-    def to_bins(s: float, c: float) -> tuple[float, float]:
-        return s * bpp, (c - min_disparity) * bpp
+def _checked_vdisp(vdisp: np.ndarray, bins_per_px: int) -> np.ndarray:
+    vd = np.asarray(vdisp)
+    if vd.ndim != 2 or vd.shape[0] < 2 or vd.shape[1] < 2:
+        raise InputError(f"vdisp must be a 2-D (rows, bins) array, got shape {vd.shape}")
+    if not np.issubdtype(vd.dtype, np.integer):
+        raise InputError(f"vdisp must hold integer counts, got {vd.dtype}")
+    if bins_per_px not in _ALLOWED_BINS_PER_PX:
+        raise InputError(f"bins_per_px must be one of {_ALLOWED_BINS_PER_PX}, got {bins_per_px!r}")
+    return vd
 
-    s_lo, s_hi = params.slope_range[0] * bpp, params.slope_range[1] * bpp
-    h_lo, h_hi = params.horizon_range[0] * (rows - 1), params.horizon_range[1] * (rows - 1)
-    tol_b = params.inlier_tolerance_px * bpp
 
-    cum = _cumulative(vd)
+@dataclass(frozen=True)
+class _Search:
+    """What every step of :func:`fit_ground_line` reads: the v-disparity (cells below
+    ``min_ground_disparity_px`` cleared), its running sums along the bins, the counted total,
+    and the search window and tolerance in bins and rows of ``vd``."""
 
-    def evaluate(s: float, c: float, source: str) -> tuple[GroundLine, float]:
-        reason, support, span, below = _check_line(
-            cum, s, c, tol_b, params, bpp, total, s_lo, s_hi, h_lo, h_hi
+    vd: np.ndarray
+    cum: np.ndarray
+    params: GroundParams
+    bpp: int
+    min_disparity: int
+    total: float
+    s_lo: float
+    s_hi: float
+    h_lo: float
+    h_hi: float
+    tol_b: float
+
+    @classmethod
+    def of(cls, vd: np.ndarray, total: float, params: GroundParams, bpp: int,
+           min_disparity: int) -> _Search:
+        rows = vd.shape[0]
+        s_lo, s_hi = params.slope_range[0] * bpp, params.slope_range[1] * bpp
+        h_lo, h_hi = params.horizon_range[0] * (rows - 1), params.horizon_range[1] * (rows - 1)
+        tol_b = params.inlier_tolerance_px * bpp
+        return cls(vd, _cumulative(vd), params, bpp, min_disparity, total, s_lo, s_hi, h_lo, h_hi,
+                   tol_b)
+
+    def to_px(self, s: float, c: float) -> tuple[float, float]:
+        return s / self.bpp, c / self.bpp + self.min_disparity
+
+    def to_bins(self, s: float, c: float) -> tuple[float, float]:
+        return s * self.bpp, (c - self.min_disparity) * self.bpp
+
+    def evaluate(self, s: float, c: float, source: str) -> GroundLine:
+        """The line ``(s, c)`` (bins) as a :class:`GroundLine`: found, or not with the reason."""
+        reason, support, span, _ = _check_line(
+            self.cum, s, c, self.tol_b, self.params, self.bpp, self.total,
+            self.s_lo, self.s_hi, self.h_lo, self.h_hi,
         )
         if reason:
-            return GroundLine(found=False, reason=reason, source=source), -math.inf
-        sp, cp = to_px(s, c)
-        return GroundLine(True, sp, cp, "", support, span, source), support - params.below_penalty * below
+            return GroundLine(found=False, reason=reason, source=source)
+        sp, cp = self.to_px(s, c)
+        return GroundLine(True, sp, cp, "", support, span, source)
 
-    if prior is not None and prior.found:
-        s0, c0 = to_bins(prior.slope, prior.intercept)
-        ref = _refine(vd, s0, c0, tol_b, bins_per_px=bpp)
-        if ref is not None:
-            s1, c1, _ = ref
-            r0, r1 = prior.rows if prior.rows[1] >= prior.rows[0] else (0, rows - 1)
-            shift = max(abs((s1 - s0) * v + (c1 - c0)) for v in (r0, r1)) / bpp
-            if abs(s1 - s0) <= params.track_slope_tolerance * abs(s0) and shift <= params.track_shift_px:
-                line, _ = evaluate(s1, c1, "tracked")
-                # The prior must still describe the ground nearest the robot: after a pitch
-                # or roll change (a bump, the foot of a slope) the refit can stay close to the
-                # old line on the far ground while the near ground has moved off it. Then a
-                # search of the near rows that explains them clearly better takes over.
-                share = _near_share(cum, s1, c1, tol_b, line.rows) if line else 0.0
-                if line and share >= params.near_support:
-                    if share < 0.8 and params.near_support > 0:
-                        near = _near_ground(vd, cum, params, s_lo, s_hi, h_lo, h_hi, tol_b, bpp,
-                                            total, line)
-                        if near is not None and near[4] >= share + 0.15:
-                            sp, cp = to_px(near[0], near[1])
-                            return GroundLine(True, sp, cp, "", near[2], near[3], "near")
-                    return line
+    def near_share(self, s: float, c: float, line: GroundLine) -> float:
+        return _near_share(self.cum, s, c, self.tol_b, line.rows)
 
-    peaks = _hough(vd, params, s_lo, s_hi, h_lo, h_hi, n_peaks=params.candidates, bins_per_px=bpp)
+    def near(self, far: GroundLine) -> tuple[float, float, float, tuple[int, int], float] | None:
+        """:func:`_near_ground` below the rows of ``far``."""
+        return _near_ground(self.vd, self.cum, self.params, self.s_lo, self.s_hi, self.h_lo,
+                            self.h_hi, self.tol_b, self.bpp, self.total, far)
+
+    def near_line(self, near: tuple[float, float, float, tuple[int, int], float]) -> GroundLine:
+        sp, cp = self.to_px(near[0], near[1])
+        return GroundLine(True, sp, cp, "", near[2], near[3], "near")
+
+
+def _track(f: _Search, prior: GroundLine) -> GroundLine | None:
+    """The prior refined, when it moved little and still explains the near rows (or the near
+    rows' own line when that explains them clearly better); None: search afresh."""
+    params = f.params
+    s0, c0 = f.to_bins(prior.slope, prior.intercept)
+    ref = _refine(f.vd, s0, c0, f.tol_b, bins_per_px=f.bpp)
+    if ref is None:
+        return None
+    s1, c1, _ = ref
+    rows = f.vd.shape[0]
+    r0, r1 = prior.rows if prior.rows[1] >= prior.rows[0] else (0, rows - 1)
+    shift = max(abs((s1 - s0) * v + (c1 - c0)) for v in (r0, r1)) / f.bpp
+    if not (abs(s1 - s0) <= params.track_slope_tolerance * abs(s0) and shift <= params.track_shift_px):
+        return None
+    line = f.evaluate(s1, c1, "tracked")
+    # The prior must still describe the ground nearest the robot: after a pitch or roll change
+    # (a bump, the foot of a slope) the refit can stay close to the old line on the far ground
+    # while the near ground has moved off it. Then a search of the near rows that explains
+    # them clearly better takes over.
+    share = f.near_share(s1, c1, line) if line else 0.0
+    if not (line and share >= params.near_support):
+        return None
+    if share < 0.8 and params.near_support > 0:
+        near = f.near(line)
+        if near is not None and near[4] >= share + 0.15:
+            return f.near_line(near)
+    return line
+
+
+def _hough_ground(f: _Search) -> tuple[GroundLine | None, str]:
+    """The first Hough candidate that survives refinement and the checks (or the near rows'
+    line when it explains them better), else None and why the candidates failed."""
+    params = f.params
+    peaks = _hough(f.vd, params, f.s_lo, f.s_hi, f.h_lo, f.h_hi, n_peaks=params.candidates,
+                   bins_per_px=f.bpp)
     why = ""
     for s, c, _ in peaks:
-        ref = _refine(vd, s, c, tol_b, bins_per_px=bpp)
+        ref = _refine(f.vd, s, c, f.tol_b, bins_per_px=f.bpp)
         if ref is None:
             why = why or "no ground line: the best Hough candidate has too few in-band rows to refine"
             continue
         # Peaks come strongest first on the far-envelope score; the first that survives
         # refinement and the checks is the ground.
-        line, _ = evaluate(ref[0], ref[1], "hough")
+        line = f.evaluate(ref[0], ref[1], "hough")
         if line:
-            if params.near_support > 0 and _near_share(cum, ref[0], ref[1], tol_b, line.rows) < params.near_support:
-                near = _near_ground(vd, cum, params, s_lo, s_hi, h_lo, h_hi, tol_b, bpp, total, line)
-                if near is not None and near[4] > _near_share(cum, ref[0], ref[1], tol_b, line.rows):
-                    sp, cp = to_px(near[0], near[1])
-                    return GroundLine(True, sp, cp, "", near[2], near[3], "near")
-            return line
+            if params.near_support > 0 and f.near_share(ref[0], ref[1], line) < params.near_support:
+                near = f.near(line)
+                if near is not None and near[4] > f.near_share(ref[0], ref[1], line):
+                    return f.near_line(near), why
+            return line, why
         why = why or line.reason
     if not peaks:
         why = "no v-disparity cells vote for a line in the allowed slope/horizon range"
+    return None, why
+
+
+def _no_ground_reason(f: _Search, why: str) -> str:
+    """Why there is no ground, with the diagnosis when one fits: a vertical structure filling
+    the view, or a strong plane sloping the wrong way."""
+    vd, bpp, params = f.vd, f.bpp, f.params
     share, col = _vertical_share(vd)
     if share >= 0.3:
-        return GroundLine.none(
-            f"no ground: a vertical structure at {col / bpp + min_disparity:.1f} px of disparity "
+        return (
+            f"no ground: a vertical structure at {col / bpp + f.min_disparity:.1f} px of disparity "
             f"holds {share:.0%} of the pixels (a wall or obstacle fills the view); {why}"
         )
     # A line of the opposite sign (disparity shrinking toward the image bottom) is a ceiling
     # or an upside-down camera.
-    neg = _hough(vd[::-1], replace(params, below_penalty=0.0), s_lo, s_hi, h_lo, h_hi, bins_per_px=bpp)
+    neg = _hough(vd[::-1], replace(params, below_penalty=0.0), f.s_lo, f.s_hi, f.h_lo, f.h_hi,
+                 bins_per_px=bpp)
     if neg:
-        ref = _refine(vd[::-1], neg[0][0], neg[0][1], tol_b, bins_per_px=bpp)
+        ref = _refine(vd[::-1], neg[0][0], neg[0][1], f.tol_b, bins_per_px=bpp)
         if ref is not None:
             reason, support, _, _ = _check_line(
-                _cumulative(vd[::-1]), ref[0], ref[1], tol_b, params, bpp, total,
-                s_lo, s_hi, h_lo, h_hi,
+                _cumulative(vd[::-1]), ref[0], ref[1], f.tol_b, params, bpp, f.total,
+                f.s_lo, f.s_hi, f.h_lo, f.h_hi,
             )
             # Only a strong, clean reversed plane earns that diagnosis.
             if not reason and support >= max(0.25, 2 * params.min_support):
-                return GroundLine.none(
+                return (
                     f"no ground: the strongest plane slopes the wrong way ({support:.0%} of the "
                     "pixels; a ceiling, or the camera is upside down or pointing up); " + why
                 )
-    return GroundLine.none(why)
+    return why
