@@ -226,8 +226,8 @@ def _source_digest(modules: Sequence[str]) -> str:
         src = getattr(mod, "__file__", None)
         h.update(name.encode())
         if src and Path(src).is_file():
-            # A package is all of its modules, not its __init__ alone: perception.terrain's
-            # stages live in its submodules.
+            # A package is all of its modules, not its __init__ alone: the stages of
+            # perception.stereo and perception.terrain live in their submodules.
             files = (sorted(Path(src).parent.rglob("*.py")) if hasattr(mod, "__path__")
                      else [Path(src)])
             for f in files:

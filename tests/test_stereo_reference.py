@@ -14,7 +14,8 @@ import pytest
 
 from perception import stereo_reference as ref
 from perception.errors import InputError
-from perception.stereo import AGGREGATIONS, StereoMatcher, StereoParams, _log_kernel, preset
+from perception.stereo import AGGREGATIONS, StereoMatcher, StereoParams, preset
+from perception.stereo.matcher import _log_kernel
 
 DATA = Path(__file__).parent / "data"
 KITTI = DATA / "kitti"

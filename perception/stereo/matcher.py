@@ -1,0 +1,379 @@
+"""The matcher (:class:`StereoMatcher`): input checks, enhancement, and the paper's SAD path
+matched in row bands (winner search, certainty, left-right check, sub-pixel refinement).
+The census / scanline path is in :mod:`.volume`."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from fractions import Fraction
+
+import cv2
+import numpy as np
+
+from .. import disparity as fmt
+from ..errors import InputError
+from .integer import _confidence
+from .params import AGGREGATIONS, BORDER_COST, LR_BORDER, StereoParams
+from .volume import _VolumePath
+
+
+def _log_kernel(size: int) -> tuple[np.ndarray, int]:
+    """Integer LoG kernel: the 4-neighbour Laplacian of the unnormalised binomial of ``size``
+    taps, and that binomial's sum (16 for 3 taps, 256 for 5)."""
+    b = np.array([1.0]) if size == 1 else np.array([1.0, 1.0])
+    for _ in range(size - 2):
+        b = np.convolve(b, [1.0, 1.0])
+    g = np.outer(b, b)
+    lap = np.array([[0, 1, 0], [1, -4, 1], [0, 1, 0]], np.float64)
+    k = cv2.filter2D(np.pad(g, 1), -1, lap, borderType=cv2.BORDER_CONSTANT)
+    return k.astype(np.float32), int(g.sum())
+
+
+def prepare_pair(left: np.ndarray, right: np.ndarray, params: StereoParams) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a stereo pair and return it as two contiguous grey uint8 images."""
+    out = []
+    for name, img in (("left", left), ("right", right)):
+        if not isinstance(img, np.ndarray):
+            raise InputError(f"{name} image must be a numpy array, got {type(img).__name__}")
+        if img.dtype != np.uint8:
+            raise InputError(f"{name} image must be 8-bit (uint8), got {img.dtype}")
+        if img.ndim == 3 and img.shape[2] == 1:
+            img = img[:, :, 0]
+        if img.ndim == 3:
+            if img.shape[2] == 3:
+                img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            elif img.shape[2] == 4:
+                img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)
+            else:
+                raise InputError(f"{name} image has {img.shape[2]} channels; expected 1, 3 or 4")
+        elif img.ndim != 2:
+            raise InputError(f"{name} image must be 2-D grey or 3-D colour, got shape {img.shape}")
+        out.append(np.ascontiguousarray(img))
+    if out[0].shape != out[1].shape:
+        raise InputError(f"left and right images differ in size: {out[0].shape} vs {out[1].shape}")
+    rows, cols = out[0].shape
+    if params.max_disparity >= cols:
+        raise InputError(
+            f"disparities up to {params.max_disparity} px do not fit an image {cols} px wide"
+        )
+    if rows < params.correlation_window_size or cols < params.correlation_window_size:
+        raise InputError(f"image {cols}x{rows} is smaller than the correlation window")
+    return out[0], out[1]
+
+
+class _BandBuffers:
+    """Scratch images for one row band (one set per worker thread)."""
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self.shape = shape
+        u8 = np.uint8
+        self.ad = np.empty(shape, u8)
+        self.agg = [np.empty(shape, u8) for _ in range(2)]  # C(d-1), C(d), swapped each slice
+        self.tmp = np.empty(shape, u8)
+        self.tmp16 = [np.empty(shape, np.uint16) for _ in range(2)]
+        self.ssum = np.empty(shape, np.uint16)  # sum over d of truncated, scaled |L - R|
+        self.mask = [np.empty(shape, u8), np.empty(shape, u8)]
+        self.mask_r = np.empty(shape, u8)
+
+
+class StereoMatcher(_VolumePath):
+    """Reusable matcher: holds the parameters and scratch buffers for one image size.
+
+    ``match(left, right)`` returns the fixed-point disparity of the left image (int16, ``DPP``
+    per pixel, ``INVALID`` where rejected). Keep one instance per camera to reuse buffers.
+
+    The image is matched in row bands (``band_rows`` rows each, plus the aggregation window's
+    halo of replicated or neighbouring rows), so that a band's dozen scratch images stay in the
+    CPU cache; ``threads`` > 1 matches bands in parallel (OpenCV and numpy release the GIL).
+    Neither changes a single output bit: every band computes exactly the rows the whole image
+    would.
+    """
+
+    def __init__(self, params: StereoParams | None = None, *, threads: int = 1,
+                 band_rows: int | None = None) -> None:
+        self.params = params or StereoParams()
+        if not isinstance(threads, (int, np.integer)) or threads < 1:
+            raise InputError(f"threads must be an integer >= 1, got {threads!r}")
+        if band_rows is not None and (not isinstance(band_rows, (int, np.integer)) or band_rows < 1):
+            raise InputError(f"band_rows must be an integer >= 1, got {band_rows!r}")
+        self.threads = int(threads)
+        self.band_rows = band_rows
+        self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
+        self._halo = (self.params.correlation_window_size - 1) // 2
+        self._log_kernel, self._log_norm = _log_kernel(self.params.prefilter_size)
+        self._shape: tuple[int, int] | None = None
+        self._pool = None
+        self._local = threading.local()
+        self._tmp = None
+
+    def close(self) -> None:
+        """Stop the worker threads (also done when the matcher is garbage-collected)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __del__(self) -> None:  # pragma: no cover - interpreter shutdown order varies
+        with contextlib.suppress(Exception):  # interpreter shutdown: modules may be gone
+            self.close()
+
+    # -- buffers ---------------------------------------------------------------------------
+    def _ensure_buffers(self, shape: tuple[int, int]) -> None:
+        if self._shape == shape:
+            return
+        rows, cols = shape
+        idx_dtype = np.uint8  # disparity_range <= 256
+        self._best = np.empty(shape, np.uint8)
+        self._best_r = np.empty(shape, np.uint8)
+        self._idx = np.empty(shape, idx_dtype)
+        self._idx_r = np.empty(shape, idx_dtype)
+        self._cm = np.empty(shape, np.uint8)
+        self._cp = np.empty(shape, np.uint8)
+        self._sum = np.empty(shape, np.uint16)  # aggregated sum over d (the mean's numerator)
+        self._colsi = np.repeat(np.arange(cols, dtype=np.int16)[None, :], rows, axis=0)
+        # Integer (CV_16SC2) remap table for the left-right check: x - d*, y.
+        self._mapxy = np.empty((rows, cols, 2), np.int16)
+        self._mapxy[..., 1] = np.arange(rows, dtype=np.int16)[:, None]
+        self._bands = self._plan_bands(rows, cols)
+        self._shape = shape
+
+    def _plan_bands(self, rows: int, cols: int) -> list[tuple[int, int]]:
+        if self.band_rows is not None:
+            h = self.band_rows
+        elif self.threads == 1:
+            h = rows  # measured: one thread gains nothing from bands, only halo work
+        else:
+            # One band per thread: measured, more bands only add halo rows (matched twice)
+            # and thread hand-offs. No thinner than four halos.
+            h = max(4 * self._halo, 16, -(-rows // self.threads))
+        h = max(1, min(h, rows))
+        n = -(-rows // h)
+        # equal bands (the last one no thinner than the others by more than a row)
+        edges = [round(i * rows / n) for i in range(n + 1)]
+        return [(edges[i], edges[i + 1]) for i in range(n) if edges[i + 1] > edges[i]]
+
+    def _buffers(self, rows: int, cols: int) -> _BandBuffers:
+        buf = getattr(self._local, "buf", None)
+        if buf is None or buf.shape[0] < rows or buf.shape[1] != cols:
+            buf = _BandBuffers((rows, cols))
+            self._local.buf = buf
+        return buf
+
+    # -- stages ----------------------------------------------------------------------------
+    def enhance(self, img: np.ndarray) -> np.ndarray:
+        """Superimpose the Laplacian-of-Gaussian response on a grey uint8 image:
+        ``I - gain / 16 * (L4 * G) * I`` saturated to uint8, with ``G`` the unnormalised
+        integer binomial (sum 16 or 256) and ``L4`` the 4-neighbour Laplacian."""
+        gain = self.params.log_gain
+        if gain == 0:
+            return img
+        # One pass of the integer LoG kernel (exact: integer weights on uint8, every partial sum
+        # below 2**24, so float32 accumulation cannot round), then the superposition with a
+        # dyadic weight (gain / 16, or / 256 for the 5-tap prefilter), rounded half to even.
+        # Both OpenCV calls are pinned against perception.stereo_reference by tests (the
+        # superposition exhaustively over every uint8 x int16 input).
+        lap = cv2.filter2D(img, cv2.CV_16S, self._log_kernel, borderType=cv2.BORDER_REPLICATE)
+        return cv2.addWeighted(img.astype(np.int16), 1.0, lap, -gain / self._log_norm, 0.0,
+                               dtype=cv2.CV_8U)
+
+    def _aggregate(self, src: np.ndarray, dst: np.ndarray, tmp: np.ndarray | None = None) -> np.ndarray:
+        """Binomial-weighted window sum (normalised) of ``src`` into ``dst`` (same dtype)."""
+        passes = self._passes
+        if tmp is None:
+            if self._tmp is None or self._tmp.shape != src.shape or self._tmp.dtype != src.dtype:
+                self._tmp = np.empty_like(src)
+            tmp = self._tmp
+        cur = src
+        for i, k in enumerate(passes):
+            # Alternate buffers so that the last pass lands in dst.
+            out = dst if (len(passes) - i) % 2 == 1 else tmp
+            if k < 0:
+                cur = cv2.blur(cur, (-k, -k), dst=out, borderType=cv2.BORDER_REPLICATE)
+            else:
+                cur = cv2.GaussianBlur(cur, (k, k), 0, dst=out, borderType=cv2.BORDER_REPLICATE)
+        return cur
+
+    def match(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Fixed-point disparity of the left image (int16, DPP per pixel, INVALID = none)."""
+        return self._run(left, right, False)[0]
+
+    def match_with_confidence(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(disparity, confidence)``: the confidence image is the certainty ratio
+        ``(mean_d C(d) - C(d*)) / C(d*)`` as uint8, ``min(255, floor(64 * ratio))`` (64 = a
+        ratio of 1; the paper's threshold 0.30 is 19), 0 where the mean is not above the
+        winner, for every pixel (also those the checks rejected), for fusion and display."""
+        return self._run(left, right, True)
+
+    def _run(self, left: np.ndarray, right: np.ndarray, want_conf: bool):
+        p = self.params
+        left, right = prepare_pair(left, right, p)
+        rows, cols = left.shape
+        if p.uses_volume:
+            return self._match_volume(left, right, want_conf)
+        self._ensure_buffers((rows, cols))
+        le = self.enhance(left)
+        re = self.enhance(right)
+        dmax = p.min_disparity + p.disparity_range - 1
+        # The right image is padded on the left so that R(x - d) is a plain view for every d.
+        # No rows are padded: each aggregation pass replicates its *own* input's edge rows, so
+        # a band at the image's top or bottom must end there too (padding once would differ).
+        lpad = le
+        rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
+        for buf in (self._best, self._best_r, self._cm, self._cp):
+            buf.fill(255)
+        self._idx.fill(0)
+        self._idx_r.fill(0)
+        bands = self._bands
+        if self.threads > 1 and len(bands) > 1:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="stereo-band")
+            for f in [self._pool.submit(self._match_band, lpad, rpad, a, b) for a, b in bands]:
+                f.result()
+        else:
+            for a, b in bands:
+                self._match_band(lpad, rpad, a, b)
+        disp = self._finish(self._idx, self._idx_r, self._best, self._cm, self._cp, self._sum,
+                            rows, cols)
+        conf = _confidence(self._sum, self._best, self._n_valid(cols)) if want_conf else None
+        return disp, conf
+
+    def _n_valid(self, cols: int) -> np.ndarray:
+        """Candidates inside the right image per column, (1, cols) int32."""
+        p = self.params
+        return np.clip(np.arange(cols) - p.min_disparity + 1, 0, p.disparity_range)[None, :].astype(np.int32)
+
+    def _match_band(self, lpad: np.ndarray, rpad: np.ndarray, a: int, b: int) -> None:
+        """Winner search for output rows ``a:b``, from input rows ``a - halo : b + halo`` (cut
+        at the image edges). Inside the image a halo as tall as the window's radius (the sum of
+        the passes' radii) makes the band's rows exactly the whole image's."""
+        p = self.params
+        halo = self._halo
+        rows, cols = lpad.shape
+        top, bottom = max(0, a - halo), min(rows, b + halo)
+        hb, hin = b - a, bottom - top
+        buf = self._buffers(hin, cols)
+        dmin, n = p.min_disparity, p.disparity_range
+        dmax = dmin + n - 1
+        sl = slice(0, hin)
+        inner = slice(a - top, a - top + hb)
+        le = lpad[top:bottom]
+        re = rpad[top:bottom]
+        ad, tmp, ssum = buf.ad[sl], buf.tmp[sl], buf.ssum[sl]
+        agg_prev, agg_cur = buf.agg[0][sl], buf.agg[1][sl]
+        mask_prev, mask_cur = buf.mask[0][:hb], buf.mask[1][:hb]
+        mask_r = buf.mask_r[:hb]
+        best, best_r = self._best[a:b], self._best_r[a:b]
+        idx, idx_r = self._idx[a:b], self._idx_r[a:b]
+        cm, cp = self._cm[a:b], self._cp[a:b]
+        ssum.fill(0)
+        mask_prev.fill(0)
+        # |L - R| is stretched by 2^k with saturation (which truncates it at 255 >> k), so the
+        # integer Gaussian passes keep k fractional bits. (Two saturating adds beat cv2.LUT.)
+        doublings = p.cost_doublings
+        for k in range(n):
+            d = dmin + k
+            cv2.absdiff(le, re[:, dmax - d: dmax - d + cols], dst=ad)
+            for _ in range(doublings):
+                cv2.add(ad, ad, dst=ad)
+            # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
+            # aggregating once afterwards saves a wide accumulator per slice. Left pixels
+            # x < d have no partner in the right image at this disparity: they count for
+            # nothing in the mean and can never win.
+            if d > 0:
+                ad[:, :d] = 0
+                np.add(ssum, ad, out=ssum)
+                ad[:, :d] = BORDER_COST
+            else:
+                np.add(ssum, ad, out=ssum)
+            c = self._aggregate(ad, agg_cur, tmp)[inner]
+            # Left-referenced running minimum (strict: ties keep the smaller disparity). The
+            # winners' mask becomes "k where new winner, else 0" (min with k); as k only grows,
+            # max(idx, mask) then writes k exactly at the new winners. (At k = 0 the mask is all
+            # zero, which only loses the d*+1 cost of winners at d = 0, never used.)
+            cv2.compare(c, best, cv2.CMP_LT, dst=mask_cur)
+            cv2.min(c, best, dst=best)
+            cv2.min(mask_cur, k, dst=mask_cur)
+            cv2.max(idx, mask_cur, dst=idx)
+            if k > 0:
+                cv2.copyTo(agg_prev[inner], mask_cur, cm)   # cost at d*-1 for new winners
+                cv2.copyTo(c, mask_prev, cp)                # cost at d*+1 for last slice's winners
+            # Right-referenced: right pixel xr matches left pixel xr + d.
+            w = cols - d
+            if w > 0:
+                cs, br, mr, ir = c[:, d:], best_r[:, :w], mask_r[:, :w], idx_r[:, :w]
+                cv2.compare(cs, br, cv2.CMP_LT, dst=mr)
+                cv2.min(cs, br, dst=br)
+                cv2.min(mr, k, dst=mr)
+                cv2.max(ir, mr, dst=ir)
+            agg_prev, agg_cur = agg_cur, agg_prev
+            mask_prev, mask_cur = mask_cur, mask_prev
+        # sum_d SAD(d), aggregated like the costs
+        t0, t1 = buf.tmp16[0][sl], buf.tmp16[1][sl]
+        self._sum[a:b] = self._aggregate(ssum, t0, t1)[inner]
+
+    def _finish(self, idx, idx_r, best, cm, cp, ssum, rows, cols) -> np.ndarray:
+        """Certainty test, left-right check and sub-pixel refinement, in integer arithmetic."""
+        p = self.params
+        n, dmin = p.disparity_range, p.min_disparity
+        # Certainty: (mean - c0) / c0 >= t  <=>  S * q >= (q + r) * n * c0 with t = r / q in
+        # lowest terms and S = sum_d SAD(d) over the candidates inside the right image.
+        t = Fraction(p.certainty_threshold).limit_denominator(1000)
+        q, r = t.denominator, t.numerator
+        # Both conditions are thresholds on S that depend only on c0 (uint8): one table gives
+        # the smallest S that passes, ceil((q + r) * n * c0 / q) and n * c0 + 1 (cert > 0 -- a
+        # blank wall, where every candidate costs the same, is never certain).
+        c0s = np.arange(256, dtype=np.int64)
+        need = np.maximum(-((-(q + r) * n * c0s) // q), n * c0s + 1)
+        lut = np.minimum(need, 65535).astype(np.uint16)  # S <= 256 * 252 < 65535: never passes
+        ok = cv2.compare(ssum, cv2.LUT(best, lut), cv2.CMP_GE)
+        # Columns left of the full range see fewer candidates: redo them with their own count.
+        edge = min(cols, dmin + n - 1)
+        if edge > 0:
+            n_valid = np.clip(np.arange(edge) - dmin + 1, 0, n)[None, :]
+            c0e = best[:, :edge].astype(np.int32) * n_valid
+            se = ssum[:, :edge].astype(np.int32)
+            ok[:, :edge] = np.where(
+                (se * q >= (q + r) * c0e) & (se > c0e) & (n_valid > 0), 255, 0,
+            )
+        # Left-right check: the right-referenced winner at x - d* must agree. Pixels whose
+        # match falls outside the right image read the border value and fail.
+        # Integer coordinates throughout: a CV_16SC2 table with INTER_NEAREST is a plain gather.
+        xs = self._mapxy[..., 0]
+        np.subtract(self._colsi, idx, out=xs, casting="unsafe")
+        if dmin:
+            xs -= dmin
+        if p.lr_tolerance >= 0:
+            back = cv2.remap(idx_r, self._mapxy, None, cv2.INTER_NEAREST,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=LR_BORDER)
+            lr_ok = cv2.compare(cv2.absdiff(idx, back), p.lr_tolerance, cv2.CMP_LE)
+            ok = cv2.bitwise_and(ok, lr_ok)
+        else:
+            ok = cv2.bitwise_and(ok, cv2.compare(xs, 0, cv2.CMP_GE))
+        disp = (idx.astype(np.int16) + dmin) * fmt.DPP
+        if p.subpixel:
+            # Parabola through (d*-1, d*, d*+1): offset = (cm - cp) / (2 (cm + cp - 2 c0)), in
+            # DPP steps; cv2.divide rounds to nearest (halves to even) and gives 0 where the
+            # curvature is 0. It divides in floating point, but every quotient it can see here
+            # (|num| <= 255 * DPP / 2, |den| <= 510) is checked against the integer rule in
+            # tests/test_stereo_reference.py, exhaustively.
+            c0 = best.astype(np.int16)
+            cmi = cm.astype(np.int16)
+            cpi = cp.astype(np.int16)
+            den = cmi + cpi - 2 * c0
+            num = (cmi - cpi) * (fmt.DPP // 2)
+            off = cv2.divide(num, den)
+            np.clip(off, -(fmt.DPP // 2), fmt.DPP // 2, out=off)
+            # No neighbour on one side at the ends of the range: keep the whole pixel.
+            off[(idx == 0) | (idx == n - 1)] = 0
+            disp += off
+        out = np.full((rows, cols), fmt.INVALID, fmt.DTYPE)
+        cv2.copyTo(disp, ok, out)
+        if p.speckle_size > 0:
+            cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
+        return out
+
+
+def compute_disparity(left: np.ndarray, right: np.ndarray, params: StereoParams | None = None) -> np.ndarray:
+    """One-shot convenience around :class:`StereoMatcher` (allocates buffers each call)."""
+    return StereoMatcher(params).match(left, right)
