@@ -155,9 +155,11 @@ class _VolumePath:
         return sv
 
     def _match_volume(self, left: np.ndarray, right: np.ndarray, want_conf: bool):
+        """Window costs (scanline-aggregated when asked), winners, the checks and the sub-pixel
+        disparity on the stored volume; ``(disparity, confidence or None)``."""
         p = self.params
-        rows, cols = left.shape
-        n, dmin = p.disparity_range, p.min_disparity
+        cols = left.shape[1]
+        n = p.disparity_range
         vol, volt = self._window_costs(left, right, p.scanline_paths == 4)
         if p.scanline_paths:
             vol = self._scanlines(vol, volt)
@@ -166,7 +168,23 @@ class _VolumePath:
         idx = np.argmin(vol, axis=1).astype(np.uint8 if n <= 256 else np.int16)
         idx_i = idx.astype(np.intp)[:, None, :]
         best = np.take_along_axis(vol, idx_i, axis=1)[:, 0, :]
-        # right-referenced winners: right pixel xr sees left pixel xr + d
+        idx_r = self._right_winners(vol)
+        ok, total = self._volume_checks(vol, idx, best, idx_r)
+        disp = self._volume_disparity(vol, idx, best)
+        out = np.where(ok, disp, fmt.INVALID).astype(fmt.DTYPE)
+        if p.speckle_size > 0:
+            cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
+        conf = None
+        if want_conf:
+            conf = _confidence(total, best, np.full((1, cols), n, np.int64))
+        return out, conf
+
+    def _right_winners(self, vol: np.ndarray) -> np.ndarray:
+        """Right-referenced winners (candidate index, uint8): right pixel xr sees left pixel
+        xr + d, so they are the volume's slices shifted by d (no second cost computation)."""
+        p = self.params
+        rows, n, cols = vol.shape
+        dmin = p.min_disparity
         big = np.iinfo(np.int16).max
         best_r = np.full((rows, cols), big, np.int16)
         idx_r = np.zeros((rows, cols), np.uint8)
@@ -181,6 +199,16 @@ class _VolumePath:
             cv2.compare(cs, br, cv2.CMP_LT, dst=mr)
             cv2.min(cs, br, dst=br)
             cv2.add(zeros[:, :w], k, dst=idx_r[:, :w], mask=mr)
+        return idx_r
+
+    def _volume_checks(self, vol: np.ndarray, idx: np.ndarray, best: np.ndarray,
+                       idx_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pixels that pass uniqueness, certainty and the left-right check (bool), and the
+        summed cost over the candidates (int64, the confidence's numerator)."""
+        p = self.params
+        rows, cols = idx.shape
+        n, dmin = p.disparity_range, p.min_disparity
+        big = np.iinfo(np.int16).max
         ok = np.ones((rows, cols), bool)
         # uniqueness: every candidate more than one step from the winner costs u % more
         if p.uniqueness_ratio:
@@ -208,6 +236,13 @@ class _VolumePath:
             ok &= np.abs(idx.astype(np.int64) - back) <= p.lr_tolerance
         else:
             ok &= inside
+        return ok, total
+
+    def _volume_disparity(self, vol: np.ndarray, idx: np.ndarray, best: np.ndarray) -> np.ndarray:
+        """The winners as fixed-point disparity (int32), refined by the parabola through the
+        neighbouring costs when ``subpixel`` (integer division rounded half to even)."""
+        p = self.params
+        n, dmin = p.disparity_range, p.min_disparity
         disp = (idx.astype(np.int32) + dmin) * fmt.DPP
         if p.subpixel:
             k_i = idx.astype(np.intp)
@@ -218,10 +253,4 @@ class _VolumePath:
             np.clip(off, -(fmt.DPP // 2), fmt.DPP // 2, out=off)
             off[(idx == 0) | (idx == n - 1)] = 0
             disp += off
-        out = np.where(ok, disp, fmt.INVALID).astype(fmt.DTYPE)
-        if p.speckle_size > 0:
-            cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
-        conf = None
-        if want_conf:
-            conf = _confidence(total, best, np.full((1, cols), n, np.int64))
-        return out, conf
+        return disp
