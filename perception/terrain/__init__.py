@@ -21,8 +21,9 @@ line. This package
 frame's ground line as a tracking prior. All lines are in pixels of disparity and image rows of
 the map they were fitted on; the fixed-point format is :mod:`perception.disparity`'s.
 
-Where each stage lives: :mod:`.vdisp` (the v-disparity image), :mod:`.ground` (the ground line
-and the fit's search limits), :mod:`.ground_fit` (the Hough vote, the refinement and the checks),
+Where each stage lives: :mod:`.vdisp` (the v-disparity image), :mod:`.ground` (the ground
+line and the fit's search limits), :mod:`.hough` (the vote for candidate lines),
+:mod:`.ground_fit` (their refinement and checks, the tracking, the near-row search),
 :mod:`.band` (the band, the obstacle image and the pixel labels), :mod:`.features` (the feature
 specs and their computation) and :mod:`.analyzer` (the stages chained, with tracking and roll).
 """
