@@ -23,9 +23,9 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.camera.cli",
     "perception.fusion_eval",
     "models.cli",
-    "robot.sim.cli",
+    "robot.tools.dataset_cli",
     "robot.run",
-    "robot.replay_check",
+    "robot.tools.replay_check",
     "robot.verdict",
     "firmware_link.cli",
 )
@@ -37,12 +37,12 @@ BENCH_TARGETS: dict[str, str] = {
     "fusion": "perception.fusion_eval:bench_fusion",
     "model": "models.bench:bench_model",
     "link": "firmware_link.bench:bench_link",
-    "sim": "robot.sim.bench:bench_sim",
+    "sim": "robot.tools.sim_bench:bench_sim",
     "terrain": "perception.terrain_bench:bench_terrain",
-    "loop": "robot.bench:bench_loop",
-    "depth": "robot.depth_bench:bench_depth",
-    "live": "robot.live.bench:bench_live",
-    "soak": "robot.soak:bench_soak",
+    "loop": "robot.tools.loop_bench:bench_loop",
+    "depth": "robot.tools.depth_bench:bench_depth",
+    "live": "robot.tools.live_bench:bench_live",
+    "soak": "robot.tools.soak:bench_soak",
 }
 
 

@@ -8,7 +8,7 @@ import csv
 import numpy as np
 import pytest
 
-from robot.depth_bench import bench_depth, error_curve
+from robot.tools.depth_bench import bench_depth, error_curve
 
 
 def test_error_curve_bins_median_and_p90():

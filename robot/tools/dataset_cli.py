@@ -65,8 +65,8 @@ def _csv(text: str) -> list[str]:
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    from .dataset import DatasetConfig, generate
-    from .rig import RigConfig
+    from ..sim.dataset import DatasetConfig, generate
+    from ..sim.rig import RigConfig
 
     rig = RigConfig(width=args.width, height=args.height,
                     noise_sigma=0.0 if args.no_noise else 1.0)
@@ -85,7 +85,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 
 def _cmd_sheet(args: argparse.Namespace) -> int:
-    from .sheet import contact_sheet
+    from .contact_sheet import contact_sheet
 
     path = contact_sheet(args.folder, args.out, args.count, args.columns, every=args.every)
     print(path)

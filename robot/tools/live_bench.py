@@ -43,7 +43,7 @@ def _run(out: Path, duration: float, seed: int, live: bool) -> tuple[float, int,
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     if live:
-        from .client import watch
+        from ..live.client import watch
 
         got = asyncio.run(watch(f"ws://127.0.0.1:{ws}", until=lambda: proc.poll() is not None,
                                 keep=()))

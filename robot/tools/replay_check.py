@@ -27,10 +27,10 @@ from typing import Any
 from firmware_link import protocol as P
 from firmware_link.errors import LinkError
 from perception.camera.base import EndOfStream
-from perception.errors import FrameError, PerceptionError
+from perception.errors import FrameError
 
-from .errors import RobotError
-from .recording import END_TOPIC, STEP_TOPIC, status_from_dict
+from ..errors import RobotError
+from ..recording import END_TOPIC, STEP_TOPIC, status_from_dict
 
 
 class ReplayError(RobotError):
@@ -205,7 +205,7 @@ class ReplayLink:
         if name == "search":
             from firmware_link.simbase import pattern_to_message
 
-            from .recording import message_dict
+            from ..recording import message_dict
 
             entry["args"] = message_dict(pattern_to_message(args[0]))
         elif args:
@@ -255,7 +255,7 @@ def _pipeline_kwargs(overrides: dict[str, str]):
 
     from perception.stereo import StereoParams
 
-    from .pipeline import PerceptionPipeline
+    from ..pipeline import PerceptionPipeline
 
     allowed = {n for n, p in inspect.signature(PerceptionPipeline.__init__).parameters.items()
                if p.kind is p.KEYWORD_ONLY and n not in ("clock",)}
@@ -291,10 +291,10 @@ def replay_check(path: str | Path, *, overrides: dict[str, str] | None = None,
     from perception.stereo import StereoParams
     from perception.terrain import DEFAULT_SPEC
 
-    from .config import RobotConfig
-    from .loop import RobotLoop
-    from .mission import pattern_from_config
-    from .pipeline import PerceptionPipeline
+    from ..config import RobotConfig
+    from ..loop import RobotLoop
+    from ..mission import pattern_from_config
+    from ..pipeline import PerceptionPipeline
 
     path = Path(path)
     run = load_run(path)
@@ -377,18 +377,8 @@ def _cmd_replay_check(args: argparse.Namespace) -> int:
             print(f"stereotrav replay-check: --set takes KEY=VALUE, got {item!r}", file=sys.stderr)
             return 2
         overrides[key.strip()] = value.strip()
-    try:
-        res = replay_check(args.recording, overrides=overrides, model=args.model)
-    except (RobotError, PerceptionError, LinkError) as exc:
-        print(f"stereotrav replay-check: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # typed model errors carry their own message
-        from models.errors import ModelError
-
-        if isinstance(exc, ModelError):
-            print(f"stereotrav replay-check: {exc}", file=sys.stderr)
-            return 2
-        raise
+    # a typed error (a damaged header, a missing model) ends in robot.cli.main: one line, exit 2
+    res = replay_check(args.recording, overrides=overrides, model=args.model)
     for n in res.notes:
         print(f"replay-check: {n}")
     if res.damaged:

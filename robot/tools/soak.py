@@ -30,19 +30,9 @@ def _fds() -> int:
 
 
 def bench_soak(argv: list[str] | None = None) -> int:
+    """The steps: render the frames once, run the loop on them for ``--frames`` steps sampling
+    memory and descriptors, print the first window against the last."""
     import cv2
-
-    from firmware_link import open_link
-    from models.runtime import TraversabilityClassifier
-    from perception.camera.base import CameraInfo, StereoSource, now
-    from perception.terrain import DEFAULT_SPEC
-
-    from .bench import _frames
-    from .config import RobotConfig
-    from .loop import RobotLoop
-    from .mission import pattern_from_config
-    from .pipeline import PerceptionPipeline
-    from .run import shipped_model_path
 
     ap = argparse.ArgumentParser(prog="stereotrav bench soak")
     ap.add_argument("--frames", type=int, default=10000)
@@ -51,6 +41,23 @@ def bench_soak(argv: list[str] | None = None) -> int:
     if args.frames < 2 * args.window:
         ap.error("--frames must be at least twice --window")
     cv2.setNumThreads(1)
+    camera, pipe = _memory_camera()
+    loop, lat, rss, fds, wall = _soak(camera, pipe, args.frames, args.window)
+    _report(loop, lat, rss, fds, wall, args.frames, args.window)
+    return 0
+
+
+def _memory_camera():
+    """``(camera, pipeline)``: eight rendered frames with device-style disparity attached,
+    replayed from memory with fresh seq and host times, and the pipeline that matched them."""
+    from models.runtime import TraversabilityClassifier
+    from perception.camera.base import CameraInfo, StereoSource, now
+    from perception.terrain import DEFAULT_SPEC
+
+    from ..pipeline import PerceptionPipeline
+    from ..run import shipped_model_path
+    from .loop_bench import _frames
+
     frames, calib = _frames(8)
     clf = TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
     pipe = PerceptionPipeline(calib, clf, DEFAULT_SPEC)
@@ -71,8 +78,19 @@ def bench_soak(argv: list[str] | None = None) -> int:
             self.n += 1
             return dataclasses.replace(f, seq=self.n, host_time=now())
 
+    return Replay(), pipe
+
+
+def _soak(camera, pipe, n_frames: int, window: int):
+    """Run the loop against the simulated base on a pty for ``n_frames`` steps; ``(loop, step
+    latencies, RSS samples, fd samples, wall seconds)``, a sample every 100 steps."""
+    from firmware_link import open_link
+
+    from ..config import RobotConfig
+    from ..loop import RobotLoop
+    from ..mission import pattern_from_config
+
     link = open_link("pty://")
-    camera = Replay()
     cfg = RobotConfig(spacing=2.0, legs=64, blocked_timeout=1000.0, deadman_ms=2000)
     loop = RobotLoop(camera, link, pipe, cfg)
     lat: list[float] = []
@@ -81,27 +99,32 @@ def bench_soak(argv: list[str] | None = None) -> int:
     t_start = time.monotonic()
     try:
         loop.start(pattern_from_config(cfg))
-        for i in range(args.frames):
+        for i in range(n_frames):
             a = time.perf_counter()
             loop.step()
             lat.append(time.perf_counter() - a)
             if i % 100 == 99:
                 rss.append(_rss_mb())
                 fds.append(_fds())
-            if len(loop.records) > 2 * args.window:
-                del loop.records[: args.window]  # the report keeps them; a soak must not
+            if len(loop.records) > 2 * window:
+                del loop.records[: window]  # the report keeps them; a soak must not
     finally:
         loop.safe_stop()
         link.close()
-    wall = time.monotonic() - t_start
-    w = args.window
+    return loop, lat, rss, fds, time.monotonic() - t_start
+
+
+def _report(loop, lat: list[float], rss: list[float], fds: list[int], wall: float,
+            n_frames: int, window: int) -> None:
+    """The first ``window`` steps against the last: memory, descriptors, latency."""
+    w = window
     first, last = np.asarray(lat[:w]) * 1e3, np.asarray(lat[-w:]) * 1e3
     k = max(1, w // 100)  # samples per window
     rss_growth = float(np.median(rss[-k:]) - np.median(rss[k:2 * k])) if len(rss) >= 3 * k else float("nan")
     fd_growth = int(max(fds[-k:]) - max(fds[:k]))
     p50a, p99a, p50b, p99b = (float(np.percentile(first, 50)), float(np.percentile(first, 99)),
                               float(np.percentile(last, 50)), float(np.percentile(last, 99)))
-    print(f"soak: {args.frames} loop steps in {wall:.0f} s ({args.frames / wall:.1f} steps/s), "
+    print(f"soak: {n_frames} loop steps in {wall:.0f} s ({n_frames / wall:.1f} steps/s), "
           f"load average {os.getloadavg()[0]:.1f} (machine shared)")
     print(f"  resident memory: {rss[0]:.1f} MB after 100 steps, {rss[-1]:.1f} MB at the end; "
           f"growth after the first {w} steps {rss_growth:+.1f} MB (goal < 20 MB)")
@@ -111,4 +134,3 @@ def bench_soak(argv: list[str] | None = None) -> int:
           f"(goal within 1.20)")
     print(f"  link errors {loop.link_errors}, FAILSAFE events {len(loop.failsafe_events)}, "
           f"stops {loop.decider.stops}")
-    return 0

@@ -22,10 +22,10 @@ from perception.bench import cpu_model as _cpu_model
 
 
 def bench_sim(argv: Sequence[str]) -> int:
-    from .dataset import DatasetConfig, make_sample
-    from .rig import RigConfig
-    from .scene import SceneSpec
-    from .world import SimWorld
+    from ..sim.dataset import DatasetConfig, make_sample
+    from ..sim.rig import RigConfig
+    from ..sim.scene import SceneSpec
+    from ..sim.world import SimWorld
 
     ap = argparse.ArgumentParser(prog="stereotrav bench sim")
     ap.add_argument("--scenes", type=int, default=8)
@@ -72,9 +72,9 @@ def _robot_costs(world: str, rig) -> tuple[float, float, float]:
     from firmware_link.patterns import PatternKind, SearchPattern
 
     from ..simulation import world_scene_for
-    from .body import BodyConfig
-    from .scene import SceneSpec
-    from .world import SimWorld
+    from ..sim.body import BodyConfig
+    from ..sim.scene import SceneSpec
+    from ..sim.world import SimWorld
 
     pattern = SearchPattern(PatternKind.EXPANDING_SQUARE, 1.2, 4, 0.3, 0.0)
     out = []

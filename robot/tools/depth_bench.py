@@ -49,6 +49,8 @@ def error_curve(true_m: np.ndarray, err_m: np.ndarray, edges: np.ndarray, min_co
 
 
 def bench_depth(argv: Sequence[str] | None = None) -> int:
+    """The steps: render the scenes and pool each matcher's depth errors, bin them, write the
+    CSV and the plot, print the table."""
     ap = argparse.ArgumentParser(prog="stereotrav bench depth")
     ap.add_argument("--scenes", type=int, default=6, help="simulated scenes (default 6)")
     ap.add_argument("--seed", type=int, default=7)
@@ -64,61 +66,14 @@ def bench_depth(argv: Sequence[str] | None = None) -> int:
         print(f"stereotrav bench depth: bad arguments (matchers {bad or names}, scenes "
               f"{args.scenes}, bin {args.bin}, max distance {args.max_distance})", file=sys.stderr)
         return 2
-    import cv2
-
-    from perception.terrain import DEFAULT_SPEC
-    from robot.pipeline import make_host_matcher
-    from robot.sim.dataset import DatasetConfig, make_sample
-
-    cv2.setNumThreads(1)
-    cfg = DatasetConfig(scenes=args.scenes, seed=args.seed)
-    hosts = {m: make_host_matcher(m, DEFAULT_SPEC) for m in names}
-    pooled: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {m: ([], []) for m in names}
-    cal = None
-    for i in range(args.scenes):
-        sample = make_sample(cfg, i)
-        r = sample.render
-        cal = r.calibration
-        for m, host in hosts.items():
-            t, e = depth_errors(host(r.left, r.right), r.depth, cal.f, cal.baseline)
-            pooled[m][0].append(t)
-            pooled[m][1].append(e)
+    pooled, cal = _pooled_errors(names, args.scenes, args.seed)
     edges = np.arange(0.0, args.max_distance + 1e-9, args.bin)
     curves = {m: error_curve(np.concatenate(t), np.concatenate(e), edges) for m, (t, e) in pooled.items()}
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / "depth_error.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["matcher", "lo_m", "hi_m", "count", "median_m", "p90_m"])
-        for m, rows in curves.items():
-            for row in rows:
-                w.writerow([m, row["lo_m"], row["hi_m"], row["count"],
-                            f"{row['median_m']:.4f}", f"{row['p90_m']:.4f}"])
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for m, rows in curves.items():
-        c = [(r["lo_m"] + r["hi_m"]) / 2 for r in rows]
-        line, = ax.plot(c, [r["median_m"] for r in rows], "-o", ms=3, label=f"{m} median")
-        ax.plot(c, [r["p90_m"] for r in rows], "--", color=line.get_color(), label=f"{m} 90th pct")
-    if cal is not None:  # one disparity step of the fixed-point format, as a floor
-        zs = np.linspace(max(args.bin / 2, 0.2), args.max_distance, 50)
-        ax.plot(zs, zs ** 2 / (cal.f * cal.baseline) / fmt.DPP, ":", color="grey",
-                label="1/16 px quantisation")
-    ax.set_xlabel("true distance (m)")
-    ax.set_ylabel("absolute depth error (m)")
-    ax.set_title(f"depth error vs distance: {args.scenes} simulated scenes"
-                 + (f", f={cal.f:.0f} px, B={cal.baseline:.3f} m" if cal else ""))
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "depth_error.png", dpi=110)
-    plt.close(fig)
-
+    _write_csv(out / "depth_error.csv", curves)
+    _plot(out / "depth_error.png", curves, cal, args.scenes, args.bin, args.max_distance)
     print(f"depth error vs distance: {args.scenes} simulated scenes (seed {args.seed}), "
           f"calibration f={cal.f:.1f} px B={cal.baseline:.3f} m, {os.cpu_count()} cores")
     print("  " + f"{'bin (m)':>11s} " + " ".join(f"{m + ' med/p90 (m)':>26s}" for m in names))
@@ -130,3 +85,66 @@ def bench_depth(argv: Sequence[str] | None = None) -> int:
         print(f"  {edges[b]:4.1f}-{edges[b + 1]:4.1f} m  " + "  ".join(cells))
     print(f"wrote {out / 'depth_error.png'} and {out / 'depth_error.csv'}")
     return 0
+
+
+def _pooled_errors(names: list[str], scenes: int, seed: int):
+    """``({matcher: (true depths, errors) per scene}, calibration)`` over ``scenes`` rendered
+    scenes of the dataset generator."""
+    import cv2
+
+    from perception.terrain import DEFAULT_SPEC
+    from robot.pipeline import make_host_matcher
+    from robot.sim.dataset import DatasetConfig, make_sample
+
+    cv2.setNumThreads(1)
+    cfg = DatasetConfig(scenes=scenes, seed=seed)
+    hosts = {m: make_host_matcher(m, DEFAULT_SPEC) for m in names}
+    pooled: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {m: ([], []) for m in names}
+    cal = None
+    for i in range(scenes):
+        sample = make_sample(cfg, i)
+        r = sample.render
+        cal = r.calibration
+        for m, host in hosts.items():
+            t, e = depth_errors(host(r.left, r.right), r.depth, cal.f, cal.baseline)
+            pooled[m][0].append(t)
+            pooled[m][1].append(e)
+    return pooled, cal
+
+
+def _write_csv(path: Path, curves: dict[str, list[dict[str, float]]]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["matcher", "lo_m", "hi_m", "count", "median_m", "p90_m"])
+        for m, rows in curves.items():
+            for row in rows:
+                w.writerow([m, row["lo_m"], row["hi_m"], row["count"],
+                            f"{row['median_m']:.4f}", f"{row['p90_m']:.4f}"])
+
+
+def _plot(path: Path, curves: dict[str, list[dict[str, float]]], cal, scenes: int,
+          bin_m: float, max_distance: float) -> None:
+    """Median and 90th percentile per matcher against distance, over the quantisation floor."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for m, rows in curves.items():
+        c = [(r["lo_m"] + r["hi_m"]) / 2 for r in rows]
+        line, = ax.plot(c, [r["median_m"] for r in rows], "-o", ms=3, label=f"{m} median")
+        ax.plot(c, [r["p90_m"] for r in rows], "--", color=line.get_color(), label=f"{m} 90th pct")
+    if cal is not None:  # one disparity step of the fixed-point format, as a floor
+        zs = np.linspace(max(bin_m / 2, 0.2), max_distance, 50)
+        ax.plot(zs, zs ** 2 / (cal.f * cal.baseline) / fmt.DPP, ":", color="grey",
+                label="1/16 px quantisation")
+    ax.set_xlabel("true distance (m)")
+    ax.set_ylabel("absolute depth error (m)")
+    ax.set_title(f"depth error vs distance: {scenes} simulated scenes"
+                 + (f", f={cal.f:.0f} px, B={cal.baseline:.3f} m" if cal else ""))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -8,8 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .dataset import read_labels
-from .errors import DatasetError
+from ..sim.dataset import read_labels
+from ..sim.errors import DatasetError
 
 #: Outline colours (BGR) per mask class: obstacle red, negative obstacle magenta.
 _TINT = {1: (60, 170, 60), 2: (40, 40, 230), 3: (220, 40, 220)}
