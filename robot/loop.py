@@ -19,7 +19,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 from firmware_link.protocol import State
 from models.errors import ModelError
@@ -79,6 +79,16 @@ class StepRecord:
         """The fields that must repeat exactly in a replay (no wall-clock values)."""
         return (self.seq, self.healthy, self.traversable, self.ground, self.command,
                 round(self.v, 3), round(self.w, 3), self.mode)
+
+
+class _Perceived(NamedTuple):
+    """What one step's perception stage produced."""
+
+    seq: int | None                 # the frame's seq, None when no frame came
+    out: PerceptionOutput | None    # this step's output, None without a frame or on an error
+    read_ms: float                  # time spent waiting for the frame
+    now: float                      # the loop's clock right after the read
+    error: str | None               # why perception could not judge the frame
 
 
 class RobotLoop:
@@ -297,6 +307,20 @@ class RobotLoop:
 
     # -- one iteration ---------------------------------------------------------------------
     def step(self, read_timeout: float | None = None) -> StepRecord:
+        """One iteration, in the loop's stages: perception on the next frame, health of the
+        inputs (base STATUS, FAILSAFE, camera and link), the decision, the commands on the
+        link, the record. Each stage runs its checks and sends its messages in the order the
+        safety case was written for; the stages only name them."""
+        seen = self._perceive(self._read_timeout(read_timeout))
+        status = self._status(seen.now)
+        self._watch_failsafe(status, seen.now)
+        healthy, reasons, odom = self._judge_health(status, seen)
+        cmd, reason = self._decide(seen, status, healthy, reasons, odom)
+        self._command(cmd, seen.now)
+        return self._record(seen, healthy, cmd, reason, odom)
+
+    def _read_timeout(self, read_timeout: float | None) -> float:
+        """How long this step waits for its frame."""
         cfg = self.cfg
         timeout = self.read_timeout_s if read_timeout is None else read_timeout
         last = self.camera_health.last_valid_time
@@ -304,6 +328,12 @@ class RobotLoop:
             # Real time: wait no longer than until the camera goes stale, so the STOP for a
             # stalled camera goes out as soon as it is due.
             timeout = min(timeout, max(0.0, last + cfg.camera_timeout - self.clock()) + 0.005)
+        return timeout
+
+    def _perceive(self, timeout: float) -> _Perceived:
+        """Perception: read the next frame (heartbeating while waiting), run the pipeline on it
+        and update the camera's health; keep the newest output and steering."""
+        cfg = self.cfg
         out: PerceptionOutput | None = None
         seq = None
         t_read = time.perf_counter()
@@ -335,21 +365,22 @@ class RobotLoop:
                 self.camera_health.update(stamp, valid=False)
         if out is not None:
             self.last_output = out
-        status = self._status(now)
-        self._watch_failsafe(status, now)
-        # Camera and link health gate everything. A missing ground line is not a sensor fault:
-        # it is what an obstacle filling the view looks like, so it makes the frame
-        # non-traversable (STOP) while still letting a detour rotate in place to look for a
-        # free heading; forward motion needs a frame with ground that says go.
-        reasons = [r for r in (perception_error, self.camera_health.why_not(now),
+        if out is not None and out.fusion is not None and out.fusion.steering is not None:
+            self._last_steer = out.fusion.steering
+        return _Perceived(seq, out, read_ms, now, perception_error)
+
+    def _judge_health(self, status, seen: _Perceived,
+                      ) -> tuple[bool, list[str], tuple[float, float, float] | None]:
+        """Health: ``(healthy, reasons, odometry)``. Camera and link health gate everything."""
+        now = seen.now
+        # A missing ground line is not a sensor fault: it is what an obstacle filling the view
+        # looks like, so it makes the frame non-traversable (STOP, in :meth:`_decide`) while
+        # still letting a detour rotate in place to look for a free heading; forward motion
+        # needs a frame with ground that says go.
+        reasons = [r for r in (seen.error, self.camera_health.why_not(now),
                                self.link_health.why_not(now)) if r]
         if status is None and not any(r.startswith("link") for r in reasons):
             reasons.append("link: no fresh STATUS")
-        cur = self.last_output
-        fresh = out is not None
-        if out is not None and out.fusion is not None and out.fusion.steering is not None:
-            self._last_steer = out.fusion.steering
-        steer = self._last_steer
         odom = None
         if status is not None:
             odom = (status.x_mm / 1000.0, status.y_mm / 1000.0, status.heading_mrad / 1000.0)
@@ -357,6 +388,15 @@ class RobotLoop:
                 reasons.append("base in FAILSAFE")
         healthy = not reasons
         self._track_healthy(healthy or reasons == ["base in FAILSAFE"], now)
+        return healthy, reasons, odom
+
+    def _decide(self, seen: _Perceived, status, healthy: bool, reasons: list[str],
+                odom: tuple[float, float, float] | None) -> tuple[Command, str]:
+        """Decision: the command for this step and the reason the inputs give."""
+        now = seen.now
+        cur = self.last_output
+        fresh = seen.out is not None
+        steer = self._last_steer
         traversable = bool(cur.traversable) if (cur is not None and fresh) else False
         if reasons:
             reason = "; ".join(reasons)
@@ -386,6 +426,11 @@ class RobotLoop:
                 cmd = Command("none")
         else:
             cmd = self.decider.step(inp)
+        return cmd, reason
+
+    def _command(self, cmd: Command, now: float) -> None:
+        """Commands: send ``cmd`` (and a heartbeat when due); in lock-step, a barrier after a
+        failed send."""
         errors = self.link_errors
         self._send(cmd, now)
         if self.poll_status and self.link_errors > errors:
@@ -397,12 +442,20 @@ class RobotLoop:
                     break
                 except Exception as exc:  # noqa: BLE001
                     log.warning("link: barrier GET_STATUS failed: %s", exc)
+
+    def _record(self, seen: _Perceived, healthy: bool, cmd: Command, reason: str,
+                odom: tuple[float, float, float] | None) -> StepRecord:
+        """Record: the step's StepRecord, kept and handed to ``on_step``."""
+        cur = self.last_output
+        fresh = seen.out is not None
+        out = seen.out
         rec = StepRecord(
-            t=now, seq=seq, healthy=healthy, traversable=(cur.traversable if fresh else None),
+            t=seen.now, seq=seen.seq, healthy=healthy,
+            traversable=(cur.traversable if fresh else None),
             ground=(cur.ground_found if fresh else None),
             decision=(cur.decision if fresh else None), command=cmd.kind, v=cmd.v_mps,
             w=cmd.w_radps, mode=self.decider.mode.value, reason=cmd.reason or reason, odom=odom,
-            timings_ms=(dict(out.timings_ms, camera=read_ms) if out is not None else {}),
+            timings_ms=(dict(out.timings_ms, camera=seen.read_ms) if out is not None else {}),
             wall=self.wall(),
         )
         self.records.append(rec)
