@@ -127,6 +127,18 @@ def write_report(out: Path, summary: dict[str, Any], stages_ms: dict[str, list[f
     return summary
 
 
+def write_decisions(path: Path, records, t0: float, wall0: float) -> None:
+    """``decisions.csv``: one row per loop step, times relative to the mission's start (``t``
+    on the loop's clock, ``wall`` on the wall clock)."""
+    path.write_text(
+        "t,wall,seq,healthy,traversable,ground,decision,command,v,w,mode,reason\n" + "".join(
+            f"{r.t - t0:.3f},{(r.wall or wall0) - wall0:.3f},{'' if r.seq is None else r.seq},{int(r.healthy)},"
+            f"{'' if r.traversable is None else int(r.traversable)},"
+            f"{'' if r.ground is None else int(r.ground)},"
+            f"{'' if r.decision is None else f'{r.decision:.4f}'},{r.command},{r.v:.3f},{r.w:.3f},"
+            f"{r.mode},\"{r.reason}\"\n" for r in records))
+
+
 def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return f"{v:.3f}"

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from .config import RobotConfig, load_config
-from .errors import ConfigError, RobotError
+from .errors import ConfigError
 
 log = logging.getLogger("stereotrav.run")
 
@@ -92,70 +92,148 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     ``record``: also write the whole run to this MCAP file (:mod:`robot.recording`).
     ``live``: a :class:`robot.live.LiveOptions` to serve the live view and status page.
     In simulation ``world`` names the mission world and ``base`` is ``sim`` (the Python
-    simulated base) or ``firmware`` (the C firmware under simavr)."""
+    simulated base) or ``firmware`` (the C firmware under simavr).
+
+    The steps: open the viewer, the model, the camera and the link; build the loop (with its
+    recorder and hooks); drive until the mission ends; gather the summary; write the report;
+    close everything."""
     from models.runtime import TraversabilityClassifier
     from perception.terrain import DEFAULT_SPEC
 
-    from .loop import RobotLoop
-    from .mission import coverage, pattern_from_config, pattern_polyline
+    from .mission import pattern_from_config, pattern_polyline
     from .pipeline import PerceptionPipeline, veto_params_for
-    from .report import plot_path, write_report
 
     out = Path(out or cfg.out)
     pattern = pattern_from_config(cfg)
-    viewer = None
-    if live is not None:
-        from .live import LiveView
-
-        # started first, so a viewer can connect while the simulation starts
-        viewer = LiveView(live)
-        if not quiet:
-            print(f"live: Foxglove WebSocket ws://{live.host}:{viewer.port}"
-                  + (f", status page http://{live.host}:{viewer.web.port}/" if viewer.web else ""),
-                  flush=True)
+    viewer = _open_viewer(live, quiet)
     model_path = Path(cfg.model) if cfg.model else shipped_model_path()
     spec = DEFAULT_SPEC
     classifier = TraversabilityClassifier.load(model_path, expected_spec=spec)
     simulated = cfg.camera.startswith("sim://") and cfg.link.startswith("pty://")
-    harness = None
+    harness, camera, link, world = _open_camera_and_link(
+        cfg, pattern, seed, simulated=simulated, obstacles_on_path=obstacles_on_path,
+        world=world, base=base)
+    calib = camera.camera_info.calibration
+    pipeline = PerceptionPipeline(calib, classifier, spec, matcher=cfg.matcher,
+                                  vetoes=veto_params_for(camera.camera_info))
+    samples = _ReportSamples(cfg.report_frames)
+    loop, recorder, clock = _build_loop(
+        cfg, camera, link, calib, pipeline, harness, samples, viewer, pattern, record=record,
+        run_meta={"config": cfg.to_dict(), "seed": seed, "model": str(model_path),
+                  "simulated": simulated, "obstacles_on_path": obstacles_on_path})
+    prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
+    # run.py reads the clock itself, not through the loop's (maybe recording) one: a replay
+    # gives the loop exactly the clock values the loop read
+    t0 = clock()
+    wall0 = time.monotonic()
+    pts = pattern_polyline(pattern)
+    result, exit_code, held = _drive(loop, pattern, cfg, link, clock, t0, wall0, pts,
+                                     harness=harness, viewer=viewer, quiet=quiet,
+                                     max_wall_s=max_wall_s)
+    wall_s = time.monotonic() - wall0
+    info, stages, odom_path = _mission_info(loop, cfg, link, result, model_path, pts, t0, wall_s,
+                                            simulated_clock=harness is not None)
+    if viewer is not None:
+        info["live"] = viewer.stats()
+    drawn = _sim_info(info, harness, cfg, pts, seed, world, base, odom_path)
+    summary = _write_run_report(out, cfg, info, stages, samples, pts, odom_path, drawn, loop,
+                                t0, wall0)
+    if recorder is not None:
+        recorder.close({k: v for k, v in summary.items() if k not in ("latency", "config")})
+        summary["recording"] = str(recorder.path)
+    _close_camera_and_link(harness, camera, link)
+    for sig, h in held.items():
+        signal.signal(sig, h)
+    if prev is not None:
+        signal.signal(signal.SIGTERM, prev)
+    summary["records"] = loop.records
+    summary["exit_code"] = exit_code
+    return summary
+
+
+def _open_viewer(live: Any, quiet: bool):
+    """The live view and status page, or None without ``live``."""
+    if live is None:
+        return None
+    from .live import LiveView
+
+    # started first, so a viewer can connect while the simulation starts
+    viewer = LiveView(live)
+    if not quiet:
+        print(f"live: Foxglove WebSocket ws://{live.host}:{viewer.port}"
+              + (f", status page http://{live.host}:{viewer.web.port}/" if viewer.web else ""),
+              flush=True)
+    return viewer
+
+
+def _open_camera_and_link(cfg: RobotConfig, pattern, seed: int, *, simulated: bool,
+                          obstacles_on_path: int, world: str | None, base: str):
+    """``(harness, camera, link, world)``: the simulation harness's camera and link (and the
+    mission world's name), or the camera and link the config names (harness None)."""
     if simulated:
-        from .simulation import obstacle_footprints, open_sim_harness
+        from .simulation import open_sim_harness
 
         world = sim_world_name(cfg, world)
         harness = open_sim_harness(pattern, seed, obstacles_on_path=obstacles_on_path,
                                    deadman_ms=cfg.deadman_ms, world=world, base=base)
-        camera, link = harness.camera, harness.link
+        return harness, harness.camera, harness.link, world
+    from firmware_link import open_link
+    from perception.camera import open_camera
+
+    camera = open_camera(cfg.camera)
+    try:
+        link = open_link(cfg.link, auto_heartbeat_s=None)  # the loop owns liveness
+    except BaseException:
+        camera.close()
+        raise
+    return None, camera, link, world
+
+
+def _close_camera_and_link(harness, camera, link) -> None:
+    if harness is not None:
+        harness.close()
     else:
-        from firmware_link import open_link
-        from perception.camera import open_camera
-
-        camera = open_camera(cfg.camera)
-        try:
-            link = open_link(cfg.link, auto_heartbeat_s=None)  # the loop owns liveness
-        except BaseException:
+        with contextlib.suppress(Exception):
+            link.close()
+        with contextlib.suppress(Exception):
             camera.close()
-            raise
-    calib = camera.camera_info.calibration
-    pipeline = PerceptionPipeline(calib, classifier, spec, matcher=cfg.matcher,
-                                  vetoes=veto_params_for(camera.camera_info))
-    frames_kept: list[tuple[str, np.ndarray]] = []
-    stop_points: list[tuple[float, float]] = []
-    keep_every = 25
 
-    def on_step(rec, output):
+
+class _ReportSamples:
+    """What the report keeps from the steps: sample overlay frames (every ``KEEP_EVERY``-th and
+    the stops) and the points where the robot stopped for an obstacle."""
+
+    KEEP_EVERY = 25
+
+    def __init__(self, report_frames: int) -> None:
+        self.report_frames = report_frames
+        self.frames: list[tuple[str, np.ndarray]] = []
+        self.stop_points: list[tuple[float, float]] = []
+
+    def on_step(self, rec, output) -> None:
+        frames_kept, stop_points = self.frames, self.stop_points
         if rec.command == "stop" and rec.odom is not None and (
                 not stop_points or np.hypot(rec.odom[0] - stop_points[-1][0],
                                             rec.odom[1] - stop_points[-1][1]) > 0.3):
             if rec.mode == "stopped" and rec.reason == "obstacle ahead":
                 stop_points.append(rec.odom[:2])
         if output is not None and output.fusion is not None and rec.seq is not None and (
-                rec.seq % keep_every == 1 or (rec.command == "stop" and len(frames_kept) < cfg.report_frames)):
-            if len(frames_kept) < cfg.report_frames * 3:
+                rec.seq % self.KEEP_EVERY == 1
+                or (rec.command == "stop" and len(frames_kept) < self.report_frames)):
+            if len(frames_kept) < self.report_frames * 3:
                 from perception.fusion import overlay
 
                 img = output.image if output.image.ndim == 3 else np.dstack([output.image] * 3)
                 frames_kept.append((f"frame_{rec.seq:05d}_{rec.mode}",
                                     overlay(img, output.fusion.classes)))
+
+
+def _build_loop(cfg: RobotConfig, camera, link, calib, pipeline, harness,
+                samples: _ReportSamples, viewer, pattern, *, record, run_meta: dict[str, Any]):
+    """``(loop, recorder, clock)``: the robot loop on the camera and link (through the recorder
+    with ``record``), its step hooks (report samples, recorder, viewer), and the mission clock."""
+    from .loop import RobotLoop
+    from .mission import pattern_polyline
 
     recorder = None
     loop_camera, loop_link = camera, link
@@ -169,13 +247,10 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         from .recording import RunRecorder
 
         recorder = RunRecorder(record, calibration=calib, camera_url=camera.camera_info.url,
-                               run_meta={"config": cfg.to_dict(), "seed": seed,
-                                         "model": str(model_path), "simulated": simulated,
-                                         "obstacles_on_path": obstacles_on_path,
-                                         "loop": loop_kw})
+                               run_meta={**run_meta, "loop": loop_kw})
         loop_camera, loop_link, loop_clock, loop_wall = recorder.wrap(camera, link, loop_clock,
                                                                       loop_wall)
-    hooks = [h for h in (on_step, recorder.on_step if recorder else None,
+    hooks = [h for h in (samples.on_step, recorder.on_step if recorder else None,
                          viewer.on_step if viewer else None) if h is not None]
 
     def step_hooks(rec, output):
@@ -187,16 +262,21 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     if viewer is not None:
         viewer.attach(loop, link=link, camera=camera, calibration=calib,
                       pattern=pattern_polyline(pattern))
-    prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
-    # run.py reads the clock itself, not through the loop's (maybe recording) one: a replay
-    # gives the loop exactly the clock values the loop read
-    t0 = clock()
-    wall0 = time.monotonic()
+    return loop, recorder, clock
+
+
+def _drive(loop, pattern, cfg: RobotConfig, link, clock, t0: float, wall0: float,
+           pts: np.ndarray, *, harness, viewer, quiet: bool, max_wall_s: float | None,
+           ) -> tuple[str, int | None, dict]:
+    """Start the mission and step the loop until it ends; ``(result, exit code, held signal
+    handlers)``. Whatever ends it (a signal, an error), STOP goes out, with SIGINT and SIGTERM
+    held until the caller has written the report."""
+    from .mission import coverage
+
     result = "completed"
     exit_code = None
     last_print = 0.0
     last_cover, cover_share = 0.0, None
-    pts = pattern_polyline(pattern)
     page_stop_wall = None
     try:
         loop.start(pattern)
@@ -255,14 +335,20 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             viewer.close()
         if not quiet:
             print()
-    wall_s = time.monotonic() - wall0
+    return result, exit_code, held
+
+
+def _mission_info(loop, cfg: RobotConfig, link, result: str, model_path: Path, pts: np.ndarray,
+                  t0: float, wall_s: float, *, simulated_clock: bool,
+                  ) -> tuple[dict[str, Any], dict[str, list[float]], np.ndarray]:
+    """``(info, stage timings, odometry path)``: what every run reports."""
     summary = loop.summary()
     stages = summary.pop("stages_ms")
     st = link.status()
     odom_path = np.array([r.odom[:2] for r in loop.records if r.odom is not None]).reshape(-1, 2)
     info: dict[str, Any] = {
         "result": result, "mission": cfg.mission, "camera": cfg.camera, "link": cfg.link,
-        "model": str(model_path), "clock": "simulated" if harness is not None else "wall",
+        "model": str(model_path), "clock": "simulated" if simulated_clock else "wall",
         "duration_s": (loop.records[-1].t - t0) if loop.records else 0.0, "wall_s": wall_s,
         "frames_processed": summary["frames"],
         "wall_fps": summary["frames"] / wall_s if wall_s > 0 else 0.0,
@@ -275,67 +361,63 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         "link_health": {k: v for k, v in vars(_health(link)).items()} if hasattr(_health(link), "__dict__") else str(_health(link)),
         "config": cfg.to_dict(),
     }
-    if viewer is not None:
-        info["live"] = viewer.stats()
-    true_path = None
-    collisions = np.empty((0, 2))
-    fall_pts = np.empty((0, 2))
-    obstacles = None
-    if harness is not None:
-        true_path = harness.true_path()[:, :2]
-        driven = true_path if len(true_path) else odom_path
-        # Coverage as search-and-rescue planning means it: a point of the pattern is searched
-        # when the robot passed within half the track spacing (the sweep width is the
-        # spacing); the strict figure asks for the robot's own width.
-        cov = coverage(pts, driven, radius_m=cfg.spacing / 2)
-        info["coverage_strict"] = coverage(pts, driven, radius_m=0.35).share
-        info["true_path"] = [[round(float(x), 3), round(float(y), 3)] for x, y in true_path]
-        safety = harness.safety()
-        hits, falls = safety["collisions"], safety["falls"]
-        info.update(coverage=cov.share, driven_length_m=cov.driven_length_m, seed=seed,
-                    collisions=len(hits), falls=len(falls), world=world, base=base,
-                    physics_steps=safety["physics_steps"], max_tilt_deg=safety["max_tilt_deg"],
-                    collision_log=[{"t": t, "x": x, "y": y, "kind": k} for t, x, y, k in hits][:20],
-                    fall_log=[{"t": t, "x": x, "y": y, "what": k} for t, x, y, k in falls][:20])
-        obstacles = obstacle_footprints(harness.scene)
-        on_path = [(o["x"], o["y"]) for o in obstacles if o.get("role") == "on-path"]
-        info["coverage_strict_beyond_detours"] = _strict_beyond(pts, driven, on_path)
-        if hits:
-            collisions = np.array([[x, y] for _, x, y, _ in hits])
-        if falls:
-            fall_pts = np.array([[x, y] for _, x, y, _ in falls])
-    else:
+    return info, stages, odom_path
+
+
+def _sim_info(info: dict[str, Any], harness, cfg: RobotConfig, pts: np.ndarray, seed: int,
+              world: str | None, base: str, odom_path: np.ndarray) -> dict[str, Any]:
+    """Coverage into ``info`` (in simulation also the true path, collisions, falls and the
+    obstacles); returns what the path plot draws beyond the odometry."""
+    from .mission import coverage
+
+    drawn: dict[str, Any] = {"true_path": None, "obstacles": None,
+                             "collisions": np.empty((0, 2)), "falls": np.empty((0, 2))}
+    if harness is None:
         info.update(coverage=coverage(pts, odom_path, radius_m=cfg.spacing / 2).share
                     if len(odom_path) else 0.0)
+        return drawn
+    from .simulation import obstacle_footprints
+
+    true_path = drawn["true_path"] = harness.true_path()[:, :2]
+    driven = true_path if len(true_path) else odom_path
+    # Coverage as search-and-rescue planning means it: a point of the pattern is searched
+    # when the robot passed within half the track spacing (the sweep width is the
+    # spacing); the strict figure asks for the robot's own width.
+    cov = coverage(pts, driven, radius_m=cfg.spacing / 2)
+    info["coverage_strict"] = coverage(pts, driven, radius_m=0.35).share
+    info["true_path"] = [[round(float(x), 3), round(float(y), 3)] for x, y in true_path]
+    safety = harness.safety()
+    hits, falls = safety["collisions"], safety["falls"]
+    info.update(coverage=cov.share, driven_length_m=cov.driven_length_m, seed=seed,
+                collisions=len(hits), falls=len(falls), world=world, base=base,
+                physics_steps=safety["physics_steps"], max_tilt_deg=safety["max_tilt_deg"],
+                collision_log=[{"t": t, "x": x, "y": y, "kind": k} for t, x, y, k in hits][:20],
+                fall_log=[{"t": t, "x": x, "y": y, "what": k} for t, x, y, k in falls][:20])
+    obstacles = drawn["obstacles"] = obstacle_footprints(harness.scene)
+    on_path = [(o["x"], o["y"]) for o in obstacles if o.get("role") == "on-path"]
+    info["coverage_strict_beyond_detours"] = _strict_beyond(pts, driven, on_path)
+    if hits:
+        drawn["collisions"] = np.array([[x, y] for _, x, y, _ in hits])
+    if falls:
+        drawn["falls"] = np.array([[x, y] for _, x, y, _ in falls])
+    return drawn
+
+
+def _write_run_report(out: Path, cfg: RobotConfig, info: dict[str, Any],
+                      stages: dict[str, list[float]], samples: _ReportSamples, pts: np.ndarray,
+                      odom_path: np.ndarray, drawn: dict[str, Any], loop, t0: float,
+                      wall0: float) -> dict[str, Any]:
+    """``path.png``, the summary with its sample frames, and ``decisions.csv``; returns the
+    summary."""
+    from .report import plot_path, write_decisions, write_report
+
     out.mkdir(parents=True, exist_ok=True)
-    plot_path(out / "path.png", pts, odom_path, true_path, obstacles,
-              np.asarray(stop_points).reshape(-1, 2), collisions,
+    plot_path(out / "path.png", pts, odom_path, drawn["true_path"], drawn["obstacles"],
+              np.asarray(samples.stop_points).reshape(-1, 2), drawn["collisions"],
               title=f"{cfg.mission}: {info.get('coverage', 0):.0%} covered, "
-                    f"{info['stops']} stops, {info['detours']} detours", falls=fall_pts)
-    summary = write_report(out, info, stages, frames_kept[: cfg.report_frames * 3])
-    (out / "decisions.csv").write_text(
-        "t,wall,seq,healthy,traversable,ground,decision,command,v,w,mode,reason\n" + "".join(
-            f"{r.t - t0:.3f},{(r.wall or wall0) - wall0:.3f},{'' if r.seq is None else r.seq},{int(r.healthy)},"
-            f"{'' if r.traversable is None else int(r.traversable)},"
-            f"{'' if r.ground is None else int(r.ground)},"
-            f"{'' if r.decision is None else f'{r.decision:.4f}'},{r.command},{r.v:.3f},{r.w:.3f},"
-            f"{r.mode},\"{r.reason}\"\n" for r in loop.records))
-    if recorder is not None:
-        recorder.close({k: v for k, v in summary.items() if k not in ("latency", "config")})
-        summary["recording"] = str(recorder.path)
-    if harness is not None:
-        harness.close()
-    else:
-        with contextlib.suppress(Exception):
-            link.close()
-        with contextlib.suppress(Exception):
-            camera.close()
-    for sig, h in held.items():
-        signal.signal(sig, h)
-    if prev is not None:
-        signal.signal(signal.SIGTERM, prev)
-    summary["records"] = loop.records
-    summary["exit_code"] = exit_code
+                    f"{info['stops']} stops, {info['detours']} detours", falls=drawn["falls"])
+    summary = write_report(out, info, stages, samples.frames[: cfg.report_frames * 3])
+    write_decisions(out / "decisions.csv", loop.records, t0, wall0)
     return summary
 
 
@@ -384,11 +466,7 @@ def _main_thread() -> bool:
 def _cmd_run(args: argparse.Namespace) -> int:
     overrides = {k: getattr(args, k) for k in ("camera", "link", "model", "mission", "spacing",
                                                  "legs", "speed", "duration", "out", "matcher")}
-    try:
-        cfg = load_config(overrides, os.environ, args.config)
-    except ConfigError as exc:
-        print(f"stereotrav run: {exc}", file=sys.stderr)
-        return 2
+    cfg = load_config(overrides, os.environ, args.config)  # a ConfigError ends in robot.cli.main
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     live = None
     if args.live:
@@ -406,18 +484,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except _Terminate:
         print("stereotrav run: terminated before the mission started", file=sys.stderr)
         return EXIT_SIGTERM
-    except (RobotError, OSError) as exc:
+    except OSError as exc:  # a port or file that will not open; typed errors end in robot.cli.main
         print(f"stereotrav run: {exc}", file=sys.stderr)
         return 2
-    except Exception as exc:  # typed errors of the other packages carry their own message
-        from firmware_link.errors import LinkError
-        from models.errors import ModelError
-        from perception.errors import PerceptionError
-
-        if isinstance(exc, (LinkError, ModelError, PerceptionError)):
-            print(f"stereotrav run: {exc}", file=sys.stderr)
-            return 2
-        raise
     finally:
         if prev is not None:
             signal.signal(signal.SIGTERM, prev)
