@@ -177,12 +177,51 @@ class WheeledBody:
         self.client = client
         self.cfg = cfg
         c = cfg
-        r = c.wheel_radius
         ch = max(c.height - 0.04, 0.06)  # chassis box height (the wheels stand under it)
         self.chassis_half = (c.length / 2, c.width / 2, ch / 2)
         # Chassis centre above flat ground (the wheels and casters set it; at least 4 cm of
         # clearance so bumps and hole edges meet the wheels first).
         self.z_rest = max(c.clearance, 0.04) + ch / 2
+        self.body = self._create_body(start, ground_z, frame)
+        self._set_up_joints()
+        # Wheel spin that moves the robot forward: local +z of the turned wheel is robot -y,
+        # so a positive joint velocity rolls the wheel backwards.
+        self._sign = -1.0
+        self.wheel_links = (self.LEFT, self.RIGHT)
+        self.caster_links = (2, 3)
+        self.cmd = (0.0, 0.0)
+        self.vel = (0.0, 0.0)
+        self._odom = [start.x, start.y, start.yaw]
+        self._angles = self._joint_angles()
+        self.wheel_travel = [0.0, 0.0]  # metres rolled by each wheel (encoder count x step)
+        self._wheel_targets: tuple[float, float] | None = None
+        self._rng = rng or np.random.default_rng(0)
+
+    def _create_body(self, start: Pose2D, ground_z: float, frame: np.ndarray | None) -> int:
+        """The chassis with its wheels and casters, standing on the ground at ``start``."""
+        c, client = self.cfg, self.client
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(self.chassis_half),
+                                     physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(self.chassis_half),
+                                  rgbaColor=[0.2, 0.25, 0.3, 1], physicsClientId=client)
+        links = self._wheel_and_caster_links()
+        self.z0 = ground_z + self.z_rest
+        # Standing on the ground under it (``frame``: columns forward, left, up), not level
+        # and half inside a slope.
+        R = np.eye(3) if frame is None else np.asarray(frame, float)
+        orn = _quaternion(R) if frame is not None else p.getQuaternionFromEuler([0, 0, start.yaw])
+        # (basePosition is the link frame's origin; PyBullet reports the centre of mass later)
+        origin = np.array([start.x, start.y, ground_z]) + R[:, 2] * self.z_rest
+        return p.createMultiBody(
+            max(c.mass - 0.9, 1.0), col, vis, basePosition=origin.tolist(),
+            baseOrientation=orn,
+            baseInertialFramePosition=list(self._COM), physicsClientId=client, **links)
+
+    def _wheel_and_caster_links(self) -> dict:
+        """``createMultiBody``'s link arguments: two wheels on revolute joints beside the axle,
+        two ball casters on sprung prismatic joints fore and aft."""
+        c, client = self.cfg, self.client
+        r = c.wheel_radius
         axle_dz = r - self.z_rest  # axle below the chassis centre
         caster_r = 0.025
         # The front caster 4 mm short of the ground with the centre of mass behind the
@@ -191,10 +230,6 @@ class WheeledBody:
         # downhill (four rigid contacts would share the weight arbitrarily).
         caster_dz = caster_r - self.z_rest
         caster_x = c.length / 2 - 0.05
-        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(self.chassis_half),
-                                     physicsClientId=client)
-        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(self.chassis_half),
-                                  rgbaColor=[0.2, 0.25, 0.3, 1], physicsClientId=client)
         # A sphere collides like a tyre's contact patch: one point under the axle. A Bullet
         # cylinder touches a plane at its rim edges, which scrubs in every turn.
         wcol = p.createCollisionShape(p.GEOM_SPHERE, radius=r, physicsClientId=client)
@@ -204,7 +239,7 @@ class WheeledBody:
         # The cylinder's axis is its local z: turn it onto the robot's y axis.
         wheel_orn = p.getQuaternionFromEuler([math.pi / 2, 0, 0])
         half_track = c.track / 2
-        links = dict(
+        return dict(
             linkMasses=[0.4, 0.4, 0.05, 0.05],
             linkCollisionShapeIndices=[wcol, wcol, ccol, ccol],
             linkVisualShapeIndices=[wvis, wvis, -1, -1],
@@ -220,17 +255,11 @@ class WheeledBody:
             # The axis is in the joint (= child link) frame, turned by wheel_orn.
             linkJointAxis=[[0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 0, 1]],
         )
-        self.z0 = ground_z + self.z_rest
-        # Standing on the ground under it (``frame``: columns forward, left, up), not level
-        # and half inside a slope.
-        R = np.eye(3) if frame is None else np.asarray(frame, float)
-        orn = _quaternion(R) if frame is not None else p.getQuaternionFromEuler([0, 0, start.yaw])
-        # (basePosition is the link frame's origin; PyBullet reports the centre of mass later)
-        origin = np.array([start.x, start.y, ground_z]) + R[:, 2] * self.z_rest
-        self.body = p.createMultiBody(
-            max(c.mass - 0.9, 1.0), col, vis, basePosition=origin.tolist(),
-            baseOrientation=orn,
-            baseInertialFramePosition=list(self._COM), physicsClientId=client, **links)
+
+    def _set_up_joints(self) -> None:
+        """Wheel motors (velocity control under the torque limit), caster springs, chassis
+        friction."""
+        c, client = self.cfg, self.client
         for j in (self.LEFT, self.RIGHT):
             p.changeDynamics(self.body, j, lateralFriction=c.friction, rollingFriction=0.0,
                              spinningFriction=0.0, physicsClientId=client)
@@ -246,18 +275,6 @@ class WheeledBody:
                                     force=self.CASTER_FORCE_N, positionGain=0.2,
                                     physicsClientId=client)
         p.changeDynamics(self.body, -1, lateralFriction=0.3, physicsClientId=client)
-        # Wheel spin that moves the robot forward: local +z of the turned wheel is robot -y,
-        # so a positive joint velocity rolls the wheel backwards.
-        self._sign = -1.0
-        self.wheel_links = (self.LEFT, self.RIGHT)
-        self.caster_links = (2, 3)
-        self.cmd = (0.0, 0.0)
-        self.vel = (0.0, 0.0)
-        self._odom = [start.x, start.y, start.yaw]
-        self._angles = self._joint_angles()
-        self.wheel_travel = [0.0, 0.0]  # metres rolled by each wheel (encoder count x step)
-        self._wheel_targets: tuple[float, float] | None = None
-        self._rng = rng or np.random.default_rng(0)
 
     def _joint_angles(self) -> tuple[float, float]:
         s = p.getJointStates(self.body, [self.LEFT, self.RIGHT], physicsClientId=self.client)
