@@ -31,7 +31,9 @@ from perception.calibration import StereoCalibration
 from perception.camera.base import CameraInfo, EndOfStream, Frame, StereoSource, now
 from perception.errors import CameraDisconnected
 
+from .sim.base_process import answer_world, ignore_host_signals
 from .sim.camera import SimCamera
+from .sim.missions import distance_to_polyline
 from .sim.rig import RigConfig
 from .sim.scene import ObstacleSpec, SceneSpec, random_ground, random_lighting
 from .sim.world import SimWorld
@@ -80,21 +82,12 @@ def mission_scene(spec: MissionWorldSpec, pattern: SearchPattern) -> SceneSpec:
     while len(obstacles) < spec.obstacles_on_path + spec.distractors and tries < 200:
         tries += 1
         x, y = rng.uniform(pts[:, 0].min() - 3, pts[:, 0].max() + 3), rng.uniform(pts[:, 1].min() - 3, pts[:, 1].max() + 3)
-        if _distance_to_polyline(np.array([x, y]), pts) < 1.5:
+        if distance_to_polyline(np.array([x, y]), pts) < 1.5:
             continue
         h = float(rng.uniform(0.3, 1.0))
         obstacles.append(ObstacleSpec("box", float(x), float(y), float(rng.uniform(-1, 1)),
                                       (0.4, 0.4, h), texture="cardboard", role="distractor"))
     return replace(ground, obstacles=tuple(obstacles))
-
-
-def _distance_to_polyline(p: np.ndarray, pts: np.ndarray) -> float:
-    best = math.inf
-    for a, b in zip(pts[:-1], pts[1:]):
-        ab = b - a
-        t = float(np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-12), 0, 1))
-        best = min(best, float(np.linalg.norm(p - (a + t * ab))))
-    return best
 
 
 def obstacle_footprints(scene: SceneSpec) -> list[dict]:
@@ -235,33 +228,26 @@ def _lockstep_base_class():
 def _serve_base(conn_world, conn_host, deadman_ms: int) -> None:
     """The base process: the simulated base on a real pty, like firmware on its own chip, its
     clock and control ticks driven by the world (simulated time)."""
-    import signal
-    from multiprocessing.connection import wait
-
     from firmware_link.protocol import Param
 
-    for sig in (signal.SIGINT, signal.SIGTERM):  # the host's to handle
-        signal.signal(sig, signal.SIG_IGN)
+    ignore_host_signals()
     drive = LockstepDrivetrain()
     base = _lockstep_base_class().on_pty(drivetrain=drive)
     base.core.params[Param.DEADMAN_MS] = int(deadman_ms)
     base.start()
     conn_host.send(base.port_path)
+
+    def answer(msg):
+        kind, t, pose = msg[:3]
+        drive._pose = pose
+        if kind == "tick":
+            base.tick_to(t)
+        else:
+            base.set_time(t)
+        return drive.cmd
+
     try:
-        while True:
-            for c in wait([conn_world, conn_host]):
-                msg = c.recv()
-                if c is conn_host:
-                    return  # "close" from the host
-                kind, t, pose = msg[:3]
-                drive._pose = pose
-                if kind == "tick":
-                    base.tick_to(t)
-                else:
-                    base.set_time(t)
-                conn_world.send(drive.cmd)
-    except (EOFError, BrokenPipeError, OSError):
-        pass
+        answer_world(conn_world, conn_host, answer)
     finally:
         base.close()
 
@@ -270,12 +256,9 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
                  tick_steps: int) -> None:
     """The world process: PyBullet physics and the stereo renderer in lock-step with the host
     (one frame period per frame request), the base's control ticks, the record of collisions."""
-    import signal
-
     from .sim.body import BodyConfig
 
-    for sig in (signal.SIGINT, signal.SIGTERM):  # the host's to handle
-        signal.signal(sig, signal.SIG_IGN)
+    ignore_host_signals()
     body = BodyConfig()
     world = SimWorld(scene, RigConfig().with_(mount_x=body.length / 2), robot=body, rng=seed)
     camera = SimCamera(world, own=False, fps=fps)
@@ -284,7 +267,6 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
     step = world.physics_dt
     frame_steps = max(1, round(1.0 / (fps * step)))
     tick_steps = max(1, min(int(tick_steps), frame_steps))
-    v = w = 0.0
     n = 0  # physics steps so far: simulated time is n * step, exactly
     conn_host.send(("ready", world.rig.calibration().to_dict(),
                     (world.rig.mount_height, world.rig.pitch_deg)))

@@ -16,17 +16,16 @@ says what is absent); the harness links GPL-3 simavr, so it stays a test tool ou
 
 from __future__ import annotations
 
-import signal
 import tempfile
-from multiprocessing.connection import wait
+
+from .base_process import answer_world, ignore_host_signals
 
 
 def serve_firmware_base(conn_world, conn_host, deadman_ms: int) -> None:  # noqa: ARG001
     """The base process for ``--base firmware`` (same pipes as the Python base's)."""
     from firmware_link import emulator
 
-    for sig in (signal.SIGINT, signal.SIGTERM):  # the host's to handle
-        signal.signal(sig, signal.SIG_IGN)
+    ignore_host_signals()
     try:
         paths = emulator.build(tempfile.mkdtemp(prefix="stereotrav-fw-"))
         fw = emulator.EmulatedFirmware(paths, boot_seed=1, lockstep=True)
@@ -34,17 +33,14 @@ def serve_firmware_base(conn_world, conn_host, deadman_ms: int) -> None:  # noqa
         conn_host.send(("error", f"firmware base: {exc}"))
         return
     conn_host.send(fw.port_path)
+
+    def answer(msg):
+        _kind, t, _pose, wheels = msg
+        out = fw.advance(t, float(wheels[0]), float(wheels[1]))
+        vl, vr = out.wheel_speeds()
+        return ("wheels", vl, vr)
+
     try:
-        while True:
-            for c in wait([conn_world, conn_host]):
-                msg = c.recv()
-                if c is conn_host:
-                    return  # "close" from the host
-                _kind, t, _pose, wheels = msg
-                out = fw.advance(t, float(wheels[0]), float(wheels[1]))
-                vl, vr = out.wheel_speeds()
-                conn_world.send(("wheels", vl, vr))
-    except (EOFError, BrokenPipeError, OSError):
-        pass
+        answer_world(conn_world, conn_host, answer)
     finally:
         fw.close()
