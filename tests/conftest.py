@@ -1,4 +1,5 @@
-"""Shared pytest fixtures: project paths and small real data sets."""
+"""Shared pytest fixtures: project paths, small real data sets, and the robot loop tests' camera
+folder and classifier."""
 
 from __future__ import annotations
 
@@ -24,3 +25,24 @@ def motorcycle():
     from perception.bench import load_motorcycle
 
     return load_motorcycle()
+
+
+@pytest.fixture(scope="module")
+def approach(tmp_path_factory) -> Path:
+    """A replay folder of the simulated robot approaching a box, one frame per known distance
+    (:func:`robot_fixtures.render_approach`): the robot loop tests' camera."""
+    from robot_fixtures import render_approach
+
+    folder = tmp_path_factory.mktemp("approach")
+    render_approach(folder)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def classifier():
+    """The shipped ONNX classifier, loaded with the default feature spec."""
+    from models.runtime import TraversabilityClassifier
+    from perception.terrain import DEFAULT_SPEC
+    from robot.run import shipped_model_path
+
+    return TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)

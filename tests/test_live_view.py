@@ -36,9 +36,9 @@ def start_run(tmp: Path, *args: str) -> tuple[subprocess.Popen, int, int]:
     return proc, ws, web
 
 
-@pytest.mark.slow
-def test_a_plain_websocket_client_sees_images_grids_and_decisions_for_90_percent_of_frames(tmp_path):
-    proc, ws, _web = start_run(tmp_path, "--duration", "5")
+def watch_to_the_end(proc: subprocess.Popen, ws: int):
+    """Watch the process's live view until it exits (killed if anything fails first); it
+    must exit 0. Returns ``(what the viewer got, stdout, stderr)``."""
     try:
         got = asyncio.run(watch(f"ws://127.0.0.1:{ws}", until=lambda: proc.poll() is not None))
         out, err = proc.communicate(timeout=60)
@@ -46,6 +46,13 @@ def test_a_plain_websocket_client_sees_images_grids_and_decisions_for_90_percent
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err
+    return got, out, err
+
+
+@pytest.mark.slow
+def test_a_plain_websocket_client_sees_images_grids_and_decisions_for_90_percent_of_frames(tmp_path):
+    proc, ws, _web = start_run(tmp_path, "--duration", "5")
+    got, out, err = watch_to_the_end(proc, ws)
     info = got.server_info
     assert info is not None and info["capabilities"] == [], info
     report = json.loads((tmp_path / "report" / "summary.json").read_text())
@@ -119,13 +126,7 @@ def test_analyze_camera_live_serves_every_frame(tmp_path):
     cmd = [sys.executable, "-m", "robot.cli", "analyze", "--camera", f"replay://{data}?loop=1&rate=1&fps=5",
            "--live", "--live-port", str(ws), "--web-port", str(web), "--live-frames", "15"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        got = asyncio.run(watch(f"ws://127.0.0.1:{ws}", until=lambda: proc.poll() is not None))
-        out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, err
+    got, out, err = watch_to_the_end(proc, ws)
     assert "15 frames" in out
     # the first frames may go out before the client has subscribed; most must arrive
     assert 10 <= got.counts["/live/overlay"] <= 15, dict(got.counts)

@@ -7,6 +7,7 @@ process reads) for the Python base.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -24,7 +25,6 @@ from firmware_link import protocol as P
 from firmware_link.protocol import Param, State
 from firmware_link.simbase import BaseCore, SimBase
 from models.errors import FeatureError
-from models.runtime import TraversabilityClassifier
 from perception.camera import open_camera
 from perception.camera.base import StereoSource, now
 from perception.terrain import DEFAULT_SPEC
@@ -33,24 +33,9 @@ from robot.errors import RobotError
 from robot.loop import RobotLoop
 from robot.mission import pattern_from_config
 from robot.pipeline import PerceptionPipeline
-from robot.run import shipped_model_path
-
-from robot_fixtures import render_approach
 
 FAR = 6  # frames 0..5 of the approach: the box 1.7-2.2 m ahead (traversable)
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def approach(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("approach")
-    render_approach(folder)
-    return folder
-
-
-@pytest.fixture(scope="module")
-def classifier():
-    return TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
 
 
 class ClearView(StereoSource):
@@ -103,6 +88,23 @@ def _loop(camera, link, classifier, **cfg) -> RobotLoop:
 
 def _pattern():
     return pattern_from_config(RobotConfig(spacing=1.0, legs=4, speed=0.2))
+
+
+@contextlib.contextmanager
+def _searching_loop(folder: Path, classifier, **cfg):
+    """A loop on the clear view and the simulated base on a pty, started and with the base
+    running the pattern; yields ``(loop, link, base, camera)`` and closes link and camera."""
+    link = open_link("pty://")
+    base = link.sim_base
+    camera = ClearView(folder)
+    try:
+        loop = _loop(camera, link, classifier, **cfg)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+        yield loop, link, base, camera
+    finally:
+        link.close()
+        camera.close()
 
 
 def _base_state(link) -> State | None:
@@ -223,13 +225,7 @@ def test_frozen_host_process_lets_the_deadman_fire(approach, tmp_path):
 
 
 def test_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(approach, classifier):
-    link = open_link("pty://")
-    base = link.sim_base
-    camera = ClearView(approach)
-    try:
-        loop = _loop(camera, link, classifier, camera_timeout=0.1)
-        loop.start(_pattern())
-        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+    with _searching_loop(approach, classifier, camera_timeout=0.1) as (loop, link, base, camera):
         camera.stalled = True
         last = camera.delivered_at
         stopped = None
@@ -251,19 +247,10 @@ def test_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(approach, cl
         assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 5.0), \
             [r.reason for r in loop.records[-5:]]
         assert loop.records[-1].command == "go"
-    finally:
-        link.close()
-        camera.close()
 
 
 def test_status_stopped_while_the_base_still_receives_stops_within_link_timeout(approach, classifier):
-    link = open_link("pty://")
-    base = link.sim_base
-    camera = ClearView(approach)
-    try:
-        loop = _loop(camera, link, classifier, link_timeout=0.3)
-        loop.start(_pattern())
-        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+    with _searching_loop(approach, classifier, link_timeout=0.3) as (loop, link, base, camera):
         with base.lock:
             base.core.last_status = math.inf  # the base goes on receiving, but sends no STATUS
         t_steps = []
@@ -286,9 +273,6 @@ def test_status_stopped_while_the_base_still_receives_stops_within_link_timeout(
         assert "link" in loop.records[-1].reason
         with base.lock:
             assert base.core.state != State.FAILSAFE  # the loop kept the deadman fed
-    finally:
-        link.close()
-        camera.close()
 
 
 class _Rewire:
@@ -364,13 +348,8 @@ def test_link_cut_fails_safe_and_reconnect_follows_the_rearm_policy(rearm, appro
 @pytest.mark.parametrize("rearm", ["never", "healthy"])
 def test_base_reboot_is_detected_stopped_and_the_mission_resent_per_policy(rearm, approach,
                                                                          classifier):
-    link = open_link("pty://")
-    base = link.sim_base
-    camera = ClearView(approach)
-    try:
-        loop = _loop(camera, link, classifier, rearm=rearm, rearm_after_s=0.5)
-        loop.start(_pattern())
-        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+    with _searching_loop(approach, classifier, rearm=rearm,
+                         rearm_after_s=0.5) as (loop, link, base, camera):
         with base.lock:  # power cycle: a new core, new boot id, no pattern, BOOT frame
             base.core = BaseCore(now=base.clock())
             base._write(base.core.boot_frames())
@@ -390,9 +369,6 @@ def test_base_reboot_is_detected_stopped_and_the_mission_resent_per_policy(rearm
                 types = [t for _, t, _ in fresh.journal]
             assert P.MsgType.SEARCH in types and types.index(P.MsgType.ARM) < types.index(P.MsgType.SEARCH)
             assert fresh.executor is not None and fresh.executor.legs == 4
-    finally:
-        link.close()
-        camera.close()
 
 
 def test_bit_errors_on_the_link_during_a_whole_mission(approach, classifier):

@@ -10,12 +10,9 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
-
 from firmware_link import open_link
 from firmware_link.protocol import State
 from firmware_link.simbase import SimBase
-from models.runtime import TraversabilityClassifier
 from perception.camera import open_camera
 from perception.camera.base import StereoSource
 from perception.terrain import DEFAULT_SPEC
@@ -23,24 +20,9 @@ from robot.config import RobotConfig
 from robot.loop import RobotLoop
 from robot.mission import pattern_from_config
 from robot.pipeline import PerceptionPipeline
-from robot.run import shipped_model_path
-
-from robot_fixtures import render_approach
 
 FAR = 6    # frames 0..5: the box is 1.7-2.2 m ahead (traversable)
 NEAR = 6   # frames 6..: the box is 0.30-0.34 m ahead (not traversable)
-
-
-@pytest.fixture(scope="module")
-def approach(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("approach")
-    render_approach(folder)
-    return folder
-
-
-@pytest.fixture(scope="module")
-def classifier():
-    return TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
 
 
 def _loop(camera, link, classifier, **cfg) -> RobotLoop:
