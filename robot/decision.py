@@ -51,7 +51,9 @@ class Inputs:
     """What the loop knows at one decision step."""
 
     now: float
-    healthy: bool                 # camera, ground, link all ok
+    # camera (fresh frames perception could judge) and link (fresh STATUS, base not in
+    # FAILSAFE) ok; a missing ground line is not a health fault: it makes traversable False
+    healthy: bool
     traversable: bool             # classifier (and, when available, fused map) says go
     best_heading_rad: float | None = None   # freest heading, + = left (counter-clockwise)
     free_ahead_m: float | None = None       # free distance straight ahead
