@@ -76,12 +76,6 @@ def verdict_of(out: PerceptionOutput) -> dict[str, Any]:
     }
 
 
-def _shipped_model() -> Path:
-    from importlib import resources
-
-    return Path(str(resources.files("models") / "traversability.onnx"))
-
-
 def make_pipeline(calibration: StereoCalibration | None, size: tuple[int, int], *,
                   model: str | Path | None = None,
                   mount: tuple[float, float] | None = None) -> tuple[PerceptionPipeline, str]:
@@ -89,12 +83,14 @@ def make_pipeline(calibration: StereoCalibration | None, size: tuple[int, int], 
     from models.runtime import TraversabilityClassifier
     from perception.terrain import DEFAULT_SPEC
 
+    from .run import shipped_model_path
+
     rig = "calibration"
     if calibration is None:
         calibration = ASSUMED_RIG.calibration(*size)
         mount = mount or (ASSUMED_RIG.mount_height_m, ASSUMED_RIG.mount_pitch_deg)
         rig = "assumed"
-    clf = TraversabilityClassifier.load(Path(model) if model else _shipped_model(), DEFAULT_SPEC)
+    clf = TraversabilityClassifier.load(Path(model) if model else shipped_model_path(), DEFAULT_SPEC)
     vp = VetoParams(mount_height_m=mount[0], mount_pitch_deg=mount[1]) if mount else VetoParams()
     return PerceptionPipeline(calibration, clf, DEFAULT_SPEC, fuse=False, vetoes=vp), rig
 
