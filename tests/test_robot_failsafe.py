@@ -121,6 +121,17 @@ def _step_until(loop, pred, timeout_s: float) -> bool:
     return False
 
 
+def _wait_until_armed(base, host, timeout_s: float = 90.0) -> None:
+    """Until the host process has armed the simulated base (out of its boot FAILSAFE), or has
+    exited, or ``timeout_s`` passed."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and host.poll() is None:
+        with base.lock:
+            if base.core.state != State.FAILSAFE:
+                break
+        time.sleep(0.02)
+
+
 def _deadman_on_base_clock(statuses, deadman_ms: int) -> tuple[int, int]:
     """From the STATUS frames the base sent (its own clock, ``uptime_ms``, and its count of
     frames received, ``rx_frames``), check that the deadman fired within deadman + 50 ms of
@@ -195,12 +206,7 @@ def test_frozen_host_process_lets_the_deadman_fire(approach, tmp_path):
          "--out", str(tmp_path / "run"), "--quiet"],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        end = time.monotonic() + 90
-        while time.monotonic() < end and host.poll() is None:
-            with base.lock:
-                if base.core.state != State.FAILSAFE:
-                    break
-            time.sleep(0.02)
+        _wait_until_armed(base, host)
         assert host.poll() is None, host.stderr.read().decode()
         time.sleep(1.0)  # the loop running, the base under its control
         with base.lock:
@@ -452,12 +458,7 @@ def test_sigterm_stops_the_base_writes_the_report_and_exits_143(approach, tmp_pa
     host = _run_host(["--camera", f"replay://{approach}?loop=1", "--link",
                       f"serial://{base.port_path}", "--quiet"], tmp_path)
     try:
-        end = time.monotonic() + 90
-        while time.monotonic() < end and host.poll() is None:
-            with base.lock:
-                if base.core.state != State.FAILSAFE:
-                    break
-            time.sleep(0.02)
+        _wait_until_armed(base, host)
         time.sleep(1.0)
         with base.lock:
             n = len(base.core.journal)
