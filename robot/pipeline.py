@@ -353,7 +353,6 @@ class PerceptionPipeline:
         self.calibration = calibration
         self.classifier = classifier
         self.spec = spec
-        self.matcher_name = matcher if stereo is None else "custom"
         if stereo is not None:
             self.matcher = StereoMatcher(stereo)
             self._host = self.matcher.match

@@ -113,14 +113,6 @@ def pair_verdict(left: np.ndarray, right: np.ndarray, calibration: StereoCalibra
     return v
 
 
-def format_verdict(v: dict[str, Any]) -> str:
-    """The verdict in one line."""
-    word = "GO" if v["traversable"] else "STOP"
-    why = f" (vetoes: {', '.join(v['vetoes'])})" if v["vetoes"] else ""
-    return (f"verdict: {word}{why}; classifier {'go' if v['classifier'] else 'stop'} "
-            f"(decision {v['decision']:+.3f}); rig {v['rig']}")
-
-
 # ---------------------------------------------------------------------------------------------
 # A labelled folder
 # ---------------------------------------------------------------------------------------------

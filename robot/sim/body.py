@@ -68,10 +68,6 @@ class Pose2D:
     y: float = 0.0
     yaw: float = 0.0
 
-    def distance_to(self, other: Pose2D) -> float:
-        return math.hypot(self.x - other.x, self.y - other.y)
-
-
 def wrap_angle(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -187,8 +183,6 @@ class WheeledBody:
         # Wheel spin that moves the robot forward: local +z of the turned wheel is robot -y,
         # so a positive joint velocity rolls the wheel backwards.
         self._sign = -1.0
-        self.wheel_links = (self.LEFT, self.RIGHT)
-        self.caster_links = (2, 3)
         self.cmd = (0.0, 0.0)
         self.vel = (0.0, 0.0)
         self._odom = [start.x, start.y, start.yaw]

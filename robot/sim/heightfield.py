@@ -27,7 +27,6 @@ class Terrain:
         self._ph = rng.uniform(0, 2 * math.pi, k)
         amp = lam / np.sqrt(np.sum(lam**2) / 2.0)  # unit standard deviation overall
         self._unit_amp = amp
-        self._amp = amp * scene.roughness
         s = math.tan(math.radians(scene.slope_deg))
         self._sx, self._sy = s * math.cos(scene.slope_dir), s * math.sin(scene.slope_dir)
 
@@ -51,12 +50,6 @@ class Terrain:
             along = np.maximum(np.abs(along) - h.length / 2, 0.0)
             z = z + h.height * np.exp(-(along ** 2 + across ** 2) / (2 * h.sigma ** 2))
         return z
-
-    def in_hole(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        inside = np.zeros(np.broadcast(x, y).shape, bool)
-        for h in self.scene.holes:
-            inside |= (x > h.x0) & (x < h.x1) & (y > h.y0) & (y < h.y1)
-        return inside
 
     def surface(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Height including holes."""

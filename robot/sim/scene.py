@@ -11,7 +11,7 @@ World frame: x forward from the robot start, y to the left, z up, metres; yaw in
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from typing import Any
 
@@ -377,10 +377,3 @@ def random_obstacle(
     reach = 0.5 * (abs(size[0] * math.cos(yaw)) + abs(size[1] * math.sin(yaw)))
     return ObstacleSpec(kind=kind, x=float(x + reach), y=float(y), yaw=yaw, size=size,
                         texture=tex, rgba=tint, model=model, role=role)
-
-
-def with_obstacles(scene: SceneSpec, obstacles: list[ObstacleSpec],
-                   holes: list[HoleSpec] | None = None) -> SceneSpec:
-    """The scene with these obstacles (and holes) added."""
-    return replace(scene, obstacles=scene.obstacles + tuple(obstacles),
-                   holes=scene.holes + tuple(holes or ()))
