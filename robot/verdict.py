@@ -176,14 +176,11 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _cmd_evaluate_robot(args: argparse.Namespace) -> int:
-    from models.errors import ModelError
-    from perception.errors import PerceptionError
-
-    try:
+    try:  # typed errors (a missing model, an unreadable scene) end in robot.cli.main
         mount = tuple(args.mount) if args.mount else None
         res = evaluate_folder(args.data, model=args.model, mount=mount, cache=args.cache,
                               progress=not args.no_progress)
-    except (ModelError, PerceptionError, ValueError) as exc:
+    except ValueError as exc:  # a bad label or folder layout: not a typed error
         print(f"stereotrav evaluate-robot: {exc}", file=sys.stderr)
         return 2
     s = summarise(res["scenes"])

@@ -12,10 +12,9 @@ def analyze_live(args: argparse.Namespace) -> int:
     from models.runtime import TraversabilityClassifier
     from perception.camera import open_camera
     from perception.camera.base import EndOfStream
-    from perception.errors import FrameError, PerceptionError
+    from perception.errors import FrameError
     from perception.terrain import DEFAULT_SPEC
 
-    from ..errors import RobotError
     from ..loop import StepRecord
     from ..pipeline import PerceptionPipeline
     from ..run import shipped_model_path
@@ -24,11 +23,8 @@ def analyze_live(args: argparse.Namespace) -> int:
     opts = LiveOptions(port=args.live_port, host=args.live_host or "127.0.0.1",
                        web_port=args.web_port)
     frames = 0
-    try:
-        view = LiveView(opts)
-    except RobotError as exc:
-        print(f"stereotrav analyze: {exc}", file=sys.stderr)
-        return 2
+    # a typed error (a port in use, a camera that will not open) ends in robot.cli.main
+    view = LiveView(opts)
     try:
         with open_camera(args.camera) as cam:
             calib = cam.camera_info.calibration
@@ -61,9 +57,6 @@ def analyze_live(args: argparse.Namespace) -> int:
                 frames += 1
     except KeyboardInterrupt:
         pass
-    except PerceptionError as exc:
-        print(f"stereotrav analyze: {exc}", file=sys.stderr)
-        return 2
     finally:
         view.close()
     print(f"analyze --live: {frames} frames")
