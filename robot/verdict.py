@@ -76,12 +76,6 @@ def verdict_of(out: PerceptionOutput) -> dict[str, Any]:
     }
 
 
-def _shipped_model() -> Path:
-    from importlib import resources
-
-    return Path(str(resources.files("models") / "traversability.onnx"))
-
-
 def make_pipeline(calibration: StereoCalibration | None, size: tuple[int, int], *,
                   model: str | Path | None = None,
                   mount: tuple[float, float] | None = None) -> tuple[PerceptionPipeline, str]:
@@ -89,12 +83,14 @@ def make_pipeline(calibration: StereoCalibration | None, size: tuple[int, int], 
     from models.runtime import TraversabilityClassifier
     from perception.terrain import DEFAULT_SPEC
 
+    from .run import shipped_model_path
+
     rig = "calibration"
     if calibration is None:
         calibration = ASSUMED_RIG.calibration(*size)
         mount = mount or (ASSUMED_RIG.mount_height_m, ASSUMED_RIG.mount_pitch_deg)
         rig = "assumed"
-    clf = TraversabilityClassifier.load(Path(model) if model else _shipped_model(), DEFAULT_SPEC)
+    clf = TraversabilityClassifier.load(Path(model) if model else shipped_model_path(), DEFAULT_SPEC)
     vp = VetoParams(mount_height_m=mount[0], mount_pitch_deg=mount[1]) if mount else VetoParams()
     return PerceptionPipeline(calibration, clf, DEFAULT_SPEC, fuse=False, vetoes=vp), rig
 
@@ -115,14 +111,6 @@ def pair_verdict(left: np.ndarray, right: np.ndarray, calibration: StereoCalibra
     v["mount"] = None if pipe.veto_params.mount_height_m is None else [
         pipe.veto_params.mount_height_m, pipe.veto_params.mount_pitch_deg]
     return v
-
-
-def format_verdict(v: dict[str, Any]) -> str:
-    """The verdict in one line."""
-    word = "GO" if v["traversable"] else "STOP"
-    why = f" (vetoes: {', '.join(v['vetoes'])})" if v["vetoes"] else ""
-    return (f"verdict: {word}{why}; classifier {'go' if v['classifier'] else 'stop'} "
-            f"(decision {v['decision']:+.3f}); rig {v['rig']}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -188,14 +176,11 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _cmd_evaluate_robot(args: argparse.Namespace) -> int:
-    from models.errors import ModelError
-    from perception.errors import PerceptionError
-
-    try:
+    try:  # typed errors (a missing model, an unreadable scene) end in robot.cli.main
         mount = tuple(args.mount) if args.mount else None
         res = evaluate_folder(args.data, model=args.model, mount=mount, cache=args.cache,
                               progress=not args.no_progress)
-    except (ModelError, PerceptionError, ValueError) as exc:
+    except ValueError as exc:  # a bad label or folder layout: not a typed error
         print(f"stereotrav evaluate-robot: {exc}", file=sys.stderr)
         return 2
     s = summarise(res["scenes"])
