@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.bench import cpu_model as _cpu
+from perception.tools.machine import cpu_model as _cpu
 
 
 def _time_us(fn, x_rows: np.ndarray, repeats: int) -> np.ndarray:

@@ -38,7 +38,7 @@ def bench_loop(argv: list[str] | None = None) -> int:
     from dataclasses import replace
 
     from models.runtime import TraversabilityClassifier
-    from perception.bench import machine_description
+    from perception.tools.machine import machine_description
     from perception.terrain import DEFAULT_SPEC
     from robot.decision import Inputs, StopGoDecider
     from robot.pipeline import PerceptionPipeline

@@ -19,9 +19,10 @@ from collections.abc import Sequence
 
 #: Modules that contribute subcommands, in help order.
 COMMAND_PROVIDERS: tuple[str, ...] = (
-    "perception.cli",
-    "perception.camera.cli",
-    "perception.fusion_eval",
+    "perception.tools.cli",
+    "perception.tools.analyze",
+    "perception.tools.camera_cli",
+    "perception.tools.fusion_eval",
     "models.cli",
     "robot.sim.cli",
     "robot.run",
@@ -32,13 +33,13 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
 BENCH_TARGETS: dict[str, str] = {
-    "stereo": "perception.bench:bench_stereo",
-    "replay": "perception.camera.bench:bench_replay",
-    "fusion": "perception.fusion_eval:bench_fusion",
+    "stereo": "perception.tools.bench_stereo:bench_stereo",
+    "replay": "perception.tools.bench_replay:bench_replay",
+    "fusion": "perception.tools.bench_fusion:bench_fusion",
     "model": "models.bench:bench_model",
     "link": "firmware_link.bench:bench_link",
     "sim": "robot.sim.bench:bench_sim",
-    "terrain": "perception.terrain_bench:bench_terrain",
+    "terrain": "perception.tools.bench_terrain:bench_terrain",
     "loop": "robot.bench:bench_loop",
     "depth": "robot.depth_bench:bench_depth",
     "live": "robot.live.bench:bench_live",

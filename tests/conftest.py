@@ -21,6 +21,6 @@ def _one_opencv_thread():
 @pytest.fixture(scope="session")
 def motorcycle():
     """Middlebury 2014 Motorcycle (grey left, grey right, float GT with NaN = unknown)."""
-    from perception.bench import load_motorcycle
+    from perception.tools.bench_stereo import load_motorcycle
 
     return load_motorcycle()

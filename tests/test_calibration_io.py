@@ -376,7 +376,7 @@ def test_calib_accepts_a_pair_of_ros_camera_info_files(tmp_path: Path) -> None:
     Pr[0, 3] = -387.5744
     (tmp_path / "l.yaml").write_text(_ros_yaml("l", K, np.zeros(5), np.eye(3), Pl, (1242, 375)))
     (tmp_path / "r.yaml").write_text(_ros_yaml("r", K, np.zeros(5), np.eye(3), Pr, (1242, 375)))
-    from perception.analyze import load_calibration_file
+    from perception.tools.analyze import load_calibration_file
 
     arg = f"{tmp_path / 'l.yaml'},{tmp_path / 'r.yaml'}"
     c = load_calibration_file(arg, (1242, 375))

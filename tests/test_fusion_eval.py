@@ -11,7 +11,7 @@ import pytest
 
 from perception import disparity as fmt
 from perception.errors import InputError
-from perception.fusion_eval import Counts, evaluate, format_table, score
+from perception.tools.fusion_eval import Counts, evaluate, format_table, score
 
 from fusion_scenes import scene
 
@@ -91,7 +91,7 @@ def test_fusion_report_writes_overlay_and_json_summary(tmp_path):
     from types import SimpleNamespace
 
     from fusion_scenes import depth_obstacles
-    from perception.fusion_eval import fusion_report
+    from perception.tools.fusion_eval import fusion_report
 
     img, disp, line, gt, cal = scene(boxes=[(200, 300, 3.0, 0.25, (40, 40, 200))])
     tr = SimpleNamespace(ground=line, obstacle=depth_obstacles(disp, line, 1.0))

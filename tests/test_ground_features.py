@@ -16,7 +16,7 @@ from perception.terrain import (
     blind_features,
     compute_features,
 )
-from perception.terrain_scenes import Box, Pit, Scene, render_scene
+from perception.tools.scenes import Box, Pit, Scene, render_scene
 
 CAL = StereoCalibration(f=440.0, cx=320.0, cy=199.0, baseline=0.075, width=640, height=400)
 NB = len(GROUND_SPEC.distance_edges_m) + 1

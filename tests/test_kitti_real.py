@@ -16,7 +16,7 @@ KITTI_CAMERA_HEIGHT_M = 1.65  # KITTI's published mounting height of the stereo 
 
 
 def _analyze_json(capsys, *argv: str) -> dict:
-    from perception.analyze import register
+    from perception.tools.analyze import register
 
     parser = argparse.ArgumentParser(prog="stereotrav")
     register(parser.add_subparsers(dest="command"))
@@ -72,7 +72,7 @@ def _crop(i: str):
 
 @pytest.mark.parametrize("frame", ["000000", "000001"])
 def test_scanline_preset_fills_the_real_road_where_the_paper_matcher_does_not(frame) -> None:
-    from perception.bench import accuracy
+    from perception.tools.bench_stereo import accuracy
     from perception.stereo import StereoMatcher, StereoParams, preset
 
     left, right, gt = _crop(frame)
@@ -84,7 +84,7 @@ def test_scanline_preset_fills_the_real_road_where_the_paper_matcher_does_not(fr
 
 def test_scanline_preset_on_middlebury_is_no_worse_than_sgbm(motorcycle) -> None:
     from perception.baselines import match_opencv
-    from perception.bench import accuracy
+    from perception.tools.bench_stereo import accuracy
     from perception.stereo import StereoMatcher, preset
 
     left, right, gt = motorcycle
@@ -95,7 +95,7 @@ def test_scanline_preset_on_middlebury_is_no_worse_than_sgbm(motorcycle) -> None
 
 @pytest.mark.slow
 def test_bench_stereo_accuracy_reads_real_frames_with_ground_truth(capsys) -> None:
-    from perception.bench import bench_stereo, find_gt_frames
+    from perception.tools.bench_stereo import bench_stereo, find_gt_frames
 
     assert len(find_gt_frames(KITTI)) == 2
     assert bench_stereo(["--no-speed", "--accuracy", "--real-dev", str(KITTI),

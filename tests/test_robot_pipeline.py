@@ -42,7 +42,7 @@ import pytest  # noqa: E402
 
 from perception.camera import Frame  # noqa: E402
 from perception.terrain import DEFAULT_SPEC, TerrainAnalyzer  # noqa: E402
-from perception.terrain_scenes import Box, Pit, Scene, render_scene  # noqa: E402
+from perception.tools.scenes import Box, Pit, Scene, render_scene  # noqa: E402
 from robot.pipeline import (  # noqa: E402
     VETO_NEGATIVE,
     VETO_OBSTACLE,

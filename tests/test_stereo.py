@@ -9,7 +9,7 @@ import pytest
 
 from perception import disparity as fmt
 from perception.baselines import match_opencv
-from perception.bench import accuracy
+from perception.tools.bench_stereo import accuracy
 from perception.errors import InputError
 from perception.stereo import StereoMatcher, StereoParams, compute_disparity
 
@@ -185,7 +185,7 @@ def test_bad_matcher_options_are_named(kwargs):
 
 
 def test_bench_stereo_prints_both_matchers_one_thread_and_all_cores(capsys):
-    from perception.bench import bench_stereo
+    from perception.tools.bench_stereo import bench_stereo
 
     assert bench_stereo(["--sizes", "160x100x16", "--repeats", "1"]) == 0
     out = capsys.readouterr().out

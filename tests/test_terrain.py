@@ -28,7 +28,7 @@ from perception.terrain import (
     obstacle_mask,
     vdisparity,
 )
-from perception.terrain_scenes import Box, Pit, Scene, default_scene, render_scene
+from perception.tools.scenes import Box, Pit, Scene, default_scene, render_scene
 
 
 def _calib(width: int = 640, height: int = 400, f: float = 400.0, baseline: float = 0.1) -> StereoCalibration:

@@ -13,7 +13,7 @@ import pytest
 from perception import disparity as fmt
 from perception.calibration import StereoCalibration
 from perception.terrain import DEFAULT_SPEC, TerrainAnalyzer
-from perception.terrain_scenes import Box, Scene, render_scene
+from perception.tools.scenes import Box, Scene, render_scene
 
 CALIB = StereoCalibration(f=440.0, cx=320.0, cy=199.0, baseline=0.075, width=640, height=400)
 HEIGHT = 0.40

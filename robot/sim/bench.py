@@ -18,7 +18,7 @@ import time
 from collections.abc import Sequence
 
 import cv2
-from perception.bench import cpu_model as _cpu_model
+from perception.tools.machine import cpu_model as _cpu_model
 
 
 def bench_sim(argv: Sequence[str]) -> int:

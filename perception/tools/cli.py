@@ -1,4 +1,5 @@
-"""``stereotrav disparity``: the matcher (ours or OpenCV's) on one pair, written to disk."""
+"""``stereotrav disparity``: the matcher (ours or OpenCV's) on one pair, written to disk; and
+``stereotrav demo`` on the bundled pair."""
 
 from __future__ import annotations
 
@@ -6,61 +7,19 @@ import argparse
 from pathlib import Path
 
 import cv2
-import numpy as np
 
-from . import disparity as fmt
-
-
-def read_image(path: str | Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
-    """Read an image with OpenCV, raising :class:`~perception.errors.InputError` if it cannot."""
-    from .errors import InputError
-
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"image not found: {p}")
-    img = cv2.imread(str(p), flags)
-    if img is None:
-        raise InputError(f"OpenCV cannot decode image: {p}")
-    if img.dtype == np.uint16 and img.ndim == 2:
-        img = (img >> 8).astype(np.uint8)
-    return img
-
-
-def write_disparity(disp: np.ndarray, out: str | Path) -> Path:
-    """Write a fixed-point map as ``.npy`` (float32, NaN = none) or ``.png`` (KITTI uint16)."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if out.suffix == ".npy":
-        np.save(out, fmt.to_float(disp))
-    elif out.suffix == ".png":
-        cv2.imwrite(str(out), fmt.to_kitti_png16(disp))
-    else:
-        from .errors import InputError
-
-        raise InputError(f"output must end in .npy or .png, got {out.name}")
-    return out
-
-
-def preview_image(disp: np.ndarray, max_disparity: float | None = None) -> np.ndarray:
-    """Colour-mapped BGR picture of a fixed-point map (black = no disparity)."""
-    d = fmt.to_float(disp)
-    ok = np.isfinite(d)
-    top = max_disparity or (float(np.nanmax(d)) if ok.any() else 1.0)
-    scaled = np.zeros(d.shape, np.uint8)
-    scaled[ok] = np.clip(d[ok] / max(top, 1e-6) * 255, 0, 255).astype(np.uint8)
-    img = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)
-    img[~ok] = 0
-    return img
+from .. import disparity as fmt
+from .images import bundled_pair, preview_image, read_image, write_disparity
 
 
 def _cmd_disparity(args: argparse.Namespace) -> int:
-    from .baselines import match_opencv
-    from .stereo import StereoMatcher
+    from ..baselines import match_opencv
+    from ..stereo import StereoMatcher
 
     left = read_image(args.left)
     right = read_image(args.right)
     if args.method in ("kostavelis", "scanline"):
-        from .stereo import preset
+        from ..stereo import preset
 
         params = preset(args.method, min_disparity=args.min_disparity,
                         disparity_range=args.disparity_range)
@@ -79,13 +38,10 @@ def _cmd_disparity(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The perception demo on the bundled real OAK-D pair: disparity and pictures."""
     import time
-    from importlib import resources
 
-    from .stereo import StereoMatcher, StereoParams
+    from ..stereo import StereoMatcher, StereoParams
 
-    base = resources.files("perception") / "data"
-    left = cv2.imdecode(np.frombuffer((base / "living_room_left.png").read_bytes(), np.uint8), 0)
-    right = cv2.imdecode(np.frombuffer((base / "living_room_right.png").read_bytes(), np.uint8), 0)
+    left, right = bundled_pair()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     matcher = StereoMatcher(StereoParams(disparity_range=96))
@@ -116,6 +72,3 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "preset tuned on real road frames; sgbm / bm: OpenCV's")
     p.add_argument("--preview", action="store_true", help="also write a colour-mapped PNG")
     p.set_defaults(func=_cmd_disparity)
-    from .analyze import register as register_analyze
-
-    register_analyze(sub)

@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 import cv2
 import numpy as np
 
-from .terrain import (
+from ..terrain import (
     DEFAULT_SPEC,
     FeatureSpec,
     TerrainAnalyzer,
@@ -29,8 +29,9 @@ from .terrain import (
     obstacle_mask,
     vdisparity,
 )
-from .terrain_scenes import default_scene, render_scene
-from .bench import cpu_model as _cpu_model
+from .images import read_image
+from .machine import cpu_model as _cpu_model
+from .scenes import default_scene, render_scene
 
 
 def _time(fn: Callable[[], object], repeat: int) -> list[float]:
@@ -66,8 +67,7 @@ def bench_terrain(argv: Sequence[str]) -> int:
     cv2.setNumThreads(1)
     scene = default_scene(args.width, args.height)
     if args.pair:
-        from .cli import read_image
-        from .stereo import StereoMatcher, StereoParams
+        from ..stereo import StereoMatcher, StereoParams
 
         left_img, right_img = (read_image(p, cv2.IMREAD_GRAYSCALE) for p in args.pair)
         disp = StereoMatcher(StereoParams(disparity_range=args.disparity_range)).match(left_img, right_img)

@@ -12,8 +12,8 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import FrameError, PerceptionError
-from .base import EndOfStream
+from ..camera.base import EndOfStream
+from ..errors import FrameError, InputError, PerceptionError
 
 ENV_CAMERA = "STEREOTRAV_CAMERA"
 CAMERA_HELP = (
@@ -33,13 +33,12 @@ def add_camera_arguments(parser: argparse.ArgumentParser, *, required: bool = Tr
 
 
 def _cmd_record(args: argparse.Namespace) -> int:
-    from . import open_camera
-    from .mcap_io import record
+    from ..camera import open_camera
+    from ..camera.mcap_io import record
 
     t0 = time.monotonic()
     if args.frames is not None and args.frames < 1:
-        print(f"stereotrav record: --frames must be >= 1, got {args.frames}", file=sys.stderr)
-        return 2
+        raise InputError(f"--frames must be >= 1, got {args.frames}")
     with open_camera(args.camera) as cam:
         n = record(cam, args.out, frames=args.frames, duration_s=args.duration,
                    timeout=args.camera_timeout)
@@ -82,7 +81,7 @@ def _save_frame(folder: Path, frame, calibration) -> None:
 
 def _cmd_camera(args: argparse.Namespace) -> int:
     """Open a camera, print what it says about itself, read a few frames and report health."""
-    from . import open_camera
+    from ..camera import open_camera
 
     with open_camera(args.camera) as cam:
         info = cam.camera_info
@@ -125,15 +124,13 @@ def _cmd_camera(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from . import open_camera
-    from .calibrate import calibrate_folder, calibrate_source
+    from ..camera import open_camera
+    from ..camera.calibrate import calibrate_folder, calibrate_source
 
     try:
         cols, rows = (int(v) for v in args.board.lower().split("x"))
     except ValueError:
-        print(f"stereotrav calibrate: --board must be COLSxROWS inner corners, got {args.board!r}",
-              file=sys.stderr)
-        return 2
+        raise InputError(f"--board must be COLSxROWS inner corners, got {args.board!r}") from None
     if "://" in args.source:
         with open_camera(args.source) as cam:
             result = calibrate_source(cam, (cols, rows), args.square, args.out,

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from ..bench import cpu_model as _cpu
+from .machine import cpu_model as _cpu
 
 W, H = 640, 400
 PREFETCH = 4
@@ -52,8 +52,8 @@ def bench_replay(argv: list[str]) -> int:
 
     from ..stereo import StereoMatcher, StereoParams
     from ..terrain import TerrainAnalyzer
-    from . import open_camera
-    from .mcap_io import record
+    from ..camera import open_camera
+    from ..camera.mcap_io import record
 
     pairs, what = _source_pairs()
     print(f"machine: {_cpu()}, {os.cpu_count()} cores, OpenCV {cv2.__version__} "

@@ -11,38 +11,20 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
 import time
 from collections.abc import Callable
-from importlib import resources
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from . import disparity as fmt
-from .baselines import make_opencv_matcher, match_opencv
-from .errors import InputError
-from .stereo import StereoMatcher, StereoParams, preset
-
-
-def cpu_model() -> str:
-    """The CPU's model name (``/proc/cpuinfo``), or what ``platform`` knows."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def machine_description() -> str:
-    """CPU model and core count, for benchmark reports."""
-    return (f"{cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"OpenCV {cv2.__version__}")
+from .. import disparity as fmt
+from ..baselines import make_opencv_matcher, match_opencv
+from ..errors import InputError
+from ..stereo import StereoMatcher, StereoParams, preset
+from .images import bundled_pair
+from .machine import machine_description
 
 
 def load_motorcycle() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -70,9 +52,7 @@ def accuracy(disp: np.ndarray, gt: np.ndarray) -> dict[str, float]:
 
 def demo_pair(size: tuple[int, int] = (640, 400)) -> tuple[np.ndarray, np.ndarray]:
     """A bundled real OAK-D indoor pair resized to ``size`` (w, h)."""
-    base = resources.files("perception") / "data"
-    left = cv2.imdecode(np.frombuffer((base / "living_room_left.png").read_bytes(), np.uint8), 0)
-    right = cv2.imdecode(np.frombuffer((base / "living_room_right.png").read_bytes(), np.uint8), 0)
+    left, right = bundled_pair()
     return (cv2.resize(left, size, interpolation=cv2.INTER_AREA),
             cv2.resize(right, size, interpolation=cv2.INTER_AREA))
 

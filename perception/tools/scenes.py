@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import disparity as fmt
-from .calibration import StereoCalibration
-from .errors import InputError
+from .. import disparity as fmt
+from ..calibration import StereoCalibration
+from ..errors import InputError
 
 __all__ = ["Box", "Pit", "Scene", "RenderedScene", "render_scene", "default_scene"]
 

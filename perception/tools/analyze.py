@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,9 +25,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .calibration import StereoCalibration
-from .errors import InputError, PerceptionError
-from .terrain import (
+from ..calibration import StereoCalibration
+from ..errors import InputError, PerceptionError
+from ..terrain import (
     LABEL_GROUND,
     LABEL_NEGATIVE,
     LABEL_OBSTACLE,
@@ -38,6 +37,7 @@ from .terrain import (
     compute_features,
     label_pixels,
 )
+from .images import preview_image, read_image
 
 __all__ = ["PairAnalysis", "analyze_pair", "load_calibration_file", "pair_verdict", "register",
            "render_figures"]
@@ -77,7 +77,7 @@ def load_calibration_file(
     """Load a calibration in any format :mod:`perception.calibration_io` reads; ``path`` may be
     ``left.yaml,right.yaml`` (two ROS camera_info files). ``image_size`` (w, h) of the images
     fills in formats that do not store one (KITTI ``calib.txt``) and is checked against the rest."""
-    from .calibration_io import load_calibration
+    from ..calibration_io import load_calibration
 
     return load_calibration(path, image_size=image_size)
 
@@ -129,7 +129,7 @@ def analyze_pair(
     ``height_m`` and ``pitch_deg`` bound the camera pose the ground search allows when a
     calibration is given (see :meth:`perception.terrain.GroundParams.from_camera`).
     """
-    from .stereo import StereoMatcher, StereoParams, prepare_pair
+    from ..stereo import StereoMatcher, StereoParams, prepare_pair
 
     params = StereoParams(
         min_disparity=spec.min_disparity if min_disparity is None else min_disparity,
@@ -230,8 +230,6 @@ def _feature_picture(pa: PairAnalysis, width: int = 200) -> np.ndarray:
 
 def render_figures(pa: PairAnalysis, out_dir: str | Path, stem: str) -> dict[str, Path]:
     """Write the pictures of one analysis; returns ``name -> path``."""
-    from .cli import preview_image
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     r = pa.result
@@ -282,8 +280,8 @@ def _range(text: str) -> tuple[float, float]:
 
 def _frame_from_camera(url: str, index: int, timeout: float):
     """The ``index``-th frame of a camera (0 = the first), with the camera's calibration."""
-    from . import camera as cam
-    from .errors import CameraTimeout
+    from .. import camera as cam
+    from ..errors import CameraTimeout
 
     with cam.open_camera(url) as source:
         frame = None
@@ -335,16 +333,11 @@ def _range_pair(text: str) -> tuple[float, float]:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from .cli import read_image
-
     if getattr(args, "live", False):
         if not args.camera:
-            print("stereotrav analyze: --live needs --camera URL", file=sys.stderr)
-            return 2
+            raise InputError("--live needs --camera URL")
         if LIVE_HOOK is None:
-            print("stereotrav analyze: --live needs the robot package (stereotrav's robot/)",
-                  file=sys.stderr)
-            return 2
+            raise InputError("--live needs the robot package (stereotrav's robot/)")
         return int(LIVE_HOOK(args))
     camera_calib = None
     color = None
