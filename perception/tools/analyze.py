@@ -339,27 +339,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         if LIVE_HOOK is None:
             raise InputError("--live needs the robot package (stereotrav's robot/)")
         return int(LIVE_HOOK(args))
-    camera_calib = None
-    color = None
-    if args.camera:
-        if args.left or args.right:
-            raise InputError("give either LEFT RIGHT or --camera URL, not both")
-        frame, camera_calib = _frame_from_camera(args.camera, args.frame, args.camera_timeout)
-        left, right, color = frame.left, frame.right, frame.color
-        args.left = f"frame_{frame.seq:06d}"
-    elif args.left and args.right:
-        left = read_image(args.left)
-        right = read_image(args.right)
-    else:
-        raise InputError("analyze needs LEFT RIGHT image files or --camera URL")
-    rows_form = args.form == "rows"
-    spec = FeatureSpec(
-        form=args.form,
-        bins=left.shape[0] if rows_form else (args.bins or 32),
-        tolerance_px=args.tolerance, disparity_range=args.disparity_range,
-        min_disparity=args.min_disparity, normalise="none" if rows_form else "area",
-        bins_per_px=args.bins_per_px, roughness_m=args.roughness,
-    )
+    left, right, color, camera_calib = _read_pair(args)
+    spec = _spec_from_args(args, left)
     size = (int(left.shape[1]), int(left.shape[0]))
     calib = load_calibration_file(args.calib, size) if args.calib else camera_calib
     if spec.roughness_m is not None and calib is None:
@@ -389,24 +370,55 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report))
     else:
-        g = pa.result.ground
-        line = (f"ground d = {g.slope:.4f} * v + {g.intercept:.2f} (score {g.score:.2f})"
-                if g else f"no ground: {g.reason}")
-        print(f"{line}; obstacles {report['obstacle_fraction']:.1%} of pixels with a disparity;"
-              f" terrain {pa.result.timings_ms['total']:.1f} ms, match {pa.match_ms:.0f} ms")
-        fu = report["fusion"]
-        st = fu["steering"]
-        print(f"fusion: {fu['fractions']['obstacle']:.1%} obstacle, "
-              f"{fu['fractions']['traversable']:.1%} traversable, "
-              f"{fu['fractions']['unknown']:.1%} unknown"
-              + (f"; best heading {st['best_heading_rad']:+.2f} rad "
-                 f"({st['best_free_m']:.2f} m free), {st['free_ahead_m']:.2f} m free ahead"
-                 if st else (f" ({fu['reason']})" if fu["reason"] else "")))
-        if "verdict" in report:
-            print(format_verdict(report["verdict"]))
-        for k, p in report.get("files", {}).items():
-            print(f"wrote {p}")
+        _print_summary(pa, report)
     return 0
+
+
+def _read_pair(args: argparse.Namespace):
+    """``(left, right, colour or None, the camera's calibration or None)`` from the image files
+    or from ``--camera`` (whose frame then names the outputs, ``args.left``)."""
+    if args.camera:
+        if args.left or args.right:
+            raise InputError("give either LEFT RIGHT or --camera URL, not both")
+        frame, camera_calib = _frame_from_camera(args.camera, args.frame, args.camera_timeout)
+        args.left = f"frame_{frame.seq:06d}"
+        return frame.left, frame.right, frame.color, camera_calib
+    if args.left and args.right:
+        return read_image(args.left), read_image(args.right), None, None
+    raise InputError("analyze needs LEFT RIGHT image files or --camera URL")
+
+
+def _spec_from_args(args: argparse.Namespace, left: np.ndarray) -> FeatureSpec:
+    """The feature spec of the analysis (``--form rows``: one bin per image row, raw counts)."""
+    rows_form = args.form == "rows"
+    return FeatureSpec(
+        form=args.form,
+        bins=left.shape[0] if rows_form else (args.bins or 32),
+        tolerance_px=args.tolerance, disparity_range=args.disparity_range,
+        min_disparity=args.min_disparity, normalise="none" if rows_form else "area",
+        bins_per_px=args.bins_per_px, roughness_m=args.roughness,
+    )
+
+
+def _print_summary(pa: PairAnalysis, report: dict[str, Any]) -> None:
+    """The analysis in a few lines (without ``--json``)."""
+    g = pa.result.ground
+    line = (f"ground d = {g.slope:.4f} * v + {g.intercept:.2f} (score {g.score:.2f})"
+            if g else f"no ground: {g.reason}")
+    print(f"{line}; obstacles {report['obstacle_fraction']:.1%} of pixels with a disparity;"
+          f" terrain {pa.result.timings_ms['total']:.1f} ms, match {pa.match_ms:.0f} ms")
+    fu = report["fusion"]
+    st = fu["steering"]
+    print(f"fusion: {fu['fractions']['obstacle']:.1%} obstacle, "
+          f"{fu['fractions']['traversable']:.1%} traversable, "
+          f"{fu['fractions']['unknown']:.1%} unknown"
+          + (f"; best heading {st['best_heading_rad']:+.2f} rad "
+             f"({st['best_free_m']:.2f} m free), {st['free_ahead_m']:.2f} m free ahead"
+             if st else (f" ({fu['reason']})" if fu["reason"] else "")))
+    if "verdict" in report:
+        print(format_verdict(report["verdict"]))
+    for k, p in report.get("files", {}).items():
+        print(f"wrote {p}")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -53,6 +53,29 @@ def _row(name: str, ms: list[float], ref: float | None = None) -> str:
 
 def bench_terrain(argv: Sequence[str]) -> int:
     """Run the benchmark; prints absolute figures, ratios and the machine."""
+    args = _parser().parse_args(list(argv))
+    cv2.setNumThreads(1)
+    scene = default_scene(args.width, args.height)
+    disp = _input_disparity(args, scene)
+    spec = FeatureSpec(
+        form=DEFAULT_SPEC.form, bins=DEFAULT_SPEC.bins, tolerance_px=DEFAULT_SPEC.tolerance_px,
+        disparity_range=args.disparity_range, bins_per_px=args.bins_per_px,
+    )
+    rng_px, bpp = spec.disparity_range, spec.bins_per_px
+    vd = vdisparity(disp, rng_px, 0, bpp)
+    ground = fit_ground_line(vd, bins_per_px=bpp, image_width=args.width)
+
+    print(f"machine: {_cpu_model()}, {os.cpu_count()} cores; OpenCV threads {cv2.getNumThreads()}; "
+          f"numpy {np.__version__}, OpenCV {cv2.__version__}, Python {platform.python_version()}")
+    what = f"pair {args.pair[0]}" if args.pair else f"ray-cast scene (true slope {scene.true_line[0]:.4f})"
+    print(f"input: {what}, {args.width}x{args.height}, {rng_px} disparities x {bpp} bins/px, "
+          f"{(disp != -32768).mean():.0%} of pixels with a disparity; ground found: {bool(ground)} "
+          f"(slope {ground.slope:.4f})")
+    _report(_time_stages(args, disp, vd, ground, spec), args.budget_ms)
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="stereotrav bench terrain", description=__doc__)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=400)
@@ -62,34 +85,28 @@ def bench_terrain(argv: Sequence[str]) -> int:
     ap.add_argument("--budget-ms", type=float, default=5.0, help="target for the four stages")
     ap.add_argument("--pair", nargs=2, metavar=("LEFT", "RIGHT"),
                     help="time on the matcher's map of a real rectified pair instead of the scene")
-    args = ap.parse_args(list(argv))
+    return ap
 
-    cv2.setNumThreads(1)
-    scene = default_scene(args.width, args.height)
+
+def _input_disparity(args: argparse.Namespace, scene) -> np.ndarray:
+    """The map the stages are timed on: the matcher's on ``--pair`` (``args`` then takes its
+    size), else the ray-cast scene with texture gaps, noise and outliers."""
     if args.pair:
         from ..stereo import StereoMatcher, StereoParams
 
         left_img, right_img = (read_image(p, cv2.IMREAD_GRAYSCALE) for p in args.pair)
         disp = StereoMatcher(StereoParams(disparity_range=args.disparity_range)).match(left_img, right_img)
         args.height, args.width = disp.shape
-    else:
-        r = render_scene(scene, texture_fraction=0.6, noise_px=0.2, outlier_fraction=0.02, rng=0)
-        disp = r.disp
-    spec = FeatureSpec(
-        form=DEFAULT_SPEC.form, bins=DEFAULT_SPEC.bins, tolerance_px=DEFAULT_SPEC.tolerance_px,
-        disparity_range=args.disparity_range, bins_per_px=args.bins_per_px,
-    )
-    rng_px, bpp = spec.disparity_range, spec.bins_per_px
-    vd = vdisparity(disp, rng_px, 0, bpp)
-    ground = fit_ground_line(vd, bins_per_px=bpp, image_width=args.width)
-    n = args.repeat
+        return disp
+    r = render_scene(scene, texture_fraction=0.6, noise_px=0.2, outlier_fraction=0.02, rng=0)
+    return r.disp
 
-    print(f"machine: {_cpu_model()}, {os.cpu_count()} cores; OpenCV threads {cv2.getNumThreads()}; "
-          f"numpy {np.__version__}, OpenCV {cv2.__version__}, Python {platform.python_version()}")
-    what = f"pair {args.pair[0]}" if args.pair else f"ray-cast scene (true slope {scene.true_line[0]:.4f})"
-    print(f"input: {what}, {args.width}x{args.height}, {rng_px} disparities x {bpp} bins/px, "
-          f"{(disp != -32768).mean():.0%} of pixels with a disparity; ground found: {bool(ground)} "
-          f"(slope {ground.slope:.4f})")
+
+def _time_stages(args: argparse.Namespace, disp: np.ndarray, vd: np.ndarray, ground,
+                 spec: FeatureSpec) -> dict[str, list[float]]:
+    """Milliseconds per run of each baseline and stage, in the order they run."""
+    rng_px, bpp = spec.disparity_range, spec.bins_per_px
+    n = args.repeat
 
     def loop_vd() -> np.ndarray:
         out = np.zeros((disp.shape[0], rng_px * bpp), np.int64)
@@ -111,33 +128,35 @@ def bench_terrain(argv: Sequence[str]) -> int:
 
     analyzer = TerrainAnalyzer(spec, track=False)
     tracking = TerrainAnalyzer(spec, track=True)
+    return {
+        "loop": _time(loop_vd, n),
+        "vd": _time(lambda: vdisparity(disp, rng_px, 0, bpp), n),
+        "cvh": _time(hough_cv, n),
+        "fit": _time(lambda: fit_ground_line(vd, bins_per_px=bpp, image_width=args.width), n),
+        "obs": _time(lambda: obstacle_mask(disp, ground, spec.tolerance_px), n),
+        "feat": _time(lambda: compute_features(vd, ground, spec, args.width), n),
+        "all": _time(lambda: analyzer.analyze(disp), n),
+        "trk": _time(lambda: tracking.analyze(disp), n),
+        "bm": _time(lambda: bm.compute(left, right), max(5, n // 4)),
+    }
 
-    t_loop = _time(loop_vd, n)
-    t_vd = _time(lambda: vdisparity(disp, rng_px, 0, bpp), n)
-    t_cvh = _time(hough_cv, n)
-    t_fit = _time(lambda: fit_ground_line(vd, bins_per_px=bpp, image_width=args.width), n)
-    t_obs = _time(lambda: obstacle_mask(disp, ground, spec.tolerance_px), n)
-    t_feat = _time(lambda: compute_features(vd, ground, spec, args.width), n)
-    t_all = _time(lambda: analyzer.analyze(disp), n)
-    t_trk = _time(lambda: tracking.analyze(disp), n)
-    t_bm = _time(lambda: bm.compute(left, right), max(5, n // 4))
 
-    ref_loop = statistics.median(t_loop)
-    ref_cvh = statistics.median(t_cvh)
-    ref_bm = statistics.median(t_bm)
+def _report(t: dict[str, list[float]], budget_ms: float) -> None:
+    ref_loop = statistics.median(t["loop"])
+    ref_cvh = statistics.median(t["cvh"])
+    ref_bm = statistics.median(t["bm"])
     print("baselines (same run):")
-    print(_row("v-disparity, per-row bincount loop", t_loop))
-    print(_row("cv2.HoughLines on binarised v-disparity", t_cvh))
-    print(_row("cv2.StereoBM 64 disp, block 15 (one frame)", t_bm))
+    print(_row("v-disparity, per-row bincount loop", t["loop"]))
+    print(_row("cv2.HoughLines on binarised v-disparity", t["cvh"]))
+    print(_row("cv2.StereoBM 64 disp, block 15 (one frame)", t["bm"]))
     print("terrain stages:")
-    print(_row("vdisparity (one bincount)", t_vd, ref_loop))
-    print(_row("fit_ground_line (full search, no prior)", t_fit, ref_cvh))
-    print(_row("obstacle_mask", t_obs))
-    print(_row("compute_features", t_feat))
-    print(_row("TerrainAnalyzer.analyze, all four stages", t_all, ref_bm))
-    print(_row("TerrainAnalyzer.analyze, tracking prior", t_trk, ref_bm))
-    med = statistics.median(t_all)
-    verdict = "within" if med <= args.budget_ms else "OVER"
-    print(f"all four stages: median {med:.3f} ms, {verdict} the {args.budget_ms:g} ms budget "
+    print(_row("vdisparity (one bincount)", t["vd"], ref_loop))
+    print(_row("fit_ground_line (full search, no prior)", t["fit"], ref_cvh))
+    print(_row("obstacle_mask", t["obs"]))
+    print(_row("compute_features", t["feat"]))
+    print(_row("TerrainAnalyzer.analyze, all four stages", t["all"], ref_bm))
+    print(_row("TerrainAnalyzer.analyze, tracking prior", t["trk"], ref_bm))
+    med = statistics.median(t["all"])
+    verdict = "within" if med <= budget_ms else "OVER"
+    print(f"all four stages: median {med:.3f} ms, {verdict} the {budget_ms:g} ms budget "
           f"({med / ref_bm:.2f} of a StereoBM frame)")
-    return 0

@@ -246,20 +246,12 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
         ``{"groups": {name: {"n": scenes, "fused": Counts, "depth": Counts, ...}}, "scenes": [...]}``
         with Counts as dicts.
     """
-    from dataclasses import replace
-
-    from ..terrain import DEFAULT_SPEC, TerrainAnalyzer
-
     root = Path(root)
     if matcher not in MATCHERS:
         raise InputError(f"matcher must be one of {', '.join(MATCHERS)}, got {matcher!r}")
     if calibration is None:
         calibration = StereoCalibration.load_json(root / "calibration.json")
-    spec = DEFAULT_SPEC
-    if disparity_range is not None:
-        spec = replace(spec, disparity_range=int(disparity_range))
-    if tolerance_px is not None:
-        spec = replace(spec, tolerance_px=float(tolerance_px))
+    spec = _eval_spec(disparity_range, tolerance_px)
     folder = root / "scenes" if (root / "scenes").is_dir() else root
     out_dir = Path(overlay_dir) if overlay_dir else None
     if out_dir:
@@ -272,59 +264,15 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
     for n, (sid, meta) in enumerate(scenes):
         if limit is not None and n >= limit:
             break
-        left = _read(folder / f"{sid}_left.png", cv2.IMREAD_GRAYSCALE)
-        right = _read(folder / f"{sid}_right.png", cv2.IMREAD_GRAYSCALE)
-        cpath = folder / f"{sid}_color.png"
-        ref = _read(cpath, cv2.IMREAD_COLOR) if cpath.is_file() else left
-        disp = _disparity(matcher, left, right, spec.disparity_range, folder / f"{sid}_disp.png")
-        # Each scene is an independent frame: no tracking across scenes.
-        terrain = TerrainAnalyzer(spec, calibration, track=False).analyze(disp)
-        fuser = TraversabilityFuser(params, calibration)
-        res = fuser.fuse(ref, disp, terrain.ground, terrain.obstacle)
-        if terrain.ground:  # without ground the step returns at once: not a timing
-            fusion_ms.append(res.timings_ms.get("total", 0.0))
-        depth_cls = depth_only_classes(disp, terrain.obstacle)
-        mpath = folder / f"{sid}_mask.png"
-        row: dict[str, Any] = {"scene_id": sid, "ground": bool(terrain.ground),
-                               "colour": res.ground_colour.source,
-                               "unknown": round(res.fractions()["unknown"], 4)}
-        if res.steering is not None:
-            row["best_heading_rad"] = round(res.steering.best_heading_rad, 3)
-            row["free_ahead_m"] = round(res.steering.free_ahead_m, 2)
-        panels = [_label(overlay(ref, res.classes), f"fused  {sid}"),
-                  _label(overlay(ref, depth_cls), "depth only")]
-        if mpath.is_file():
-            mask = _read(mpath, cv2.IMREAD_UNCHANGED)
-            if mask.ndim == 3:
-                mask = mask[..., 0]
-            cf, cd = score(res.obstacle, mask), score(terrain.obstacle, mask)
-            key = "/".join(meta.get(c.strip(), "") for c in group_by.split(",")).strip("/") or "all"
-            g = groups.setdefault(key, {"n": 0, "no_ground": 0, "fused": Counts(),
-                                        "depth": Counts()})
-            if terrain.ground:
-                g["n"] += 1
-                g["fused"] += cf
-                g["depth"] += cd
-            else:
-                g["no_ground"] += 1
-            row.update({"group": key, "fused_f1": round(cf.f1, 4), "depth_f1": round(cd.f1, 4),
-                        "fused_p": round(cf.precision, 4), "fused_r": round(cf.recall, 4),
-                        "depth_p": round(cd.precision, 4), "depth_r": round(cd.recall, 4)})
-            truth = np.where((mask == 2) | (mask == 3), Traversability.OBSTACLE,
-                             np.where(mask == 1, Traversability.TRAVERSABLE,
-                                      Traversability.UNKNOWN)).astype(np.uint8)
-            panels.append(_label(overlay(ref, truth), "truth"))
+        row, panels, step_ms = _evaluate_scene(folder, sid, meta, matcher, spec, calibration,
+                                               params, group_by, groups)
+        if step_ms is not None:
+            fusion_ms.append(step_ms)
         rows.append(row)
         if out_dir:
             cv2.imwrite(str(out_dir / f"{sid}_fusion.png"), np.hstack(panels))
-    total = {"n": 0, "no_ground": 0, "fused": Counts(), "depth": Counts()}
-    for g in groups.values():
-        total["n"] += g["n"]
-        total["no_ground"] += g["no_ground"]
-        total["fused"] += g["fused"]
-        total["depth"] += g["depth"]
     if groups:
-        groups["ALL"] = total
+        groups["ALL"] = _total(groups)
     return {
         "matcher": matcher, "spec": spec.describe(), "subset": subset,
         "params": (params or FusionParams()).to_dict(),
@@ -335,6 +283,92 @@ def evaluate(root: str | Path, *, calibration: StereoCalibration | None = None,
                        "depth": v["depth"].to_dict()} for k, v in groups.items()},
         "scenes": rows,
     }
+
+
+def _eval_spec(disparity_range: int | None, tolerance_px: float | None):
+    """The terrain spec of the evaluation: the default one with the given range and band."""
+    from dataclasses import replace
+
+    from ..terrain import DEFAULT_SPEC
+
+    spec = DEFAULT_SPEC
+    if disparity_range is not None:
+        spec = replace(spec, disparity_range=int(disparity_range))
+    if tolerance_px is not None:
+        spec = replace(spec, tolerance_px=float(tolerance_px))
+    return spec
+
+
+def _new_group() -> dict[str, Any]:
+    return {"n": 0, "no_ground": 0, "fused": Counts(), "depth": Counts()}
+
+
+def _evaluate_scene(folder: Path, sid: str, meta: dict[str, str], matcher: str, spec: Any,
+                    calibration: StereoCalibration, params: FusionParams | None, group_by: str,
+                    groups: dict[str, dict[str, Any]],
+                    ) -> tuple[dict[str, Any], list[np.ndarray], float | None]:
+    """One scene: match, terrain, fuse, and (with a mask) score into ``groups``.
+
+    Returns the scene's row, its overlay panels and the fusion step's time (None without a
+    ground line: the step then returns at once, not a timing)."""
+    from ..terrain import TerrainAnalyzer
+
+    left = _read(folder / f"{sid}_left.png", cv2.IMREAD_GRAYSCALE)
+    right = _read(folder / f"{sid}_right.png", cv2.IMREAD_GRAYSCALE)
+    cpath = folder / f"{sid}_color.png"
+    ref = _read(cpath, cv2.IMREAD_COLOR) if cpath.is_file() else left
+    disp = _disparity(matcher, left, right, spec.disparity_range, folder / f"{sid}_disp.png")
+    # Each scene is an independent frame: no tracking across scenes.
+    terrain = TerrainAnalyzer(spec, calibration, track=False).analyze(disp)
+    fuser = TraversabilityFuser(params, calibration)
+    res = fuser.fuse(ref, disp, terrain.ground, terrain.obstacle)
+    step_ms = res.timings_ms.get("total", 0.0) if terrain.ground else None
+    depth_cls = depth_only_classes(disp, terrain.obstacle)
+    mpath = folder / f"{sid}_mask.png"
+    row: dict[str, Any] = {"scene_id": sid, "ground": bool(terrain.ground),
+                           "colour": res.ground_colour.source,
+                           "unknown": round(res.fractions()["unknown"], 4)}
+    if res.steering is not None:
+        row["best_heading_rad"] = round(res.steering.best_heading_rad, 3)
+        row["free_ahead_m"] = round(res.steering.free_ahead_m, 2)
+    panels = [_label(overlay(ref, res.classes), f"fused  {sid}"),
+              _label(overlay(ref, depth_cls), "depth only")]
+    if mpath.is_file():
+        mask = _read(mpath, cv2.IMREAD_UNCHANGED)
+        if mask.ndim == 3:
+            mask = mask[..., 0]
+        cf, cd = score(res.obstacle, mask), score(terrain.obstacle, mask)
+        key = "/".join(meta.get(c.strip(), "") for c in group_by.split(",")).strip("/") or "all"
+        g = groups.setdefault(key, _new_group())
+        if terrain.ground:
+            g["n"] += 1
+            g["fused"] += cf
+            g["depth"] += cd
+        else:
+            g["no_ground"] += 1
+        row.update({"group": key, "fused_f1": round(cf.f1, 4), "depth_f1": round(cd.f1, 4),
+                    "fused_p": round(cf.precision, 4), "fused_r": round(cf.recall, 4),
+                    "depth_p": round(cd.precision, 4), "depth_r": round(cd.recall, 4)})
+        panels.append(_label(overlay(ref, _truth_classes(mask)), "truth"))
+    return row, panels, step_ms
+
+
+def _truth_classes(mask: np.ndarray) -> np.ndarray:
+    """The sim mask as a class map (ground TRAVERSABLE, obstacle and hole OBSTACLE)."""
+    return np.where((mask == 2) | (mask == 3), Traversability.OBSTACLE,
+                    np.where(mask == 1, Traversability.TRAVERSABLE,
+                             Traversability.UNKNOWN)).astype(np.uint8)
+
+
+def _total(groups: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """All groups summed."""
+    total = _new_group()
+    for g in groups.values():
+        total["n"] += g["n"]
+        total["no_ground"] += g["no_ground"]
+        total["fused"] += g["fused"]
+        total["depth"] += g["depth"]
+    return total
 
 
 def format_table(report: dict[str, Any]) -> str:

@@ -116,34 +116,69 @@ def render_scene(
     rng = np.random.default_rng(rng)
     c = scene.calibration
     rows, cols = c.height, c.width
+    dx, dy, dz = _rays(scene)
+    hits = _Hits(np.full((rows, cols), np.inf), np.zeros((rows, cols), np.uint8),
+                 np.full((rows, cols), np.nan))
+    in_pit = _cast_floor(scene, dx, dy, dz, hits)
+    _cast_pits(scene, dx, dy, dz, in_pit, hits)
+    _cast_boxes(scene, dx, dy, dz, hits)
+    _cast_wall(scene, dy, dz, hits)
+    # The camera's z axis is the ray's depth because the ray has unit z in camera coordinates.
+    with np.errstate(divide="ignore"):
+        d_true = np.where(np.isfinite(hits.t), c.f * c.baseline / hits.t, np.nan)
+    d, textured = _sample(d_true, rng, texture_fraction, noise_px, outlier_fraction)
+    label = hits.label
+    label[~textured] = 0
+    return RenderedScene(fmt.from_float(d, min_valid=0.0), label, d_true, hits.hag)
+
+
+@dataclass
+class _Hits:
+    """The nearest surface so far along each pixel's ray."""
+
+    t: np.ndarray  # ray parameter (camera depth) of the hit, inf = none
+    label: np.ndarray  # its surface code
+    hag: np.ndarray  # its height above the ground, m
+
+
+def _rays(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each pixel's ray in the world (x right, y up, z forward; camera at (0, h, 0)), with
+    unit z in camera coordinates so that the ray parameter is the camera depth."""
+    c = scene.calibration
+    rows, cols = c.height, c.width
     u, v = np.meshgrid(np.arange(cols, dtype=np.float64), np.arange(rows, dtype=np.float64))
     rx, ry = (u - c.cx) / c.f, (v - c.cy) / c.f
     if scene.roll_deg:
         a = math.radians(scene.roll_deg)
         rx, ry = math.cos(a) * rx - math.sin(a) * ry, math.sin(a) * rx + math.cos(a) * ry
     p = math.radians(scene.pitch_deg)
-    # World: x right, y up, z forward; camera at (0, h, 0); ray parameter t = camera depth.
     dx = rx
     dy = -ry * math.cos(p) - math.sin(p)
     dz = -ry * math.sin(p) + math.cos(p)
-    h = scene.height_m
-    big = np.inf
-    t_best = np.full((rows, cols), big)
-    label = np.zeros((rows, cols), np.uint8)
-    hag = np.full((rows, cols), np.nan)
+    return dx, dy, dz
 
+
+def _cast_floor(scene: Scene, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray,
+                hits: _Hits) -> np.ndarray:
+    """The floor outside the pits; returns the rays that fall into a pit's opening."""
+    h = scene.height_m
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_floor = np.where(dy < 0, -h / dy, big)
+        t_floor = np.where(dy < 0, -h / dy, np.inf)
     with np.errstate(invalid="ignore"):
         xf, zf = dx * t_floor, dz * t_floor
-    in_pit = np.zeros((rows, cols), bool)
+    in_pit = np.zeros(dx.shape, bool)
     for pit in scene.pits:
         in_pit |= (xf >= pit.x[0]) & (xf <= pit.x[1]) & (zf >= pit.z[0]) & (zf <= pit.z[1])
     floor_ok = np.isfinite(t_floor) & ~in_pit
-    t_best = np.where(floor_ok, t_floor, t_best)
-    label[floor_ok] = 1
-    hag[floor_ok] = 0.0
+    hits.t = np.where(floor_ok, t_floor, hits.t)
+    hits.label[floor_ok] = 1
+    hits.hag[floor_ok] = 0.0
+    return in_pit
 
+
+def _cast_pits(scene: Scene, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray,
+               in_pit: np.ndarray, hits: _Hits) -> None:
+    h = scene.height_m
     for pit in scene.pits:
         # Inside the pit: a box from -depth to 0 seen from inside (nearest exit is the hit).
         tx0, tx1 = _slab(0.0, dx, pit.x[0], pit.x[1])
@@ -151,33 +186,43 @@ def render_scene(
         tz0, tz1 = _slab(0.0, dz, pit.z[0], pit.z[1])
         t_exit = np.minimum(np.minimum(tx1, ty1), tz1)
         t_enter = np.maximum(np.maximum(tx0, ty0), tz0)
-        hit = in_pit & (t_exit >= t_enter) & (t_exit > 0) & (t_exit < t_best)
-        t_best = np.where(hit, t_exit, t_best)
-        label[hit] = 3
-        hag[hit] = h + dy[hit] * t_exit[hit]
+        hit = in_pit & (t_exit >= t_enter) & (t_exit > 0) & (t_exit < hits.t)
+        hits.t = np.where(hit, t_exit, hits.t)
+        hits.label[hit] = 3
+        hits.hag[hit] = h + dy[hit] * t_exit[hit]
 
+
+def _cast_boxes(scene: Scene, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray,
+                hits: _Hits) -> None:
+    h = scene.height_m
     for box in scene.boxes:
         tx0, tx1 = _slab(0.0, dx, box.x[0], box.x[1])
         ty0, ty1 = _slab(h, dy, 0.0, box.height)
         tz0, tz1 = _slab(0.0, dz, box.z[0], box.z[1])
         t_in = np.maximum(np.maximum(tx0, ty0), tz0)
         t_out = np.minimum(np.minimum(tx1, ty1), tz1)
-        hit = (t_in <= t_out) & (t_in > 0) & (t_in < t_best)
-        t_best = np.where(hit, t_in, t_best)
-        label[hit] = 2
-        hag[hit] = h + dy[hit] * t_in[hit]
+        hit = (t_in <= t_out) & (t_in > 0) & (t_in < hits.t)
+        hits.t = np.where(hit, t_in, hits.t)
+        hits.label[hit] = 2
+        hits.hag[hit] = h + dy[hit] * t_in[hit]
 
-    if scene.wall_z is not None:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_wall = np.where(dz > 0, scene.wall_z / dz, big)
-        hit = (t_wall > 0) & (t_wall < t_best)
-        t_best = np.where(hit, t_wall, t_best)
-        label[hit] = 2
-        hag[hit] = h + dy[hit] * t_wall[hit]
 
-    # The camera's z axis is the ray's depth because the ray has unit z in camera coordinates.
-    with np.errstate(divide="ignore"):
-        d_true = np.where(np.isfinite(t_best), c.f * c.baseline / t_best, np.nan)
+def _cast_wall(scene: Scene, dy: np.ndarray, dz: np.ndarray, hits: _Hits) -> None:
+    if scene.wall_z is None:
+        return
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_wall = np.where(dz > 0, scene.wall_z / dz, np.inf)
+    hit = (t_wall > 0) & (t_wall < hits.t)
+    hits.t = np.where(hit, t_wall, hits.t)
+    hits.label[hit] = 2
+    hits.hag[hit] = scene.height_m + dy[hit] * t_wall[hit]
+
+
+def _sample(d_true: np.ndarray, rng: np.random.Generator, texture_fraction: float,
+            noise_px: float, outlier_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """What a sparse, noisy matcher would report: the disparity (NaN where none) and the
+    textured pixels. The draws are, in order: texture, noise, outlier choice, outlier values."""
+    rows, cols = d_true.shape
     d = d_true.copy()
     textured = rng.random((rows, cols)) < texture_fraction
     textured &= np.isfinite(d)
@@ -189,8 +234,7 @@ def render_scene(
         top = float(finite.max()) if finite.size else 1.0
         d[out] = rng.uniform(0.0, top, int(out.sum()))
     d[~textured] = np.nan
-    label[~textured] = 0
-    return RenderedScene(fmt.from_float(d, min_valid=0.0), label, d_true, hag)
+    return d, textured
 
 
 def default_scene(width: int = 640, height: int = 400) -> Scene:
