@@ -78,7 +78,7 @@ class _Working:
 
 def _working_resolution(image: np.ndarray, disp: np.ndarray, obstacle: np.ndarray, k: int,
                         hs: int, ws: int, appearance_mode: str) -> _Working:
-    """Step 1: area-averaged image and its appearance channels, block counts of valid and
+    """Area-averaged image and its appearance channels, block counts of valid and
     obstacle pixels, block mean disparity."""
     grey_input = np.asarray(image).ndim == 2
     img_s = cv2.resize(image[:hs * k, :ws * k], (ws, hs), interpolation=cv2.INTER_AREA) \
@@ -108,7 +108,7 @@ class _Regions:
 
 
 def _region_density(labels: np.ndarray, w: _Working, k: int, p: FusionParams) -> _Regions:
-    """Step 3: each region's obstacle density ``delta_i`` and mean disparity."""
+    """Each region's obstacle density ``delta_i`` and mean disparity."""
     flat = labels.ravel()
     n = int(flat.max()) + 1
     npx = np.bincount(flat, minlength=n).astype(np.float32) * (k * k)
@@ -124,8 +124,8 @@ def _region_density(labels: np.ndarray, w: _Working, k: int, p: FusionParams) ->
 
 def _colour_term(appearance: np.ndarray, colour: GroundColour, labels: np.ndarray,
                  reg: _Regions, k: int, hs: int, ws: int, p: FusionParams) -> np.ndarray:
-    """Step 4: ``||c_i - c|| / scale``, clipped to 1 and lifted by ``colour_floor`` (the factor
-    the paper multiplies ``delta_i`` by); all ones when no ground colour is known."""
+    """The colour term ``||c_i - c|| / scale``, clipped to 1 and lifted by ``colour_floor``
+    (the factor the paper multiplies ``delta_i`` by); all ones when no ground colour is known."""
     if not colour:
         return np.ones((hs, ws), np.float32)  # no colour known: depth density alone
     ref = np.asarray(colour.value, np.float32)
@@ -148,7 +148,7 @@ def _colour_term(appearance: np.ndarray, colour: GroundColour, labels: np.ndarra
 def _classify(tau: np.ndarray, disp_px: np.ndarray, labels: np.ndarray, reg: _Regions,
               g_rows: np.ndarray, cal: StereoCalibration | None, p: FusionParams,
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Step 5: classes at the working resolution with the distance-dependent threshold.
+    """Classes at the working resolution with the distance-dependent threshold.
 
     Returns ``(classes, tau with NaN where UNKNOWN, depth of each working pixel, known)``.
     """
@@ -175,7 +175,7 @@ def _classify(tau: np.ndarray, disp_px: np.ndarray, labels: np.ndarray, reg: _Re
 
 def _steer(cls: np.ndarray, depth: np.ndarray, known_px: np.ndarray, g_rows: np.ndarray,
            cal: StereoCalibration, k: int, p: FusionParams) -> tuple[SteeringSummary, np.ndarray]:
-    """Step 6: the steering summary from the working-resolution classes and depths."""
+    """The steering summary from the working-resolution classes and depths."""
     with np.errstate(divide="ignore", invalid="ignore"):
         gdepth = np.where(g_rows > 0, cal.f * cal.baseline / (g_rows + cal.doffs), np.inf)
     return steering_summary(
@@ -183,7 +183,7 @@ def _steer(cls: np.ndarray, depth: np.ndarray, known_px: np.ndarray, g_rows: np.
 
 
 def _full_resolution(cls: np.ndarray, k: int, hs: int, ws: int, rows: int, cols: int) -> np.ndarray:
-    """Step 7: the class map at the input's size (nearest neighbour)."""
+    """The class map at the input's size (nearest neighbour)."""
     classes = cls if k == 1 else cv2.resize(cls, (ws * k, hs * k),
                                             interpolation=cv2.INTER_NEAREST)
     if classes.shape != (rows, cols):  # odd sizes: extend the last row/column

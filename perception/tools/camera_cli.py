@@ -1,7 +1,7 @@
 """Camera subcommands: ``stereotrav record``, ``stereotrav camera``, ``stereotrav calibrate``.
 
-Also :func:`add_camera_arguments`, the shared ``--camera URL`` option other commands (``analyze``,
-the robot loop) add to their parsers so every command names cameras the same way.
+Also :func:`add_camera_arguments`, the ``--camera URL`` option (falling back to
+``$STEREOTRAV_CAMERA``) of ``record`` and ``camera``.
 """
 
 from __future__ import annotations
