@@ -97,10 +97,7 @@ class PairAnalysis:
         r = self.result
         ground = r.ground.to_dict()
         if r.ground and self.calibration is not None:
-            cal = self.calibration
-            if cal.size != (self.disp.shape[1], self.disp.shape[0]):
-                cal = cal.scaled(self.disp.shape[1], self.disp.shape[0])
-            h, p = r.ground.camera_pose(cal)
+            h, p = r.ground.camera_pose(_calib_for(self))
             ground["camera_height_m"] = round(h, 4)
             ground["camera_pitch_deg"] = round(math.degrees(p), 3)
         return {
@@ -202,6 +199,7 @@ def _vdisparity_picture(pa: PairAnalysis, scale: int) -> np.ndarray:
 
 
 def _calib_for(pa: PairAnalysis) -> StereoCalibration | None:
+    """The analysis's calibration at the size of its disparity map (None without one)."""
     cal = pa.calibration
     if cal is not None and cal.size != (pa.disp.shape[1], pa.disp.shape[0]):
         cal = cal.scaled(pa.disp.shape[1], pa.disp.shape[0])
