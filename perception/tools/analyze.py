@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,9 +25,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .calibration import StereoCalibration
-from .errors import InputError, PerceptionError
-from .terrain import (
+from ..calibration import StereoCalibration
+from ..errors import InputError, PerceptionError
+from ..terrain import (
     LABEL_GROUND,
     LABEL_NEGATIVE,
     LABEL_OBSTACLE,
@@ -38,6 +37,7 @@ from .terrain import (
     compute_features,
     label_pixels,
 )
+from .images import preview_image, read_image
 
 __all__ = ["PairAnalysis", "analyze_pair", "load_calibration_file", "pair_verdict", "register",
            "render_figures"]
@@ -77,7 +77,7 @@ def load_calibration_file(
     """Load a calibration in any format :mod:`perception.calibration_io` reads; ``path`` may be
     ``left.yaml,right.yaml`` (two ROS camera_info files). ``image_size`` (w, h) of the images
     fills in formats that do not store one (KITTI ``calib.txt``) and is checked against the rest."""
-    from .calibration_io import load_calibration
+    from ..calibration_io import load_calibration
 
     return load_calibration(path, image_size=image_size)
 
@@ -97,10 +97,7 @@ class PairAnalysis:
         r = self.result
         ground = r.ground.to_dict()
         if r.ground and self.calibration is not None:
-            cal = self.calibration
-            if cal.size != (self.disp.shape[1], self.disp.shape[0]):
-                cal = cal.scaled(self.disp.shape[1], self.disp.shape[0])
-            h, p = r.ground.camera_pose(cal)
+            h, p = r.ground.camera_pose(_calib_for(self))
             ground["camera_height_m"] = round(h, 4)
             ground["camera_pitch_deg"] = round(math.degrees(p), 3)
         return {
@@ -129,7 +126,7 @@ def analyze_pair(
     ``height_m`` and ``pitch_deg`` bound the camera pose the ground search allows when a
     calibration is given (see :meth:`perception.terrain.GroundParams.from_camera`).
     """
-    from .stereo import StereoMatcher, StereoParams, prepare_pair
+    from ..stereo import StereoMatcher, StereoParams, prepare_pair
 
     params = StereoParams(
         min_disparity=spec.min_disparity if min_disparity is None else min_disparity,
@@ -202,6 +199,7 @@ def _vdisparity_picture(pa: PairAnalysis, scale: int) -> np.ndarray:
 
 
 def _calib_for(pa: PairAnalysis) -> StereoCalibration | None:
+    """The analysis's calibration at the size of its disparity map (None without one)."""
     cal = pa.calibration
     if cal is not None and cal.size != (pa.disp.shape[1], pa.disp.shape[0]):
         cal = cal.scaled(pa.disp.shape[1], pa.disp.shape[0])
@@ -230,8 +228,6 @@ def _feature_picture(pa: PairAnalysis, width: int = 200) -> np.ndarray:
 
 def render_figures(pa: PairAnalysis, out_dir: str | Path, stem: str) -> dict[str, Path]:
     """Write the pictures of one analysis; returns ``name -> path``."""
-    from .cli import preview_image
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     r = pa.result
@@ -282,8 +278,8 @@ def _range(text: str) -> tuple[float, float]:
 
 def _frame_from_camera(url: str, index: int, timeout: float):
     """The ``index``-th frame of a camera (0 = the first), with the camera's calibration."""
-    from . import camera as cam
-    from .errors import CameraTimeout
+    from .. import camera as cam
+    from ..errors import CameraTimeout
 
     with cam.open_camera(url) as source:
         frame = None
@@ -335,38 +331,14 @@ def _range_pair(text: str) -> tuple[float, float]:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from .cli import read_image
-
     if getattr(args, "live", False):
         if not args.camera:
-            print("stereotrav analyze: --live needs --camera URL", file=sys.stderr)
-            return 2
+            raise InputError("--live needs --camera URL")
         if LIVE_HOOK is None:
-            print("stereotrav analyze: --live needs the robot package (stereotrav's robot/)",
-                  file=sys.stderr)
-            return 2
+            raise InputError("--live needs the robot package (stereotrav's robot/)")
         return int(LIVE_HOOK(args))
-    camera_calib = None
-    color = None
-    if args.camera:
-        if args.left or args.right:
-            raise InputError("give either LEFT RIGHT or --camera URL, not both")
-        frame, camera_calib = _frame_from_camera(args.camera, args.frame, args.camera_timeout)
-        left, right, color = frame.left, frame.right, frame.color
-        args.left = f"frame_{frame.seq:06d}"
-    elif args.left and args.right:
-        left = read_image(args.left)
-        right = read_image(args.right)
-    else:
-        raise InputError("analyze needs LEFT RIGHT image files or --camera URL")
-    rows_form = args.form == "rows"
-    spec = FeatureSpec(
-        form=args.form,
-        bins=left.shape[0] if rows_form else (args.bins or 32),
-        tolerance_px=args.tolerance, disparity_range=args.disparity_range,
-        min_disparity=args.min_disparity, normalise="none" if rows_form else "area",
-        bins_per_px=args.bins_per_px, roughness_m=args.roughness,
-    )
+    left, right, color, camera_calib = _read_pair(args)
+    spec = _spec_from_args(args, left)
     size = (int(left.shape[1]), int(left.shape[0]))
     calib = load_calibration_file(args.calib, size) if args.calib else camera_calib
     if spec.roughness_m is not None and calib is None:
@@ -396,24 +368,55 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report))
     else:
-        g = pa.result.ground
-        line = (f"ground d = {g.slope:.4f} * v + {g.intercept:.2f} (score {g.score:.2f})"
-                if g else f"no ground: {g.reason}")
-        print(f"{line}; obstacles {report['obstacle_fraction']:.1%} of pixels with a disparity;"
-              f" terrain {pa.result.timings_ms['total']:.1f} ms, match {pa.match_ms:.0f} ms")
-        fu = report["fusion"]
-        st = fu["steering"]
-        print(f"fusion: {fu['fractions']['obstacle']:.1%} obstacle, "
-              f"{fu['fractions']['traversable']:.1%} traversable, "
-              f"{fu['fractions']['unknown']:.1%} unknown"
-              + (f"; best heading {st['best_heading_rad']:+.2f} rad "
-                 f"({st['best_free_m']:.2f} m free), {st['free_ahead_m']:.2f} m free ahead"
-                 if st else (f" ({fu['reason']})" if fu["reason"] else "")))
-        if "verdict" in report:
-            print(format_verdict(report["verdict"]))
-        for k, p in report.get("files", {}).items():
-            print(f"wrote {p}")
+        _print_summary(pa, report)
     return 0
+
+
+def _read_pair(args: argparse.Namespace):
+    """``(left, right, colour or None, the camera's calibration or None)`` from the image files
+    or from ``--camera`` (whose frame then names the outputs, ``args.left``)."""
+    if args.camera:
+        if args.left or args.right:
+            raise InputError("give either LEFT RIGHT or --camera URL, not both")
+        frame, camera_calib = _frame_from_camera(args.camera, args.frame, args.camera_timeout)
+        args.left = f"frame_{frame.seq:06d}"
+        return frame.left, frame.right, frame.color, camera_calib
+    if args.left and args.right:
+        return read_image(args.left), read_image(args.right), None, None
+    raise InputError("analyze needs LEFT RIGHT image files or --camera URL")
+
+
+def _spec_from_args(args: argparse.Namespace, left: np.ndarray) -> FeatureSpec:
+    """The feature spec of the analysis (``--form rows``: one bin per image row, raw counts)."""
+    rows_form = args.form == "rows"
+    return FeatureSpec(
+        form=args.form,
+        bins=left.shape[0] if rows_form else (args.bins or 32),
+        tolerance_px=args.tolerance, disparity_range=args.disparity_range,
+        min_disparity=args.min_disparity, normalise="none" if rows_form else "area",
+        bins_per_px=args.bins_per_px, roughness_m=args.roughness,
+    )
+
+
+def _print_summary(pa: PairAnalysis, report: dict[str, Any]) -> None:
+    """The analysis in a few lines (without ``--json``)."""
+    g = pa.result.ground
+    line = (f"ground d = {g.slope:.4f} * v + {g.intercept:.2f} (score {g.score:.2f})"
+            if g else f"no ground: {g.reason}")
+    print(f"{line}; obstacles {report['obstacle_fraction']:.1%} of pixels with a disparity;"
+          f" terrain {pa.result.timings_ms['total']:.1f} ms, match {pa.match_ms:.0f} ms")
+    fu = report["fusion"]
+    st = fu["steering"]
+    print(f"fusion: {fu['fractions']['obstacle']:.1%} obstacle, "
+          f"{fu['fractions']['traversable']:.1%} traversable, "
+          f"{fu['fractions']['unknown']:.1%} unknown"
+          + (f"; best heading {st['best_heading_rad']:+.2f} rad "
+             f"({st['best_free_m']:.2f} m free), {st['free_ahead_m']:.2f} m free ahead"
+             if st else (f" ({fu['reason']})" if fu["reason"] else "")))
+    if "verdict" in report:
+        print(format_verdict(report["verdict"]))
+    for k, p in report.get("files", {}).items():
+        print(f"wrote {p}")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
