@@ -19,6 +19,7 @@ import os
 import tomllib
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +33,11 @@ MATCHERS = ("kostavelis", "scanline", "sgbm", "bm", "device")
 REARM_POLICIES = ("never", "healthy")
 
 log = logging.getLogger(__name__)
+
+
+def shipped_model_path() -> Path:
+    """``models/traversability.onnx`` as installed with the package: the model when ``model`` is unset."""
+    return Path(str(resources.files("models") / "traversability.onnx"))
 
 #: ``STEREOTRAV_*`` variables that are not robot config keys, and who reads them.
 OTHER_ENV = {

@@ -17,21 +17,15 @@ import os
 import signal
 import sys
 import time
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .config import RobotConfig, load_config
+from .config import RobotConfig, load_config, shipped_model_path
 from .errors import ConfigError
 
 log = logging.getLogger("stereotrav.run")
-
-
-def shipped_model_path() -> Path:
-    """``models/traversability.onnx`` as installed with the package."""
-    return Path(str(resources.files("models") / "traversability.onnx"))
 
 
 class _Terminate(Exception):

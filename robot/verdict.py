@@ -83,7 +83,7 @@ def make_pipeline(calibration: StereoCalibration | None, size: tuple[int, int], 
     from models.runtime import TraversabilityClassifier
     from perception.terrain import DEFAULT_SPEC
 
-    from .run import shipped_model_path
+    from .config import shipped_model_path
 
     rig = "calibration"
     if calibration is None:

@@ -43,6 +43,6 @@ def classifier():
     """The shipped ONNX classifier, loaded with the default feature spec."""
     from models.runtime import TraversabilityClassifier
     from perception.terrain import DEFAULT_SPEC
-    from robot.run import shipped_model_path
+    from robot.config import shipped_model_path
 
     return TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)

@@ -17,7 +17,7 @@ def analyze_live(args: argparse.Namespace) -> int:
 
     from ..loop import StepRecord
     from ..pipeline import PerceptionPipeline
-    from ..run import shipped_model_path
+    from ..config import shipped_model_path
     from . import LiveOptions, LiveView
 
     opts = LiveOptions(port=args.live_port, host=args.live_host or "127.0.0.1",

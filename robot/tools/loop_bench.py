@@ -42,7 +42,7 @@ def bench_loop(argv: list[str] | None = None) -> int:
     from perception.terrain import DEFAULT_SPEC
     from robot.decision import Inputs, StopGoDecider
     from robot.pipeline import PerceptionPipeline
-    from robot.run import shipped_model_path
+    from robot.config import shipped_model_path
 
     ap = argparse.ArgumentParser(prog="stereotrav bench loop")
     ap.add_argument("--frames", type=int, default=8)

@@ -55,7 +55,7 @@ def _memory_camera():
     from perception.terrain import DEFAULT_SPEC
 
     from ..pipeline import PerceptionPipeline
-    from ..run import shipped_model_path
+    from ..config import shipped_model_path
     from .loop_bench import _frames
 
     frames, calib = _frames(8)
