@@ -5,8 +5,11 @@ The wire format (COBS frames with a CRC, ``PROTOCOL.md``), the host driver behin
 geometry, and the reference C firmware (``firmware/``). Imports nothing from `models` or `robot`.
 
 ``open_link`` picks a backend by URL scheme from :data:`LINK_BACKENDS` (``scheme ->
-"module:factory"``), imported only when used; other packages add schemes through the
-``stereotrav.links`` entry-point group or :func:`register_link_backend`.
+"module:factory"``), imported only when used, as cameras pick theirs in ``perception.camera``:
+the real ``serial://`` (:mod:`.transports`) and the simulated base's ``pty://`` and ``loop://``
+(:mod:`.sim_transports`) register here, so the host driver (:mod:`.link`) imports nothing
+simulated. Other packages add schemes through the ``stereotrav.links`` entry-point group or
+:func:`register_link_backend`.
 """
 
 from __future__ import annotations
@@ -23,10 +26,11 @@ if TYPE_CHECKING:
 
 __all__ = ["LINK_BACKENDS", "open_link", "register_link_backend"]
 
+#: Built-in schemes: scheme -> "module:factory(url: SplitResult, **link_kwargs) -> Link".
 LINK_BACKENDS: dict[str, str] = {
     "serial": "firmware_link.transports:open_serial",
-    "pty": "firmware_link.transports:open_pty",
-    "loop": "firmware_link.transports:open_loop",
+    "pty": "firmware_link.sim_transports:open_pty",
+    "loop": "firmware_link.sim_transports:open_loop",
 }
 ENTRY_POINT_GROUP = "stereotrav.links"
 

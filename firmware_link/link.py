@@ -5,8 +5,9 @@ that feeds the pure :class:`~firmware_link.protocol.Decoder`. Commands block unt
 arrives, resending the *same* frame (same seq) on timeout; STOP is retried fastest and longest.
 When the port goes away (adapter unplugged, pty closed) the reader marks the link disconnected
 and keeps trying to reopen it, then sends HELLO; a changed boot id (or a BOOT frame) counts as a
-base reboot. Transports for ``serial://``, ``pty://`` and ``loop://`` live in
-:mod:`firmware_link.transports`.
+base reboot. The driver knows transports only through this interface: ``serial://`` is in
+:mod:`firmware_link.transports`, the simulated ``pty://`` and ``loop://`` in
+:mod:`firmware_link.sim_transports`, and :func:`firmware_link.open_link` picks one by URL scheme.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 
 from . import protocol as P
 from .errors import CommandRefused, LinkClosed, LinkDisconnected, LinkError, LinkTimeout
-from .patterns import SearchPattern
+from .patterns import SearchPattern, pattern_to_message
 
 __all__ = ["Link", "LinkHealth", "Transport"]
 
@@ -402,8 +403,6 @@ class Link:
 
     def search(self, pattern: SearchPattern) -> P.Ack:
         """Load ``pattern`` (the base starts it on :meth:`go`); ACK ``value`` = number of legs."""
-        from .simbase import pattern_to_message
-
         return self.command(pattern_to_message(pattern))
 
     def drive(self, v_mps: float, w_radps: float, ttl_s: float) -> P.Ack:

@@ -26,9 +26,11 @@ import enum
 import math
 from dataclasses import dataclass
 
+from . import protocol as P
 from .errors import PatternError
 
-__all__ = ["PatternKind", "SearchPattern", "waypoints", "leg_count", "MAX_LEGS"]
+__all__ = ["PatternKind", "SearchPattern", "waypoints", "leg_count", "MAX_LEGS",
+           "pattern_from_message", "pattern_to_message"]
 
 #: one byte on the wire
 MAX_LEGS = 255
@@ -172,3 +174,33 @@ def waypoints(
     c, s = math.cos(h), math.sin(h)
     ox, oy = float(origin[0]), float(origin[1])
     return [(ox + u * c - v * s, oy + u * s + v * c) for u, v in _local_points(pattern)]
+
+
+# --------------------------------------------------------------------------- on the wire
+
+
+def pattern_from_message(msg: P.Search) -> SearchPattern:
+    """The :class:`SearchPattern` a SEARCH message describes (raises ``PatternError``)."""
+    try:
+        kind = PatternKind(msg.kind)
+    except ValueError as exc:
+        raise PatternError(f"unknown pattern kind {msg.kind}") from exc
+    area = None
+    if kind == PatternKind.PARALLEL_TRACK:
+        area = (msg.area_length_mm / 1000, msg.area_width_mm / 1000)
+    return SearchPattern(
+        kind, msg.spacing_mm / 1000, msg.legs, msg.speed_mm_s / 1000,
+        msg.start_heading_mrad / 1000, area,
+    )
+
+
+def pattern_to_message(pattern: SearchPattern) -> P.Search:
+    """The SEARCH message for ``pattern`` (values rounded to mm, mm/s and mrad)."""
+    q = pattern.quantized()
+    alen, awid = (0, 0)
+    if q.area_m is not None:
+        alen, awid = round(q.area_m[0] * 1000), round(q.area_m[1] * 1000)
+    return P.Search(
+        int(q.kind), round(q.spacing_m * 1000), q.legs, round(q.speed_mps * 1000),
+        round(q.start_heading_rad * 1000), alen, awid,
+    )

@@ -185,14 +185,6 @@ PARAM_LIMITS: dict[Param, tuple[int, int, int]] = {
 }
 
 
-class PatternKindCode(enum.IntEnum):
-    """Pattern kind byte in SEARCH (mirrors :class:`firmware_link.patterns.PatternKind`)."""
-
-    EXPANDING_SQUARE = 1
-    SECTOR = 2
-    PARALLEL_TRACK = 3
-
-
 # --------------------------------------------------------------------------- messages
 
 

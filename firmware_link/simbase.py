@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from . import protocol as P
 from .drivetrain import Drivetrain, KinematicDiffDrive
 from .errors import MessageError, PatternError
-from .patterns import PatternKind, SearchPattern, leg_count, waypoints
+from .patterns import SearchPattern, leg_count, pattern_from_message, waypoints
 
 __all__ = ["BaseCore", "SimBase", "PatternExecutor"]
 
@@ -333,33 +333,6 @@ class BaseCore:
             self.last_status = now if now - self.last_status > 2 * period else self.last_status + period
             out.append(self._frame(self.status(now)))
         return out
-
-
-def pattern_from_message(msg: P.Search) -> SearchPattern:
-    """The :class:`SearchPattern` a SEARCH message describes (raises ``PatternError``)."""
-    try:
-        kind = PatternKind(msg.kind)
-    except ValueError as exc:
-        raise PatternError(f"unknown pattern kind {msg.kind}") from exc
-    area = None
-    if kind == PatternKind.PARALLEL_TRACK:
-        area = (msg.area_length_mm / 1000, msg.area_width_mm / 1000)
-    return SearchPattern(
-        kind, msg.spacing_mm / 1000, msg.legs, msg.speed_mm_s / 1000,
-        msg.start_heading_mrad / 1000, area,
-    )
-
-
-def pattern_to_message(pattern: SearchPattern) -> P.Search:
-    """The SEARCH message for ``pattern`` (values rounded to mm, mm/s and mrad)."""
-    q = pattern.quantized()
-    alen, awid = (0, 0)
-    if q.area_m is not None:
-        alen, awid = round(q.area_m[0] * 1000), round(q.area_m[1] * 1000)
-    return P.Search(
-        int(q.kind), round(q.spacing_m * 1000), q.legs, round(q.speed_mps * 1000),
-        round(q.start_heading_rad * 1000), alen, awid,
-    )
 
 
 def _i32(v: int) -> int:

@@ -184,7 +184,7 @@ class RecordingLink:
     def _command(self, name: str, *args):
         entry: dict[str, Any] = {"cmd": name}
         if name == "search":
-            from firmware_link.simbase import pattern_to_message
+            from firmware_link.patterns import pattern_to_message
 
             entry["args"] = message_dict(pattern_to_message(args[0]))
         elif args:

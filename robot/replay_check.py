@@ -203,7 +203,7 @@ class ReplayLink:
     def _command(self, name: str, *args) -> P.Ack:
         entry: dict[str, Any] = {"cmd": name}
         if name == "search":
-            from firmware_link.simbase import pattern_to_message
+            from firmware_link.patterns import pattern_to_message
 
             from .recording import message_dict
 

@@ -1,6 +1,6 @@
 """STOP through a noisy channel: bit flips (1e-3 per bit), dropped and inserted bytes.
 
-The simulated base runs behind ``loop://`` with a :class:`~firmware_link.transports.NoisyChannel`
+The simulated base runs behind ``loop://`` with a :class:`~firmware_link.sim_transports.NoisyChannel`
 in both directions; every STOP must be acknowledged within 100 ms thanks to retries, and no
 corrupted frame may be executed as a command.
 """
@@ -129,7 +129,7 @@ class NoisyRelay:
 @pytest.mark.firmware
 def test_stop_to_the_c_firmware_through_a_noisy_wire():
     """The same noise between the host and the C firmware under simavr."""
-    from firmware_link.transports import NoisyChannel
+    from firmware_link.sim_transports import NoisyChannel
     from link_fixtures import FirmwareTarget
 
     target = FirmwareTarget()

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from firmware_link import gen_vectors
 from firmware_link.errors import PatternError
 from firmware_link.patterns import PatternKind, SearchPattern, leg_count, waypoints
-from firmware_link.simbase import pattern_from_message, pattern_to_message
+from firmware_link.patterns import pattern_from_message, pattern_to_message
 
 VEC = json.loads((Path(gen_vectors.__file__).with_name("vectors") / "pattern_vectors.json").read_text())
 
