@@ -27,7 +27,7 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "robot.run",
     "robot.replay_check",
     "robot.verdict",
-    "firmware_link.cli",
+    "firmware_link.tools.cli",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
@@ -36,7 +36,7 @@ BENCH_TARGETS: dict[str, str] = {
     "replay": "perception.camera.bench:bench_replay",
     "fusion": "perception.fusion_eval:bench_fusion",
     "model": "models.bench:bench_model",
-    "link": "firmware_link.bench:bench_link",
+    "link": "firmware_link.tools.bench:bench_link",
     "sim": "robot.sim.bench:bench_sim",
     "terrain": "perception.terrain_bench:bench_terrain",
     "loop": "robot.bench:bench_loop",

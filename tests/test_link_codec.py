@@ -6,20 +6,19 @@ import json
 import random
 import struct
 from dataclasses import fields
-from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_link import gen_vectors
+from firmware_link.tools import gen_vectors
 from firmware_link import protocol as P
 from firmware_link.errors import (
     CobsError, CrcError, FrameError, FrameLengthError, LinkError, MessageError, PayloadError,
 )
 
-VEC = json.loads((Path(gen_vectors.__file__).with_name("vectors") / "protocol_vectors.json").read_text())
+VEC = json.loads((gen_vectors.VECTOR_DIR / "protocol_vectors.json").read_text())
 
 
 def test_vectors_file_is_current():

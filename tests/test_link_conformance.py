@@ -10,17 +10,17 @@ from __future__ import annotations
 import json
 import math
 import time
-from pathlib import Path
 
 import pytest
 
-from firmware_link import gen_vectors, open_link
+from firmware_link import open_link
+from firmware_link.tools import gen_vectors
 from firmware_link import protocol as P
 from firmware_link.errors import CommandRefused
 from firmware_link.patterns import PatternKind, SearchPattern, waypoints
 from link_fixtures import TARGETS
 
-VEC = json.loads((Path(gen_vectors.__file__).with_name("vectors") / "protocol_vectors.json").read_text())
+VEC = json.loads((gen_vectors.VECTOR_DIR / "protocol_vectors.json").read_text())
 
 
 @pytest.fixture(params=["sim", pytest.param("firmware", marks=pytest.mark.firmware),

@@ -8,17 +8,16 @@ from __future__ import annotations
 
 import ctypes
 import json
-from pathlib import Path
 
 import pytest
 
-from firmware_link import gen_vectors
+from firmware_link.tools import gen_vectors
 from firmware_link.patterns import PatternKind, SearchPattern
 from firmware_link.errors import PatternError
 from link_fixtures import need_host_lib
 
 pytestmark = pytest.mark.firmware
-VDIR = Path(gen_vectors.__file__).with_name("vectors")
+VDIR = gen_vectors.VECTOR_DIR
 PVEC = json.loads((VDIR / "protocol_vectors.json").read_text())
 GVEC = json.loads((VDIR / "pattern_vectors.json").read_text())
 

@@ -4,18 +4,17 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_link import gen_vectors
+from firmware_link.tools import gen_vectors
 from firmware_link.errors import PatternError
 from firmware_link.patterns import PatternKind, SearchPattern, leg_count, waypoints
 from firmware_link.patterns import pattern_from_message, pattern_to_message
 
-VEC = json.loads((Path(gen_vectors.__file__).with_name("vectors") / "pattern_vectors.json").read_text())
+VEC = json.loads((gen_vectors.VECTOR_DIR / "pattern_vectors.json").read_text())
 
 
 def _legs(pts):

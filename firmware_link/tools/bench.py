@@ -17,7 +17,7 @@ import threading
 import time
 import tty
 
-from . import protocol as P
+from .. import protocol as P
 
 
 def _machine() -> str:
@@ -73,7 +73,7 @@ def _pty_echo(n: int) -> list[float]:
 
 
 def _stops(url: str, n: int) -> tuple[list[float], int]:
-    from . import open_link
+    from .. import open_link
 
     with open_link(url) as link:
         for _ in range(20):  # warm up
@@ -99,7 +99,7 @@ def bench_link(argv: list[str]) -> int:
     rows = [("simulated base over pty", "pty://")]
     emu = None
     if not args.no_firmware:
-        from . import emulator
+        from .. import emulator
 
         why = emulator.missing()
         if why:

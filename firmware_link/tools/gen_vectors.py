@@ -1,6 +1,6 @@
 """Write the machine-readable test vectors (``vectors/*.json``) that the Python and C tests read.
 
-``python -m firmware_link.gen_vectors`` regenerates them from :mod:`firmware_link.protocol` and
+``python -m firmware_link.tools.gen_vectors`` regenerates them from :mod:`firmware_link.protocol` and
 :mod:`firmware_link.patterns`; the tests check the checked-in files still match, so a change to
 the wire format or the geometry shows up as a diff to review rather than passing silently.
 """
@@ -12,10 +12,11 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
-from . import protocol as P
-from .patterns import PatternKind, SearchPattern, waypoints
+from .. import protocol as P
+from ..patterns import PatternKind, SearchPattern, waypoints
 
-VECTOR_DIR = Path(__file__).with_name("vectors")
+#: ``firmware_link/vectors/``, beside the package's code (the C tests read it there too)
+VECTOR_DIR = Path(__file__).parent.parent / "vectors"
 
 
 def _fields(msg: P.Message) -> dict:

@@ -10,16 +10,15 @@ import sys
 import threading
 import time
 
-from . import protocol as P
+from .. import protocol as P
+from ..errors import LinkError
 
 
 def _cmd_base_sim(args: argparse.Namespace) -> int:
-    from .simbase import SimBase
+    from ..simbase import SimBase
 
     if not args.pty:
-        print("stereotrav base-sim: only --pty is supported (serves on a pseudo-terminal)",
-              file=sys.stderr)
-        return 2
+        raise LinkError("only --pty is supported (serves on a pseudo-terminal)")
     base = SimBase.on_pty()
     if args.boot_id is not None:
         base.core.boot_id = args.boot_id
@@ -33,8 +32,7 @@ def _cmd_base_sim(args: argparse.Namespace) -> int:
             os.symlink(path, args.link)
         except OSError as exc:
             base.close()
-            print(f"stereotrav base-sim: cannot create {args.link}: {exc}", file=sys.stderr)
-            return 2
+            raise LinkError(f"cannot create {args.link}: {exc}") from exc
         path = args.link
     print(path, flush=True)
     print(f"# simulated base on {base.port_path} (boot id {base.core.boot_id:#010x}); "
@@ -58,7 +56,7 @@ def _cmd_base_sim(args: argparse.Namespace) -> int:
 
 
 def _cmd_link_ping(args: argparse.Namespace) -> int:
-    from . import open_link
+    from .. import open_link
 
     with open_link(args.url) as link:
         ack = link.hello()
