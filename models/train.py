@@ -35,7 +35,6 @@ from sklearn.preprocessing import MinMaxScaler, StandardScaler
 from sklearn.svm import SVC
 
 from .errors import TrainingError
-from .runtime import LABELS
 
 __all__ = [
     "CLASSIFIERS",
@@ -437,8 +436,3 @@ def fit(name: str, X: np.ndarray, y: np.ndarray, *, scaler: str = "minmax",
     y = np.asarray(y).astype(np.int64)
     check_training_set(X, y)
     return make_classifier(name, scaler=scaler, **overrides).fit(X, y)
-
-
-def label_names(y: np.ndarray) -> list[str]:
-    """Integer labels (N,) -> names."""
-    return [LABELS[int(v)] for v in np.asarray(y)]

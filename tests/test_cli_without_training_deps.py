@@ -25,7 +25,8 @@ def test_cli_builds_and_runs_help_without_sklearn_or_pybullet():
 
 
 def test_cli_choices_match_the_training_module():
-    from models import cli, train
+    from models import train
+    from models.tools import cli
 
     assert cli.CLASSIFIERS == train.CLASSIFIERS
     assert cli.SCALERS == train.SCALERS

@@ -47,15 +47,15 @@ def bench_model(argv: list[str]) -> int:
     import onnxruntime as ort
     import sklearn
 
-    from . import train
-    from .errors import ExportError
-    from .export import export_model
-    from .runtime import TraversabilityClassifier
+    from .. import train
+    from ..errors import ExportError
+    from ..export import export_model
+    from ..runtime import TraversabilityClassifier
 
     if args.data is not None:
         import json
 
-        from .dataset import build_features
+        from ..dataset import build_features
 
         spec_obj = None
         if args.spec is not None:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ModelError
+from ..errors import ModelError
 
 
 def _add_feature_arguments(p: argparse.ArgumentParser) -> None:
@@ -36,7 +36,7 @@ def _add_feature_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _features(args: argparse.Namespace, spec: Any, stereo_params: dict[str, Any] | None = None):
-    from .dataset import build_features, concat_datasets, subset
+    from ..dataset import build_features, concat_datasets, subset
 
     ds = concat_datasets([build_features(
         d, spec, stereo_params=stereo_params, cache_dir=args.cache,
@@ -74,7 +74,7 @@ def _load_spec(path: Path | str | None) -> Any:
 
 
 def _analysis(ds: Any, pred: np.ndarray, decision: np.ndarray, threshold_m: float) -> list[str]:
-    from . import report
+    from .. import report
 
     out = [report.format_rows(
         f"errors by obstacle distance (label threshold {threshold_m:.2f} m)",
@@ -102,8 +102,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from . import train
-    from .export import export_model
+    from .. import train
+    from ..export import export_model
 
     spec = _load_spec(args.spec)
     ds = _features(args, spec)
@@ -147,7 +147,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         report_doc["grid_search"] = [g.summary() for g in grid]
     threshold = args.decision_threshold
     if args.false_go_target is not None:
-        from . import operating
+        from .. import operating
 
         held = train.cross_validate(args.classifier, ds.X, ds.y, scheme="kfold",
                                     folds=args.folds, seed=args.seed, scaler=args.scaler,
@@ -167,7 +167,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler, **_overrides(args))
     stereo = None
     try:
-        from .dataset import PipelineExtractor
+        from ..dataset import PipelineExtractor
 
         ext = PipelineExtractor(spec, None, None)
         stereo = {k: getattr(ext.stereo_params, k) for k in sorted(vars(ext.stereo_params))}
@@ -188,8 +188,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from . import report
-    from .runtime import TraversabilityClassifier, read_model_info
+    from .. import report
+    from ..runtime import TraversabilityClassifier, read_model_info
 
     info = read_model_info(args.model)
     if args.spec is not None:
@@ -231,7 +231,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         args.json.write_text(json.dumps(doc, indent=2, default=str) + "\n")
         print(f"wrote {args.json}")
     if args.plot:
-        from .plots import plot_errors
+        from ..plots import plot_errors
 
         plot_errors(ds, pred, float(threshold_m), args.plot,
                     title=f"{Path(args.model).name} on {Path(ds.root).name}")
@@ -240,8 +240,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_learning_curve(args: argparse.Namespace) -> int:
-    from .dataset import build_features
-    from .plots import learning_curve, plot_learning_curve
+    from ..dataset import build_features
+    from ..plots import learning_curve, plot_learning_curve
 
     spec = _load_spec(args.spec)
     ds = _features(args, spec)
