@@ -140,7 +140,8 @@ def evaluate_folder(data: str | Path, *, model: str | Path | None = None,
     (:func:`models.dataset.cached_disparity`), then handed to the pipeline as the frame's
     disparity: the terrain, classifier and veto stages are exactly the loop's.
     """
-    from models.dataset import _read_pair, cached_disparity, disparity_cache_dir, read_folder
+    from models.dataset import cached_disparity, disparity_cache_dir, read_folder
+    from models.dataset.folder import _read_pair
     from perception.camera import Frame
 
     folder = read_folder(data)
