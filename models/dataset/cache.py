@@ -64,7 +64,12 @@ def _source_digest(modules: Sequence[str]) -> str:
         src = getattr(mod, "__file__", None)
         h.update(name.encode())
         if src and Path(src).is_file():
-            h.update(Path(src).read_bytes())
+            # A package is all of its modules, not its __init__ alone: perception.terrain's
+            # stages live in its submodules.
+            files = (sorted(Path(src).parent.rglob("*.py")) if hasattr(mod, "__path__")
+                     else [Path(src)])
+            for f in files:
+                h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
