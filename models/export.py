@@ -289,10 +289,31 @@ def export_model(
     y_train = np.asarray(y_train).astype(np.int8)
     model = to_onnx(pipeline, X_train)
     spec_dict = spec_to_dict(spec)
+    meta = _metadata(
+        pipeline, spec, spec_dict, X_train, y_train, classifier=classifier,
+        validation=validation, decision_threshold=decision_threshold,
+        label_threshold_m=label_threshold_m, stereo_params=stereo_params,
+        training_set=training_set, extra=extra,
+    )
+    data = _serialise(model, meta, classifier)
+    _verify(data, pipeline, spec_dict, X_train, classifier, path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+    return path
+
+
+def _metadata(pipeline: Pipeline, spec: Any, spec_dict: dict[str, Any], X_train: np.ndarray,
+              y_train: np.ndarray, *, classifier: str, validation: Mapping[str, Any] | None,
+              decision_threshold: float, label_threshold_m: float | None,
+              stereo_params: Mapping[str, Any] | None, training_set: Mapping[str, Any] | None,
+              extra: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Everything the model file records besides the graph (see :func:`export_model`)."""
     digest_fn = getattr(spec, "digest", None)
     clf = pipeline[-1]
     clf_params = {k: v for k, v in clf.get_params().items() if isinstance(v, (int, float, str, bool))}
-    meta: dict[str, Any] = {
+    return {
         "stereotrav.format": MODEL_FORMAT,
         "stereotrav.format_version": MODEL_FORMAT_VERSION,
         "feature_spec": spec_dict,
@@ -315,6 +336,11 @@ def export_model(
         **_versions(),
         **dict(extra or {}),
     }
+
+
+def _serialise(model: onnx.ModelProto, meta: Mapping[str, Any], classifier: str) -> bytes:
+    """The model file's bytes: ``meta`` as metadata properties (JSON unless a string; None
+    left out), producer and description."""
     for key, value in meta.items():
         if value is None:
             continue
@@ -323,9 +349,14 @@ def export_model(
         entry.value = value if isinstance(value, str) else json.dumps(value, sort_keys=True)
     model.producer_name = "stereotrav.models.export"
     model.doc_string = f"stereotrav traversability classifier ({classifier})"
-    data = model.SerializeToString()
+    return model.SerializeToString()
 
-    # Verify through the runtime exactly as the robot will load it.
+
+def _verify(data: bytes, pipeline: Pipeline, spec_dict: dict[str, Any], X_train: np.ndarray,
+            classifier: str, path: Path) -> None:
+    """Load ``data`` through the runtime exactly as the robot will and check its decisions and
+    labels against the pipeline's on the training features; raises :class:`ExportError`."""
+    clf = pipeline[-1]
     runtime = TraversabilityClassifier.from_bytes(data, spec_dict, source=str(path))
     expected = decision_values(pipeline, X_train.astype(np.float64))
     got = runtime.decision_function(X_train).astype(np.float64)
@@ -348,8 +379,3 @@ def export_model(
     graph = runtime.graph_labels(X_train)
     if not np.array_equal(graph, np.array(LABELS, dtype=object)[sk_labels]):
         raise ExportError(f"exported {classifier} labels differ from scikit-learn's predict")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
-    return path

@@ -112,71 +112,19 @@ def _cmd_train(args: argparse.Namespace) -> int:
     schemes = {"auto": ("loo", "kfold") if len(ds) <= 2000 else ("kfold",),
                "both": ("loo", "kfold"), "loo": ("loo",), "kfold": ("kfold",),
                "none": ()}[args.validate]
-    validation: dict[str, Any] = {}
     report_doc: dict[str, Any] = {"dataset": ds.provenance(), "spec": ds.spec}
-    if schemes:
-        results = train.validate_all(ds.X, ds.y, schemes=schemes, folds=args.folds,
-                                     seed=args.seed, scaler=args.scaler, n_jobs=args.jobs)
-        print()
-        print(train.format_table1(results, ds.y, title=f"validation on {ds.root}"))
-        chosen = results[args.classifier]
-        first = chosen[schemes[0]]
-        print(f"\n{args.classifier} {first.scheme}: held-out predictions")
-        print("\n".join(_analysis(ds, first.y_pred, first.decision, threshold_m)))
-        validation = {
-            "dataset": ds.provenance(),
-            "scaler": args.scaler,
-            "chosen": {s: r.summary() for s, r in chosen.items()},
-            "table1": {name: {r.scheme: round(100 * r.accuracy, 2) for r in res.values()}
-                       for name, res in results.items()},
-            "paper_table1": train.PAPER_TABLE1,
-        }
-        report_doc["validation"] = {n: {s: r.summary() for s, r in res.items()}
-                                    for n, res in results.items()}
-        report_doc["misclassified"] = {
-            n: [ds.scene_ids[i] for i in np.flatnonzero(res[schemes[0]].y_pred != ds.y)]
-            for n, res in results.items()
-        }
+    validation = _validate(args, ds, schemes, threshold_m, report_doc) if schemes else {}
     if args.grid:
-        grid = [train.grid_search(n, ds.X, ds.y, seed=args.seed, scaler=args.scaler,
-                                  n_jobs=args.jobs) for n in train.CLASSIFIERS]
-        print()
-        print(train.format_grid(grid))
-        validation["grid_search"] = {g.classifier: {"nested_accuracy": round(g.nested_accuracy, 4),
-                                                    "best_params": g.best_params} for g in grid}
-        report_doc["grid_search"] = [g.summary() for g in grid]
+        _grid_search(args, ds, validation, report_doc)
     threshold = args.decision_threshold
     if args.false_go_target is not None:
-        from .. import operating
-
-        held = train.cross_validate(args.classifier, ds.X, ds.y, scheme="kfold",
-                                    folds=args.folds, seed=args.seed, scaler=args.scaler,
-                                    n_jobs=args.jobs, **_overrides(args))
-        op = operating.choose_threshold(held.decision, ds.y, args.false_go_target)
-        threshold = op.threshold
-        fg0, fs0 = operating.rates(held.decision, ds.y, 0.0)
-        print(f"\noperating point ({held.scheme} held-out decisions of {args.classifier}): "
-              f"false-go target {100 * op.target:.1f} % -> threshold {op.threshold:+.3f}: "
-              f"false go {100 * op.false_go_rate:.2f} %, false stop {100 * op.false_stop_rate:.2f} % "
-              f"(at 0: false go {100 * fg0:.2f} %, false stop {100 * fs0:.2f} %)")
-        validation["operating_point"] = {**op.to_dict(), "scheme": held.scheme}
-        if args.det_plot:
-            operating.plot_det(held.decision, ds.y, op, args.det_plot,
-                               title=f"{args.classifier} on {Path(ds.root).name} ({held.scheme})")
-            print(f"wrote {args.det_plot}")
+        threshold = _operating_point(args, ds, validation)
     pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler, **_overrides(args))
-    stereo = None
-    try:
-        from ..dataset import PipelineExtractor
-
-        ext = PipelineExtractor(spec, None, None)
-        stereo = {k: getattr(ext.stereo_params, k) for k in sorted(vars(ext.stereo_params))}
-    except Exception:  # noqa: BLE001 - informational only
-        stereo = None
     out = export_model(
         pipe, args.out, spec=spec, X_train=ds.X, y_train=ds.y, classifier=args.classifier,
         validation=validation, decision_threshold=threshold,
-        label_threshold_m=threshold_m, stereo_params=stereo, training_set=ds.provenance(),
+        label_threshold_m=threshold_m, stereo_params=_stereo_params(spec),
+        training_set=ds.provenance(),
     )
     print(f"\nwrote {out} ({out.stat().st_size} bytes): {args.classifier}, "
           f"trained on all {len(ds)} scenes, checked against scikit-learn")
@@ -185,6 +133,84 @@ def _cmd_train(args: argparse.Namespace) -> int:
         args.report.write_text(json.dumps(report_doc, indent=2, default=str) + "\n")
         print(f"wrote {args.report}")
     return 0
+
+
+def _validate(args: argparse.Namespace, ds: Any, schemes: tuple[str, ...], threshold_m: float,
+              report_doc: dict[str, Any]) -> dict[str, Any]:
+    """Table 1 for the four classifiers and the chosen one's held-out errors, printed; returns
+    the validation figures the model records (the report gets every classifier's)."""
+    from .. import train
+
+    results = train.validate_all(ds.X, ds.y, schemes=schemes, folds=args.folds,
+                                 seed=args.seed, scaler=args.scaler, n_jobs=args.jobs)
+    print()
+    print(train.format_table1(results, ds.y, title=f"validation on {ds.root}"))
+    chosen = results[args.classifier]
+    first = chosen[schemes[0]]
+    print(f"\n{args.classifier} {first.scheme}: held-out predictions")
+    print("\n".join(_analysis(ds, first.y_pred, first.decision, threshold_m)))
+    validation = {
+        "dataset": ds.provenance(),
+        "scaler": args.scaler,
+        "chosen": {s: r.summary() for s, r in chosen.items()},
+        "table1": {name: {r.scheme: round(100 * r.accuracy, 2) for r in res.values()}
+                   for name, res in results.items()},
+        "paper_table1": train.PAPER_TABLE1,
+    }
+    report_doc["validation"] = {n: {s: r.summary() for s, r in res.items()}
+                                for n, res in results.items()}
+    report_doc["misclassified"] = {
+        n: [ds.scene_ids[i] for i in np.flatnonzero(res[schemes[0]].y_pred != ds.y)]
+        for n, res in results.items()
+    }
+    return validation
+
+
+def _grid_search(args: argparse.Namespace, ds: Any, validation: dict[str, Any],
+                 report_doc: dict[str, Any]) -> None:
+    """The nested grid search of every classifier, printed and added to both records."""
+    from .. import train
+
+    grid = [train.grid_search(n, ds.X, ds.y, seed=args.seed, scaler=args.scaler,
+                              n_jobs=args.jobs) for n in train.CLASSIFIERS]
+    print()
+    print(train.format_grid(grid))
+    validation["grid_search"] = {g.classifier: {"nested_accuracy": round(g.nested_accuracy, 4),
+                                                "best_params": g.best_params} for g in grid}
+    report_doc["grid_search"] = [g.summary() for g in grid]
+
+
+def _operating_point(args: argparse.Namespace, ds: Any, validation: dict[str, Any]) -> float:
+    """The decision threshold for ``--false-go-target`` on k-fold held-out decisions (printed,
+    recorded in ``validation``, DET curve with ``--det-plot``)."""
+    from .. import operating, train
+
+    held = train.cross_validate(args.classifier, ds.X, ds.y, scheme="kfold",
+                                folds=args.folds, seed=args.seed, scaler=args.scaler,
+                                n_jobs=args.jobs, **_overrides(args))
+    op = operating.choose_threshold(held.decision, ds.y, args.false_go_target)
+    fg0, fs0 = operating.rates(held.decision, ds.y, 0.0)
+    print(f"\noperating point ({held.scheme} held-out decisions of {args.classifier}): "
+          f"false-go target {100 * op.target:.1f} % -> threshold {op.threshold:+.3f}: "
+          f"false go {100 * op.false_go_rate:.2f} %, false stop {100 * op.false_stop_rate:.2f} % "
+          f"(at 0: false go {100 * fg0:.2f} %, false stop {100 * fs0:.2f} %)")
+    validation["operating_point"] = {**op.to_dict(), "scheme": held.scheme}
+    if args.det_plot:
+        operating.plot_det(held.decision, ds.y, op, args.det_plot,
+                           title=f"{args.classifier} on {Path(ds.root).name} ({held.scheme})")
+        print(f"wrote {args.det_plot}")
+    return op.threshold
+
+
+def _stereo_params(spec: Any) -> dict[str, Any] | None:
+    """The matcher settings the features were computed with (informational; None if unknown)."""
+    try:
+        from ..dataset import PipelineExtractor
+
+        ext = PipelineExtractor(spec, None, None)
+        return {k: getattr(ext.stereo_params, k) for k in sorted(vars(ext.stereo_params))}
+    except Exception:  # noqa: BLE001 - informational only
+        return None
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
