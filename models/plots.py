@@ -120,13 +120,8 @@ def plot_errors(ds: Any, pred: np.ndarray, threshold_m: float, path: str | Path,
     a1.set_ylim(0, top)
     a2.set_ylim(0, top)
     if title:
-        fig.suptitle(title, fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+        fig.suptitle(title, fontsize=8)  # a figure title over both panels, so none for save_figure
+    return save_figure(fig, a1, path)
 
 
 def save_figure(fig: Any, ax: Any, path: str | Path, title: str | None = None) -> Path:
