@@ -33,7 +33,7 @@ from .extract import DEFAULT_EXTRACTOR, _resolve
 from .feature_dataset import FeatureDataset
 from .folder import LabelledFolder, SceneRecord, _read_pair, read_folder
 
-
+#: This process's extractor: a spawned worker's own, or the caller's when computing in-process.
 _WORKER: dict[str, Any] = {}
 
 
