@@ -23,12 +23,12 @@ COMMAND_PROVIDERS: tuple[str, ...] = (
     "perception.tools.analyze",
     "perception.tools.camera_cli",
     "perception.tools.fusion_eval",
-    "models.cli",
+    "models.tools.cli",
     "robot.tools.dataset_cli",
     "robot.run",
     "robot.tools.replay_check",
     "robot.verdict",
-    "firmware_link.cli",
+    "firmware_link.tools.cli",
 )
 
 #: ``stereotrav bench TARGET``: target name -> "module:function(argv) -> int".
@@ -36,8 +36,8 @@ BENCH_TARGETS: dict[str, str] = {
     "stereo": "perception.tools.bench_stereo:bench_stereo",
     "replay": "perception.tools.bench_replay:bench_replay",
     "fusion": "perception.tools.bench_fusion:bench_fusion",
-    "model": "models.bench:bench_model",
-    "link": "firmware_link.bench:bench_link",
+    "model": "models.tools.bench:bench_model",
+    "link": "firmware_link.tools.bench:bench_link",
     "sim": "robot.tools.sim_bench:bench_sim",
     "terrain": "perception.tools.bench_terrain:bench_terrain",
     "loop": "robot.tools.loop_bench:bench_loop",
