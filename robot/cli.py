@@ -67,6 +67,16 @@ def _name_commands(parser: argparse.ArgumentParser) -> None:
                 _name_commands(sp)
 
 
+def _hand_over_live_analysis() -> None:
+    """``analyze --camera URL --live`` is perception's command shown in robot's live view;
+    perception may not import robot, so the entry point, which composes both, hands it over."""
+    import perception.tools.analyze
+
+    from .live.analyze import analyze_live
+
+    perception.tools.analyze.LIVE_HOOK = analyze_live
+
+
 def _load(ref: str):
     module, _, attr = ref.partition(":")
     return getattr(importlib.import_module(module), attr)
@@ -90,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for provider in COMMAND_PROVIDERS:
         importlib.import_module(provider).register(sub)
+    _hand_over_live_analysis()
     bench = sub.add_parser("bench", help="run a benchmark (prints ratios against baselines)")
     bench.add_argument("target", choices=[*BENCH_TARGETS, "all"], help="what to benchmark")
     bench.add_argument("bench_args", nargs=argparse.REMAINDER, help="arguments for the target")

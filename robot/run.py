@@ -499,11 +499,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    import perception.tools.analyze
-
-    from .live.analyze import analyze_live
-
-    perception.tools.analyze.LIVE_HOOK = analyze_live
     p = sub.add_parser("run", help="run a search mission (default: the embedded simulation)")
     p.add_argument("--camera", help="camera URL (oak://, v4l2:///dev/videoN, replay://PATH, sim://)")
     p.add_argument("--link", help="base link URL (serial:///dev/ttyUSB0?baud=115200, pty://)")
