@@ -4,6 +4,9 @@ approaches a box, so each frame's true distance to the obstacle is known."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -32,3 +35,15 @@ def render_approach(folder: Path, distances=(2.2, 2.1, 2.0, 1.9, 1.8, 1.7, 0.34,
             cv2.imwrite(str(folder / f"{i:03d}_color.png"), r.color)
         (folder / "calibration.json").write_text(json.dumps(rig.calibration().to_dict()))
     return list(distances)
+
+
+def start_replay_host(approach: Path, port_path: str, out: Path, deadman_ms: int) -> subprocess.Popen:
+    """``stereotrav run`` as its own process: the approach folder replayed in a loop, against a
+    base on ``port_path``, with ``deadman_ms`` for the host to write with SET_PARAM."""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]),
+               STEREOTRAV_DEADMAN_MS=str(deadman_ms))
+    return subprocess.Popen(
+        [sys.executable, "-m", "robot.cli", "run", "--camera", f"replay://{approach}?loop=1",
+         "--link", f"serial://{port_path}", "--spacing", "1.0", "--legs", "4",
+         "--out", str(out), "--quiet"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

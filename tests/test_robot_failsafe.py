@@ -33,6 +33,7 @@ from robot.errors import RobotError
 from robot.loop import RobotLoop
 from robot.mission import pattern_from_config
 from robot.pipeline import PerceptionPipeline
+from robot_fixtures import start_replay_host
 
 FAR = 6  # frames 0..5 of the approach: the box 1.7-2.2 m ahead (traversable)
 ROOT = Path(__file__).resolve().parents[1]
@@ -199,12 +200,7 @@ def test_frozen_host_process_lets_the_deadman_fire(approach, tmp_path):
     """SIGSTOP freezes the whole host, threads and all: the base must stop on its own."""
     deadman = DEADMAN_MS
     base = SimBase.on_pty().start()
-    env = dict(os.environ, PYTHONPATH=str(ROOT), STEREOTRAV_DEADMAN_MS=str(deadman))
-    host = subprocess.Popen(
-        [sys.executable, "-m", "robot.cli", "run", "--camera", f"replay://{approach}?loop=1",
-         "--link", f"serial://{base.port_path}", "--spacing", "1.0", "--legs", "4",
-         "--out", str(tmp_path / "run"), "--quiet"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    host = start_replay_host(approach, base.port_path, tmp_path / "run", deadman)
     try:
         _wait_until_armed(base, host)
         assert host.poll() is None, host.stderr.read().decode()

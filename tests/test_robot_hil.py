@@ -3,12 +3,8 @@ the simulated base (or the C firmware under simavr) behind a real pseudo-termina
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 from firmware_link import open_link
 from firmware_link.protocol import State
@@ -20,6 +16,7 @@ from robot.config import RobotConfig
 from robot.loop import RobotLoop
 from robot.mission import pattern_from_config
 from robot.pipeline import PerceptionPipeline
+from robot_fixtures import start_replay_host
 
 FAR = 6    # frames 0..5: the box is 1.7-2.2 m ahead (traversable)
 NEAR = 6   # frames 6..: the box is 0.30-0.34 m ahead (not traversable)
@@ -121,13 +118,8 @@ def test_killed_host_leaves_the_base_in_failsafe_within_its_deadman(approach, tm
         from firmware_link.protocol import Param
 
         base.core.params[Param.DEADMAN_MS] = int(deadman * 1000)
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]),
-               STEREOTRAV_DEADMAN_MS=str(int(deadman * 1000)))  # the host sets it with SET_PARAM
-    host = subprocess.Popen(
-        [sys.executable, "-m", "robot.cli", "run", "--camera", f"replay://{approach}?loop=1",
-         "--link", f"serial://{base.port_path}", "--spacing", "1.0", "--legs", "4",
-         "--out", str(tmp_path / "run"), "--quiet"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # the host writes the deadman to the base with SET_PARAM
+    host = start_replay_host(approach, base.port_path, tmp_path / "run", int(deadman * 1000))
     try:
         t0 = time.monotonic()
         while time.monotonic() - t0 < 60:
