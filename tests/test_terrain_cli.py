@@ -65,3 +65,15 @@ def test_analyze_reports_bad_input_without_a_traceback(tmp_path, capsys):
     rc = main(["analyze", str(DATA / "toy_left.png"), str(DATA / "toy_right.png"), "--calib", str(bad)])
     assert rc == 2
     assert "320x240" in capsys.readouterr().err
+
+
+def test_bench_terrain_times_every_stage_of_the_shipped_spec(capsys) -> None:
+    # it once failed outright: a spec rebuilt from a few of DEFAULT_SPEC's fields lost the
+    # ground form's distance bins
+    rc = main(["bench", "terrain", "--repeat", "2"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "ground found: True" in out
+    for stage in ("vdisparity", "fit_ground_line", "obstacle_mask", "features (the shipped spec's form)",
+                  "all four stages", "tracking prior"):
+        assert stage in out, stage

@@ -11,6 +11,7 @@ StereoBM on a pair of that size (what one frame of matching costs).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import statistics
@@ -26,9 +27,11 @@ from ..terrain import (
     TerrainAnalyzer,
     compute_features,
     fit_ground_line,
+    ground_features,
     obstacle_mask,
     vdisparity,
 )
+from ..calibration import StereoCalibration
 from .images import read_image
 from .machine import cpu_model as _cpu_model
 from .scenes import default_scene, render_scene
@@ -57,10 +60,11 @@ def bench_terrain(argv: Sequence[str]) -> int:
     cv2.setNumThreads(1)
     scene = default_scene(args.width, args.height)
     disp = _input_disparity(args, scene)
-    spec = FeatureSpec(
-        form=DEFAULT_SPEC.form, bins=DEFAULT_SPEC.bins, tolerance_px=DEFAULT_SPEC.tolerance_px,
-        disparity_range=args.disparity_range, bins_per_px=args.bins_per_px,
-    )
+    # the shipped spec at the benchmark's range (a spec rebuilt from a few of its fields lost
+    # the ground form's distance bins and the benchmark failed)
+    spec = dataclasses.replace(DEFAULT_SPEC, disparity_range=args.disparity_range,
+                               bins_per_px=args.bins_per_px)
+    calib = dataclasses.replace(scene.calibration, width=args.width, height=args.height)
     rng_px, bpp = spec.disparity_range, spec.bins_per_px
     vd = vdisparity(disp, rng_px, 0, bpp)
     ground = fit_ground_line(vd, bins_per_px=bpp, image_width=args.width)
@@ -71,7 +75,7 @@ def bench_terrain(argv: Sequence[str]) -> int:
     print(f"input: {what}, {args.width}x{args.height}, {rng_px} disparities x {bpp} bins/px, "
           f"{(disp != -32768).mean():.0%} of pixels with a disparity; ground found: {bool(ground)} "
           f"(slope {ground.slope:.4f})")
-    _report(_time_stages(args, disp, vd, ground, spec), args.budget_ms)
+    _report(_time_stages(args, disp, vd, ground, spec, calib), args.budget_ms)
     return 0
 
 
@@ -84,7 +88,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--repeat", type=int, default=60)
     ap.add_argument("--budget-ms", type=float, default=5.0, help="target for the four stages")
     ap.add_argument("--pair", nargs=2, metavar=("LEFT", "RIGHT"),
-                    help="time on the matcher's map of a real rectified pair instead of the scene")
+                    help="time on the matcher's map of a real rectified pair instead of the scene "
+                         "(features placed with the scene's camera, scaled to the pair's size)")
     return ap
 
 
@@ -103,7 +108,7 @@ def _input_disparity(args: argparse.Namespace, scene) -> np.ndarray:
 
 
 def _time_stages(args: argparse.Namespace, disp: np.ndarray, vd: np.ndarray, ground,
-                 spec: FeatureSpec) -> dict[str, list[float]]:
+                 spec: FeatureSpec, calib: StereoCalibration) -> dict[str, list[float]]:
     """Milliseconds per run of each baseline and stage, in the order they run."""
     rng_px, bpp = spec.disparity_range, spec.bins_per_px
     n = args.repeat
@@ -126,15 +131,20 @@ def _time_stages(args: argparse.Namespace, disp: np.ndarray, vd: np.ndarray, gro
     right = np.ascontiguousarray(right)
     bm = cv2.StereoBM_create(numDisparities=64, blockSize=15)
 
-    analyzer = TerrainAnalyzer(spec, track=False)
-    tracking = TerrainAnalyzer(spec, track=True)
+    analyzer = TerrainAnalyzer(spec, calib, track=False)
+    tracking = TerrainAnalyzer(spec, calib, track=True)
+
+    def features() -> np.ndarray:  # the "ground" form places pixels on the floor: map + camera
+        if spec.form == "ground":
+            return ground_features(disp, ground, spec, calib)
+        return compute_features(vd, ground, spec, args.width)
     return {
         "loop": _time(loop_vd, n),
         "vd": _time(lambda: vdisparity(disp, rng_px, 0, bpp), n),
         "cvh": _time(hough_cv, n),
         "fit": _time(lambda: fit_ground_line(vd, bins_per_px=bpp, image_width=args.width), n),
         "obs": _time(lambda: obstacle_mask(disp, ground, spec.tolerance_px), n),
-        "feat": _time(lambda: compute_features(vd, ground, spec, args.width), n),
+        "feat": _time(features, n),
         "all": _time(lambda: analyzer.analyze(disp), n),
         "trk": _time(lambda: tracking.analyze(disp), n),
         "bm": _time(lambda: bm.compute(left, right), max(5, n // 4)),
@@ -153,7 +163,7 @@ def _report(t: dict[str, list[float]], budget_ms: float) -> None:
     print(_row("vdisparity (one bincount)", t["vd"], ref_loop))
     print(_row("fit_ground_line (full search, no prior)", t["fit"], ref_cvh))
     print(_row("obstacle_mask", t["obs"]))
-    print(_row("compute_features", t["feat"]))
+    print(_row("features (the shipped spec's form)", t["feat"]))
     print(_row("TerrainAnalyzer.analyze, all four stages", t["all"], ref_bm))
     print(_row("TerrainAnalyzer.analyze, tracking prior", t["trk"], ref_bm))
     med = statistics.median(t["all"])
