@@ -98,6 +98,11 @@ def make_classifier(name: str, *, scaler: str = "minmax", **overrides: Any) -> P
     """
     params = paper_params(name)
     params.update(overrides)
+    kind = KNeighborsClassifier if name == "knn" else SVC
+    foreign = sorted(set(overrides) - set(kind().get_params()))
+    if foreign:
+        raise TrainingError(f"the {name} classifier takes no {', '.join(foreign)} "
+                            f"(its settings: {', '.join(sorted(paper_params(name)))})")
     if name == "knn":
         clf: Any = KNeighborsClassifier(**params)
     else:

@@ -95,3 +95,11 @@ def test_grid_search_is_nested_and_in_grid(separable):
     assert g.best_params["gamma"] in train.GRIDS["rbf"]["gamma"]
     assert 0.5 < g.nested_accuracy <= 1.0
     assert "NOT the paper's settings" in train.format_grid([g])
+
+
+def test_a_setting_the_classifier_does_not_take_is_a_training_error() -> None:
+    # `stereotrav train --classifier knn --C 10` ended in a TypeError traceback from scikit-learn
+    with pytest.raises(TrainingError, match="knn classifier takes no C"):
+        train.make_classifier("knn", C=10.0)
+    assert train.make_classifier("knn", n_neighbors=3)[-1].n_neighbors == 3  # its own settings go through
+    assert train.make_classifier("rbf", C=10.0, gamma=1.0)[-1].C == 10.0
