@@ -47,13 +47,13 @@ def open_link(url: str, **kwargs) -> "Link":
     """
     parts = urlsplit(url)
     ref = LINK_BACKENDS.get(parts.scheme)
+    plugged = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
     if ref is None:
-        for ep in entry_points(group=ENTRY_POINT_GROUP):
-            if ep.name == parts.scheme:
-                ref = ep.value
+        ref = plugged.get(parts.scheme)
     if ref is None:
+        known = [*LINK_BACKENDS, *(s for s in plugged if s not in LINK_BACKENDS)]
         raise UnknownSchemeError(
-            f"no link backend for {url!r}; known: {', '.join(s + '://' for s in LINK_BACKENDS)}"
+            f"no link backend for {url!r}; known: {', '.join(s + '://' for s in known)}"
         )
     module, _, factory = ref.partition(":")
     return getattr(importlib.import_module(module), factory)(parts, **kwargs)
