@@ -78,6 +78,19 @@ class _BandBuffers:
         self.mask_r = np.empty(shape, u8)
 
 
+class _FinishBuffers:
+    """Whole-image scratch of the certainty, left-right and sub-pixel stage, and its tables."""
+
+    def __init__(self, shape: tuple[int, int], lut: np.ndarray, n_valid: np.ndarray,
+                 threshold: float) -> None:
+        t = Fraction(threshold).limit_denominator(1000)
+        self.q, self.r = t.denominator, t.numerator
+        self.lut, self.n_valid = lut, n_valid.astype(np.int64)
+        self.need = np.empty(shape, np.uint16)
+        self.ok, self.back, self.lr_ok, self.inner = (np.empty(shape, np.uint8) for _ in range(4))
+        self.disp, self.num, self.den, self.c2, self.off = (np.empty(shape, np.int16) for _ in range(5))
+
+
 class StereoMatcher(_VolumePath):
     """Reusable matcher: holds the parameters and scratch buffers for one image size.
 
@@ -136,6 +149,8 @@ class StereoMatcher(_VolumePath):
         self._mapxy = np.empty((rows, cols, 2), np.int16)
         self._mapxy[..., 1] = np.arange(rows, dtype=np.int16)[:, None]
         self._bands = self._plan_bands(rows, cols)
+        self._fin = _FinishBuffers(shape, self._certainty_table(), self._n_valid(cols),
+                                   self.params.certainty_threshold)
         self._shape = shape
 
     def _plan_bands(self, rows: int, cols: int) -> list[tuple[int, int]]:
@@ -312,25 +327,36 @@ class StereoMatcher(_VolumePath):
         t0, t1 = buf.tmp16[0][sl], buf.tmp16[1][sl]
         self._sum[a:b] = self._aggregate(ssum, t0, t1)[inner]
 
-    def _finish(self, idx, idx_r, best, cm, cp, ssum, rows, cols) -> np.ndarray:
-        """Certainty test, left-right check and sub-pixel refinement, in integer arithmetic."""
+    def _certainty_table(self) -> np.ndarray:
+        """Smallest passing S per winning cost c0 (uint16 LUT), for columns with all candidates.
+
+        Certainty: (mean - c0) / c0 >= t  <=>  S * q >= (q + r) * n * c0 with t = r / q in
+        lowest terms and S = sum_d SAD(d) over the candidates inside the right image. Both
+        conditions are thresholds on S that depend only on c0 (uint8): ceil((q + r) * n * c0 / q)
+        and n * c0 + 1 (cert > 0 -- a blank wall, where every candidate costs the same, is
+        never certain)."""
         p = self.params
-        n, dmin = p.disparity_range, p.min_disparity
-        # Certainty: (mean - c0) / c0 >= t  <=>  S * q >= (q + r) * n * c0 with t = r / q in
-        # lowest terms and S = sum_d SAD(d) over the candidates inside the right image.
         t = Fraction(p.certainty_threshold).limit_denominator(1000)
         q, r = t.denominator, t.numerator
-        # Both conditions are thresholds on S that depend only on c0 (uint8): one table gives
-        # the smallest S that passes, ceil((q + r) * n * c0 / q) and n * c0 + 1 (cert > 0 -- a
-        # blank wall, where every candidate costs the same, is never certain).
+        n = p.disparity_range
         c0s = np.arange(256, dtype=np.int64)
         need = np.maximum(-((-(q + r) * n * c0s) // q), n * c0s + 1)
-        lut = np.minimum(need, 65535).astype(np.uint16)  # S <= 256 * 252 < 65535: never passes
-        ok = cv2.compare(ssum, cv2.LUT(best, lut), cv2.CMP_GE)
+        return np.minimum(need, 65535).astype(np.uint16)  # S <= 256 * 252 < 65535: never passes
+
+    def _finish(self, idx, idx_r, best, cm, cp, ssum, rows, cols) -> np.ndarray:
+        """Certainty test, left-right check and sub-pixel refinement, in integer arithmetic.
+
+        Whole-image OpenCV calls into the matcher's own buffers: numpy expressions here
+        (temporaries, int16 casts, boolean indexing) cost as much as a tenth of the match."""
+        p = self.params
+        n, dmin = p.disparity_range, p.min_disparity
+        fin = self._fin
+        q, r = fin.q, fin.r
+        ok = cv2.compare(ssum, cv2.LUT(best, fin.lut, dst=fin.need), cv2.CMP_GE, dst=fin.ok)
         # Columns left of the full range see fewer candidates: redo them with their own count.
         edge = min(cols, dmin + n - 1)
         if edge > 0:
-            n_valid = np.clip(np.arange(edge) - dmin + 1, 0, n)[None, :]
+            n_valid = fin.n_valid[:, :edge]
             c0e = best[:, :edge].astype(np.int32) * n_valid
             se = ssum[:, :edge].astype(np.int32)
             ok[:, :edge] = np.where(
@@ -344,29 +370,32 @@ class StereoMatcher(_VolumePath):
         if dmin:
             xs -= dmin
         if p.lr_tolerance >= 0:
-            back = cv2.remap(idx_r, self._mapxy, None, cv2.INTER_NEAREST,
+            back = cv2.remap(idx_r, self._mapxy, None, cv2.INTER_NEAREST, dst=fin.back,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=LR_BORDER)
-            lr_ok = cv2.compare(cv2.absdiff(idx, back), p.lr_tolerance, cv2.CMP_LE)
-            ok = cv2.bitwise_and(ok, lr_ok)
+            cv2.absdiff(idx, back, dst=back)
+            cv2.compare(back, p.lr_tolerance, cv2.CMP_LE, dst=fin.lr_ok)
+            cv2.bitwise_and(ok, fin.lr_ok, dst=ok)
         else:
-            ok = cv2.bitwise_and(ok, cv2.compare(xs, 0, cv2.CMP_GE))
-        disp = (idx.astype(np.int16) + dmin) * fmt.DPP
+            cv2.bitwise_and(ok, cv2.compare(xs, 0, cv2.CMP_GE, dst=fin.lr_ok), dst=ok)
+        disp = fin.disp
+        np.left_shift(idx, fmt.DPP.bit_length() - 1, out=disp, dtype=np.int16)  # * DPP
+        if dmin:
+            disp += dmin * fmt.DPP
         if p.subpixel:
             # Parabola through (d*-1, d*, d*+1): offset = (cm - cp) / (2 (cm + cp - 2 c0)), in
             # DPP steps; cv2.divide rounds to nearest (halves to even) and gives 0 where the
             # curvature is 0. It divides in floating point, but every quotient it can see here
             # (|num| <= 255 * DPP / 2, |den| <= 510) is checked against the integer rule in
-            # tests/test_stereo_reference.py, exhaustively.
-            c0 = best.astype(np.int16)
-            cmi = cm.astype(np.int16)
-            cpi = cp.astype(np.int16)
-            den = cmi + cpi - 2 * c0
-            num = (cmi - cpi) * (fmt.DPP // 2)
-            off = cv2.divide(num, den)
+            # tests/test_stereo_reference.py, exhaustively. The other calls are exact int16.
+            num = cv2.subtract(cm, cp, dst=fin.num, dtype=cv2.CV_16S)
+            np.left_shift(num, fmt.DPP.bit_length() - 2, out=num)  # * DPP / 2
+            den = cv2.add(cm, cp, dst=fin.den, dtype=cv2.CV_16S)
+            cv2.subtract(den, cv2.add(best, best, dst=fin.c2, dtype=cv2.CV_16S), dst=den)
+            off = cv2.divide(num, den, dst=fin.off)
             np.clip(off, -(fmt.DPP // 2), fmt.DPP // 2, out=off)
             # No neighbour on one side at the ends of the range: keep the whole pixel.
-            off[(idx == 0) | (idx == n - 1)] = 0
-            disp += off
+            inner = cv2.inRange(idx, 1, n - 2, dst=fin.inner)
+            cv2.add(disp, off, dst=disp, mask=inner)
         out = np.full((rows, cols), fmt.INVALID, fmt.DTYPE)
         cv2.copyTo(disp, ok, out)
         if p.speckle_size > 0:
