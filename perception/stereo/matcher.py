@@ -90,6 +90,13 @@ class _FinishBuffers:
         self.ok, self.back, self.lr_ok, self.inner = (np.empty(shape, np.uint8) for _ in range(4))
         self.disp, self.num, self.den, self.c2, self.off = (np.empty(shape, np.int16) for _ in range(5))
 
+    def rows(self, a: int, b: int) -> _FinishBuffers:
+        """The same tables with every image cut to rows ``a:b`` (one band's share)."""
+        view = object.__new__(_FinishBuffers)
+        for k, v in self.__dict__.items():
+            view.__dict__[k] = v[a:b] if isinstance(v, np.ndarray) and v.ndim == 2 and k != "n_valid" else v
+        return view
+
 
 class StereoMatcher(_VolumePath):
     """Reusable matcher: holds the parameters and scratch buffers for one image size.
@@ -227,31 +234,47 @@ class StereoMatcher(_VolumePath):
         if p.uses_volume:
             return self._match_volume(left, right, want_conf)
         self._ensure_buffers((rows, cols))
-        le = self.enhance(left)
-        re = self.enhance(right)
+        pool = self._worker_pool()
+        if pool is not None:  # the two enhancements in parallel too
+            le_job = pool.submit(self.enhance, left)
+            re = self.enhance(right)
+            le = le_job.result()
+        else:
+            le, re = self.enhance(left), self.enhance(right)
         dmax = p.min_disparity + p.disparity_range - 1
         # The right image is padded on the left so that R(x - d) is a plain view for every d.
         # No rows are padded: each aggregation pass replicates its *own* input's edge rows, so
         # a band at the image's top or bottom must end there too (padding once would differ).
         lpad = le
         rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
-        for buf in (self._best, self._best_r, self._cm, self._cp):
-            buf.fill(255)
-        self._idx.fill(0)
-        self._idx_r.fill(0)
-        bands = self._bands
-        if self.threads > 1 and len(bands) > 1:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="stereo-band")
-            for f in [self._pool.submit(self._match_band, lpad, rpad, a, b) for a, b in bands]:
+        out = np.empty((rows, cols), fmt.DTYPE)
+        # Each band is finished (certainty, left-right, sub-pixel) by the worker that matched
+        # it: the left-right check reads only its own rows of the right-referenced winners.
+        if pool is not None:
+            for f in [pool.submit(self._band_job, lpad, rpad, a, b, out) for a, b in self._bands]:
                 f.result()
         else:
-            for a, b in bands:
-                self._match_band(lpad, rpad, a, b)
-        disp = self._finish(self._idx, self._idx_r, self._best, self._cm, self._cp, self._sum,
-                            rows, cols)
+            for a, b in self._bands:
+                self._band_job(lpad, rpad, a, b, out)
+        if p.speckle_size > 0:  # connected regions across bands: once, on the whole image
+            cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
         conf = _confidence(self._sum, self._best, self._n_valid(cols)) if want_conf else None
-        return disp, conf
+        return out, conf
+
+    def _worker_pool(self) -> ThreadPoolExecutor | None:
+        if self.threads == 1 or len(self._bands) < 2:
+            return None
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="stereo-band")
+        return self._pool
+
+    def _band_job(self, lpad: np.ndarray, rpad: np.ndarray, a: int, b: int, out: np.ndarray) -> None:
+        for buf in (self._best, self._best_r, self._cm, self._cp):
+            buf[a:b].fill(255)
+        self._idx[a:b].fill(0)
+        self._idx_r[a:b].fill(0)
+        self._match_band(lpad, rpad, a, b)
+        self._finish(a, b, out[a:b])
 
     def _n_valid(self, cols: int) -> np.ndarray:
         """Candidates inside the right image per column, (1, cols) int32."""
@@ -343,14 +366,19 @@ class StereoMatcher(_VolumePath):
         need = np.maximum(-((-(q + r) * n * c0s) // q), n * c0s + 1)
         return np.minimum(need, 65535).astype(np.uint16)  # S <= 256 * 252 < 65535: never passes
 
-    def _finish(self, idx, idx_r, best, cm, cp, ssum, rows, cols) -> np.ndarray:
-        """Certainty test, left-right check and sub-pixel refinement, in integer arithmetic.
+    def _finish(self, a: int, b: int, out: np.ndarray) -> None:
+        """Certainty test, left-right check and sub-pixel refinement of rows ``a:b`` into
+        ``out`` (those rows), in integer arithmetic; the speckle filter runs afterwards.
 
-        Whole-image OpenCV calls into the matcher's own buffers: numpy expressions here
-        (temporaries, int16 casts, boolean indexing) cost as much as a tenth of the match."""
+        OpenCV calls into the matcher's own buffers: numpy expressions here (temporaries,
+        int16 casts, boolean indexing) cost as much as a tenth of the match."""
         p = self.params
         n, dmin = p.disparity_range, p.min_disparity
-        fin = self._fin
+        cols = out.shape[1]
+        fin = self._fin.rows(a, b)
+        idx, idx_r, best = self._idx[a:b], self._idx_r, self._best[a:b]
+        cm, cp, ssum = self._cm[a:b], self._cp[a:b], self._sum[a:b]
+        mapxy, colsi = self._mapxy[a:b], self._colsi[a:b]
         q, r = fin.q, fin.r
         ok = cv2.compare(ssum, cv2.LUT(best, fin.lut, dst=fin.need), cv2.CMP_GE, dst=fin.ok)
         # Columns left of the full range see fewer candidates: redo them with their own count.
@@ -365,12 +393,12 @@ class StereoMatcher(_VolumePath):
         # Left-right check: the right-referenced winner at x - d* must agree. Pixels whose
         # match falls outside the right image read the border value and fail.
         # Integer coordinates throughout: a CV_16SC2 table with INTER_NEAREST is a plain gather.
-        xs = self._mapxy[..., 0]
-        np.subtract(self._colsi, idx, out=xs, casting="unsafe")
+        xs = mapxy[..., 0]
+        np.subtract(colsi, idx, out=xs, casting="unsafe")
         if dmin:
             xs -= dmin
         if p.lr_tolerance >= 0:
-            back = cv2.remap(idx_r, self._mapxy, None, cv2.INTER_NEAREST, dst=fin.back,
+            back = cv2.remap(idx_r, mapxy, None, cv2.INTER_NEAREST, dst=fin.back,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=LR_BORDER)
             cv2.absdiff(idx, back, dst=back)
             cv2.compare(back, p.lr_tolerance, cv2.CMP_LE, dst=fin.lr_ok)
@@ -396,11 +424,8 @@ class StereoMatcher(_VolumePath):
             # No neighbour on one side at the ends of the range: keep the whole pixel.
             inner = cv2.inRange(idx, 1, n - 2, dst=fin.inner)
             cv2.add(disp, off, dst=disp, mask=inner)
-        out = np.full((rows, cols), fmt.INVALID, fmt.DTYPE)
+        out.fill(fmt.INVALID)
         cv2.copyTo(disp, ok, out)
-        if p.speckle_size > 0:
-            cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
-        return out
 
 
 def compute_disparity(left: np.ndarray, right: np.ndarray, params: StereoParams | None = None) -> np.ndarray:
