@@ -76,6 +76,7 @@ class _BandBuffers:
         self.ssum = np.empty(shape, np.uint16)  # sum over d of truncated, scaled |L - R|
         self.mask = [np.empty(shape, u8), np.empty(shape, u8)]
         self.mask_r = np.empty(shape, u8)
+        self.kfill = np.empty(shape, u8)  # the current disparity index, everywhere
 
 
 class _FinishBuffers:
@@ -300,7 +301,7 @@ class StereoMatcher(_VolumePath):
         ad, tmp, ssum = buf.ad[sl], buf.tmp[sl], buf.ssum[sl]
         agg_prev, agg_cur = buf.agg[0][sl], buf.agg[1][sl]
         mask_prev, mask_cur = buf.mask[0][:hb], buf.mask[1][:hb]
-        mask_r = buf.mask_r[:hb]
+        mask_r, kfill = buf.mask_r[:hb], buf.kfill[:hb]
         best, best_r = self._best[a:b], self._best_r[a:b]
         idx, idx_r = self._idx[a:b], self._idx_r[a:b]
         cm, cp = self._cm[a:b], self._cp[a:b]
@@ -325,14 +326,12 @@ class StereoMatcher(_VolumePath):
             else:
                 np.add(ssum, ad, out=ssum)
             c = self._aggregate(ad, agg_cur, tmp)[inner]
-            # Left-referenced running minimum (strict: ties keep the smaller disparity). The
-            # winners' mask becomes "k where new winner, else 0" (min with k); as k only grows,
-            # max(idx, mask) then writes k exactly at the new winners. (At k = 0 the mask is all
-            # zero, which only loses the d*+1 cost of winners at d = 0, never used.)
+            # Left-referenced running minimum (strict: ties keep the smaller disparity): the
+            # new winners' mask writes k into the index and, one slice later, C(d*+1).
+            kfill.fill(k)
             cv2.compare(c, best, cv2.CMP_LT, dst=mask_cur)
             cv2.min(c, best, dst=best)
-            cv2.min(mask_cur, k, dst=mask_cur)
-            cv2.max(idx, mask_cur, dst=idx)
+            cv2.copyTo(kfill, mask_cur, idx)
             if k > 0:
                 cv2.copyTo(agg_prev[inner], mask_cur, cm)   # cost at d*-1 for new winners
                 cv2.copyTo(c, mask_prev, cp)                # cost at d*+1 for last slice's winners
@@ -342,8 +341,7 @@ class StereoMatcher(_VolumePath):
                 cs, br, mr, ir = c[:, d:], best_r[:, :w], mask_r[:, :w], idx_r[:, :w]
                 cv2.compare(cs, br, cv2.CMP_LT, dst=mr)
                 cv2.min(cs, br, dst=br)
-                cv2.min(mr, k, dst=mr)
-                cv2.max(ir, mr, dst=ir)
+                cv2.copyTo(kfill[:, :w], mr, ir)
             agg_prev, agg_cur = agg_cur, agg_prev
             mask_prev, mask_cur = mask_cur, mask_prev
         # sum_d SAD(d), aggregated like the costs
