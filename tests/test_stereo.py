@@ -192,3 +192,12 @@ def test_bench_stereo_prints_both_matchers_one_thread_and_all_cores(capsys):
     for name in ("kostavelis 1 thread", "scanline 1 thread", "StereoBM(15)", "SGBM_3WAY(5)",
                  "load average", "goal <= 2.5", "goal >= 1.7"):
         assert name in out, name
+
+
+def test_bench_stereo_does_not_judge_thread_scaling_on_busy_cores(monkeypatch):
+    from perception.tools import bench_stereo as bs
+
+    monkeypatch.setattr(bs.os, "getloadavg", lambda: (4.5, 3.0, 2.0))
+    assert "NOT JUDGED: load 4.5 > 2 cores" in bs._busy(2)
+    monkeypatch.setattr(bs.os, "getloadavg", lambda: (1.2, 3.0, 2.0))
+    assert bs._busy(2) == ""

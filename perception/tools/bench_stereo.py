@@ -105,6 +105,16 @@ def _load() -> str:
         return "load average unknown"
 
 
+def _busy(cores: int) -> str:
+    """A warning when other work holds the cores: thread scaling cannot be judged then (the
+    extra threads only take turns with it), the one-thread ratios still can."""
+    try:
+        one = os.getloadavg()[0]
+    except OSError:  # pragma: no cover
+        return ""
+    return f" -- NOT JUDGED: load {one:.1f} > {cores} cores" if one > cores else ""
+
+
 def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     w, h, n = size
     left, right = demo_pair((w, h))
@@ -146,12 +156,13 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
               f"   [cpu {c:8.2f} ms  {c / bm_cpu:5.2f}x  {c / sg_cpu:5.2f}x]")
     one, many = med["kostavelis 1 thread"], med[f"kostavelis {cores} threads"]
     one_cpu = cpu_med["kostavelis 1 thread"]
+    busy = _busy(cores)
     print(f"  kostavelis 1 thread: {one / bm_ms:.2f}x StereoBM (goal <= 2.5), "
           f"{one / sg_ms:.2f}x SGBM_3WAY (goal < 1) [cpu {one_cpu / bm_cpu:.2f}x, "
-          f"{one_cpu / sg_cpu:.2f}x]; all cores {one / many:.2f}x faster (goal >= 1.7)")
+          f"{one_cpu / sg_cpu:.2f}x]; all cores {one / many:.2f}x faster (goal >= 1.7){busy}")
     s1, sn = med["scanline 1 thread"], med[f"scanline {cores} threads"]
     print(f"  scanline 1 thread: {s1 / bm_ms:.2f}x StereoBM, {s1 / sg_ms:.2f}x SGBM_3WAY; "
-          f"all cores {s1 / sn:.2f}x faster")
+          f"all cores {s1 / sn:.2f}x faster{busy}")
     return med
 
 
