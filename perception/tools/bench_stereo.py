@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -105,6 +106,29 @@ def _load() -> str:
         return "load average unknown"
 
 
+def _thread_control(cores: int) -> float:
+    """Wall-clock scaling of ``cores`` threads of plain ``cv2.blur`` calls (which release the
+    GIL and share nothing) over one thread doing the same per-thread work: what this machine
+    can show at this moment. Below the goal, the matcher's scaling cannot be judged either."""
+    img = np.zeros((400, 640), np.uint8)
+
+    def work() -> None:
+        out = np.empty_like(img)
+        for _ in range(150):
+            cv2.blur(img, (5, 5), dst=out, borderType=cv2.BORDER_REPLICATE)
+
+    walls = []
+    for n in (1, cores):
+        threads = [threading.Thread(target=work) for _ in range(n)]
+        t0 = time.perf_counter()
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        walls.append(time.perf_counter() - t0)
+    return cores * walls[0] / walls[1]
+
+
 def _busy(cores: int) -> str:
     """A warning when other work holds the cores: thread scaling cannot be judged then (the
     extra threads only take turns with it), the one-thread ratios still can."""
@@ -156,7 +180,11 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
               f"   [cpu {c:8.2f} ms  {c / bm_cpu:5.2f}x  {c / sg_cpu:5.2f}x]")
     one, many = med["kostavelis 1 thread"], med[f"kostavelis {cores} threads"]
     one_cpu = cpu_med["kostavelis 1 thread"]
-    busy = _busy(cores)
+    control = _thread_control(cores)
+    busy = _busy(cores) or (f" -- NOT JUDGED: {cores} threads of bare cv2.blur scale only "
+                            f"{control:.2f}x here now" if control < 1.7 else "")
+    print(f"  machine control: {cores} threads of bare cv2.blur {control:.2f}x one (what the cores "
+          "can show now)")
     print(f"  kostavelis 1 thread: {one / bm_ms:.2f}x StereoBM (goal <= 2.5), "
           f"{one / sg_ms:.2f}x SGBM_3WAY (goal < 1) [cpu {one_cpu / bm_cpu:.2f}x, "
           f"{one_cpu / sg_cpu:.2f}x]; all cores {one / many:.2f}x faster (goal >= 1.7){busy}")
