@@ -76,6 +76,27 @@ class _BandBuffers:
         self.ssum = np.empty(shape, np.uint16)  # sum over d of truncated, scaled |L - R|
         self.mask = [np.empty(shape, u8), np.empty(shape, u8)]
         self.mask_r = np.empty(shape, u8)
+        self.kfill = np.empty(shape, u8)  # the current disparity index, everywhere
+
+
+class _FinishBuffers:
+    """Whole-image scratch of the certainty, left-right and sub-pixel stage, and its tables."""
+
+    def __init__(self, shape: tuple[int, int], lut: np.ndarray, n_valid: np.ndarray,
+                 threshold: float) -> None:
+        t = Fraction(threshold).limit_denominator(1000)
+        self.q, self.r = t.denominator, t.numerator
+        self.lut, self.n_valid = lut, n_valid.astype(np.int64)
+        self.need = np.empty(shape, np.uint16)
+        self.ok, self.back, self.lr_ok, self.inner = (np.empty(shape, np.uint8) for _ in range(4))
+        self.disp, self.num, self.den, self.c2, self.off = (np.empty(shape, np.int16) for _ in range(5))
+
+    def rows(self, a: int, b: int) -> _FinishBuffers:
+        """The same tables with every image cut to rows ``a:b`` (one band's share)."""
+        view = object.__new__(_FinishBuffers)
+        for k, v in self.__dict__.items():
+            view.__dict__[k] = v[a:b] if isinstance(v, np.ndarray) and v.ndim == 2 and k != "n_valid" else v
+        return view
 
 
 class StereoMatcher(_VolumePath):
@@ -136,6 +157,8 @@ class StereoMatcher(_VolumePath):
         self._mapxy = np.empty((rows, cols, 2), np.int16)
         self._mapxy[..., 1] = np.arange(rows, dtype=np.int16)[:, None]
         self._bands = self._plan_bands(rows, cols)
+        self._fin = _FinishBuffers(shape, self._certainty_table(), self._n_valid(cols),
+                                   self.params.certainty_threshold)
         self._shape = shape
 
     def _plan_bands(self, rows: int, cols: int) -> list[tuple[int, int]]:
@@ -212,31 +235,47 @@ class StereoMatcher(_VolumePath):
         if p.uses_volume:
             return self._match_volume(left, right, want_conf)
         self._ensure_buffers((rows, cols))
-        le = self.enhance(left)
-        re = self.enhance(right)
+        pool = self._worker_pool()
+        if pool is not None:  # the two enhancements in parallel too
+            le_job = pool.submit(self.enhance, left)
+            re = self.enhance(right)
+            le = le_job.result()
+        else:
+            le, re = self.enhance(left), self.enhance(right)
         dmax = p.min_disparity + p.disparity_range - 1
         # The right image is padded on the left so that R(x - d) is a plain view for every d.
         # No rows are padded: each aggregation pass replicates its *own* input's edge rows, so
         # a band at the image's top or bottom must end there too (padding once would differ).
         lpad = le
         rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
-        for buf in (self._best, self._best_r, self._cm, self._cp):
-            buf.fill(255)
-        self._idx.fill(0)
-        self._idx_r.fill(0)
-        bands = self._bands
-        if self.threads > 1 and len(bands) > 1:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="stereo-band")
-            for f in [self._pool.submit(self._match_band, lpad, rpad, a, b) for a, b in bands]:
+        out = np.empty((rows, cols), fmt.DTYPE)
+        # Each band is finished (certainty, left-right, sub-pixel) by the worker that matched
+        # it: the left-right check reads only its own rows of the right-referenced winners.
+        if pool is not None:
+            for f in [pool.submit(self._band_job, lpad, rpad, a, b, out) for a, b in self._bands]:
                 f.result()
         else:
-            for a, b in bands:
-                self._match_band(lpad, rpad, a, b)
-        disp = self._finish(self._idx, self._idx_r, self._best, self._cm, self._cp, self._sum,
-                            rows, cols)
+            for a, b in self._bands:
+                self._band_job(lpad, rpad, a, b, out)
+        if p.speckle_size > 0:  # connected regions across bands: once, on the whole image
+            cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
         conf = _confidence(self._sum, self._best, self._n_valid(cols)) if want_conf else None
-        return disp, conf
+        return out, conf
+
+    def _worker_pool(self) -> ThreadPoolExecutor | None:
+        if self.threads == 1 or len(self._bands) < 2:
+            return None
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="stereo-band")
+        return self._pool
+
+    def _band_job(self, lpad: np.ndarray, rpad: np.ndarray, a: int, b: int, out: np.ndarray) -> None:
+        for buf in (self._best, self._best_r, self._cm, self._cp):
+            buf[a:b].fill(255)
+        self._idx[a:b].fill(0)
+        self._idx_r[a:b].fill(0)
+        self._match_band(lpad, rpad, a, b)
+        self._finish(a, b, out[a:b])
 
     def _n_valid(self, cols: int) -> np.ndarray:
         """Candidates inside the right image per column, (1, cols) int32."""
@@ -262,7 +301,7 @@ class StereoMatcher(_VolumePath):
         ad, tmp, ssum = buf.ad[sl], buf.tmp[sl], buf.ssum[sl]
         agg_prev, agg_cur = buf.agg[0][sl], buf.agg[1][sl]
         mask_prev, mask_cur = buf.mask[0][:hb], buf.mask[1][:hb]
-        mask_r = buf.mask_r[:hb]
+        mask_r, kfill = buf.mask_r[:hb], buf.kfill[:hb]
         best, best_r = self._best[a:b], self._best_r[a:b]
         idx, idx_r = self._idx[a:b], self._idx_r[a:b]
         cm, cp = self._cm[a:b], self._cp[a:b]
@@ -287,14 +326,12 @@ class StereoMatcher(_VolumePath):
             else:
                 np.add(ssum, ad, out=ssum)
             c = self._aggregate(ad, agg_cur, tmp)[inner]
-            # Left-referenced running minimum (strict: ties keep the smaller disparity). The
-            # winners' mask becomes "k where new winner, else 0" (min with k); as k only grows,
-            # max(idx, mask) then writes k exactly at the new winners. (At k = 0 the mask is all
-            # zero, which only loses the d*+1 cost of winners at d = 0, never used.)
+            # Left-referenced running minimum (strict: ties keep the smaller disparity): the
+            # new winners' mask writes k into the index and, one slice later, C(d*+1).
+            kfill.fill(k)
             cv2.compare(c, best, cv2.CMP_LT, dst=mask_cur)
             cv2.min(c, best, dst=best)
-            cv2.min(mask_cur, k, dst=mask_cur)
-            cv2.max(idx, mask_cur, dst=idx)
+            cv2.copyTo(kfill, mask_cur, idx)
             if k > 0:
                 cv2.copyTo(agg_prev[inner], mask_cur, cm)   # cost at d*-1 for new winners
                 cv2.copyTo(c, mask_prev, cp)                # cost at d*+1 for last slice's winners
@@ -304,33 +341,48 @@ class StereoMatcher(_VolumePath):
                 cs, br, mr, ir = c[:, d:], best_r[:, :w], mask_r[:, :w], idx_r[:, :w]
                 cv2.compare(cs, br, cv2.CMP_LT, dst=mr)
                 cv2.min(cs, br, dst=br)
-                cv2.min(mr, k, dst=mr)
-                cv2.max(ir, mr, dst=ir)
+                cv2.copyTo(kfill[:, :w], mr, ir)
             agg_prev, agg_cur = agg_cur, agg_prev
             mask_prev, mask_cur = mask_cur, mask_prev
         # sum_d SAD(d), aggregated like the costs
         t0, t1 = buf.tmp16[0][sl], buf.tmp16[1][sl]
         self._sum[a:b] = self._aggregate(ssum, t0, t1)[inner]
 
-    def _finish(self, idx, idx_r, best, cm, cp, ssum, rows, cols) -> np.ndarray:
-        """Certainty test, left-right check and sub-pixel refinement, in integer arithmetic."""
+    def _certainty_table(self) -> np.ndarray:
+        """Smallest passing S per winning cost c0 (uint16 LUT), for columns with all candidates.
+
+        Certainty: (mean - c0) / c0 >= t  <=>  S * q >= (q + r) * n * c0 with t = r / q in
+        lowest terms and S = sum_d SAD(d) over the candidates inside the right image. Both
+        conditions are thresholds on S that depend only on c0 (uint8): ceil((q + r) * n * c0 / q)
+        and n * c0 + 1 (cert > 0 -- a blank wall, where every candidate costs the same, is
+        never certain)."""
         p = self.params
-        n, dmin = p.disparity_range, p.min_disparity
-        # Certainty: (mean - c0) / c0 >= t  <=>  S * q >= (q + r) * n * c0 with t = r / q in
-        # lowest terms and S = sum_d SAD(d) over the candidates inside the right image.
         t = Fraction(p.certainty_threshold).limit_denominator(1000)
         q, r = t.denominator, t.numerator
-        # Both conditions are thresholds on S that depend only on c0 (uint8): one table gives
-        # the smallest S that passes, ceil((q + r) * n * c0 / q) and n * c0 + 1 (cert > 0 -- a
-        # blank wall, where every candidate costs the same, is never certain).
+        n = p.disparity_range
         c0s = np.arange(256, dtype=np.int64)
         need = np.maximum(-((-(q + r) * n * c0s) // q), n * c0s + 1)
-        lut = np.minimum(need, 65535).astype(np.uint16)  # S <= 256 * 252 < 65535: never passes
-        ok = cv2.compare(ssum, cv2.LUT(best, lut), cv2.CMP_GE)
+        return np.minimum(need, 65535).astype(np.uint16)  # S <= 256 * 252 < 65535: never passes
+
+    def _finish(self, a: int, b: int, out: np.ndarray) -> None:
+        """Certainty test, left-right check and sub-pixel refinement of rows ``a:b`` into
+        ``out`` (those rows), in integer arithmetic; the speckle filter runs afterwards.
+
+        OpenCV calls into the matcher's own buffers: numpy expressions here (temporaries,
+        int16 casts, boolean indexing) cost as much as a tenth of the match."""
+        p = self.params
+        n, dmin = p.disparity_range, p.min_disparity
+        cols = out.shape[1]
+        fin = self._fin.rows(a, b)
+        idx, idx_r, best = self._idx[a:b], self._idx_r, self._best[a:b]
+        cm, cp, ssum = self._cm[a:b], self._cp[a:b], self._sum[a:b]
+        mapxy, colsi = self._mapxy[a:b], self._colsi[a:b]
+        q, r = fin.q, fin.r
+        ok = cv2.compare(ssum, cv2.LUT(best, fin.lut, dst=fin.need), cv2.CMP_GE, dst=fin.ok)
         # Columns left of the full range see fewer candidates: redo them with their own count.
         edge = min(cols, dmin + n - 1)
         if edge > 0:
-            n_valid = np.clip(np.arange(edge) - dmin + 1, 0, n)[None, :]
+            n_valid = fin.n_valid[:, :edge]
             c0e = best[:, :edge].astype(np.int32) * n_valid
             se = ssum[:, :edge].astype(np.int32)
             ok[:, :edge] = np.where(
@@ -339,39 +391,39 @@ class StereoMatcher(_VolumePath):
         # Left-right check: the right-referenced winner at x - d* must agree. Pixels whose
         # match falls outside the right image read the border value and fail.
         # Integer coordinates throughout: a CV_16SC2 table with INTER_NEAREST is a plain gather.
-        xs = self._mapxy[..., 0]
-        np.subtract(self._colsi, idx, out=xs, casting="unsafe")
+        xs = mapxy[..., 0]
+        np.subtract(colsi, idx, out=xs, casting="unsafe")
         if dmin:
             xs -= dmin
         if p.lr_tolerance >= 0:
-            back = cv2.remap(idx_r, self._mapxy, None, cv2.INTER_NEAREST,
+            back = cv2.remap(idx_r, mapxy, None, cv2.INTER_NEAREST, dst=fin.back,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=LR_BORDER)
-            lr_ok = cv2.compare(cv2.absdiff(idx, back), p.lr_tolerance, cv2.CMP_LE)
-            ok = cv2.bitwise_and(ok, lr_ok)
+            cv2.absdiff(idx, back, dst=back)
+            cv2.compare(back, p.lr_tolerance, cv2.CMP_LE, dst=fin.lr_ok)
+            cv2.bitwise_and(ok, fin.lr_ok, dst=ok)
         else:
-            ok = cv2.bitwise_and(ok, cv2.compare(xs, 0, cv2.CMP_GE))
-        disp = (idx.astype(np.int16) + dmin) * fmt.DPP
+            cv2.bitwise_and(ok, cv2.compare(xs, 0, cv2.CMP_GE, dst=fin.lr_ok), dst=ok)
+        disp = fin.disp
+        np.left_shift(idx, fmt.DPP.bit_length() - 1, out=disp, dtype=np.int16)  # * DPP
+        if dmin:
+            disp += dmin * fmt.DPP
         if p.subpixel:
             # Parabola through (d*-1, d*, d*+1): offset = (cm - cp) / (2 (cm + cp - 2 c0)), in
             # DPP steps; cv2.divide rounds to nearest (halves to even) and gives 0 where the
             # curvature is 0. It divides in floating point, but every quotient it can see here
             # (|num| <= 255 * DPP / 2, |den| <= 510) is checked against the integer rule in
-            # tests/test_stereo_reference.py, exhaustively.
-            c0 = best.astype(np.int16)
-            cmi = cm.astype(np.int16)
-            cpi = cp.astype(np.int16)
-            den = cmi + cpi - 2 * c0
-            num = (cmi - cpi) * (fmt.DPP // 2)
-            off = cv2.divide(num, den)
+            # tests/test_stereo_reference.py, exhaustively. The other calls are exact int16.
+            num = cv2.subtract(cm, cp, dst=fin.num, dtype=cv2.CV_16S)
+            np.left_shift(num, fmt.DPP.bit_length() - 2, out=num)  # * DPP / 2
+            den = cv2.add(cm, cp, dst=fin.den, dtype=cv2.CV_16S)
+            cv2.subtract(den, cv2.add(best, best, dst=fin.c2, dtype=cv2.CV_16S), dst=den)
+            off = cv2.divide(num, den, dst=fin.off)
             np.clip(off, -(fmt.DPP // 2), fmt.DPP // 2, out=off)
             # No neighbour on one side at the ends of the range: keep the whole pixel.
-            off[(idx == 0) | (idx == n - 1)] = 0
-            disp += off
-        out = np.full((rows, cols), fmt.INVALID, fmt.DTYPE)
+            inner = cv2.inRange(idx, 1, n - 2, dst=fin.inner)
+            cv2.add(disp, off, dst=disp, mask=inner)
+        out.fill(fmt.INVALID)
         cv2.copyTo(disp, ok, out)
-        if p.speckle_size > 0:
-            cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
-        return out
 
 
 def compute_disparity(left: np.ndarray, right: np.ndarray, params: StereoParams | None = None) -> np.ndarray:
