@@ -44,6 +44,16 @@ class DecisionParams:
     min_turn_rad: float = 0.8          # turn at least this far: clears the robot's half-width
     bypass_speed_mps: float = 0.15
     max_turn_s: float = 6.0
+    # Where the pass ends, from the obstacle distance measured when the detour began: the
+    # camera's offset ahead of the odometry point, the depth a face hides (assumed: only the
+    # face is seen), the body behind the odometry point and a clearance. Then the host turns
+    # square toward the leg and looks; still blocked, it passes on by ``pass_step_m``.
+    camera_ahead_m: float = 0.2
+    assumed_depth_m: float = 0.5
+    body_rear_m: float = 0.2
+    pass_clearance_m: float = 0.1
+    pass_step_m: float = 0.25
+    rejoin_tolerance_m: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -57,6 +67,7 @@ class Inputs:
     traversable: bool             # classifier (and, when available, fused map) says go
     best_heading_rad: float | None = None   # freest heading, + = left (counter-clockwise)
     free_ahead_m: float | None = None       # free distance straight ahead
+    obstacle_m: float | None = None         # nearest obstacle in the corridor, from the camera
     odometry_xy: tuple[float, float] | None = None  # None: no fresh STATUS
     odometry_heading: float | None = None  # rad; None: no fresh STATUS
     pattern_done: bool = False
@@ -89,6 +100,8 @@ class StopGoDecider:
         self.path_heading: float | None = None  # odometry heading when the detour began
         self.out_angle = 0.0                    # signed angle of the way out, for the way back
         self._merging = False                   # the current BYPASSING leg is the way back
+        self.detour_origin: tuple[float, float] | None = None  # odometry where it began
+        self.pass_until: float | None = None    # along the leg from the origin: pass ends
         self._last_t: float | None = None
         self.held_detour: Mode | None = None   # a detour stopped by bad inputs, to resume
         self.stops = 0
@@ -157,6 +170,10 @@ class StopGoDecider:
         self.turn_from = inp.odometry_heading
         if self.path_heading is None:
             self.path_heading = inp.odometry_heading
+            self.detour_origin = inp.odometry_xy
+            p, ob = self.params, inp.obstacle_m
+            self.pass_until = (p.camera_ahead_m + ob + p.assumed_depth_m + p.body_rear_m
+                               + p.pass_clearance_m) if ob is not None and math.isfinite(ob) else None
         return self._turn_cmd("turn toward freest heading")
 
     def _turn_cmd(self, reason: str) -> Command:
@@ -175,10 +192,45 @@ class StopGoDecider:
         ox, oy = inp.odometry_xy
         return math.hypot(ox - sx, oy - sy)
 
+    def _leg_frame(self, inp: Inputs) -> tuple[float, float] | None:
+        """``(along, left)`` of the odometry point from the detour's origin, in the leg's
+        direction (None before a detour has an origin)."""
+        if self.detour_origin is None or self.path_heading is None:
+            return None
+        dx = inp.odometry_xy[0] - self.detour_origin[0]
+        dy = inp.odometry_xy[1] - self.detour_origin[1]
+        c, s = math.cos(self.path_heading), math.sin(self.path_heading)
+        return c * dx + s * dy, -s * dx + c * dy
+
+    def _passed(self, inp: Inputs) -> bool:
+        frame = self._leg_frame(inp)
+        if self.pass_until is None or frame is None:
+            return self._travelled(inp) >= self.params.pass_distance_m
+        return frame[0] >= self.pass_until
+
+    def _on_leg_line(self, inp: Inputs) -> bool:
+        """Back on the leg's line: the offset to the side the detour went out to is gone."""
+        frame = self._leg_frame(inp)
+        if frame is None:
+            return self._travelled(inp) >= self.params.bypass_distance_m
+        side = 1.0 if self.out_angle >= 0 else -1.0
+        return side * frame[1] <= self.params.rejoin_tolerance_m
+
+    def _pass_on(self, inp: Inputs) -> Command:
+        """Turned toward the leg but the way is not clear: back to the leg's direction and
+        pass on a step further before looking again."""
+        if self.pass_until is not None:
+            frame = self._leg_frame(inp)
+            self.pass_until = max(self.pass_until, frame[0] if frame else 0.0) + self.params.pass_step_m
+        self._merging = False
+        return self._turn_to(inp, self.path_heading, Mode.RETURNING, "pass on, still in the way")
+
     def _rejoin(self) -> Command:
         self.held_detour = None
         self.mode = Mode.SEARCHING
         self.path_heading = None
+        self.detour_origin = None
+        self.pass_until = None
         self._merging = False
         return Command("go", reason="rejoin pattern")
 
@@ -202,6 +254,9 @@ class StopGoDecider:
             self._turn_progress(inp, dt)
             if abs(self.turn_target - self.turned) <= p.heading_tolerance_rad or \
                     inp.now - (self.turn_started or inp.now) > p.max_turn_s:
+                if not inp.traversable and self.mode is Mode.MERGING and \
+                        self.path_heading is not None:
+                    return self._pass_on(inp)
                 if not inp.traversable:
                     # Still in the way: go out further.
                     self.blocked_since = inp.now
@@ -213,21 +268,28 @@ class StopGoDecider:
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
             return self._turn_cmd("turning back")
         # BYPASSING or PASSING: straight ahead while clear
+        if not inp.traversable and self._merging and self.path_heading is not None:
+            return self._pass_on(inp)
         if not inp.traversable:
             self.blocked_since = inp.now
             return self._start_turn(inp) if inp.best_heading_rad is not None else \
                 self._stop(inp, "blocked during detour")
         if self.mode is Mode.BYPASSING:
+            if self._merging:
+                if not self._on_leg_line(inp):
+                    return Command("drive", p.bypass_speed_mps, 0.0, reason="rejoin the leg")
+                return self._rejoin()   # back on the leg's line: the base takes over
             if self._travelled(inp) < p.bypass_distance_m:
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
-            if self.path_heading is None or inp.odometry_heading is None or self._merging:
-                # Back on the leg's line (or no heading to find it by): the base takes over.
-                return self._rejoin()
+            if self.path_heading is None or inp.odometry_heading is None:
+                return self._rejoin()   # no heading to find the leg by
             return self._turn_to(inp, self.path_heading, Mode.RETURNING, "turn back to the leg")
-        if self._travelled(inp) < p.pass_distance_m:
+        if not self._passed(inp):
             return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
-        # Past it: angle back onto the leg's line, mirroring the way out, then hand over.
-        return self._turn_to(inp, self.path_heading - self.out_angle, Mode.MERGING, "merge back")
+        # Past it: turn square toward the leg's line (the shortest way back onto it, so the
+        # pattern just behind the obstacle is driven), look, drive onto it, hand over.
+        side = 1.0 if self.out_angle >= 0 else -1.0
+        return self._turn_to(inp, self.path_heading - side * math.pi / 2, Mode.MERGING, "merge back")
 
     def _turn_to(self, inp: Inputs, heading: float, mode: Mode, reason: str) -> Command:
         self.mode = mode

@@ -411,6 +411,7 @@ class RobotLoop:
             now=now, healthy=healthy, traversable=traversable,
             best_heading_rad=steer.best_heading_rad if steer else None,
             free_ahead_m=steer.free_ahead_m if steer else None,
+            obstacle_m=(cur.corridor_clear_m if cur is not None and fresh else None),
             odometry_xy=(odom[0], odom[1]) if odom else None,
             odometry_heading=odom[2] if odom else None,
             pattern_done=self._pattern_done(status), reason=reason,

@@ -83,13 +83,15 @@ def test_no_odometry_never_moves_and_never_crashes():
 
 
 def test_detour_turns_back_to_the_leg_and_passes_before_rejoining():
+    """No obstacle distance measured: the pass is ``pass_distance_m`` long, then the host
+    turns square toward the leg, drives onto its line and hands over."""
     p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
                        heading_tolerance_rad=0.05, bypass_distance_m=0.5, pass_distance_m=0.6)
     d = StopGoDecider(p)
     d.step(_go(0.0, odometry_heading=0.0))
     d.step(_in(now=0.1, healthy=True, traversable=False, best_heading_rad=0.3,
                   odometry_heading=0.0))
-    assert d.mode is Mode.TURNING and d.turn_target == 0.8
+    assert d.mode is Mode.TURNING and d.turn_target == 0.8 and d.pass_until is None
     d.step(_go(0.2, odometry_heading=0.8))                        # faced out: bypass
     assert d.mode is Mode.BYPASSING
     cmd = d.step(_go(0.3, odometry_heading=0.8, odometry_xy=(0.35, 0.36)))
@@ -99,13 +101,76 @@ def test_detour_turns_back_to_the_leg_and_passes_before_rejoining():
     cmd = d.step(_go(0.5, odometry_heading=0.01, odometry_xy=(0.35, 0.36)))
     assert d.mode is Mode.PASSING and cmd.v_mps > 0 and cmd.w_radps == 0
     cmd = d.step(_go(0.6, odometry_heading=0.0, odometry_xy=(0.7, 0.36)))
-    assert cmd.kind == "drive"
+    assert cmd.kind == "drive" and d.mode is Mode.PASSING
     cmd = d.step(_go(0.7, odometry_heading=0.0, odometry_xy=(1.0, 0.36)))
-    assert d.mode is Mode.MERGING and cmd.w_radps < 0             # angle back onto the line
-    cmd = d.step(_go(0.8, odometry_heading=-0.8, odometry_xy=(1.0, 0.36)))
-    assert d.mode is Mode.BYPASSING and cmd.v_mps > 0
-    cmd = d.step(_go(0.9, odometry_heading=-0.8, odometry_xy=(1.35, 0.0)))
+    assert d.mode is Mode.MERGING and cmd.w_radps < 0             # square toward the line
+    assert abs(d.turn_target + 1.5708) < 1e-3
+    cmd = d.step(_go(0.8, odometry_heading=-1.0, odometry_xy=(1.0, 0.36)))
+    assert d.mode is Mode.MERGING                                 # not square yet
+    cmd = d.step(_go(0.9, odometry_heading=-1.56, odometry_xy=(1.0, 0.36)))
+    assert d.mode is Mode.BYPASSING and cmd.v_mps > 0 and cmd.w_radps == 0
+    cmd = d.step(_go(1.0, odometry_heading=-1.57, odometry_xy=(1.0, 0.10)))
+    assert cmd.kind == "drive" and d.mode is Mode.BYPASSING       # not on the line yet
+    cmd = d.step(_go(1.1, odometry_heading=-1.57, odometry_xy=(1.0, 0.01)))
     assert cmd.kind == "go" and d.mode is Mode.SEARCHING and d.path_heading is None
+
+
+def _detour_to_the_pass(d, obstacle_m, heading=0.0):
+    """Blocked with ``obstacle_m`` measured, out to the left, back to the leg's direction."""
+    import math
+
+    c, s = math.cos(heading), math.sin(heading)
+    d.step(_go(0.0, odometry_heading=heading))
+    d.step(_in(now=0.1, healthy=True, traversable=False, best_heading_rad=0.3,
+               odometry_heading=heading, obstacle_m=obstacle_m))
+    d.step(_go(0.2, odometry_heading=heading + 0.8))
+    out = (0.5 * c - 0.5 * s, 0.5 * s + 0.5 * c)                # 0.5 along, 0.5 to the left
+    d.step(_go(0.3, odometry_heading=heading + 0.8, odometry_xy=out))
+    d.step(_go(0.4, odometry_heading=heading, odometry_xy=out))
+    assert d.mode is Mode.PASSING
+    return lambda along, left: (along * c - left * s, along * s + left * c)
+
+
+def test_the_pass_ends_behind_the_measured_obstacle_whatever_the_leg_direction():
+    import math
+
+    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+                       heading_tolerance_rad=0.05, bypass_distance_m=0.5)
+    for heading in (0.0, math.pi / 2, -2.5):
+        for obstacle_m in (0.5, 1.0):
+            d = StopGoDecider(p)
+            at = _detour_to_the_pass(d, obstacle_m, heading)
+            end = (p.camera_ahead_m + obstacle_m + p.assumed_depth_m + p.body_rear_m
+                   + p.pass_clearance_m)
+            assert d.pass_until == end
+            d.step(_go(0.5, odometry_heading=heading, odometry_xy=at(end - 0.05, 0.5)))
+            assert d.mode is Mode.PASSING, (heading, obstacle_m)
+            cmd = d.step(_go(0.6, odometry_heading=heading, odometry_xy=at(end + 0.01, 0.5)))
+            assert d.mode is Mode.MERGING and cmd.w_radps < 0, (heading, obstacle_m)
+
+
+def test_still_blocked_toward_the_leg_passes_on_instead_of_cutting_in():
+    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+                       heading_tolerance_rad=0.05, bypass_distance_m=0.5)
+    d = StopGoDecider(p)
+    _detour_to_the_pass(d, 0.5)
+    end = d.pass_until
+    d.step(_go(0.5, odometry_heading=0.0, odometry_xy=(end + 0.01, 0.5)))
+    assert d.mode is Mode.MERGING
+    # square toward the leg, but the obstacle is still there: back to the leg's direction
+    cmd = d.step(_in(now=0.6, healthy=True, traversable=False, best_heading_rad=0.5,
+                     odometry_heading=-1.57, odometry_xy=(end + 0.01, 0.5)))
+    assert d.mode is Mode.RETURNING and cmd.w_radps > 0 and cmd.v_mps == 0
+    assert abs(d.pass_until - (end + 0.01 + p.pass_step_m)) < 1e-9
+    d.step(_go(0.7, odometry_heading=0.0, odometry_xy=(end + 0.01, 0.5)))
+    assert d.mode is Mode.PASSING
+    # blocked while driving onto the line: the same, never a GO beside the obstacle
+    d.step(_go(0.8, odometry_heading=0.0, odometry_xy=(d.pass_until + 0.01, 0.5)))
+    d.step(_go(0.9, odometry_heading=-1.57, odometry_xy=(d.pass_until + 0.01, 0.5)))
+    assert d.mode is Mode.BYPASSING and d._merging
+    cmd = d.step(_in(now=1.0, healthy=True, traversable=False, best_heading_rad=0.5,
+                     odometry_heading=-1.57, odometry_xy=(d.pass_until + 0.01, 0.3)))
+    assert cmd.kind == "drive" and d.mode is Mode.RETURNING and d.detours == 1
 
 
 def test_detour_turn_uses_odometry_heading_and_a_minimum_angle():
