@@ -87,11 +87,11 @@ class Link:
     stop_retry_s, stop_deadline_s : float
         STOP is resent every ``stop_retry_s`` until ACKed or ``stop_deadline_s`` passed.
     auto_heartbeat_s : float or None
-        If set, the reader thread sends a HEARTBEAT when nothing went out for this long. This
-        is for interactive tools and tests only: it keeps the deadman fed even when the caller
-        has hung, so a control loop must pass ``None`` and send its own heartbeats (the robot
-        loop does, and switches it off on any link it is given). ``None`` lets a test watch the
-        base's deadman fire.
+        Opt-in (default ``None``: off). If set, the reader thread sends a HEARTBEAT when nothing
+        went out for this long. Only for an interactive session that must keep a base moving
+        between typed commands: it keeps the deadman fed even when the caller has hung, so a
+        control loop never sets it and sends its own heartbeats (the robot loop switches it off
+        on any link it is given).
     reconnect_s : float
         Interval between reopen attempts after a disconnect.
     on_reboot : callable, optional
@@ -108,7 +108,7 @@ class Link:
         retries: int = 3,
         stop_retry_s: float = 0.01,
         stop_deadline_s: float = 0.1,
-        auto_heartbeat_s: float | None = 0.1,
+        auto_heartbeat_s: float | None = None,
         alive_timeout_s: float = 0.35,
         reconnect_s: float = 0.2,
         on_reboot: Callable[[int], None] | None = None,

@@ -33,7 +33,9 @@ def target(request):
 
 @pytest.fixture
 def link(target):
-    lk = open_link(target.url)
+    # These tests watch the base work between commands, as an interactive session does: they
+    # opt in to the reader-thread heartbeat (off by default; the deadman tests open their own).
+    lk = open_link(target.url, auto_heartbeat_s=0.1)
     yield lk
     lk.close()
 

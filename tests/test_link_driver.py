@@ -177,7 +177,8 @@ def test_pty_url_options_and_close_twice():
 
 def test_injected_drivetrain_moves():
     dt = KinematicDiffDrive(wheel_base_m=0.3)
-    with open_link("loop://", drivetrain=dt) as link:
+    # a caller that sleeps while the base drives: the interactive opt-in keeps the deadman fed
+    with open_link("loop://", drivetrain=dt, auto_heartbeat_s=0.1) as link:
         link.arm()
         link.drive(0.4, 0.5, 0.5)
         time.sleep(0.6)

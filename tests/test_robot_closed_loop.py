@@ -27,7 +27,8 @@ def test_expanding_square_with_obstacles_on_the_pattern(seed, tmp_path):
     # Against the robot's width (0.35 m): outside the detours the robot drove the whole pattern,
     # i.e. each detour rejoined its leg just past the obstacle (no shortcut down the leg).
     assert summary["coverage_strict_beyond_detours"] >= 0.98, summary["coverage_strict_beyond_detours"]
-    if summary["coverage_strict"] < 0.90:
-        # The goal, not met: a detour around a 0.3-0.45 m obstacle with this 0.34 m wide robot
-        # leaves about 1 m of a 7.2 m pattern farther than 0.35 m from the path.
-        pytest.xfail(f"strict coverage {summary['coverage_strict']:.1%} < 90 % (seed {seed})")
+    # The goal: a detour passes beside the obstacle (farther than 0.35 m from the leg: the robot
+    # is 0.34 m wide) only from just before it to just behind it, then turns square back onto
+    # the leg. (Measured 90.3 % on each seed: one 5 cm sample of margin.)
+    assert summary["coverage_strict"] >= 0.90, (
+        f"strict coverage {summary['coverage_strict']:.1%} < 90 % (seed {seed})")

@@ -170,7 +170,7 @@ def test_a_step_that_hangs_lets_the_deadman_fire(kind, approach, classifier):
     deadman = DEADMAN_MS
     target = _target(kind)
     camera = ClearView(approach)
-    link = open_link(target.url)  # with the driver's default auto heartbeat: the loop turns it off
+    link = open_link(target.url, auto_heartbeat_s=0.1)  # the interactive opt-in: the loop turns it off
     try:
         loop = _loop(camera, link, classifier, deadman_ms=deadman)
         loop.start(_pattern())
