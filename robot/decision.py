@@ -208,13 +208,16 @@ class StopGoDecider:
             return self._travelled(inp) >= self.params.pass_distance_m
         return frame[0] >= self.pass_until
 
+    def _out_side(self) -> float:
+        """+1 when the detour went out to the left of the leg, -1 to the right."""
+        return 1.0 if self.out_angle >= 0 else -1.0
+
     def _on_leg_line(self, inp: Inputs) -> bool:
         """Back on the leg's line: the offset to the side the detour went out to is gone."""
         frame = self._leg_frame(inp)
         if frame is None:
             return self._travelled(inp) >= self.params.bypass_distance_m
-        side = 1.0 if self.out_angle >= 0 else -1.0
-        return side * frame[1] <= self.params.rejoin_tolerance_m
+        return self._out_side() * frame[1] <= self.params.rejoin_tolerance_m
 
     def _pass_on(self, inp: Inputs) -> Command:
         """Turned toward the leg but the way is not clear: back to the leg's direction and
@@ -288,8 +291,8 @@ class StopGoDecider:
             return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
         # Past it: turn square toward the leg's line (the shortest way back onto it, so the
         # pattern just behind the obstacle is driven), look, drive onto it, hand over.
-        side = 1.0 if self.out_angle >= 0 else -1.0
-        return self._turn_to(inp, self.path_heading - side * math.pi / 2, Mode.MERGING, "merge back")
+        return self._turn_to(inp, self.path_heading - self._out_side() * math.pi / 2, Mode.MERGING,
+                             "merge back")
 
     def _turn_to(self, inp: Inputs, heading: float, mode: Mode, reason: str) -> Command:
         self.mode = mode
