@@ -71,8 +71,7 @@ class _BandBuffers:
         self.shape, self.group, self.pad = shape, group, pad
         rows, cols = shape
         u8 = np.uint8
-        self.seg = rows + 2 * pad  # rows of one stacked slice
-        self.stack = [np.empty((group * self.seg, cols), u8) for _ in range(2)]
+        self.stack = [np.empty((group * (rows + 2 * pad), cols), u8) for _ in range(2)]
         self.last = np.empty(shape, u8)  # the previous group's last slice: C(d-1) of the next
         self.tmp16 = [np.empty(shape, np.uint16) for _ in range(3)]
         self.ssum = np.empty(shape, np.uint16)  # sum over d of truncated, scaled |L - R|
@@ -303,8 +302,8 @@ class StereoMatcher(_VolumePath):
         below, so the slices' pad rows come out of the pointwise stages already replicated;
         each pass replicates its own input's edge rows, so the pads are rebuilt between passes
         (the passes' radii are at most ``pad``: no window reaches the next slice)."""
-        pad, seg = buf.pad, buf.seg
-        cols = lseg.shape[1]
+        pad = buf.pad
+        seg, cols = lseg.shape  # this band's rows plus the pads (the buffers may be taller)
         hin = seg - 2 * pad
         ad, other = buf.stack[0][: g * seg], buf.stack[1][: g * seg]
         v = ad.reshape(g, seg, cols)
