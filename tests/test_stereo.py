@@ -178,7 +178,7 @@ def test_row_bands_and_threads_change_no_output_bit(motorcycle, threads, band_ro
             m.close()
 
 
-@pytest.mark.parametrize("kwargs", [{"threads": 0}, {"threads": 1.5}, {"band_rows": 0}])
+@pytest.mark.parametrize("kwargs", [{"threads": 0}, {"threads": 1.5}, {"band_rows": 0}, {"group": 0}])
 def test_bad_matcher_options_are_named(kwargs):
     with pytest.raises(InputError, match=next(iter(kwargs))):
         StereoMatcher(StereoParams(), **kwargs)

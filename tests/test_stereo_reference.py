@@ -88,6 +88,20 @@ VOLUME_CONFIGS = {
 }
 
 
+@pytest.mark.parametrize("group, band_rows", [(1, None), (3, 37), (7, None), (64, 50)])
+def test_stacked_disparity_groups_of_any_size_equal_the_reference(group, band_rows):
+    """Groups that do not divide the range, a group of one, one larger than the range, and
+    bands whose stacked slices are shorter than the buffers: all bit for bit the reference."""
+    left, right = PAIRS["kitti2015_000000"]
+    for p in (StereoParams(disparity_range=45, min_disparity=3),
+              StereoParams(disparity_range=45, aggregation="binomial", correlation_window_size=11)):
+        m = StereoMatcher(p, group=group, band_rows=band_rows)
+        slow = ref.match(left, right, p)
+        np.testing.assert_array_equal(m.match(left, right), slow)
+        np.testing.assert_array_equal(m.match(left, right), slow)  # buffers reused
+        assert (slow != -32768).mean() > 0.2
+
+
 @pytest.mark.parametrize("config", list(VOLUME_CONFIGS))
 @pytest.mark.parametrize("pair", ["kitti2015_000001", "oakd_living_room", "random_shift"])
 def test_cost_volume_path_equals_integer_reference_with_confidence(pair, config):

@@ -77,7 +77,7 @@ class _BandBuffers:
         self.ssum = np.empty(shape, np.uint16)  # sum over d of truncated, scaled |L - R|
         self.mask = [np.empty(shape, u8), np.empty(shape, u8)]
         self.mask_r = np.empty(shape, u8)
-        self.zeros = np.zeros(shape, u8)  # + k under a mask writes the disparity index
+        self.kfill = np.empty(shape, u8)  # the current disparity index, everywhere
 
 
 class _FinishBuffers:
@@ -349,7 +349,7 @@ class StereoMatcher(_VolumePath):
         r0 = pad + a - top  # first output row inside a stacked slice
         ssum = buf.ssum[:hin]
         mask_prev, mask_cur = buf.mask[0][:hb], buf.mask[1][:hb]
-        mask_r, zeros, last = buf.mask_r[:hb], buf.zeros[:hb], buf.last[:hb]
+        mask_r, kfill, last = buf.mask_r[:hb], buf.kfill[:hb], buf.last[:hb]
         best, best_r = self._best[a:b], self._best_r[a:b]
         idx, idx_r = self._idx[a:b], self._idx_r[a:b]
         cm, cp = self._cm[a:b], self._cp[a:b]
@@ -364,9 +364,10 @@ class StereoMatcher(_VolumePath):
                 c = stack[j, r0: r0 + hb]
                 # Left-referenced running minimum (strict: ties keep the smaller disparity):
                 # the new winners' mask writes k into the index and, one slice later, C(d*+1).
+                kfill.fill(k)  # (measured: faster than cv2.add(zeros, k, mask=...))
                 cv2.compare(c, best, cv2.CMP_LT, dst=mask_cur)
                 cv2.min(c, best, dst=best)
-                cv2.add(zeros, k, dst=idx, mask=mask_cur)
+                cv2.copyTo(kfill, mask_cur, idx)
                 if prev is not None:
                     cv2.copyTo(prev, mask_cur, cm)   # cost at d*-1 for new winners
                     cv2.copyTo(c, mask_prev, cp)     # cost at d*+1 for last slice's winners
@@ -375,7 +376,7 @@ class StereoMatcher(_VolumePath):
                 cs, br, mr = c[:, d:], best_r[:, :w], mask_r[:, :w]
                 cv2.compare(cs, br, cv2.CMP_LT, dst=mr)
                 cv2.min(cs, br, dst=br)
-                cv2.add(zeros[:, :w], k, dst=idx_r[:, :w], mask=mr)
+                cv2.copyTo(kfill[:, :w], mr, idx_r[:, :w])
                 prev = c
                 mask_prev, mask_cur = mask_cur, mask_prev
             np.copyto(last, prev)  # the next group overwrites the stack
