@@ -314,8 +314,11 @@ class StereoMatcher(_VolumePath):
             cv2.absdiff(lseg[:, d:], rseg[:, : cols - d], dst=v[j, :, d:])
         # |L - R| stretched by 2^k with saturation (which truncates it at 255 >> k), so the
         # integer Gaussian passes keep k fractional bits. (Two saturating adds beat cv2.LUT.)
+        # Columns left of xb are BORDER_COST in every pass's input (no pass reaches a partner):
+        # the passes skip them, the replicated left edge at xb is that same value.
+        xb = max(0, d0 - 1 - self._halo)
         for _ in range(self.params.cost_doublings):
-            cv2.add(ad, ad, dst=ad)
+            cv2.add(ad, ad, dst=ad)  # whole (continuous) images: one loop, not one per row
         # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
         # aggregating once afterwards saves a wide accumulator per slice.
         t16 = buf.tmp16[2][:hin]
@@ -327,9 +330,10 @@ class StereoMatcher(_VolumePath):
                 w[:, :pad] = w[:, pad: pad + 1]
                 w[:, pad + hin:] = w[:, pad + hin - 1: pad + hin]
             if k < 0:
-                cv2.blur(cur, (-k, -k), dst=other, borderType=cv2.BORDER_REPLICATE)
+                cv2.blur(cur[:, xb:], (-k, -k), dst=other[:, xb:], borderType=cv2.BORDER_REPLICATE)
             else:
-                cv2.GaussianBlur(cur, (k, k), 0, dst=other, borderType=cv2.BORDER_REPLICATE)
+                cv2.GaussianBlur(cur[:, xb:], (k, k), 0, dst=other[:, xb:],
+                                 borderType=cv2.BORDER_REPLICATE)
             cur, other = other, cur
         return cur.reshape(g, seg, cols)
 
