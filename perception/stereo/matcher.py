@@ -63,13 +63,19 @@ def prepare_pair(left: np.ndarray, right: np.ndarray, params: StereoParams) -> t
     return out[0], out[1]
 
 
+#: Bytes of the two tall images one worker stacks its slices in: fewer disparities per group
+#: for very large bands (a 2560x1600 band stacks one), so memory stays bounded.
+STACK_BYTES = 16 << 20
+
+
 class _BandBuffers:
     """Scratch images for one row band (one set per worker thread): two tall images that hold
     ``group`` disparity slices stacked, each slice with ``pad`` rows above and below."""
 
     def __init__(self, shape: tuple[int, int], group: int, pad: int) -> None:
-        self.shape, self.group, self.pad = shape, group, pad
         rows, cols = shape
+        group = max(1, min(group, STACK_BYTES // (2 * (rows + 2 * pad) * cols)))
+        self.shape, self.group, self.pad = shape, group, pad
         u8 = np.uint8
         self.stack = [np.empty((group * (rows + 2 * pad), cols), u8) for _ in range(2)]
         self.last = np.empty(shape, u8)  # the previous group's last slice: C(d-1) of the next
@@ -360,8 +366,8 @@ class StereoMatcher(_VolumePath):
         ssum.fill(0)
         mask_prev.fill(0)
         prev = None
-        for k0 in range(0, n, self.group):
-            g = min(self.group, n - k0)
+        for k0 in range(0, n, buf.group):
+            g = min(buf.group, n - k0)
             stack = self._stacked_costs(lseg, rseg, dmin + k0, g, buf, ssum)
             for j in range(g):
                 k, d = k0 + j, dmin + k0 + j
