@@ -178,7 +178,7 @@ def test_row_bands_and_threads_change_no_output_bit(motorcycle, threads, band_ro
             m.close()
 
 
-@pytest.mark.parametrize("kwargs", [{"threads": 0}, {"threads": 1.5}, {"band_rows": 0}, {"group": 0}])
+@pytest.mark.parametrize("kwargs", [{"threads": 0}, {"threads": 1.5}, {"band_rows": 0}])
 def test_bad_matcher_options_are_named(kwargs):
     with pytest.raises(InputError, match=next(iter(kwargs))):
         StereoMatcher(StereoParams(), **kwargs)
@@ -201,17 +201,3 @@ def test_bench_stereo_does_not_judge_thread_scaling_on_busy_cores(monkeypatch):
     assert "NOT JUDGED: load 4.5 > 2 cores" in bs._busy(2)
     monkeypatch.setattr(bs.os, "getloadavg", lambda: (1.2, 3.0, 2.0))
     assert bs._busy(2) == ""
-
-
-def test_stacked_slices_stay_within_their_memory_budget(motorcycle, monkeypatch):
-    from perception.stereo import matcher as mod
-
-    left, right, _ = motorcycle
-    left, right = left[:150, :400], right[:150, :400]
-    want = StereoMatcher(StereoParams(disparity_range=48)).match(left, right)
-    monkeypatch.setattr(mod, "STACK_BYTES", 3 * 2 * 154 * 400)  # room for three slices
-    m = StereoMatcher(StereoParams(disparity_range=48))
-    np.testing.assert_array_equal(m.match(left, right), want)
-    buf = m._local.buf
-    assert buf.group == 3
-    assert sum(s.nbytes for s in buf.stack) <= mod.STACK_BYTES

@@ -88,14 +88,14 @@ VOLUME_CONFIGS = {
 }
 
 
-@pytest.mark.parametrize("group, band_rows", [(1, None), (3, 37), (7, None), (64, 50)])
-def test_stacked_disparity_groups_of_any_size_equal_the_reference(group, band_rows):
-    """Groups that do not divide the range, a group of one, one larger than the range, and
-    bands whose stacked slices are shorter than the buffers: all bit for bit the reference."""
+@pytest.mark.parametrize("band_rows", [None, 37, 50])
+def test_offset_range_and_row_bands_equal_the_reference(band_rows):
+    """A range that starts above 0 and an 11-tap binomial window, whole or in row bands (the
+    buffers reused for a shorter last band): bit for bit the reference."""
     left, right = PAIRS["kitti2015_000000"]
     for p in (StereoParams(disparity_range=45, min_disparity=3),
               StereoParams(disparity_range=45, aggregation="binomial", correlation_window_size=11)):
-        m = StereoMatcher(p, group=group, band_rows=band_rows)
+        m = StereoMatcher(p, band_rows=band_rows)
         slow = ref.match(left, right, p)
         np.testing.assert_array_equal(m.match(left, right), slow)
         np.testing.assert_array_equal(m.match(left, right), slow)  # buffers reused

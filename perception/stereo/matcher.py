@@ -63,23 +63,16 @@ def prepare_pair(left: np.ndarray, right: np.ndarray, params: StereoParams) -> t
     return out[0], out[1]
 
 
-#: Bytes of the two tall images one worker stacks its slices in: fewer disparities per group
-#: for very large bands (a 2560x1600 band stacks one), so memory stays bounded.
-STACK_BYTES = 16 << 20
-
-
 class _BandBuffers:
-    """Scratch images for one row band (one set per worker thread): two tall images that hold
-    ``group`` disparity slices stacked, each slice with ``pad`` rows above and below."""
+    """Scratch images for one row band (one set per worker thread)."""
 
-    def __init__(self, shape: tuple[int, int], group: int, pad: int) -> None:
-        rows, cols = shape
-        group = max(1, min(group, STACK_BYTES // (2 * (rows + 2 * pad) * cols)))
-        self.shape, self.group, self.pad = shape, group, pad
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self.shape = shape
         u8 = np.uint8
-        self.stack = [np.empty((group * (rows + 2 * pad), cols), u8) for _ in range(2)]
-        self.last = np.empty(shape, u8)  # the previous group's last slice: C(d-1) of the next
-        self.tmp16 = [np.empty(shape, np.uint16) for _ in range(3)]
+        self.ad = np.empty(shape, u8)
+        self.agg = [np.empty(shape, u8) for _ in range(2)]  # C(d-1), C(d), swapped each slice
+        self.tmp = np.empty(shape, u8)
+        self.tmp16 = [np.empty(shape, np.uint16) for _ in range(2)]
         self.ssum = np.empty(shape, np.uint16)  # sum over d of truncated, scaled |L - R|
         self.mask = [np.empty(shape, u8), np.empty(shape, u8)]
         self.mask_r = np.empty(shape, u8)
@@ -117,28 +110,19 @@ class StereoMatcher(_VolumePath):
     CPU cache; ``threads`` > 1 matches bands in parallel (OpenCV and numpy release the GIL).
     Neither changes a single output bit: every band computes exactly the rows the whole image
     would.
-
-    Within a band, ``group`` disparities at a time are stacked into one tall image (each slice
-    with its own pad rows, re-replicated between the aggregation passes), so that the
-    stretch, the raw sum and the aggregation are a few large OpenCV calls per group instead of
-    several small ones per disparity; bit for bit the same as one slice at a time.
     """
 
     def __init__(self, params: StereoParams | None = None, *, threads: int = 1,
-                 band_rows: int | None = None, group: int = 8) -> None:
+                 band_rows: int | None = None) -> None:
         self.params = params or StereoParams()
         if not isinstance(threads, (int, np.integer)) or threads < 1:
             raise InputError(f"threads must be an integer >= 1, got {threads!r}")
         if band_rows is not None and (not isinstance(band_rows, (int, np.integer)) or band_rows < 1):
             raise InputError(f"band_rows must be an integer >= 1, got {band_rows!r}")
-        if not isinstance(group, (int, np.integer)) or group < 1:
-            raise InputError(f"group must be an integer >= 1, got {group!r}")
-        self.group = int(group)
         self.threads = int(threads)
         self.band_rows = band_rows
         self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
         self._halo = (self.params.correlation_window_size - 1) // 2
-        self._pad = max(abs(k) // 2 for k in self._passes)  # the widest pass's radius
         self._log_kernel, self._log_norm = _log_kernel(self.params.prefilter_size)
         self._shape: tuple[int, int] | None = None
         self._pool = None
@@ -169,12 +153,6 @@ class StereoMatcher(_VolumePath):
         self._cp = np.empty(shape, np.uint8)
         self._sum = np.empty(shape, np.uint16)  # aggregated sum over d (the mean's numerator)
         self._colsi = np.repeat(np.arange(cols, dtype=np.int16)[None, :], rows, axis=0)
-        # BORDER_COST times the number of disparities d > x: what the stacked slices add to the
-        # raw sum in the columns without a partner (<= 255 * 256, fits uint16)
-        p = self.params
-        dmax = p.min_disparity + p.disparity_range - 1
-        beyond = np.clip(dmax - np.maximum(np.arange(cols), p.min_disparity - 1), 0, p.disparity_range)
-        self._border_sum = (BORDER_COST * beyond)[None, :].astype(np.uint16)
         # Integer (CV_16SC2) remap table for the left-right check: x - d*, y.
         self._mapxy = np.empty((rows, cols, 2), np.int16)
         self._mapxy[..., 1] = np.arange(rows, dtype=np.int16)[:, None]
@@ -201,7 +179,7 @@ class StereoMatcher(_VolumePath):
     def _buffers(self, rows: int, cols: int) -> _BandBuffers:
         buf = getattr(self._local, "buf", None)
         if buf is None or buf.shape[0] < rows or buf.shape[1] != cols:
-            buf = _BandBuffers((rows, cols), self.group, self._pad)
+            buf = _BandBuffers((rows, cols))
             self._local.buf = buf
         return buf
 
@@ -264,15 +242,21 @@ class StereoMatcher(_VolumePath):
             le = le_job.result()
         else:
             le, re = self.enhance(left), self.enhance(right)
+        dmax = p.min_disparity + p.disparity_range - 1
+        # The right image is padded on the left so that R(x - d) is a plain view for every d.
+        # No rows are padded: each aggregation pass replicates its *own* input's edge rows, so
+        # a band at the image's top or bottom must end there too (padding once would differ).
+        lpad = le
+        rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
         out = np.empty((rows, cols), fmt.DTYPE)
         # Each band is finished (certainty, left-right, sub-pixel) by the worker that matched
         # it: the left-right check reads only its own rows of the right-referenced winners.
         if pool is not None:
-            for f in [pool.submit(self._band_job, le, re, a, b, out) for a, b in self._bands]:
+            for f in [pool.submit(self._band_job, lpad, rpad, a, b, out) for a, b in self._bands]:
                 f.result()
         else:
             for a, b in self._bands:
-                self._band_job(le, re, a, b, out)
+                self._band_job(lpad, rpad, a, b, out)
         if p.speckle_size > 0:  # connected regions across bands: once, on the whole image
             cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
         conf = _confidence(self._sum, self._best, self._n_valid(cols)) if want_conf else None
@@ -285,12 +269,12 @@ class StereoMatcher(_VolumePath):
             self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="stereo-band")
         return self._pool
 
-    def _band_job(self, le: np.ndarray, re: np.ndarray, a: int, b: int, out: np.ndarray) -> None:
+    def _band_job(self, lpad: np.ndarray, rpad: np.ndarray, a: int, b: int, out: np.ndarray) -> None:
         for buf in (self._best, self._best_r, self._cm, self._cp):
             buf[a:b].fill(255)
         self._idx[a:b].fill(0)
         self._idx_r[a:b].fill(0)
-        self._match_band(le, re, a, b)
+        self._match_band(lpad, rpad, a, b)
         self._finish(a, b, out[a:b])
 
     def _n_valid(self, cols: int) -> np.ndarray:
@@ -298,105 +282,71 @@ class StereoMatcher(_VolumePath):
         p = self.params
         return np.clip(np.arange(cols) - p.min_disparity + 1, 0, p.disparity_range)[None, :].astype(np.int32)
 
-    def _stacked_costs(self, lseg: np.ndarray, rseg: np.ndarray, d0: int, g: int,
-                       buf: _BandBuffers, ssum: np.ndarray) -> np.ndarray:
-        """Aggregated costs of disparities ``d0 .. d0 + g - 1`` for one band, as a view
-        (g, rows + 2 pad, cols) of a tall image; the truncated, stretched differences are
-        added into ``ssum`` (with ``BORDER_COST`` where ``x < d``: the caller takes it off).
-
-        ``lseg`` / ``rseg`` are the band's enhanced rows with ``pad`` replicated rows above and
-        below, so the slices' pad rows come out of the pointwise stages already replicated;
-        each pass replicates its own input's edge rows, so the pads are rebuilt between passes
-        (the passes' radii are at most ``pad``: no window reaches the next slice)."""
-        pad = buf.pad
-        seg, cols = lseg.shape  # this band's rows plus the pads (the buffers may be taller)
-        hin = seg - 2 * pad
-        ad, other = buf.stack[0][: g * seg], buf.stack[1][: g * seg]
-        v = ad.reshape(g, seg, cols)
-        # Left pixels x < d have no partner in the right image: they can never win.
-        v[:, :, : d0 + g - 1] = BORDER_COST
-        for j in range(g):
-            d = d0 + j
-            cv2.absdiff(lseg[:, d:], rseg[:, : cols - d], dst=v[j, :, d:])
-        # |L - R| stretched by 2^k with saturation (which truncates it at 255 >> k), so the
-        # integer Gaussian passes keep k fractional bits. (Two saturating adds beat cv2.LUT.)
-        # Columns left of xb are BORDER_COST in every pass's input (no pass reaches a partner):
-        # the passes skip them, the replicated left edge at xb is that same value.
-        xb = max(0, d0 - 1 - self._halo)
-        for _ in range(self.params.cost_doublings):
-            cv2.add(ad, ad, dst=ad)  # whole (continuous) images: one loop, not one per row
-        # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
-        # aggregating once afterwards saves a wide accumulator per slice.
-        t16 = buf.tmp16[2][:hin]
-        np.add(ssum, np.add.reduce(v[:, pad: pad + hin], axis=0, dtype=np.uint16, out=t16), out=ssum)
-        cur = ad
-        for i, k in enumerate(self._passes):
-            if i:
-                w = cur.reshape(g, seg, cols)
-                w[:, :pad] = w[:, pad: pad + 1]
-                w[:, pad + hin:] = w[:, pad + hin - 1: pad + hin]
-            if k < 0:
-                cv2.blur(cur[:, xb:], (-k, -k), dst=other[:, xb:], borderType=cv2.BORDER_REPLICATE)
-            else:
-                cv2.GaussianBlur(cur[:, xb:], (k, k), 0, dst=other[:, xb:],
-                                 borderType=cv2.BORDER_REPLICATE)
-            cur, other = other, cur
-        return cur.reshape(g, seg, cols)
-
-    def _match_band(self, le: np.ndarray, re: np.ndarray, a: int, b: int) -> None:
+    def _match_band(self, lpad: np.ndarray, rpad: np.ndarray, a: int, b: int) -> None:
         """Winner search for output rows ``a:b``, from input rows ``a - halo : b + halo`` (cut
         at the image edges). Inside the image a halo as tall as the window's radius (the sum of
         the passes' radii) makes the band's rows exactly the whole image's."""
         p = self.params
-        rows, cols = le.shape
-        top, bottom = max(0, a - self._halo), min(rows, b + self._halo)
+        halo = self._halo
+        rows, cols = lpad.shape
+        top, bottom = max(0, a - halo), min(rows, b + halo)
         hb, hin = b - a, bottom - top
         buf = self._buffers(hin, cols)
-        pad = buf.pad
         dmin, n = p.min_disparity, p.disparity_range
-        lseg = cv2.copyMakeBorder(le[top:bottom], pad, pad, 0, 0, cv2.BORDER_REPLICATE)
-        rseg = cv2.copyMakeBorder(re[top:bottom], pad, pad, 0, 0, cv2.BORDER_REPLICATE)
-        r0 = pad + a - top  # first output row inside a stacked slice
-        ssum = buf.ssum[:hin]
+        dmax = dmin + n - 1
+        sl = slice(0, hin)
+        inner = slice(a - top, a - top + hb)
+        le = lpad[top:bottom]
+        re = rpad[top:bottom]
+        ad, tmp, ssum = buf.ad[sl], buf.tmp[sl], buf.ssum[sl]
+        agg_prev, agg_cur = buf.agg[0][sl], buf.agg[1][sl]
         mask_prev, mask_cur = buf.mask[0][:hb], buf.mask[1][:hb]
-        mask_r, kfill, last = buf.mask_r[:hb], buf.kfill[:hb], buf.last[:hb]
+        mask_r, kfill = buf.mask_r[:hb], buf.kfill[:hb]
         best, best_r = self._best[a:b], self._best_r[a:b]
         idx, idx_r = self._idx[a:b], self._idx_r[a:b]
         cm, cp = self._cm[a:b], self._cp[a:b]
         ssum.fill(0)
         mask_prev.fill(0)
-        prev = None
-        for k0 in range(0, n, buf.group):
-            g = min(buf.group, n - k0)
-            stack = self._stacked_costs(lseg, rseg, dmin + k0, g, buf, ssum)
-            for j in range(g):
-                k, d = k0 + j, dmin + k0 + j
-                c = stack[j, r0: r0 + hb]
-                # Left-referenced running minimum (strict: ties keep the smaller disparity):
-                # the new winners' mask writes k into the index and, one slice later, C(d*+1).
-                kfill.fill(k)  # (measured: faster than cv2.add(zeros, k, mask=...))
-                cv2.compare(c, best, cv2.CMP_LT, dst=mask_cur)
-                cv2.min(c, best, dst=best)
-                cv2.copyTo(kfill, mask_cur, idx)
-                if prev is not None:
-                    cv2.copyTo(prev, mask_cur, cm)   # cost at d*-1 for new winners
-                    cv2.copyTo(c, mask_prev, cp)     # cost at d*+1 for last slice's winners
-                # Right-referenced: right pixel xr matches left pixel xr + d.
-                w = cols - d
-                cs, br, mr = c[:, d:], best_r[:, :w], mask_r[:, :w]
+        # |L - R| is stretched by 2^k with saturation (which truncates it at 255 >> k), so the
+        # integer Gaussian passes keep k fractional bits. (Two saturating adds beat cv2.LUT.)
+        doublings = p.cost_doublings
+        for k in range(n):
+            d = dmin + k
+            cv2.absdiff(le, re[:, dmax - d: dmax - d + cols], dst=ad)
+            for _ in range(doublings):
+                cv2.add(ad, ad, dst=ad)
+            # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
+            # aggregating once afterwards saves a wide accumulator per slice. Left pixels
+            # x < d have no partner in the right image at this disparity: they count for
+            # nothing in the mean and can never win.
+            if d > 0:
+                ad[:, :d] = 0
+                np.add(ssum, ad, out=ssum)
+                ad[:, :d] = BORDER_COST
+            else:
+                np.add(ssum, ad, out=ssum)
+            c = self._aggregate(ad, agg_cur, tmp)[inner]
+            # Left-referenced running minimum (strict: ties keep the smaller disparity): the
+            # new winners' mask writes k into the index and, one slice later, C(d*+1).
+            kfill.fill(k)
+            cv2.compare(c, best, cv2.CMP_LT, dst=mask_cur)
+            cv2.min(c, best, dst=best)
+            cv2.copyTo(kfill, mask_cur, idx)
+            if k > 0:
+                cv2.copyTo(agg_prev[inner], mask_cur, cm)   # cost at d*-1 for new winners
+                cv2.copyTo(c, mask_prev, cp)                # cost at d*+1 for last slice's winners
+            # Right-referenced: right pixel xr matches left pixel xr + d.
+            w = cols - d
+            if w > 0:
+                cs, br, mr, ir = c[:, d:], best_r[:, :w], mask_r[:, :w], idx_r[:, :w]
                 cv2.compare(cs, br, cv2.CMP_LT, dst=mr)
                 cv2.min(cs, br, dst=br)
-                cv2.copyTo(kfill[:, :w], mr, idx_r[:, :w])
-                prev = c
-                mask_prev, mask_cur = mask_cur, mask_prev
-            np.copyto(last, prev)  # the next group overwrites the stack
-            prev = last
-        # The stacked slices summed BORDER_COST where x < d; those count for nothing.
-        edge = min(cols, dmin + n - 1)
-        if edge > 0:
-            np.subtract(ssum[:, :edge], self._border_sum[:, :edge], out=ssum[:, :edge])
-        t0, t1 = buf.tmp16[0][:hin], buf.tmp16[1][:hin]
-        self._sum[a:b] = self._aggregate(ssum, t0, t1)[a - top: a - top + hb]
+                cv2.copyTo(kfill[:, :w], mr, ir)
+            agg_prev, agg_cur = agg_cur, agg_prev
+            mask_prev, mask_cur = mask_cur, mask_prev
+        # sum_d SAD(d), aggregated like the costs
+        t0, t1 = buf.tmp16[0][sl], buf.tmp16[1][sl]
+        self._sum[a:b] = self._aggregate(ssum, t0, t1)[inner]
 
     def _certainty_table(self) -> np.ndarray:
         """Smallest passing S per winning cost c0 (uint16 LUT), for columns with all candidates.
