@@ -153,6 +153,12 @@ class StereoMatcher(_VolumePath):
         self._cp = np.empty(shape, np.uint8)
         self._sum = np.empty(shape, np.uint16)  # aggregated sum over d (the mean's numerator)
         self._colsi = np.repeat(np.arange(cols, dtype=np.int16)[None, :], rows, axis=0)
+        # BORDER_COST times the number of disparities d > x: what the slices add to the raw
+        # sum in the columns without a partner (<= 255 * 256, fits uint16)
+        p = self.params
+        dmax = p.min_disparity + p.disparity_range - 1
+        beyond = np.clip(dmax - np.maximum(np.arange(cols), p.min_disparity - 1), 0, p.disparity_range)
+        self._border_sum = (BORDER_COST * beyond)[None, :].astype(np.uint16)
         # Integer (CV_16SC2) remap table for the left-right check: x - d*, y.
         self._mapxy = np.empty((rows, cols, 2), np.int16)
         self._mapxy[..., 1] = np.arange(rows, dtype=np.int16)[:, None]
@@ -310,22 +316,31 @@ class StereoMatcher(_VolumePath):
         # |L - R| is stretched by 2^k with saturation (which truncates it at 255 >> k), so the
         # integer Gaussian passes keep k fractional bits. (Two saturating adds beat cv2.LUT.)
         doublings = p.cost_doublings
+        halo = self._halo
         for k in range(n):
             d = dmin + k
             cv2.absdiff(le, re[:, dmax - d: dmax - d + cols], dst=ad)
+            # Left pixels x < d have no partner in the right image at this disparity: their
+            # cost is BORDER_COST (it never wins; the stretch leaves 255 alone).
+            if d > 0:
+                ad[:, :d] = BORDER_COST
             for _ in range(doublings):
                 cv2.add(ad, ad, dst=ad)
             # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
-            # aggregating once afterwards saves a wide accumulator per slice. Left pixels
-            # x < d have no partner in the right image at this disparity: they count for
-            # nothing in the mean and can never win.
-            if d > 0:
-                ad[:, :d] = 0
-                np.add(ssum, ad, out=ssum)
-                ad[:, :d] = BORDER_COST
-            else:
-                np.add(ssum, ad, out=ssum)
-            c = self._aggregate(ad, agg_cur, tmp)[inner]
+            # aggregating once afterwards saves a wide accumulator per slice. The BORDER_COST
+            # columns (which count for nothing in the mean) are taken off once, at the end.
+            np.add(ssum, ad, out=ssum)
+            # Left of d - 1 - halo every pass's input is BORDER_COST (no window reaches x >= d),
+            # so the passes skip those columns -- the edge they replicate at xb is that same
+            # value -- and the cost there is BORDER_COST: the columns this buffer's last use
+            # (two slices ago) computed are set to it, the ones further left already are.
+            # xb is a multiple of 32: passes on unaligned rows were measured 13 % slower.
+            xb = max(0, d - 1 - halo) & ~31
+            xb_last = 0 if k < 2 else max(0, d - 3 - halo) & ~31
+            if xb > xb_last:
+                agg_cur[:, xb_last:xb] = BORDER_COST
+            self._aggregate(ad[:, xb:], agg_cur[:, xb:], tmp[:, xb:])
+            c = agg_cur[inner]
             # Left-referenced running minimum (strict: ties keep the smaller disparity): the
             # new winners' mask writes k into the index and, one slice later, C(d*+1).
             kfill.fill(k)
@@ -345,6 +360,9 @@ class StereoMatcher(_VolumePath):
             agg_prev, agg_cur = agg_cur, agg_prev
             mask_prev, mask_cur = mask_cur, mask_prev
         # sum_d SAD(d), aggregated like the costs
+        edge = min(cols, dmax)
+        if edge > 0:
+            np.subtract(ssum[:, :edge], self._border_sum[:, :edge], out=ssum[:, :edge])
         t0, t1 = buf.tmp16[0][sl], buf.tmp16[1][sl]
         self._sum[a:b] = self._aggregate(ssum, t0, t1)[inner]
 
