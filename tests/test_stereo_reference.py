@@ -94,12 +94,16 @@ def test_offset_range_and_row_bands_equal_the_reference(band_rows):
     buffers reused for a shorter last band): bit for bit the reference."""
     left, right = PAIRS["kitti2015_000000"]
     for p in (StereoParams(disparity_range=45, min_disparity=3),
-              StereoParams(disparity_range=45, aggregation="binomial", correlation_window_size=11)):
+              StereoParams(disparity_range=45, aggregation="binomial", correlation_window_size=11),
+              # the first slices already skip border columns (their buffers start stale)
+              StereoParams(disparity_range=20, min_disparity=70, certainty_threshold=0.1)):
         m = StereoMatcher(p, band_rows=band_rows)
-        slow = ref.match(left, right, p)
-        np.testing.assert_array_equal(m.match(left, right), slow)
-        np.testing.assert_array_equal(m.match(left, right), slow)  # buffers reused
-        assert (slow != -32768).mean() > 0.2
+        slow, slow_conf = ref.match(left, right, p, with_confidence=True)
+        for _ in range(2):  # fresh buffers, then reused ones
+            fast, fast_conf = m.match_with_confidence(left, right)
+            np.testing.assert_array_equal(fast, slow)
+            np.testing.assert_array_equal(fast_conf, slow_conf)
+        assert (slow != -32768).mean() > 0.05
 
 
 @pytest.mark.parametrize("config", list(VOLUME_CONFIGS))
