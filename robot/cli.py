@@ -44,6 +44,7 @@ BENCH_TARGETS: dict[str, str] = {
     "depth": "robot.tools.depth_bench:bench_depth",
     "live": "robot.tools.live_bench:bench_live",
     "soak": "robot.tools.soak:bench_soak",
+    "stairs": "robot.tools.stairs_bench:bench_stairs",
 }
 
 

@@ -66,18 +66,16 @@ def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", range(10))
+@pytest.mark.parametrize("seed", range(3))
 def test_stairs_down_the_robot_stops_before_the_first_step(seed, tmp_path):
-    # A 3 m first leg straight at stairs that begin 1.6-2.2 m ahead and span the field.
-    cfg = _cfg(tmp_path, spacing=3.0, legs=1, duration=25.0)
-    summary = run_mission(cfg, seed=seed, quiet=True, max_wall_s=600, world="stairs")
-    scene = world_scene_for("stairs", seed, pattern_from_config(cfg))
-    edge = min(h.x0 for h in scene.holes)
-    path = np.asarray(summary["true_path"], float).reshape(-1, 2)
-    wheel_reach = 0.07  # the wheels' axle is the pose; their rims reach this far forward
-    assert summary["falls"] == 0, summary.get("fall_log")
-    assert path[:, 0].max() + wheel_reach < edge, (path[:, 0].max(), edge)
-    assert path[:, 0].max() > edge - 1.2, (path[:, 0].max(), edge)  # it did drive up to them
+    # A 3 m first leg straight at stairs that begin 1.6-2.2 m ahead and span the field. Three
+    # seeds here; the issue's ten: ``stereotrav bench stairs --seeds 10`` (same trial).
+    from robot.tools.stairs_bench import stairs_trial
+
+    r = stairs_trial(seed, tmp_path / "run")
+    assert r["falls"] == 0, r["fall_log"]
+    assert r["stopped"], (r["reach"], r["edge"])
+    assert r["approached"], (r["reach"], r["edge"])  # it did drive up to them
 
 
 @pytest.mark.slow
