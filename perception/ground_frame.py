@@ -22,7 +22,7 @@ import numpy as np
 from . import disparity as fmt
 from .calibration import StereoCalibration
 
-__all__ = ["GroundFrame", "ground_frame"]
+__all__ = ["GroundFrame", "drop_edges", "ground_frame"]
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,13 @@ class GroundFrame:
             lateral = np.where(np.isfinite(t), t * rx, np.inf)
         return forward.astype(np.float32), lateral.astype(np.float32)
 
+    def tilt_from(self, other: GroundFrame) -> tuple[float, float]:
+        """This plane seen from ``other``'s frame (same camera): ``(tilt_rad, height_m)`` --
+        how much it rises ahead relative to ``other``'s plane (positive: an up-slope), and its
+        height above ``other``'s plane at ``other``'s origin (the point below the camera)."""
+        tilt = self.pitch_rad - other.pitch_rad
+        return tilt, other.height_m - self.height_m / math.cos(tilt)
+
     def of_map(self, disp_int16: np.ndarray, select: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(rows, cols, forward, lateral, height)`` of the pixels of ``select`` (bool mask)
@@ -89,3 +96,24 @@ def ground_frame(ground, calibration: StereoCalibration | None, shape: tuple[int
     if not (math.isfinite(h) and h > 0 and math.isfinite(pitch)):
         return None
     return GroundFrame(calibration, float(h), float(pitch))
+
+
+def drop_edges(disp_int16: np.ndarray, jump: float, rows: int, select: np.ndarray | None = None
+               ) -> np.ndarray:
+    """Pixels on the near side of a drop edge: up the image column, within ``rows`` rows
+    above, a valid disparity at least ``jump`` (relative) smaller. Behind an edge the ground
+    is hidden by the edge itself, so the next surface seen up the column is farther by the
+    drop's share of the camera height; ground that bends away (a crest, a slope) is seen
+    continuously and changes by a few percent over a few rows near the camera.
+    ``select`` (bool, same shape) limits the near-side pixels looked at."""
+    d = disp_int16.astype(np.int32)
+    near = d > 0
+    if select is not None:
+        near &= select
+    limit = np.floor(d * (1.0 - jump)).astype(np.int32)
+    out = np.zeros(d.shape, bool)
+    for k in range(1, max(1, int(rows)) + 1):
+        above = np.full(d.shape, -1, np.int32)
+        above[k:] = d[:-k]
+        out |= near & (above > 0) & (above <= limit)
+    return out

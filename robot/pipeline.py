@@ -25,7 +25,7 @@ from perception import disparity as fmt
 from perception.calibration import StereoCalibration
 from perception.camera import Frame
 from perception.fusion import FusionResult, TraversabilityFuser
-from perception.ground_frame import GroundFrame, ground_frame
+from perception.ground_frame import GroundFrame, drop_edges, ground_frame
 from perception.stereo import StereoMatcher, StereoParams, preset
 from perception.terrain import DEFAULT_SPEC, FeatureSpec, TerrainAnalyzer, TerrainResult
 
@@ -76,6 +76,29 @@ class VetoParams:
         ``mount_height_slack_m`` / ``mount_pitch_slack_deg``.
     floor_tolerance : float
         A pixel seen this much (relative disparity) farther than the floor is missing ground.
+    max_slope_deg, slope_slack_deg : float
+        The steepest slope the robot drives (the mission worlds' limit) and the error allowed on
+        it: a fitted floor tilted up to ``max_slope_deg + slope_slack_deg`` from the robot's
+        own floor, meeting it ahead (or at most ``hinge_behind_m`` behind, or within
+        ``mount_height_slack_m`` below the robot), is the ground ahead -- a climb, the foot of a
+        slope, a ditch -- and is measured against; steeper, or a parallel lower floor (a drop),
+        is not.
+    hinge_behind_m : float
+        See ``max_slope_deg``.
+    max_hinge_m : float
+        A fitted floor meeting the robot's farther ahead than this is a lower floor (a drop,
+        or the field beyond a crest), not a slope to measure against.
+    edge_latch_m : float
+        Missing ground measured against the robot's floor alone is ambiguous (see
+        :attr:`VetoResult.ambiguous`); it vetoes while the pipeline's drop latch is set: from a
+        drop edge seen nearer than the reach plus this, until a frame shows no missing ground
+        within reach (:meth:`PerceptionPipeline.process`; a fresh pipeline starts latched).
+    edge_jump, edge_rows : float, int
+        A drop's edge: up an image column, the disparity falls by at least ``edge_jump``
+        (relative) within ``edge_rows`` rows -- the ground behind the edge is hidden by it, so
+        the surface seen next is farther. A crest or a slope is continuous; a 5.5 cm step
+        below a 0.40 m camera is a 12 % jump. The edge counts as missing ground at the
+        forward distance of its near side.
     """
 
     stop_distance_m: float = 0.5
@@ -91,6 +114,13 @@ class VetoParams:
     floor_tolerance: float = 0.15
     mount_height_slack_m: float = 0.06
     mount_pitch_slack_deg: float = 3.0
+    max_slope_deg: float = 15.0
+    slope_slack_deg: float = 3.0
+    hinge_behind_m: float = 0.3
+    max_hinge_m: float = 2.0
+    edge_latch_m: float = 0.4
+    edge_jump: float = 0.12
+    edge_rows: int = 6
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
@@ -111,6 +141,12 @@ class VetoResult:
     obstacle_m: float
     negative_m: float
     checked: tuple[str, ...]
+    #: Nearest drop edge (m): the certain sign of missing ground (:func:`edge_clearance`).
+    edge_m: float = float("nan")
+    #: Whether ``negative_m`` was measured against the robot's own floor alone, or a fitted
+    #: floor parallel below it: a drop whose edge is already under the camera's blind zone
+    #: and the ground just past a crest, 10-20 cm below the robot's chord, look alike there.
+    ambiguous: bool = False
 
 
 def veto_params_for(camera_info, **overrides) -> VetoParams:
@@ -123,45 +159,108 @@ def veto_params_for(camera_info, **overrides) -> VetoParams:
     return VetoParams(**overrides)
 
 
+@dataclass(frozen=True)
+class Floor:
+    """The ground the vetoes measure against: ``near`` up to ``hinge_m`` ahead (forward along
+    ``near``), ``far`` beyond it (None: ``near`` throughout). The robot's own floor followed by
+    a fitted slope is ``Floor(mount, fitted, hinge)``. ``sure`` is False when no fitted line
+    describes the ground ahead (only the robot's own floor is known): missing ground then needs
+    a drop edge or the deep tolerance."""
+
+    near: GroundFrame
+    far: GroundFrame | None = None
+    hinge_m: float = float("inf")
+    sure: bool = True
+
+    def pieces(self) -> list[tuple[GroundFrame, float, float]]:
+        """``(frame, from_m, to_m)``: each plane and the forward range (along ``near``) it holds."""
+        if self.far is None:
+            return [(self.near, -math.inf, math.inf)]
+        return [(self.near, -math.inf, self.hinge_m), (self.far, self.hinge_m, math.inf)]
+
+
 def _kth_nearest(values: np.ndarray, k: int) -> float:
     if values.size < k:
         return float("inf")
     return float(np.partition(values, k - 1)[k - 1])
 
 
-def obstacle_clearance(disp: np.ndarray, frame: GroundFrame, params: VetoParams) -> float:
+def _points_over(disp: np.ndarray, floor: Floor, select: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(forward, lateral, height)`` of the selected pixels over the floor piece they stand on."""
+    rows, cols, fwd, lat, hgt = floor.near.of_map(disp, select)
+    if floor.far is not None:
+        d = disp[rows, cols].astype(np.float32) / np.float32(fmt.DPP)
+        f2, l2, h2 = floor.far.points(rows, cols, d)
+        beyond = fwd >= floor.hinge_m
+        fwd, lat, hgt = (np.where(beyond, f2, fwd), np.where(beyond, l2, lat),
+                         np.where(beyond, h2, hgt))
+    return fwd, lat, hgt
+
+
+def obstacle_clearance(disp: np.ndarray, frame: GroundFrame | Floor, params: VetoParams) -> float:
     """Forward distance along the ground to the nearest obstacle standing in the corridor:
     pixels whose 3-D point lies inside the corridor between the height limits above the
-    frame's floor; the ``min_pixels``-th nearest (``inf`` if too few)."""
-    c = frame.calibration
+    floor; the ``min_pixels``-th nearest (``inf`` if too few)."""
+    floor = frame if isinstance(frame, Floor) else Floor(frame)
+    c = floor.near.calibration
     # Only points nearer than a few stop distances can matter: skip the far ones cheaply.
     near_fp = int(c.f * c.baseline / (3.0 * params.stop_distance_m + 0.5) * fmt.DPP)
-    _, _, fwd, lat, hgt = frame.of_map(disp, disp > near_fp)
+    fwd, lat, hgt = _points_over(disp, floor, disp > near_fp)
     inside = ((np.abs(lat) <= params.corridor_half_width_m) & (hgt >= params.min_height_m)
               & (hgt <= params.max_height_m) & (fwd > 0))
     return _kth_nearest(fwd[inside], params.pixels_for(disp.shape))
 
 
 def missing_ground_clearance(disp: np.ndarray, floor_disparity: np.ndarray, frame: GroundFrame,
-                             params: VetoParams) -> float:
+                             params: VetoParams, tolerance: float | None = None) -> float:
     """Forward distance to the nearest missing ground in the corridor.
 
     ``floor_disparity`` is the floor's disparity per image row (pixels; <= 0 above the
-    horizon). Pixels seen more than ``floor_tolerance`` (relative) farther than that floor
-    -- into a hole, over a drop, down stairs -- are placed where their ray meets the floor,
-    i.e. where the floor should have been; the ``min_pixels``-th nearest of those inside the
-    corridor (``inf`` if too few). Relative, not the band's +-2 px: near the camera a floor
-    fitted on rough ground is a few pixels off, while a hole's bottom is tens of percent
-    farther.
+    horizon or where the row is not checked). Pixels seen more than ``tolerance`` (relative;
+    default ``floor_tolerance``) farther than that floor -- into a hole, over a drop, down
+    stairs -- are placed where their ray meets the floor, i.e. where the floor should have been;
+    the ``min_pixels``-th nearest of those inside the corridor (``inf`` if too few). Relative,
+    not the band's +-2 px: near the camera a floor fitted on rough ground is a few pixels off,
+    while a hole's bottom is tens of percent farther.
     """
+    tol = params.floor_tolerance if tolerance is None else tolerance
     g = np.asarray(floor_disparity, np.float64)
-    lim = np.where(g > 0, g * (1.0 - params.floor_tolerance), -np.inf)
+    lim = np.where(g > 0, g * (1.0 - tol), -np.inf)
     lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
     low = (disp > 0) & (disp.astype(np.int32) < lim_fp)
     rows, cols = np.nonzero(low)
     pf, pl = frame.plane_points(rows, cols)
     sel = (np.abs(pl) <= params.corridor_half_width_m) & np.isfinite(pf)
     return _kth_nearest(pf[sel], params.pixels_for(disp.shape))
+
+
+def floor_missing_clearance(disp: np.ndarray, floor: Floor, params: VetoParams
+                            ) -> tuple[float, float]:
+    """:func:`missing_ground_clearance` over each piece of ``floor`` on the image rows whose
+    central ray meets it: ``(sure_m, ambiguous_m)``, the nearest on a fitted piece and on the
+    robot's own floor (the ``near`` piece of a floor that is not ``sure``)."""
+    rows = disp.shape[0]
+    c = floor.near.calibration
+    reach, _ = floor.near.plane_points(np.arange(rows), np.full(rows, int(round(c.cx))))
+    best = [float("inf"), float("inf")]
+    for i, (frame, lo, hi) in enumerate(floor.pieces()):
+        g = np.where((reach >= lo) & (reach < hi), floor_disparity(frame, rows), 0.0)
+        if np.any(g > 0):
+            k = 1 if (i == 0 and not floor.sure) else 0
+            best[k] = min(best[k], missing_ground_clearance(disp, g, frame, params))
+    return best[0], best[1]
+
+
+def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams) -> float:
+    """Forward distance to the nearest drop edge in the corridor (:func:`drop_edges` on the
+    near pixels whose point lies on the ground, not on top of an obstacle); ``inf`` if none."""
+    c = floor.near.calibration
+    near_fp = int(c.f * c.baseline / (2.0 * params.stop_distance_m + 0.5) * fmt.DPP)
+    edges = drop_edges(disp, params.edge_jump, params.edge_rows, disp > near_fp)
+    fwd, lat, hgt = _points_over(disp, floor, edges)
+    inside = (np.abs(lat) <= params.corridor_half_width_m) & (hgt < params.min_height_m) & (fwd > 0)
+    return _kth_nearest(fwd[inside], params.pixels_for(disp.shape))
 
 
 def floor_disparity(frame: GroundFrame, rows: int) -> np.ndarray:
@@ -194,15 +293,57 @@ def _consistent(fitted: GroundFrame, mount: GroundFrame, params: VetoParams) -> 
             and abs(math.degrees(fitted.pitch_rad - mount.pitch_rad)) <= params.mount_pitch_slack_deg)
 
 
+def slope_hinge_m(fitted: GroundFrame, mount: GroundFrame, params: VetoParams) -> float | None:
+    """Where a fitted floor that is a drivable slope meets the robot's own floor (forward, m;
+    ``-inf`` when it holds from the robot on), or None when it is no drivable slope: tilted
+    more than ``max_slope_deg + slope_slack_deg``, or meeting the robot's floor far behind
+    while passing well below the robot (a parallel lower floor -- a drop -- never meets it)."""
+    tilt, height = fitted.tilt_from(mount)
+    if abs(math.degrees(tilt)) > params.max_slope_deg + params.slope_slack_deg:
+        return None
+    if abs(height) <= params.mount_height_slack_m:
+        return -math.inf
+    if abs(tilt) < 1e-3:
+        return None
+    hinge = -height / math.tan(tilt)
+    return hinge if -params.hinge_behind_m <= hinge <= params.max_hinge_m else None
+
+
+def choose_floor(fitted: GroundFrame | None, mount: GroundFrame | None, params: VetoParams
+                 ) -> tuple[Floor | None, bool]:
+    """The floor to measure against, and whether the mounting's floor is checked as well.
+
+    No mounting: the fitted floor. Fitted and mounting agree: the fitted one (and the
+    mounting's too, for missing ground). A fitted drivable slope (:func:`slope_hinge_m`): the
+    robot's floor up to where the slope meets it, the slope beyond. Otherwise (no line, a
+    line on a lower floor -- a drop's, or the field beyond a crest: in one frame they look
+    alike --, anything steeper): the robot's own floor, not ``sure``.
+    """
+    if mount is None:
+        return (Floor(fitted) if fitted is not None else None), False
+    if fitted is not None:
+        if _consistent(fitted, mount, params):
+            return Floor(fitted), True
+        hinge = slope_hinge_m(fitted, mount, params)
+        if hinge is not None:
+            if hinge == -math.inf:
+                return Floor(fitted), False
+            return Floor(mount, fitted, hinge, sure=False), False
+    return Floor(mount, sure=False), False
+
+
 def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCalibration | None,
-                 params: VetoParams = VetoParams()) -> VetoResult:
+                 params: VetoParams = VetoParams(), *, drop_latched: bool = True) -> VetoResult:
     """Which vetoes overrule a go on this frame (empty tuple: none).
 
     Without a calibration only ``no-ground`` and ``blind`` can be checked (``checked`` says
     which were); the metric ones need the rig's geometry. The floor the distances and heights
-    are measured against is the fitted ground line's; with a known mounting, the mounting's
-    whenever the fitted line disagrees with it (in front of a large hole or a drop the line
-    fits the lower floor).
+    are measured against is chosen by :func:`choose_floor` (the fitted line, the robot's
+    floor followed by a fitted slope, or the robot's floor alone). Missing ground is ground
+    seen farther than that floor, or the near side of a drop edge (:func:`edge_clearance`).
+    Missing ground measured against the robot's floor alone (``ambiguous``) vetoes only when
+    ``drop_latched`` (the default, fail safe: one frame alone cannot tell a drop under the
+    blind zone from the ground past a crest); a drop edge always does.
     """
     vetoes: list[str] = []
     checked = [VETO_NO_GROUND, VETO_BLIND]
@@ -210,28 +351,30 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
         vetoes.append(VETO_NO_GROUND)
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
-    obstacle_m = negative_m = float("nan")
+    obstacle_m = negative_m = edge_m = float("nan")
+    ambiguous = False
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
         fitted = ground_frame(terrain.ground, calibration, disp.shape)
         mount = mount_frame(calibration, params, disp.shape)
-        floor = fitted
-        if mount is not None and (fitted is None or not _consistent(fitted, mount, params)):
-            floor = mount
+        floor, also_mount = choose_floor(fitted, mount, params)
         if floor is not None:
+            rows = disp.shape[0]
             obstacle_m = obstacle_clearance(disp, floor, params)
             reach = max(params.stop_distance_m,
-                        nearest_visible_ground_m(floor, disp.shape[0]) + params.negative_margin_m)
-            negative_m = missing_ground_clearance(
-                disp, floor_disparity(floor, disp.shape[0]), floor, params)
-            if mount is not None and floor is not mount:
-                negative_m = min(negative_m, missing_ground_clearance(
-                    disp, floor_disparity(mount, disp.shape[0]), mount, params))
+                        nearest_visible_ground_m(floor.near, rows) + params.negative_margin_m)
+            sure_m, ambiguous_m = floor_missing_clearance(disp, floor, params)
+            if also_mount and mount is not None:
+                sure_m = min(sure_m, missing_ground_clearance(
+                    disp, floor_disparity(mount, rows), mount, params))
+            edge_m = edge_clearance(disp, floor, params)
+            ambiguous = ambiguous_m < sure_m
+            negative_m = min(sure_m, ambiguous_m, edge_m)
             if obstacle_m < params.stop_distance_m + params.obstacle_margin_m:
                 vetoes.append(VETO_OBSTACLE)
-            if negative_m < reach:
+            if min(edge_m, sure_m, ambiguous_m if drop_latched else math.inf) < reach:
                 vetoes.append(VETO_NEGATIVE)
-    return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked))
+    return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous)
 
 
 def corridor_clearance(disp: np.ndarray, obstacle: np.ndarray, calib: StereoCalibration | None,
@@ -365,11 +508,26 @@ class PerceptionPipeline:
         self.veto_params = vetoes or VetoParams(
             stop_distance_m=stop_distance_m, corridor_half_width_m=corridor_half_width_m,
             min_valid_fraction=min_valid_fraction)
+        self.drop_latched = True  # fail safe until a frame shows the way ahead whole
 
     def reset(self) -> None:
+        self.drop_latched = True
         self.terrain.reset()
         if self.fuser is not None:
             self.fuser.reset()
+
+    def _update_drop_latch(self, veto: VetoResult) -> None:
+        """Set on a drop edge seen nearer than the reach plus ``edge_latch_m``; cleared by a
+        frame with no missing ground within the stop distance plus that margin (so a crest
+        approached over continuous ground does not stop the robot, and a stair whose edge has
+        gone under the camera's blind zone still does)."""
+        p = self.veto_params
+        near = p.stop_distance_m + p.edge_latch_m
+        if veto.edge_m < near:
+            self.drop_latched = True
+        elif not veto.negative_m < near:  # inf, or nan (not measurable) keeps it as it is
+            if not math.isnan(veto.negative_m):
+                self.drop_latched = False
 
     def process(self, frame: Frame, fuse: bool = True) -> PerceptionOutput:
         """Run the stages on one frame; ``fuse=False`` skips the colour/depth map (the loop
@@ -390,7 +548,9 @@ class PerceptionPipeline:
         t2 = t()
         times["terrain"] = (t2 - t1) * 1e3
         pred = self.classifier.predict(terrain.features)
-        veto = frame_vetoes(disp, terrain, self.calibration, self.veto_params)
+        veto = frame_vetoes(disp, terrain, self.calibration, self.veto_params,
+                            drop_latched=self.drop_latched)
+        self._update_drop_latch(veto)
         t3 = t()
         times["classifier"] = (t3 - t2) * 1e3
         fusion = None

@@ -104,6 +104,37 @@ def test_a_drop_fills_the_view_with_the_lower_floor_so_only_the_mounting_sees_it
     assert VETO_NEGATIVE in v.vetoes
 
 
+@pytest.mark.parametrize("tilt", [-14.0, -8.0, 8.0, 14.0])
+def test_a_floor_tilted_within_the_slope_limit_from_the_robots_is_ground(tilt):
+    # The robot at the foot of a slope (the plane meets its floor below the camera): the
+    # fitted line differs from the mounting by far more than the pitch slack, and is ground.
+    sc = Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0 + tilt)
+    r = render_scene(sc, noise_px=0.15, rng=1)
+    t = TerrainAnalyzer(DEFAULT_SPEC, SIM_CAL, track=False).analyze(r.disp)
+    assert t.ground
+    v = frame_vetoes(r.disp, t, SIM_CAL, MOUNT)
+    assert v.vetoes == (), (tilt, v)
+    # The same slope with a box on it still stops; so does a hole in it.
+    box = Box(x=(-0.1, 0.1), z=(0.45, 0.75), height=0.3)
+    sc = Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0 + tilt, boxes=(box,))
+    r = render_scene(sc, noise_px=0.15, rng=1)
+    t = TerrainAnalyzer(DEFAULT_SPEC, SIM_CAL, track=False).analyze(r.disp)
+    assert VETO_OBSTACLE in frame_vetoes(r.disp, t, SIM_CAL, MOUNT).vetoes
+    pit = Pit(x=(-0.3, 0.3), z=(0.45, 1.05), depth=0.3)
+    sc = Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0 + tilt, pits=(pit,))
+    r = render_scene(sc, noise_px=0.15, rng=1)
+    t = TerrainAnalyzer(DEFAULT_SPEC, SIM_CAL, track=False).analyze(r.disp)
+    assert frame_vetoes(r.disp, t, SIM_CAL, MOUNT).vetoes  # stops (how it names it may vary)
+
+
+@pytest.mark.parametrize("tilt,veto", [(25.0, VETO_OBSTACLE), (-25.0, VETO_NEGATIVE)])
+def test_a_floor_steeper_than_the_slope_limit_stops(tilt, veto):
+    sc = Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0 + tilt)
+    r = render_scene(sc, noise_px=0.15, rng=1)
+    t = TerrainAnalyzer(DEFAULT_SPEC, SIM_CAL, track=False).analyze(r.disp)
+    assert veto in frame_vetoes(r.disp, t, SIM_CAL, MOUNT).vetoes
+
+
 class _AlwaysGo:
     def predict(self, features):
         from models.runtime import Prediction
