@@ -42,10 +42,13 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
-    "not run: a known failure that runs each seed to its 900 s wall limit. Measured seed 21: 0 falls, 0 collisions, but stopped at the first 10-15 degree ridge and "
-    "timed out at 22 % strict coverage: the pipeline's vetoes read an up-slope as an obstacle "
-    "and a crest as missing ground (floor = the mounting whenever the fitted floor differs by "
-    "more than mount_pitch_slack_deg = 3)"))
+    "not run: a known failure that runs each seed to its wall limit. Measured seed 21 with the "
+    "slope- and crest-aware vetoes: 0 falls, 0 collisions, 28 % strict coverage at a 600 s wall "
+    "limit (47.7 s simulated): the vetoes now pass the first ridge (frame log: no veto on the "
+    "climb or the crest), the shipped classifier says STOP there (decision 0.0-0.25). With the "
+    "classifier forced to GO (diagnostic only): 0 falls, 0 collisions, no hole or drop entered, "
+    "stopped at the drop at 0.50 m, 47 % strict coverage at a 500 s wall limit, still detouring "
+    "the drop"))
 @pytest.mark.parametrize("seed", [21, 22, 23])
 def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
     cfg = _cfg(tmp_path)
