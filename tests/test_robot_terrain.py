@@ -44,8 +44,8 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 @pytest.mark.xfail(run=False, reason=(
     "not run: a known failure that runs each seed to its wall limit. Measured seed 21 with the "
     "slope- and crest-aware vetoes: 0 falls, 0 collisions, 28 % strict coverage at a 600 s wall "
-    "limit (47.7 s simulated): the vetoes now pass the first ridge (frame log: no veto on the "
-    "climb or the crest), the shipped classifier says STOP there (decision 0.0-0.25). With the "
+    "limit (47.7 s simulated): the vetoes now pass the first ridge (frame log: one veto frame "
+    "on the climb and crest), the shipped classifier says STOP there (decision 0.0-0.25). With the "
     "classifier forced to GO (diagnostic only): 0 falls, 0 collisions, no hole or drop entered, "
     "stopped at the drop at 0.50 m, 47 % strict coverage at a 500 s wall limit, still detouring "
     "the drop"))
