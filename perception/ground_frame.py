@@ -106,14 +106,20 @@ def drop_edges(disp_int16: np.ndarray, jump: float, rows: int, select: np.ndarra
     drop's share of the camera height; ground that bends away (a crest, a slope) is seen
     continuously and changes by a few percent over a few rows near the camera.
     ``select`` (bool, same shape) limits the near-side pixels looked at."""
-    d = disp_int16.astype(np.int32)
-    near = d > 0
+    out = np.zeros(disp_int16.shape, bool)
+    near_all = disp_int16 > 0
     if select is not None:
-        near &= select
-    limit = np.floor(d * (1.0 - jump)).astype(np.int32)
-    out = np.zeros(d.shape, bool)
-    for k in range(1, max(1, int(rows)) + 1):
-        above = np.full(d.shape, -1, np.int32)
-        above[k:] = d[:-k]
-        out |= near & (above > 0) & (above <= limit)
+        near_all &= select
+    hit = np.flatnonzero(near_all.any(axis=1))
+    if hit.size == 0:
+        return out
+    k_max = max(1, int(rows))
+    r0 = max(0, int(hit[0]) - k_max)  # only the rows holding near pixels, and those above them
+    d = disp_int16[r0:].astype(np.int32)
+    near = near_all[r0:]
+    limit = (d * (1.0 - jump)).astype(np.int32)
+    band = out[r0:]
+    for k in range(1, k_max + 1):
+        above = d[:-k]
+        band[k:] |= near[k:] & (above > 0) & (above <= limit[k:])
     return out
