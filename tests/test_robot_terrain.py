@@ -48,7 +48,9 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
     "on the climb and crest), the shipped classifier says STOP there (decision 0.0-0.25). With the "
     "classifier forced to GO (diagnostic only): 0 falls, 0 collisions, no hole or drop entered, "
     "stopped at the drop at 0.50 m, 47 % strict coverage at a 500 s wall limit, still detouring "
-    "the drop"))
+    "the drop. Seed 22 (420 s wall, 58.5 s simulated): 0 falls, 0 collisions, nothing entered, "
+    "22 % strict coverage, 7 stops, 10 detours; of 584 frames the classifier said STOP on 143, "
+    "a veto fired on 22 (15 of them where the classifier said GO). Seed 23 not measured"))
 @pytest.mark.parametrize("seed", [21, 22, 23])
 def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
     cfg = _cfg(tmp_path)
