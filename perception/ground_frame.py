@@ -22,7 +22,7 @@ import numpy as np
 from . import disparity as fmt
 from .calibration import StereoCalibration
 
-__all__ = ["GroundFrame", "ground_frame"]
+__all__ = ["GroundFrame", "drop_edges", "ground_frame"]
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,13 @@ class GroundFrame:
             lateral = np.where(np.isfinite(t), t * rx, np.inf)
         return forward.astype(np.float32), lateral.astype(np.float32)
 
+    def tilt_from(self, other: GroundFrame) -> tuple[float, float]:
+        """This plane seen from ``other``'s frame (same camera): ``(tilt_rad, height_m)`` --
+        how much it rises ahead relative to ``other``'s plane (positive: an up-slope), and its
+        height above ``other``'s plane at ``other``'s origin (the point below the camera)."""
+        tilt = self.pitch_rad - other.pitch_rad
+        return tilt, other.height_m - self.height_m / math.cos(tilt)
+
     def of_map(self, disp_int16: np.ndarray, select: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(rows, cols, forward, lateral, height)`` of the pixels of ``select`` (bool mask)
@@ -89,3 +96,30 @@ def ground_frame(ground, calibration: StereoCalibration | None, shape: tuple[int
     if not (math.isfinite(h) and h > 0 and math.isfinite(pitch)):
         return None
     return GroundFrame(calibration, float(h), float(pitch))
+
+
+def drop_edges(disp_int16: np.ndarray, jump: float, rows: int, select: np.ndarray | None = None
+               ) -> np.ndarray:
+    """Pixels on the near side of a drop edge: up the image column, within ``rows`` rows
+    above, a valid disparity at least ``jump`` (relative) smaller. Behind an edge the ground
+    is hidden by the edge itself, so the next surface seen up the column is farther by the
+    drop's share of the camera height; ground that bends away (a crest, a slope) is seen
+    continuously and changes by a few percent over a few rows near the camera.
+    ``select`` (bool, same shape) limits the near-side pixels looked at."""
+    out = np.zeros(disp_int16.shape, bool)
+    near_all = disp_int16 > 0
+    if select is not None:
+        near_all &= select
+    hit = np.flatnonzero(near_all.any(axis=1))
+    if hit.size == 0:
+        return out
+    k_max = max(1, int(rows))
+    r0 = max(0, int(hit[0]) - k_max)  # only the rows holding near pixels, and those above them
+    d = disp_int16[r0:].astype(np.int32)
+    near = near_all[r0:]
+    limit = (d * (1.0 - jump)).astype(np.int32)
+    band = out[r0:]
+    for k in range(1, k_max + 1):
+        above = d[:-k]
+        band[k:] |= near[k:] & (above > 0) & (above <= limit[k:])
+    return out

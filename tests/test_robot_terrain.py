@@ -42,10 +42,15 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
-    "not run: a known failure that runs each seed to its 900 s wall limit. Measured seed 21: 0 falls, 0 collisions, but stopped at the first 10-15 degree ridge and "
-    "timed out at 22 % strict coverage: the pipeline's vetoes read an up-slope as an obstacle "
-    "and a crest as missing ground (floor = the mounting whenever the fitted floor differs by "
-    "more than mount_pitch_slack_deg = 3)"))
+    "not run: a known failure that runs each seed to its wall limit. Measured seed 21 with the "
+    "slope- and crest-aware vetoes: 0 falls, 0 collisions, 28 % strict coverage at a 600 s wall "
+    "limit (47.7 s simulated): the vetoes now pass the first ridge (frame log: one veto frame "
+    "on the climb and crest), the shipped classifier says STOP there (decision 0.0-0.25). With the "
+    "classifier forced to GO (diagnostic only): 0 falls, 0 collisions, no hole or drop entered, "
+    "stopped at the drop at 0.50 m, 47 % strict coverage at a 500 s wall limit, still detouring "
+    "the drop. Seed 22 (420 s wall, 58.5 s simulated): 0 falls, 0 collisions, nothing entered, "
+    "22 % strict coverage, 7 stops, 10 detours; of 584 frames the classifier said STOP on 143, "
+    "a veto fired on 22 (15 of them where the classifier said GO). Seed 23 not measured"))
 @pytest.mark.parametrize("seed", [21, 22, 23])
 def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
     cfg = _cfg(tmp_path)
@@ -66,18 +71,16 @@ def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", range(10))
+@pytest.mark.parametrize("seed", range(3))
 def test_stairs_down_the_robot_stops_before_the_first_step(seed, tmp_path):
-    # A 3 m first leg straight at stairs that begin 1.6-2.2 m ahead and span the field.
-    cfg = _cfg(tmp_path, spacing=3.0, legs=1, duration=25.0)
-    summary = run_mission(cfg, seed=seed, quiet=True, max_wall_s=600, world="stairs")
-    scene = world_scene_for("stairs", seed, pattern_from_config(cfg))
-    edge = min(h.x0 for h in scene.holes)
-    path = np.asarray(summary["true_path"], float).reshape(-1, 2)
-    wheel_reach = 0.07  # the wheels' axle is the pose; their rims reach this far forward
-    assert summary["falls"] == 0, summary.get("fall_log")
-    assert path[:, 0].max() + wheel_reach < edge, (path[:, 0].max(), edge)
-    assert path[:, 0].max() > edge - 1.2, (path[:, 0].max(), edge)  # it did drive up to them
+    # A 3 m first leg straight at stairs that begin 1.6-2.2 m ahead and span the field. Three
+    # seeds here; the issue's ten: ``stereotrav bench stairs --seeds 10`` (same trial).
+    from robot.tools.stairs_bench import stairs_trial
+
+    r = stairs_trial(seed, tmp_path / "run")
+    assert r["falls"] == 0, r["fall_log"]
+    assert r["stopped"], (r["reach"], r["edge"])
+    assert r["approached"], (r["reach"], r["edge"])  # it did drive up to them
 
 
 @pytest.mark.slow
