@@ -43,6 +43,7 @@ from .band import (
 from .features import (
     CORRIDOR_SPEC,
     DEFAULT_SPEC,
+    GROUND2_SPEC,
     GROUND_SPEC,
     PAPER_SPEC,
     FeatureSpec,
@@ -60,6 +61,7 @@ from .vdisp import vdisparity
 __all__ = [
     "CORRIDOR_SPEC",
     "DEFAULT_SPEC",
+    "GROUND2_SPEC",
     "GROUND_SPEC",
     "LABEL_GROUND",
     "LABEL_NEGATIVE",

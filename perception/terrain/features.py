@@ -9,6 +9,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 
 from .. import disparity as fmt
@@ -19,10 +20,11 @@ from .ground import GroundLine
 from .vdisp import _check_binning, _check_disparity
 
 _FORMS = ("rows", "binned", "ground")
-_TUPLE_FIELDS = ("distance_edges_m", "height_m")
+_TUPLE_FIELDS = ("distance_edges_m", "height_m", "nearest_px")
 #: Fields added after models were shipped: left out of the digest at their defaults.
 _LATER_FIELDS: dict[str, Any] = {"distance_edges_m": [], "height_m": [0.04, 0.45],
-                                 "floor_tolerance": 0.15, "blind_strips": 0}
+                                 "floor_tolerance": 0.15, "blind_strips": 0,
+                                 "support_tolerance": 0.0, "nearest_px": []}
 _NORMALISE = ("none", "width", "area")
 
 
@@ -61,6 +63,16 @@ class FeatureSpec:
     floor_tolerance : float
         ``"ground"`` form: a pixel seen this much (relative disparity) farther than the floor is
         missing ground; within it on either side, floor.
+    support_tolerance : float
+        ``"ground"`` form, 0 = off: an obstacle point counts only when it stands on something --
+        the pixels of its column where the floor below it would be seen carry at least
+        ``1 - support_tolerance`` of the disparity that real geometry guarantees there (every
+        surface on that ray is nearer than the floor), or none. A far wall of repeating texture
+        mismatched to a near disparity floats above a visible floor and is dropped.
+    nearest_px : tuple of int
+        ``"ground"`` form: for each count ``k``, the forward distance (m, at most 3) at which the
+        nearest ``k`` obstacle pixels of the corridor are reached, and the same for missing
+        floor: the label's own quantity (distance to the nearest obstacle) as one value each.
     blind_strips : int
         ``"ground"`` form: horizontal strips of the image's central half whose share of pixels
         without a disparity is reported (a surface nearer than the search range is blind).
@@ -85,10 +97,17 @@ class FeatureSpec:
     height_m: tuple[float, float] = (0.04, 0.45)
     floor_tolerance: float = 0.15
     blind_strips: int = 0
+    support_tolerance: float = 0.0
+    nearest_px: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance_edges_m", tuple(float(e) for e in self.distance_edges_m))
         object.__setattr__(self, "height_m", tuple(float(e) for e in self.height_m))
+        object.__setattr__(self, "nearest_px", tuple(int(k) for k in self.nearest_px))
+        if any(k < 1 for k in self.nearest_px):
+            raise InputError(f"FeatureSpec.nearest_px must be counts >= 1, got {self.nearest_px!r}")
+        if not 0 <= self.support_tolerance < 1:
+            raise InputError(f"FeatureSpec.support_tolerance must be in [0, 1), got {self.support_tolerance!r}")
         if self.form == "ground":
             e = self.distance_edges_m
             if len(e) < 1 or any(b <= a for a, b in zip(e, e[1:])) or e[0] <= 0:
@@ -123,7 +142,8 @@ class FeatureSpec:
     def n_features(self) -> int:
         """Length of the feature vector."""
         if self.form == "ground":
-            return 3 * (len(self.distance_edges_m) + 1) + 3 + int(self.blind_strips)
+            return (3 * (len(self.distance_edges_m) + 1) + 3 + 2 * len(self.nearest_px)
+                    + int(self.blind_strips))
         return int(self.bins) * int(self.disparity_bins) + int(self.blind_strips)
 
     def to_dict(self) -> dict[str, Any]:
@@ -173,7 +193,10 @@ class FeatureSpec:
                 f"{len(self.distance_edges_m) + 1} forward-distance bins (edges "
                 f"{', '.join(f'{e:g}' for e in self.distance_edges_m)} m), heights "
                 f"{self.height_m[0]:g}-{self.height_m[1]:g} m, corridor +-{self.corridor_m:g} m, floor "
-                f"+-{self.floor_tolerance:.0%}, {self.blind_strips} blind strips, disparities "
+                f"+-{self.floor_tolerance:.0%}, "
+                + (f"support +-{self.support_tolerance:.0%}, " if self.support_tolerance else "")
+                + (f"nearest {'/'.join(map(str, self.nearest_px))} px, " if self.nearest_px else "")
+                + f"{self.blind_strips} blind strips, disparities "
                 f"{self.min_disparity}..{self.min_disparity + self.disparity_range} [{self.digest()}]"
             )
         split = f" x {self.disparity_bins} disparity bins" if self.disparity_bins > 1 else ""
@@ -210,6 +233,14 @@ PAPER_SPEC = paper_spec(400, 96)
 GROUND_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m=0.25,
                           distance_edges_m=(0.3, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7, 0.85, 1.0, 1.5),
                           blind_strips=4)
+
+#: GROUND_SPEC plus what the first ground model's errors asked for (models/MODEL_CARD.md):
+#: obstacle points must stand on something (a far wall of repeating texture mismatched to a
+#: near disparity floated in the 0.35-0.47 m bins) and the distance to the nearest 20 / 100 /
+#: 400 obstacle and missing-floor pixels as values of their own: 46 values.
+GROUND2_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m=0.25,
+                           distance_edges_m=(0.3, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7, 0.85, 1.0, 1.5),
+                           blind_strips=4, support_tolerance=0.15, nearest_px=(20, 100, 400))
 
 #: The spec the shipped model uses: GROUND_SPEC, chosen by 10-fold validation on the training
 #: sets (models/MODEL_CARD.md: 94.0 % vs the corridor form's and the paper's per-row form's).
@@ -363,7 +394,8 @@ def ground_features(disp: np.ndarray, ground: GroundLine, spec: FeatureSpec,
     frame = ground_frame(ground, calibration, disp.shape)
     if frame is None:
         out[0] = 1.0
-        return np.concatenate([out.ravel(), [0.0, 0.0, 0.0]]).astype(np.float32)
+        near = [0.0] * (2 * len(spec.nearest_px))  # fail-safe: nothing known free, all near
+        return np.concatenate([out.ravel(), [0.0, 0.0, 0.0], near]).astype(np.float32)
     area = float(disp.size)
     edges = np.asarray(spec.distance_edges_m, np.float32)
     far = np.float32(max(3.0, 2 * float(edges[-1])))
@@ -384,6 +416,9 @@ def ground_features(disp: np.ndarray, ground: GroundLine, spec: FeatureSpec,
     fwd, lat, hgt = frame.points(rows, cols, d)
     lo, hi = spec.height_m
     obst = (np.abs(lat) <= hw) & (hgt >= lo) & (hgt <= hi) & (fwd > 0) & (fwd < far)
+    if spec.support_tolerance:
+        idx = np.flatnonzero(obst)
+        obst[idx[~_supported(disp, frame, rows[idx], cols[idx], fwd[idx], spec.support_tolerance)]] = False
     out[0] = np.bincount(np.searchsorted(edges, fwd[obst]), minlength=nb)[:nb]
     # Floor / missing floor against the plane's disparity on each pixel's row.
     p = frame.pitch_rad
@@ -398,4 +433,44 @@ def ground_features(disp: np.ndarray, ground: GroundLine, spec: FeatureSpec,
     out[1] = np.bincount(np.searchsorted(edges, pf[floor]), minlength=nb)[:nb]
     out[2] = np.bincount(np.searchsorted(edges, pf[missing]), minlength=nb)[:nb]
     pose = [min(frame.height_m, 5.0), frame.pitch_rad, float(ground.score)]
-    return np.concatenate([np.sqrt(out / area).ravel(), pose]).astype(np.float32)
+    near = _nearest(fwd[obst], spec.nearest_px, 3.0) + _nearest(pf[missing], spec.nearest_px, 3.0)
+    return np.concatenate([np.sqrt(out / area).ravel(), pose, near]).astype(np.float32)
+
+
+def _nearest(values: np.ndarray, counts: tuple[int, ...], cap: float) -> list[float]:
+    """For each ``k`` of ``counts``, the ``k``-th smallest of ``values`` (at most ``cap``):
+    how far ahead the nearest ``k`` pixels of a kind are reached."""
+    out = []
+    for k in counts:
+        v = float(np.partition(values, k - 1)[k - 1]) if values.size >= k else cap
+        out.append(min(v, cap))
+    return out
+
+
+def _supported(disp: np.ndarray, frame: Any, rows: np.ndarray, cols: np.ndarray,
+               fwd: np.ndarray, tolerance: float) -> np.ndarray:
+    """Which obstacle points stand on something (see ``FeatureSpec.support_tolerance``).
+
+    A point ``fwd`` metres ahead is checked a quarter, half and three quarters down and at the
+    row where the floor at
+    ``fwd`` is seen (the image's last rows when that is below the view): on each of those rays
+    every real surface is nearer than the point at ``fwd`` on it, so the map must show at least
+    that disparity (less the tolerance) in the 9 rows above, or nothing (blind). A mismatch
+    floating above the floor fails where the floor behind shows through.
+    """
+    c = frame.calibration
+    n_rows = disp.shape[0]
+    cp, sp, h = math.cos(frame.pitch_rad), math.sin(frame.pitch_rad), frame.height_m
+    f = np.maximum(fwd.astype(np.float64), 1e-3)
+    base = c.cy + c.f * (h * cp - f * sp) / (f * cp + h * sp)
+    base = np.clip(base, rows, n_rows - 1)
+    kernel = np.ones((9, 1), np.uint8)
+    top = cv2.dilate(disp, kernel, anchor=(0, 8))  # max of the 9 rows ending at each row
+    ok = np.ones(rows.shape, bool)
+    for t in (0.25, 0.5, 0.75, 1.0):
+        r = np.rint(rows + t * (base - rows)).astype(np.int64)
+        ry = (r - c.cy) / c.f
+        want = c.f * c.baseline * (cp - ry * sp) / f - c.doffs
+        seen = top[r, cols]
+        ok &= (seen == fmt.INVALID) | (seen >= (1.0 - tolerance) * want * fmt.DPP)
+    return ok
