@@ -80,3 +80,38 @@ def test_operating_point_meets_the_false_go_target_on_its_data():
     assert rates(dec, y, op.threshold) == (op.false_go_rate, op.false_stop_rate)
     # The next blocked scene above the threshold would break the target.
     assert (dec[y == 0] > op.threshold).sum() == int(0.02 * 200)
+
+
+def _feats2(disp=None, **things):
+    from perception.terrain import GROUND2_SPEC
+
+    if disp is None:
+        disp = render_scene(Scene(calibration=CAL, height_m=0.40, pitch_deg=15.0, **things),
+                            noise_px=0.15, rng=2).disp
+    return TerrainAnalyzer(GROUND2_SPEC, CAL, track=False).analyze(disp).features
+
+
+def test_ground2_nearest_distances_and_a_floating_mismatch_is_dropped():
+    from perception.terrain import GROUND2_SPEC
+
+    assert GROUND2_SPEC.n_features == 3 * NB + 3 + 6 + 4
+    assert GROUND2_SPEC.digest() != GROUND_SPEC.digest()
+    assert FeatureSpec.from_dict(GROUND2_SPEC.to_dict()) == GROUND2_SPEC
+    near = slice(3 * NB + 3, 3 * NB + 9)
+    assert _feats2()[near].tolist() == [3.0] * 6  # flat floor: nothing near
+    for front in (0.42, 0.47, 0.53):  # a standing box: its nearest pixels are where it stands
+        f = _feats2(boxes=(Box(x=(-0.1, 0.1), z=(front, front + 0.3), height=0.3),))
+        assert f[near][:3] == pytest.approx([front] * 3, abs=0.015), (front, f[near])
+    pit = _feats2(pits=(Pit(x=(-0.3, 0.3), z=(0.7, 1.3), depth=0.4),))[near]
+    assert pit[:3].tolist() == [3.0] * 3 and pit[3] == pytest.approx(0.7, abs=0.05)
+    # A far wall's patch matched at a near disparity (repeating texture): it floats above the
+    # floor seen below it, so it is no obstacle; the same patch continued down to the image's
+    # bottom edge is a surface standing there and stays one.
+    disp = render_scene(Scene(calibration=CAL, height_m=0.40, pitch_deg=15.0), noise_px=0.15, rng=2).disp
+    patch = disp.copy()
+    patch[30:110, 250:400] = 16 * 80
+    f = _feats2(patch)
+    assert f[:NB].sum() == 0 and f[near][0] == 3.0
+    standing = disp.copy()
+    standing[30:, 250:400] = 16 * 80
+    assert _feats2(standing)[near][0] < 0.45
