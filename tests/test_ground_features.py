@@ -98,12 +98,14 @@ def test_ground2_nearest_distances_and_a_floating_mismatch_is_dropped():
     assert GROUND2_SPEC.digest() != GROUND_SPEC.digest()
     assert FeatureSpec.from_dict(GROUND2_SPEC.to_dict()) == GROUND2_SPEC
     near = slice(3 * NB + 3, 3 * NB + 9)
-    assert _feats2()[near].tolist() == [3.0] * 6  # flat floor: nothing near
+    lo, hi = GROUND2_SPEC.nearest_range_m
+    assert _feats2()[near].tolist() == [1.0] * 6  # flat floor: nothing near (hi or beyond)
     for front in (0.42, 0.47, 0.53):  # a standing box: its nearest pixels are where it stands
         f = _feats2(boxes=(Box(x=(-0.1, 0.1), z=(front, front + 0.3), height=0.3),))
-        assert f[near][:3] == pytest.approx([front] * 3, abs=0.015), (front, f[near])
-    pit = _feats2(pits=(Pit(x=(-0.3, 0.3), z=(0.7, 1.3), depth=0.4),))[near]
-    assert pit[:3].tolist() == [3.0] * 3 and pit[3] == pytest.approx(0.7, abs=0.05)
+        assert lo + (hi - lo) * f[near][:3] == pytest.approx([front] * 3, abs=0.015), (front, f[near])
+    pit = _feats2(pits=(Pit(x=(-0.3, 0.3), z=(0.57, 1.3), depth=0.4),))[near]
+    assert pit[:3].tolist() == [1.0] * 3
+    assert lo + (hi - lo) * pit[3] == pytest.approx(0.57, abs=0.01)
     # A far wall's patch matched at a near disparity (repeating texture): it floats above the
     # floor seen below it, so it is no obstacle; the same patch continued down to the image's
     # bottom edge is a surface standing there and stays one.
@@ -111,7 +113,7 @@ def test_ground2_nearest_distances_and_a_floating_mismatch_is_dropped():
     patch = disp.copy()
     patch[30:110, 250:400] = 16 * 80
     f = _feats2(patch)
-    assert f[:NB].sum() == 0 and f[near][0] == 3.0
+    assert f[:NB].sum() == 0 and f[near][0] == 1.0
     standing = disp.copy()
     standing[30:, 250:400] = 16 * 80
-    assert _feats2(standing)[near][0] < 0.45
+    assert lo + (hi - lo) * _feats2(standing)[near][0] < 0.45

@@ -20,11 +20,12 @@ from .ground import GroundLine
 from .vdisp import _check_binning, _check_disparity
 
 _FORMS = ("rows", "binned", "ground")
-_TUPLE_FIELDS = ("distance_edges_m", "height_m", "nearest_px")
+_TUPLE_FIELDS = ("distance_edges_m", "height_m", "nearest_px", "nearest_range_m")
 #: Fields added after models were shipped: left out of the digest at their defaults.
 _LATER_FIELDS: dict[str, Any] = {"distance_edges_m": [], "height_m": [0.04, 0.45],
                                  "floor_tolerance": 0.15, "blind_strips": 0,
-                                 "support_tolerance": 0.0, "nearest_px": []}
+                                 "support_tolerance": 0.0, "nearest_px": [],
+                                 "nearest_range_m": [0.4, 0.6]}
 _NORMALISE = ("none", "width", "area")
 
 
@@ -73,6 +74,11 @@ class FeatureSpec:
         ``"ground"`` form: for each count ``k``, the forward distance (m, at most 3) at which the
         nearest ``k`` obstacle pixels of the corridor are reached, and the same for missing
         floor: the label's own quantity (distance to the nearest obstacle) as one value each.
+    nearest_range_m : (float, float)
+        The nearest distances are reported as ``(d - lo) / (hi - lo)`` clipped to 0..1: only
+        the range around the label's threshold matters, and spread over the scaled feature's
+        whole range a few centimetres there are far apart for the kernel (with 0.2-3 m
+        spread out instead, 10-fold and validation accuracy were 2-4 points lower).
     blind_strips : int
         ``"ground"`` form: horizontal strips of the image's central half whose share of pixels
         without a disparity is reported (a surface nearer than the search range is blind).
@@ -99,11 +105,15 @@ class FeatureSpec:
     blind_strips: int = 0
     support_tolerance: float = 0.0
     nearest_px: tuple[int, ...] = ()
+    nearest_range_m: tuple[float, float] = (0.4, 0.6)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance_edges_m", tuple(float(e) for e in self.distance_edges_m))
         object.__setattr__(self, "height_m", tuple(float(e) for e in self.height_m))
         object.__setattr__(self, "nearest_px", tuple(int(k) for k in self.nearest_px))
+        object.__setattr__(self, "nearest_range_m", tuple(float(e) for e in self.nearest_range_m))
+        if len(self.nearest_range_m) != 2 or not 0 <= self.nearest_range_m[0] < self.nearest_range_m[1]:
+            raise InputError(f"FeatureSpec.nearest_range_m must be (lo, hi), 0 <= lo < hi, got {self.nearest_range_m!r}")
         if any(k < 1 for k in self.nearest_px):
             raise InputError(f"FeatureSpec.nearest_px must be counts >= 1, got {self.nearest_px!r}")
         if not 0 <= self.support_tolerance < 1:
@@ -237,7 +247,7 @@ GROUND_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m=
 #: GROUND_SPEC plus what the first ground model's errors asked for (models/MODEL_CARD.md):
 #: obstacle points must stand on something (a far wall of repeating texture mismatched to a
 #: near disparity floated in the 0.35-0.47 m bins) and the distance to the nearest 20 / 100 /
-#: 400 obstacle and missing-floor pixels as values of their own: 46 values.
+#: 400 obstacle and missing-floor pixels, 0 at 0.4 m .. 1 at 0.6 m and beyond: 46 values.
 GROUND2_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m=0.25,
                            distance_edges_m=(0.3, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7, 0.85, 1.0, 1.5),
                            blind_strips=4, support_tolerance=0.15, nearest_px=(20, 100, 400))
@@ -433,7 +443,10 @@ def ground_features(disp: np.ndarray, ground: GroundLine, spec: FeatureSpec,
     out[1] = np.bincount(np.searchsorted(edges, pf[floor]), minlength=nb)[:nb]
     out[2] = np.bincount(np.searchsorted(edges, pf[missing]), minlength=nb)[:nb]
     pose = [min(frame.height_m, 5.0), frame.pitch_rad, float(ground.score)]
-    near = _nearest(fwd[obst], spec.nearest_px, 3.0) + _nearest(pf[missing], spec.nearest_px, 3.0)
+    lo, hi = spec.nearest_range_m
+    near = (np.clip((np.array(_nearest(fwd[obst], spec.nearest_px, hi)
+                              + _nearest(pf[missing], spec.nearest_px, hi)) - lo) / (hi - lo), 0, 1)
+            if spec.nearest_px else np.zeros(0))
     return np.concatenate([np.sqrt(out / area).ravel(), pose, near]).astype(np.float32)
 
 
