@@ -254,7 +254,7 @@ GROUND2_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m
 
 #: The spec the shipped model uses: GROUND_SPEC, chosen by 10-fold validation on the training
 #: sets (models/MODEL_CARD.md: 94.0 % vs the corridor form's and the paper's per-row form's).
-DEFAULT_SPEC = GROUND_SPEC
+DEFAULT_SPEC = GROUND2_SPEC
 
 
 def offline_mask(
