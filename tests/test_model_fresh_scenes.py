@@ -19,11 +19,12 @@ SHIPPED = REPO / "models" / "traversability.onnx"
 SEED = 4242
 SCENES = 60
 
-#: The issue's goals, at this set's granularity (30 blocked, 30 clear). Measured when the model
-#: was shipped (MODEL_CARD.md): accuracy 58/60, false go 1/30, verdict false go 0/30, false
-#: stop 2/30. The test fails if a change to the matcher, features, vetoes or model is worse.
-MIN_ACCURACY = 0.95
-MAX_FALSE_GO = 1 / 30  # <= 3 %: at most one blocked scene called traversable
+#: The issue's goals, at this set's granularity (30 blocked, 30 clear), tightened to what the
+#: shipped GROUND2_SPEC model measured (MODEL_CARD.md): accuracy 58/60, false go 0/30, verdict
+#: false go 0/30, false stop 2/30 (the first ground model: 58/60, 1/30, 0/30, 2/30). The test
+#: fails if a change to the matcher, features, vetoes or model is worse.
+MIN_ACCURACY = 58 / 60  # >= 95 %
+MAX_FALSE_GO = 0.0  # <= 3 %: no blocked scene called traversable
 MAX_VERDICT_FALSE_GO = 0.0  # <= 1 % of 30 blocked scenes: none
 MAX_VERDICT_FALSE_STOP = 0.10
 
@@ -53,7 +54,7 @@ def test_shipped_model_accuracy_and_false_go_on_fresh_scenes(fresh):
     false_go = float((go & ~y).sum() / (~y).sum())
     print(f"seed {SEED}, {len(y)} scenes: accuracy {accuracy:.3f}, false go {false_go:.3f}")
     assert (~y).sum() == SCENES // 2
-    assert accuracy >= MIN_ACCURACY
+    assert accuracy >= MIN_ACCURACY - 1e-9
     assert false_go <= MAX_FALSE_GO
 
 
