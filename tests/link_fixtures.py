@@ -8,6 +8,7 @@ temporary directory by :mod:`firmware_link.emulator`, its UART bridged to a pty 
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import subprocess
@@ -110,3 +111,132 @@ class HardwareTarget:
 
 
 TARGETS = {"sim": SimTarget, "firmware": FirmwareTarget, "hw": HardwareTarget}
+
+
+class PtyWire:
+    """The cable between a host and a base's pty, which a test can cut, join again, mute one
+    way or make noisy -- for a base whose pty it does not own (the C firmware under simavr).
+
+    The host opens ``path`` (a symlink to a fresh pty, moved on :meth:`join` like a re-plugged
+    adapter's name); a thread copies bytes between it and ``base_port``. :meth:`cut` closes the
+    host's side (its port reads EIO, as when a USB adapter is pulled) while the base keeps
+    running and sending into the void. ``mute_base`` drops what the base sends (its STATUS
+    stops reaching the host while it still receives). ``ber`` flips each bit, both ways, with
+    that probability. Every frame the base sends is decoded here too (``statuses`` with the
+    base's own clock, ``uptime_ms``), a logic analyser on its TX line, so timings during a cut
+    can be judged on the base's clock; ``host_frames`` is every frame the host sent that
+    reached the base, with the wire's receive time (this process's monotonic clock)."""
+
+    def __init__(self, base_port: str, tmp: Path, ber: float = 0.0, seed: int = 0) -> None:
+        import threading
+        import tty
+
+        import numpy as np
+
+        from firmware_link import protocol as P
+
+        self._P = P
+        self.base_fd = os.open(base_port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(self.base_fd)
+        self.path = Path(tmp) / "wire"
+        self.ber = ber
+        self.mute_base = False
+        self._rng = np.random.default_rng(seed)
+        self._from_base, self._from_host = P.Decoder(), P.Decoder()
+        self.statuses: list = []
+        self.host_frames: list[tuple[float, int]] = []
+        self.flipped = 0
+        self._lock = threading.Lock()
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._stop = threading.Event()
+        self.join()
+        self._thread = threading.Thread(target=self._run, name="pty-wire", daemon=True)
+        self._thread.start()
+
+    def join(self) -> None:
+        """A new host side (a fresh pty) behind ``path``."""
+        import tty
+
+        m, s = os.openpty()
+        tty.setraw(s)  # raw like a serial port; our slave fd stays open: no EIO before the host
+        os.set_blocking(m, False)
+        tmp = self.path.with_suffix(".new")
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        os.symlink(os.ttyname(s), tmp)
+        with self._lock:
+            self._master, self._slave = m, s
+        os.replace(tmp, self.path)
+
+    def cut(self) -> None:
+        """Pull the cable: the host's port goes away; the base hears nothing from now on."""
+        with self._lock:
+            fds, self._master, self._slave = (self._master, self._slave), None, None
+        for fd in fds:
+            if fd is not None:
+                os.close(fd)
+
+    def _noise(self, data: bytes) -> bytes:
+        if self.ber <= 0 or not data:
+            return data
+        import numpy as np
+
+        flips = self._rng.random((len(data), 8)) < self.ber
+        if not flips.any():
+            return data
+        self.flipped += int(flips.sum())
+        mask = np.packbits(flips, axis=1).ravel()
+        return (np.frombuffer(data, np.uint8) ^ mask).tobytes()
+
+    def _decode_base(self, data: bytes) -> None:
+        for item in self._from_base.feed(data):
+            if isinstance(item, self._P.Frame) and item.type == self._P.MsgType.STATUS:
+                with contextlib.suppress(Exception):
+                    self.statuses.append(item.message())
+
+    def _decode_host(self, data: bytes, t: float) -> None:
+        for item in self._from_host.feed(data):
+            if isinstance(item, self._P.Frame):
+                self.host_frames.append((t, int(item.type)))
+
+    def _run(self) -> None:
+        import select
+        import time
+
+        while not self._stop.is_set():
+            with self._lock:
+                master = self._master
+            fds = [self.base_fd] + ([master] if master is not None else [])
+            try:
+                ready, _, _ = select.select(fds, [], [], 0.01)
+            except (OSError, ValueError):
+                continue  # the host side was closed under us: next round
+            for fd in ready:
+                try:
+                    data = os.read(fd, 4096)
+                except (BlockingIOError, InterruptedError):
+                    continue
+                except OSError:
+                    data = b""
+                if not data:
+                    continue
+                if fd == self.base_fd:
+                    self._decode_base(data)
+                    with self._lock:
+                        out = None if self.mute_base else self._master
+                        if out is not None:
+                            with contextlib.suppress(OSError):
+                                os.write(out, self._noise(data))
+                else:
+                    data = self._noise(data)
+                    self._decode_host(data, time.monotonic())
+                    with contextlib.suppress(OSError):
+                        os.write(self.base_fd, data)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(1)
+        self.cut()
+        with contextlib.suppress(OSError):
+            os.close(self.base_fd)

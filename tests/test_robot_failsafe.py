@@ -567,3 +567,64 @@ def test_firmware_reboot_is_detected_and_the_mission_resent(approach, classifier
         link.close()
         camera.close()
         target.close()
+
+
+@contextlib.contextmanager
+def _firmware_on_a_wire(tmp_path, **wire_kw):
+    """The C firmware under simavr behind a :class:`link_fixtures.PtyWire` the test controls;
+    yields ``(target, wire)``."""
+    from link_fixtures import PtyWire
+
+    target = _target("firmware")
+    wire = PtyWire(target.emu.port_path, tmp_path, **wire_kw)
+    try:
+        yield target, wire
+    finally:
+        wire.close()
+        target.close()
+
+
+@pytest.mark.firmware
+@pytest.mark.parametrize("rearm", ["never", "healthy"])
+def test_firmware_link_cut_fails_safe_and_reconnect_follows_the_rearm_policy(rearm, approach,
+                                                                             classifier, tmp_path):
+    """The C firmware under simavr: the host's pty is closed mid-mission (the base keeps
+    running); the deadman is judged on the firmware's own STATUS clock, seen on its TX line."""
+    deadman = DEADMAN_MS
+    with _firmware_on_a_wire(tmp_path) as (_target_, wire):
+        camera = ClearView(approach)
+        link = open_link(f"serial://{wire.path}")
+        try:
+            loop = _loop(camera, link, classifier, deadman_ms=deadman, rearm=rearm,
+                         rearm_after_s=0.5)
+            loop.start(_pattern())
+            assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
+            cut_at = time.monotonic()
+            wire.cut()
+            assert _step_until(loop, lambda: not link.health.connected and
+                               time.monotonic() - cut_at > (deadman + 300) / 1000, 5.0)
+            assert loop.records[-1].command == "stop" and "link" in loop.records[-1].reason
+            during = list(wire.statuses)
+            assert during[-1].state == State.FAILSAFE and during[-1].faults & P.Fault.DEADMAN
+            lo, hi = _deadman_on_base_clock(during, deadman)
+            print(f"firmware link cut: deadman fired {lo}..{hi} ms after the last frame it "
+                  f"received, on its clock (deadman {deadman} ms)")
+            boot = link.boot_id
+            wire.join()
+            assert _step_until(loop, lambda: link.health.connected and loop.failsafe_events, 5.0)
+            ev = loop.failsafe_events[-1]
+            assert "deadman" in ev.cause
+            assert link.reboots == 0 and link.boot_id == boot  # the same base, not a reboot
+            if rearm == "never":
+                _step_until(loop, lambda: False, 1.5)
+                assert _base_state(link) == State.FAILSAFE and loop.failsafe_latched
+                assert ev.rearmed_t is None and "not re-armed" in ev.action
+                assert all(r.command == "stop" for r in loop.records[-5:])
+            else:
+                assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 5.0)
+                assert ev.rearmed_t is not None and ev.rearmed_t - ev.t >= 0.5
+                st, _ = link.status_age()
+                assert st.legs == 4 and not st.faults & P.Fault.DEADMAN  # the pattern kept
+        finally:
+            link.close()
+            camera.close()
