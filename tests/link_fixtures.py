@@ -141,11 +141,13 @@ class PtyWire:
         self.path = Path(tmp) / "wire"
         self.ber = ber
         self.mute_base = False
-        self._rng = np.random.default_rng(seed)
+        # one generator per direction: where the flips fall is fixed by the seed and the byte
+        # count of that direction, not by how the two streams interleave in time
+        self._rng = {d: np.random.default_rng([seed, i]) for i, d in enumerate(("to_host", "to_base"))}
+        self.flipped_to = {"to_host": 0, "to_base": 0}
         self._from_base, self._from_host = P.Decoder(), P.Decoder()
         self.statuses: list = []
         self.host_frames: list[tuple[float, int]] = []
-        self.flipped = 0
         self._lock = threading.Lock()
         self._master: int | None = None
         self._slave: int | None = None
@@ -177,15 +179,19 @@ class PtyWire:
             if fd is not None:
                 os.close(fd)
 
-    def _noise(self, data: bytes) -> bytes:
+    @property
+    def flipped(self) -> int:
+        return sum(self.flipped_to.values())
+
+    def _noise(self, data: bytes, way: str) -> bytes:
         if self.ber <= 0 or not data:
             return data
         import numpy as np
 
-        flips = self._rng.random((len(data), 8)) < self.ber
+        flips = self._rng[way].random((len(data), 8)) < self.ber
         if not flips.any():
             return data
-        self.flipped += int(flips.sum())
+        self.flipped_to[way] += int(flips.sum())
         mask = np.packbits(flips, axis=1).ravel()
         return (np.frombuffer(data, np.uint8) ^ mask).tobytes()
 
@@ -227,9 +233,9 @@ class PtyWire:
                         out = None if self.mute_base else self._master
                         if out is not None:
                             with contextlib.suppress(OSError):
-                                os.write(out, self._noise(data))
+                                os.write(out, self._noise(data, "to_host"))
                 else:
-                    data = self._noise(data)
+                    data = self._noise(data, "to_base")
                     self._decode_host(data, time.monotonic())
                     with contextlib.suppress(OSError):
                         os.write(self.base_fd, data)

@@ -544,13 +544,15 @@ def test_same_seed_same_decisions_on_an_idle_and_a_loaded_machine(tmp_path):
 
 
 @pytest.mark.firmware
-def test_firmware_reboot_is_detected_and_the_mission_resent(approach, classifier):
-    """The C firmware under simavr, reset button pressed mid-mission (rearm = healthy)."""
+@pytest.mark.parametrize("rearm", ["never", "healthy"])
+def test_firmware_reboot_is_detected_and_the_mission_resent_per_policy(rearm, approach,
+                                                                       classifier):
+    """The C firmware under simavr, reset button pressed mid-mission."""
     target = _target("firmware")
     camera = ClearView(approach)
     link = open_link(target.url)
     try:
-        loop = _loop(camera, link, classifier, rearm="healthy", rearm_after_s=0.5)
+        loop = _loop(camera, link, classifier, rearm=rearm, rearm_after_s=0.5)
         loop.start(_pattern())
         assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
         boot = link.boot_id
@@ -559,6 +561,13 @@ def test_firmware_reboot_is_detected_and_the_mission_resent(approach, classifier
         assert link.reboots == 1 and link.boot_id != boot
         assert "rebooted" in loop.failsafe_events[-1].cause
         assert any(r.command == "stop" and not r.healthy for r in loop.records[-3:])
+        if rearm == "never":
+            _step_until(loop, lambda: False, 1.5)
+            st, _ = link.status_age()
+            assert st.state == State.FAILSAFE and st.legs == 0 and st.boot_id == link.boot_id
+            assert loop.failsafe_latched and loop.failsafe_events[-1].rearmed_t is None
+            assert all(r.command == "stop" for r in loop.records[-5:])
+            return
         assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 8.0)
         st, _ = link.status_age()
         assert st.legs == 4 and st.boot_id == link.boot_id  # the pattern was sent to the new boot
@@ -625,6 +634,131 @@ def test_firmware_link_cut_fails_safe_and_reconnect_follows_the_rearm_policy(rea
                 assert ev.rearmed_t is not None and ev.rearmed_t - ev.t >= 0.5
                 st, _ = link.status_age()
                 assert st.legs == 4 and not st.faults & P.Fault.DEADMAN  # the pattern kept
+        finally:
+            link.close()
+            camera.close()
+
+
+@contextlib.contextmanager
+def _firmware_searching_loop(folder: Path, classifier, tmp_path, wire_kw=None, **cfg):
+    """:func:`_searching_loop` with the C firmware behind a wire: yields ``(loop, link, wire,
+    camera)`` with the firmware running the pattern."""
+    with _firmware_on_a_wire(tmp_path, **(wire_kw or {})) as (_t, wire):
+        link = open_link(f"serial://{wire.path}")
+        camera = ClearView(folder)
+        try:
+            loop = _loop(camera, link, classifier, **cfg)
+            loop.start(_pattern())
+            assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
+            yield loop, link, wire, camera
+        finally:
+            link.close()
+            camera.close()
+
+
+def _first_stop_on_the_wire(wire, after: float) -> float | None:
+    return next((t for t, typ in list(wire.host_frames) if t > after and typ == P.MsgType.STOP),
+                None)
+
+
+@pytest.mark.firmware
+def test_firmware_frozen_host_process_lets_the_deadman_fire(approach, tmp_path):
+    """SIGSTOP on a ``stereotrav run`` process driving the C firmware: judged on the firmware's
+    STATUS clock (its ``uptime_ms`` and ``rx_frames``)."""
+    deadman = DEADMAN_MS
+    with _firmware_on_a_wire(tmp_path) as (_t, wire):
+        host = start_replay_host(approach, str(wire.path), tmp_path / "run", deadman)
+        try:
+            end = time.monotonic() + 90
+            while time.monotonic() < end and host.poll() is None and not any(
+                    s.state != State.FAILSAFE for s in list(wire.statuses)):
+                time.sleep(0.05)
+            assert host.poll() is None, host.stderr.read().decode()
+            time.sleep(1.0)  # the loop running, the base under its control
+            assert wire.statuses[-1].state != State.FAILSAFE
+            frozen = time.monotonic()
+            host.send_signal(signal.SIGSTOP)
+            time.sleep((deadman + 400) / 1000)
+            sent = [t for t, _ in list(wire.host_frames)]
+            assert sent[-1] - frozen <= 0.02  # nothing but frames already on the wire
+            lo, hi = _deadman_on_base_clock(list(wire.statuses), deadman)
+            print(f"firmware, frozen host: deadman fired {lo}..{hi} ms after the last frame it "
+                  f"received, on its clock (deadman {deadman} ms)")
+        finally:
+            host.send_signal(signal.SIGKILL)
+            host.wait(5)
+
+
+@pytest.mark.firmware
+def test_firmware_status_stopped_while_it_still_receives_stops_within_link_timeout(
+        approach, classifier, tmp_path):
+    with _firmware_searching_loop(approach, classifier, tmp_path,
+                                  link_timeout=0.3) as (loop, link, wire, camera):
+        wire.mute_base = True  # the firmware goes on receiving; its STATUS no longer arrives
+        muted = time.monotonic()
+        t_steps = []
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end and _first_stop_on_the_wire(wire, muted) is None:
+            a = time.monotonic()
+            loop.step()
+            t_steps.append(time.monotonic() - a)
+        stopped = _first_stop_on_the_wire(wire, muted)
+        assert stopped is not None, "no STOP 3 s after STATUS stopped arriving"
+        last_status = link._status_time
+        frame = max(t_steps)
+        assert stopped - last_status <= 0.3 + frame, (stopped - last_status, frame)
+        assert "link" in loop.records[-1].reason
+        _step_until(loop, lambda: False, 0.3)
+        st = wire.statuses[-1]  # what the firmware says on its TX line (the host hears none)
+        assert st.state not in (State.SEARCHING, State.DRIVING, State.FAILSAFE), st
+        print(f"firmware, STATUS silence: STOP on the wire {(stopped - last_status) * 1e3:.0f} ms "
+              f"after the last STATUS arrived (link_timeout 300 ms, loop period {frame * 1e3:.0f} ms)")
+
+
+@pytest.mark.firmware
+def test_firmware_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(
+        approach, classifier, tmp_path):
+    with _firmware_searching_loop(approach, classifier, tmp_path,
+                                  camera_timeout=0.1) as (loop, link, wire, camera):
+        camera.stalled = True
+        last = camera.delivered_at
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and _first_stop_on_the_wire(wire, last) is None:
+            loop.step()
+        stopped = _first_stop_on_the_wire(wire, last)
+        assert stopped is not None, "no STOP 2 s after the camera stalled"
+        last_ms = sum(loop.records[-2].timings_ms.get(k, 0) for k in ("perception", "fusion"))
+        assert stopped - last <= 0.2, (stopped - last, f"last frame's perception {last_ms:.0f} ms")
+        assert "camera" in loop.records[-1].reason
+        _step_until(loop, lambda: False, 0.2)
+        assert _base_state(link) not in (State.SEARCHING, State.DRIVING)
+        print(f"firmware, camera stall: STOP on the wire {(stopped - last) * 1e3:.0f} ms after the "
+              f"last frame (its perception {last_ms:.0f} ms)")
+        camera.stalled = False
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 5.0)
+
+
+@pytest.mark.firmware
+def test_firmware_bit_errors_on_the_link_during_a_whole_mission(approach, classifier, tmp_path):
+    """1e-3 bit errors both ways between the host and the C firmware: the mission completes."""
+    with _firmware_on_a_wire(tmp_path, ber=1e-3, seed=3) as (_t, wire):
+        link = open_link(f"serial://{wire.path}")
+        camera = ClearView(approach)
+        try:
+            loop = _loop(camera, link, classifier)
+            loop.start(pattern_from_config(RobotConfig(spacing=0.3, legs=3, speed=0.3)))
+            end = time.monotonic() + 60
+            while not loop.done and time.monotonic() < end:
+                loop.step()
+            h = link.health
+            assert loop.done, (loop.records[-3:], h, loop.failsafe_events)
+            st = wire.statuses[-1]
+            # errors really happened, both ways
+            assert wire.flipped_to["to_base"] > 0 and wire.flipped_to["to_host"] > 0
+            assert h.crc_errors > 0 and st.crc_errors > 0
+            assert not loop.failsafe_events and st.state != State.FAILSAFE
+            print(f"firmware, bit errors: {wire.flipped_to} bits flipped, host CRC errors "
+                  f"{h.crc_errors}, firmware CRC errors {st.crc_errors}, mission done")
         finally:
             link.close()
             camera.close()
