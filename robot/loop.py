@@ -30,6 +30,7 @@ from .config import RobotConfig
 from .decision import DETOUR_MODES, Command, DecisionParams, Inputs, Mode, StopGoDecider
 from .health import StreamHealth
 from .pipeline import PerceptionOutput, PerceptionPipeline
+from .stall_guard import StallGuard
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +90,7 @@ class _Perceived(NamedTuple):
     read_ms: float                  # time spent waiting for the frame
     now: float                      # the loop's clock right after the read
     error: str | None               # why perception could not judge the frame
+    guard_stop: bool = False        # the stall guard sent STOP during this step's perception
 
 
 class RobotLoop:
@@ -110,6 +112,11 @@ class RobotLoop:
         Wall-clock bound on the camera wait in one step (default ``camera_timeout / 2``).
     wall : callable
         The wall clock the heartbeat cadence is kept on (the base's deadman runs on real time).
+    stall_guard : bool, optional
+        Watch the camera during perception and STOP at once if it stalls
+        (:class:`robot.stall_guard.StallGuard`). Default: on when both clocks are the real
+        monotonic clock and STATUS is not polled (not in lock-step simulation, and not through
+        a recorder, whose replay needs every camera read in the loop's thread).
     """
 
     def __init__(self, camera, link, pipeline: PerceptionPipeline, config: RobotConfig, *,
@@ -117,7 +124,8 @@ class RobotLoop:
                  decision: DecisionParams | None = None,
                  on_step: Callable[[StepRecord, PerceptionOutput | None], None] | None = None,
                  poll_status: bool = False, read_timeout_s: float | None = None,
-                 wall: Callable[[], float] = time.monotonic) -> None:
+                 wall: Callable[[], float] = time.monotonic,
+                 stall_guard: bool | None = None) -> None:
         self.camera = camera
         self.link = link
         self.pipeline = pipeline
@@ -135,12 +143,17 @@ class RobotLoop:
         self.camera_health = StreamHealth("camera", config.camera_timeout)
         self.link_health = StreamHealth("link", config.link_timeout)
         self.on_step = on_step
+        if stall_guard is None:
+            stall_guard = clock is time.monotonic and wall is time.monotonic and not poll_status
+        self.stall_guard = (StallGuard(camera, self._guard_stop, config.camera_timeout)
+                            if stall_guard else None)
         self.records: list[StepRecord] = []
         self.last_output: PerceptionOutput | None = None
         self._last_cmd: str | None = None
         self._last_send = -math.inf      # loop clock, for STOP repeats
         self._last_tx_wall = -math.inf   # wall clock, for the deadman
         self._status_seen = None
+        self._guard_stopped: float | None = None
         self.link_errors = 0
         self.perception_errors = 0
         self.failsafe_recoveries = 0
@@ -233,6 +246,10 @@ class RobotLoop:
         # FAILSAFE (the boot's): only STATUS sent after the ARM speaks for the armed base.
         self._pre_start_status = self.link.status_age()[0] if hasattr(self.link, "status_age") else None
 
+    def _guard_stop(self) -> None:
+        """The stall guard's one action (its thread): STOP, nothing else."""
+        self.link.stop()
+
     def safe_stop(self) -> None:
         """Stop the motors; used on exit, Ctrl-C and SIGTERM. Never raises."""
         try:
@@ -244,10 +261,17 @@ class RobotLoop:
     def _read_frame(self, timeout: float):
         """Wait up to ``timeout`` wall seconds for a frame, heartbeating between slices."""
         end = self.wall() + timeout
+        guard = self.stall_guard
         while True:
             left = end - self.wall()
             try:
-                frame = self.camera.read(timeout=max(0.0, min(READ_SLICE_S, left)))
+                frame = guard.take() if guard is not None else None
+                if frame is None and guard is not None and guard.reading:
+                    # the guard's read outlived perception: never two readers at once
+                    guard.wait_read(max(0.0, min(READ_SLICE_S, left)))
+                    frame = guard.take()
+                elif frame is None:
+                    frame = self.camera.read(timeout=max(0.0, min(READ_SLICE_S, left)))
             except EndOfStream:
                 self.camera_ended = True
                 return None
@@ -354,7 +378,7 @@ class RobotLoop:
                 # base runs the pattern, every fuse_every-th frame keeps it fresh.
                 fuse = (self.decider.mode is not Mode.SEARCHING
                         or frame.seq % max(cfg.fuse_every, 1) == 0)
-                out = self.pipeline.process(frame, fuse=fuse)
+                out = self._process(frame, fuse, host_time, timeout)
                 self.camera_health.update(stamp, valid=True)
             except (PerceptionError, ModelError) as exc:  # also FeatureError
                 # A frame perception cannot judge is a bad input, not the end of the mission:
@@ -363,11 +387,31 @@ class RobotLoop:
                 perception_error = f"perception: {type(exc).__name__}: {exc}"
                 log.warning("%s", perception_error)
                 self.camera_health.update(stamp, valid=False)
+        guard_stop = self._guard_stopped is not None
+        if guard_stop:
+            # the guard's STOP is on the wire: the loop's state follows it before it decides
+            self._last_cmd, self._last_send = "stop", now
+            self._last_tx_wall = max(self._last_tx_wall, self._guard_stopped)
+            self._guard_stopped = None
         if out is not None:
             self.last_output = out
         if out is not None and out.fusion is not None and out.fusion.steering is not None:
             self._last_steer = out.fusion.steering
-        return _Perceived(seq, out, read_ms, now, perception_error)
+        return _Perceived(seq, out, read_ms, now, perception_error, guard_stop)
+
+    def _process(self, frame, fuse: bool, host_time, read_timeout: float):
+        """The pipeline on ``frame``, with the stall guard watching the camera meanwhile: it
+        STOPs when the loop's own read would have (no frame ``camera_timeout`` after this one,
+        or the longer wait a caller asked of this step)."""
+        guard = self.stall_guard
+        if guard is None:
+            return self.pipeline.process(frame, fuse=fuse)
+        guard.watch(host_time if host_time else time.monotonic(),
+                    max(self.cfg.camera_timeout, read_timeout))
+        try:
+            return self.pipeline.process(frame, fuse=fuse)
+        finally:
+            self._guard_stopped = guard.finish()
 
     def _judge_health(self, status, seen: _Perceived,
                       ) -> tuple[bool, list[str], tuple[float, float, float] | None]:
@@ -377,7 +421,9 @@ class RobotLoop:
         # looks like, so it makes the frame non-traversable (STOP, in :meth:`_decide`) while
         # still letting a detour rotate in place to look for a free heading; forward motion
         # needs a frame with ground that says go.
-        reasons = [r for r in (seen.error, self.camera_health.why_not(now),
+        guard = (f"camera: no frame for {self.cfg.camera_timeout:g} s during perception "
+                 "(stall guard sent STOP)" if seen.guard_stop else None)
+        reasons = [r for r in (seen.error, guard, self.camera_health.why_not(now),
                                self.link_health.why_not(now)) if r]
         if status is None and not any(r.startswith("link") for r in reasons):
             reasons.append("link: no fresh STATUS")

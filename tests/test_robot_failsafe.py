@@ -53,6 +53,7 @@ class ClearView(StereoSource):
         self.n = 0
         self.next_due = 0.0
         self.stalled = False
+        self.stall_after_next = False  # deliver one more frame, then stall
         self.delivered_at: float | None = None
 
     @property
@@ -70,6 +71,8 @@ class ClearView(StereoSource):
         self.n += 1
         self.next_due = time.monotonic() + self.period
         self.delivered_at = time.monotonic()
+        if self.stall_after_next:
+            self.stalled, self.stall_after_next = True, False
         return dataclasses.replace(f, seq=self.n, host_time=now())
 
 
@@ -226,29 +229,31 @@ def test_frozen_host_process_lets_the_deadman_fire(approach, tmp_path):
         base.close()
 
 
-def test_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(approach, classifier):
-    with _searching_loop(approach, classifier, camera_timeout=0.1) as (loop, link, base, camera):
+@pytest.mark.parametrize("kind", ["sim", pytest.param("firmware", marks=pytest.mark.firmware)])
+def test_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(kind, approach, classifier,
+                                                                    tmp_path):
+    """The STOP is timed where it passes the wire (this process's clock, like the camera's)."""
+    with _firmware_searching_loop(approach, classifier, tmp_path, kind=kind,
+                                  camera_timeout=0.1) as (loop, link, wire, camera):
         camera.stalled = True
         last = camera.delivered_at
-        stopped = None
         end = time.monotonic() + 2.0
-        while time.monotonic() < end:
+        while time.monotonic() < end and _first_stop_on_the_wire(wire, last) is None:
             loop.step()
-            with base.lock:
-                if base.core.state != State.SEARCHING:
-                    stopped = base.clock()
-                    break
+        stopped = _first_stop_on_the_wire(wire, last)
         assert stopped is not None, "still driving 2 s after the camera stalled"
-        # (the last frame's own processing is part of it: no check can run during it)
         last_ms = sum(loop.records[-2].timings_ms.get(k, 0) for k in ("perception", "fusion"))
         assert stopped - last <= 0.2, (stopped - last, f"last frame's perception {last_ms:.0f} ms")
         assert "camera" in loop.records[-1].reason
-        print(f"camera stall: STOP at the base {(stopped - last) * 1e3:.0f} ms after the last "
-              f"frame (its perception {last_ms:.0f} ms)")
+        _step_until(loop, lambda: False, 0.2)
+        assert _base_state(link) not in (State.SEARCHING, State.DRIVING)
+        print(f"{kind}, camera stall: STOP on the wire {(stopped - last) * 1e3:.0f} ms after the "
+              f"last frame (its perception {last_ms:.0f} ms)")
         camera.stalled = False
-        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 5.0), \
+        n = len(loop.records)
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 5.0), \
             [r.reason for r in loop.records[-5:]]
-        assert loop.records[-1].command == "go"
+        assert "go" in [r.command for r in loop.records[n:]]
 
 
 def test_status_stopped_while_the_base_still_receives_stops_within_link_timeout(approach, classifier):
@@ -579,13 +584,14 @@ def test_firmware_reboot_is_detected_and_the_mission_resent_per_policy(rearm, ap
 
 
 @contextlib.contextmanager
-def _firmware_on_a_wire(tmp_path, **wire_kw):
-    """The C firmware under simavr behind a :class:`link_fixtures.PtyWire` the test controls;
-    yields ``(target, wire)``."""
+def _firmware_on_a_wire(tmp_path, kind="firmware", **wire_kw):
+    """The C firmware under simavr (or the simulated base) behind a
+    :class:`link_fixtures.PtyWire` the test controls; yields ``(target, wire)``."""
     from link_fixtures import PtyWire
 
-    target = _target("firmware")
-    wire = PtyWire(target.emu.port_path, tmp_path, **wire_kw)
+    target = _target(kind)
+    port = target.emu.port_path if kind == "firmware" else target.base.port_path
+    wire = PtyWire(port, tmp_path, **wire_kw)
     try:
         yield target, wire
     finally:
@@ -640,10 +646,11 @@ def test_firmware_link_cut_fails_safe_and_reconnect_follows_the_rearm_policy(rea
 
 
 @contextlib.contextmanager
-def _firmware_searching_loop(folder: Path, classifier, tmp_path, wire_kw=None, **cfg):
-    """:func:`_searching_loop` with the C firmware behind a wire: yields ``(loop, link, wire,
-    camera)`` with the firmware running the pattern."""
-    with _firmware_on_a_wire(tmp_path, **(wire_kw or {})) as (_t, wire):
+def _firmware_searching_loop(folder: Path, classifier, tmp_path, wire_kw=None, kind="firmware",
+                             **cfg):
+    """:func:`_searching_loop` with the C firmware (or ``kind`` "sim") behind a wire: yields
+    ``(loop, link, wire, camera)`` with the base running the pattern."""
+    with _firmware_on_a_wire(tmp_path, kind, **(wire_kw or {})) as (_t, wire):
         link = open_link(f"serial://{wire.path}")
         camera = ClearView(folder)
         try:
@@ -716,29 +723,6 @@ def test_firmware_status_stopped_while_it_still_receives_stops_within_link_timeo
 
 
 @pytest.mark.firmware
-def test_firmware_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(
-        approach, classifier, tmp_path):
-    with _firmware_searching_loop(approach, classifier, tmp_path,
-                                  camera_timeout=0.1) as (loop, link, wire, camera):
-        camera.stalled = True
-        last = camera.delivered_at
-        end = time.monotonic() + 2.0
-        while time.monotonic() < end and _first_stop_on_the_wire(wire, last) is None:
-            loop.step()
-        stopped = _first_stop_on_the_wire(wire, last)
-        assert stopped is not None, "no STOP 2 s after the camera stalled"
-        last_ms = sum(loop.records[-2].timings_ms.get(k, 0) for k in ("perception", "fusion"))
-        assert stopped - last <= 0.2, (stopped - last, f"last frame's perception {last_ms:.0f} ms")
-        assert "camera" in loop.records[-1].reason
-        _step_until(loop, lambda: False, 0.2)
-        assert _base_state(link) not in (State.SEARCHING, State.DRIVING)
-        print(f"firmware, camera stall: STOP on the wire {(stopped - last) * 1e3:.0f} ms after the "
-              f"last frame (its perception {last_ms:.0f} ms)")
-        camera.stalled = False
-        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 5.0)
-
-
-@pytest.mark.firmware
 def test_firmware_bit_errors_on_the_link_during_a_whole_mission(approach, classifier, tmp_path):
     """1e-3 bit errors both ways between the host and the C firmware: the mission completes."""
     with _firmware_on_a_wire(tmp_path, ber=1e-3, seed=3) as (_t, wire):
@@ -762,3 +746,45 @@ def test_firmware_bit_errors_on_the_link_during_a_whole_mission(approach, classi
         finally:
             link.close()
             camera.close()
+
+
+@pytest.mark.parametrize("kind", ["sim", pytest.param("firmware", marks=pytest.mark.firmware)])
+def test_camera_stall_during_a_slow_perception_stops_within_200ms(kind, approach, classifier,
+                                                                  tmp_path):
+    """The stall begins while the loop is inside the last frame's perception, and that takes
+    350 ms (slower than one perception at load 18 here): the stall guard's STOP reaches the
+    wire within 200 ms of the last frame all the same; GO again only from the loop."""
+    slow_s = 0.35
+    with _firmware_searching_loop(approach, classifier, tmp_path, kind=kind,
+                                  camera_timeout=0.1) as (loop, link, wire, camera):
+        real = loop.pipeline.process
+
+        def slow(frame, **kw):
+            if frame.seq == camera.n and camera.stalled:  # the last frame before the stall
+                time.sleep(slow_s)
+            return real(frame, **kw)
+
+        loop.pipeline.process = slow
+        camera.stall_after_next = True
+        while not camera.stalled:
+            loop.step()
+        last = camera.delivered_at
+        rec = loop.step()  # (its perception: the last frame's, unless the read was before it)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and _first_stop_on_the_wire(wire, last) is None:
+            rec = loop.step()
+        stopped = _first_stop_on_the_wire(wire, last)
+        assert stopped is not None, "no STOP 2 s after the camera stalled"
+        sent = loop.stall_guard.sent_at - last
+        assert stopped - last <= 0.2, (stopped - last, f"handed to the link after {sent:.3f} s")
+        assert loop.stall_guard is not None and loop.stall_guard.stops == 1
+        assert rec.command == "stop" and "camera" in rec.reason, rec
+        _step_until(loop, lambda: False, 0.3)
+        assert _base_state(link) not in (State.SEARCHING, State.DRIVING)
+        assert all(r.command in ("stop", "none") for r in loop.records[-3:])
+        print(f"{kind}, camera stall in a {slow_s * 1e3:.0f} ms perception: STOP on the wire "
+              f"{(stopped - last) * 1e3:.0f} ms after the last frame (sent by the guard at {sent * 1e3:.0f} ms)")
+        camera.stalled = False
+        n = len(loop.records)
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 5.0)
+        assert "go" in [r.command for r in loop.records[n:]]  # the loop's GO, after good frames

@@ -65,6 +65,7 @@ class _Stalling(StereoSource):
     def __init__(self, inner, n: int) -> None:
         super().__init__()
         self.inner, self.n, self.stalled_at = inner, n, None
+        self.last_frame_at: float | None = None  # when the last frame was handed out
 
     @property
     def camera_info(self):
@@ -72,8 +73,11 @@ class _Stalling(StereoSource):
 
     def _read_internal(self, timeout):
         if self.n > 0:
-            self.n -= 1
-            return self.inner.read(timeout)
+            frame = self.inner.read(timeout)
+            if frame is not None:
+                self.n -= 1
+                self.last_frame_at = time.monotonic()
+            return frame
         if self.stalled_at is None:
             self.stalled_at = time.monotonic()
         time.sleep(timeout or 0)
@@ -83,31 +87,38 @@ class _Stalling(StereoSource):
         self.inner.close()
 
 
-def test_stalled_camera_stops_the_base_within_200_ms(approach, classifier):
+def test_stalled_camera_stops_the_base_within_200_ms(approach, classifier, tmp_path):
+    from link_fixtures import PtyWire
+    from firmware_link.protocol import MsgType
+
     camera = _Stalling(open_camera(f"replay://{approach}?loop=1"), n=4)
-    link = open_link("pty://")
-    base = link.sim_base
+    base = SimBase.on_pty().start()
+    wire = PtyWire(base.port_path, tmp_path)  # the STOP is timed where it passes the wire
+    link = open_link(f"serial://{wire.path}")
     try:
         loop = _loop(camera, link, classifier, camera_timeout=0.15)
         loop.start(_pattern())
-        for _ in range(4):
+        searching = False
+        while camera.stalled_at is None:  # the frames, then the stall (perhaps mid-perception)
             loop.step(read_timeout=1.0)
-        with base.lock:
-            assert base.core.state == State.SEARCHING
-        # The last frame was delivered: from now on the camera is silent.
-        t_last = time.monotonic()
-        stopped_at = None
-        while time.monotonic() - t_last < 1.0:
-            loop.step()
             with base.lock:
-                if base.core.state != State.SEARCHING:
-                    stopped_at = time.monotonic()
-                    break
-        assert stopped_at is not None, "base still driving 1 s after the camera stalled"
-        assert stopped_at - t_last <= 0.2, stopped_at - t_last
+                searching |= base.core.state == State.SEARCHING
+        end = time.monotonic() + 1.0
+        stop = None
+        while stop is None and time.monotonic() < end:
+            loop.step()
+            stop = next((t for t, typ in list(wire.host_frames)
+                         if t > camera.last_frame_at and typ == MsgType.STOP), None)
+        assert searching, "the base never ran the pattern on the good frames"
+        assert stop is not None, "no STOP 1 s after the camera stalled"
+        assert stop - camera.last_frame_at <= 0.2, stop - camera.last_frame_at
         assert "camera" in loop.records[-1].reason
+        with base.lock:
+            assert base.core.state != State.SEARCHING
     finally:
         link.close()
+        wire.close()
+        base.close()
         camera.close()
 
 

@@ -1,0 +1,125 @@
+"""The camera's watch while the loop is inside perception: a camera stall is answered with STOP
+on the wire within ``camera_timeout`` of the last frame, however long that frame's perception
+takes on a loaded machine.
+
+While :meth:`RobotLoop.step` runs the pipeline on a frame, nothing in the loop's thread can look
+at the camera; at load 15-18 one frame's perception took 200-270 ms, so a stall that began just
+after that frame was answered only after it (the 200 ms promise missed). The guard does the
+camera wait for the loop during perception only: it reads at most one frame ahead (kept for the
+loop's next step, so no frame is dropped or reordered) and, if none has arrived when the last
+one is ``camera_timeout`` old, sends one STOP.
+
+Why a helper thread may do this and nothing else (the rule is: liveness only from the loop):
+
+- It can only stop the base: it sends STOP and nothing else (no GO, DRIVE, HEARTBEAT, ARM).
+  The loop learns of it before it decides (:meth:`StallGuard.finish` joins the guard first)
+  and drops to STOPPED: GO again needs ``resume_frames`` good frames, decided by the loop.
+- It cannot keep a hung loop's base alive: it acts only while a perception call is running
+  and sends at most one STOP per call, so a loop that hangs in perception gives the base at
+  most one extra valid frame; the deadman still latches FAILSAFE (at most ``camera_timeout``
+  later, with the motors already off from that STOP).
+- It judges the camera, not the loop: a slow perception with a live camera finds a frame
+  waiting and sends nothing, so a loaded machine is not turned into a stopped robot.
+
+It reads its own monotonic clock (never the loop's injected clocks) and is used only on real
+time (see ``RobotLoop(stall_guard=...)``): in lock-step simulation and in a recorded run's
+replay the camera is read from the loop's thread alone.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+log = logging.getLogger(__name__)
+
+#: The guard's camera reads are this long (s): how late after ``camera_timeout`` its STOP can be.
+SLICE_S = 0.01
+
+
+class StallGuard:
+    """Watches ``camera`` between :meth:`watch` and :meth:`finish` (one perception call), in a
+    thread of its own for that call (none is left running between steps)."""
+
+    def __init__(self, camera, stop: Callable[[], object], timeout_s: float) -> None:
+        self.camera, self._stop_fn, self.timeout_s = camera, stop, timeout_s
+        self._lock = threading.Lock()
+        self._watching = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._frame = None
+        self._error: BaseException | None = None
+        self._stopped_at: float | None = None
+        self.stops = 0
+        self.sent_at: float | None = None  # when the last STOP was handed to the link
+
+    @property
+    def reading(self) -> bool:
+        """A guard read is still in progress (the loop must not read the camera itself)."""
+        if self._thread is not None and not self._thread.is_alive():
+            self._thread = None
+        return self._thread is not None
+
+    def watch(self, last_arrival: float, timeout_s: float | None = None) -> None:
+        """The loop enters perception; the frame it holds arrived at ``last_arrival``. STOP if
+        no frame follows within ``timeout_s`` of it (default: the guard's ``timeout_s``)."""
+        if self.reading or self._frame is not None or self._error is not None:
+            return  # a read-ahead frame is waiting: the camera is not stalled
+        self._stopped_at = None
+        self._watching.set()
+        limit = self.timeout_s if timeout_s is None else timeout_s
+        self._thread = threading.Thread(target=self._watch, args=(last_arrival, limit),
+                                        name="stall-guard", daemon=True)
+        self._thread.start()
+
+    def finish(self) -> float | None:
+        """The loop left perception: end the watch; returns when the guard sent STOP
+        (monotonic), or None. No STOP can leave the guard after this returns (a STOP being
+        sent is waited for); a read still in progress finishes on its own (:meth:`wait_read`)."""
+        with self._lock:
+            self._watching.clear()
+            stopped, self._stopped_at = self._stopped_at, None
+        return stopped
+
+    def wait_read(self, timeout: float) -> None:
+        """Wait up to ``timeout`` for the guard's read in progress (the loop heartbeats between)."""
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def take(self):
+        """The frame read ahead (or the camera's exception, raised here), once; else None."""
+        if self.reading:
+            return None
+        frame, err = self._frame, self._error
+        self._frame = self._error = None
+        if err is not None:
+            raise err
+        return frame
+
+    def _watch(self, last: float, limit: float) -> None:
+        while self._watching.is_set():
+            # read up to the moment the STOP is due (then in slices): no slice of lateness
+            left = last + limit - time.monotonic()
+            wait = left if self._stopped_at is None and left > 0 else SLICE_S
+            try:
+                frame = self.camera.read(timeout=min(wait, 0.25))
+            except Exception as exc:  # noqa: BLE001 - handed to the loop, raised in its thread
+                self._error = exc
+                return
+            if frame is not None:
+                self._frame = frame
+                return
+            if self._stopped_at is None and time.monotonic() - last >= limit:
+                with self._lock:  # finish() cannot pass while a STOP is on its way
+                    if not self._watching.is_set():
+                        return
+                    self.sent_at = time.monotonic()
+                    try:
+                        self._stop_fn()
+                    except Exception as exc:  # noqa: BLE001 - the loop's own STOP follows anyway
+                        log.warning("stall guard: STOP failed: %s", exc)
+                    self._stopped_at = time.monotonic()
+                self.stops += 1
+                log.warning("camera: no frame for %.0f ms during perception: STOP sent",
+                            (time.monotonic() - last) * 1e3)
