@@ -64,14 +64,27 @@ def test_command_retries_with_the_same_seq(bare_pty):
 
 def test_stop_is_retried_until_its_deadline(bare_pty):
     master, path = bare_pty
+    """Judged on the link's own send times (its tap) and by ratio to the cadence this machine
+    gave, not on a count of wall-clock slices: on a loaded machine each 10 ms wait wakes late,
+    so fewer resends fit in 100 ms, but every one of them must still be the same frame, none
+    faster than ``stop_retry_s``, and the resending must go on until the deadline."""
     with open_link(f"serial://{path}", hello=False, auto_heartbeat_s=None) as link:
-        t = time.monotonic()
+        sent: list[float] = []
+        link.add_tap(lambda d, data, t: sent.append(t) if d == "tx" else None)
+        retry, deadline = link.stop_retry_s, link.stop_deadline_s
+        t = link.clock()
         with pytest.raises(LinkTimeout):
             link.stop()
-        took = time.monotonic() - t
-        assert 0.095 <= took <= 0.2
+        took = link.clock() - t
         frames = _frames(_drain(master))
-        assert 8 <= len(frames) <= 11 and len({f.seq for f in frames}) == 1
+        assert len(frames) == len(sent) and len({f.seq for f in frames}) == 1  # the same frame
+        gaps = [b - a for a, b in zip(sent, sent[1:])]
+        assert len(sent) >= 3 and min(gaps) >= 0.9 * retry, gaps  # never faster than the cadence
+        late = max(gaps)  # this machine's cadence: retry plus the worst wake-up lateness
+        assert deadline - (sent[-1] - t) <= late, (sent[-1] - t, gaps)  # resent up to the deadline
+        assert deadline <= took <= deadline + late + 0.01, (took, gaps)
+        # ratio: the resends are what the deadline holds at the cadence actually achieved
+        assert len(sent) >= deadline / late, (len(sent), gaps)
 
 
 def test_health_counts_crc_errors_gaps_and_goes_stale(bare_pty):

@@ -42,8 +42,9 @@ def bench_soak(argv: list[str] | None = None) -> int:
         ap.error("--frames must be at least twice --window")
     cv2.setNumThreads(1)
     camera, pipe = _memory_camera()
-    loop, lat, rss, fds, wall = _soak(camera, pipe, args.frames, args.window)
-    _report(loop, lat, rss, fds, wall, args.frames, args.window)
+    load0 = os.getloadavg()[0]
+    loop, lat, cpu, rss, fds, wall = _soak(camera, pipe, args.frames, args.window)
+    _report(loop, lat, cpu, rss, fds, wall, args.frames, args.window, load0)
     return 0
 
 
@@ -83,7 +84,9 @@ def _memory_camera():
 
 def _soak(camera, pipe, n_frames: int, window: int):
     """Run the loop against the simulated base on a pty for ``n_frames`` steps; ``(loop, step
-    latencies, RSS samples, fd samples, wall seconds)``, a sample every 100 steps."""
+    latencies, step CPU times, RSS samples, fd samples, wall seconds)``, a sample every 100
+    steps. The CPU time (this process's, all its threads) is what a step costs whatever else
+    the machine runs; the latency adds the time other processes held the cores."""
     from firmware_link import open_link
 
     from ..config import RobotConfig
@@ -94,15 +97,17 @@ def _soak(camera, pipe, n_frames: int, window: int):
     cfg = RobotConfig(spacing=2.0, legs=64, blocked_timeout=1000.0, deadman_ms=2000)
     loop = RobotLoop(camera, link, pipe, cfg)
     lat: list[float] = []
+    cpu: list[float] = []
     rss: list[float] = []
     fds: list[int] = []
     t_start = time.monotonic()
     try:
         loop.start(pattern_from_config(cfg))
         for i in range(n_frames):
-            a = time.perf_counter()
+            a, c = time.perf_counter(), time.process_time()
             loop.step()
             lat.append(time.perf_counter() - a)
+            cpu.append(time.process_time() - c)
             if i % 100 == 99:
                 rss.append(_rss_mb())
                 fds.append(_fds())
@@ -111,11 +116,11 @@ def _soak(camera, pipe, n_frames: int, window: int):
     finally:
         loop.safe_stop()
         link.close()
-    return loop, lat, rss, fds, time.monotonic() - t_start
+    return loop, lat, cpu, rss, fds, time.monotonic() - t_start
 
 
-def _report(loop, lat: list[float], rss: list[float], fds: list[int], wall: float,
-            n_frames: int, window: int) -> None:
+def _report(loop, lat: list[float], cpu: list[float], rss: list[float], fds: list[int],
+            wall: float, n_frames: int, window: int, load0: float = float("nan")) -> None:
     """The first ``window`` steps against the last: memory, descriptors, latency."""
     w = window
     first, last = np.asarray(lat[:w]) * 1e3, np.asarray(lat[-w:]) * 1e3
@@ -125,12 +130,18 @@ def _report(loop, lat: list[float], rss: list[float], fds: list[int], wall: floa
     p50a, p99a, p50b, p99b = (float(np.percentile(first, 50)), float(np.percentile(first, 99)),
                               float(np.percentile(last, 50)), float(np.percentile(last, 99)))
     print(f"soak: {n_frames} loop steps in {wall:.0f} s ({n_frames / wall:.1f} steps/s), "
-          f"load average {os.getloadavg()[0]:.1f} (machine shared)")
+          f"load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end "
+          f"(machine shared)")
     print(f"  resident memory: {rss[0]:.1f} MB after 100 steps, {rss[-1]:.1f} MB at the end; "
           f"growth after the first {w} steps {rss_growth:+.1f} MB (goal < 20 MB)")
     print(f"  open file descriptors: {fds[0]} -> {fds[-1]} (growth {fd_growth:+d}; goal 0)")
     print(f"  step latency first {w}: p50 {p50a:.1f} ms, p99 {p99a:.1f} ms; last {w}: "
           f"p50 {p50b:.1f} ms, p99 {p99b:.1f} ms; p99 ratio last/first {p99b / p99a:.2f} "
           f"(goal within 1.20)")
+    ca, cb = np.asarray(cpu[:w]) * 1e3, np.asarray(cpu[-w:]) * 1e3
+    c99a, c99b = float(np.percentile(ca, 99)), float(np.percentile(cb, 99))
+    print(f"  step CPU time (not counting other processes): first {w}: p50 "
+          f"{np.percentile(ca, 50):.1f} ms, p99 {c99a:.1f} ms; last {w}: p50 "
+          f"{np.percentile(cb, 50):.1f} ms, p99 {c99b:.1f} ms; p99 ratio {c99b / c99a:.2f}")
     print(f"  link errors {loop.link_errors}, FAILSAFE events {len(loop.failsafe_events)}, "
           f"stops {loop.decider.stops}")
