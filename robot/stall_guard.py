@@ -5,9 +5,10 @@ takes on a loaded machine.
 While :meth:`RobotLoop.step` runs the pipeline on a frame, nothing in the loop's thread can look
 at the camera; at load 15-18 one frame's perception took 200-270 ms, so a stall that began just
 after that frame was answered only after it (the 200 ms promise missed). The guard does the
-camera wait for the loop during perception only: it reads at most one frame ahead (kept for the
-loop's next step, so no frame is dropped or reordered) and, if none has arrived when the last
-one is ``camera_timeout`` old, sends one STOP.
+camera wait for the loop during perception only, and only once perception has outlasted
+``camera_timeout``: then it reads the camera (so a perception shorter than that changes nothing);
+a frame that has arrived is kept for the loop's next step (which still prefers a newer one, as a
+live camera's newest-frame queue gives it), and if none has, it sends one STOP.
 
 Why a helper thread may do this and nothing else (the rule is: liveness only from the loop):
 
@@ -47,6 +48,7 @@ class StallGuard:
         self.camera, self._stop_fn, self.timeout_s = camera, stop, timeout_s
         self._lock = threading.Lock()
         self._watching = threading.Event()
+        self._done = threading.Event()
         self._thread: threading.Thread | None = None
         self._frame = None
         self._error: BaseException | None = None
@@ -67,6 +69,7 @@ class StallGuard:
         if self.reading or self._frame is not None or self._error is not None:
             return  # a read-ahead frame is waiting: the camera is not stalled
         self._stopped_at = None
+        self._done.clear()
         self._watching.set()
         limit = self.timeout_s if timeout_s is None else timeout_s
         self._thread = threading.Thread(target=self._watch, args=(last_arrival, limit),
@@ -77,6 +80,7 @@ class StallGuard:
         """The loop left perception: end the watch; returns when the guard sent STOP
         (monotonic), or None. No STOP can leave the guard after this returns (a STOP being
         sent is waited for); a read still in progress finishes on its own (:meth:`wait_read`)."""
+        self._done.set()
         with self._lock:
             self._watching.clear()
             stopped, self._stopped_at = self._stopped_at, None
@@ -88,29 +92,39 @@ class StallGuard:
             self._thread.join(timeout)
 
     def take(self):
-        """The frame read ahead (or the camera's exception, raised here), once; else None."""
+        """The frame read ahead (or the camera's exception, raised here), once; else None.
+        A newer frame already waiting wins (as from a live camera's newest-frame queue; the
+        older one counts as dropped); an error on that read is raised by the next call."""
         if self.reading:
             return None
         frame, err = self._frame, self._error
         self._frame = self._error = None
         if err is not None:
             raise err
-        return frame
+        if frame is None:
+            return None
+        try:
+            newer = self.camera.read(timeout=0.0)
+        except Exception as exc:  # noqa: BLE001 - e.g. EndOfStream: the loop sees it next read
+            self._error, newer = exc, None
+        return frame if newer is None else newer
 
     def _watch(self, last: float, limit: float) -> None:
+        # nothing to do (and no camera read) unless perception outlasts the camera's timeout
+        if self._done.wait(max(0.0, last + limit - time.monotonic())):
+            return
+        first = True
         while self._watching.is_set():
-            # read up to the moment the STOP is due (then in slices): no slice of lateness
-            left = last + limit - time.monotonic()
-            wait = left if self._stopped_at is None and left > 0 else SLICE_S
-            try:
-                frame = self.camera.read(timeout=min(wait, 0.25))
+            try:  # at the deadline, as long as the loop's own read would wait; then in slices
+                frame = self.camera.read(timeout=0.005 if first else SLICE_S)
+                first = False
             except Exception as exc:  # noqa: BLE001 - handed to the loop, raised in its thread
                 self._error = exc
                 return
             if frame is not None:
                 self._frame = frame
                 return
-            if self._stopped_at is None and time.monotonic() - last >= limit:
+            if self._stopped_at is None:
                 with self._lock:  # finish() cannot pass while a STOP is on its way
                     if not self._watching.is_set():
                         return

@@ -151,8 +151,9 @@ def _deadman_on_base_clock(statuses, deadman_ms: int) -> tuple[int, int]:
     r = next(i for i, s in enumerate(sts) if s.rx_frames == final)
     assert r >= 1, "no STATUS from before the last frame: cannot bracket it"
     last_lo, last_hi = sts[r - 1].uptime_ms, sts[r].uptime_ms
-    for s in sts[r:fs]:  # not early: still armed up to the deadman after the last frame
-        assert s.uptime_ms - last_lo < deadman_ms + 5 or s.state == State.FAILSAFE
+    for s in sts[r:fs]:  # armed at most up to the deadman after the last frame (the latest
+        # it can have arrived is last_hi: a starved base thread sends its STATUS sparsely)
+        assert s.uptime_ms - last_hi < deadman_ms + 5 or s.state == State.FAILSAFE
         assert s.uptime_ms - last_hi >= deadman_ms or s.state != State.FAILSAFE, s
     late = [s for s in sts if s.uptime_ms > last_hi + deadman_ms + 50]
     assert late, "no STATUS late enough to judge"
@@ -327,6 +328,9 @@ def test_link_cut_fails_safe_and_reconnect_follows_the_rearm_policy(rearm, appro
         wire.cut()
         assert _step_until(loop, lambda: not link.health.connected and
                            time.monotonic() - cut_at > (deadman + 100) / 1000, 5.0)
+        end = time.monotonic() + 1.0  # the base is a thread here: on a loaded machine, let it run
+        while wire.core.state != State.FAILSAFE and time.monotonic() < end:
+            time.sleep(0.01)
         with wire.base.lock:
             assert wire.core.state == State.FAILSAFE and wire.core.faults & P.Fault.DEADMAN
             assert wire.core.deadman_time - cut_at <= deadman / 1000 + 0.05

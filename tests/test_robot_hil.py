@@ -100,7 +100,9 @@ def test_stalled_camera_stops_the_base_within_200_ms(approach, classifier, tmp_p
         loop.start(_pattern())
         searching = False
         while camera.stalled_at is None:  # the frames, then the stall (perhaps mid-perception)
-            loop.step(read_timeout=1.0)
+            # the last frame's step waits as long as a running loop does, not the 1 s asked
+            # of the first ones (a step's wait also bounds the stall guard's)
+            loop.step(read_timeout=1.0 if camera.n > 1 else None)
             with base.lock:
                 searching |= base.core.state == State.SEARCHING
         end = time.monotonic() + 1.0
