@@ -569,7 +569,9 @@ def test_firmware_reboot_is_detected_and_the_mission_resent_per_policy(rearm, ap
         assert _step_until(loop, lambda: loop.failsafe_events, 5.0)
         assert link.reboots == 1 and link.boot_id != boot
         assert "rebooted" in loop.failsafe_events[-1].cause
-        assert any(r.command == "stop" and not r.healthy for r in loop.records[-3:])
+        # the step that saw the reboot stops (healthy or not: the STATUS it had may still be
+        # the old boot's, when the BOOT frame came first)
+        assert loop.records[-1].command == "stop" and loop.records[-1].mode == "stopped"
         if rearm == "never":
             _step_until(loop, lambda: False, 1.5)
             st, _ = link.status_age()

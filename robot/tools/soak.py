@@ -94,10 +94,16 @@ def _soak(camera, pipe, n_frames: int, window: int):
     from ..mission import pattern_from_config
 
     link = open_link("pty://")
-    cfg = RobotConfig(spacing=2.0, legs=64, blocked_timeout=1000.0, deadman_ms=2000)
+    # rearm "healthy": a niced soak on a loaded machine can be starved past the deadman; left
+    # in FAILSAFE the loop would spend the rest stopped (fusing every frame: twice the CPU per
+    # step), and the last window would measure another mode, not a slow-down. Every FAILSAFE
+    # is still counted and printed.
+    cfg = RobotConfig(spacing=2.0, legs=64, blocked_timeout=1000.0, deadman_ms=2000,
+                      rearm="healthy", rearm_after_s=1.0)
     loop = RobotLoop(camera, link, pipe, cfg)
     lat: list[float] = []
     cpu: list[float] = []
+    modes: list[str] = []
     rss: list[float] = []
     fds: list[int] = []
     t_start = time.monotonic()
@@ -108,6 +114,7 @@ def _soak(camera, pipe, n_frames: int, window: int):
             loop.step()
             lat.append(time.perf_counter() - a)
             cpu.append(time.process_time() - c)
+            modes.append(loop.decider.mode.value)
             if i % 100 == 99:
                 rss.append(_rss_mb())
                 fds.append(_fds())
@@ -116,6 +123,7 @@ def _soak(camera, pipe, n_frames: int, window: int):
     finally:
         loop.safe_stop()
         link.close()
+    loop.modes = modes
     return loop, lat, cpu, rss, fds, time.monotonic() - t_start
 
 
@@ -143,5 +151,12 @@ def _report(loop, lat: list[float], cpu: list[float], rss: list[float], fds: lis
     print(f"  step CPU time (not counting other processes): first {w}: p50 "
           f"{np.percentile(ca, 50):.1f} ms, p99 {c99a:.1f} ms; last {w}: p50 "
           f"{np.percentile(cb, 50):.1f} ms, p99 {c99b:.1f} ms; p99 ratio {c99b / c99a:.2f}")
+    modes = getattr(loop, "modes", [])
+    if modes:
+        def share(ms):
+            return sum(m == "searching" for m in ms) / max(len(ms), 1) * 100
+
+        print(f"  steps with the base searching (fusing every fuse_every-th frame, the rest fuse "
+              f"each): first {w} {share(modes[:w]):.0f} %, last {w} {share(modes[-w:]):.0f} %")
     print(f"  link errors {loop.link_errors}, FAILSAFE events {len(loop.failsafe_events)}, "
           f"stops {loop.decider.stops}")
