@@ -794,3 +794,34 @@ def test_camera_stall_during_a_slow_perception_stops_within_200ms(kind, approach
         n = len(loop.records)
         assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 5.0)
         assert "go" in [r.command for r in loop.records[n:]]  # the loop's GO, after good frames
+
+
+def test_the_stall_guard_cannot_keep_a_hung_loop_alive(approach, classifier):
+    """Loop hung in perception and camera stalled at once: the guard sends its one STOP (the
+    motors stop early) and nothing more, so the deadman still latches FAILSAFE."""
+    deadman = DEADMAN_MS
+    link = open_link("pty://")
+    camera = ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier, deadman_ms=deadman, camera_timeout=0.1)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
+        release = threading.Event()
+        real = loop.pipeline.process
+        loop.pipeline.process = lambda *a, **k: (release.wait(10), real(*a, **k))[1]
+        camera.stall_after_next = True
+        hung = threading.Thread(target=loop.step, daemon=True)
+        hung.start()
+        time.sleep((deadman + 400) / 1000)
+        sts = list(link.statuses)
+        stops = loop.stall_guard.stops
+        release.set()
+        hung.join(5)
+        assert stops == 1
+        lo, hi = _deadman_on_base_clock(sts, deadman)
+        stopped = [s for s in sts if s.state == State.PAUSED]
+        assert stopped, "the guard's STOP did not stop the base before the deadman"
+        print(f"hung loop + stalled camera: one guard STOP, deadman fired {lo}..{hi} ms after it")
+    finally:
+        link.close()
+        camera.close()
