@@ -113,7 +113,10 @@ def test_stalled_camera_stops_the_base_within_200_ms(approach, classifier, tmp_p
                          if t > camera.last_frame_at and typ == MsgType.STOP), None)
         assert searching, "the base never ran the pattern on the good frames"
         assert stop is not None, "no STOP 1 s after the camera stalled"
-        assert stop - camera.last_frame_at <= 0.2, stop - camera.last_frame_at
+        assert stop - camera.last_frame_at <= 0.2, (
+            stop - camera.last_frame_at, f"guard STOPs {loop.stall_guard.stops}",
+            [(r.seq, r.command, r.reason, round((r.wall - camera.last_frame_at) * 1e3),
+              {k: round(v) for k, v in r.timings_ms.items()}) for r in loop.records[-4:]])
         assert "camera" in loop.records[-1].reason
         with base.lock:
             assert base.core.state != State.SEARCHING
