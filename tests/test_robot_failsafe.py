@@ -464,7 +464,13 @@ def test_sigterm_stops_the_base_writes_the_report_and_exits_143(approach, tmp_pa
                       f"serial://{base.port_path}", "--quiet"], tmp_path)
     try:
         _wait_until_armed(base, host)
-        time.sleep(1.0)
+        end = time.monotonic() + 60  # until the loop has decided (GO): a loaded host is slow
+        while time.monotonic() < end and host.poll() is None:
+            with base.lock:
+                if base.core.state == State.SEARCHING:
+                    break
+            time.sleep(0.05)
+        time.sleep(0.3)
         with base.lock:
             n = len(base.core.journal)
         host.send_signal(signal.SIGTERM)
@@ -731,7 +737,10 @@ def test_firmware_status_stopped_while_it_still_receives_stops_within_link_timeo
 @pytest.mark.firmware
 def test_firmware_bit_errors_on_the_link_during_a_whole_mission(approach, classifier, tmp_path):
     """1e-3 bit errors both ways between the host and the C firmware: the mission completes."""
-    with _firmware_on_a_wire(tmp_path, ber=1e-3, seed=3) as (_t, wire):
+    # The host sends only a few hundred bytes to the base in this short mission: at 1e-3 some
+    # seeds flip none of them (nothing to prove). Seed 4 flips bits 38, 87, 123, 162 and 175
+    # bytes into that direction, within the mission start and its first heartbeats.
+    with _firmware_on_a_wire(tmp_path, ber=1e-3, seed=4) as (_t, wire):
         link = open_link(f"serial://{wire.path}")
         camera = ClearView(approach)
         try:
