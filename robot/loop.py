@@ -538,6 +538,7 @@ class RobotLoop:
                       if self.cfg.rearm == "never" else
                       f"STOP and hold; re-arm after {self.cfg.rearm_after_s:g} s of healthy inputs")
             self.failsafe_events.append(FailsafeEvent(now, cause, action))
+            self._healthy_since = None  # "N s of healthy inputs" are counted from the event on
             log.warning("FAILSAFE at t=%.2f: %s; %s", now, cause, action)
             self.decider.mode = Mode.STOPPED
             self.decider.good_streak = 0

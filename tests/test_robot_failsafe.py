@@ -834,3 +834,30 @@ def test_the_stall_guard_cannot_keep_a_hung_loop_alive(approach, classifier):
     finally:
         link.close()
         camera.close()
+
+
+def test_rearm_after_a_host_stall_waits_its_healthy_time_from_the_event(approach, classifier):
+    """A hung step trips the deadman while every input still looks healthy to the host: the
+    re-arm (policy "healthy") still waits ``rearm_after_s`` counted from the FAILSAFE, not from
+    inputs that were healthy before it (the soak re-armed such trips at once)."""
+    deadman, after = 600, 1.0
+    link = open_link("pty://")
+    base = link.sim_base
+    camera = ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier, deadman_ms=deadman, rearm="healthy",
+                     rearm_after_s=after)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+        _step_until(loop, lambda: False, after + 0.2)  # healthy for longer than rearm_after_s
+        real = loop.pipeline.process
+        loop.pipeline.process = lambda *a, **k: (time.sleep((deadman + 300) / 1000), real(*a, **k))[1]
+        loop.step()  # hangs past the deadman
+        loop.pipeline.process = real
+        assert _step_until(loop, lambda: loop.failsafe_events and
+                           loop.failsafe_events[-1].rearmed_t is not None, 5.0)
+        ev = loop.failsafe_events[-1]
+        assert "deadman" in ev.cause and ev.rearmed_t - ev.t >= after, ev
+    finally:
+        link.close()
+        camera.close()
