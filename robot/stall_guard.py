@@ -7,8 +7,9 @@ at the camera; at load 15-18 one frame's perception took 200-270 ms, so a stall 
 after that frame was answered only after it (the 200 ms promise missed). The guard does the
 camera wait for the loop during perception only, and only once perception has outlasted
 ``camera_timeout``: then it reads the camera (so a perception shorter than that changes nothing);
-a frame that has arrived is kept for the loop's next step (which still prefers a newer one, as a
-live camera's newest-frame queue gives it), and if none has, it sends one STOP.
+a frame that has arrived is kept for the loop's next step (the newest one: the loop still
+prefers a newer one waiting, as a live camera's newest-frame queue gives it) and the watch goes
+on from that frame's arrival; if none has arrived, it sends one STOP.
 
 Why a helper thread may do this and nothing else (the rule is: liveness only from the loop):
 
@@ -110,9 +111,21 @@ class StallGuard:
         return frame if newer is None else newer
 
     def _watch(self, last: float, limit: float) -> None:
-        # nothing to do (and no camera read) unless perception outlasts the camera's timeout
-        if self._done.wait(max(0.0, last + limit - time.monotonic())):
-            return
+        while True:
+            # nothing to do (and no camera read) until the newest frame is ``limit`` old
+            if self._done.wait(max(0.0, last + limit - time.monotonic())):
+                return
+            frame = self._read_or_stop(last)
+            if frame is None:
+                return
+            # a frame came: the newest is kept for the loop (an older one is dropped, as a
+            # live camera's newest-frame queue would) and the watch goes on from its arrival
+            self._frame = frame
+            last = getattr(frame, "host_time", None) or time.monotonic()
+
+    def _read_or_stop(self, last: float):
+        """Read until a frame comes (returned) or the watch ends (None); one STOP if the
+        first read at the deadline finds nothing."""
         first = True
         while self._watching.is_set():
             try:  # at the deadline, as long as the loop's own read would wait; then in slices
@@ -120,14 +133,13 @@ class StallGuard:
                 first = False
             except Exception as exc:  # noqa: BLE001 - handed to the loop, raised in its thread
                 self._error = exc
-                return
+                return None
             if frame is not None:
-                self._frame = frame
-                return
+                return frame
             if self._stopped_at is None:
                 with self._lock:  # finish() cannot pass while a STOP is on its way
                     if not self._watching.is_set():
-                        return
+                        return None
                     self.sent_at = time.monotonic()
                     try:
                         self._stop_fn()
@@ -137,3 +149,4 @@ class StallGuard:
                 self.stops += 1
                 log.warning("camera: no frame for %.0f ms during perception: STOP sent",
                             (time.monotonic() - last) * 1e3)
+        return None

@@ -182,7 +182,7 @@ def test_a_step_that_hangs_lets_the_deadman_fire(kind, approach, classifier):
         assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
         for _ in range(5):  # a live loop keeps the base going
             loop.step()
-        assert _base_state(link) == State.SEARCHING
+        assert _base_state(link) == State.SEARCHING, [(r.command, r.reason) for r in loop.records[-6:]]
         release = threading.Event()
         real = loop.pipeline.process
         loop.pipeline.process = lambda *a, **k: (release.wait(10), real(*a, **k))[1]
@@ -792,7 +792,7 @@ def test_camera_stall_during_a_slow_perception_stops_within_200ms(kind, approach
         assert stopped is not None, "no STOP 2 s after the camera stalled"
         sent = loop.stall_guard.sent_at - last
         assert stopped - last <= 0.2, (stopped - last, f"handed to the link after {sent:.3f} s")
-        assert loop.stall_guard is not None and loop.stall_guard.stops == 1
+        assert loop.stall_guard is not None and loop.stall_guard.stops >= 1  # one per perception
         assert rec.command == "stop" and "camera" in rec.reason, rec
         _step_until(loop, lambda: False, 0.3)
         assert _base_state(link) not in (State.SEARCHING, State.DRIVING)
