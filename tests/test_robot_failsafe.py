@@ -53,6 +53,7 @@ class ClearView(StereoSource):
         self.n = 0
         self.next_due = 0.0
         self.stalled = False
+        self.stall_after_next = False  # deliver one more frame, then stall
         self.delivered_at: float | None = None
 
     @property
@@ -70,6 +71,8 @@ class ClearView(StereoSource):
         self.n += 1
         self.next_due = time.monotonic() + self.period
         self.delivered_at = time.monotonic()
+        if self.stall_after_next:
+            self.stalled, self.stall_after_next = True, False
         return dataclasses.replace(f, seq=self.n, host_time=now())
 
 
@@ -148,8 +151,9 @@ def _deadman_on_base_clock(statuses, deadman_ms: int) -> tuple[int, int]:
     r = next(i for i, s in enumerate(sts) if s.rx_frames == final)
     assert r >= 1, "no STATUS from before the last frame: cannot bracket it"
     last_lo, last_hi = sts[r - 1].uptime_ms, sts[r].uptime_ms
-    for s in sts[r:fs]:  # not early: still armed up to the deadman after the last frame
-        assert s.uptime_ms - last_lo < deadman_ms + 5 or s.state == State.FAILSAFE
+    for s in sts[r:fs]:  # armed at most up to the deadman after the last frame (the latest
+        # it can have arrived is last_hi: a starved base thread sends its STATUS sparsely)
+        assert s.uptime_ms - last_hi < deadman_ms + 5 or s.state == State.FAILSAFE
         assert s.uptime_ms - last_hi >= deadman_ms or s.state != State.FAILSAFE, s
     late = [s for s in sts if s.uptime_ms > last_hi + deadman_ms + 50]
     assert late, "no STATUS late enough to judge"
@@ -178,7 +182,7 @@ def test_a_step_that_hangs_lets_the_deadman_fire(kind, approach, classifier):
         assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
         for _ in range(5):  # a live loop keeps the base going
             loop.step()
-        assert _base_state(link) == State.SEARCHING
+        assert _base_state(link) == State.SEARCHING, [(r.command, r.reason) for r in loop.records[-6:]]
         release = threading.Event()
         real = loop.pipeline.process
         loop.pipeline.process = lambda *a, **k: (release.wait(10), real(*a, **k))[1]
@@ -226,29 +230,31 @@ def test_frozen_host_process_lets_the_deadman_fire(approach, tmp_path):
         base.close()
 
 
-def test_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(approach, classifier):
-    with _searching_loop(approach, classifier, camera_timeout=0.1) as (loop, link, base, camera):
+@pytest.mark.parametrize("kind", ["sim", pytest.param("firmware", marks=pytest.mark.firmware)])
+def test_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(kind, approach, classifier,
+                                                                    tmp_path):
+    """The STOP is timed where it passes the wire (this process's clock, like the camera's)."""
+    with _firmware_searching_loop(approach, classifier, tmp_path, kind=kind,
+                                  camera_timeout=0.1) as (loop, link, wire, camera):
         camera.stalled = True
         last = camera.delivered_at
-        stopped = None
         end = time.monotonic() + 2.0
-        while time.monotonic() < end:
+        while time.monotonic() < end and _first_stop_on_the_wire(wire, last) is None:
             loop.step()
-            with base.lock:
-                if base.core.state != State.SEARCHING:
-                    stopped = base.clock()
-                    break
+        stopped = _first_stop_on_the_wire(wire, last)
         assert stopped is not None, "still driving 2 s after the camera stalled"
-        # (the last frame's own processing is part of it: no check can run during it)
         last_ms = sum(loop.records[-2].timings_ms.get(k, 0) for k in ("perception", "fusion"))
         assert stopped - last <= 0.2, (stopped - last, f"last frame's perception {last_ms:.0f} ms")
         assert "camera" in loop.records[-1].reason
-        print(f"camera stall: STOP at the base {(stopped - last) * 1e3:.0f} ms after the last "
-              f"frame (its perception {last_ms:.0f} ms)")
+        _step_until(loop, lambda: False, 0.2)
+        assert _base_state(link) not in (State.SEARCHING, State.DRIVING)
+        print(f"{kind}, camera stall: STOP on the wire {(stopped - last) * 1e3:.0f} ms after the "
+              f"last frame (its perception {last_ms:.0f} ms)")
         camera.stalled = False
-        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 5.0), \
+        n = len(loop.records)
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 5.0), \
             [r.reason for r in loop.records[-5:]]
-        assert loop.records[-1].command == "go"
+        assert "go" in [r.command for r in loop.records[n:]]
 
 
 def test_status_stopped_while_the_base_still_receives_stops_within_link_timeout(approach, classifier):
@@ -322,6 +328,9 @@ def test_link_cut_fails_safe_and_reconnect_follows_the_rearm_policy(rearm, appro
         wire.cut()
         assert _step_until(loop, lambda: not link.health.connected and
                            time.monotonic() - cut_at > (deadman + 100) / 1000, 5.0)
+        end = time.monotonic() + 1.0  # the base is a thread here: on a loaded machine, let it run
+        while wire.core.state != State.FAILSAFE and time.monotonic() < end:
+            time.sleep(0.01)
         with wire.base.lock:
             assert wire.core.state == State.FAILSAFE and wire.core.faults & P.Fault.DEADMAN
             assert wire.core.deadman_time - cut_at <= deadman / 1000 + 0.05
@@ -455,7 +464,13 @@ def test_sigterm_stops_the_base_writes_the_report_and_exits_143(approach, tmp_pa
                       f"serial://{base.port_path}", "--quiet"], tmp_path)
     try:
         _wait_until_armed(base, host)
-        time.sleep(1.0)
+        end = time.monotonic() + 60  # until the loop has decided (GO): a loaded host is slow
+        while time.monotonic() < end and host.poll() is None:
+            with base.lock:
+                if base.core.state == State.SEARCHING:
+                    break
+            time.sleep(0.05)
+        time.sleep(0.3)
         with base.lock:
             n = len(base.core.journal)
         host.send_signal(signal.SIGTERM)
@@ -544,13 +559,15 @@ def test_same_seed_same_decisions_on_an_idle_and_a_loaded_machine(tmp_path):
 
 
 @pytest.mark.firmware
-def test_firmware_reboot_is_detected_and_the_mission_resent(approach, classifier):
-    """The C firmware under simavr, reset button pressed mid-mission (rearm = healthy)."""
+@pytest.mark.parametrize("rearm", ["never", "healthy"])
+def test_firmware_reboot_is_detected_and_the_mission_resent_per_policy(rearm, approach,
+                                                                       classifier):
+    """The C firmware under simavr, reset button pressed mid-mission."""
     target = _target("firmware")
     camera = ClearView(approach)
     link = open_link(target.url)
     try:
-        loop = _loop(camera, link, classifier, rearm="healthy", rearm_after_s=0.5)
+        loop = _loop(camera, link, classifier, rearm=rearm, rearm_after_s=0.5)
         loop.start(_pattern())
         assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
         boot = link.boot_id
@@ -558,7 +575,16 @@ def test_firmware_reboot_is_detected_and_the_mission_resent(approach, classifier
         assert _step_until(loop, lambda: loop.failsafe_events, 5.0)
         assert link.reboots == 1 and link.boot_id != boot
         assert "rebooted" in loop.failsafe_events[-1].cause
-        assert any(r.command == "stop" and not r.healthy for r in loop.records[-3:])
+        # the step that saw the reboot stops (healthy or not: the STATUS it had may still be
+        # the old boot's, when the BOOT frame came first)
+        assert loop.records[-1].command == "stop" and loop.records[-1].mode == "stopped"
+        if rearm == "never":
+            _step_until(loop, lambda: False, 1.5)
+            st, _ = link.status_age()
+            assert st.state == State.FAILSAFE and st.legs == 0 and st.boot_id == link.boot_id
+            assert loop.failsafe_latched and loop.failsafe_events[-1].rearmed_t is None
+            assert all(r.command == "stop" for r in loop.records[-5:])
+            return
         assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 8.0)
         st, _ = link.status_age()
         assert st.legs == 4 and st.boot_id == link.boot_id  # the pattern was sent to the new boot
@@ -567,3 +593,271 @@ def test_firmware_reboot_is_detected_and_the_mission_resent(approach, classifier
         link.close()
         camera.close()
         target.close()
+
+
+@contextlib.contextmanager
+def _firmware_on_a_wire(tmp_path, kind="firmware", **wire_kw):
+    """The C firmware under simavr (or the simulated base) behind a
+    :class:`link_fixtures.PtyWire` the test controls; yields ``(target, wire)``."""
+    from link_fixtures import PtyWire
+
+    target = _target(kind)
+    port = target.emu.port_path if kind == "firmware" else target.base.port_path
+    wire = PtyWire(port, tmp_path, **wire_kw)
+    try:
+        yield target, wire
+    finally:
+        wire.close()
+        target.close()
+
+
+@pytest.mark.firmware
+@pytest.mark.parametrize("rearm", ["never", "healthy"])
+def test_firmware_link_cut_fails_safe_and_reconnect_follows_the_rearm_policy(rearm, approach,
+                                                                             classifier, tmp_path):
+    """The C firmware under simavr: the host's pty is closed mid-mission (the base keeps
+    running); the deadman is judged on the firmware's own STATUS clock, seen on its TX line."""
+    deadman = DEADMAN_MS
+    with _firmware_on_a_wire(tmp_path) as (_target_, wire):
+        camera = ClearView(approach)
+        link = open_link(f"serial://{wire.path}")
+        try:
+            loop = _loop(camera, link, classifier, deadman_ms=deadman, rearm=rearm,
+                         rearm_after_s=0.5)
+            loop.start(_pattern())
+            assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
+            cut_at = time.monotonic()
+            wire.cut()
+            assert _step_until(loop, lambda: not link.health.connected and
+                               time.monotonic() - cut_at > (deadman + 300) / 1000, 5.0)
+            assert loop.records[-1].command == "stop" and "link" in loop.records[-1].reason
+            during = list(wire.statuses)
+            assert during[-1].state == State.FAILSAFE and during[-1].faults & P.Fault.DEADMAN
+            lo, hi = _deadman_on_base_clock(during, deadman)
+            print(f"firmware link cut: deadman fired {lo}..{hi} ms after the last frame it "
+                  f"received, on its clock (deadman {deadman} ms)")
+            boot = link.boot_id
+            wire.join()
+            assert _step_until(loop, lambda: link.health.connected and loop.failsafe_events, 5.0)
+            ev = loop.failsafe_events[-1]
+            assert "deadman" in ev.cause
+            assert link.reboots == 0 and link.boot_id == boot  # the same base, not a reboot
+            if rearm == "never":
+                _step_until(loop, lambda: False, 1.5)
+                assert _base_state(link) == State.FAILSAFE and loop.failsafe_latched
+                assert ev.rearmed_t is None and "not re-armed" in ev.action
+                assert all(r.command == "stop" for r in loop.records[-5:])
+            else:
+                assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 5.0)
+                assert ev.rearmed_t is not None and ev.rearmed_t - ev.t >= 0.5
+                st, _ = link.status_age()
+                assert st.legs == 4 and not st.faults & P.Fault.DEADMAN  # the pattern kept
+        finally:
+            link.close()
+            camera.close()
+
+
+@contextlib.contextmanager
+def _firmware_searching_loop(folder: Path, classifier, tmp_path, wire_kw=None, kind="firmware",
+                             **cfg):
+    """:func:`_searching_loop` with the C firmware (or ``kind`` "sim") behind a wire: yields
+    ``(loop, link, wire, camera)`` with the base running the pattern."""
+    with _firmware_on_a_wire(tmp_path, kind, **(wire_kw or {})) as (_t, wire):
+        link = open_link(f"serial://{wire.path}")
+        camera = ClearView(folder)
+        try:
+            loop = _loop(camera, link, classifier, **cfg)
+            loop.start(_pattern())
+            assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
+            yield loop, link, wire, camera
+        finally:
+            link.close()
+            camera.close()
+
+
+def _first_stop_on_the_wire(wire, after: float) -> float | None:
+    return next((t for t, typ in list(wire.host_frames) if t > after and typ == P.MsgType.STOP),
+                None)
+
+
+@pytest.mark.firmware
+def test_firmware_frozen_host_process_lets_the_deadman_fire(approach, tmp_path):
+    """SIGSTOP on a ``stereotrav run`` process driving the C firmware: judged on the firmware's
+    STATUS clock (its ``uptime_ms`` and ``rx_frames``)."""
+    deadman = DEADMAN_MS
+    with _firmware_on_a_wire(tmp_path) as (_t, wire):
+        host = start_replay_host(approach, str(wire.path), tmp_path / "run", deadman)
+        try:
+            end = time.monotonic() + 90
+            while time.monotonic() < end and host.poll() is None and not any(
+                    s.state != State.FAILSAFE for s in list(wire.statuses)):
+                time.sleep(0.05)
+            assert host.poll() is None, host.stderr.read().decode()
+            time.sleep(1.0)  # the loop running, the base under its control
+            assert wire.statuses[-1].state != State.FAILSAFE
+            frozen = time.monotonic()
+            host.send_signal(signal.SIGSTOP)
+            time.sleep((deadman + 400) / 1000)
+            sent = [t for t, _ in list(wire.host_frames)]
+            assert sent[-1] - frozen <= 0.02  # nothing but frames already on the wire
+            lo, hi = _deadman_on_base_clock(list(wire.statuses), deadman)
+            print(f"firmware, frozen host: deadman fired {lo}..{hi} ms after the last frame it "
+                  f"received, on its clock (deadman {deadman} ms)")
+        finally:
+            host.send_signal(signal.SIGKILL)
+            host.wait(5)
+
+
+@pytest.mark.firmware
+def test_firmware_status_stopped_while_it_still_receives_stops_within_link_timeout(
+        approach, classifier, tmp_path):
+    with _firmware_searching_loop(approach, classifier, tmp_path,
+                                  link_timeout=0.3) as (loop, link, wire, camera):
+        wire.mute_base = True  # the firmware goes on receiving; its STATUS no longer arrives
+        muted = time.monotonic()
+        t_steps = []
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end and _first_stop_on_the_wire(wire, muted) is None:
+            a = time.monotonic()
+            loop.step()
+            t_steps.append(time.monotonic() - a)
+        stopped = _first_stop_on_the_wire(wire, muted)
+        assert stopped is not None, "no STOP 3 s after STATUS stopped arriving"
+        last_status = link._status_time
+        frame = max(t_steps)
+        assert stopped - last_status <= 0.3 + frame, (stopped - last_status, frame)
+        assert "link" in loop.records[-1].reason
+        _step_until(loop, lambda: False, 0.3)
+        st = wire.statuses[-1]  # what the firmware says on its TX line (the host hears none)
+        assert st.state not in (State.SEARCHING, State.DRIVING, State.FAILSAFE), st
+        print(f"firmware, STATUS silence: STOP on the wire {(stopped - last_status) * 1e3:.0f} ms "
+              f"after the last STATUS arrived (link_timeout 300 ms, loop period {frame * 1e3:.0f} ms)")
+
+
+@pytest.mark.firmware
+def test_firmware_bit_errors_on_the_link_during_a_whole_mission(approach, classifier, tmp_path):
+    """1e-3 bit errors both ways between the host and the C firmware: the mission completes."""
+    # The host sends only a few hundred bytes to the base in this short mission: at 1e-3 some
+    # seeds flip none of them (nothing to prove). Seed 4 flips bits 38, 87, 123, 162 and 175
+    # bytes into that direction, within the mission start and its first heartbeats.
+    with _firmware_on_a_wire(tmp_path, ber=1e-3, seed=4) as (_t, wire):
+        link = open_link(f"serial://{wire.path}")
+        camera = ClearView(approach)
+        try:
+            loop = _loop(camera, link, classifier)
+            loop.start(pattern_from_config(RobotConfig(spacing=0.3, legs=3, speed=0.3)))
+            end = time.monotonic() + 60
+            while not loop.done and time.monotonic() < end:
+                loop.step()
+            h = link.health
+            assert loop.done, (loop.records[-3:], h, loop.failsafe_events)
+            st = wire.statuses[-1]
+            # errors really happened, both ways
+            assert wire.flipped_to["to_base"] > 0 and wire.flipped_to["to_host"] > 0
+            assert h.crc_errors > 0 and st.crc_errors > 0
+            assert not loop.failsafe_events and st.state != State.FAILSAFE
+            print(f"firmware, bit errors: {wire.flipped_to} bits flipped, host CRC errors "
+                  f"{h.crc_errors}, firmware CRC errors {st.crc_errors}, mission done")
+        finally:
+            link.close()
+            camera.close()
+
+
+@pytest.mark.parametrize("kind", ["sim", pytest.param("firmware", marks=pytest.mark.firmware)])
+def test_camera_stall_during_a_slow_perception_stops_within_200ms(kind, approach, classifier,
+                                                                  tmp_path):
+    """The stall begins while the loop is inside the last frame's perception, and that takes
+    350 ms (slower than one perception at load 18 here): the stall guard's STOP reaches the
+    wire within 200 ms of the last frame all the same; GO again only from the loop."""
+    slow_s = 0.35
+    with _firmware_searching_loop(approach, classifier, tmp_path, kind=kind,
+                                  camera_timeout=0.1) as (loop, link, wire, camera):
+        real = loop.pipeline.process
+
+        def slow(frame, **kw):
+            if frame.seq == camera.n and camera.stalled:  # the last frame before the stall
+                time.sleep(slow_s)
+            return real(frame, **kw)
+
+        loop.pipeline.process = slow
+        camera.stall_after_next = True
+        while not camera.stalled:
+            loop.step()
+        last = camera.delivered_at
+        rec = loop.step()  # (its perception: the last frame's, unless the read was before it)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and _first_stop_on_the_wire(wire, last) is None:
+            rec = loop.step()
+        stopped = _first_stop_on_the_wire(wire, last)
+        assert stopped is not None, "no STOP 2 s after the camera stalled"
+        sent = loop.stall_guard.sent_at - last
+        assert stopped - last <= 0.2, (stopped - last, f"handed to the link after {sent:.3f} s")
+        assert loop.stall_guard is not None and loop.stall_guard.stops >= 1  # one per perception
+        assert rec.command == "stop" and "camera" in rec.reason, rec
+        _step_until(loop, lambda: False, 0.3)
+        assert _base_state(link) not in (State.SEARCHING, State.DRIVING)
+        assert all(r.command in ("stop", "none") for r in loop.records[-3:])
+        print(f"{kind}, camera stall in a {slow_s * 1e3:.0f} ms perception: STOP on the wire "
+              f"{(stopped - last) * 1e3:.0f} ms after the last frame (sent by the guard at {sent * 1e3:.0f} ms)")
+        camera.stalled = False
+        n = len(loop.records)
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 5.0)
+        assert "go" in [r.command for r in loop.records[n:]]  # the loop's GO, after good frames
+
+
+def test_the_stall_guard_cannot_keep_a_hung_loop_alive(approach, classifier):
+    """Loop hung in perception and camera stalled at once: the guard sends its one STOP (the
+    motors stop early) and nothing more, so the deadman still latches FAILSAFE."""
+    deadman = DEADMAN_MS
+    link = open_link("pty://")
+    camera = ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier, deadman_ms=deadman, camera_timeout=0.1)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: _base_state(link) == State.SEARCHING, 10.0)
+        release = threading.Event()
+        real = loop.pipeline.process
+        loop.pipeline.process = lambda *a, **k: (release.wait(10), real(*a, **k))[1]
+        camera.stall_after_next = True
+        hung = threading.Thread(target=loop.step, daemon=True)
+        hung.start()
+        time.sleep((deadman + 400) / 1000)
+        sts = list(link.statuses)
+        stops = loop.stall_guard.stops
+        release.set()
+        hung.join(5)
+        assert stops == 1
+        lo, hi = _deadman_on_base_clock(sts, deadman)
+        stopped = [s for s in sts if s.state == State.PAUSED]
+        assert stopped, "the guard's STOP did not stop the base before the deadman"
+        print(f"hung loop + stalled camera: one guard STOP, deadman fired {lo}..{hi} ms after it")
+    finally:
+        link.close()
+        camera.close()
+
+
+def test_rearm_after_a_host_stall_waits_its_healthy_time_from_the_event(approach, classifier):
+    """A hung step trips the deadman while every input still looks healthy to the host: the
+    re-arm (policy "healthy") still waits ``rearm_after_s`` counted from the FAILSAFE, not from
+    inputs that were healthy before it (the soak re-armed such trips at once)."""
+    deadman, after = 600, 1.0
+    link = open_link("pty://")
+    base = link.sim_base
+    camera = ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier, deadman_ms=deadman, rearm="healthy",
+                     rearm_after_s=after)
+        loop.start(_pattern())
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+        _step_until(loop, lambda: False, after + 0.2)  # healthy for longer than rearm_after_s
+        real = loop.pipeline.process
+        loop.pipeline.process = lambda *a, **k: (time.sleep((deadman + 300) / 1000), real(*a, **k))[1]
+        loop.step()  # hangs past the deadman
+        loop.pipeline.process = real
+        assert _step_until(loop, lambda: loop.failsafe_events and
+                           loop.failsafe_events[-1].rearmed_t is not None, 5.0)
+        ev = loop.failsafe_events[-1]
+        assert "deadman" in ev.cause and ev.rearmed_t - ev.t >= after, ev
+    finally:
+        link.close()
+        camera.close()
