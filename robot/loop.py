@@ -270,7 +270,9 @@ class RobotLoop:
                     # the guard's read outlived perception: never two readers at once
                     guard.wait_read(max(0.0, min(READ_SLICE_S, left)))
                     frame = guard.take()
-                elif frame is None:
+                if frame is None and (guard is None or not guard.reading):
+                    # (also when the guard's thread has just ended: its frame is not skipped)
+                    left = end - self.wall()
                     frame = self.camera.read(timeout=max(0.0, min(READ_SLICE_S, left)))
             except EndOfStream:
                 self.camera_ended = True

@@ -819,6 +819,7 @@ def test_the_stall_guard_cannot_keep_a_hung_loop_alive(approach, classifier):
         real = loop.pipeline.process
         loop.pipeline.process = lambda *a, **k: (release.wait(10), real(*a, **k))[1]
         camera.stall_after_next = True
+        camera.next_due = time.monotonic()  # the hung step must get its frame (10 fps camera)
         hung = threading.Thread(target=loop.step, daemon=True)
         hung.start()
         time.sleep((deadman + 400) / 1000)
