@@ -121,25 +121,30 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     t0 = clock()
     wall0 = time.monotonic()
     pts = pattern_polyline(pattern)
-    result, exit_code, held = _drive(loop, pattern, cfg, link, clock, t0, wall0, pts,
-                                     harness=harness, viewer=viewer, quiet=quiet,
-                                     max_wall_s=max_wall_s)
-    wall_s = time.monotonic() - wall0
-    info, stages, odom_path = _mission_info(loop, cfg, link, result, model_path, pts, t0, wall_s,
-                                            simulated_clock=harness is not None)
-    if viewer is not None:
-        info["live"] = viewer.stats()
-    drawn = _sim_info(info, harness, cfg, pts, seed, world, base, odom_path)
-    summary = _write_run_report(out, cfg, info, stages, samples, pts, odom_path, drawn, loop,
-                                t0, wall0)
-    if recorder is not None:
-        recorder.close({k: v for k, v in summary.items() if k not in ("latency", "config")})
-        summary["recording"] = str(recorder.path)
-    _close_camera_and_link(harness, camera, link)
-    for sig, h in held.items():
-        signal.signal(sig, h)
-    if prev is not None:
-        signal.signal(signal.SIGTERM, prev)
+    held: dict = {}
+    try:
+        result, exit_code, held = _drive(loop, pattern, cfg, link, clock, t0, wall0, pts,
+                                         harness=harness, viewer=viewer, quiet=quiet,
+                                         max_wall_s=max_wall_s)
+        wall_s = time.monotonic() - wall0
+        info, stages, odom_path = _mission_info(loop, cfg, link, result, model_path, pts, t0,
+                                                wall_s, simulated_clock=harness is not None)
+        if viewer is not None:
+            info["live"] = viewer.stats()
+        drawn = _sim_info(info, harness, cfg, pts, seed, world, base, odom_path)
+        summary = _write_run_report(out, cfg, info, stages, samples, pts, odom_path, drawn, loop,
+                                    t0, wall0)
+        if recorder is not None:
+            recorder.close({k: v for k, v in summary.items() if k not in ("latency", "config")})
+            summary["recording"] = str(recorder.path)
+        _close_camera_and_link(harness, camera, link)
+    finally:
+        # whatever failed after the STOP, the caller's Ctrl-C is not left ignored (a process
+        # started from here would inherit SIG_IGN and never see its Ctrl-C)
+        for sig, h in held.items():
+            signal.signal(sig, h)
+        if prev is not None:
+            signal.signal(signal.SIGTERM, prev)
     summary["records"] = loop.records
     summary["exit_code"] = exit_code
     return summary

@@ -451,8 +451,10 @@ def test_a_base_that_does_not_take_the_deadman_refuses_the_mission(approach, cla
         camera.close()
 
 
-def _run_host(args, tmp_path, **kw):
+def _run_host(args, tmp_path, faulthandler: bool = False, **kw):
     env = dict(os.environ, PYTHONPATH=str(ROOT), STEREOTRAV_DEADMAN_MS=str(RELAXED_DEADMAN_MS))
+    if faulthandler:
+        env["PYTHONFAULTHANDLER"] = "1"
     return subprocess.Popen([sys.executable, "-m", "robot.cli", "run", *args,
                              "--out", str(tmp_path / "run")], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
@@ -494,7 +496,9 @@ def test_sigterm_stops_the_base_writes_the_report_and_exits_143(approach, tmp_pa
 @pytest.mark.slow
 def test_ctrl_c_to_the_process_group_of_a_simulated_run(tmp_path):
     """Ctrl-C in a terminal reaches the host and the simulator's children alike."""
-    host = _run_host(["--duration", "600"], tmp_path)
+    # (what the host inherits matters: a SIGINT ignored here would be ignored in the host too)
+    inherited = signal.getsignal(signal.SIGINT)
+    host = _run_host(["--duration", "600"], tmp_path, faulthandler=True)
     try:
         # wait for the live status line: the mission is running
         buf = ""
@@ -509,7 +513,13 @@ def test_ctrl_c_to_the_process_group_of_a_simulated_run(tmp_path):
         assert "searching" in buf or "stopped" in buf, buf
         os.killpg(host.pid, signal.SIGINT)
         os.set_blocking(host.stdout.fileno(), True)
-        out, err = host.communicate(timeout=120)
+        try:
+            out, err = host.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            host.send_signal(signal.SIGABRT)  # faulthandler: every thread's stack on stderr
+            out, err = host.communicate(timeout=30)
+            pytest.fail(f"host still running 120 s after SIGINT to its group (SIGINT in the "
+                        f"test process: {inherited}); its stacks:\n{err[-6000:]}")
         assert host.returncode == 130, err
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
         import json
