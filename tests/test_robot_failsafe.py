@@ -382,16 +382,22 @@ def test_base_reboot_is_detected_stopped_and_the_mission_resent_per_policy(rearm
             assert fresh.executor is not None and fresh.executor.legs == 4
 
 
+def _short_mission(camera, link, classifier) -> RobotLoop:
+    """A three-leg 0.3 m mission stepped until done (at most 60 s): the bit-error runs."""
+    loop = _loop(camera, link, classifier)
+    loop.start(pattern_from_config(RobotConfig(spacing=0.3, legs=3, speed=0.3)))
+    end = time.monotonic() + 60
+    while not loop.done and time.monotonic() < end:
+        loop.step()
+    return loop
+
+
 def test_bit_errors_on_the_link_during_a_whole_mission(approach, classifier):
     """1e-3 bit errors both ways (about one frame in ten corrupted): the mission completes."""
     link = open_link("loop://?ber=1e-3&seed=3")
     camera = ClearView(approach)
     try:
-        loop = _loop(camera, link, classifier)
-        loop.start(pattern_from_config(RobotConfig(spacing=0.3, legs=3, speed=0.3)))
-        end = time.monotonic() + 60
-        while not loop.done and time.monotonic() < end:
-            loop.step()
+        loop = _short_mission(camera, link, classifier)
         h = link.health
         assert loop.done, (loop.records[-3:], h, loop.failsafe_events)
         assert h.crc_errors > 0 and link.sim_base.core.crc_errors > 0  # errors really happened
@@ -754,11 +760,7 @@ def test_firmware_bit_errors_on_the_link_during_a_whole_mission(approach, classi
         link = open_link(f"serial://{wire.path}")
         camera = ClearView(approach)
         try:
-            loop = _loop(camera, link, classifier)
-            loop.start(pattern_from_config(RobotConfig(spacing=0.3, legs=3, speed=0.3)))
-            end = time.monotonic() + 60
-            while not loop.done and time.monotonic() < end:
-                loop.step()
+            loop = _short_mission(camera, link, classifier)
             h = link.health
             assert loop.done, (loop.records[-3:], h, loop.failsafe_events)
             st = wire.statuses[-1]
