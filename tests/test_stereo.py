@@ -14,12 +14,22 @@ from perception.errors import InputError
 from perception.stereo import StereoMatcher, StereoParams, compute_disparity
 
 
-def test_motorcycle_coverage_and_bad2_versus_stereobm(motorcycle):
+@pytest.mark.parametrize("aggregation", ["box", "triangle"])
+def test_motorcycle_coverage_and_bad2_versus_stereobm(motorcycle, aggregation):
     left, right, gt = motorcycle
-    ours = accuracy(compute_disparity(left, right, StereoParams(disparity_range=64)), gt)
+    p = StereoParams(disparity_range=64, aggregation=aggregation)
+    ours = accuracy(compute_disparity(left, right, p), gt)
     bm = accuracy(match_opencv(left, right, "bm", 64), gt)
     assert ours["coverage"] >= 0.80, ours
     assert ours["bad2"] <= bm["bad2"], (ours, bm)
+
+
+def test_triangle_aggregation_is_one_box_pass_fewer_with_the_same_window():
+    for window in (7, 9, 11, 15):
+        box = StereoMatcher(StereoParams(correlation_window_size=window))._passes
+        tri = StereoMatcher(StereoParams(correlation_window_size=window, aggregation="triangle"))._passes
+        assert len(tri) == len(box) - 1 == 2
+        assert sum(-k - 1 for k in tri) == sum(-k - 1 for k in box) == window - 1  # same taps
 
 
 def _texture(rng, shape, smooth=1.0):
@@ -75,7 +85,7 @@ def test_certainty_threshold_is_monotone(motorcycle):
     assert cov[0] > cov[1] > cov[2]
 
 
-@pytest.mark.parametrize("aggregation", ["box", "binomial"])
+@pytest.mark.parametrize("aggregation", ["box", "triangle", "binomial"])
 @pytest.mark.parametrize("window", [3, 5, 7, 9, 11, 15])
 def test_aggregation_kernels_have_the_window_size_and_unit_gain(aggregation, window):
     m = StereoMatcher(StereoParams(correlation_window_size=window, aggregation=aggregation))
@@ -189,7 +199,8 @@ def test_bench_stereo_prints_both_matchers_one_thread_and_all_cores(capsys):
 
     assert bench_stereo(["--sizes", "160x100x16", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
-    for name in ("kostavelis 1 thread", "scanline 1 thread", "StereoBM(15)", "SGBM_3WAY(5)",
+    for name in ("kostavelis 1 thread", "kostavelis-triangle 1 thread", "scanline 1 thread",
+                 "StereoBM(15)", "SGBM_3WAY(5)",
                  "load average", "goal <= 2.5", "goal >= 1.7"):
         assert name in out, name
 

@@ -55,6 +55,7 @@ PAIRS = _pairs()
 CONFIGS = {
     "default": {},
     "binomial": {"aggregation": "binomial"},
+    "triangle": {"aggregation": "triangle"},
     "prefilter5": {"prefilter_size": 5, "log_gain": 3, "correlation_window_size": 11},
     "no_lr_no_subpixel": {"lr_tolerance": -1, "subpixel": False, "speckle_size": 0},
     "offset_plain_sad": {"min_disparity": 4, "certainty_threshold": 0.1, "cost_doublings": 0,
@@ -213,7 +214,7 @@ def test_subpixel_division_equals_round_half_even_for_every_input():
     np.testing.assert_array_equal(fast, ref.div_round_half_even(num, den))
 
 
-@pytest.mark.parametrize("k", [3, 5, 7])
+@pytest.mark.parametrize("k", [3, 5, 7, 9])
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
 def test_box_blur_rounds_every_window_sum_to_nearest(k, dtype):
     """cv2.blur (the box passes) for every window sum a k x k window of the dtype can hold."""

@@ -31,7 +31,10 @@ class StereoParams:
         Side of the Gaussian-weighted aggregation window (odd, >= 3), in taps per axis.
     aggregation : str
         Integer Gaussian used for the window: ``"box"`` (three box passes, a quadratic
-        B-spline; fastest) or ``"binomial"`` (OpenCV's bit-exact binomial 5- and 3-tap passes).
+        B-spline; the default), ``"triangle"`` (two box passes, a linear B-spline: one pass
+        fewer, measured ~9 % faster at 640x400/64 with Motorcycle and KITTI accuracy within a
+        few tenths of a point, see ARCHITECTURE.md) or ``"binomial"`` (OpenCV's bit-exact
+        binomial 5- and 3-tap passes).
     certainty_threshold : float
         Minimum ``|SAD(d*) - mean SAD| / SAD(d*)`` for a pixel to be kept (paper: 0.30).
     lr_tolerance : int
@@ -173,14 +176,20 @@ def _binomial_passes(window: int) -> list[int]:
     return [5] * fives + ([3] if rest else [])
 
 
-def _box_passes(window: int) -> list[int]:
-    """Three (or fewer) odd box sizes, as equal as possible, whose convolution has ``window``
-    taps: a quadratic B-spline, the classic integer approximation of a Gaussian (for 9 taps
-    ``[1, 3, 6, 8, 9, 8, 6, 3, 1] / 45``)."""
+def _box_passes(window: int, passes: int = 3) -> list[int]:
+    """``passes`` (or fewer) odd box sizes, as equal as possible, whose convolution has
+    ``window`` taps. Three give a quadratic B-spline, the classic integer approximation of a
+    Gaussian (for 9 taps ``[1, 3, 6, 8, 9, 8, 6, 3, 1] / 45``); two a triangle (for 9 taps
+    ``[1, 2, 3, 4, 5, 4, 3, 2, 1] / 25``)."""
     half = (window - 1) // 2  # sum of box radii
-    count = min(3, half)
+    count = min(passes, half)
     radii = [half // count + (1 if i < half % count else 0) for i in range(count)]
     return [-(2 * r + 1) for r in radii]  # negative = box pass
 
 
-AGGREGATIONS = {"box": _box_passes, "binomial": _binomial_passes}
+def _triangle_passes(window: int) -> list[int]:
+    """Two box passes (a linear B-spline): one full-image pass per disparity fewer than ``box``."""
+    return _box_passes(window, 2)
+
+
+AGGREGATIONS = {"box": _box_passes, "triangle": _triangle_passes, "binomial": _binomial_passes}

@@ -89,9 +89,11 @@ def _load_gt(disp: Path) -> np.ndarray:
 
 def _matchers(n: int, threads: int = 1) -> dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]]:
     ours = StereoMatcher(StereoParams(disparity_range=n), threads=threads)
+    tri = StereoMatcher(StereoParams(disparity_range=n, aggregation="triangle"), threads=threads)
     scan = StereoMatcher(preset("scanline", disparity_range=n), threads=threads)
     return {
         "kostavelis": ours.match,
+        "kostavelis-triangle": tri.match,
         "scanline": scan.match,
         "StereoBM(15)": lambda l, r: match_opencv(l, r, "bm", n),
         "SGBM_3WAY(5)": lambda l, r: match_opencv(l, r, "sgbm", n),
@@ -146,6 +148,8 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     mats = {
         "kostavelis 1 thread": StereoMatcher(StereoParams(disparity_range=n)),
         f"kostavelis {cores} threads": StereoMatcher(StereoParams(disparity_range=n), threads=cores),
+        "kostavelis-triangle 1 thread": StereoMatcher(StereoParams(disparity_range=n,
+                                                                   aggregation="triangle")),
         "scanline 1 thread": StereoMatcher(preset("scanline", disparity_range=n)),
         f"scanline {cores} threads": StereoMatcher(preset("scanline", disparity_range=n), threads=cores),
     }
@@ -176,7 +180,7 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
           " for one-thread runs the better figure, for several threads the sum over them)")
     for k, v in med.items():
         c = cpu_med[k]
-        print(f"  {k:22s} {v:8.2f} ms   {v / bm_ms:5.2f}x StereoBM  {v / sg_ms:5.2f}x SGBM_3WAY"
+        print(f"  {k:28s} {v:8.2f} ms   {v / bm_ms:5.2f}x StereoBM  {v / sg_ms:5.2f}x SGBM_3WAY"
               f"   [cpu {c:8.2f} ms  {c / bm_cpu:5.2f}x  {c / sg_cpu:5.2f}x]")
     one, many = med["kostavelis 1 thread"], med[f"kostavelis {cores} threads"]
     one_cpu = cpu_med["kostavelis 1 thread"]
@@ -188,6 +192,10 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     print(f"  kostavelis 1 thread: {one / bm_ms:.2f}x StereoBM (goal <= 2.5), "
           f"{one / sg_ms:.2f}x SGBM_3WAY (goal < 1) [cpu {one_cpu / bm_cpu:.2f}x, "
           f"{one_cpu / sg_cpu:.2f}x]; all cores {one / many:.2f}x faster (goal >= 1.7){busy}")
+    t1, t1_cpu = med["kostavelis-triangle 1 thread"], cpu_med["kostavelis-triangle 1 thread"]
+    print(f"  kostavelis-triangle 1 thread (aggregation='triangle', an option, not the default): "
+          f"{t1 / bm_ms:.2f}x StereoBM, {t1 / sg_ms:.2f}x SGBM_3WAY [cpu {t1_cpu / bm_cpu:.2f}x, "
+          f"{t1_cpu / sg_cpu:.2f}x]; {t1 / one:.3f}x the default")
     s1, sn = med["scanline 1 thread"], med[f"scanline {cores} threads"]
     print(f"  scanline 1 thread: {s1 / bm_ms:.2f}x StereoBM, {s1 / sg_ms:.2f}x SGBM_3WAY; "
           f"all cores {s1 / sn:.2f}x faster{busy}")
@@ -240,7 +248,7 @@ def bench_stereo(argv: list[str] | None = None) -> int:
     mid = _accuracy_table(f"accuracy: Middlebury 2014 Motorcycle {ml.shape[1]}x{ml.shape[0]}, 64 "
                           "disparities (coverage/bad2)", [("motorcycle", ml, mr, gt)], 64)
     sg = mid["SGBM_3WAY(5)"]["bad2"]
-    for k in ("kostavelis", "scanline"):
+    for k in ("kostavelis", "kostavelis-triangle", "scanline"):
         verdict = "met" if mid[k]["bad2"] <= sg else "missed"
         print(f"  Middlebury {k}: bad2 {mid[k]['bad2']:.4f} vs SGBM_3WAY {sg:.4f} (goal <=): {verdict}")
     if not args.real_dev:
@@ -259,7 +267,7 @@ def bench_stereo(argv: list[str] | None = None) -> int:
     res = _accuracy_table(f"accuracy: {len(frames)} real KITTI frames under {args.real_dev}, {n} "
                           "disparities (coverage/bad2 on pixels with ground truth)", frames, n)
     sg = res["SGBM_3WAY(5)"]["bad2"]
-    for k in ("kostavelis", "scanline"):
+    for k in ("kostavelis", "kostavelis-triangle", "scanline"):
         cov, b2 = res[k]["coverage"], res[k]["bad2"]
         verdict = "met" if cov >= 0.80 and b2 <= sg + 0.01 else "missed"
         print(f"  KITTI {k}: coverage {cov:.3f} (goal >= 0.80), bad2 {b2:.4f} vs SGBM_3WAY "
