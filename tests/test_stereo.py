@@ -188,6 +188,87 @@ def test_row_bands_and_threads_change_no_output_bit(motorcycle, threads, band_ro
             m.close()
 
 
+@pytest.mark.parametrize("threads, band_rows", [(2, None), (3, 40)])
+def test_worker_processes_change_no_output_bit_and_end_on_close(motorcycle, threads, band_rows):
+    """processes=True: disparity and confidence bit for bit the one-thread matcher's, for two
+    parameter sets and two image sizes (the workers restart for the new size); a SIGINT to a
+    worker does not end it (Ctrl-C is the caller's); close() ends every worker."""
+    import os
+    import signal
+
+    left, right, _ = motorcycle
+    for params in (StereoParams(disparity_range=48),
+                   StereoParams(disparity_range=32, min_disparity=5, aggregation="triangle")):
+        m = StereoMatcher(params, threads=threads, band_rows=band_rows, processes=True)
+        try:
+            for rows, cols in ((150, 400), (123, 300)):
+                l, r = left[:rows, :cols].copy(), right[:rows, :cols].copy()
+                want = StereoMatcher(params).match_with_confidence(l, r)
+                for _ in range(2):  # shared buffers reused
+                    got = m.match_with_confidence(l, r)
+                    np.testing.assert_array_equal(got[0], want[0])
+                    np.testing.assert_array_equal(got[1], want[1])
+                np.testing.assert_array_equal(m.match(l, r), want[0])
+                assert (want[0] != fmt.INVALID).mean() > 0.3
+            workers = list(m._procs.procs)
+            assert len(workers) == threads - 1 and all(p.is_alive() for p in workers)
+            os.kill(workers[0].pid, signal.SIGINT)
+            np.testing.assert_array_equal(m.match(l, r), want[0])
+        finally:
+            m.close()
+        assert not any(p.is_alive() for p in workers)
+
+
+@pytest.mark.parametrize("size", [3, 20, 100])
+def test_speckle_filter_in_row_bands_equals_the_whole_image_filter(size):
+    """speckle_rows (the worker processes' share of the speckle filter) gives exactly the rows
+    of OpenCV's filter on the whole image, on disparity maps made of regions of every size --
+    tall thin ones that cross the cut rows included -- for cuts anywhere."""
+    from perception.stereo.procs import speckle_rows
+
+    rng = np.random.default_rng(size)
+    removed = 0
+    for _trial in range(6):
+        rows, cols = int(rng.integers(60, 260)), int(rng.integers(20, 90))
+        # blocky random disparities: region sizes from 1 pixel to whole bands; some INVALID
+        cell = int(rng.integers(1, 5))
+        small = rng.integers(0, 6, (rows // cell + 1, cols // cell + 1)) * 5 * fmt.DPP
+        disp = np.kron(small, np.ones((cell, cell), np.int64))[:rows, :cols].astype(np.int16)
+        disp[:, int(rng.integers(0, cols))] = 123  # a one-pixel-wide column crossing every cut
+        disp[:, :3] = 777  # a large region that every window cuts
+        disp[rng.random((rows, cols)) < 0.05] = fmt.INVALID
+        whole = disp.copy()
+        cv2.filterSpeckles(whole, fmt.INVALID, size, 4 * fmt.DPP)
+        removed += int((whole != disp).sum())
+        assert (whole != fmt.INVALID).any()
+        cuts = sorted({0, rows, *rng.integers(1, rows, 3).tolist()})
+        got = np.vstack([speckle_rows(disp, a, b, size, 4 * fmt.DPP) for a, b in zip(cuts, cuts[1:])])
+        np.testing.assert_array_equal(got, whole)
+    assert removed > 100  # the filter did remove regions: the comparison is not vacuous
+
+
+def test_a_dead_worker_process_is_an_error_and_the_next_match_restarts_them(motorcycle):
+    import os
+    import signal
+
+    left, right, _ = motorcycle
+    l, r = left[:120, :300].copy(), right[:120, :300].copy()
+    params = StereoParams(disparity_range=32)
+    want = StereoMatcher(params).match(l, r)
+    m = StereoMatcher(params, threads=2, processes=True)
+    try:
+        np.testing.assert_array_equal(m.match(l, r), want)
+        dead = m._procs.procs[0]
+        os.kill(dead.pid, signal.SIGKILL)
+        dead.join(timeout=5)
+        with pytest.raises(RuntimeError, match="worker"):
+            m.match(l, r)
+        np.testing.assert_array_equal(m.match(l, r), want)
+        assert m._procs.procs[0].pid != dead.pid
+    finally:
+        m.close()
+
+
 @pytest.mark.parametrize("kwargs", [{"threads": 0}, {"threads": 1.5}, {"band_rows": 0}])
 def test_bad_matcher_options_are_named(kwargs):
     with pytest.raises(InputError, match=next(iter(kwargs))):
@@ -200,6 +281,7 @@ def test_bench_stereo_prints_both_matchers_one_thread_and_all_cores(capsys):
     assert bench_stereo(["--sizes", "160x100x16", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
     for name in ("kostavelis 1 thread", "kostavelis-triangle 1 thread", "scanline 1 thread",
+                 "processes", "worker process",
                  "StereoBM(15)", "SGBM_3WAY(5)",
                  "load average", "goal <= 2.5", "goal >= 1.7"):
         assert name in out, name

@@ -16,6 +16,7 @@ from .. import disparity as fmt
 from ..errors import InputError
 from .integer import _confidence
 from .params import AGGREGATIONS, BORDER_COST, LR_BORDER, StereoParams
+from .procs import ProcessBands, speckle_rows
 from .volume import _VolumePath
 
 
@@ -107,13 +108,14 @@ class StereoMatcher(_VolumePath):
 
     The image is matched in row bands (``band_rows`` rows each, plus the aggregation window's
     halo of replicated or neighbouring rows), so that a band's dozen scratch images stay in the
-    CPU cache; ``threads`` > 1 matches bands in parallel (OpenCV and numpy release the GIL).
-    Neither changes a single output bit: every band computes exactly the rows the whole image
-    would.
+    CPU cache; ``threads`` > 1 matches bands in parallel (OpenCV and numpy release the GIL), and
+    with ``processes=True`` in ``threads - 1`` worker processes beside the calling one (no GIL
+    to share; :mod:`.procs`). None of these changes a single output bit: every band computes
+    exactly the rows the whole image would.
     """
 
     def __init__(self, params: StereoParams | None = None, *, threads: int = 1,
-                 band_rows: int | None = None) -> None:
+                 band_rows: int | None = None, processes: bool = False) -> None:
         self.params = params or StereoParams()
         if not isinstance(threads, (int, np.integer)) or threads < 1:
             raise InputError(f"threads must be an integer >= 1, got {threads!r}")
@@ -121,6 +123,10 @@ class StereoMatcher(_VolumePath):
             raise InputError(f"band_rows must be an integer >= 1, got {band_rows!r}")
         self.threads = int(threads)
         self.band_rows = band_rows
+        self.processes = bool(processes)
+        self._procs = None
+        #: CPU seconds each worker process spent on its bands in the last match (processes=True)
+        self.worker_cpu_s: list[float] = []
         self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
         self._halo = (self.params.correlation_window_size - 1) // 2
         self._log_kernel, self._log_norm = _log_kernel(self.params.prefilter_size)
@@ -134,6 +140,9 @@ class StereoMatcher(_VolumePath):
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+        if self._procs is not None:
+            self._procs.close()
+            self._procs = None
 
     def __del__(self) -> None:  # pragma: no cover - interpreter shutdown order varies
         with contextlib.suppress(Exception):  # interpreter shutdown: modules may be gone
@@ -241,6 +250,8 @@ class StereoMatcher(_VolumePath):
         if p.uses_volume:
             return self._match_volume(left, right, want_conf)
         self._ensure_buffers((rows, cols))
+        if self.processes and self.threads > 1 and len(self._bands) > 1 and not p.uses_volume:
+            return self._run_processes(left, right, want_conf)
         pool = self._worker_pool()
         if pool is not None:  # the two enhancements in parallel too
             le_job = pool.submit(self.enhance, left)
@@ -267,6 +278,49 @@ class StereoMatcher(_VolumePath):
             cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
         conf = _confidence(self._sum, self._best, self._n_valid(cols)) if want_conf else None
         return out, conf
+
+    def _run_processes(self, left: np.ndarray, right: np.ndarray, want_conf: bool):
+        """The banded match with the first band here and the others in worker processes."""
+        p = self.params
+        rows, cols = left.shape
+        dmax = p.min_disparity + p.disparity_range - 1
+        # contiguous groups of bands, one per process: the first here, the others in workers
+        nb = len(self._bands)
+        cuts = [round(i * nb / min(self.threads, nb)) for i in range(min(self.threads, nb) + 1)]
+        groups = [self._bands[cuts[i]:cuts[i + 1]] for i in range(len(cuts) - 1)]
+        procs = self._procs
+        if procs is None or procs.shape != (rows, cols) or len(procs.procs) != len(groups) - 1:
+            if procs is not None:
+                procs.close()
+            procs = self._procs = ProcessBands(StereoMatcher, p, len(groups) - 1, (rows, cols),
+                                               dmax, cv2.getNumThreads())
+        sh = procs.arrays
+        np.copyto(sh["le"], self.enhance(left))
+        cv2.copyMakeBorder(self.enhance(right), 0, 0, dmax, 0, cv2.BORDER_REPLICATE, dst=sh["rpad"])
+        out = np.empty((rows, cols), fmt.DTYPE)
+        b0 = groups[0][-1][1]
+        try:
+            procs.start([("match", g, want_conf) for g in groups[1:]])
+            for a, b in groups[0]:
+                self._band_job(sh["le"], sh["rpad"], a, b, out)
+            self.worker_cpu_s = procs.wait()
+            if p.speckle_size > 0:  # in bands too (exact, see speckle_rows), from the shared rows
+                sh["out"][:b0] = out[:b0]
+                procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
+                out[:b0] = speckle_rows(sh["out"], 0, b0, p.speckle_size, p.speckle_range * fmt.DPP)
+                self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, procs.wait())]
+                out[b0:] = sh["out2"][b0:]
+            else:
+                out[b0:] = sh["out"][b0:]
+        except BaseException:  # Ctrl-C or a failed worker: its answers may still come; restart
+            procs.close()
+            self._procs = None
+            raise
+        if not want_conf:
+            return out, None
+        self._best[b0:] = sh["best"][b0:]
+        self._sum[b0:] = sh["sum"][b0:]
+        return out, _confidence(self._sum, self._best, self._n_valid(cols))
 
     def _worker_pool(self) -> ThreadPoolExecutor | None:
         if self.threads == 1 or len(self._bands) < 2:

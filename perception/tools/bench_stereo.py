@@ -148,6 +148,8 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     mats = {
         "kostavelis 1 thread": StereoMatcher(StereoParams(disparity_range=n)),
         f"kostavelis {cores} threads": StereoMatcher(StereoParams(disparity_range=n), threads=cores),
+        f"kostavelis {cores} processes": StereoMatcher(StereoParams(disparity_range=n), threads=cores,
+                                                       processes=True),
         "kostavelis-triangle 1 thread": StereoMatcher(StereoParams(disparity_range=n,
                                                                    aggregation="triangle")),
         "scanline 1 thread": StereoMatcher(preset("scanline", disparity_range=n)),
@@ -177,7 +179,8 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
           f"thread; {_load()} on {cores} cores (shared machine: compare the ratios of one run)")
     bm_cpu, sg_cpu = cpu_med["StereoBM(15)"], cpu_med["SGBM_3WAY(5)"]
     print("  (wall clock; in brackets the process CPU time, which a loaded machine disturbs less --"
-          " for one-thread runs the better figure, for several threads the sum over them)")
+          " for one-thread runs the better figure, for several threads the sum over them, for"
+          " processes the calling process's share only)")
     for k, v in med.items():
         c = cpu_med[k]
         print(f"  {k:28s} {v:8.2f} ms   {v / bm_ms:5.2f}x StereoBM  {v / sg_ms:5.2f}x SGBM_3WAY"
@@ -192,6 +195,9 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     print(f"  kostavelis 1 thread: {one / bm_ms:.2f}x StereoBM (goal <= 2.5), "
           f"{one / sg_ms:.2f}x SGBM_3WAY (goal < 1) [cpu {one_cpu / bm_cpu:.2f}x, "
           f"{one_cpu / sg_cpu:.2f}x]; all cores {one / many:.2f}x faster (goal >= 1.7){busy}")
+    procs = med[f"kostavelis {cores} processes"]
+    print(f"  kostavelis {cores} processes (processes=True: the first band here, the others in "
+          f"{cores - 1} worker process(es)): all cores {one / procs:.2f}x faster (goal >= 1.7){busy}")
     t1, t1_cpu = med["kostavelis-triangle 1 thread"], cpu_med["kostavelis-triangle 1 thread"]
     print(f"  kostavelis-triangle 1 thread (aggregation='triangle', an option, not the default): "
           f"{t1 / bm_ms:.2f}x StereoBM, {t1 / sg_ms:.2f}x SGBM_3WAY [cpu {t1_cpu / bm_cpu:.2f}x, "

@@ -1,0 +1,163 @@
+"""Row bands matched in worker *processes* (:class:`ProcessBands`), for ``StereoMatcher(...,
+threads=N, processes=True)``.
+
+Why processes: band threads do not scale, because every one of the ~1000 OpenCV calls per
+match (5-70 us each) releases the GIL and must take it back, and the threads queue for it
+(ARCHITECTURE.md, "Row bands and threads"). A worker process has its own interpreter: the
+calling process matches the first band itself and ``N - 1`` spawned workers match the others,
+each with its own :class:`~perception.stereo.matcher.StereoMatcher` on one OpenCV thread.
+
+Shared memory: the enhanced left image, the padded enhanced right image and the outputs
+(disparity, and for the confidence image the winning cost and the aggregated sum) live in
+``multiprocessing`` raw arrays made when the workers start (one set per image size); a pipe per
+worker carries only its bands' ``(first_row, end_row)`` and the answer. Every band
+computes exactly the rows the whole image would (the same band code as the threads), so the
+output is bit for bit the one-thread output (tests).
+
+Workers ignore SIGINT (Ctrl-C is the caller's to handle), exit when their pipe closes, and are
+daemons, so they never outlive the caller; :meth:`ProcessBands.close` stops them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import signal
+import time
+
+import cv2
+import numpy as np
+
+from .. import disparity as fmt
+
+
+def speckle_rows(disp: np.ndarray, a: int, b: int, size: int, max_diff: int) -> np.ndarray:
+    """Rows ``a:b`` of ``cv2.filterSpeckles(disp, INVALID, size, max_diff)`` on the whole
+    image, computed from rows ``a - size : b + size`` only (a new array; ``disp`` untouched).
+
+    Exact: a region of at most ``size`` pixels spans at most ``size`` rows, so a small region
+    that meets rows ``a:b`` lies inside the window whole and is found whole; a larger region
+    either stays larger than ``size`` inside the window or reaches the window's cut edge --
+    from row ``a`` to row ``a - size`` is ``size + 1`` pixels -- and is kept either way
+    (regions are 4-connected, as in OpenCV). Tests compare it with the whole image's filter."""
+    lo, hi = max(0, a - size), min(disp.shape[0], b + size)
+    win = disp[lo:hi].copy()
+    cv2.filterSpeckles(win, fmt.INVALID, size, max_diff)
+    return win[a - lo: b - lo]
+
+
+def _views(raw: dict, rows: int, cols: int, dmax: int) -> dict[str, np.ndarray]:
+    """numpy views of the shared raw arrays."""
+    b = {k: np.frombuffer(v, np.uint8) for k, v in raw.items()}
+    return {
+        "le": b["le"].reshape(rows, cols),
+        "rpad": b["rpad"].reshape(rows, cols + dmax),
+        "out": b["out"].view(np.int16).reshape(rows, cols),
+        "out2": b["out2"].view(np.int16).reshape(rows, cols),  # after the speckle filter
+        "best": b["best"].reshape(rows, cols),
+        "sum": b["sum"].view(np.uint16).reshape(rows, cols),
+    }
+
+
+def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], dmax: int,
+                 cv_threads: int) -> None:
+    """A worker's loop: ``("match", bands, want_conf)`` matches the bands into the shared
+    outputs with a one-thread ``matcher_cls(params)`` (the caller's class, passed by
+    reference: no import cycle); ``("speckle", a, b)`` filters rows ``a:b`` of the shared
+    disparity into ``out2`` (:func:`speckle_rows`). Each answer is the CPU seconds it took (or
+    the error's text); ``None`` or a closed pipe ends the worker."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    cv2.setNumThreads(cv_threads)
+    rows, cols = shape
+    sh = _views(raw, rows, cols, dmax)
+    m = matcher_cls(params)
+    m._ensure_buffers(shape)
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        try:
+            t0 = time.thread_time()
+            if msg[0] == "speckle":
+                _, a, b = msg
+                sh["out2"][a:b] = speckle_rows(sh["out"], a, b, params.speckle_size,
+                                               params.speckle_range * fmt.DPP)
+            else:
+                _, bands, want_conf = msg
+                for a, b in bands:
+                    m._band_job(sh["le"], sh["rpad"], a, b, sh["out"])
+                    if want_conf:
+                        sh["best"][a:b] = m._best[a:b]
+                        sh["sum"][a:b] = m._sum[a:b]
+            conn.send(time.thread_time() - t0)
+        except Exception as exc:  # pragma: no cover - reported to the caller, which raises
+            conn.send(f"{type(exc).__name__}: {exc}")
+
+
+class ProcessBands:
+    """``workers`` spawned processes with shared images for one image size and parameter set."""
+
+    def __init__(self, matcher_cls, params, workers: int, shape: tuple[int, int], dmax: int,
+                 cv_threads: int) -> None:
+        ctx = mp.get_context("spawn")  # no fork: the caller may hold threads and locks
+        rows, cols = shape
+        sizes = {"le": rows * cols, "rpad": rows * (cols + dmax), "out": 2 * rows * cols,
+                 "out2": 2 * rows * cols, "best": rows * cols, "sum": 2 * rows * cols}
+        self.raw = {k: ctx.RawArray("B", n) for k, n in sizes.items()}
+        self.arrays = _views(self.raw, rows, cols, dmax)
+        self.shape, self.dmax = shape, dmax
+        self.conns, self.procs = [], []
+        try:
+            for _ in range(workers):
+                mine, theirs = ctx.Pipe()
+                p = ctx.Process(target=_worker_main, name="stereo-band", daemon=True,
+                                args=(theirs, matcher_cls, params, self.raw, shape, dmax, cv_threads))
+                p.start()
+                theirs.close()
+                self.conns.append(mine)
+                self.procs.append(p)
+        except BaseException:
+            self.close()
+            raise
+
+    def start(self, jobs: list[tuple]) -> None:
+        """Send each worker its job: ``("match", [(first_row, end_row), ...], want_conf)`` or
+        ``("speckle", first_row, end_row)``."""
+        for conn, job in zip(self.conns, jobs, strict=True):
+            try:
+                conn.send(job)
+            except OSError as exc:
+                raise RuntimeError(f"stereo band worker failed: the worker process ended ({exc})") from exc
+
+    def wait(self) -> list[float]:
+        """Wait for every worker's answer; raise if one failed or died. Returns each worker's
+        CPU seconds for its bands."""
+        errors, cpu = [], []
+        for conn in self.conns:
+            try:
+                answer = conn.recv()
+            except (EOFError, OSError):
+                answer = "the worker process ended"
+            if isinstance(answer, float):
+                cpu.append(answer)
+            else:
+                errors.append(answer)
+        if errors:
+            raise RuntimeError(f"stereo band worker failed: {errors[0]}")
+        return cpu
+
+    def close(self) -> None:
+        for conn in self.conns:
+            with contextlib.suppress(Exception):
+                conn.send(None)
+            with contextlib.suppress(Exception):
+                conn.close()
+        for p in self.procs:
+            p.join(timeout=2.0)
+            if p.is_alive():  # pragma: no cover - a stuck worker
+                p.terminate()
+                p.join(timeout=1.0)
+        self.conns, self.procs = [], []
