@@ -125,6 +125,7 @@ class StereoMatcher(_VolumePath):
         self.band_rows = band_rows
         self.processes = bool(processes)
         self._procs = None
+        self._span_bufs = None
         #: CPU seconds each worker process spent on its bands in the last match (processes=True)
         self.worker_cpu_s: list[float] = []
         self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
@@ -295,14 +296,15 @@ class StereoMatcher(_VolumePath):
             procs = self._procs = ProcessBands(StereoMatcher, p, len(groups) - 1, (rows, cols),
                                                dmax, cv2.getNumThreads())
         sh = procs.arrays
-        np.copyto(sh["le"], self.enhance(left))
-        cv2.copyMakeBorder(self.enhance(right), 0, 0, dmax, 0, cv2.BORDER_REPLICATE, dst=sh["rpad"])
+        np.copyto(sh["left"], left)
+        np.copyto(sh["right"], right)
         out = np.empty((rows, cols), fmt.DTYPE)
         b0 = groups[0][-1][1]
         try:
             procs.start([("match", g, want_conf) for g in groups[1:]])
-            for a, b in groups[0]:
-                self._band_job(sh["le"], sh["rpad"], a, b, out)
+            if self._span_bufs is None or self._span_bufs[0].shape != (rows, cols):
+                self._span_bufs = (np.empty((rows, cols), np.uint8), np.empty((rows, cols + dmax), np.uint8))
+            self._match_span(left, right, groups[0], out, *self._span_bufs)
             self.worker_cpu_s = procs.wait()
             if p.speckle_size > 0:  # in bands too (exact, see speckle_rows), from the shared rows
                 sh["out"][:b0] = out[:b0]
@@ -321,6 +323,25 @@ class StereoMatcher(_VolumePath):
         self._best[b0:] = sh["best"][b0:]
         self._sum[b0:] = sh["sum"][b0:]
         return out, _confidence(self._sum, self._best, self._n_valid(cols))
+
+    def _match_span(self, left: np.ndarray, right: np.ndarray, bands: list[tuple[int, int]],
+                    out: np.ndarray, le: np.ndarray, rpad: np.ndarray) -> None:
+        """Match ``bands`` (contiguous) into ``out``, enhancing only the rows they read into
+        ``le`` and ``rpad`` (whole-image shaped; the right one padded on the left by the
+        largest disparity). Exact: the LoG kernel reaches ``r`` rows, so rows ``top:bottom`` of
+        the enhancement of rows ``top - r : bottom + r`` are the whole image's (at the image's
+        edges the window's edge is the image's, replicated the same way)."""
+        rows = left.shape[0]
+        dmax = rpad.shape[1] - left.shape[1]
+        top = max(0, bands[0][0] - self._halo)
+        bottom = min(rows, bands[-1][1] + self._halo)
+        r = self._log_kernel.shape[0] // 2
+        lo, hi = max(0, top - r), min(rows, bottom + r)
+        le[top:bottom] = self.enhance(left[lo:hi])[top - lo: bottom - lo]
+        cv2.copyMakeBorder(self.enhance(right[lo:hi])[top - lo: bottom - lo], 0, 0, dmax, 0,
+                           cv2.BORDER_REPLICATE, dst=rpad[top:bottom])
+        for a, b in bands:
+            self._band_job(le, rpad, a, b, out)
 
     def _worker_pool(self) -> ThreadPoolExecutor | None:
         if self.threads == 1 or len(self._bands) < 2:

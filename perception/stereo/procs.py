@@ -5,10 +5,13 @@ Why processes: band threads do not scale, because every one of the ~1000 OpenCV 
 match (5-70 us each) releases the GIL and must take it back, and the threads queue for it
 (ARCHITECTURE.md, "Row bands and threads"). A worker process has its own interpreter: the
 calling process matches the first band itself and ``N - 1`` spawned workers match the others,
-each with its own :class:`~perception.stereo.matcher.StereoMatcher` on one OpenCV thread.
+each with its own :class:`~perception.stereo.matcher.StereoMatcher` on one OpenCV thread; each
+process enhances only the rows its bands read, and filters the speckles of its own rows
+(:func:`speckle_rows`), so the serial part is two copies of the input pair and the pipe
+round trips.
 
-Shared memory: the enhanced left image, the padded enhanced right image and the outputs
-(disparity, and for the confidence image the winning cost and the aggregated sum) live in
+Shared memory: the input pair and the outputs (disparity, after the speckle filter, and for
+the confidence image the winning cost and the aggregated sum) live in
 ``multiprocessing`` raw arrays made when the workers start (one set per image size); a pipe per
 worker carries only its bands' ``(first_row, end_row)`` and the answer. Every band
 computes exactly the rows the whole image would (the same band code as the threads), so the
@@ -50,8 +53,8 @@ def _views(raw: dict, rows: int, cols: int, dmax: int) -> dict[str, np.ndarray]:
     """numpy views of the shared raw arrays."""
     b = {k: np.frombuffer(v, np.uint8) for k, v in raw.items()}
     return {
-        "le": b["le"].reshape(rows, cols),
-        "rpad": b["rpad"].reshape(rows, cols + dmax),
+        "left": b["left"].reshape(rows, cols),  # the grey input pair
+        "right": b["right"].reshape(rows, cols),
         "out": b["out"].view(np.int16).reshape(rows, cols),
         "out2": b["out2"].view(np.int16).reshape(rows, cols),  # after the speckle filter
         "best": b["best"].reshape(rows, cols),
@@ -72,6 +75,7 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
     sh = _views(raw, rows, cols, dmax)
     m = matcher_cls(params)
     m._ensure_buffers(shape)
+    le, rpad = np.empty((rows, cols), np.uint8), np.empty((rows, cols + dmax), np.uint8)
     while True:
         try:
             msg = conn.recv()
@@ -87,8 +91,8 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
                                                params.speckle_range * fmt.DPP)
             else:
                 _, bands, want_conf = msg
+                m._match_span(sh["left"], sh["right"], bands, sh["out"], le, rpad)
                 for a, b in bands:
-                    m._band_job(sh["le"], sh["rpad"], a, b, sh["out"])
                     if want_conf:
                         sh["best"][a:b] = m._best[a:b]
                         sh["sum"][a:b] = m._sum[a:b]
@@ -104,7 +108,7 @@ class ProcessBands:
                  cv_threads: int) -> None:
         ctx = mp.get_context("spawn")  # no fork: the caller may hold threads and locks
         rows, cols = shape
-        sizes = {"le": rows * cols, "rpad": rows * (cols + dmax), "out": 2 * rows * cols,
+        sizes = {"left": rows * cols, "right": rows * cols, "out": 2 * rows * cols,
                  "out2": 2 * rows * cols, "best": rows * cols, "sum": 2 * rows * cols}
         self.raw = {k: ctx.RawArray("B", n) for k, n in sizes.items()}
         self.arrays = _views(self.raw, rows, cols, dmax)
