@@ -198,7 +198,8 @@ def test_worker_processes_change_no_output_bit_and_end_on_close(motorcycle, thre
 
     left, right, _ = motorcycle
     for params in (StereoParams(disparity_range=48),
-                   StereoParams(disparity_range=32, min_disparity=5, aggregation="triangle")):
+                   StereoParams(disparity_range=32, min_disparity=5, aggregation="triangle",
+                                prefilter_size=5, log_gain=3, speckle_size=30)):
         m = StereoMatcher(params, threads=threads, band_rows=band_rows, processes=True)
         try:
             for rows, cols in ((150, 400), (123, 300)):

@@ -164,12 +164,16 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     cpu: dict[str, list[float]] = {k: [] for k in runs}
     for fn in runs.values():
         fn()  # warm-up: buffers, thread pools, code paths
+    proc_key = f"kostavelis {cores} processes"
+    worker_cpu: list[float] = []
     for _ in range(repeats):
         for name, fn in runs.items():
             c0, t0 = time.process_time(), time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t0)
             cpu[name].append(time.process_time() - c0)
+            if name == proc_key:
+                worker_cpu.append(max(mats[name].worker_cpu_s, default=0.0))
     for m in mats.values():
         m.close()
     med = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
@@ -195,9 +199,14 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     print(f"  kostavelis 1 thread: {one / bm_ms:.2f}x StereoBM (goal <= 2.5), "
           f"{one / sg_ms:.2f}x SGBM_3WAY (goal < 1) [cpu {one_cpu / bm_cpu:.2f}x, "
           f"{one_cpu / sg_cpu:.2f}x]; all cores {one / many:.2f}x faster (goal >= 1.7){busy}")
-    procs = med[f"kostavelis {cores} processes"]
+    procs = med[proc_key]
     print(f"  kostavelis {cores} processes (processes=True: the first band here, the others in "
           f"{cores - 1} worker process(es)): all cores {one / procs:.2f}x faster (goal >= 1.7){busy}")
+    if worker_cpu:
+        path = max(cpu_med[proc_key], float(np.median(worker_cpu)) * 1e3)
+        print(f"    CPU per process: caller {cpu_med[proc_key]:.2f} ms, busiest worker "
+              f"{float(np.median(worker_cpu)) * 1e3:.2f} ms, one thread {one_cpu:.2f} ms: on free "
+              f"cores at best {one_cpu / path:.2f}x (an estimate from CPU time, not the goal's measure)")
     t1, t1_cpu = med["kostavelis-triangle 1 thread"], cpu_med["kostavelis-triangle 1 thread"]
     print(f"  kostavelis-triangle 1 thread (aggregation='triangle', an option, not the default): "
           f"{t1 / bm_ms:.2f}x StereoBM, {t1 / sg_ms:.2f}x SGBM_3WAY [cpu {t1_cpu / bm_cpu:.2f}x, "
