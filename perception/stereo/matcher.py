@@ -251,7 +251,7 @@ class StereoMatcher(_VolumePath):
         if p.uses_volume:
             return self._match_volume(left, right, want_conf)
         self._ensure_buffers((rows, cols))
-        if self.processes and self.threads > 1 and len(self._bands) > 1 and not p.uses_volume:
+        if self.processes and self.threads > 1 and len(self._bands) > 1:
             return self._run_processes(left, right, want_conf)
         pool = self._worker_pool()
         if pool is not None:  # the two enhancements in parallel too
@@ -303,7 +303,8 @@ class StereoMatcher(_VolumePath):
         try:
             procs.start([("match", g, want_conf) for g in groups[1:]])
             if self._span_bufs is None or self._span_bufs[0].shape != (rows, cols):
-                self._span_bufs = (np.empty((rows, cols), np.uint8), np.empty((rows, cols + dmax), np.uint8))
+                self._span_bufs = (np.empty((rows, cols), np.uint8),
+                                   np.empty((rows, cols + dmax), np.uint8))
             self._match_span(left, right, groups[0], out, *self._span_bufs)
             self.worker_cpu_s = procs.wait()
             if p.speckle_size > 0:  # in bands too (exact, see speckle_rows), from the shared rows
