@@ -254,7 +254,7 @@ def test_a_dead_worker_process_is_an_error_and_the_next_match_restarts_them(moto
 
     left, right, _ = motorcycle
     l, r = left[:120, :300].copy(), right[:120, :300].copy()
-    params = StereoParams(disparity_range=32)
+    params = StereoParams(disparity_range=32, speckle_size=0)  # (the path without the filter)
     want = StereoMatcher(params).match(l, r)
     m = StereoMatcher(params, threads=2, processes=True)
     try:

@@ -305,16 +305,15 @@ class StereoMatcher(_VolumePath):
             if self._span_bufs is None or self._span_bufs[0].shape != (rows, cols):
                 self._span_bufs = (np.empty((rows, cols), np.uint8),
                                    np.empty((rows, cols + dmax), np.uint8))
-            self._match_span(left, right, groups[0], out, *self._span_bufs)
+            self._match_span(left, right, groups[0], sh["out"], *self._span_bufs)
             self.worker_cpu_s = procs.wait()
             if p.speckle_size > 0:  # in bands too (exact, see speckle_rows), from the shared rows
-                sh["out"][:b0] = out[:b0]
                 procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
                 out[:b0] = speckle_rows(sh["out"], 0, b0, p.speckle_size, p.speckle_range * fmt.DPP)
                 self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, procs.wait())]
                 out[b0:] = sh["out2"][b0:]
             else:
-                out[b0:] = sh["out"][b0:]
+                out[:] = sh["out"]
         except BaseException:  # Ctrl-C or a failed worker: its answers may still come; restart
             procs.close()
             self._procs = None

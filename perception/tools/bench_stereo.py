@@ -210,7 +210,7 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     t1, t1_cpu = med["kostavelis-triangle 1 thread"], cpu_med["kostavelis-triangle 1 thread"]
     print(f"  kostavelis-triangle 1 thread (aggregation='triangle', an option, not the default): "
           f"{t1 / bm_ms:.2f}x StereoBM, {t1 / sg_ms:.2f}x SGBM_3WAY [cpu {t1_cpu / bm_cpu:.2f}x, "
-          f"{t1_cpu / sg_cpu:.2f}x]; {t1 / one:.3f}x the default")
+          f"{t1_cpu / sg_cpu:.2f}x]; {t1 / one:.3f}x the default [cpu {t1_cpu / one_cpu:.3f}x]")
     s1, sn = med["scanline 1 thread"], med[f"scanline {cores} threads"]
     print(f"  scanline 1 thread: {s1 / bm_ms:.2f}x StereoBM, {s1 / sg_ms:.2f}x SGBM_3WAY; "
           f"all cores {s1 / sn:.2f}x faster{busy}")
