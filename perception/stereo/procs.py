@@ -18,7 +18,8 @@ computes exactly the rows the whole image would (the same band code as the threa
 output is bit for bit the one-thread output (tests).
 
 Workers ignore SIGINT (Ctrl-C is the caller's to handle), exit when their pipe closes, and are
-daemons, so they never outlive the caller; :meth:`ProcessBands.close` stops them.
+daemons, so they never outlive the caller; :meth:`ProcessBands.close` stops them. Starting them
+takes ~0.5 s (a fresh interpreter imports numpy and OpenCV): the first match pays it.
 """
 
 from __future__ import annotations
