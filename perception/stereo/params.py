@@ -32,8 +32,8 @@ class StereoParams:
     aggregation : str
         Integer Gaussian used for the window: ``"box"`` (three box passes, a quadratic
         B-spline; the default), ``"triangle"`` (two box passes, a linear B-spline: one pass
-        fewer, measured ~9 % faster at 640x400/64 with Motorcycle and KITTI accuracy within a
-        few tenths of a point, see ARCHITECTURE.md) or ``"binomial"`` (OpenCV's bit-exact
+        fewer, measured 9-14 % less CPU time at 640x400/64 with Motorcycle and KITTI accuracy
+        within a few tenths of a point, see ARCHITECTURE.md) or ``"binomial"`` (OpenCV's bit-exact
         binomial 5- and 3-tap passes).
     certainty_threshold : float
         Minimum ``|SAD(d*) - mean SAD| / SAD(d*)`` for a pixel to be kept (paper: 0.30).
