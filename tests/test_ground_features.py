@@ -117,3 +117,35 @@ def test_ground2_nearest_distances_and_a_floating_mismatch_is_dropped():
     standing = disp.copy()
     standing[30:, 250:400] = 16 * 80
     assert lo + (hi - lo) * _feats2(standing)[near][0] < 0.45
+
+
+def test_ground3_measures_the_nearest_distances_against_the_mounting_too():
+    from perception.terrain import GROUND2_SPEC, GROUND3_SPEC
+
+    assert GROUND3_SPEC.n_features == GROUND2_SPEC.n_features + 6
+    assert GROUND3_SPEC.digest() != GROUND2_SPEC.digest()
+    assert FeatureSpec.from_dict(GROUND3_SPEC.to_dict()) == GROUND3_SPEC
+    with pytest.raises(InputError, match="mount_pose"):
+        FeatureSpec(form="ground", corridor_m=0.25, distance_edges_m=(0.5,), mount_pose=(0.4,),
+                    nearest_px=(20,))
+
+    def feats(**things):
+        disp = render_scene(Scene(calibration=CAL, height_m=0.40, pitch_deg=15.0, **things),
+                            noise_px=0.15, rng=2).disp
+        f3 = TerrainAnalyzer(GROUND3_SPEC, CAL, track=False).analyze(disp).features
+        f2 = TerrainAnalyzer(GROUND2_SPEC, CAL, track=False).analyze(disp).features
+        return f2, f3
+
+    fitted, mounted = slice(3 * NB + 3, 3 * NB + 9), slice(3 * NB + 9, 3 * NB + 15)
+    lo, hi = GROUND3_SPEC.nearest_range_m
+    f2, f3 = feats()
+    # GROUND2's values are a prefix of GROUND3's (then the mounting's six, then blind).
+    assert np.array_equal(f3[:3 * NB + 9], f2[:3 * NB + 9]) and np.array_equal(f3[-4:], f2[-4:])
+    assert f3[mounted].tolist() == [1.0] * 6  # rendered at the nominal mounting: flat, clear
+    f2, f3 = feats(boxes=(Box(x=(-0.1, 0.1), z=(0.47, 0.77), height=0.3),))
+    assert lo + (hi - lo) * f3[mounted][:3] == pytest.approx([0.47] * 3, abs=0.015)
+    # A drop filling the view: the line fits the lower floor, on which nothing is missing; the
+    # mounting's floor says the ground is missing from the nearest visible row on.
+    _, f3 = feats(pits=(Pit(x=(-2, 2), z=(0.3, 6.0), depth=0.5),))
+    assert f3[fitted][3:].tolist() == [1.0] * 3
+    assert lo + (hi - lo) * f3[mounted][3] < 0.56

@@ -54,7 +54,7 @@ def _features(args: argparse.Namespace, spec: Any, stereo_params: dict[str, Any]
 
 
 #: ``--spec`` names: the named specs of perception.terrain.
-SPEC_NAMES = ("default", "ground", "ground2", "corridor", "paper")
+SPEC_NAMES = ("default", "ground", "ground2", "ground3", "corridor", "paper")
 
 
 def _load_spec(path: Path | str | None) -> Any:
@@ -66,6 +66,7 @@ def _load_spec(path: Path | str | None) -> Any:
     name = str(path)
     if name in SPEC_NAMES:
         return {"default": DEFAULT_SPEC, "ground": terrain.GROUND_SPEC, "ground2": terrain.GROUND2_SPEC,
+                "ground3": terrain.GROUND3_SPEC,
                 "corridor": terrain.CORRIDOR_SPEC, "paper": terrain.PAPER_SPEC}[name]
     try:
         return FeatureSpec.from_dict(json.loads(Path(path).read_text()))

@@ -20,12 +20,12 @@ from .ground import GroundLine
 from .vdisp import _check_binning, _check_disparity
 
 _FORMS = ("rows", "binned", "ground")
-_TUPLE_FIELDS = ("distance_edges_m", "height_m", "nearest_px", "nearest_range_m")
+_TUPLE_FIELDS = ("distance_edges_m", "height_m", "nearest_px", "nearest_range_m", "mount_pose")
 #: Fields added after models were shipped: left out of the digest at their defaults.
 _LATER_FIELDS: dict[str, Any] = {"distance_edges_m": [], "height_m": [0.04, 0.45],
                                  "floor_tolerance": 0.15, "blind_strips": 0,
                                  "support_tolerance": 0.0, "nearest_px": [],
-                                 "nearest_range_m": [0.4, 0.6]}
+                                 "nearest_range_m": [0.4, 0.6], "mount_pose": []}
 _NORMALISE = ("none", "width", "area")
 
 
@@ -79,6 +79,12 @@ class FeatureSpec:
         the range around the label's threshold matters, and spread over the scaled feature's
         whole range a few centimetres there are far apart for the kernel (with 0.2-3 m
         spread out instead, 10-fold and validation accuracy were 2-4 points lower).
+    mount_pose : (float, float) or ()
+        ``"ground"`` form, () = off: the rig's nominal mounting (camera height in m, downward
+        pitch in degrees). The nearest distances (``nearest_px``) are then also measured
+        against the floor this mounting implies, not only the fitted one: when the fit takes a
+        hole's floor or fails on rough ground, the robot's own floor still says where the
+        ground is (the pose features tell the model which of the two to believe).
     blind_strips : int
         ``"ground"`` form: horizontal strips of the image's central half whose share of pixels
         without a disparity is reported (a surface nearer than the search range is blind).
@@ -106,12 +112,18 @@ class FeatureSpec:
     support_tolerance: float = 0.0
     nearest_px: tuple[int, ...] = ()
     nearest_range_m: tuple[float, float] = (0.4, 0.6)
+    mount_pose: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance_edges_m", tuple(float(e) for e in self.distance_edges_m))
         object.__setattr__(self, "height_m", tuple(float(e) for e in self.height_m))
         object.__setattr__(self, "nearest_px", tuple(int(k) for k in self.nearest_px))
         object.__setattr__(self, "nearest_range_m", tuple(float(e) for e in self.nearest_range_m))
+        object.__setattr__(self, "mount_pose", tuple(float(e) for e in self.mount_pose))
+        if self.mount_pose and (len(self.mount_pose) != 2 or not self.mount_pose[0] > 0
+                                or not self.nearest_px):
+            raise InputError("FeatureSpec.mount_pose must be (height_m, pitch_deg), height > 0, "
+                             f"and needs nearest_px; got {self.mount_pose!r}")
         if len(self.nearest_range_m) != 2 or not 0 <= self.nearest_range_m[0] < self.nearest_range_m[1]:
             raise InputError(f"FeatureSpec.nearest_range_m must be (lo, hi), 0 <= lo < hi, got {self.nearest_range_m!r}")
         if any(k < 1 for k in self.nearest_px):
@@ -152,7 +164,8 @@ class FeatureSpec:
     def n_features(self) -> int:
         """Length of the feature vector."""
         if self.form == "ground":
-            return (3 * (len(self.distance_edges_m) + 1) + 3 + 2 * len(self.nearest_px)
+            return (3 * (len(self.distance_edges_m) + 1) + 3
+                    + 2 * len(self.nearest_px) * (2 if self.mount_pose else 1)
                     + int(self.blind_strips))
         return int(self.bins) * int(self.disparity_bins) + int(self.blind_strips)
 
@@ -251,6 +264,13 @@ GROUND_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m=
 GROUND2_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m=0.25,
                            distance_edges_m=(0.3, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7, 0.85, 1.0, 1.5),
                            blind_strips=4, support_tolerance=0.15, nearest_px=(20, 100, 400))
+
+#: GROUND2_SPEC plus the nearest distances measured against the rig's nominal mounting (0.40 m,
+#: 15 degrees down) as well as against the fitted floor (``mount_pose``): 52 values.
+GROUND3_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m=0.25,
+                           distance_edges_m=(0.3, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7, 0.85, 1.0, 1.5),
+                           blind_strips=4, support_tolerance=0.15, nearest_px=(20, 100, 400),
+                           mount_pose=(0.40, 15.0))
 
 #: The spec the shipped model uses: GROUND_SPEC, chosen by 10-fold validation on the training
 #: sets (models/MODEL_CARD.md: 94.0 % vs the corridor form's and the paper's per-row form's).
@@ -397,16 +417,29 @@ def ground_features(disp: np.ndarray, ground: GroundLine, spec: FeatureSpec,
     line the obstacle bins are 1 (the fail-safe reading: nothing is known to be floor) and the
     others 0.
     """
-    from ..ground_frame import ground_frame
+    from ..ground_frame import GroundFrame, ground_frame
 
     nb = len(spec.distance_edges_m) + 1
-    out = np.zeros((3, nb), np.float64)
+    n_near = 2 * len(spec.nearest_px) * (2 if spec.mount_pose else 1)
     frame = ground_frame(ground, calibration, disp.shape)
     if frame is None:
+        out = np.zeros((3, nb), np.float64)
         out[0] = 1.0
-        near = [0.0] * (2 * len(spec.nearest_px))  # fail-safe: nothing known free, all near
+        near = [0.0] * n_near  # fail-safe: nothing known free, all near
         return np.concatenate([out.ravel(), [0.0, 0.0, 0.0], near]).astype(np.float32)
-    area = float(disp.size)
+    out, near = _frame_counts(disp, frame, spec)
+    if spec.mount_pose:
+        mount = GroundFrame(frame.calibration, spec.mount_pose[0], math.radians(spec.mount_pose[1]))
+        near = np.concatenate([near, _frame_counts(disp, mount, spec)[1]])
+    pose = [min(frame.height_m, 5.0), frame.pitch_rad, float(ground.score)]
+    return np.concatenate([np.sqrt(out / float(disp.size)).ravel(), pose, near]).astype(np.float32)
+
+
+def _frame_counts(disp: np.ndarray, frame: Any, spec: FeatureSpec) -> tuple[np.ndarray, np.ndarray]:
+    """Obstacle / floor / missing-floor pixel counts per distance bin, (3, bins), and the
+    scaled nearest distances of :func:`ground_features`, measured against ``frame``'s floor."""
+    nb = len(spec.distance_edges_m) + 1
+    out = np.zeros((3, nb), np.float64)
     edges = np.asarray(spec.distance_edges_m, np.float32)
     far = np.float32(max(3.0, 2 * float(edges[-1])))
     hw = np.float32(spec.corridor_m)
@@ -442,12 +475,11 @@ def ground_features(disp: np.ndarray, ground: GroundLine, spec: FeatureSpec,
     missing = in_corr & (d < (1 - tol) * g)
     out[1] = np.bincount(np.searchsorted(edges, pf[floor]), minlength=nb)[:nb]
     out[2] = np.bincount(np.searchsorted(edges, pf[missing]), minlength=nb)[:nb]
-    pose = [min(frame.height_m, 5.0), frame.pitch_rad, float(ground.score)]
     lo, hi = spec.nearest_range_m
     near = (np.clip((np.array(_nearest(fwd[obst], spec.nearest_px, hi)
                               + _nearest(pf[missing], spec.nearest_px, hi)) - lo) / (hi - lo), 0, 1)
             if spec.nearest_px else np.zeros(0))
-    return np.concatenate([np.sqrt(out / area).ravel(), pose, near]).astype(np.float32)
+    return out, near
 
 
 def _nearest(values: np.ndarray, counts: tuple[int, ...], cap: float) -> list[float]:
