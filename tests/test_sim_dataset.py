@@ -256,3 +256,40 @@ def test_hold_outs_are_validated_and_recorded(tmp_path, capsys):
     rows = list(csv.DictReader(open(out / "labels.csv")))
     assert rows[0]["obstacle_kind"] == "drop"
     assert all(r["ground_kind"].split("-")[0] not in ("brick", "dirt") for r in rows)
+
+
+def test_hills_come_from_their_own_stream_and_are_drivable_ground():
+    import math
+    from dataclasses import replace
+
+    from robot.sim.dataset import _rng as rng_of
+    from robot.sim.dataset import draw_scene
+
+    with pytest.raises(DatasetError, match="hill fraction"):
+        DatasetConfig(hill_fraction=1.5)
+    plain = DatasetConfig(scenes=30, seed=31, rig=SMALL)
+    hilly = replace(plain, hill_fraction=1.0)
+    n_hills = 0
+    for i in range(30):
+        hr = np.random.default_rng(np.random.SeedSequence([31, i, 1]))
+        a, _, da = draw_scene(plain, rng_of(31, i), i % 2 == 0)
+        b, _, db = draw_scene(hilly, rng_of(31, i), i % 2 == 0, hr)
+        # The scene's own draws are untouched: the sets without hills stay byte for byte.
+        assert replace(b, hills=()) == a and da == db
+        assert len(b.hills) == (0 if a.room is not None else 1)
+        for h in b.hills:
+            n_hills += 1
+            assert 8.0 - 1e-9 <= h.max_slope_deg <= 15.0 + 1e-9 and 0.3 <= h.x <= 2.0
+            assert abs(math.cos(h.yaw)) < 0.45  # the ridge runs across the way ahead
+    assert n_hills >= 5
+    # A clear corridor over a ridge is traversable by the label's rule (ground is no obstacle).
+    ridge = SceneSpec(setting="outdoor", ground="gravel",
+                      hills=(replace(b.hills[0] if b.hills else _a_hill(), x=0.8, height=0.2),))
+    with SimWorld(ridge, SMALL) as w:
+        assert label_for(w.corridor(0.4), 0.5) == TRAVERSABLE
+
+
+def _a_hill():
+    from robot.sim.scene import HillSpec
+
+    return HillSpec(0.8, 0.0, 0.2, 0.5, length=4.0, yaw=1.57)

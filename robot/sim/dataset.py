@@ -33,6 +33,7 @@ from .errors import DatasetError, SceneError
 from .rig import RigConfig
 from .scene import (
     OBSTACLE_KINDS,
+    HillSpec,
     HoleSpec,
     ObstacleSpec,
     SceneSpec,
@@ -95,6 +96,7 @@ class DatasetConfig:
     only_textures: frozenset[str] | None = None
     exclude_kinds: frozenset[str] = frozenset()
     only_kinds: frozenset[str] | None = None
+    hill_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         for name, allowed, what in (("exclude_textures", GROUND_TEXTURES, "ground textures"),
@@ -108,6 +110,8 @@ class DatasetConfig:
             raise DatasetError("the texture hold-outs leave no ground texture to draw")
         if not self.target_kinds():
             raise DatasetError("the kind hold-outs leave no obstacle kind to draw")
+        if not 0.0 <= float(self.hill_fraction) <= 1.0:
+            raise DatasetError(f"hill fraction must be 0..1, got {self.hill_fraction!r}")
         if int(self.scenes) < 1:
             raise DatasetError(f"scenes must be >= 1, got {self.scenes!r}")
         if not (0.2 <= self.threshold <= 2.5):
@@ -207,7 +211,22 @@ def _kind(rng: np.random.Generator, kinds: tuple[str, ...]) -> str:
     return str(kinds[int(rng.choice(len(kinds), p=w / w.sum()))])
 
 
-def draw_scene(cfg: DatasetConfig, rng: np.random.Generator, nontrav: bool
+def _hill(rng: np.random.Generator) -> HillSpec:
+    """A ridge (7 in 10) or a ditch across the way ahead, 8-15 degrees at its steepest (the
+    mission worlds' drivable hills go to 15), its crest 0.3-2 m ahead: ground, never an
+    obstacle by the label's rule (the corridor's rays ignore the ground), so a clear corridor
+    over a crest or up a slope's foot is drivable and a blocked one stays blocked."""
+    sigma = float(rng.uniform(0.35, 0.8))
+    slope = float(rng.uniform(8.0, 15.0))
+    h = math.tan(math.radians(slope)) * sigma / math.exp(-0.5)
+    return HillSpec(float(rng.uniform(0.3, 2.0)), float(rng.uniform(-0.5, 0.5)),
+                    h * (1.0 if rng.uniform() < 0.7 else -1.0), sigma,
+                    length=float(rng.uniform(3.0, 5.0)),
+                    yaw=math.pi / 2 + float(rng.uniform(-0.45, 0.45)))
+
+
+def draw_scene(cfg: DatasetConfig, rng: np.random.Generator, nontrav: bool,
+               hill_rng: np.random.Generator | None = None
                ) -> tuple[SceneSpec, RigConfig, float | None]:
     """One random scene intended to be non-traversable (or not), and the intended distance.
 
@@ -265,15 +284,20 @@ def draw_scene(cfg: DatasetConfig, rng: np.random.Generator, nontrav: bool
                                              float(rng.uniform(-3, 3)), kind=_kind(rng, side),
                                              exclude_textures=ex_tex))
     scene = replace(base, obstacles=tuple(obstacles), holes=tuple(holes))
+    # Hills come from their own stream: with hill_fraction 0 every set is the same as before.
+    if hill_rng is not None and base.room is None and hill_rng.uniform() < cfg.hill_fraction:
+        scene = replace(scene, hills=(_hill(hill_rng),))
     return scene, rig, d
 
 
 def make_sample(cfg: DatasetConfig, index: int) -> Sample:
     """Draw, build, measure and render scene ``index`` until it has the intended label."""
     rng = _rng(cfg.seed, index)
+    hill_rng = (np.random.default_rng(np.random.SeedSequence([int(cfg.seed) & 0xFFFFFFFF, int(index), 1]))
+                if cfg.hill_fraction > 0 else None)
     nontrav = index % 2 == 0
     for attempt in range(1, cfg.max_attempts + 1):
-        scene, rig, _ = draw_scene(cfg, rng, nontrav)
+        scene, rig, _ = draw_scene(cfg, rng, nontrav, hill_rng)
         with SimWorld(scene, rig, rng=rng) as world:
             hit = world.corridor(cfg.corridor_width, cfg.lookahead, cfg.max_obstacle_height)
             label = label_for(hit, cfg.threshold)
@@ -345,6 +369,7 @@ def dataset_meta(cfg: DatasetConfig, counts: dict[str, int]) -> dict[str, Any]:
         "disparity_png": "KITTI uint16, disparity x 256, 0 = none; left view",
         "rig": asdict(cfg.rig), "generator": "robot.sim.dataset",
         "holdout": cfg.holdout(),
+        **({"hill_fraction": float(cfg.hill_fraction)} if cfg.hill_fraction > 0 else {}),
     }
 
 

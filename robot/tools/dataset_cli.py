@@ -38,6 +38,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sim.add_argument("--height", type=int, default=400, help="image height (default 400)")
     sim.add_argument("--no-noise", action="store_true",
                      help="no sensor noise (the right camera's gain mismatch stays)")
+    sim.add_argument("--hills", type=float, default=0.0, metavar="FRACTION",
+                     help="share of outdoor scenes with a drivable ridge or ditch (8-15 degrees) "
+                          "across the way ahead (default 0)")
     sim.add_argument("--no-progress", action="store_true", help="no progress bar")
     hold = sim.add_argument_group("hold-outs (generalisation tests on what training never saw)")
     hold.add_argument("--exclude-textures", type=_csv, default=None, metavar="A,B",
@@ -75,7 +78,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
                         exclude_textures=frozenset(args.exclude_textures or ()),
                         only_textures=None if args.only_textures is None else frozenset(args.only_textures),
                         exclude_kinds=frozenset(args.exclude_kinds or ()),
-                        only_kinds=None if args.only_kinds is None else frozenset(args.only_kinds))
+                        only_kinds=None if args.only_kinds is None else frozenset(args.only_kinds),
+                        hill_fraction=args.hills)
     meta = generate(args.out, cfg, workers=args.workers, progress=not args.no_progress)
     c = meta["class_counts"]
     print(f"wrote {meta['scenes']} scenes to {args.out} in {meta['elapsed_s']:.1f} s "
