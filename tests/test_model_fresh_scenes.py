@@ -20,10 +20,10 @@ SEED = 4242
 SCENES = 60
 
 #: The issue's goals, at this set's granularity (30 blocked, 30 clear), tightened to what the
-#: shipped GROUND2_SPEC model measured (MODEL_CARD.md): accuracy 58/60, false go 0/30, verdict
-#: false go 0/30, false stop 2/30 (the first ground model: 58/60, 1/30, 0/30, 2/30). The test
-#: fails if a change to the matcher, features, vetoes or model is worse.
-MIN_ACCURACY = 58 / 60  # >= 95 %
+#: shipped GROUND3_SPEC model measured (MODEL_CARD.md): accuracy 59/60, false go 0/30, verdict
+#: false go 0/30, false stop 2/30 (the GROUND2_SPEC model before it: 58/60, 0/30, 0/30, 2/30).
+#: The test fails if a change to the matcher, features, vetoes or model is worse.
+MIN_ACCURACY = 59 / 60  # >= 95 %
 MAX_FALSE_GO = 0.0  # <= 3 %: no blocked scene called traversable
 MAX_VERDICT_FALSE_GO = 0.0  # <= 1 % of 30 blocked scenes: none
 MAX_VERDICT_FALSE_STOP = 0.10

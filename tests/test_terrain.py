@@ -339,8 +339,10 @@ def test_feature_spec_round_trip_and_digest():
     assert spec.digest() in spec.describe()
     # The shipped spec's digest is pinned: changing it invalidates trained models; the first
     # shipped spec keeps its digest under its name (fields added later drop out at defaults).
-    assert DEFAULT_SPEC.digest() == "e636d0d0c357"
-    from perception.terrain import CORRIDOR_SPEC, GROUND_SPEC
+    assert DEFAULT_SPEC.digest() == "631d86fd1325"  # GROUND3_SPEC
+    from perception.terrain import CORRIDOR_SPEC, GROUND2_SPEC, GROUND_SPEC
+
+    assert GROUND2_SPEC.digest() == "e636d0d0c357"  # the model shipped before keeps loading
 
     assert GROUND_SPEC.digest() == "7dd68e75a822"
 

@@ -272,9 +272,9 @@ GROUND3_SPEC = FeatureSpec(form="ground", bins=1, disparity_range=96, corridor_m
                            blind_strips=4, support_tolerance=0.15, nearest_px=(20, 100, 400),
                            mount_pose=(0.40, 15.0))
 
-#: The spec the shipped model uses: GROUND_SPEC, chosen by 10-fold validation on the training
-#: sets (models/MODEL_CARD.md: 94.0 % vs the corridor form's and the paper's per-row form's).
-DEFAULT_SPEC = GROUND2_SPEC
+#: The spec the shipped model uses: GROUND3_SPEC, chosen on the validation seed and 10-fold
+#: (models/MODEL_CARD.md: 95.5 % against GROUND2_SPEC's 93.0 % on seed 9001, same data and settings).
+DEFAULT_SPEC = GROUND3_SPEC
 
 
 def offline_mask(
