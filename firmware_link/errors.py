@@ -65,6 +65,11 @@ class LinkTimeout(LinkError, TimeoutError):
     """A command got no ACK within its deadline, retries included."""
 
 
+class LinkWriteTimeout(LinkTimeout):
+    """The port did not take a frame within the link's write timeout (a base that stopped
+    reading, a flow-controlled adapter): no write may block the caller longer than that."""
+
+
 class CommandRefused(LinkError):
     """The base acknowledged a command with a non-OK result (e.g. NOT_ARMED)."""
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import statistics
 import threading
 import time
@@ -22,14 +23,31 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from . import protocol as P
-from .errors import CommandRefused, LinkClosed, LinkDisconnected, LinkError, LinkTimeout
+from .errors import (
+    CommandRefused,
+    LinkClosed,
+    LinkDisconnected,
+    LinkError,
+    LinkTimeout,
+    LinkWriteTimeout,
+)
 from .patterns import SearchPattern, pattern_to_message
 
-__all__ = ["Link", "LinkHealth", "Transport"]
+__all__ = ["Link", "LinkHealth", "Transport", "block_host_signals"]
+
+
+def block_host_signals() -> None:
+    """Block SIGINT and SIGTERM in the calling (helper) thread, so the kernel hands them to the
+    main thread: there they interrupt a blocking call and raise at once. Delivered to a helper
+    thread instead, Python only flags them, and a main thread blocked in a system call would
+    not see them until that call returns."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
 
 
 class Transport:
-    """A reopenable byte pipe. ``read`` returns b"" on timeout and raises ``OSError`` when gone."""
+    """A reopenable byte pipe. ``read`` returns b"" on timeout and raises ``OSError`` when gone;
+    ``write`` raises :class:`~firmware_link.errors.LinkWriteTimeout` when the other end does
+    not take the bytes in bounded time (it never blocks for ever)."""
 
     description = "transport"
 
@@ -138,6 +156,8 @@ class Link:
         self._rtts: deque[float] = deque(maxlen=64)
         self._last_rx: float | None = None
         self._last_tx = 0.0
+        self._resync = False  # a write timed out: part of a frame may be in the port
+        self.write_timeouts = 0
         self._base_seq: int | None = None
         self.crc_errors = 0
         self.seq_gaps = 0
@@ -174,9 +194,18 @@ class Link:
 
     # ------------------------------------------------------------------ I/O
     def _write(self, data: bytes) -> None:
+        """Write ``data``; a timed-out write raises :class:`LinkWriteTimeout` (the link stays
+        connected, and the next write starts with a delimiter: the base drops the torn frame)."""
         with self._write_lock:
+            if self._resync:
+                data = b"\x00" + data
             try:
                 self.transport.write(data)
+                self._resync = False
+            except LinkWriteTimeout:
+                self._resync = True
+                self.write_timeouts += 1
+                raise
             except OSError as exc:
                 self._connected = False
                 raise LinkDisconnected(f"{self.transport.description}: {exc}") from exc
@@ -200,6 +229,7 @@ class Link:
                 pass
 
     def _run(self) -> None:
+        block_host_signals()
         while not self._stop_evt.is_set():
             if not self._connected:
                 if not self._try_reopen():

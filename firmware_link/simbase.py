@@ -377,6 +377,9 @@ class SimBase:
         self._thread: threading.Thread | None = None
         self.lock = threading.Lock()  # hold it to inspect or change the core from outside
         self.dropped_tx = 0
+        #: False: the base stops reading its port (a hung UART receive, for fault injection)
+        #: while it keeps ticking and sending STATUS; what the host writes piles up in the port
+        self.reading = True
         os.set_blocking(fd, False)
 
     @classmethod
@@ -407,11 +410,14 @@ class SimBase:
                 self.dropped_tx += 1
 
     def _run(self) -> None:
+        from .link import block_host_signals
+
+        block_host_signals()  # in a host's process (tests, loop://) its signals are the host's
         next_tick = self.clock()
         while not self._stop.is_set():
             timeout = max(0.0, next_tick - self.clock())
             try:
-                r, _, _ = select.select([self.fd], [], [], timeout)
+                r, _, _ = select.select([self.fd] if self.reading else [], [], [], timeout)
             except (OSError, ValueError):
                 return
             if r:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import select
 from urllib.parse import SplitResult, parse_qs
 
-from .errors import LinkDisconnected, UnknownSchemeError
+from .errors import LinkDisconnected, LinkWriteTimeout, UnknownSchemeError
 from .link import Transport
 
 
@@ -30,10 +30,19 @@ def query_options(url: SplitResult, allowed: dict[str, type], form: str) -> dict
 
 
 class SerialTransport(Transport):
-    """A serial port through pyserial (also used for pty slaves)."""
+    """A serial port through pyserial (also used for pty slaves).
 
-    def __init__(self, path: str, baud: int = 115200, exclusive: bool = True) -> None:
+    ``write_timeout_s``: a write the port does not take within this long raises
+    :class:`~firmware_link.errors.LinkWriteTimeout` (without it a base that stops reading
+    blocks the writer for ever once the port's buffer is full)."""
+
+    #: well below any deadman: a write that cannot go out is an error, not a wait
+    WRITE_TIMEOUT_S = 0.1
+
+    def __init__(self, path: str, baud: int = 115200, exclusive: bool = True,
+                 write_timeout_s: float = WRITE_TIMEOUT_S) -> None:
         self.path, self.baud, self.exclusive = path, baud, exclusive
+        self.write_timeout_s = write_timeout_s
         self.description = f"serial port {path}"
         self._port = None
         self.low_latency = False
@@ -42,7 +51,8 @@ class SerialTransport(Transport):
         import serial
 
         try:
-            port = serial.Serial(self.path, self.baud, timeout=0, exclusive=self.exclusive)
+            port = serial.Serial(self.path, self.baud, timeout=0, exclusive=self.exclusive,
+                                 write_timeout=self.write_timeout_s)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkDisconnected(f"cannot open {self.path}: {exc}") from exc
         try:
@@ -79,6 +89,9 @@ class SerialTransport(Transport):
             raise OSError("port not open")
         try:
             port.write(data)
+        except serial.SerialTimeoutException as exc:
+            raise LinkWriteTimeout(f"{self.path}: the port took no bytes for "
+                                   f"{self.write_timeout_s * 1000:.0f} ms") from exc
         except (serial.SerialException, ValueError, TypeError) as exc:
             raise OSError(str(exc)) from exc
 
@@ -94,11 +107,13 @@ class SerialTransport(Transport):
 def open_serial(url: SplitResult, **link_kwargs):
     from .link import Link
 
-    form = "serial:///dev/ttyUSB0?baud=115200&exclusive=1"
+    form = "serial:///dev/ttyUSB0?baud=115200&exclusive=1&write_timeout_ms=100"
     if not url.path:
         raise UnknownSchemeError(f"serial URL needs a device path: {form}")
-    q = query_options(url, {"baud": int, "exclusive": int}, form)
-    t = SerialTransport(url.path, q.get("baud", 115200), bool(q.get("exclusive", 1)))
+    q = query_options(url, {"baud": int, "exclusive": int, "write_timeout_ms": int}, form)
+    wt = q.get("write_timeout_ms")
+    t = SerialTransport(url.path, q.get("baud", 115200), bool(q.get("exclusive", 1)),
+                        SerialTransport.WRITE_TIMEOUT_S if wt is None else wt / 1000)
     return Link(t, **link_kwargs)
 
 

@@ -137,10 +137,12 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         if recorder is not None:
             recorder.close({k: v for k, v in summary.items() if k not in ("latency", "config")})
             summary["recording"] = str(recorder.path)
-        _close_camera_and_link(harness, camera, link)
     finally:
-        # whatever failed after the STOP, the caller's Ctrl-C is not left ignored (a process
-        # started from here would inherit SIG_IGN and never see its Ctrl-C)
+        # whatever failed after the STOP, the simulator's children are closed here (they ignore
+        # SIGTERM, so multiprocessing's exit handler would wait for them for ever), and the
+        # caller's Ctrl-C is not left ignored (a process started from here would inherit
+        # SIG_IGN and never see its Ctrl-C)
+        _close_camera_and_link(harness, camera, link)
         for sig, h in held.items():
             signal.signal(sig, h)
         if prev is not None:
@@ -190,7 +192,8 @@ def _open_camera_and_link(cfg: RobotConfig, pattern, seed: int, *, simulated: bo
 
 def _close_camera_and_link(harness, camera, link) -> None:
     if harness is not None:
-        harness.close()
+        with contextlib.suppress(Exception):
+            harness.close()
     else:
         with contextlib.suppress(Exception):
             link.close()

@@ -19,8 +19,11 @@ the simulated base and the C firmware on their own ptys (``tests/test_robot_fail
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
+import threading
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -111,6 +114,27 @@ def obstacle_footprints(scene: SceneSpec) -> list[dict]:
     return out
 
 
+@contextlib.contextmanager
+def _pipe_transaction():
+    """SIGINT and SIGTERM wait (main thread only) until a request and its flag, or a reply, have
+    gone through the world's pipe whole. Raised in the middle (a Ctrl-C between a request and
+    the flag that it is pending, or between a reply's header and its body), the pipe's requests
+    and replies no longer pair up: the report's world state got a frame (seen under load)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    held = {s: signal.signal(s, lambda signum, frame: caught.append(signum))
+            for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in held.items():
+            signal.signal(s, h)
+        for s in caught:
+            signal.raise_signal(s)  # now, to the handler the caller had
+
+
 class SimProcessCamera(StereoSource):
     """The simulated rig as a camera, rendered in the simulator process and sent over a pipe.
 
@@ -140,15 +164,17 @@ class SimProcessCamera(StereoSource):
 
         try:
             if not self._pending:
-                self._conn.send(("frame",))
-                self._pending = True
+                with _pipe_transaction():
+                    self._conn.send(("frame",))
+                    self._pending = True
                 self._asked_wall = time.monotonic()
             if not self._conn.poll(timeout):
                 if time.monotonic() - self._asked_wall > self.HUNG_S:
                     raise EndOfStream(f"the simulator sent no frame for {self.HUNG_S:.0f} s")
                 return None  # still rendering: the reply is taken by the next read
-            self._pending = False
-            kind, payload = self._conn.recv()
+            with _pipe_transaction():
+                kind, payload = self._conn.recv()
+                self._pending = False
         except (EOFError, BrokenPipeError, OSError) as exc:
             raise EndOfStream(f"the simulator process is gone ({type(exc).__name__})") from None
         if kind != "frame":
@@ -336,12 +362,15 @@ class SimHarness:
         return self.camera.sim_time
 
     def _state(self) -> dict:
-        if self.camera._pending:  # a frame request is in flight: take its reply first
-            self.camera._conn.recv()
-            self.camera._pending = False
-        self.conn.send(("state",))
-        kind, payload = self.conn.recv()
-        return payload
+        with _pipe_transaction():
+            if self.camera._pending:  # a frame request is in flight: take its reply first
+                self.camera._conn.recv()
+                self.camera._pending = False
+            self.conn.send(("state",))
+            while True:  # (the world answers in order: a frame's reply left over is dropped)
+                kind, payload = self.conn.recv()
+                if kind == "state":
+                    return payload
 
     def contacts(self) -> list[tuple[float, float, float, str]]:
         """Obstacle touches recorded during the whole run: (sim time, x, y, kind)."""

@@ -111,6 +111,9 @@ class StallGuard:
         return frame if newer is None else newer
 
     def _watch(self, last: float, limit: float) -> None:
+        from firmware_link.link import block_host_signals
+
+        block_host_signals()  # Ctrl-C and SIGTERM are the loop's (main thread's)
         while True:
             # nothing to do (and no camera read) until the newest frame is ``limit`` old
             if self._done.wait(max(0.0, last + limit - time.monotonic())):

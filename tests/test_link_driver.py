@@ -228,3 +228,67 @@ def test_base_sim_cli_serves_until_killed(tmp_path):
         proc.stdout.close()
         proc.stderr.close()
     assert not byid.exists()  # the symlink is removed on exit
+
+
+def _fill_port(link) -> int:
+    """Write until the port takes no more (its buffer is full): the bytes that went in."""
+    from firmware_link.errors import LinkWriteTimeout
+
+    n = 0
+    for _ in range(1000):
+        try:
+            link.send_raw(b"\x00" * 1024)
+        except LinkWriteTimeout:
+            return n
+        n += 1024
+    raise AssertionError(f"the port took {n} bytes and is still not full")
+
+
+def test_a_base_that_stops_reading_cannot_block_a_write():
+    """Once a base stops reading its pty and the port's buffer is full, a write raises the
+    typed LinkWriteTimeout after the write timeout instead of waiting for ever (it used to:
+    the Ctrl-C hang of the lock-step run), and the link works again when the base reads."""
+    import threading
+
+    from firmware_link.errors import LinkWriteTimeout
+    from firmware_link.transports import SerialTransport
+
+    base = SimBase.on_pty().start()
+    link = open_link(f"serial://{base.port_path}?write_timeout_ms=100")
+    try:
+        link.stop()
+        base.reading = False
+        outcome: dict = {}
+
+        def attempt():
+            outcome["filled"] = _fill_port(link)
+            for name, call in (("heartbeat", link.send_heartbeat), ("stop", link.stop)):
+                t = time.monotonic()
+                try:
+                    call()
+                    outcome[name] = "sent"
+                except LinkError as exc:
+                    outcome[name] = exc
+                outcome[name + "_s"] = time.monotonic() - t
+
+        th = threading.Thread(target=attempt, daemon=True)
+        th.start()
+        th.join(20.0)  # the bound only tells a hang (for ever) from a timeout (0.1 s)
+        assert not th.is_alive(), "a write to a base that stopped reading blocked the caller"
+        assert outcome["filled"] >= 1024
+        assert isinstance(outcome["heartbeat"], LinkWriteTimeout), outcome
+        assert isinstance(outcome["stop"], LinkWriteTimeout), outcome
+        assert outcome["heartbeat_s"] >= 0.1 * 0.9  # it did wait its timeout
+        assert link.write_timeouts >= 2 and link.health.connected
+        base.reading = True  # the base reads again: the torn frame is dropped, STOP goes out
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                assert link.stop().ok
+                break
+            except LinkError:
+                assert time.monotonic() < deadline
+    finally:
+        link.close()
+        base.close()
+    assert SerialTransport.WRITE_TIMEOUT_S < 0.2  # well below any deadman (>= 150 ms in tests)

@@ -499,6 +499,68 @@ def test_sigterm_stops_the_base_writes_the_report_and_exits_143(approach, tmp_pa
         base.close()
 
 
+def _fill_pty(path: str) -> int:
+    """Write to the pty slave ``path`` until its buffer is full (what a host sends to a base
+    that has stopped reading piles up there); the number of bytes that went in."""
+    fd = os.open(path, os.O_WRONLY | os.O_NOCTTY | os.O_NONBLOCK)
+    n, took = 0, 1
+    try:
+        # (the kernel moves bytes on to the line discipline's buffer a moment after a write
+        # first finds the port full: full means a second attempt, later, takes nothing)
+        while took and n < 1 << 24:
+            took = 0
+            with contextlib.suppress(BlockingIOError):
+                while True:
+                    took += os.write(fd, b"\x00" * 256)
+            n += took
+            time.sleep(0.05)
+    finally:
+        os.close(fd)
+    assert not took, f"the pty took {n} bytes and is still not full"
+    return n
+
+
+def test_a_base_that_stops_reading_mid_mission_cannot_hang_the_host(approach, tmp_path):
+    """The base stops reading its pty mid-mission (its port's buffer full, so a write would
+    wait for ever): the base's deadman fires, the host sees the FAILSAFE in the STATUS the base
+    still sends, its writes time out instead of blocking, and it ends with its report."""
+    base = SimBase.on_pty().start()
+    host = _run_host(["--camera", f"replay://{approach}?loop=1", "--link",
+                      f"serial://{base.port_path}", "--quiet"], tmp_path, faulthandler=True)
+    try:
+        _wait_until_armed(base, host)
+        end = time.monotonic() + 60
+        while time.monotonic() < end and host.poll() is None:
+            with base.lock:
+                if base.core.state == State.SEARCHING:
+                    break
+            time.sleep(0.05)
+        base.reading = False
+        assert _fill_pty(base.port_path) > 0
+        deaf_at = time.monotonic()
+        try:
+            out, err = host.communicate(timeout=120)  # tells "ends" from "hangs for ever"
+        except subprocess.TimeoutExpired:
+            host.send_signal(signal.SIGABRT)
+            out, err = host.communicate(timeout=30)
+            pytest.fail(f"host still running 120 s after its base stopped reading:\n{err[-6000:]}")
+        ended_s = time.monotonic() - deaf_at
+        assert "Traceback" not in err, err
+        with base.lock:
+            assert base.core.state == State.FAILSAFE and base.core.faults & P.Fault.DEADMAN
+        import json
+
+        summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+        assert summary["result"].startswith("base in FAILSAFE"), summary["result"]
+        assert host.returncode == 1 and summary["failsafe_events"], summary
+        print(f"host ended {ended_s:.2f} s after its base stopped reading (deadman "
+              f"{RELAXED_DEADMAN_MS} ms)")
+    finally:
+        if host.poll() is None:
+            host.kill()
+        base.close()
+
+
 @pytest.mark.slow
 def test_ctrl_c_to_the_process_group_of_a_simulated_run(tmp_path):
     """Ctrl-C in a terminal reaches the host and the simulator's children alike."""
