@@ -476,6 +476,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         live = LiveOptions(port=args.live_port, host=args.live_host or "127.0.0.1",
                            web_port=args.web_port)
+    if _main_thread():
+        # a signal mask is inherited through fork and exec: a run started with SIGINT or SIGTERM
+        # blocked would never see its Ctrl-C (SIG_IGN, e.g. for a background job, is kept)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
     try:
         summary = run_mission(cfg, seed=args.seed, quiet=args.quiet, record=args.record, live=live,

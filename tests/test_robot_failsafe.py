@@ -579,6 +579,8 @@ def test_ctrl_c_to_the_process_group_of_a_simulated_run(tmp_path):
             except (BlockingIOError, TypeError):
                 pass
         assert "searching" in buf or "stopped" in buf, buf
+        with open(f"/proc/{host.pid}/status") as f:  # what the host does with SIGINT
+            masks = " ".join(x.strip() for x in f if x.startswith(("SigBlk", "SigIgn")))
         os.killpg(host.pid, signal.SIGINT)
         os.set_blocking(host.stdout.fileno(), True)
         try:
@@ -587,7 +589,8 @@ def test_ctrl_c_to_the_process_group_of_a_simulated_run(tmp_path):
             host.send_signal(signal.SIGABRT)  # faulthandler: every thread's stack on stderr
             out, err = host.communicate(timeout=30)
             pytest.fail(f"host still running 120 s after SIGINT to its group (SIGINT in the "
-                        f"test process: {inherited}); its stacks:\n{err[-6000:]}")
+                        f"test process: {inherited}; the host's {masks}); its stacks:\n"
+                        f"{err[-6000:]}")
         assert host.returncode == 130, err
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
         import json
