@@ -38,22 +38,17 @@ class StreamHealth:
         self.last_time: float | None = None
         self.last_valid_time: float | None = None
         self.valid = False
-        self.count = 0
-        self.invalid_count = 0
 
     def update(self, now: float, valid: bool = True) -> None:
         """Record one message received at ``now``; ``valid`` is the message's own verdict.
 
         ``now`` is the message's receive time; an older stamp never moves the times back."""
         self.last_time = now if self.last_time is None else max(self.last_time, now)
-        self.count += 1
         self.valid = bool(valid)
         if valid:
             if self.last_valid_time is None or now >= self.last_valid_time:
                 self.last_valid_time = now
                 self._stamps.append(now)
-        else:
-            self.invalid_count += 1
 
     def alive(self, now: float) -> bool:
         """A valid message arrived within ``timeout_s``."""

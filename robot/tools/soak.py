@@ -2,6 +2,11 @@
 a real pty, watching for leaks and slow-downs: resident memory, open file descriptors and the
 step latency (p50/p99) of the first thousand frames against the last thousand.
 
+The p99 goal (the last thousand within 20 % of the first) is judged on each step's CPU time in
+the loop's own thread (``time.thread_time``): what the step costs, whatever else the machine
+runs. Wall-clock latency is printed beside it, but on a shared machine it follows the load
+average of each window (ratios 0.87-7.05 were seen with the CPU ratio flat at ~1.0).
+
 Frames are rendered once and replayed from memory as fast as the loop takes them, with
 device-style disparity attached (as an OAK-D with ``disparity=device`` delivers), so a long soak
 is quick and measures the loop, the link and the base, not the renderer.
@@ -44,8 +49,8 @@ def bench_soak(argv: list[str] | None = None) -> int:
     camera, pipe = _memory_camera()
     load0 = os.getloadavg()[0]
     loop, lat, cpu, rss, fds, wall = _soak(camera, pipe, args.frames, args.window)
-    _report(loop, lat, cpu, rss, fds, wall, args.frames, args.window, load0)
-    return 0
+    met = _report(loop, lat, cpu, rss, fds, wall, args.frames, args.window, load0)
+    return 0 if met else 1
 
 
 def _memory_camera():
@@ -85,8 +90,10 @@ def _memory_camera():
 def _soak(camera, pipe, n_frames: int, window: int):
     """Run the loop against the simulated base on a pty for ``n_frames`` steps; ``(loop, step
     latencies, step CPU times, RSS samples, fd samples, wall seconds)``, a sample every 100
-    steps. The CPU time (this process's, all its threads) is what a step costs whatever else
-    the machine runs; the latency adds the time other processes held the cores."""
+    steps. The CPU times are ``{"thread": ..., "process": ...}``: the loop's own thread (what
+    a step costs whatever else the machine runs: the judged figure) and the whole process (the
+    simulated base's and the link reader's threads too, whose share grows with a step's wall
+    time); the latency adds the time other processes held the cores."""
     from firmware_link import open_link
 
     from ..config import RobotConfig
@@ -102,7 +109,7 @@ def _soak(camera, pipe, n_frames: int, window: int):
                       rearm="healthy", rearm_after_s=1.0)
     loop = RobotLoop(camera, link, pipe, cfg)
     lat: list[float] = []
-    cpu: list[float] = []
+    cpu: dict[str, list[float]] = {"thread": [], "process": []}
     modes: list[str] = []
     rss: list[float] = []
     fds: list[int] = []
@@ -110,10 +117,11 @@ def _soak(camera, pipe, n_frames: int, window: int):
     try:
         loop.start(pattern_from_config(cfg))
         for i in range(n_frames):
-            a, c = time.perf_counter(), time.process_time()
+            a, c, t = time.perf_counter(), time.process_time(), time.thread_time()
             loop.step()
             lat.append(time.perf_counter() - a)
-            cpu.append(time.process_time() - c)
+            cpu["thread"].append(time.thread_time() - t)
+            cpu["process"].append(time.process_time() - c)
             modes.append(loop.decider.mode.value)
             if i % 100 == 99:
                 rss.append(_rss_mb())
@@ -127,9 +135,15 @@ def _soak(camera, pipe, n_frames: int, window: int):
     return loop, lat, cpu, rss, fds, time.monotonic() - t_start
 
 
-def _report(loop, lat: list[float], cpu: list[float], rss: list[float], fds: list[int],
-            wall: float, n_frames: int, window: int, load0: float = float("nan")) -> None:
-    """The first ``window`` steps against the last: memory, descriptors, latency."""
+#: the soak's goals: memory growth (MB), p99 of the step's CPU time, last window / first
+SOAK_RSS_GROWTH_MB, SOAK_P99_RATIO = 20.0, 1.20
+
+
+def _report(loop, lat: list[float], cpu: dict[str, list[float]], rss: list[float],
+            fds: list[int], wall: float, n_frames: int, window: int,
+            load0: float = float("nan")) -> bool:
+    """The first ``window`` steps against the last: memory, descriptors, latency; prints the
+    verdict and returns whether every goal is met."""
     w = window
     first, last = np.asarray(lat[:w]) * 1e3, np.asarray(lat[-w:]) * 1e3
     k = max(1, w // 100)  # samples per window
@@ -145,12 +159,16 @@ def _report(loop, lat: list[float], cpu: list[float], rss: list[float], fds: lis
     print(f"  open file descriptors: {fds[0]} -> {fds[-1]} (growth {fd_growth:+d}; goal 0)")
     print(f"  step latency first {w}: p50 {p50a:.1f} ms, p99 {p99a:.1f} ms; last {w}: "
           f"p50 {p50b:.1f} ms, p99 {p99b:.1f} ms; p99 ratio last/first {p99b / p99a:.2f} "
-          f"(goal within 1.20)")
-    ca, cb = np.asarray(cpu[:w]) * 1e3, np.asarray(cpu[-w:]) * 1e3
-    c99a, c99b = float(np.percentile(ca, 99)), float(np.percentile(cb, 99))
-    print(f"  step CPU time (not counting other processes): first {w}: p50 "
-          f"{np.percentile(ca, 50):.1f} ms, p99 {c99a:.1f} ms; last {w}: p50 "
-          f"{np.percentile(cb, 50):.1f} ms, p99 {c99b:.1f} ms; p99 ratio {c99b / c99a:.2f}")
+          f"(wall clock: follows the machine's load, not judged)")
+    ratios = {}
+    for kind, what in (("process", "whole process, all its threads"),
+                       ("thread", "the loop's thread: judged")):
+        ca, cb = np.asarray(cpu[kind][:w]) * 1e3, np.asarray(cpu[kind][-w:]) * 1e3
+        c99a, c99b = float(np.percentile(ca, 99)), float(np.percentile(cb, 99))
+        ratios[kind] = c99b / c99a
+        print(f"  step CPU time ({what}): first {w}: p50 {np.percentile(ca, 50):.1f} ms, "
+              f"p99 {c99a:.1f} ms; last {w}: p50 {np.percentile(cb, 50):.1f} ms, "
+              f"p99 {c99b:.1f} ms; p99 ratio {ratios[kind]:.2f}")
     modes = getattr(loop, "modes", [])
     if modes:
         def share(ms):
@@ -160,3 +178,9 @@ def _report(loop, lat: list[float], cpu: list[float], rss: list[float], fds: lis
               f"each): first {w} {share(modes[:w]):.0f} %, last {w} {share(modes[-w:]):.0f} %")
     print(f"  link errors {loop.link_errors}, FAILSAFE events {len(loop.failsafe_events)}, "
           f"stops {loop.decider.stops}")
+    goals = {"memory growth < 20 MB": None if np.isnan(rss_growth) else rss_growth < SOAK_RSS_GROWTH_MB,
+             "no descriptor growth": fd_growth <= 0,
+             "step CPU p99 last/first <= 1.20": ratios["thread"] <= SOAK_P99_RATIO}
+    verdict = {None: "not judged (run too short)", True: "met", False: "MISSED"}
+    print("  goals: " + "; ".join(f"{k}: {verdict[ok]}" for k, ok in goals.items()))
+    return all(ok is not False for ok in goals.values())
