@@ -168,13 +168,19 @@ class SimProcessCamera(StereoSource):
                     self._conn.send(("frame",))
                     self._pending = True
                 self._asked_wall = time.monotonic()
-            if not self._conn.poll(timeout):
-                if time.monotonic() - self._asked_wall > self.HUNG_S:
-                    raise EndOfStream(f"the simulator sent no frame for {self.HUNG_S:.0f} s")
-                return None  # still rendering: the reply is taken by the next read
-            with _pipe_transaction():
-                kind, payload = self._conn.recv()
-                self._pending = False
+            end = None if timeout is None else time.monotonic() + timeout
+            while True:
+                # (the waits stay interruptible: only a send or a recv is one transaction)
+                if not self._conn.poll(None if end is None else max(0.0, end - time.monotonic())):
+                    if time.monotonic() - self._asked_wall > self.HUNG_S:
+                        raise EndOfStream(f"the simulator sent no frame for {self.HUNG_S:.0f} s")
+                    return None  # still rendering: the reply is taken by the next read
+                with _pipe_transaction():
+                    kind, payload = self._conn.recv()
+                    if kind != "state":
+                        self._pending = False
+                if kind != "state":  # a world record whose query a Ctrl-C cut short: dropped
+                    break
         except (EOFError, BrokenPipeError, OSError) as exc:
             raise EndOfStream(f"the simulator process is gone ({type(exc).__name__})") from None
         if kind != "frame":
@@ -362,15 +368,19 @@ class SimHarness:
         return self.camera.sim_time
 
     def _state(self) -> dict:
+        """The world's record. The replies come in order; a frame's (a read still waiting for
+        it, or one a Ctrl-C cut short) is dropped here, and the read then asks again."""
         with _pipe_transaction():
-            if self.camera._pending:  # a frame request is in flight: take its reply first
-                self.camera._conn.recv()
-                self.camera._pending = False
             self.conn.send(("state",))
-            while True:  # (the world answers in order: a frame's reply left over is dropped)
+        while True:
+            if not self.conn.poll(self.camera.HUNG_S):
+                raise EndOfStream(f"the simulator sent no record for {self.camera.HUNG_S:.0f} s")
+            with _pipe_transaction():
                 kind, payload = self.conn.recv()
-                if kind == "state":
-                    return payload
+                if kind == "frame":
+                    self.camera._pending = False
+            if kind == "state":
+                return payload
 
     def contacts(self) -> list[tuple[float, float, float, str]]:
         """Obstacle touches recorded during the whole run: (sim time, x, y, kind)."""

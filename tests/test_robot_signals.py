@@ -39,16 +39,17 @@ class _World(threading.Thread):
 
 
 class _CtrlCAfterSend:
-    """The host's end of the pipe, with a Ctrl-C arriving right after a frame request went out
-    (before the camera could note that a reply is pending)."""
+    """The host's end of the pipe, with a Ctrl-C arriving right after a request (``armed``:
+    "frame" or "state") went out (before the camera could note that a reply is pending, or
+    before the record's reply is read)."""
 
     def __init__(self, conn) -> None:
-        self._conn, self.armed = conn, False
+        self._conn, self.armed = conn, None
 
     def send(self, msg) -> None:
         self._conn.send(msg)
-        if self.armed and msg == ("frame",):
-            self.armed = False
+        if self.armed is not None and msg == (self.armed,):
+            self.armed = None
             signal.raise_signal(signal.SIGINT)
 
     def __getattr__(self, name):
@@ -65,13 +66,19 @@ def test_a_ctrl_c_between_a_frame_request_and_its_reply_keeps_the_pipe_in_step()
                          port_path="")
     try:
         assert camera.read(timeout=5.0).seq == 1
-        conn.armed = True
+        conn.armed = "frame"
         with pytest.raises(KeyboardInterrupt):
             camera.read(timeout=5.0)  # the Ctrl-C still ends the read, after the request
         # the report asks the world for its record: it gets the record, not the frame
         assert harness.true_path().shape == (1, 3)
         assert harness.contacts() == []
         assert camera.read(timeout=5.0) is not None  # and frames come in order again
+        conn.armed = "state"
+        with pytest.raises(KeyboardInterrupt):
+            harness.contacts()  # cut short after the query: its reply is still on the way
+        f = camera.read(timeout=5.0)
+        assert f is not None and f.seq == world.frames  # a frame, the record's reply dropped
+        assert harness.falls() == []
     finally:
         host.send(("close",))
         world.join(5)
