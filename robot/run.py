@@ -137,10 +137,12 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         if recorder is not None:
             recorder.close({k: v for k, v in summary.items() if k not in ("latency", "config")})
             summary["recording"] = str(recorder.path)
-        _close_camera_and_link(harness, camera, link)
     finally:
-        # whatever failed after the STOP, the caller's Ctrl-C is not left ignored (a process
-        # started from here would inherit SIG_IGN and never see its Ctrl-C)
+        # whatever failed after the STOP, the simulator's children are closed here (they ignore
+        # SIGTERM, so multiprocessing's exit handler would wait for them for ever), and the
+        # caller's Ctrl-C is not left ignored (a process started from here would inherit
+        # SIG_IGN and never see its Ctrl-C)
+        _close_camera_and_link(harness, camera, link)
         for sig, h in held.items():
             signal.signal(sig, h)
         if prev is not None:
@@ -190,7 +192,8 @@ def _open_camera_and_link(cfg: RobotConfig, pattern, seed: int, *, simulated: bo
 
 def _close_camera_and_link(harness, camera, link) -> None:
     if harness is not None:
-        harness.close()
+        with contextlib.suppress(Exception):
+            harness.close()
     else:
         with contextlib.suppress(Exception):
             link.close()
@@ -473,6 +476,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         live = LiveOptions(port=args.live_port, host=args.live_host or "127.0.0.1",
                            web_port=args.web_port)
+    if _main_thread():
+        # a signal mask is inherited through fork and exec: a run started with SIGINT or SIGTERM
+        # blocked would never see its Ctrl-C (SIG_IGN, e.g. for a background job, is kept)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
     try:
         summary = run_mission(cfg, seed=args.seed, quiet=args.quiet, record=args.record, live=live,
