@@ -75,6 +75,7 @@ class StepRecord:
     odom: tuple[float, float, float] | None
     timings_ms: dict[str, float] = field(default_factory=dict)
     wall: float | None = None  # wall-clock seconds (monotonic); ``t`` is the loop's clock
+    why_not: str = ""  # what said stop on this step's frame (PerceptionOutput.why_not)
 
     def key(self) -> tuple:
         """The fields that must repeat exactly in a replay (no wall-clock values)."""
@@ -506,6 +507,7 @@ class RobotLoop:
             w=cmd.w_radps, mode=self.decider.mode.value, reason=cmd.reason or reason, odom=odom,
             timings_ms=(dict(out.timings_ms, camera=seen.read_ms) if out is not None else {}),
             wall=self.wall(),
+            why_not=getattr(out, "why_not", ""),
         )
         self.records.append(rec)
         if self.on_step is not None:
