@@ -99,6 +99,12 @@ class VetoParams:
         the surface seen next is farther. A crest or a slope is continuous; a 5.5 cm step
         below a 0.40 m camera is a 12 % jump. The edge counts as missing ground at the
         forward distance of its near side.
+    slope_go_min_deg, slope_go_edge_m : float
+        When the geometry's go stands in for the classifier's (:attr:`VetoResult.slope_go`):
+        the fitted floor tilted at least ``slope_go_min_deg`` (and at most ``max_slope_deg +
+        slope_slack_deg``) from the robot's own -- a climb, a crest, the foot of a slope, a
+        pose the classifier never saw in training; a drop's or a stair's lower floor is
+        parallel and never qualifies -- and no drop edge nearer than ``slope_go_edge_m``.
     """
 
     stop_distance_m: float = 0.5
@@ -121,6 +127,8 @@ class VetoParams:
     edge_latch_m: float = 0.4
     edge_jump: float = 0.12
     edge_rows: int = 6
+    slope_go_min_deg: float = 5.0
+    slope_go_edge_m: float = 1.5
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
@@ -147,6 +155,12 @@ class VetoResult:
     #: floor parallel below it: a drop whose edge is already under the camera's blind zone
     #: and the ground just past a crest, 10-20 cm below the robot's chord, look alike there.
     ambiguous: bool = False
+    #: The fitted floor's tilt from the robot's own (degrees, + = rising ahead; nan: unknown).
+    tilt_deg: float = float("nan")
+    #: All four vetoes checked, none fired, and the ground ahead is a drivable slope seen from
+    #: a robot not standing on it (``VetoParams.slope_go_min_deg``): the pipeline then takes
+    #: the geometry's go over the classifier's stop, unless the drop latch is set.
+    slope_go: bool = False
 
 
 def veto_params_for(camera_info, **overrides) -> VetoParams:
@@ -351,13 +365,15 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
         vetoes.append(VETO_NO_GROUND)
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
-    obstacle_m = negative_m = edge_m = float("nan")
+    obstacle_m = negative_m = edge_m = tilt_deg = float("nan")
     ambiguous = False
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
         fitted = ground_frame(terrain.ground, calibration, disp.shape)
         mount = mount_frame(calibration, params, disp.shape)
         floor, also_mount = choose_floor(fitted, mount, params)
+        if fitted is not None and mount is not None:
+            tilt_deg = math.degrees(fitted.tilt_from(mount)[0])
         if floor is not None:
             rows = disp.shape[0]
             obstacle_m = obstacle_clearance(disp, floor, params)
@@ -374,7 +390,11 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                 vetoes.append(VETO_OBSTACLE)
             if min(edge_m, sure_m, ambiguous_m if drop_latched else math.inf) < reach:
                 vetoes.append(VETO_NEGATIVE)
-    return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous)
+    slope_go = (not vetoes and len(checked) == len(VETOES) and not edge_m < params.slope_go_edge_m
+                and params.slope_go_min_deg <= abs(tilt_deg)
+                <= params.max_slope_deg + params.slope_slack_deg)
+    return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
+                      tilt_deg, slope_go)
 
 
 def corridor_clearance(disp: np.ndarray, obstacle: np.ndarray, calib: StereoCalibration | None,
@@ -425,10 +445,17 @@ class PerceptionOutput:
     vetoes: tuple[str, ...] = ()  # names from VETOES that overruled (or would overrule) a go
     negative_clear_m: float = float("nan")  # nearest missing ground in the corridor (m)
     vetoes_checked: tuple[str, ...] = ()
+    slope_go: bool = False  # the geometry's go stood in for the classifier's stop (a slope)
 
     @property
     def ground_found(self) -> bool:
         return bool(self.terrain.ground)
+
+    @property
+    def why_not(self) -> str:
+        """What said stop (``classifier``, veto names; ``slope-go``: see :attr:`slope_go`)."""
+        return " ".join((["classifier"] if not self.classifier_traversable else [])
+                        + list(self.vetoes) + (["slope-go"] if self.slope_go else []))
 
 
 def make_host_matcher(name: str, spec: FeatureSpec) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
@@ -548,8 +575,8 @@ class PerceptionPipeline:
         t2 = t()
         times["terrain"] = (t2 - t1) * 1e3
         pred = self.classifier.predict(terrain.features)
-        veto = frame_vetoes(disp, terrain, self.calibration, self.veto_params,
-                            drop_latched=self.drop_latched)
+        latched = self.drop_latched
+        veto = frame_vetoes(disp, terrain, self.calibration, self.veto_params, drop_latched=latched)
         self._update_drop_latch(veto)
         t3 = t()
         times["classifier"] = (t3 - t2) * 1e3
@@ -564,9 +591,13 @@ class PerceptionPipeline:
         # range looks like (its disparities are out of range, so it vanishes); an obstacle or
         # missing ground in the corridor nearer than the stop distance is in the way whatever
         # the scene looks like to the classifier.
-        traversable = bool(pred.traversable) and not veto.vetoes
+        # On a slope seen from off it (a crest, a climb's foot: poses the classifier never saw),
+        # the slope-aware geometry's go stands in for a classifier stop, never near a drop edge.
+        slope_go = veto.slope_go and not (latched or self.drop_latched) and not pred.traversable
+        traversable = (bool(pred.traversable) or slope_go) and not veto.vetoes
         return PerceptionOutput(disp, terrain, traversable, float(pred.decision), pred.label,
                                 fusion, source, image, times,
                                 classifier_traversable=bool(pred.traversable),
                                 corridor_clear_m=veto.obstacle_m, vetoes=veto.vetoes,
-                                negative_clear_m=veto.negative_m, vetoes_checked=veto.checked)
+                                negative_clear_m=veto.negative_m, vetoes_checked=veto.checked,
+                                slope_go=slope_go)

@@ -192,3 +192,51 @@ def test_vetoes_on_rendered_sim_scenes():
     drop = verdict(SceneSpec(setting="outdoor", ground="grass",
                              holes=(HoleSpec(0.40, 60.0, -60.0, 60.0, 0.5, "drop"),)))
     assert VETO_NEGATIVE in drop.vetoes
+
+
+class _AlwaysStop:
+    def predict(self, features):
+        from models.runtime import Prediction
+
+        return Prediction("obstacle", False, -1.0)
+
+
+def _through(pipe, disp):
+    img = np.zeros((400, 640), np.uint8)
+    return pipe.process(Frame(img, img, 0, 0.0, 0.0, disparity=disp), fuse=False)
+
+
+@pytest.mark.parametrize("tilt", [-14.0, -8.0, 8.0, 14.0])
+def test_on_a_slope_the_geometry_go_stands_in_for_a_classifier_stop_but_not_near_a_hazard(tilt):
+    # The classifier never saw the ground tilted from the robot's floor (a climb's foot, a
+    # crest): there the slope-aware vetoes' go stands in for its stop -- not on the first
+    # frame of a fresh pipeline (latched), and never with a box or a hole on the slope.
+    def disp_of(**things):
+        sc = Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0 + tilt, **things)
+        return render_scene(sc, noise_px=0.15, rng=1).disp
+
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    clear = disp_of()
+    first = _through(pipe, clear)
+    assert not first.traversable and not first.slope_go  # fresh: the drop latch is set
+    out = _through(pipe, clear)
+    assert out.traversable and out.slope_go and not out.classifier_traversable, tilt
+    assert out.why_not == "classifier slope-go"
+    box = Box(x=(-0.1, 0.1), z=(0.45, 0.75), height=0.3)
+    out = _through(pipe, disp_of(boxes=(box,)))
+    assert not out.traversable and not out.slope_go and VETO_OBSTACLE in out.vetoes
+    _through(pipe, clear)
+    out = _through(pipe, disp_of(pits=(Pit(x=(-0.3, 0.3), z=(0.45, 1.05), depth=0.3),)))
+    assert not out.traversable and not out.slope_go and out.vetoes
+
+
+def test_a_drops_lower_floor_is_no_slope_the_classifier_stop_stands():
+    # A drop beyond the blind zone fills the view with a floor parallel to the robot's (and
+    # a level floor is what the classifier was trained on): no geometry go stands in there.
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    flat = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0), rng=1).disp
+    drop = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0,
+                              pits=(Pit(x=(-1.0, 1.0), z=(0.6, 6.0), depth=0.5),)), rng=1).disp
+    for disp in (flat, flat, drop, drop):
+        out = _through(pipe, disp)
+        assert not out.traversable and not out.slope_go
