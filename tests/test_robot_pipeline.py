@@ -240,3 +240,33 @@ def test_a_drops_lower_floor_is_no_slope_the_classifier_stop_stands():
     for disp in (flat, flat, drop, drop):
         out = _through(pipe, disp)
         assert not out.traversable and not out.slope_go
+
+
+def test_a_hole_seen_ahead_keeps_the_latch_when_the_line_jumps_to_its_floor():
+    # Missing ground seen against the fitted floor within reach + edge_latch_m sets the drop
+    # latch (no edge needed: a hole's near side need not show a disparity jump); when the
+    # robot is then at the hole and the fitted line fits its floor (parallel, below), the
+    # missing ground is measured against the robot's floor alone ("ambiguous") and still vetoes.
+    # No drop edge is ever seen here (as on seed 21's hole, approached on the ridge's flank).
+    from dataclasses import replace
+
+    params = replace(MOUNT, edge_jump=0.99)
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysGo(), DEFAULT_SPEC, fuse=False, vetoes=params)
+
+    def scene(near, far):
+        return render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0,
+                                  pits=(Pit(x=(-1.0, 1.0), z=(near, far), depth=0.3),)), rng=1).disp
+
+    flat = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0), rng=1).disp
+    at = scene(0.2, 6.0)
+    _through(pipe, flat)
+    assert not pipe.drop_latched
+    probe = frame_vetoes(at, TerrainAnalyzer(DEFAULT_SPEC, SIM_CAL, track=False).analyze(at),
+                         SIM_CAL, params, drop_latched=False)
+    assert probe.ambiguous and probe.vetoes == ()  # unlatched, this frame alone would go
+    ahead = _through(pipe, scene(0.75, 6.0))
+    assert ahead.traversable and ahead.negative_clear_m == pytest.approx(0.75, abs=0.03)
+    assert pipe.drop_latched  # 0.75 m: beyond the stop distance, within the latch's reach
+    pipe.terrain.reset()
+    out = _through(pipe, at)
+    assert not out.traversable and VETO_NEGATIVE in out.vetoes
