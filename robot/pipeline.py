@@ -544,15 +544,17 @@ class PerceptionPipeline:
             self.fuser.reset()
 
     def _update_drop_latch(self, veto: VetoResult) -> None:
-        """Set on a drop edge, or missing ground measured against a fitted floor (not the
-        ambiguous kind), seen nearer than the reach plus ``edge_latch_m``; cleared by a frame
-        with no missing ground within the stop distance plus that margin (so a crest approached
-        over continuous ground does not stop the robot, and a stair or a hole whose near side
-        has gone under the camera's blind zone -- the fitted line then jumps to its floor --
-        still does)."""
+        """Set on a drop edge seen nearer than the reach plus ``edge_latch_m``, or a
+        negative veto on missing ground measured against a fitted floor (not the ambiguous
+        kind); cleared by a frame with no missing ground within the stop distance plus that
+        margin (so a crest approached over continuous ground does not stop the robot, and a
+        stair or a hole whose near side has gone under the camera's blind zone -- the fitted
+        line then jumps to its floor -- still does). Missing ground farther than the reach
+        does not set it: a side slope (the camera rolled) shows some under a line fitted
+        without roll."""
         p = self.veto_params
         near = p.stop_distance_m + p.edge_latch_m
-        if veto.edge_m < near or (veto.negative_m < near and not veto.ambiguous):
+        if veto.edge_m < near or (VETO_NEGATIVE in veto.vetoes and not veto.ambiguous):
             self.drop_latched = True
         elif not veto.negative_m < near:  # inf, or nan (not measurable) keeps it as it is
             if not math.isnan(veto.negative_m):

@@ -243,10 +243,10 @@ def test_a_drops_lower_floor_is_no_slope_the_classifier_stop_stands():
 
 
 def test_a_hole_seen_ahead_keeps_the_latch_when_the_line_jumps_to_its_floor():
-    # Missing ground seen against the fitted floor within reach + edge_latch_m sets the drop
-    # latch (no edge needed: a hole's near side need not show a disparity jump); when the
-    # robot is then at the hole and the fitted line fits its floor (parallel, below), the
-    # missing ground is measured against the robot's floor alone ("ambiguous") and still vetoes.
+    # Missing ground seen against the fitted floor nearer than the stop distance (a negative
+    # veto) sets the drop latch (no edge needed: a hole's near side need not show a disparity
+    # jump); when the robot is then at the hole and the fitted line fits its floor (parallel,
+    # below), the missing ground is measured against the robot's floor alone ("ambiguous") and still vetoes.
     # No drop edge is ever seen here (as on seed 21's hole, approached on the ridge's flank).
     from dataclasses import replace
 
@@ -264,9 +264,11 @@ def test_a_hole_seen_ahead_keeps_the_latch_when_the_line_jumps_to_its_floor():
     probe = frame_vetoes(at, TerrainAnalyzer(DEFAULT_SPEC, SIM_CAL, track=False).analyze(at),
                          SIM_CAL, params, drop_latched=False)
     assert probe.ambiguous and probe.vetoes == ()  # unlatched, this frame alone would go
-    ahead = _through(pipe, scene(0.75, 6.0))
+    ahead = _through(pipe, scene(0.75, 1.3))  # beyond the stop distance: no veto, no latch
     assert ahead.traversable and ahead.negative_clear_m == pytest.approx(0.75, abs=0.03)
-    assert pipe.drop_latched  # 0.75 m: beyond the stop distance, within the latch's reach
+    assert not pipe.drop_latched
+    ahead = _through(pipe, scene(0.45, 1.0))  # a hole ahead, the line still on the floor
+    assert not ahead.traversable and VETO_NEGATIVE in ahead.vetoes and pipe.drop_latched
     pipe.terrain.reset()
     out = _through(pipe, at)
     assert not out.traversable and VETO_NEGATIVE in out.vetoes
