@@ -99,12 +99,14 @@ class VetoParams:
         the surface seen next is farther. A crest or a slope is continuous; a 5.5 cm step
         below a 0.40 m camera is a 12 % jump. The edge counts as missing ground at the
         forward distance of its near side.
-    slope_go_min_deg, slope_go_edge_m : float
+    slope_go_min_deg, slope_go_edge_m, slope_go_hinge_m : float
         When the geometry's go stands in for the classifier's (:attr:`VetoResult.slope_go`):
         the fitted floor tilted at least ``slope_go_min_deg`` (and at most ``max_slope_deg +
-        slope_slack_deg``) from the robot's own -- a climb, a crest, the foot of a slope, a
-        pose the classifier never saw in training; a drop's or a stair's lower floor is
-        parallel and never qualifies -- and no drop edge nearer than ``slope_go_edge_m``.
+        slope_slack_deg``) from the robot's own and meeting it within ``slope_go_hinge_m``
+        ahead or behind -- a climb, a crest, the foot of a slope, a pose the classifier never
+        saw in training; a drop's or a stair's lower floor is parallel and never qualifies,
+        nor does a pit's floor seen from its rim -- and no drop edge nearer than
+        ``slope_go_edge_m``.
     """
 
     stop_distance_m: float = 0.5
@@ -129,6 +131,7 @@ class VetoParams:
     edge_rows: int = 6
     slope_go_min_deg: float = 5.0
     slope_go_edge_m: float = 1.5
+    slope_go_hinge_m: float = 2.0
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
@@ -346,6 +349,15 @@ def choose_floor(fitted: GroundFrame | None, mount: GroundFrame | None, params: 
     return Floor(mount, sure=False), False
 
 
+def _meets_robot_floor(fitted: GroundFrame | None, mount: GroundFrame | None, reach_m: float) -> bool:
+    """Whether the fitted floor meets the robot's within ``reach_m`` ahead or behind (a crest's
+    far side meets it behind the robot, a climb's foot ahead; a pit's floor far from either)."""
+    if fitted is None or mount is None:
+        return False
+    tilt, height = fitted.tilt_from(mount)
+    return abs(height) <= abs(math.tan(tilt)) * reach_m
+
+
 def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCalibration | None,
                  params: VetoParams = VetoParams(), *, drop_latched: bool = True) -> VetoResult:
     """Which vetoes overrule a go on this frame (empty tuple: none).
@@ -392,7 +404,8 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                 vetoes.append(VETO_NEGATIVE)
     slope_go = (not vetoes and len(checked) == len(VETOES) and not edge_m < params.slope_go_edge_m
                 and params.slope_go_min_deg <= abs(tilt_deg)
-                <= params.max_slope_deg + params.slope_slack_deg)
+                <= params.max_slope_deg + params.slope_slack_deg
+                and _meets_robot_floor(fitted, mount, params.slope_go_hinge_m))
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
                       tilt_deg, slope_go)
 

@@ -240,6 +240,13 @@ def test_a_drops_lower_floor_is_no_slope_the_classifier_stop_stands():
     for disp in (flat, flat, drop, drop):
         out = _through(pipe, disp)
         assert not out.traversable and not out.slope_go
+    # Nor is a floor tilted like a slope but far below the robot's (a pit's floor seen from
+    # its rim, 0.8 m down: it would meet the robot's floor 2.6 m ahead).
+    pit = render_scene(Scene(calibration=SIM_CAL, height_m=1.2, pitch_deg=32.0), rng=1).disp
+    for disp in (flat, pit, pit):
+        out = _through(pipe, disp)
+    assert abs(frame_vetoes(pit, pipe.terrain.analyze(pit), SIM_CAL, MOUNT).tilt_deg - 17) < 1
+    assert not out.slope_go and not out.traversable
 
 
 def test_a_hole_seen_ahead_keeps_the_latch_when_the_line_jumps_to_its_floor():
