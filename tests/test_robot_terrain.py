@@ -42,15 +42,21 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
-    "not run: a known failure that runs each seed to its wall limit. Measured seed 21 with the "
-    "slope- and crest-aware vetoes: 0 falls, 0 collisions, 28 % strict coverage at a 600 s wall "
-    "limit (47.7 s simulated): the vetoes now pass the first ridge (frame log: one veto frame "
-    "on the climb and crest), the shipped classifier says STOP there (decision 0.0-0.25). With the "
-    "classifier forced to GO (diagnostic only): 0 falls, 0 collisions, no hole or drop entered, "
-    "stopped at the drop at 0.50 m, 47 % strict coverage at a 500 s wall limit, still detouring "
-    "the drop. Seed 22 (420 s wall, 58.5 s simulated): 0 falls, 0 collisions, nothing entered, "
-    "22 % strict coverage, 7 stops, 10 detours; of 584 frames the classifier said STOP on 143, "
-    "a veto fired on 22 (15 of them where the classifier said GO). Seed 23 not measured"))
+    "not run: a known failure that runs each seed to its wall limit. Measured with the GROUND2 "
+    "model (session 6, 900 s wall, load 10-14): seed 21 before the slope go: 22 % strict "
+    "coverage, time limit (194 s simulated), 0 falls, 0 collisions, nothing entered; the "
+    "classifier said STOP on the first ridge for 400 frames (no veto) and the robot turned in "
+    "place for 1710 of 1939 steps. With the slope go and the negative-veto latch: 32 % strict "
+    "(57 % loose), time limit (217 s simulated), 0 falls, 0 collisions, nothing entered, 6 "
+    "stops, 10 detours: it crosses the ridge (after 13 s stopped on its top: from there the "
+    "field 15-18 cm below looks like a ledge, the way down lies in the camera's 0.49 m blind "
+    "zone) and stops at the drop, but the detour passes the drop on the rough patch, chains "
+    "'pass on' steps (classifier and obstacle-in-corridor on rough ground) and rejoins beyond "
+    "the pattern's corner (the slope go's last rule, meeting the robot's floor within 2 m, "
+    "came after this run: it drops 7 of its 61 slope-go frames). Seed 22, all of it (705 s "
+    "wall): completed by odometry, 62 % strict (74 % loose), 0 falls, nothing entered, but 1 "
+    "collision: a curb 2.4 m off the pattern, hit by the body while turning in place during a "
+    "detour, where wheel slip had put the robot 1.5 m from its odometry. Seed 23 not measured"))
 @pytest.mark.parametrize("seed", [21, 22, 23])
 def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
     cfg = _cfg(tmp_path)
