@@ -56,7 +56,9 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
     "came after this run: it drops 7 of its 61 slope-go frames). Seed 22, all of it (705 s "
     "wall): completed by odometry, 62 % strict (74 % loose), 0 falls, nothing entered, but 1 "
     "collision: a curb 2.4 m off the pattern, hit by the body while turning in place during a "
-    "detour, where wheel slip had put the robot 1.5 m from its odometry. Seed 23 not measured"))
+    "detour, where wheel slip had put the robot 1.5 m from its odometry. Seed 23 (600 s wall, "
+    "229 s simulated): time limit, 55 % strict (68 % loose), 0 falls, 0 collisions, nothing "
+    "entered, 40 detours: it loops around the drop, which lies on the ridge there"))
 @pytest.mark.parametrize("seed", [21, 22, 23])
 def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
     cfg = _cfg(tmp_path)
