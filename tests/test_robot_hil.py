@@ -178,6 +178,10 @@ def _replay_once(approach, classifier) -> list[tuple]:
                              deadman_ms=2500)
         pipeline = PerceptionPipeline(camera.camera_info.calibration, classifier, DEFAULT_SPEC)
         loop = RobotLoop(camera, link, pipeline, config, clock=clock)
+        # The base runs on its own; its first STATUS must be in before the first step, or
+        # whether frame 0 is healthy depends on how fast this process got there (warm caches
+        # on the second replay: frame 0 unhealthy, every later decision one frame late).
+        link.wait_status(lambda s: True, 5.0)
         loop.start(_pattern())
         while not loop.camera_ended:
             loop.step(read_timeout=1.0)
