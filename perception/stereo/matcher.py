@@ -114,6 +114,9 @@ class StereoMatcher(_VolumePath):
     exactly the rows the whole image would.
     """
 
+    #: processes=True, one worker: send its speckle job before waiting for its match (A/B switch)
+    _queue_speckle = True
+
     def __init__(self, params: StereoParams | None = None, *, threads: int = 1,
                  band_rows: int | None = None, processes: bool = False) -> None:
         self.params = params or StereoParams()
@@ -306,9 +309,17 @@ class StereoMatcher(_VolumePath):
                 self._span_bufs = (np.empty((rows, cols), np.uint8),
                                    np.empty((rows, cols + dmax), np.uint8))
             self._match_span(left, right, groups[0], sh["out"], *self._span_bufs)
-            self.worker_cpu_s = procs.wait()
-            if p.speckle_size > 0:  # in bands too (exact, see speckle_rows), from the shared rows
+            speckle = p.speckle_size > 0
+            # One worker: its speckle rows read only its own rows and this process's, matched
+            # now, so the job is queued behind its match and it goes on without a round trip.
+            # (With more workers a window may reach a neighbour worker's rows still matching.)
+            queue = self._queue_speckle and len(groups) == 2
+            if speckle and queue:
                 procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
+            self.worker_cpu_s = procs.wait()
+            if speckle:  # in bands too (exact, see speckle_rows), from the shared rows
+                if not queue:
+                    procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
                 out[:b0] = speckle_rows(sh["out"], 0, b0, p.speckle_size, p.speckle_range * fmt.DPP)
                 self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, procs.wait())]
                 out[b0:] = sh["out2"][b0:]
