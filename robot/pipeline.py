@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -28,6 +28,8 @@ from perception.fusion import FusionResult, TraversabilityFuser
 from perception.ground_frame import GroundFrame, drop_edges, ground_frame
 from perception.stereo import StereoMatcher, StereoParams, preset
 from perception.terrain import DEFAULT_SPEC, FeatureSpec, TerrainAnalyzer, TerrainResult
+
+from .floor_pose import convex_break, meets_robot_floor
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -349,15 +351,6 @@ def choose_floor(fitted: GroundFrame | None, mount: GroundFrame | None, params: 
     return Floor(mount, sure=False), False
 
 
-def _meets_robot_floor(fitted: GroundFrame | None, mount: GroundFrame | None, reach_m: float) -> bool:
-    """Whether the fitted floor meets the robot's within ``reach_m`` ahead or behind (a crest's
-    far side meets it behind the robot, a climb's foot ahead; a pit's floor far from either)."""
-    if fitted is None or mount is None:
-        return False
-    tilt, height = fitted.tilt_from(mount)
-    return abs(height) <= abs(math.tan(tilt)) * reach_m
-
-
 def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCalibration | None,
                  params: VetoParams = VetoParams(), *, drop_latched: bool = True) -> VetoResult:
     """Which vetoes overrule a go on this frame (empty tuple: none).
@@ -367,6 +360,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
     are measured against is chosen by :func:`choose_floor` (the fitted line, the robot's
     floor followed by a fitted slope, or the robot's floor alone). Missing ground is ground
     seen farther than that floor, or the near side of a drop edge (:func:`edge_clearance`).
+    Past a convex break obstacles are measured against the robot's floor too (up to its camera).
     Missing ground measured against the robot's floor alone (``ambiguous``) vetoes only when
     ``drop_latched`` (the default, fail safe: one frame alone cannot tell a drop under the
     blind zone from the ground past a crest); a drop edge always does.
@@ -389,6 +383,9 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
         if floor is not None:
             rows = disp.shape[0]
             obstacle_m = obstacle_clearance(disp, floor, params)
+            if convex_break(fitted, mount, params):  # :func:`robot.floor_pose.convex_break`
+                obstacle_m = min(obstacle_m, obstacle_clearance(disp, Floor(mount), replace(
+                    params, max_height_m=mount.height_m + params.mount_height_slack_m)))
             reach = max(params.stop_distance_m,
                         nearest_visible_ground_m(floor.near, rows) + params.negative_margin_m)
             sure_m, ambiguous_m = floor_missing_clearance(disp, floor, params)
@@ -405,7 +402,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
     slope_go = (not vetoes and len(checked) == len(VETOES) and not edge_m < params.slope_go_edge_m
                 and params.slope_go_min_deg <= abs(tilt_deg)
                 <= params.max_slope_deg + params.slope_slack_deg
-                and _meets_robot_floor(fitted, mount, params.slope_go_hinge_m))
+                and meets_robot_floor(fitted, mount, params.slope_go_hinge_m))
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
                       tilt_deg, slope_go)
 

@@ -279,3 +279,33 @@ def test_a_hole_seen_ahead_keeps_the_latch_when_the_line_jumps_to_its_floor():
     pipe.terrain.reset()
     out = _through(pipe, at)
     assert not out.traversable and VETO_NEGATIVE in out.vetoes
+
+
+def test_a_fit_implying_a_pose_the_rig_cannot_have_is_judged_against_the_robots_floor():
+    # Seed 9311 scene 160: on rough ground the line was fitted through the wrong surface, so
+    # the camera reads 0.31 m high and pitched 5 degrees over its "floor" (the mounting: 0.40 m,
+    # 15 degrees) -- a convex break 0.48 m ahead -- and a tall object 0.45 m ahead kept matches
+    # only on its upper part, 0.35-0.46 m above the robot's floor. Rendered here: that floor, the
+    # object on it, and its matches lower than 0.35 m above the robot's floor erased.
+    from perception.ground_frame import GroundFrame
+
+    box = Box(x=(-0.15, 0.15), z=(0.45, 0.75), height=0.6)
+    sc = Scene(calibration=SIM_CAL, height_m=0.31, pitch_deg=5.0, boxes=(box,))
+    r = render_scene(sc, noise_px=0.15, rng=1)
+    t = TerrainAnalyzer(DEFAULT_SPEC, SIM_CAL, track=False).analyze(r.disp)
+    robot = GroundFrame(SIM_CAL, 0.40, math.radians(15.0))
+    rows, cols, fwd, lat, hgt = robot.of_map(r.disp, r.labels == 2)
+    disp = r.disp.copy()
+    disp[rows[hgt < 0.35], cols[hgt < 0.35]] = fmt.INVALID
+    assert t.ground and (disp[r.labels == 2] > 0).sum() > 2000
+    h, p = t.ground.camera_pose(SIM_CAL)
+    assert h == pytest.approx(0.31, abs=0.02) and math.degrees(p) == pytest.approx(5.0, abs=1.0)
+    # Against the fitted floor the points stand higher than max_height_m (a far wall's
+    # mismatch, by that rule); against the robot's they are an object 0.45 m ahead.
+    v = frame_vetoes(disp, t, SIM_CAL, MOUNT)
+    assert VETO_OBSTACLE in v.vetoes and v.obstacle_m == pytest.approx(0.45, abs=0.04), v
+    # The same convex break with nothing on it -- the view of a crest 0.48 m ahead -- passes.
+    sc = Scene(calibration=SIM_CAL, height_m=0.31, pitch_deg=5.0)
+    r = render_scene(sc, noise_px=0.15, rng=1)
+    t = TerrainAnalyzer(DEFAULT_SPEC, SIM_CAL, track=False).analyze(r.disp)
+    assert frame_vetoes(r.disp, t, SIM_CAL, MOUNT).vetoes == ()
