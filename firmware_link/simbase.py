@@ -357,6 +357,8 @@ class SimBase:
         Monotonic seconds (injectable).
     """
 
+    STALL_S = 0.02  # a tick this late is recorded in :attr:`stalls`
+
     def __init__(
         self,
         fd: int,
@@ -377,10 +379,25 @@ class SimBase:
         self._thread: threading.Thread | None = None
         self.lock = threading.Lock()  # hold it to inspect or change the core from outside
         self.dropped_tx = 0
-        #: False: the base stops reading its port (a hung UART receive, for fault injection)
-        #: while it keeps ticking and sending STATUS; what the host writes piles up in the port
-        self.reading = True
+        self._rx_gate = threading.Lock()  # held around each read: see :attr:`reading`
+        #: (from, to) on the base's clock of each tick the thread ran more than STALL_S late (the
+        #: host did not schedule it: a real base's timer does not stall), newest last, for tests
+        self.stalls: deque[tuple[float, float]] = deque(maxlen=256)
+        self._reading = True
         os.set_blocking(fd, False)
+
+    @property
+    def reading(self) -> bool:
+        """False: the base stops reading its port (a hung UART receive, for fault injection)
+        while it keeps ticking and sending STATUS; what the host writes piles up in the port.
+        Setting it waits for a read in progress: once ``reading = False`` returns, the base
+        reads no byte more (its thread may be woken by bytes already, mid-``select``)."""
+        return self._reading
+
+    @reading.setter
+    def reading(self, value: bool) -> None:
+        with self._rx_gate:
+            self._reading = bool(value)
 
     @classmethod
     def on_pty(cls, **kwargs) -> "SimBase":
@@ -417,12 +434,13 @@ class SimBase:
         while not self._stop.is_set():
             timeout = max(0.0, next_tick - self.clock())
             try:
-                r, _, _ = select.select([self.fd] if self.reading else [], [], [], timeout)
+                r, _, _ = select.select([self.fd] if self._reading else [], [], [], timeout)
             except (OSError, ValueError):
                 return
             if r:
                 try:
-                    data = os.read(self.fd, 4096)
+                    with self._rx_gate:  # a select begun while reading does not read after
+                        data = os.read(self.fd, 4096) if self._reading else b""
                 except BlockingIOError:
                     data = b""
                 except OSError as exc:
@@ -434,6 +452,8 @@ class SimBase:
                     with self.lock:
                         self._write(self.core.receive(data, self.clock()))
             now = self.clock()
+            if now - next_tick > self.STALL_S:
+                self.stalls.append((next_tick, now))
             if now >= next_tick:
                 with self.lock:
                     self._write(self.core.tick(now))

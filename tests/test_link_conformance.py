@@ -278,17 +278,37 @@ def test_params(link):
     assert max(p[2] for p in polls) == 500
 
 
+def _stalled_s(target, a_ms: int, b_ms: int) -> float:
+    """How long the simulated base's thread was not scheduled between two uptimes (0 for the
+    firmware and a real base: their timer runs whatever the host does)."""
+    base = getattr(target, "base", None)
+    if base is None:
+        return 0.0
+    a, b = base.core.boot_time + a_ms / 1000, base.core.boot_time + b_ms / 1000
+    return sum(max(0.0, min(t1, b) - max(t0, a)) for t0, t1 in list(base.stalls))
+
+
 def test_status_rate_and_reboot_detection(target, link):
     first = link.request_status()
     n0 = len(link.statuses)
     time.sleep(1.0)
     periodic = list(link.statuses)[n0:]
-    span_s = (periodic[-1].uptime_ms - periodic[0].uptime_ms) / 1000
-    rate = (len(periodic) - 1) / span_s  # on the base's clock: host scheduling does not matter
-    assert 17 <= rate <= 21  # STATUS_PERIOD_MS = 50: 20 Hz (the spec allows 10-20)
+    # On the base's clock (host scheduling of the reader does not matter), over the intervals
+    # the base ran: a gap longer than two periods is left out only where the simulated base's
+    # thread was itself not scheduled for the excess (a loaded host; its grid then restarts).
+    ups = [s.uptime_ms for s in periodic]
+    kept, left_out = [], []
+    for a, b in zip(ups, ups[1:]):
+        if b - a > 100 and b - a - 1000 * _stalled_s(target, a, b) <= 100:
+            left_out.append(b - a)
+        else:
+            kept.append(b - a)
+    assert len(kept) >= 9, (ups, left_out)  # at least half the second measured
+    rate = len(kept) / (sum(kept) / 1000)
+    assert 17 <= rate <= 21, (rate, kept, left_out)  # STATUS_PERIOD_MS = 50: 20 Hz (spec 10-20)
     link.arm()
     target.reset()
-    deadline = time.monotonic() + 2
+    deadline = time.monotonic() + 20  # only tells "never" from "seen" (a BOOT frame away)
     while link.health.reboots == 0 and time.monotonic() < deadline:
         time.sleep(0.02)
     assert link.health.reboots == 1

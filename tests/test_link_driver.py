@@ -244,6 +244,27 @@ def _fill_port(link) -> int:
     raise AssertionError(f"the port took {n} bytes and is still not full")
 
 
+def _settle_full(link, base) -> int:
+    """Fill the port until it stays full: a pty is two buffers, and the kernel moves bytes from
+    the first into the reader's (``FIONREAD``) in a worker that a loaded machine may run late,
+    which frees room after a fill saw none. Full = a whole fill pass (its write timed out with
+    no room) during which the reader's count did not move."""
+    import fcntl
+    import struct
+    import termios
+
+    def queued() -> int:
+        return struct.unpack("i", fcntl.ioctl(base.fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+
+    n = _fill_port(link)
+    while True:
+        q = queued()
+        more = _fill_port(link)
+        n += more
+        if more == 0 and queued() == q:
+            return n
+
+
 def test_a_base_that_stops_reading_cannot_block_a_write():
     """Once a base stops reading its pty and the port's buffer is full, a write raises the
     typed LinkWriteTimeout after the write timeout instead of waiting for ever (it used to:
@@ -257,11 +278,11 @@ def test_a_base_that_stops_reading_cannot_block_a_write():
     link = open_link(f"serial://{base.port_path}?write_timeout_ms=100")
     try:
         link.stop()
-        base.reading = False
+        base.reading = False  # returns once the base's thread reads no more
         outcome: dict = {}
 
         def attempt():
-            outcome["filled"] = _fill_port(link)
+            outcome["filled"] = _settle_full(link, base)
             for name, call in (("heartbeat", link.send_heartbeat), ("stop", link.stop)):
                 t = time.monotonic()
                 try:
