@@ -383,12 +383,16 @@ def test_base_reboot_is_detected_stopped_and_the_mission_resent_per_policy(rearm
 
 
 def _short_mission(camera, link, classifier) -> RobotLoop:
-    """A three-leg 0.3 m mission stepped until done (at most 60 s): the bit-error runs."""
+    """A three-leg 0.3 m mission stepped until done (at most 600 steps, 60 s of frames at 10 fps;
+    a step count, not wall time: a loaded host steps slower and needs fewer steps, as the base
+    covers more ground per step): the bit-error runs."""
     loop = _loop(camera, link, classifier)
     loop.start(pattern_from_config(RobotConfig(spacing=0.3, legs=3, speed=0.3)))
-    end = time.monotonic() + 60
-    while not loop.done and time.monotonic() < end:
+    for _ in range(600):
+        if loop.done:
+            break
         loop.step()
+    print(f"short mission: {len(loop.records)} steps, done={loop.done}")
     return loop
 
 
