@@ -115,6 +115,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         cfg, camera, link, calib, pipeline, harness, samples, viewer, pattern, record=record,
         run_meta={"config": cfg.to_dict(), "seed": seed, "model": str(model_path),
                   "simulated": simulated, "obstacles_on_path": obstacles_on_path})
+    # restored whatever fails: `_drive` hands back its held handlers only if its STOP returns
+    entry = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
     prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
     # run.py reads the clock itself, not through the loop's (maybe recording) one: a replay
     # gives the loop exactly the clock values the loop read
@@ -147,6 +149,8 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
             signal.signal(sig, h)
         if prev is not None:
             signal.signal(signal.SIGTERM, prev)
+        for sig, h in entry.items():
+            signal.signal(sig, h)
     summary["records"] = loop.records
     summary["exit_code"] = exit_code
     return summary

@@ -3,6 +3,7 @@ folder and classifier."""
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import cv2
@@ -17,6 +18,20 @@ def _one_opencv_thread():
     # Results must not depend on OpenCV's thread pool, and two cores are shared.
     cv2.setNumThreads(1)
     yield
+
+
+@pytest.fixture(autouse=True)
+def _signal_handlers_left_as_found(request):
+    # A test that leaves SIGINT ignored makes every later Ctrl-C test fail (a child inherits
+    # SIG_IGN): name the test that did it, and put the handlers back for the rest.
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    before = {s: signal.getsignal(s) for s in sigs}
+    yield
+    after = {s: signal.getsignal(s) for s in sigs}
+    if after != before:
+        for s, h in before.items():
+            signal.signal(s, h)
+        pytest.fail(f"{request.node.nodeid} left the signal handlers changed: {before} -> {after}")
 
 
 @pytest.fixture(scope="session")

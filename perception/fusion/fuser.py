@@ -176,7 +176,8 @@ def _classify(tau: np.ndarray, disp_px: np.ndarray, labels: np.ndarray, reg: _Re
 def _steer(cls: np.ndarray, depth: np.ndarray, known_px: np.ndarray, g_rows: np.ndarray,
            cal: StereoCalibration, k: int, p: FusionParams) -> tuple[SteeringSummary, np.ndarray]:
     """The steering summary from the working-resolution classes and depths."""
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # a ground disparity of ~1e-39 px is a row at the horizon: infinitely far, not an error
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         gdepth = np.where(g_rows > 0, cal.f * cal.baseline / (g_rows + cal.doffs), np.inf)
     return steering_summary(
         cls, np.where(known_px, depth, np.nan), gdepth.astype(np.float32), cal, k, p)
