@@ -569,8 +569,11 @@ def test_a_base_that_stops_reading_mid_mission_cannot_hang_the_host(approach, tm
 def test_ctrl_c_to_the_process_group_of_a_simulated_run(tmp_path):
     """Ctrl-C in a terminal reaches the host and the simulator's children alike."""
     # (what the host inherits matters: a SIGINT ignored here would be ignored in the host too)
+    # A shell gives a foreground job the default SIGINT; this test may itself run in the
+    # background (`cmd &` ignores SIGINT in the job, and the host would inherit SIG_IGN).
     inherited = signal.getsignal(signal.SIGINT)
-    host = _run_host(["--duration", "600"], tmp_path, faulthandler=True)
+    host = _run_host(["--duration", "600"], tmp_path, faulthandler=True,
+                     preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         # wait for the live status line: the mission is running
         buf = ""

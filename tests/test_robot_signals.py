@@ -15,6 +15,15 @@ import pytest
 from robot.simulation import SimHarness, SimProcessCamera
 
 
+@pytest.fixture(autouse=True)
+def _python_sigint_handler():
+    # What the tests are about is Python's own Ctrl-C (KeyboardInterrupt); a pytest started in
+    # the background (`cmd &`) inherits SIGINT ignored and Python then installs no handler.
+    prev = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, prev)
+
+
 class _World(threading.Thread):
     """Answers the host's pipe in order, as the world process does: a frame per ("frame",),
     the world's record per ("state",), until ("close",)."""
