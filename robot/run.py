@@ -115,17 +115,17 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         cfg, camera, link, calib, pipeline, harness, samples, viewer, pattern, record=record,
         run_meta={"config": cfg.to_dict(), "seed": seed, "model": str(model_path),
                   "simulated": simulated, "obstacles_on_path": obstacles_on_path})
-    # restored whatever fails: `_drive` hands back its held handlers only if its STOP returns
+    # restored in the finally whatever fails (a STOP that raises loses `_drive`'s held handlers)
     entry = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
-    prev = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
+    if entry:
+        signal.signal(signal.SIGTERM, _on_sigterm)
     # run.py reads the clock itself, not through the loop's (maybe recording) one: a replay
     # gives the loop exactly the clock values the loop read
     t0 = clock()
     wall0 = time.monotonic()
     pts = pattern_polyline(pattern)
-    held: dict = {}
     try:
-        result, exit_code, held = _drive(loop, pattern, cfg, link, clock, t0, wall0, pts,
+        result, exit_code, _held = _drive(loop, pattern, cfg, link, clock, t0, wall0, pts,
                                          harness=harness, viewer=viewer, quiet=quiet,
                                          max_wall_s=max_wall_s)
         wall_s = time.monotonic() - wall0
@@ -145,11 +145,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         # caller's Ctrl-C is not left ignored (a process started from here would inherit
         # SIG_IGN and never see its Ctrl-C)
         _close_camera_and_link(harness, camera, link)
-        for sig, h in held.items():
-            signal.signal(sig, h)
-        if prev is not None:
-            signal.signal(signal.SIGTERM, prev)
-        for sig, h in entry.items():
+        for sig, h in entry.items():  # also undoes `_drive`'s hold and our SIGTERM handler
             signal.signal(sig, h)
     summary["records"] = loop.records
     summary["exit_code"] = exit_code
