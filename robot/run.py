@@ -115,7 +115,7 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
         cfg, camera, link, calib, pipeline, harness, samples, viewer, pattern, record=record,
         run_meta={"config": cfg.to_dict(), "seed": seed, "model": str(model_path),
                   "simulated": simulated, "obstacles_on_path": obstacles_on_path})
-    # restored in the finally whatever fails (a STOP that raises loses `_drive`'s held handlers)
+    # restored in the finally whatever fails (also undoes `_drive`'s hold)
     entry = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
     if entry:
         signal.signal(signal.SIGTERM, _on_sigterm)
@@ -125,9 +125,9 @@ def run_mission(cfg: RobotConfig, *, seed: int = 1, out: Path | None = None, qui
     wall0 = time.monotonic()
     pts = pattern_polyline(pattern)
     try:
-        result, exit_code, _held = _drive(loop, pattern, cfg, link, clock, t0, wall0, pts,
-                                         harness=harness, viewer=viewer, quiet=quiet,
-                                         max_wall_s=max_wall_s)
+        result, exit_code = _drive(loop, pattern, cfg, link, clock, t0, wall0, pts,
+                                   harness=harness, viewer=viewer, quiet=quiet,
+                                   max_wall_s=max_wall_s)
         wall_s = time.monotonic() - wall0
         info, stages, odom_path = _mission_info(loop, cfg, link, result, model_path, pts, t0,
                                                 wall_s, simulated_clock=harness is not None)
@@ -269,10 +269,10 @@ def _build_loop(cfg: RobotConfig, camera, link, calib, pipeline, harness,
 
 def _drive(loop, pattern, cfg: RobotConfig, link, clock, t0: float, wall0: float,
            pts: np.ndarray, *, harness, viewer, quiet: bool, max_wall_s: float | None,
-           ) -> tuple[str, int | None, dict]:
-    """Start the mission and step the loop until it ends; ``(result, exit code, held signal
-    handlers)``. Whatever ends it (a signal, an error), STOP goes out, with SIGINT and SIGTERM
-    held until the caller has written the report."""
+           ) -> tuple[str, int | None]:
+    """Start the mission and step the loop until it ends; ``(result, exit code)``. Whatever
+    ends it (a signal, an error), STOP goes out, with SIGINT and SIGTERM ignored from then on;
+    the caller restores them once it has written the report."""
     from .mission import coverage
 
     result = "completed"
@@ -331,13 +331,13 @@ def _drive(loop, pattern, cfg: RobotConfig, link, clock, t0: float, wall0: float
         result = f"aborted: {type(exc).__name__}: {exc}"
     finally:
         # A second Ctrl-C must not cost the STOP or the report: both signals wait until done.
-        held = _hold_signals()
+        _hold_signals()
         loop.safe_stop()
         if viewer is not None:
             viewer.close()
         if not quiet:
             print()
-    return result, exit_code, held
+    return result, exit_code
 
 
 def _mission_info(loop, cfg: RobotConfig, link, result: str, model_path: Path, pts: np.ndarray,
@@ -423,14 +423,12 @@ def _write_run_report(out: Path, cfg: RobotConfig, info: dict[str, Any],
     return summary
 
 
-def _hold_signals() -> dict:
-    """Ignore SIGINT and SIGTERM (main thread only); returns the handlers to restore."""
+def _hold_signals() -> None:
+    """Ignore SIGINT and SIGTERM (main thread only) until the caller restores its own."""
     if not _main_thread():
-        return {}
-    held = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    for s in held:
+        return
+    for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_IGN)
-    return held
 
 
 #: Pattern points farther than this from an obstacle on it are outside any detour.
