@@ -220,6 +220,54 @@ def test_worker_processes_change_no_output_bit_and_end_on_close(motorcycle, thre
         assert not any(p.is_alive() for p in workers)
 
 
+def test_the_callers_share_of_rows_changes_no_output_bit(motorcycle):
+    """processes=True moves rows between the caller and the worker after each match (by CPU
+    time); wherever the cut falls -- a few rows, a third, past the middle -- disparity and
+    confidence are the one-thread matcher's, bit for bit."""
+    left, right, _ = motorcycle
+    l, r = left[:160, :400].copy(), right[:160, :400].copy()
+    params = StereoParams(disparity_range=48, speckle_size=40)
+    want = StereoMatcher(params).match_with_confidence(l, r)
+    m = StereoMatcher(params, threads=2, processes=True)
+    try:
+        m.match(l, r)
+        seen = set()
+        for share in (1, 16, 53, 80, 111, 150):
+            m._procs.caller_rows = share
+            got = m.match_with_confidence(l, r)
+            seen.add(m.caller_rows)
+            np.testing.assert_array_equal(got[0], want[0])
+            np.testing.assert_array_equal(got[1], want[1])
+        assert len(seen) >= 5  # the cut did move
+        assert (want[0] != fmt.INVALID).mean() > 0.3
+    finally:
+        m.close()
+
+
+def test_balance_gives_rows_to_the_process_that_waits():
+    """ProcessBands.balance: the caller busier than its worker gives up rows, an idle caller
+    takes rows, equal times leave the split; damped, and never past half / one and a half of
+    an equal share."""
+    from perception.stereo.procs import ProcessBands
+
+    pb = object.__new__(ProcessBands)
+    pb.shape, pb.procs = (400, 640), [None]
+    pb.caller_rows = 200.0
+    pb.balance(0.0088, [0.0080])  # caller 10 % busier: ~10 rows to the worker, halved
+    assert 190 < pb.caller_rows < 199
+    before = pb.caller_rows
+    pb.balance(0.008, [0.008])
+    assert pb.caller_rows == before
+    pb.balance(0.004, [0.012])  # an idle caller takes rows
+    assert pb.caller_rows > before
+    for _ in range(50):
+        pb.balance(0.020, [0.001])
+    assert pb.caller_rows == 100.0  # half an equal share at least
+    assert [b - a for a, b in pb.spans(16)] == [100, 300]
+    pb.caller_rows = 3
+    assert pb.spans(16)[0] == (0, 16)
+
+
 @pytest.mark.parametrize("size", [3, 20, 100])
 def test_speckle_filter_in_row_bands_equals_the_whole_image_filter(size):
     """speckle_rows (the worker processes' share of the speckle filter) gives exactly the rows

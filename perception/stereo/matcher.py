@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from fractions import Fraction
 
@@ -114,9 +115,6 @@ class StereoMatcher(_VolumePath):
     exactly the rows the whole image would.
     """
 
-    #: processes=True, one worker: send its speckle job before waiting for its match (A/B switch)
-    _queue_speckle = True
-
     def __init__(self, params: StereoParams | None = None, *, threads: int = 1,
                  band_rows: int | None = None, processes: bool = False) -> None:
         self.params = params or StereoParams()
@@ -131,7 +129,14 @@ class StereoMatcher(_VolumePath):
         self._span_bufs = None
         #: CPU seconds each worker process spent on its bands in the last match (processes=True)
         self.worker_cpu_s: list[float] = []
+        #: the calling process's CPU seconds in the last match (processes=True): in all, and
+        #: before it waited for the workers; and the rows it matched
+        self.caller_cpu_s = self.caller_ahead_s = 0.0
+        self.caller_rows = 0
         self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
+        # the passes as (ksize, box?, output: 0 = dst, 1 = tmp), the last one into dst
+        self._chain = [((abs(k), abs(k)), k < 0, (len(self._passes) - i + 1) % 2)
+                       for i, k in enumerate(self._passes)]
         self._halo = (self.params.correlation_window_size - 1) // 2
         self._log_kernel, self._log_norm = _log_kernel(self.params.prefilter_size)
         self._shape: tuple[int, int] | None = None
@@ -284,11 +289,13 @@ class StereoMatcher(_VolumePath):
         return out, conf
 
     def _run_processes(self, left: np.ndarray, right: np.ndarray, want_conf: bool):
-        """The banded match with the first band here and the others in worker processes."""
+        """The banded match with the first span of rows here and the others in worker
+        processes. Without ``band_rows`` each process matches one span and the caller's share
+        follows the CPU times (:meth:`ProcessBands.balance`); with it, contiguous groups of
+        the planned bands, fixed."""
         p = self.params
         rows, cols = left.shape
         dmax = p.min_disparity + p.disparity_range - 1
-        # contiguous groups of bands, one per process: the first here, the others in workers
         nb = len(self._bands)
         cuts = [round(i * nb / min(self.threads, nb)) for i in range(min(self.threads, nb) + 1)]
         groups = [self._bands[cuts[i]:cuts[i + 1]] for i in range(len(cuts) - 1)]
@@ -298,6 +305,10 @@ class StereoMatcher(_VolumePath):
                 procs.close()
             procs = self._procs = ProcessBands(StereoMatcher, p, len(groups) - 1, (rows, cols),
                                                dmax, cv2.getNumThreads())
+        adaptive = self.band_rows is None
+        if adaptive:
+            groups = [[s] for s in procs.spans(max(4 * self._halo, 16))]
+        c0 = time.thread_time()
         sh = procs.arrays
         np.copyto(sh["left"], left)
         np.copyto(sh["right"], right)
@@ -313,14 +324,16 @@ class StereoMatcher(_VolumePath):
             # One worker: its speckle rows read only its own rows and this process's, matched
             # now, so the job is queued behind its match and it goes on without a round trip.
             # (With more workers a window may reach a neighbour worker's rows still matching.)
-            queue = self._queue_speckle and len(groups) == 2
+            queue = len(groups) == 2
             if speckle and queue:
                 procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
+            self.caller_ahead_s = time.thread_time() - c0  # its share beside the workers
             self.worker_cpu_s = procs.wait()
             if speckle:  # in bands too (exact, see speckle_rows), from the shared rows
                 if not queue:
                     procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
                 out[:b0] = speckle_rows(sh["out"], 0, b0, p.speckle_size, p.speckle_range * fmt.DPP)
+                self.caller_ahead_s = time.thread_time() - c0
                 self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, procs.wait())]
                 out[b0:] = sh["out2"][b0:]
             else:
@@ -329,10 +342,15 @@ class StereoMatcher(_VolumePath):
             procs.close()
             self._procs = None
             raise
+        if want_conf:
+            self._best[b0:] = sh["best"][b0:]
+            self._sum[b0:] = sh["sum"][b0:]
+        self.caller_cpu_s = time.thread_time() - c0
+        self.caller_rows = b0
+        if adaptive:  # what follows the wait is serial: balance what runs beside the workers
+            procs.balance(self.caller_ahead_s, self.worker_cpu_s)
         if not want_conf:
             return out, None
-        self._best[b0:] = sh["best"][b0:]
-        self._sum[b0:] = sh["sum"][b0:]
         return out, _confidence(self._sum, self._best, self._n_valid(cols))
 
     def _match_span(self, left: np.ndarray, right: np.ndarray, bands: list[tuple[int, int]],
@@ -401,17 +419,16 @@ class StereoMatcher(_VolumePath):
         mask_prev.fill(0)
         # |L - R| is stretched by 2^k with saturation (which truncates it at 255 >> k), so the
         # integer Gaussian passes keep k fractional bits. (Two saturating adds beat cv2.LUT.)
-        doublings = p.cost_doublings
-        halo = self._halo
+        doublings, chain = p.cost_doublings, self._chain
         for k in range(n):
             d = dmin + k
-            cv2.absdiff(le, re[:, dmax - d: dmax - d + cols], dst=ad)
+            cv2.absdiff(le, re[:, dmax - d: dmax - d + cols], ad)  # (positional: kwargs cost)
             # Left pixels x < d have no partner in the right image at this disparity: their
             # cost is BORDER_COST (it never wins; the stretch leaves 255 alone).
             if d > 0:
                 ad[:, :d] = BORDER_COST
             for _ in range(doublings):
-                cv2.add(ad, ad, dst=ad)
+                cv2.add(ad, ad, ad)
             # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
             # aggregating once afterwards saves a wide accumulator per slice. The BORDER_COST
             # columns (which count for nothing in the mean) are taken off once, at the end.
@@ -425,13 +442,16 @@ class StereoMatcher(_VolumePath):
             xb_last = 0 if k < 2 else max(0, d - 3 - halo) & ~31
             if xb > xb_last:
                 agg_cur[:, xb_last:xb] = BORDER_COST
-            self._aggregate(ad[:, xb:], agg_cur[:, xb:], tmp[:, xb:])
+            cur, outs = ad[:, xb:], (agg_cur[:, xb:], tmp[:, xb:])
+            for ks, box, which in chain:  # self._aggregate inlined
+                cur = (cv2.blur(cur, ks, outs[which], (-1, -1), cv2.BORDER_REPLICATE) if box else
+                       cv2.GaussianBlur(cur, ks, 0, dst=outs[which], borderType=cv2.BORDER_REPLICATE))
             c = agg_cur[inner]
             # Left-referenced running minimum (strict: ties keep the smaller disparity): the
             # new winners' mask writes k into the index and, one slice later, C(d*+1).
             kfill.fill(k)
-            cv2.compare(c, best, cv2.CMP_LT, dst=mask_cur)
-            cv2.min(c, best, dst=best)
+            cv2.compare(c, best, cv2.CMP_LT, mask_cur)
+            cv2.min(c, best, best)
             cv2.copyTo(kfill, mask_cur, idx)
             if k > 0:
                 cv2.copyTo(agg_prev[inner], mask_cur, cm)   # cost at d*-1 for new winners
@@ -440,8 +460,8 @@ class StereoMatcher(_VolumePath):
             w = cols - d
             if w > 0:
                 cs, br, mr, ir = c[:, d:], best_r[:, :w], mask_r[:, :w], idx_r[:, :w]
-                cv2.compare(cs, br, cv2.CMP_LT, dst=mr)
-                cv2.min(cs, br, dst=br)
+                cv2.compare(cs, br, cv2.CMP_LT, mr)
+                cv2.min(cs, br, br)
                 cv2.copyTo(kfill[:, :w], mr, ir)
             agg_prev, agg_cur = agg_cur, agg_prev
             mask_prev, mask_cur = mask_cur, mask_prev

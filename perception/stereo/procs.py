@@ -114,6 +114,8 @@ class ProcessBands:
         self.raw = {k: ctx.RawArray("B", n) for k, n in sizes.items()}
         self.arrays = _views(self.raw, rows, cols, dmax)
         self.shape, self.dmax = shape, dmax
+        #: rows the calling process matches (a float, moved by :meth:`balance` after each match)
+        self.caller_rows = shape[0] / (workers + 1)
         self.conns, self.procs = [], []
         try:
             for _ in range(workers):
@@ -127,6 +129,35 @@ class ProcessBands:
         except BaseException:
             self.close()
             raise
+
+    def spans(self, least: int) -> list[tuple[int, int]]:
+        """Row spans, the caller's first (``caller_rows`` rows, rounded), then the workers'
+        (equal), each at least ``least`` rows. Any split gives the same output bits."""
+        rows, n = self.shape[0], len(self.procs) + 1
+        least = max(1, min(least, rows // n))
+        b0 = min(max(int(round(self.caller_rows)), least), rows - (n - 1) * least)
+        edges = [0] + [b0 + round(i * (rows - b0) / (n - 1)) for i in range(n)]
+        return [(edges[i], edges[i + 1]) for i in range(n)]
+
+    def balance(self, caller_cpu: float, worker_cpu: list[float]) -> None:
+        """Move rows between the caller and the workers so that their CPU times per match
+        meet (``caller_cpu``: its share before it waits for them; the serial work after the wait
+        -- copies out, the speckle cuts -- is on the path whatever the split), as bands differ
+        in cost and the caller has its own overheads. Half
+        a Newton step on a cost linear in rows (damped: CPU times are noisy), kept within
+        half to one and a half of an equal share."""
+        if not worker_cpu:
+            return
+        rows, n = self.shape[0], len(worker_cpu) + 1
+        w = sum(worker_cpu) / len(worker_cpu)
+        b0 = self.caller_rows
+        per_row = (caller_cpu + w) / max(b0 + (rows - b0) / (n - 1), 1.0)
+        if per_row <= 0:
+            return
+        # x rows from the caller to the workers: the caller -x rows, each worker +x / (n - 1)
+        x = (caller_cpu - w) / (per_row * (1.0 + 1.0 / (n - 1)))
+        share = rows / n
+        self.caller_rows = min(max(b0 - 0.5 * x, 0.5 * share), 1.5 * share)
 
     def start(self, jobs: list[tuple]) -> None:
         """Send each worker its job: ``("match", [(first_row, end_row), ...], want_conf)`` or

@@ -166,7 +166,10 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
         fn()  # warm-up: buffers, thread pools, code paths
     proc_key = f"kostavelis {cores} processes"
     worker_cpu: list[float] = []
+    split: list[int] = []  # the rows the calling process matched (the split follows CPU time)
+    controls = []  # the machine control, once per round (the load moves during the run)
     for _ in range(repeats):
+        controls.append(_thread_control(cores))
         for name, fn in runs.items():
             c0, t0 = time.process_time(), time.perf_counter()
             fn()
@@ -174,10 +177,21 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
             cpu[name].append(time.process_time() - c0)
             if name == proc_key:
                 worker_cpu.append(max(mats[name].worker_cpu_s, default=0.0))
+                split.append(mats[name].caller_rows)
     for m in mats.values():
         m.close()
     med = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
     cpu_med = {k: float(np.median(v)) * 1e3 for k, v in cpu.items()}
+    _report(size, repeats, cores, med, cpu_med, controls, worker_cpu, split)
+    return med
+
+
+def _report(size: tuple[int, int, int], repeats: int, cores: int, med: dict[str, float],
+            cpu_med: dict[str, float], controls: list[float], worker_cpu: list[float],
+            split: list[int]) -> None:
+    """Print one size's table, the goals' ratios and the machine control."""
+    w, h, n = size
+    proc_key = f"kostavelis {cores} processes"
     bm_ms, sg_ms = med["StereoBM(15)"], med["SGBM_3WAY(5)"]
     print(f"speed: {w}x{h}, {n} disparities, {repeats} interleaved runs (median ms); OpenCV on one "
           f"thread; {_load()} on {cores} cores (shared machine: compare the ratios of one run)")
@@ -191,22 +205,29 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
               f"   [cpu {c:8.2f} ms  {c / bm_cpu:5.2f}x  {c / sg_cpu:5.2f}x]")
     one, many = med["kostavelis 1 thread"], med[f"kostavelis {cores} threads"]
     one_cpu = cpu_med["kostavelis 1 thread"]
-    control = _thread_control(cores)
+    control = float(np.median(controls))
     busy = _busy(cores) or (f" -- NOT JUDGED: {cores} threads of bare cv2.blur scale only "
                             f"{control:.2f}x here now" if control < 1.7 else "")
     print(f"  machine control: {cores} threads of bare cv2.blur {control:.2f}x one (what the cores "
-          "can show now)")
+          f"can show now; median of {len(controls)}, one before each round, range "
+          f"{min(controls):.2f}-{max(controls):.2f})")
     print(f"  kostavelis 1 thread: {one / bm_ms:.2f}x StereoBM (goal <= 2.5), "
           f"{one / sg_ms:.2f}x SGBM_3WAY (goal < 1) [cpu {one_cpu / bm_cpu:.2f}x, "
           f"{one_cpu / sg_cpu:.2f}x]; all cores {one / many:.2f}x faster (goal >= 1.7){busy}")
     procs = med[proc_key]
-    print(f"  kostavelis {cores} processes (processes=True: the first band here, the others in "
-          f"{cores - 1} worker process(es)): all cores {one / procs:.2f}x faster (goal >= 1.7){busy}")
+    print(f"  kostavelis {cores} processes (processes=True: the first rows here, the others in "
+          f"{cores - 1} worker process(es)): all cores {one / procs:.2f}x faster (goal >= 1.7; the "
+          f"latency of one match, wall clock){busy}")
     if worker_cpu:
         path = max(cpu_med[proc_key], float(np.median(worker_cpu)) * 1e3)
-        print(f"    CPU per process: caller {cpu_med[proc_key]:.2f} ms, busiest worker "
-              f"{float(np.median(worker_cpu)) * 1e3:.2f} ms, one thread {one_cpu:.2f} ms: on free "
-              f"cores at best {one_cpu / path:.2f}x (an estimate from CPU time, not the goal's measure)")
+        print(f"    CPU per process: caller {cpu_med[proc_key]:.2f} ms (matching rows 0-"
+              f"{int(np.median(split))} of {h}), busiest worker {float(np.median(worker_cpu)) * 1e3:.2f}"
+              f" ms, one thread {one_cpu:.2f} ms: on free cores at best {one_cpu / path:.2f}x (an "
+              "estimate from CPU time, not the goal's measure)")
+    verdict = "met" if one / procs >= 1.7 else "MISSED"
+    print(f"  SCALING {w}x{h}/{n}: kostavelis {cores} processes {one / procs:.2f}x one thread "
+          f"(wall, median latency of one match; goal >= 1.7: {verdict}{busy}); machine control "
+          f"{control:.2f}x; {_load()}")
     t1, t1_cpu = med["kostavelis-triangle 1 thread"], cpu_med["kostavelis-triangle 1 thread"]
     print(f"  kostavelis-triangle 1 thread (aggregation='triangle', an option, not the default): "
           f"{t1 / bm_ms:.2f}x StereoBM, {t1 / sg_ms:.2f}x SGBM_3WAY [cpu {t1_cpu / bm_cpu:.2f}x, "
@@ -214,7 +235,6 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     s1, sn = med["scanline 1 thread"], med[f"scanline {cores} threads"]
     print(f"  scanline 1 thread: {s1 / bm_ms:.2f}x StereoBM, {s1 / sg_ms:.2f}x SGBM_3WAY; "
           f"all cores {s1 / sn:.2f}x faster{busy}")
-    return med
 
 
 def _accuracy_table(title: str, frames, n: int) -> dict[str, dict[str, float]]:
