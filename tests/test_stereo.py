@@ -270,10 +270,10 @@ def test_balance_gives_rows_to_the_process_that_waits():
 
 @pytest.mark.parametrize("size", [3, 20, 100])
 def test_speckle_filter_in_row_bands_equals_the_whole_image_filter(size):
-    """speckle_rows (the worker processes' share of the speckle filter) gives exactly the rows
-    of OpenCV's filter on the whole image, on disparity maps made of regions of every size --
+    """speckle_rows and speckle_span (the worker processes' share of the speckle filter) give
+    exactly the rows of OpenCV's filter on the whole image, on disparity maps made of regions of every size --
     tall thin ones that cross the cut rows included -- for cuts anywhere."""
-    from perception.stereo.procs import speckle_rows
+    from perception.stereo.procs import speckle_rows, speckle_span
 
     rng = np.random.default_rng(size)
     removed = 0
@@ -293,7 +293,39 @@ def test_speckle_filter_in_row_bands_equals_the_whole_image_filter(size):
         cuts = sorted({0, rows, *rng.integers(1, rows, 3).tolist()})
         got = np.vstack([speckle_rows(disp, a, b, size, 4 * fmt.DPP) for a, b in zip(cuts, cuts[1:])])
         np.testing.assert_array_equal(got, whole)
+        for margin in (0, 2, size // 2, 16):  # the short window and its check of cut regions
+            got = np.vstack([speckle_span(disp, a, b, size, 4 * fmt.DPP, margin)
+                             for a, b in zip(cuts, cuts[1:])])
+            np.testing.assert_array_equal(got, whole)
     assert removed > 100  # the filter did remove regions: the comparison is not vacuous
+
+
+def test_short_speckle_windows_decide_cut_regions_on_the_whole_region():
+    """speckle_span with a short window on random blocky maps with long thin regions (which
+    every short window cuts: the window's filter alone would remove them), many cut rows and
+    speckle sizes: always the rows of the whole image's filter."""
+    from perception.stereo.procs import speckle_span
+
+    rng = np.random.default_rng(7)
+    cut_regions = 0
+    for _trial in range(300):
+        rows, cols = int(rng.integers(8, 90)), int(rng.integers(3, 40))
+        size, step = int(rng.integers(2, 45)), int(rng.integers(0, 3))
+        small = rng.integers(0, 6, (rows // 3 + 1, cols // 3 + 1))
+        disp = np.kron(small, np.ones((3, 3), np.int64))[:rows, :cols].astype(np.int16)
+        disp[:, int(rng.integers(0, cols))] = 9  # a thin column through every window
+        disp[rng.random((rows, cols)) < rng.random() * 0.4] = fmt.INVALID
+        whole = disp.copy()
+        cv2.filterSpeckles(whole, fmt.INVALID, size, step)
+        cuts = sorted({0, rows, *rng.integers(1, rows, 3).tolist()})
+        margin = int(rng.integers(0, size + 1))
+        for a, b in zip(cuts, cuts[1:]):
+            lo, hi = max(0, a - margin), min(rows, b + margin)
+            alone = disp[lo:hi].copy()
+            cv2.filterSpeckles(alone, fmt.INVALID, size, step)
+            cut_regions += int((alone[a - lo:b - lo] != whole[a:b]).any())
+            np.testing.assert_array_equal(speckle_span(disp, a, b, size, step, margin), whole[a:b])
+    assert cut_regions > 30  # the short windows alone were wrong that often: the check worked
 
 
 def test_a_dead_worker_process_is_an_error_and_the_next_match_restarts_them(motorcycle):

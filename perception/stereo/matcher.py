@@ -17,7 +17,7 @@ from .. import disparity as fmt
 from ..errors import InputError
 from .integer import _confidence
 from .params import AGGREGATIONS, BORDER_COST, LR_BORDER, StereoParams
-from .procs import ProcessBands, speckle_rows
+from .procs import ProcessBands, speckle_span
 from .volume import _VolumePath
 
 
@@ -142,6 +142,7 @@ class StereoMatcher(_VolumePath):
         self._shape: tuple[int, int] | None = None
         self._pool = None
         self._local = threading.local()
+        self._slice_cache: dict = {}  # (band, buffers) -> per-disparity views (_slices)
         self._tmp = None
 
     def close(self) -> None:
@@ -183,6 +184,7 @@ class StereoMatcher(_VolumePath):
         self._bands = self._plan_bands(rows, cols)
         self._fin = _FinishBuffers(shape, self._certainty_table(), self._n_valid(cols),
                                    self.params.certainty_threshold)
+        self._slice_cache.clear()  # its views are of the old buffers
         self._shape = shape
 
     def _plan_bands(self, rows: int, cols: int) -> list[tuple[int, int]]:
@@ -208,13 +210,17 @@ class StereoMatcher(_VolumePath):
         return buf
 
     # -- stages ----------------------------------------------------------------------------
-    def enhance(self, img: np.ndarray) -> np.ndarray:
+    def enhance(self, img: np.ndarray, dst: np.ndarray | None = None) -> np.ndarray:
         """Superimpose the Laplacian-of-Gaussian response on a grey uint8 image:
         ``I - gain / 16 * (L4 * G) * I`` saturated to uint8, with ``G`` the unnormalised
-        integer binomial (sum 16 or 256) and ``L4`` the 4-neighbour Laplacian."""
+        integer binomial (sum 16 or 256) and ``L4`` the 4-neighbour Laplacian. Into ``dst``
+        (same shape) when given."""
         gain = self.params.log_gain
         if gain == 0:
-            return img
+            if dst is None:
+                return img
+            np.copyto(dst, img)
+            return dst
         # One pass of the integer LoG kernel (exact: integer weights on uint8, every partial sum
         # below 2**24, so float32 accumulation cannot round), then the superposition with a
         # dyadic weight (gain / 16, or / 256 for the 5-tap prefilter), rounded half to even.
@@ -222,7 +228,7 @@ class StereoMatcher(_VolumePath):
         # superposition exhaustively over every uint8 x int16 input).
         lap = cv2.filter2D(img, cv2.CV_16S, self._log_kernel, borderType=cv2.BORDER_REPLICATE)
         return cv2.addWeighted(img.astype(np.int16), 1.0, lap, -gain / self._log_norm, 0.0,
-                               dtype=cv2.CV_8U)
+                               dst=dst, dtype=cv2.CV_8U)
 
     def _aggregate(self, src: np.ndarray, dst: np.ndarray, tmp: np.ndarray | None = None) -> np.ndarray:
         """Binomial-weighted window sum (normalised) of ``src`` into ``dst`` (same dtype)."""
@@ -262,13 +268,14 @@ class StereoMatcher(_VolumePath):
         if self.processes and self.threads > 1 and len(self._bands) > 1:
             return self._run_processes(left, right, want_conf)
         pool = self._worker_pool()
-        if pool is not None:  # the two enhancements in parallel too
-            le_job = pool.submit(self.enhance, left)
-            re = self.enhance(right)
-            le = le_job.result()
-        else:
-            le, re = self.enhance(left), self.enhance(right)
         dmax = p.min_disparity + p.disparity_range - 1
+        if pool is None:  # one thread: into the matcher's own images (their views are cached)
+            out = np.empty((rows, cols), fmt.DTYPE)
+            self._match_span(left, right, self._bands, out, *self._span_buffers(rows, cols, dmax))
+            return self._whole_speckle(out, want_conf)
+        le_job = pool.submit(self.enhance, left)  # the two enhancements in parallel too
+        re = self.enhance(right)
+        le = le_job.result()
         # The right image is padded on the left so that R(x - d) is a plain view for every d.
         # No rows are padded: each aggregation pass replicates its *own* input's edge rows, so
         # a band at the image's top or bottom must end there too (padding once would differ).
@@ -277,16 +284,22 @@ class StereoMatcher(_VolumePath):
         out = np.empty((rows, cols), fmt.DTYPE)
         # Each band is finished (certainty, left-right, sub-pixel) by the worker that matched
         # it: the left-right check reads only its own rows of the right-referenced winners.
-        if pool is not None:
-            for f in [pool.submit(self._band_job, lpad, rpad, a, b, out) for a, b in self._bands]:
-                f.result()
-        else:
-            for a, b in self._bands:
-                self._band_job(lpad, rpad, a, b, out)
+        for f in [pool.submit(self._band_job, lpad, rpad, a, b, out) for a, b in self._bands]:
+            f.result()
+        return self._whole_speckle(out, want_conf)
+
+    def _whole_speckle(self, out: np.ndarray, want_conf: bool):
+        p = self.params
         if p.speckle_size > 0:  # connected regions across bands: once, on the whole image
             cv2.filterSpeckles(out, fmt.INVALID, p.speckle_size, p.speckle_range * fmt.DPP)
-        conf = _confidence(self._sum, self._best, self._n_valid(cols)) if want_conf else None
+        conf = _confidence(self._sum, self._best, self._n_valid(out.shape[1])) if want_conf else None
         return out, conf
+
+    def _span_buffers(self, rows: int, cols: int, dmax: int) -> tuple[np.ndarray, np.ndarray]:
+        """The enhanced left image and the padded right one, whole-image shaped, kept."""
+        if self._span_bufs is None or self._span_bufs[0].shape != (rows, cols):
+            self._span_bufs = (np.empty((rows, cols), np.uint8), np.empty((rows, cols + dmax), np.uint8))
+        return self._span_bufs
 
     def _run_processes(self, left: np.ndarray, right: np.ndarray, want_conf: bool):
         """The banded match with the first span of rows here and the others in worker
@@ -316,10 +329,7 @@ class StereoMatcher(_VolumePath):
         b0 = groups[0][-1][1]
         try:
             procs.start([("match", g, want_conf) for g in groups[1:]])
-            if self._span_bufs is None or self._span_bufs[0].shape != (rows, cols):
-                self._span_bufs = (np.empty((rows, cols), np.uint8),
-                                   np.empty((rows, cols + dmax), np.uint8))
-            self._match_span(left, right, groups[0], sh["out"], *self._span_bufs)
+            self._match_span(left, right, groups[0], sh["out"], *self._span_buffers(rows, cols, dmax))
             speckle = p.speckle_size > 0
             # One worker: its speckle rows read only its own rows and this process's, matched
             # now, so the job is queued behind its match and it goes on without a round trip.
@@ -329,10 +339,10 @@ class StereoMatcher(_VolumePath):
                 procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
             self.caller_ahead_s = time.thread_time() - c0  # its share beside the workers
             self.worker_cpu_s = procs.wait()
-            if speckle:  # in bands too (exact, see speckle_rows), from the shared rows
+            if speckle:  # in bands too (exact, see speckle_span), from the shared rows
                 if not queue:
                     procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
-                out[:b0] = speckle_rows(sh["out"], 0, b0, p.speckle_size, p.speckle_range * fmt.DPP)
+                out[:b0] = speckle_span(sh["out"], 0, b0, p.speckle_size, p.speckle_range * fmt.DPP)
                 self.caller_ahead_s = time.thread_time() - c0
                 self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, procs.wait())]
                 out[b0:] = sh["out2"][b0:]
@@ -366,7 +376,10 @@ class StereoMatcher(_VolumePath):
         bottom = min(rows, bands[-1][1] + self._halo)
         r = self._log_kernel.shape[0] // 2
         lo, hi = max(0, top - r), min(rows, bottom + r)
-        le[top:bottom] = self.enhance(left[lo:hi])[top - lo: bottom - lo]
+        if (lo, hi) == (top, bottom):  # the whole image: straight into le
+            self.enhance(left[lo:hi], le[top:bottom])
+        else:
+            le[top:bottom] = self.enhance(left[lo:hi])[top - lo: bottom - lo]
         cv2.copyMakeBorder(self.enhance(right[lo:hi])[top - lo: bottom - lo], 0, 0, dmax, 0,
                            cv2.BORDER_REPLICATE, dst=rpad[top:bottom])
         for a, b in bands:
@@ -397,42 +410,82 @@ class StereoMatcher(_VolumePath):
         at the image edges). Inside the image a halo as tall as the window's radius (the sum of
         the passes' radii) makes the band's rows exactly the whole image's."""
         p = self.params
-        halo = self._halo
-        rows, cols = lpad.shape
-        top, bottom = max(0, a - halo), min(rows, b + halo)
-        hb, hin = b - a, bottom - top
-        buf = self._buffers(hin, cols)
-        dmin, n = p.min_disparity, p.disparity_range
-        dmax = dmin + n - 1
-        sl = slice(0, hin)
+        buf, le, top, slices = self._slices(lpad, rpad, a, b)
+        hb, sl = b - a, slice(0, le.shape[0])
         inner = slice(a - top, a - top + hb)
-        le = lpad[top:bottom]
-        re = rpad[top:bottom]
-        ad, tmp, ssum = buf.ad[sl], buf.tmp[sl], buf.ssum[sl]
-        agg_prev, agg_cur = buf.agg[0][sl], buf.agg[1][sl]
-        mask_prev, mask_cur = buf.mask[0][:hb], buf.mask[1][:hb]
-        mask_r, kfill = buf.mask_r[:hb], buf.kfill[:hb]
+        ad, ssum, kfill = buf.ad[sl], buf.ssum[sl], buf.kfill[:hb]
         best, best_r = self._best[a:b], self._best_r[a:b]
         idx, idx_r = self._idx[a:b], self._idx_r[a:b]
         cm, cp = self._cm[a:b], self._cp[a:b]
         ssum.fill(0)
-        mask_prev.fill(0)
+        slices[0][9].fill(0)  # the first slice's "last winners" mask
         # |L - R| is stretched by 2^k with saturation (which truncates it at 255 >> k), so the
         # integer Gaussian passes keep k fractional bits. (Two saturating adds beat cv2.LUT.)
         doublings, chain = p.cost_doublings, self._chain
-        for k in range(n):
-            d = dmin + k
-            cv2.absdiff(le, re[:, dmax - d: dmax - d + cols], ad)  # (positional: kwargs cost)
-            # Left pixels x < d have no partner in the right image at this disparity: their
-            # cost is BORDER_COST (it never wins; the stretch leaves 255 alone).
-            if d > 0:
-                ad[:, :d] = BORDER_COST
+        for k, rv, adb, border, adx, outs, c, cprev, mcur, mprev, right in slices:
+            cv2.absdiff(le, rv, ad)  # (positional arguments: keywords cost ~0.15 us a call)
+            if adb is not None:  # left pixels x < d: no partner, BORDER_COST
+                adb.fill(BORDER_COST)
             for _ in range(doublings):
                 cv2.add(ad, ad, ad)
             # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
             # aggregating once afterwards saves a wide accumulator per slice. The BORDER_COST
             # columns (which count for nothing in the mean) are taken off once, at the end.
             np.add(ssum, ad, out=ssum)
+            if border is not None:
+                border.fill(BORDER_COST)
+            cur = adx
+            for ks, box, which in chain:  # self._aggregate inlined
+                cur = (cv2.blur(cur, ks, outs[which], (-1, -1), cv2.BORDER_REPLICATE) if box else
+                       cv2.GaussianBlur(cur, ks, 0, dst=outs[which], borderType=cv2.BORDER_REPLICATE))
+            # Left-referenced running minimum (strict: ties keep the smaller disparity): the
+            # new winners' mask writes k into the index and, one slice later, C(d*+1).
+            kfill.fill(k)
+            cv2.compare(c, best, cv2.CMP_LT, mcur)
+            cv2.min(c, best, best)
+            cv2.copyTo(kfill, mcur, idx)
+            if cprev is not None:
+                cv2.copyTo(cprev, mcur, cm)   # cost at d*-1 for new winners
+                cv2.copyTo(c, mprev, cp)      # cost at d*+1 for last slice's winners
+            if right is not None:  # right-referenced: right pixel xr matches left xr + d
+                cs, br, mr, ir, kf = right
+                cv2.compare(cs, br, cv2.CMP_LT, mr)
+                cv2.min(cs, br, br)
+                cv2.copyTo(kf, mr, ir)
+        # sum_d SAD(d), aggregated like the costs
+        edge = min(ad.shape[1], p.min_disparity + p.disparity_range - 1)
+        if edge > 0:
+            np.subtract(ssum[:, :edge], self._border_sum[:, :edge], out=ssum[:, :edge])
+        t0, t1 = buf.tmp16[0][sl], buf.tmp16[1][sl]
+        self._sum[a:b] = self._aggregate(ssum, t0, t1)[inner]
+
+    def _slices(self, lpad: np.ndarray, rpad: np.ndarray, a: int, b: int):
+        """``(buffers, left rows, first input row, per-disparity views)`` for the winner search
+        of rows ``a:b``: per disparity ``(k, right view, border columns of |L - R| or None,
+        aggregation border or None, pass input, pass outputs, C(d) rows, C(d-1) rows or None,
+        new-winner mask, last winners' mask, right-referenced views or None)``. Cached while
+        the same buffers come back (the matcher's own, across matches): building the ~15
+        views per disparity costs ~2 us each time."""
+        halo, rows, cols = self._halo, lpad.shape[0], lpad.shape[1]
+        top, bottom = max(0, a - halo), min(rows, b + halo)
+        hb, hin = b - a, bottom - top
+        buf = self._buffers(hin, cols)
+        key = (a, b, id(lpad), id(rpad), id(buf))
+        hit = self._slice_cache.get(key)
+        if hit is not None and hit[0] is lpad and hit[1] is rpad:
+            return hit[2]
+        p = self.params
+        dmin, n = p.min_disparity, p.disparity_range
+        dmax = dmin + n - 1
+        sl, inner = slice(0, hin), slice(a - top, a - top + hb)
+        re = rpad[top:bottom]
+        ad, tmp = buf.ad[sl], buf.tmp[sl]
+        best_r, idx_r = self._best_r[a:b], self._idx_r[a:b]
+        mask_r, kfill = buf.mask_r[:hb], buf.kfill[:hb]
+        views = []
+        for k in range(n):
+            d, cur = dmin + k, 1 - k % 2  # the two aggregation buffers and masks alternate
+            agg_cur, agg_prev = buf.agg[cur][sl], buf.agg[1 - cur][sl]
             # Left of d - 1 - halo every pass's input is BORDER_COST (no window reaches x >= d),
             # so the passes skip those columns -- the edge they replicate at xb is that same
             # value -- and the cost there is BORDER_COST: the columns this buffer's last use
@@ -440,37 +493,17 @@ class StereoMatcher(_VolumePath):
             # xb is a multiple of 32: passes on unaligned rows were measured 13 % slower.
             xb = max(0, d - 1 - halo) & ~31
             xb_last = 0 if k < 2 else max(0, d - 3 - halo) & ~31
-            if xb > xb_last:
-                agg_cur[:, xb_last:xb] = BORDER_COST
-            cur, outs = ad[:, xb:], (agg_cur[:, xb:], tmp[:, xb:])
-            for ks, box, which in chain:  # self._aggregate inlined
-                cur = (cv2.blur(cur, ks, outs[which], (-1, -1), cv2.BORDER_REPLICATE) if box else
-                       cv2.GaussianBlur(cur, ks, 0, dst=outs[which], borderType=cv2.BORDER_REPLICATE))
-            c = agg_cur[inner]
-            # Left-referenced running minimum (strict: ties keep the smaller disparity): the
-            # new winners' mask writes k into the index and, one slice later, C(d*+1).
-            kfill.fill(k)
-            cv2.compare(c, best, cv2.CMP_LT, mask_cur)
-            cv2.min(c, best, best)
-            cv2.copyTo(kfill, mask_cur, idx)
-            if k > 0:
-                cv2.copyTo(agg_prev[inner], mask_cur, cm)   # cost at d*-1 for new winners
-                cv2.copyTo(c, mask_prev, cp)                # cost at d*+1 for last slice's winners
-            # Right-referenced: right pixel xr matches left pixel xr + d.
-            w = cols - d
-            if w > 0:
-                cs, br, mr, ir = c[:, d:], best_r[:, :w], mask_r[:, :w], idx_r[:, :w]
-                cv2.compare(cs, br, cv2.CMP_LT, mr)
-                cv2.min(cs, br, br)
-                cv2.copyTo(kfill[:, :w], mr, ir)
-            agg_prev, agg_cur = agg_cur, agg_prev
-            mask_prev, mask_cur = mask_cur, mask_prev
-        # sum_d SAD(d), aggregated like the costs
-        edge = min(cols, dmax)
-        if edge > 0:
-            np.subtract(ssum[:, :edge], self._border_sum[:, :edge], out=ssum[:, :edge])
-        t0, t1 = buf.tmp16[0][sl], buf.tmp16[1][sl]
-        self._sum[a:b] = self._aggregate(ssum, t0, t1)[inner]
+            c, w = agg_cur[inner], cols - d
+            right = (c[:, d:], best_r[:, :w], mask_r[:, :w], idx_r[:, :w], kfill[:, :w]) if w > 0 else None
+            views.append((k, re[:, dmax - d: dmax - d + cols], ad[:, :d] if d > 0 else None,
+                          agg_cur[:, xb_last:xb] if xb > xb_last else None, ad[:, xb:],
+                          (agg_cur[:, xb:], tmp[:, xb:]), c, agg_prev[inner] if k > 0 else None,
+                          buf.mask[cur][:hb], buf.mask[1 - cur][:hb], right))
+        out = (buf, lpad[top:bottom], top, views)
+        if len(self._slice_cache) >= 8:
+            self._slice_cache.clear()
+        self._slice_cache[key] = (lpad, rpad, out)
+        return out
 
     def _certainty_table(self) -> np.ndarray:
         """Smallest passing S per winning cost c0 (uint16 LUT), for columns with all candidates.

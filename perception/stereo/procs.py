@@ -7,7 +7,7 @@ match (5-70 us each) releases the GIL and must take it back, and the threads que
 calling process matches the first band itself and ``N - 1`` spawned workers match the others,
 each with its own :class:`~perception.stereo.matcher.StereoMatcher` on one OpenCV thread; each
 process enhances only the rows its bands read, and filters the speckles of its own rows
-(:func:`speckle_rows`), so the serial part is two copies of the input pair and the pipe
+(:func:`speckle_span`), so the serial part is two copies of the input pair and the pipe
 round trips.
 
 Shared memory: the input pair and the outputs (disparity, after the speckle filter, and for
@@ -50,6 +50,73 @@ def speckle_rows(disp: np.ndarray, a: int, b: int, size: int, max_diff: int) -> 
     return win[a - lo: b - lo]
 
 
+def speckle_span(disp: np.ndarray, a: int, b: int, size: int, max_diff: int,
+                 margin: int = 16) -> np.ndarray:
+    """Rows ``a:b`` of ``cv2.filterSpeckles(disp, INVALID, size, max_diff)`` on the whole
+    image, as :func:`speckle_rows`, from a window only ``margin`` rows taller on each cut side
+    and a check of the regions the window cuts (a new array; ``disp`` untouched).
+
+    The window's filter errs only by removing too much: a region larger than ``size`` whose
+    part in the window is not. Such a part meets the window's edge row where it is joined to
+    the row beyond; only those parts that reach the rows ``a:b`` matter (:func:`_edge_pieces`)
+    and each is decided on its whole region (:func:`_restore_large`). Exact for any margin
+    (tests against the whole-image filter); ``margin`` only trades window rows for checks."""
+    rows = disp.shape[0]
+    m = min(margin, size)
+    lo, hi = max(0, a - m), min(rows, b + m)
+    win = disp[lo:hi].copy()
+    cv2.filterSpeckles(win, fmt.INVALID, size, max_diff)
+    if m < size:
+        for e, beyond in ((hi - 1, hi), (lo, lo - 1)):
+            if 0 <= beyond < rows:
+                seeds = _edge_pieces(disp, win, lo, e, beyond, a, b, size, max_diff)
+                if seeds:
+                    _restore_large(disp, win, lo, a, b, e, seeds, size, max_diff)
+    return win[a - lo: b - lo]
+
+
+def _edge_pieces(disp, win, lo: int, e: int, beyond: int, a: int, b: int, size: int,
+                 max_diff: int) -> list[int]:
+    """Columns of the window's edge row ``e`` where a piece the window's filter removed is
+    joined to the row ``beyond`` the window and reaches the rows ``a:b``, one per piece."""
+    ra, rb = disp[e].astype(np.int32), disp[beyond].astype(np.int32)
+    q = (win[e - lo] == fmt.INVALID) & (ra != fmt.INVALID) & (rb != fmt.INVALID)
+    q &= np.abs(ra - rb) <= max_diff
+    if not q.any():
+        return []
+    # a removed piece has at most `size` pixels: it lies within size - 1 rows of e
+    t0, t1 = (max(lo, e - size + 1), e + 1) if beyond > e else (e, min(lo + win.shape[0], e + size))
+    strip = disp[t0:t1].astype(np.int32)
+    mask = np.zeros((t1 - t0 + 2, strip.shape[1] + 2), np.uint8)
+    line, out = mask[e - t0 + 1, 1:-1], []
+    for x in np.flatnonzero(q).tolist():
+        if line[x]:
+            continue
+        _, _, _, (_, y, _, h) = cv2.floodFill(strip, mask, (x, e - t0), 0, max_diff, max_diff,
+                                              4 | cv2.FLOODFILL_MASK_ONLY | (1 << 8))
+        if t0 + y < b and t0 + y + h > a:  # reaches the rows a:b
+            out.append(x)
+    return out
+
+
+def _restore_large(disp, win, lo: int, a: int, b: int, e: int, seeds: list[int], size: int,
+                   max_diff: int) -> None:
+    """For each seed ``(e, x)``: flood-fill its region in the whole image's rows ``e - size ..
+    e + size``; more than ``size`` pixels there means a region too large to be a speckle (a
+    part of at most ``size`` pixels that stops short of both ends is the whole region), and
+    its pixels in rows ``a:b`` are restored into ``win`` (rows from ``lo``)."""
+    t0, t1 = max(0, e - size), min(disp.shape[0], e + size + 1)
+    strip = disp[t0:t1].astype(np.int32)
+    for x in seeds:
+        mask = np.zeros((t1 - t0 + 2, strip.shape[1] + 2), np.uint8)
+        n = cv2.floodFill(strip, mask, (x, e - t0), 0, max_diff, max_diff,
+                          4 | cv2.FLOODFILL_MASK_ONLY | (1 << 8))[0]
+        if n > size:
+            r0, r1 = max(a, t0), min(b, t1)
+            sel = mask[1 + r0 - t0: 1 + r1 - t0, 1:-1]
+            cv2.copyTo(disp[r0:r1], sel, win[r0 - lo: r1 - lo])
+
+
 def _views(raw: dict, rows: int, cols: int, dmax: int) -> dict[str, np.ndarray]:
     """numpy views of the shared raw arrays."""
     b = {k: np.frombuffer(v, np.uint8) for k, v in raw.items()}
@@ -68,7 +135,7 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
     """A worker's loop: ``("match", bands, want_conf)`` matches the bands into the shared
     outputs with a one-thread ``matcher_cls(params)`` (the caller's class, passed by
     reference: no import cycle); ``("speckle", a, b)`` filters rows ``a:b`` of the shared
-    disparity into ``out2`` (:func:`speckle_rows`). Each answer is the CPU seconds it took (or
+    disparity into ``out2`` (:func:`speckle_span`). Each answer is the CPU seconds it took (or
     the error's text); ``None`` or a closed pipe ends the worker."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     cv2.setNumThreads(cv_threads)
@@ -88,7 +155,7 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
             t0 = time.thread_time()
             if msg[0] == "speckle":
                 _, a, b = msg
-                sh["out2"][a:b] = speckle_rows(sh["out"], a, b, params.speckle_size,
+                sh["out2"][a:b] = speckle_span(sh["out"], a, b, params.speckle_size,
                                                params.speckle_range * fmt.DPP)
             else:
                 _, bands, want_conf = msg
