@@ -165,6 +165,8 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     for fn in runs.values():
         fn()  # warm-up: buffers, thread pools, code paths
     proc_key = f"kostavelis {cores} processes"
+    for _ in range(4):  # and the processes' split of rows, which follows their CPU times
+        runs[proc_key]()
     worker_cpu: list[float] = []
     split: list[int] = []  # the rows the calling process matched (the split follows CPU time)
     controls = []  # the machine control, once per round (the load moves during the run)
