@@ -273,14 +273,14 @@ class StereoMatcher(_VolumePath):
             out = np.empty((rows, cols), fmt.DTYPE)
             self._match_span(left, right, self._bands, out, *self._span_buffers(rows, cols, dmax))
             return self._whole_speckle(out, want_conf)
-        le_job = pool.submit(self.enhance, left)  # the two enhancements in parallel too
+        lpad, rpad = self._span_buffers(rows, cols, dmax)
+        le_job = pool.submit(self.enhance, left, lpad)  # the two enhancements in parallel too
         re = self.enhance(right)
-        le = le_job.result()
+        le_job.result()
         # The right image is padded on the left so that R(x - d) is a plain view for every d.
         # No rows are padded: each aggregation pass replicates its *own* input's edge rows, so
         # a band at the image's top or bottom must end there too (padding once would differ).
-        lpad = le
-        rpad = cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE)
+        cv2.copyMakeBorder(re, 0, 0, dmax, 0, cv2.BORDER_REPLICATE, dst=rpad)
         out = np.empty((rows, cols), fmt.DTYPE)
         # Each band is finished (certainty, left-right, sub-pixel) by the worker that matched
         # it: the left-right check reads only its own rows of the right-referenced winners.
