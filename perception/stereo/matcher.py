@@ -500,7 +500,7 @@ class StereoMatcher(_VolumePath):
                           (agg_cur[:, xb:], tmp[:, xb:]), c, agg_prev[inner] if k > 0 else None,
                           buf.mask[cur][:hb], buf.mask[1 - cur][:hb], right))
         out = (buf, lpad[top:bottom], top, views)
-        if len(self._slice_cache) >= 8:
+        if len(self._slice_cache) >= 16:  # (bands x threads, or the processes' moving split)
             self._slice_cache.clear()
         self._slice_cache[key] = (lpad, rpad, out)
         return out

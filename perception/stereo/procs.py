@@ -202,7 +202,10 @@ class ProcessBands:
         (equal), each at least ``least`` rows. Any split gives the same output bits."""
         rows, n = self.shape[0], len(self.procs) + 1
         least = max(1, min(least, rows // n))
-        b0 = min(max(int(round(self.caller_rows)), least), rows - (n - 1) * least)
+        last = getattr(self, "_last_b0", None)
+        # moves of less than two rows are noise: keep the split (and the band views cached)
+        b0 = last if last is not None and abs(self.caller_rows - last) < 2 else int(round(self.caller_rows))
+        b0 = self._last_b0 = min(max(b0, least), rows - (n - 1) * least)
         edges = [0] + [b0 + round(i * (rows - b0) / (n - 1)) for i in range(n)]
         return [(edges[i], edges[i + 1]) for i in range(n)]
 
