@@ -28,14 +28,16 @@ from typing import Any
 
 import numpy as np
 
-from .errors import FeatureError, ModelFileError, ModelNotFound, ModelSpecMismatch
+from .errors import FeatureError, ModelError, ModelFileError, ModelNotFound, ModelSpecMismatch
 
 __all__ = [
     "MODEL_FORMAT",
     "MODEL_FORMAT_VERSION",
     "ModelInfo",
     "Prediction",
+    "SPEC_NAMES",
     "TraversabilityClassifier",
+    "load_spec",
     "read_model_info",
     "spec_to_dict",
 ]
@@ -445,3 +447,26 @@ def read_model_info(path: str | Path) -> ModelInfo:
             f"{p} is not a loadable ONNX model ({type(exc).__name__}: {str(exc).strip()[:300]})"
         ) from exc
     return _parse_metadata(sess.get_modelmeta().custom_metadata_map, str(p))
+
+
+#: ``--spec`` names: the named specs of perception.terrain.
+SPEC_NAMES = ("default", "ground", "ground2", "ground3", "corridor", "paper")
+
+
+def load_spec(path: Path | str | None) -> Any:
+    """A ``--spec`` value: ``None`` (the default spec), one of :data:`SPEC_NAMES`, or a
+    FeatureSpec JSON file (:class:`ModelError` if it cannot be read)."""
+    from perception import terrain
+    from perception.terrain import DEFAULT_SPEC, FeatureSpec
+
+    if path is None:
+        return DEFAULT_SPEC
+    name = str(path)
+    if name in SPEC_NAMES:
+        return {"default": DEFAULT_SPEC, "ground": terrain.GROUND_SPEC, "ground2": terrain.GROUND2_SPEC,
+                "ground3": terrain.GROUND3_SPEC,
+                "corridor": terrain.CORRIDOR_SPEC, "paper": terrain.PAPER_SPEC}[name]
+    try:
+        return FeatureSpec.from_dict(json.loads(Path(path).read_text()))
+    except (OSError, ValueError) as exc:
+        raise ModelError(f"cannot read feature spec {path}: {exc}") from exc

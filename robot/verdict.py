@@ -78,10 +78,15 @@ def verdict_of(out: PerceptionOutput) -> dict[str, Any]:
 
 def make_pipeline(calibration: StereoCalibration | None, size: tuple[int, int], *,
                   model: str | Path | None = None,
-                  mount: tuple[float, float] | None = None) -> tuple[PerceptionPipeline, str]:
-    """A single-frame pipeline (no fusion) and a word saying where its rig came from."""
-    from models.runtime import TraversabilityClassifier
-    from perception.terrain import DEFAULT_SPEC
+                  mount: tuple[float, float] | None = None,
+                  spec: Any = None) -> tuple[PerceptionPipeline, str]:
+    """A single-frame pipeline (no fusion) and a word saying where its rig came from.
+
+    ``spec`` is the feature spec perception runs with; by default the one the model file names
+    (the shipped model's is ``DEFAULT_SPEC``). A model whose spec differs is refused
+    (:class:`models.errors.ModelSpecMismatch`)."""
+    from models.runtime import TraversabilityClassifier, read_model_info
+    from perception.terrain import FeatureSpec
 
     from .config import shipped_model_path
 
@@ -90,9 +95,12 @@ def make_pipeline(calibration: StereoCalibration | None, size: tuple[int, int], 
         calibration = ASSUMED_RIG.calibration(*size)
         mount = mount or (ASSUMED_RIG.mount_height_m, ASSUMED_RIG.mount_pitch_deg)
         rig = "assumed"
-    clf = TraversabilityClassifier.load(Path(model) if model else shipped_model_path(), DEFAULT_SPEC)
+    path = Path(model) if model else shipped_model_path()
+    if spec is None:
+        spec = FeatureSpec.from_dict(read_model_info(path).feature_spec)
+    clf = TraversabilityClassifier.load(path, spec)
     vp = VetoParams(mount_height_m=mount[0], mount_pitch_deg=mount[1]) if mount else VetoParams()
-    return PerceptionPipeline(calibration, clf, DEFAULT_SPEC, fuse=False, vetoes=vp), rig
+    return PerceptionPipeline(calibration, clf, spec, fuse=False, vetoes=vp), rig
 
 
 def pair_verdict(left: np.ndarray, right: np.ndarray, calibration: StereoCalibration | None,
@@ -120,21 +128,20 @@ def pair_verdict(left: np.ndarray, right: np.ndarray, calibration: StereoCalibra
 
 def evaluate_folder(data: str | Path, *, model: str | Path | None = None,
                     mount: tuple[float, float] | None = None, cache: str | Path | None = None,
-                    progress: bool = True, veto_params: VetoParams | None = None
-                    ) -> dict[str, Any]:
+                    progress: bool = True, veto_params: VetoParams | None = None,
+                    spec: Any = None) -> dict[str, Any]:
     """Run the single-frame pipeline over every pair of a labelled folder.
 
     The matcher's output is read from / written to the disparity cache
     (:func:`models.dataset.cached_disparity`), then handed to the pipeline as the frame's
     disparity: the terrain, classifier and veto stages are exactly the loop's.
     """
-    from models.dataset import cached_disparity, disparity_cache_dir, read_folder
-    from models.dataset.folder import _read_pair
+    from models.dataset import cached_disparity, disparity_cache_dir, read_folder, read_pair
     from perception.camera import Frame
 
     folder = read_folder(data)
     calib = StereoCalibration.from_dict(folder.calibration)
-    pipe, rig = make_pipeline(calib, calib.size, model=model, mount=mount)
+    pipe, rig = make_pipeline(calib, calib.size, model=model, mount=mount, spec=spec)
     if veto_params is not None:
         pipe.veto_params = veto_params
     disp_cache = disparity_cache_dir(cache)
@@ -146,7 +153,7 @@ def evaluate_folder(data: str | Path, *, model: str | Path | None = None,
 
         it = tqdm(scenes, desc=f"verdicts {folder.root.name}", unit="scene", file=sys.stderr)
     for s in it:
-        left, right = _read_pair(s)
+        left, right = read_pair(s)
         disp = cached_disparity(pipe.matcher, left, right, disp_cache)
         pipe.reset()
         out = pipe.process(Frame(left, right, 0, 0.0, 0.0, disparity=disp), fuse=False)
@@ -178,9 +185,12 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _cmd_evaluate_robot(args: argparse.Namespace) -> int:
     try:  # typed errors (a missing model, an unreadable scene) end in robot.cli.main
+        from models.runtime import load_spec
+
         mount = tuple(args.mount) if args.mount else None
+        spec = None if args.spec is None else load_spec(args.spec)
         res = evaluate_folder(args.data, model=args.model, mount=mount, cache=args.cache,
-                              progress=not args.no_progress)
+                              progress=not args.no_progress, spec=spec)
     except ValueError as exc:  # a bad label or folder layout: not a typed error
         print(f"stereotrav evaluate-robot: {exc}", file=sys.stderr)
         return 2
@@ -223,6 +233,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, default=None, help="MODEL.onnx (default: the shipped model)")
     p.add_argument("--mount", type=_pair, default=None, metavar="HEIGHT_M,PITCH_DEG",
                    help="camera mounting (enables the floor-below-the-robot veto), e.g. 0.40,15")
+    p.add_argument("--spec", default=None,
+                   help="feature spec perception runs with: a name (ground3, ground2, ...) or a "
+                        "FeatureSpec JSON file (default: the one the model file names)")
     p.add_argument("--cache", type=Path, default=None,
                    help="cache root (default $STEREOTRAV_CACHE or ~/.cache/stereotrav)")
     p.add_argument("--json", type=Path, default=None, help="also write per-scene verdicts as JSON")

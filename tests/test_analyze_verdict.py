@@ -76,3 +76,45 @@ def test_a_bad_model_is_a_one_line_error(box_pair, capsys, tmp_path):
     rc, out = _analyze(capsys, d / "box_left.png", d / "box_right.png", "--model", bad)
     assert rc == 2 and "Traceback" not in out.err
     assert out.err.count("\n") == 1 and "bad.onnx" in out.err
+
+
+@pytest.fixture(scope="module")
+def ground2_model(tmp_path_factory):
+    """A tiny RBF model on ``GROUND2_SPEC`` (not the default spec), random features."""
+    from models import train
+    from models.export import export_model
+    from perception.terrain import GROUND2_SPEC
+
+    rng = np.random.default_rng(3)
+    X = rng.uniform(0, 1, (40, GROUND2_SPEC.n_features))
+    y = (X[:, 0] > 0.5).astype(np.int64)
+    path = tmp_path_factory.mktemp("g2") / "ground2.onnx"
+    export_model(train.fit("rbf", X, y), path, spec=GROUND2_SPEC, X_train=X, y_train=y,
+                 classifier="rbf")
+    return path
+
+
+def test_the_pipeline_runs_the_spec_the_model_names_and_refuses_another(ground2_model):
+    from models.errors import ModelSpecMismatch
+    from perception.terrain import DEFAULT_SPEC, GROUND2_SPEC
+
+    assert DEFAULT_SPEC.digest() != GROUND2_SPEC.digest()
+    calib = ASSUMED_RIG.calibration(640, 400)
+    pipe, _ = make_pipeline(calib, (640, 400), model=ground2_model)
+    assert pipe.spec.digest() == GROUND2_SPEC.digest()
+    with pytest.raises(ModelSpecMismatch):
+        make_pipeline(calib, (640, 400), model=ground2_model, spec=DEFAULT_SPEC)
+
+
+def test_evaluate_robot_takes_a_spec_and_names_a_mismatch(ground2_model, tmp_path, capsys):
+    from models_synth import make_folder
+
+    folder = make_folder(tmp_path / "f", 4, seed=1)
+    rc = main(["evaluate-robot", "--data", str(folder), "--model", str(ground2_model),
+               "--spec", "ground3", "--no-progress", "--cache", str(tmp_path / "c")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "Traceback" not in err and "spec" in err.lower()
+    rc = main(["evaluate-robot", "--data", str(folder), "--model", str(ground2_model),
+               "--spec", "ground2", "--no-progress", "--cache", str(tmp_path / "c")])
+    out = capsys.readouterr().out
+    assert rc == 0 and out.startswith("4 scenes")

@@ -30,7 +30,7 @@ from .build import build_features
 from .cache import cached_disparity, default_cache_dir, disparity_cache_dir
 from .extract import PipelineExtractor
 from .feature_dataset import FeatureDataset, concat_datasets, subset
-from .folder import LabelledFolder, SceneRecord, read_folder
+from .folder import LabelledFolder, SceneRecord, read_folder, read_pair
 
 __all__ = [
     "FeatureDataset",
@@ -43,5 +43,6 @@ __all__ = [
     "default_cache_dir",
     "disparity_cache_dir",
     "read_folder",
+    "read_pair",
     "subset",
 ]

@@ -31,7 +31,7 @@ from .cache import (
 )
 from .extract import DEFAULT_EXTRACTOR, _resolve
 from .feature_dataset import FeatureDataset
-from .folder import LabelledFolder, SceneRecord, _read_pair, read_folder
+from .folder import LabelledFolder, SceneRecord, read_folder, read_pair
 
 #: This process's extractor: a spawned worker's own, or the caller's when computing in-process.
 _WORKER: dict[str, Any] = {}
@@ -55,7 +55,7 @@ def _init_worker(factory: str, spec: Any, stereo: dict[str, Any] | None,
 def _compute(scene: SceneRecord) -> tuple[str, np.ndarray | str]:
     """Worker body: features of one scene, or an error message (raised in the parent)."""
     try:
-        left, right = _read_pair(scene)
+        left, right = read_pair(scene)
         feats = np.asarray(_WORKER["extractor"](left, right), dtype=np.float32)
         if feats.ndim != 1:
             return scene.scene_id, f"extractor returned shape {feats.shape}, expected 1-D"

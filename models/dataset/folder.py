@@ -163,7 +163,9 @@ def read_folder(path: str | Path) -> LabelledFolder:
     return LabelledFolder(root=root, scenes=tuple(scenes), calibration=calibration, info=info)
 
 
-def _read_pair(scene: SceneRecord) -> tuple[np.ndarray, np.ndarray]:
+def read_pair(scene: SceneRecord) -> tuple[np.ndarray, np.ndarray]:
+    """A scene's left and right images as 8-bit grey arrays of one size (:class:`DatasetError`
+    if one cannot be decoded, is not 8-bit after reduction, or the sizes differ)."""
     import cv2
 
     imgs = []

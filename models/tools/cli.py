@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ModelError
+from ..runtime import SPEC_NAMES, load_spec
 
 
 def _add_feature_arguments(p: argparse.ArgumentParser) -> None:
@@ -53,27 +54,6 @@ def _features(args: argparse.Namespace, spec: Any, stereo_params: dict[str, Any]
     return ds
 
 
-#: ``--spec`` names: the named specs of perception.terrain.
-SPEC_NAMES = ("default", "ground", "ground2", "ground3", "corridor", "paper")
-
-
-def _load_spec(path: Path | str | None) -> Any:
-    from perception import terrain
-    from perception.terrain import DEFAULT_SPEC, FeatureSpec
-
-    if path is None:
-        return DEFAULT_SPEC
-    name = str(path)
-    if name in SPEC_NAMES:
-        return {"default": DEFAULT_SPEC, "ground": terrain.GROUND_SPEC, "ground2": terrain.GROUND2_SPEC,
-                "ground3": terrain.GROUND3_SPEC,
-                "corridor": terrain.CORRIDOR_SPEC, "paper": terrain.PAPER_SPEC}[name]
-    try:
-        return FeatureSpec.from_dict(json.loads(Path(path).read_text()))
-    except (OSError, ValueError) as exc:
-        raise ModelError(f"cannot read feature spec {path}: {exc}") from exc
-
-
 def _analysis(ds: Any, pred: np.ndarray, decision: np.ndarray, threshold_m: float) -> list[str]:
     from .. import report
 
@@ -106,7 +86,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from .. import train
     from ..export import export_model
 
-    spec = _load_spec(args.spec)
+    spec = load_spec(args.spec)
     ds = _features(args, spec)
     train.check_training_set(ds.X, ds.y)
     threshold_m = ds.threshold_m if ds.threshold_m is not None else 0.5
@@ -220,7 +200,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     info = read_model_info(args.model)
     if args.spec is not None:
-        spec: Any = _load_spec(args.spec)
+        spec: Any = load_spec(args.spec)
     else:
         from perception.terrain import FeatureSpec
 
@@ -270,7 +250,7 @@ def _cmd_learning_curve(args: argparse.Namespace) -> int:
     from ..dataset import build_features
     from ..plots import learning_curve, plot_learning_curve
 
-    spec = _load_spec(args.spec)
+    spec = load_spec(args.spec)
     ds = _features(args, spec)
     val = build_features(args.val, spec, cache_dir=args.cache, use_cache=not args.no_cache,
                          workers=args.workers, progress=not args.no_progress)
