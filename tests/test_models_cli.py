@@ -106,3 +106,30 @@ def test_shipped_model_loads_with_its_spec_and_classifies():
     assert info.classifier in {"poly", "linear", "rbf", "knn"}
     assert info.metadata["training_set"]["n"] >= 400
     assert np.isfinite(clf.predict(np.zeros(clf.n_features, np.float32)).decision)
+
+
+def test_threshold_chosen_on_validation_folders_is_stored(folders, tmp_path, capsys):
+    from models.dataset import build_features
+    from models.runtime import TraversabilityClassifier, read_model_info
+    from perception.terrain import DEFAULT_SPEC
+
+    train_dir, test_dir, root = folders
+    model = tmp_path / "v.onnx"
+    common = ["--data", str(train_dir), "--cache", str(root / "c"), "--workers", "1",
+              "--no-progress", "--validate", "none", "--classifier", "rbf"]
+    rc = main(["train", *common, "--out", str(model), "--threshold-data", str(test_dir)])
+    assert rc != 0 and not model.exists()  # a validation set without a target is refused
+    capsys.readouterr()
+    rc = main(["train", *common, "--out", str(model), "--false-go-target", "0",
+               "--threshold-data", str(test_dir), str(test_dir)])
+    text = capsys.readouterr().out
+    assert rc == 0 and "24 validation scenes" in text
+    op = read_model_info(model).metadata["validation"]["operating_point"]
+    assert op["scheme"] == "validation sets" and op["n_blocked"] == 12 and op["false_go_rate"] == 0
+    clf = TraversabilityClassifier.load(model, DEFAULT_SPEC)
+    assert clf.decision_threshold == pytest.approx(op["threshold"]) and op["threshold"] >= 0
+    ds = build_features(test_dir, DEFAULT_SPEC, cache_dir=root / "c", workers=1, progress=False)
+    go = clf.predict_labels(ds.X)
+    assert not (go & (ds.y == 0)).any()  # target 0 on these scenes: none of them a false go
+    dec = clf.decision_function(ds.X)
+    assert (dec[ds.y == 0] <= op["threshold"]).all()

@@ -98,9 +98,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.grid:
         _grid_search(args, ds, validation, report_doc)
     threshold = args.decision_threshold
-    if args.false_go_target is not None:
+    if args.threshold_data and args.false_go_target is None:
+        raise ModelError("--threshold-data needs --false-go-target")
+    if args.false_go_target is not None and not args.threshold_data:
         threshold = _operating_point(args, ds, validation)
     pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler, **_overrides(args))
+    if args.threshold_data:
+        threshold = _validation_operating_point(args, spec, pipe, validation)
     out = export_model(
         pipe, args.out, spec=spec, X_train=ds.X, y_train=ds.y, classifier=args.classifier,
         validation=validation, decision_threshold=threshold,
@@ -181,6 +185,40 @@ def _operating_point(args: argparse.Namespace, ds: Any, validation: dict[str, An
                            title=f"{args.classifier} on {Path(ds.root).name} ({held.scheme})")
         print(f"wrote {args.det_plot}")
     return op.threshold
+
+
+def _validation_operating_point(args: argparse.Namespace, spec: Any, pipe: Any,
+                                validation: dict[str, Any]) -> float:
+    """The decision threshold for ``--false-go-target`` on the fitted model's decisions over
+    the ``--threshold-data`` folders (validation sets, not the training set; printed, recorded
+    in ``validation``, DET curve with ``--det-plot``)."""
+    from .. import operating, train
+    from ..dataset import concat_datasets
+
+    parts = [_features_of(args, d, spec) for d in args.threshold_data]
+    val = concat_datasets(parts) if len(parts) > 1 else parts[0]
+    dec = train.decision_values(pipe, val.X)
+    op = operating.choose_threshold(dec, val.y, args.false_go_target)
+    fg0, fs0 = operating.rates(dec, val.y, 0.0)
+    names = ", ".join(Path(p.root).name for p in parts)
+    print(f"\noperating point (the fitted {args.classifier} on {len(val)} validation scenes: "
+          f"{names}): false-go target {100 * op.target:.1f} % -> threshold {op.threshold:+.3f}: "
+          f"false go {100 * op.false_go_rate:.2f} %, false stop {100 * op.false_stop_rate:.2f} % "
+          f"(at 0: false go {100 * fg0:.2f} %, false stop {100 * fs0:.2f} %)")
+    validation["operating_point"] = {**op.to_dict(), "scheme": "validation sets",
+                                     "validation_sets": [p.provenance() for p in parts]}
+    if args.det_plot:
+        operating.plot_det(dec, val.y, op, args.det_plot,
+                           title=f"{args.classifier}: validation seeds ({len(val)} scenes)")
+        print(f"wrote {args.det_plot}")
+    return op.threshold
+
+
+def _features_of(args: argparse.Namespace, data: Path, spec: Any) -> Any:
+    from ..dataset import build_features
+
+    return build_features(data, spec, cache_dir=args.cache, use_cache=not args.no_cache,
+                          workers=args.workers, progress=not args.no_progress)
 
 
 def _stereo_params(spec: Any) -> dict[str, Any] | None:
@@ -291,9 +329,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--decision-threshold", type=float, default=0.0,
                    help="decision above which the runtime says traversable (default 0)")
     p.add_argument("--false-go-target", type=float, default=None, metavar="RATE",
-                   help="choose the decision threshold on k-fold held-out decisions so that at most "
+                   help="choose the decision threshold on k-fold held-out decisions (or on --threshold-data) so that at most "
                         "this share of blocked scenes is called traversable (e.g. 0.02); stored "
                         "in the model file")
+    p.add_argument("--threshold-data", type=Path, nargs="+", default=None, metavar="DIR",
+                   help="with --false-go-target: choose the threshold on the fitted model's "
+                        "decisions over these labelled validation folders (default: k-fold "
+                        "held-out decisions of the training set)")
     p.add_argument("--C", type=float, default=None,
                    help="the exported classifier's C (default: the paper's 100; Table 1 keeps the paper's)")
     p.add_argument("--gamma", type=float, default=None,
