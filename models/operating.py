@@ -82,7 +82,8 @@ def det_curve(decision: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def plot_det(decision: np.ndarray, y: np.ndarray, point: OperatingPoint | None, path: str | Path,
              *, title: str = "", extra: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
-             marks: dict[str, tuple[float, float]] | None = None) -> Path:
+             marks: dict[str, tuple[float, float]] | None = None,
+             label: str = "held-out decisions") -> Path:
     """False-go rate against false-stop rate (a DET curve in linear axes) with the operating
     point; ``extra`` adds other curves (label -> (decision, y)), ``marks`` other points
     (label -> (false_stop_rate, false_go_rate)). A small PNG."""
@@ -92,7 +93,7 @@ def plot_det(decision: np.ndarray, y: np.ndarray, point: OperatingPoint | None, 
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(4.6, 3.8), dpi=90)
-    curves = {"held-out decisions": (decision, y), **(extra or {})}
+    curves = {label: (decision, y), **(extra or {})}
     for label, (dd, yy) in curves.items():
         _, fg, fs = det_curve(dd, yy)
         ax.step(100 * fs, 100 * fg, where="post", lw=1.4, label=label)

@@ -21,7 +21,8 @@ SCENES = 60
 
 #: The issue's goals, at this set's granularity (30 blocked, 30 clear), tightened to what the
 #: shipped GROUND3_SPEC model measured (MODEL_CARD.md): accuracy 59/60, false go 0/30, verdict
-#: false go 0/30, false stop 2/30 (the GROUND2_SPEC model before it: 58/60, 0/30, 0/30, 2/30).
+#: false go 0/30, false stop 2/30, at its threshold +0.320 as at the previous 0 (the GROUND2_SPEC
+#: model before it: 58/60, 0/30, 0/30, 2/30).
 #: The test fails if a change to the matcher, features, vetoes or model is worse.
 MIN_ACCURACY = 59 / 60  # >= 95 %
 MAX_FALSE_GO = 0.0  # <= 3 %: no blocked scene called traversable

@@ -209,7 +209,8 @@ def _validation_operating_point(args: argparse.Namespace, spec: Any, pipe: Any,
                                      "validation_sets": [p.provenance() for p in parts]}
     if args.det_plot:
         operating.plot_det(dec, val.y, op, args.det_plot,
-                           title=f"{args.classifier}: validation seeds ({len(val)} scenes)")
+                           title=f"{args.classifier}: validation seeds ({len(val)} scenes)",
+                           label="decisions on the validation seeds")
         print(f"wrote {args.det_plot}")
     return op.threshold
 
