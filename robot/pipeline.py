@@ -29,7 +29,16 @@ from perception.ground_frame import GroundFrame, drop_edges, ground_frame
 from perception.stereo import StereoMatcher, StereoParams, preset
 from perception.terrain import DEFAULT_SPEC, FeatureSpec, TerrainAnalyzer, TerrainResult
 
-from .floor_pose import convex_break, meets_robot_floor
+from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, their old home)
+    Floor,
+    choose_floor,
+    convex_break,
+    floor_disparity,
+    meets_robot_floor,
+    mount_frame,
+    nearest_visible_ground_m,
+    slope_hinge_m,
+)
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -178,26 +187,6 @@ def veto_params_for(camera_info, **overrides) -> VetoParams:
     return VetoParams(**overrides)
 
 
-@dataclass(frozen=True)
-class Floor:
-    """The ground the vetoes measure against: ``near`` up to ``hinge_m`` ahead (forward along
-    ``near``), ``far`` beyond it (None: ``near`` throughout). The robot's own floor followed by
-    a fitted slope is ``Floor(mount, fitted, hinge)``. ``sure`` is False when no fitted line
-    describes the ground ahead (only the robot's own floor is known): missing ground then needs
-    a drop edge or the deep tolerance."""
-
-    near: GroundFrame
-    far: GroundFrame | None = None
-    hinge_m: float = float("inf")
-    sure: bool = True
-
-    def pieces(self) -> list[tuple[GroundFrame, float, float]]:
-        """``(frame, from_m, to_m)``: each plane and the forward range (along ``near``) it holds."""
-        if self.far is None:
-            return [(self.near, -math.inf, math.inf)]
-        return [(self.near, -math.inf, self.hinge_m), (self.far, self.hinge_m, math.inf)]
-
-
 def _kth_nearest(values: np.ndarray, k: int) -> float:
     if values.size < k:
         return float("inf")
@@ -280,75 +269,6 @@ def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams) -> float:
     fwd, lat, hgt = _points_over(disp, floor, edges)
     inside = (np.abs(lat) <= params.corridor_half_width_m) & (hgt < params.min_height_m) & (fwd > 0)
     return _kth_nearest(fwd[inside], params.pixels_for(disp.shape))
-
-
-def floor_disparity(frame: GroundFrame, rows: int) -> np.ndarray:
-    """Disparity (pixels) of the frame's floor plane on each image row."""
-    c = frame.calibration
-    v = np.arange(rows, dtype=np.float64)
-    p = frame.pitch_rad
-    return c.baseline / frame.height_m * ((v - c.cy) * math.cos(p) + c.f * math.sin(p)) - c.doffs
-
-
-def nearest_visible_ground_m(frame: GroundFrame, rows: int) -> float:
-    """Forward distance where the bottom image row's central ray meets the ground plane."""
-    c = frame.calibration
-    f, _ = frame.plane_points(np.array([rows - 1]), np.array([int(round(c.cx))]))
-    return float(f[0])
-
-
-def mount_frame(calibration: StereoCalibration, params: VetoParams, shape: tuple[int, int]
-                ) -> GroundFrame | None:
-    """The floor the robot stands on, from the camera's mounting (None if not given)."""
-    if params.mount_height_m is None or params.mount_pitch_deg is None:
-        return None
-    rows, cols = shape
-    cal = calibration if calibration.size == (cols, rows) else calibration.scaled(cols, rows)
-    return GroundFrame(cal, float(params.mount_height_m), math.radians(params.mount_pitch_deg))
-
-
-def _consistent(fitted: GroundFrame, mount: GroundFrame, params: VetoParams) -> bool:
-    return (abs(fitted.height_m - mount.height_m) <= params.mount_height_slack_m
-            and abs(math.degrees(fitted.pitch_rad - mount.pitch_rad)) <= params.mount_pitch_slack_deg)
-
-
-def slope_hinge_m(fitted: GroundFrame, mount: GroundFrame, params: VetoParams) -> float | None:
-    """Where a fitted floor that is a drivable slope meets the robot's own floor (forward, m;
-    ``-inf`` when it holds from the robot on), or None when it is no drivable slope: tilted
-    more than ``max_slope_deg + slope_slack_deg``, or meeting the robot's floor far behind
-    while passing well below the robot (a parallel lower floor -- a drop -- never meets it)."""
-    tilt, height = fitted.tilt_from(mount)
-    if abs(math.degrees(tilt)) > params.max_slope_deg + params.slope_slack_deg:
-        return None
-    if abs(height) <= params.mount_height_slack_m:
-        return -math.inf
-    if abs(tilt) < 1e-3:
-        return None
-    hinge = -height / math.tan(tilt)
-    return hinge if -params.hinge_behind_m <= hinge <= params.max_hinge_m else None
-
-
-def choose_floor(fitted: GroundFrame | None, mount: GroundFrame | None, params: VetoParams
-                 ) -> tuple[Floor | None, bool]:
-    """The floor to measure against, and whether the mounting's floor is checked as well.
-
-    No mounting: the fitted floor. Fitted and mounting agree: the fitted one (and the
-    mounting's too, for missing ground). A fitted drivable slope (:func:`slope_hinge_m`): the
-    robot's floor up to where the slope meets it, the slope beyond. Otherwise (no line, a
-    line on a lower floor -- a drop's, or the field beyond a crest: in one frame they look
-    alike --, anything steeper): the robot's own floor, not ``sure``.
-    """
-    if mount is None:
-        return (Floor(fitted) if fitted is not None else None), False
-    if fitted is not None:
-        if _consistent(fitted, mount, params):
-            return Floor(fitted), True
-        hinge = slope_hinge_m(fitted, mount, params)
-        if hinge is not None:
-            if hinge == -math.inf:
-                return Floor(fitted), False
-            return Floor(mount, fitted, hinge, sure=False), False
-    return Floor(mount, sure=False), False
 
 
 def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCalibration | None,
