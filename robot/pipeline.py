@@ -39,6 +39,7 @@ from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, t
     nearest_visible_ground_m,
     slope_hinge_m,
 )
+from .missing_ground import missing_ground_extent
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -118,6 +119,12 @@ class VetoParams:
         saw in training; a drop's or a stair's lower floor is parallel and never qualifies,
         nor does a pit's floor seen from its rim -- and no drop edge nearer than
         ``slope_go_edge_m``.
+    extent_within_m, extent_range_m, extent_bin_m, extent_min_pixels, extent_low_share
+        The far side of missing ground nearer than ``extent_within_m``
+        (:func:`robot.missing_ground.missing_ground_extent`, :attr:`VetoResult.negative_far_m`):
+        looked for up to ``extent_range_m`` beyond its near side, in steps of ``extent_bin_m``;
+        a step is floor again when it holds ``extent_min_pixels`` corridor pixels (at 640x400)
+        of which at most ``extent_low_share`` are below the floor.
     """
 
     stop_distance_m: float = 0.5
@@ -143,6 +150,11 @@ class VetoParams:
     slope_go_min_deg: float = 5.0
     slope_go_edge_m: float = 1.5
     slope_go_hinge_m: float = 2.0
+    extent_within_m: float = 2.0
+    extent_range_m: float = 3.0
+    extent_bin_m: float = 0.05
+    extent_min_pixels: int = 15
+    extent_low_share: float = 0.1
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
@@ -175,6 +187,10 @@ class VetoResult:
     #: a robot not standing on it (``VetoParams.slope_go_min_deg``): the pipeline then takes
     #: the geometry's go over the classifier's stop, unless the drop latch is set.
     slope_go: bool = False
+    #: Where the nearest missing ground ends (m, along the ground like ``negative_m``): floor
+    #: seen again beyond it; ``inf``: no far side in view (a drop); ``nan``: no missing ground
+    #: nearer than ``VetoParams.extent_within_m``, or not measurable.
+    negative_far_m: float = float("nan")
 
 
 def veto_params_for(camera_info, **overrides) -> VetoParams:
@@ -291,7 +307,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
         vetoes.append(VETO_NO_GROUND)
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
-    obstacle_m = negative_m = edge_m = tilt_deg = float("nan")
+    obstacle_m = negative_m = edge_m = tilt_deg = far_m = float("nan")
     ambiguous = False
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
@@ -315,6 +331,8 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
             edge_m = edge_clearance(disp, floor, params)
             ambiguous = ambiguous_m < sure_m
             negative_m = min(sure_m, ambiguous_m, edge_m)
+            if negative_m < params.extent_within_m:
+                far_m = missing_ground_extent(disp, floor, params, negative_m)
             if obstacle_m < params.stop_distance_m + params.obstacle_margin_m:
                 vetoes.append(VETO_OBSTACLE)
             if min(edge_m, sure_m, ambiguous_m if drop_latched else math.inf) < reach:
@@ -324,7 +342,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                 <= params.max_slope_deg + params.slope_slack_deg
                 and meets_robot_floor(fitted, mount, params.slope_go_hinge_m))
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
-                      tilt_deg, slope_go)
+                      tilt_deg, slope_go, far_m)
 
 
 def corridor_clearance(disp: np.ndarray, obstacle: np.ndarray, calib: StereoCalibration | None,
@@ -374,6 +392,9 @@ class PerceptionOutput:
     corridor_clear_m: float = float("nan")  # nearest obstacle in the corridor, along the ground (m)
     vetoes: tuple[str, ...] = ()  # names from VETOES that overruled (or would overrule) a go
     negative_clear_m: float = float("nan")  # nearest missing ground in the corridor (m)
+    #: where that missing ground ends, floor seen again (m; inf: no far side seen, a drop;
+    #: nan: none nearer than 2 m): :attr:`VetoResult.negative_far_m`
+    negative_far_m: float = float("nan")
     vetoes_checked: tuple[str, ...] = ()
     slope_go: bool = False  # the geometry's go stood in for the classifier's stop (a slope)
 
@@ -534,4 +555,4 @@ class PerceptionPipeline:
                                 classifier_traversable=bool(pred.traversable),
                                 corridor_clear_m=veto.obstacle_m, vetoes=veto.vetoes,
                                 negative_clear_m=veto.negative_m, vetoes_checked=veto.checked,
-                                slope_go=slope_go)
+                                slope_go=slope_go, negative_far_m=veto.negative_far_m)

@@ -164,7 +164,7 @@ def test_pipeline_output_names_the_vetoes_and_keeps_its_interface():
 @pytest.mark.slow
 def test_vetoes_on_rendered_sim_scenes():
     """A box at 0.46 m and a drop at 0.40 m in PyBullet, through our matcher: both stop; the
-    same box at 0.62 m does not."""
+    same box at 0.62 m does not. A hole's far side is measured."""
     from robot.sim.rig import RigConfig
     from robot.sim.scene import HoleSpec, ObstacleSpec, SceneSpec
     from robot.sim.world import SimWorld
@@ -191,7 +191,11 @@ def test_vetoes_on_rendered_sim_scenes():
     assert far.vetoes == () and far.corridor_clear_m == pytest.approx(0.62, abs=0.03)
     drop = verdict(SceneSpec(setting="outdoor", ground="grass",
                              holes=(HoleSpec(0.40, 60.0, -60.0, 60.0, 0.5, "drop"),)))
-    assert VETO_NEGATIVE in drop.vetoes
+    assert VETO_NEGATIVE in drop.vetoes and math.isinf(drop.negative_far_m)
+    # a hole 0.5 m long (the terrain worlds': 0.40-0.55 m): its far side where it is
+    hole = verdict(SceneSpec(setting="outdoor", ground="dirt",
+                             holes=(HoleSpec(0.45, 0.95, -0.3, 0.3, 0.25, "hole"),)))
+    assert VETO_NEGATIVE in hole.vetoes and 0.945 <= hole.negative_far_m <= 1.1, hole
 
 
 class _AlwaysStop:
@@ -309,3 +313,38 @@ def test_a_fit_implying_a_pose_the_rig_cannot_have_is_judged_against_the_robots_
     r = render_scene(sc, noise_px=0.15, rng=1)
     t = TerrainAnalyzer(DEFAULT_SPEC, SIM_CAL, track=False).analyze(r.disp)
     assert frame_vetoes(r.disp, t, SIM_CAL, MOUNT).vetoes == ()
+
+
+@pytest.mark.parametrize("near,far,depth", [(0.45, 0.95, 0.25), (0.6, 1.1, 0.25),
+                                            (0.5, 1.4, 0.4), (0.9, 1.5, 0.3)])
+def test_the_far_side_of_a_hole_in_the_corridor_is_measured(near, far, depth):
+    # For a detour that passes a hole along the leg: where the floor is seen again beyond it.
+    # Measured from below the camera like negative_m; never short of the far edge (a pass
+    # planned on it would end over the hole), at most one 5 cm step and a bit beyond it.
+    _, _, v = _scene_vetoes(MOUNT, pits=(Pit(x=(-0.3, 0.3), z=(near, far), depth=depth),))
+    assert v.negative_m == pytest.approx(max(near, 0.486), abs=0.035)  # 0.871 for 0.9
+    assert far - 0.005 <= v.negative_far_m <= far + 0.08, v
+
+
+def test_a_drop_has_no_far_side_and_clear_ground_no_extent():
+    _, _, v = _scene_vetoes(MOUNT, pits=(Pit(x=(-1.0, 1.0), z=(0.4, 6.0), depth=0.5),))
+    assert VETO_NEGATIVE in v.vetoes and math.isinf(v.negative_far_m)
+    # a pit wider than the corridor but 4 m long: its far side is beyond what is looked for
+    _, _, v = _scene_vetoes(MOUNT, pits=(Pit(x=(-1.0, 1.0), z=(0.6, 4.6), depth=0.3),))
+    assert math.isinf(v.negative_far_m)
+    _, _, v = _scene_vetoes(MOUNT)
+    assert math.isinf(v.negative_m) and math.isnan(v.negative_far_m)
+    # a hole beside the corridor is no missing ground in it
+    _, _, v = _scene_vetoes(MOUNT, pits=(Pit(x=(0.4, 0.9), z=(0.5, 1.0), depth=0.3),))
+    assert math.isinf(v.negative_m) and math.isnan(v.negative_far_m)
+
+
+def test_pipeline_output_carries_the_far_side_of_the_missing_ground():
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysGo(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    hole = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0,
+                              pits=(Pit(x=(-0.3, 0.3), z=(0.6, 1.1), depth=0.25),)), rng=1).disp
+    out = _through(pipe, hole)
+    assert out.negative_clear_m == pytest.approx(0.6, abs=0.03)
+    assert 1.095 <= out.negative_far_m <= 1.18
+    flat = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0), rng=1).disp
+    assert math.isnan(_through(pipe, flat).negative_far_m)
