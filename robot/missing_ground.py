@@ -4,10 +4,12 @@ The vetoes of :mod:`robot.pipeline` say where missing ground begins (``negative_
 that passes a hole along the leg also needs where it ends: :func:`missing_ground_extent` walks
 forward from there, in steps of ``params.extent_bin_m``, over the corridor's pixels placed where
 they are (their 3-D points, :meth:`~perception.ground_frame.GroundFrame.points`), until the floor
-is seen again at its own level over two steps in a row. Where they are, not where their rays
-meet the floor (the veto's placement): the top few centimetres of a hole's far wall read as
-floor by the relative tolerance, and placed on the floor they would end the hole 15 cm early;
-in 3-D they stand at the far edge. A drop whose lower floor runs to the end of the view, or ground the camera does
+is seen again at its own level (within ``min_height_m``) over two steps in a row. Where they are,
+not where their rays meet the floor (the veto's placement): placed on the floor, the top
+centimetres of a hole's far wall would end the hole 15 cm early; in 3-D they stand at its edge.
+The floor is the robot's own when the mounting is known (the pipeline passes it): ground that
+rises beyond counts as floor, ground that falls away (stairs, a lower floor) does not -- a
+fitted slope through a staircase's nosings would call its lower steps floor. A drop whose lower floor runs to the end of the view, or ground the camera does
 not see, has no far side in view: ``inf`` (fail safe: no pass can be planned over it).
 """
 
@@ -24,14 +26,16 @@ from .floor_pose import Floor, floor_disparity
 
 def _corridor_bins(disp: np.ndarray, floor: Floor, params, near_m: float, bins: int
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """``(all, low)`` pixel counts per forward bin from ``near_m``: corridor pixels with a
+    """``(all, floor)`` pixel counts per forward bin from ``near_m``: corridor pixels with a
     disparity, binned by where they are (their 3-D point's forward distance), and those of
-    them seen ``floor_tolerance`` farther than the floor piece of their row."""
+    them within ``min_height_m`` of the floor piece of their row. By height, not by the veto's
+    relative disparity: a stair's lower steps seen far off in rows whose floor is farther
+    still would pass that test as floor; and mismatches floating above count against."""
     rows = disp.shape[0]
     c = floor.near.calibration
     reach, _ = floor.near.plane_points(np.arange(rows), np.full(rows, int(round(c.cx))))
     total = np.zeros(bins, np.int64)
-    low = np.zeros(bins, np.int64)
+    on_floor = np.zeros(bins, np.int64)
     step = params.extent_bin_m
     for frame, lo, hi in floor.pieces():
         g = np.where((reach >= lo) & (reach < hi), floor_disparity(frame, rows), 0.0)
@@ -42,31 +46,32 @@ def _corridor_bins(disp: np.ndarray, floor: Floor, params, near_m: float, bins: 
         r, cols = np.nonzero(sub > 0)
         rr = ok_rows[r]
         d = sub[r, cols].astype(np.float32) / np.float32(fmt.DPP)
-        fwd, lat, _ = frame.points(rr, cols, d)
+        fwd, lat, hgt = frame.points(rr, cols, d)
         idx = np.floor((fwd - near_m) / step)
         keep = (np.abs(lat) <= params.corridor_half_width_m) & (idx >= 0) & (idx < bins)
-        is_low = d[keep] < g[rr[keep]] * (1.0 - params.floor_tolerance)
+        flat = np.abs(hgt[keep]) <= params.min_height_m
         k = idx[keep].astype(np.int64)
         total += np.bincount(k, minlength=bins)
-        low += np.bincount(k[is_low], minlength=bins)
-    return total, low
+        on_floor += np.bincount(k[flat], minlength=bins)
+    return total, on_floor
 
 
 def missing_ground_extent(disp: np.ndarray, floor: Floor | None, params, near_m: float) -> float:
     """Forward distance (m, along the ground from below the camera, as ``near_m``) where the
     missing ground that begins at ``near_m`` ends: the start of the first two consecutive
     ``extent_bin_m`` steps in the corridor that hold at least ``extent_min_pixels`` pixels
-    with a disparity (at 640x400, scaled with the map's area), of which at most
-    ``extent_low_share`` are seen below the floor.
+    within ``min_height_m`` of the floor (at 640x400, scaled with the map's area) and at
+    most a share ``extent_low_share`` of pixels off it (below: the hole goes on; above:
+    mismatches, or something standing there).
     ``inf`` when no such far side is seen within ``extent_range_m`` of ``near_m``; ``nan``
     when there is no missing ground (``near_m`` not finite) or no floor to measure against."""
     if floor is None or not math.isfinite(near_m):
         return float("nan")
     bins = max(2, int(round(params.extent_range_m / params.extent_bin_m)))
-    total, low = _corridor_bins(disp, floor, params, near_m, bins)
+    total, on_floor = _corridor_bins(disp, floor, params, near_m, bins)
     min_px = max(4, int(round(params.extent_min_pixels * disp.shape[0] * disp.shape[1]
                               / (640 * 400))))
-    clear = (total >= min_px) & (low <= params.extent_low_share * total)
+    clear = (on_floor >= min_px) & (total - on_floor <= params.extent_low_share * total)
     # the bin holding near_m itself is the missing ground's own start: the walk begins past it
     run = 0
     for i in range(1, bins):

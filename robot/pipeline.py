@@ -124,7 +124,7 @@ class VetoParams:
         (:func:`robot.missing_ground.missing_ground_extent`, :attr:`VetoResult.negative_far_m`):
         looked for up to ``extent_range_m`` beyond its near side, in steps of ``extent_bin_m``;
         a step is floor again when it holds ``extent_min_pixels`` corridor pixels (at 640x400)
-        of which at most ``extent_low_share`` are below the floor.
+        within ``min_height_m`` of the floor and at most a share ``extent_low_share`` off it.
     """
 
     stop_distance_m: float = 0.5
@@ -331,8 +331,9 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
             edge_m = edge_clearance(disp, floor, params)
             ambiguous = ambiguous_m < sure_m
             negative_m = min(sure_m, ambiguous_m, edge_m)
-            if negative_m < params.extent_within_m:
-                far_m = missing_ground_extent(disp, floor, params, negative_m)
+            if negative_m < params.extent_within_m:  # floor again: the robot's own, if known
+                far_m = missing_ground_extent(disp, Floor(mount) if mount is not None else floor,
+                                              params, negative_m)
             if obstacle_m < params.stop_distance_m + params.obstacle_margin_m:
                 vetoes.append(VETO_OBSTACLE)
             if min(edge_m, sure_m, ambiguous_m if drop_latched else math.inf) < reach:

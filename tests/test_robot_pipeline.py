@@ -196,6 +196,11 @@ def test_vetoes_on_rendered_sim_scenes():
     hole = verdict(SceneSpec(setting="outdoor", ground="dirt",
                              holes=(HoleSpec(0.45, 0.95, -0.3, 0.3, 0.25, "hole"),)))
     assert VETO_NEGATIVE in hole.vetoes and 0.945 <= hole.negative_far_m <= 1.1, hole
+    # stairs down 1 m ahead (nested drops, as the stairs world builds them): no far side
+    # (a fitted floor through the nosings must not make the lower steps floor again)
+    stairs = verdict(SceneSpec(setting="outdoor", ground="dirt", holes=tuple(
+        HoleSpec(1.0 + k * 0.3, 9.0, -3.5, 3.5, 0.15, "stairs") for k in range(5))))
+    assert stairs.negative_clear_m < 1.0 and math.isinf(stairs.negative_far_m), stairs
 
 
 class _AlwaysStop:
