@@ -100,11 +100,17 @@ class VetoParams:
     max_hinge_m : float
         A fitted floor meeting the robot's farther ahead than this is a lower floor (a drop,
         or the field beyond a crest), not a slope to measure against.
-    edge_latch_m : float
+    edge_latch_near_m, edge_latch_m : float
         Missing ground measured against the robot's floor alone is ambiguous (see
         :attr:`VetoResult.ambiguous`); it vetoes while the pipeline's drop latch is set: from a
-        drop edge seen nearer than the reach plus this, until a frame shows no missing ground
-        within reach (:meth:`PerceptionPipeline.process`; a fresh pipeline starts latched).
+        drop edge seen nearer than the stop distance plus ``edge_latch_near_m`` -- the edge
+        about to go under the camera's blind zone; at 0.3 m/s a stair's edge is seen in every
+        frame from 0.96 to 0.49 m, five of them within 0.65 m -- until a frame shows no missing
+        ground within the stop distance plus ``edge_latch_m`` (:meth:`PerceptionPipeline.process`;
+        a fresh pipeline starts latched). Not from farther edges: behind a crest seen from its
+        upslope the far side is hidden, an occlusion edge that stays 0.86-0.93 m ahead as the
+        robot climbs (seed 21: 8 frames; latched, it stopped the robot 0.66 m short of the
+        crest), while a ledge's comes nearer.
     edge_jump, edge_rows : float, int
         A drop's edge: up an image column, the disparity falls by at least ``edge_jump``
         (relative) within ``edge_rows`` rows -- the ground behind the edge is hidden by it, so
@@ -145,6 +151,7 @@ class VetoParams:
     hinge_behind_m: float = 0.3
     max_hinge_m: float = 2.0
     edge_latch_m: float = 0.4
+    edge_latch_near_m: float = 0.15
     edge_jump: float = 0.12
     edge_rows: int = 6
     slope_go_min_deg: float = 5.0
@@ -496,9 +503,9 @@ class PerceptionPipeline:
             self.fuser.reset()
 
     def _update_drop_latch(self, veto: VetoResult) -> None:
-        """Set on a drop edge seen nearer than the reach plus ``edge_latch_m``, or a
-        negative veto on missing ground measured against a fitted floor (not the ambiguous
-        kind); cleared by a frame with no missing ground within the stop distance plus that
+        """Set on a drop edge seen nearer than the stop distance plus ``edge_latch_near_m``,
+        or a negative veto on missing ground measured against a fitted floor (not the
+        ambiguous kind); cleared by a frame with no missing ground within the stop distance plus that
         margin (so a crest approached over continuous ground does not stop the robot, and a
         stair or a hole whose near side has gone under the camera's blind zone -- the fitted
         line then jumps to its floor -- still does). Missing ground farther than the reach
@@ -506,7 +513,8 @@ class PerceptionPipeline:
         without roll."""
         p = self.veto_params
         near = p.stop_distance_m + p.edge_latch_m
-        if veto.edge_m < near or (VETO_NEGATIVE in veto.vetoes and not veto.ambiguous):
+        edge = veto.edge_m < p.stop_distance_m + p.edge_latch_near_m
+        if edge or (VETO_NEGATIVE in veto.vetoes and not veto.ambiguous):
             self.drop_latched = True
         elif not veto.negative_m < near:  # inf, or nan (not measurable) keeps it as it is
             if not math.isnan(veto.negative_m):

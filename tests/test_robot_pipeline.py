@@ -353,3 +353,32 @@ def test_pipeline_output_carries_the_far_side_of_the_missing_ground():
     assert 1.095 <= out.negative_far_m <= 1.18
     flat = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0), rng=1).disp
     assert math.isnan(_through(pipe, flat).negative_far_m)
+
+
+def test_the_drop_latch_is_set_by_an_edge_about_to_go_under_the_blind_zone_not_a_far_one():
+    # An edge 0.9 m ahead is what the occlusion behind a crest looks like from its upslope
+    # (it stays there as the robot climbs): it does not latch. A ledge's edge comes nearer:
+    # seen within 0.65 m it latches, and the lower floor then filling the view (the edge under
+    # the blind zone, the fitted line on the lower floor: "ambiguous") still stops.
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysGo(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+
+    def ledge(near):
+        return render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0,
+                                  pits=(Pit(x=(-1.0, 1.0), z=(near, 6.0), depth=0.3),)), rng=1).disp
+
+    flat = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0), rng=1).disp
+    _through(pipe, flat)
+    assert not pipe.drop_latched
+    far = _through(pipe, ledge(0.9))
+    assert far.traversable and 0.85 < far.negative_clear_m < 0.95 and not pipe.drop_latched
+    pipe.terrain.reset()
+    under = _through(pipe, ledge(0.2))
+    assert under.traversable  # unlatched, the ambiguous missing ground alone does not stop
+    for near in (0.9, 0.75, 0.6):
+        pipe.terrain.reset()
+        out = _through(pipe, ledge(near))
+    assert pipe.drop_latched and out.traversable  # 0.6 m: latched, not yet a veto
+    for near in (0.45, 0.3, 0.2):
+        pipe.terrain.reset()
+        out = _through(pipe, ledge(near))
+        assert not out.traversable and VETO_NEGATIVE in out.vetoes, near
