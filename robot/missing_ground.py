@@ -7,10 +7,11 @@ they are (their 3-D points, :meth:`~perception.ground_frame.GroundFrame.points`)
 is seen again at its own level (within ``min_height_m``) over two steps in a row. Where they are,
 not where their rays meet the floor (the veto's placement): placed on the floor, the top
 centimetres of a hole's far wall would end the hole 15 cm early; in 3-D they stand at its edge.
-The floor is the robot's own when the mounting is known (the pipeline passes it): ground that
-rises beyond counts as floor, ground that falls away (stairs, a lower floor) does not -- a
-fitted slope through a staircase's nosings would call its lower steps floor. A drop whose lower floor runs to the end of the view, or ground the camera does
-not see, has no far side in view: ``inf`` (fail safe: no pass can be planned over it).
+The floor is the robot's own when the mounting is known (the pipeline passes it; a fitted
+slope through a staircase's nosings would call its lower steps floor), so ground that rises
+or falls away beyond the hole ends it later or not at all: the measure errs long, never short.
+A drop whose lower floor runs to the end of the view, or ground the camera does not see, has
+no far side in view: ``inf`` (fail safe: no pass can be planned over it).
 """
 
 from __future__ import annotations

@@ -505,10 +505,10 @@ class PerceptionPipeline:
     def _update_drop_latch(self, veto: VetoResult) -> None:
         """Set on a drop edge seen nearer than the stop distance plus ``edge_latch_near_m``,
         or a negative veto on missing ground measured against a fitted floor (not the
-        ambiguous kind); cleared by a frame with no missing ground within the stop distance plus that
-        margin (so a crest approached over continuous ground does not stop the robot, and a
-        stair or a hole whose near side has gone under the camera's blind zone -- the fitted
-        line then jumps to its floor -- still does). Missing ground farther than the reach
+        ambiguous kind); cleared by a frame with no missing ground within the stop distance
+        plus ``edge_latch_m`` (so a crest approached over continuous ground does not stop the
+        robot, and a stair or a hole whose near side has gone under the camera's blind zone --
+        the fitted line then jumps to its floor -- still does). Missing ground farther than the reach
         does not set it: a side slope (the camera rolled) shows some under a line fitted
         without roll."""
         p = self.veto_params
