@@ -508,9 +508,9 @@ class PerceptionPipeline:
         ambiguous kind); cleared by a frame with no missing ground within the stop distance
         plus ``edge_latch_m`` (so a crest approached over continuous ground does not stop the
         robot, and a stair or a hole whose near side has gone under the camera's blind zone --
-        the fitted line then jumps to its floor -- still does). Missing ground farther than the reach
-        does not set it: a side slope (the camera rolled) shows some under a line fitted
-        without roll."""
+        the fitted line then jumps to its floor -- still does). Missing ground farther than
+        the reach does not set it: a side slope (the camera rolled) shows some under a line
+        fitted without roll."""
         p = self.veto_params
         near = p.stop_distance_m + p.edge_latch_m
         edge = veto.edge_m < p.stop_distance_m + p.edge_latch_near_m
