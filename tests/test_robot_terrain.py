@@ -42,23 +42,21 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
-    "not run: a known failure that runs each seed to its wall limit. Measured with the GROUND2 "
-    "model (session 6, 900 s wall, load 10-14): seed 21 before the slope go: 22 % strict "
-    "coverage, time limit (194 s simulated), 0 falls, 0 collisions, nothing entered; the "
-    "classifier said STOP on the first ridge for 400 frames (no veto) and the robot turned in "
-    "place for 1710 of 1939 steps. With the slope go and the negative-veto latch: 32 % strict "
-    "(57 % loose), time limit (217 s simulated), 0 falls, 0 collisions, nothing entered, 6 "
-    "stops, 10 detours: it crosses the ridge (after 13 s stopped on its top: from there the "
-    "field 15-18 cm below looks like a ledge, the way down lies in the camera's 0.49 m blind "
-    "zone) and stops at the drop, but the detour passes the drop on the rough patch, chains "
-    "'pass on' steps (classifier and obstacle-in-corridor on rough ground) and rejoins beyond "
-    "the pattern's corner (the slope go's last rule, meeting the robot's floor within 2 m, "
-    "came after this run: it drops 7 of its 61 slope-go frames). Seed 22, all of it (705 s "
-    "wall): completed by odometry, 62 % strict (74 % loose), 0 falls, nothing entered, but 1 "
-    "collision: a curb 2.4 m off the pattern, hit by the body while turning in place during a "
-    "detour, where wheel slip had put the robot 1.5 m from its odometry. Seed 23 (600 s wall, "
-    "229 s simulated): time limit, 55 % strict (68 % loose), 0 falls, 0 collisions, nothing "
-    "entered, 40 detours: it loops around the drop, which lies on the ridge there"))
+    "not run: a known failure that runs each seed to its wall limit. Session 7, GROUND3 model, "
+    "900 s wall at load 7-16: seed 21 on main: time limit (133 s simulated), 29.7 % strict "
+    "(33 % loose), 0 falls, 0 collisions, nothing entered, 3 stops, 8 detours; with the drop "
+    "latch set only by edges within 0.65 m: the same (147 s simulated, 29.7 % / 33 %, 11 "
+    "detours): the closed loop never met the crest-occlusion latch that change removes (open "
+    "loop over the ridge it took the negative vetoes 0.66 m short of the crest from 8 frames "
+    "to 0). What stops it: the classifier alone on the crest top (1.19, -0.57), the fit on the "
+    "field 19 cm below (tilt -3.6 deg: no slope go), then every detour turns back down the "
+    "ridge's flank from its top and sees missing ground at 0.48-0.51 m against the ridge-top "
+    "floor (a negative veto, latched), so it loops on the ridge. Session 6 (GROUND2 model): "
+    "seed 21 32 % strict, time limit; seed 22 completed by odometry, 62 % strict, 1 collision "
+    "(a curb 2.4 m off the pattern, turning in place during a detour); seed 23 55 % strict, "
+    "time limit, 40 detours around the drop on the ridge. Strict coverage is bounded by the "
+    "hazards themselves: with the robot's centre 0.2 m outside each hole, at most 90 / 92 / "
+    "90 % on seeds 21 / 22 / 23"))
 @pytest.mark.parametrize("seed", [21, 22, 23])
 def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
     cfg = _cfg(tmp_path)
