@@ -57,13 +57,26 @@ def _corridor_bins(disp: np.ndarray, floor: Floor, params, near_m: float, bins: 
     return total, on_floor
 
 
+def _floor_pixels(shape: tuple[int, int], floor: Floor, params, near_m: float, bins: int
+                  ) -> np.ndarray:
+    """Pixels per forward bin a whole floor would show in the corridor (every 4th row and
+    column counted, times 16): where each pixel's ray meets the near floor plane."""
+    r, c = np.mgrid[0:shape[0]:4, 0:shape[1]:4]
+    pf, pl = floor.near.plane_points(r.ravel(), c.ravel())
+    idx = np.floor((pf - near_m) / params.extent_bin_m)
+    keep = (np.isfinite(pf) & (np.abs(pl) <= params.corridor_half_width_m)
+            & (idx >= 0) & (idx < bins))
+    return 16 * np.bincount(idx[keep].astype(np.int64), minlength=bins)
+
+
 def missing_ground_extent(disp: np.ndarray, floor: Floor | None, params, near_m: float) -> float:
     """Forward distance (m, along the ground from below the camera, as ``near_m``) where the
     missing ground that begins at ``near_m`` ends: the start of the first two consecutive
     ``extent_bin_m`` steps in the corridor that hold at least ``extent_min_pixels`` pixels
-    within ``min_height_m`` of the floor (at 640x400, scaled with the map's area) and at
-    most a share ``extent_low_share`` of pixels off it (below: the hole goes on; above:
-    mismatches, or something standing there).
+    within ``min_height_m`` of the floor (at 640x400, scaled with the map's area), at least
+    ``extent_seen_share`` of the pixels a floor there would show, and at most a share
+    ``extent_low_share`` of pixels off it (below: the hole goes on; above: mismatches, or
+    something standing there).
     ``inf`` when no such far side is seen within ``extent_range_m`` of ``near_m``; ``nan``
     when there is no missing ground (``near_m`` not finite) or no floor to measure against."""
     if floor is None or not math.isfinite(near_m):
@@ -72,7 +85,11 @@ def missing_ground_extent(disp: np.ndarray, floor: Floor | None, params, near_m:
     total, on_floor = _corridor_bins(disp, floor, params, near_m, bins)
     min_px = max(4, int(round(params.extent_min_pixels * disp.shape[0] * disp.shape[1]
                               / (640 * 400))))
-    clear = (on_floor >= min_px) & (total - on_floor <= params.extent_low_share * total)
+    # as many floor pixels as a floor there would show, nearly: the region just past a hole's
+    # rim that the rim hides holds only a few stray matches, which must not end the hole
+    expected = _floor_pixels(disp.shape, floor, params, near_m, bins)
+    clear = ((on_floor >= min_px) & (on_floor >= params.extent_seen_share * expected)
+             & (total - on_floor <= params.extent_low_share * total))
     # the bin holding near_m itself is the missing ground's own start: the walk begins past it
     run = 0
     for i in range(1, bins):

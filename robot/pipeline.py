@@ -125,12 +125,15 @@ class VetoParams:
         saw in training; a drop's or a stair's lower floor is parallel and never qualifies,
         nor does a pit's floor seen from its rim -- and no drop edge nearer than
         ``slope_go_edge_m``.
-    extent_within_m, extent_range_m, extent_bin_m, extent_min_pixels, extent_low_share
+    extent_within_m, extent_range_m, extent_bin_m, extent_min_pixels : float, int
         The far side of missing ground nearer than ``extent_within_m``
         (:func:`robot.missing_ground.missing_ground_extent`, :attr:`VetoResult.negative_far_m`):
         looked for up to ``extent_range_m`` beyond its near side, in steps of ``extent_bin_m``;
         a step is floor again when it holds ``extent_min_pixels`` corridor pixels (at 640x400)
-        within ``min_height_m`` of the floor and at most a share ``extent_low_share`` off it.
+        within ``min_height_m`` of the floor, at least ``extent_seen_share`` of what a floor
+        there would show, and at most a share ``extent_low_share`` off it.
+    extent_low_share, extent_seen_share : float
+        See ``extent_within_m``.
     """
 
     stop_distance_m: float = 0.5
@@ -162,6 +165,7 @@ class VetoParams:
     extent_bin_m: float = 0.05
     extent_min_pixels: int = 15
     extent_low_share: float = 0.1
+    extent_seen_share: float = 0.3
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):

@@ -127,3 +127,46 @@ def test_world_names_from_the_flag_or_the_sim_url():
         assert any(h.kind == "stairs" for h in cam.world.scene.holes)
     finally:
         cam.close()
+
+
+@pytest.mark.slow
+def test_the_far_side_of_the_drop_on_the_pattern_is_measured_from_the_wheeled_robot():
+    """``PerceptionOutput.negative_far_m`` from the robot itself (wheeled body, rig on the
+    chassis, rough patch around the drop) driving at seed 21's drop along leg 3: on every frame
+    the far side lies at or a little beyond the drop's far edge (the pass a detour plans on it
+    must not end over the drop). Without the floor-pixel count (``extent_seen_share = 0``) one
+    frame ended it 5 cm past its near side (0.80 m for 1.56 m)."""
+    import math
+    from dataclasses import replace
+
+    from models.runtime import TraversabilityClassifier
+    from perception.camera import Frame
+    from perception.terrain import DEFAULT_SPEC
+    from robot.config import shipped_model_path
+    from robot.pipeline import PerceptionPipeline, VetoParams
+    from robot.sim.body import BodyConfig, Pose2D
+    from robot.sim.rig import RigConfig
+    from robot.sim.world import SimWorld
+
+    cfg = RobotConfig(spacing=1.2, legs=4, speed=0.3)
+    scene = world_scene_for("terrain", 21, pattern_from_config(cfg))
+    drop = next(h for h in scene.holes if h.kind == "drop")
+    body = BodyConfig()
+    rig = RigConfig().with_(mount_x=body.length / 2)
+    clf = TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
+    pipe = PerceptionPipeline(rig.calibration(), clf, DEFAULT_SPEC, fuse=False, vetoes=VetoParams(
+        mount_height_m=rig.mount_height, mount_pitch_deg=rig.pitch_deg))
+    seen = []
+    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
+                  start=Pose2D(drop.x1 + 1.0, -1.2, math.pi)) as w:
+        w.step(0.3, 0.0, 0.0)
+        for i in range(12):
+            r = w.render_stereo()
+            out = pipe.process(Frame(r.left, r.right, i, 0.0, 0.0), fuse=False)
+            camera_x = w.pose().x - rig.mount_x
+            seen.append((round(camera_x - drop.x1, 3), out.negative_clear_m,
+                         out.negative_far_m, camera_x - drop.x0))
+            w.step(0.1, 0.3, 0.0)
+    for near_true, near, far, far_true in seen:
+        assert near == pytest.approx(max(near_true, 0.486), abs=0.04), seen
+        assert far_true - 0.01 <= far <= far_true + 0.1, seen
