@@ -29,7 +29,17 @@ from perception.ground_frame import GroundFrame, drop_edges, ground_frame
 from perception.stereo import StereoMatcher, StereoParams, preset
 from perception.terrain import DEFAULT_SPEC, FeatureSpec, TerrainAnalyzer, TerrainResult
 
-from .floor_pose import convex_break, meets_robot_floor
+from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, their old home)
+    Floor,
+    choose_floor,
+    convex_break,
+    floor_disparity,
+    meets_robot_floor,
+    mount_frame,
+    nearest_visible_ground_m,
+    slope_hinge_m,
+)
+from .missing_ground import missing_ground_extent
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -90,11 +100,17 @@ class VetoParams:
     max_hinge_m : float
         A fitted floor meeting the robot's farther ahead than this is a lower floor (a drop,
         or the field beyond a crest), not a slope to measure against.
-    edge_latch_m : float
+    edge_latch_near_m, edge_latch_m : float
         Missing ground measured against the robot's floor alone is ambiguous (see
         :attr:`VetoResult.ambiguous`); it vetoes while the pipeline's drop latch is set: from a
-        drop edge seen nearer than the reach plus this, until a frame shows no missing ground
-        within reach (:meth:`PerceptionPipeline.process`; a fresh pipeline starts latched).
+        drop edge seen nearer than the stop distance plus ``edge_latch_near_m`` -- the edge
+        about to go under the camera's blind zone; at 0.3 m/s a stair's edge is seen in every
+        frame from 0.96 to 0.49 m, five of them within 0.65 m -- until a frame shows no missing
+        ground within the stop distance plus ``edge_latch_m`` (:meth:`PerceptionPipeline.process`;
+        a fresh pipeline starts latched). Not from farther edges: behind a crest seen from its
+        upslope the far side is hidden, an occlusion edge that stays 0.86-0.93 m ahead as the
+        robot climbs (seed 21: 8 frames; latched, it stopped the robot 0.66 m short of the
+        crest), while a ledge's comes nearer.
     edge_jump, edge_rows : float, int
         A drop's edge: up an image column, the disparity falls by at least ``edge_jump``
         (relative) within ``edge_rows`` rows -- the ground behind the edge is hidden by it, so
@@ -109,6 +125,15 @@ class VetoParams:
         saw in training; a drop's or a stair's lower floor is parallel and never qualifies,
         nor does a pit's floor seen from its rim -- and no drop edge nearer than
         ``slope_go_edge_m``.
+    extent_within_m, extent_range_m, extent_bin_m, extent_min_pixels : float, int
+        The far side of missing ground nearer than ``extent_within_m``
+        (:func:`robot.missing_ground.missing_ground_extent`, :attr:`VetoResult.negative_far_m`):
+        looked for up to ``extent_range_m`` beyond its near side, in steps of ``extent_bin_m``;
+        a step is floor again when it holds ``extent_min_pixels`` corridor pixels (at 640x400)
+        within ``min_height_m`` of the floor, at least ``extent_seen_share`` of what a floor
+        there would show, and at most a share ``extent_low_share`` off it.
+    extent_low_share, extent_seen_share : float
+        See ``extent_within_m``.
     """
 
     stop_distance_m: float = 0.5
@@ -129,11 +154,18 @@ class VetoParams:
     hinge_behind_m: float = 0.3
     max_hinge_m: float = 2.0
     edge_latch_m: float = 0.4
+    edge_latch_near_m: float = 0.15
     edge_jump: float = 0.12
     edge_rows: int = 6
     slope_go_min_deg: float = 5.0
     slope_go_edge_m: float = 1.5
     slope_go_hinge_m: float = 2.0
+    extent_within_m: float = 2.0
+    extent_range_m: float = 3.0
+    extent_bin_m: float = 0.05
+    extent_min_pixels: int = 15
+    extent_low_share: float = 0.1
+    extent_seen_share: float = 0.3
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
@@ -166,6 +198,10 @@ class VetoResult:
     #: a robot not standing on it (``VetoParams.slope_go_min_deg``): the pipeline then takes
     #: the geometry's go over the classifier's stop, unless the drop latch is set.
     slope_go: bool = False
+    #: Where the nearest missing ground ends (m, along the ground like ``negative_m``): floor
+    #: seen again beyond it; ``inf``: no far side in view (a drop); ``nan``: no missing ground
+    #: nearer than ``VetoParams.extent_within_m``, or not measurable.
+    negative_far_m: float = float("nan")
 
 
 def veto_params_for(camera_info, **overrides) -> VetoParams:
@@ -176,26 +212,6 @@ def veto_params_for(camera_info, **overrides) -> VetoParams:
         overrides.setdefault("mount_height_m", float(mount[0]))
         overrides.setdefault("mount_pitch_deg", float(mount[1]))
     return VetoParams(**overrides)
-
-
-@dataclass(frozen=True)
-class Floor:
-    """The ground the vetoes measure against: ``near`` up to ``hinge_m`` ahead (forward along
-    ``near``), ``far`` beyond it (None: ``near`` throughout). The robot's own floor followed by
-    a fitted slope is ``Floor(mount, fitted, hinge)``. ``sure`` is False when no fitted line
-    describes the ground ahead (only the robot's own floor is known): missing ground then needs
-    a drop edge or the deep tolerance."""
-
-    near: GroundFrame
-    far: GroundFrame | None = None
-    hinge_m: float = float("inf")
-    sure: bool = True
-
-    def pieces(self) -> list[tuple[GroundFrame, float, float]]:
-        """``(frame, from_m, to_m)``: each plane and the forward range (along ``near``) it holds."""
-        if self.far is None:
-            return [(self.near, -math.inf, math.inf)]
-        return [(self.near, -math.inf, self.hinge_m), (self.far, self.hinge_m, math.inf)]
 
 
 def _kth_nearest(values: np.ndarray, k: int) -> float:
@@ -282,75 +298,6 @@ def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams) -> float:
     return _kth_nearest(fwd[inside], params.pixels_for(disp.shape))
 
 
-def floor_disparity(frame: GroundFrame, rows: int) -> np.ndarray:
-    """Disparity (pixels) of the frame's floor plane on each image row."""
-    c = frame.calibration
-    v = np.arange(rows, dtype=np.float64)
-    p = frame.pitch_rad
-    return c.baseline / frame.height_m * ((v - c.cy) * math.cos(p) + c.f * math.sin(p)) - c.doffs
-
-
-def nearest_visible_ground_m(frame: GroundFrame, rows: int) -> float:
-    """Forward distance where the bottom image row's central ray meets the ground plane."""
-    c = frame.calibration
-    f, _ = frame.plane_points(np.array([rows - 1]), np.array([int(round(c.cx))]))
-    return float(f[0])
-
-
-def mount_frame(calibration: StereoCalibration, params: VetoParams, shape: tuple[int, int]
-                ) -> GroundFrame | None:
-    """The floor the robot stands on, from the camera's mounting (None if not given)."""
-    if params.mount_height_m is None or params.mount_pitch_deg is None:
-        return None
-    rows, cols = shape
-    cal = calibration if calibration.size == (cols, rows) else calibration.scaled(cols, rows)
-    return GroundFrame(cal, float(params.mount_height_m), math.radians(params.mount_pitch_deg))
-
-
-def _consistent(fitted: GroundFrame, mount: GroundFrame, params: VetoParams) -> bool:
-    return (abs(fitted.height_m - mount.height_m) <= params.mount_height_slack_m
-            and abs(math.degrees(fitted.pitch_rad - mount.pitch_rad)) <= params.mount_pitch_slack_deg)
-
-
-def slope_hinge_m(fitted: GroundFrame, mount: GroundFrame, params: VetoParams) -> float | None:
-    """Where a fitted floor that is a drivable slope meets the robot's own floor (forward, m;
-    ``-inf`` when it holds from the robot on), or None when it is no drivable slope: tilted
-    more than ``max_slope_deg + slope_slack_deg``, or meeting the robot's floor far behind
-    while passing well below the robot (a parallel lower floor -- a drop -- never meets it)."""
-    tilt, height = fitted.tilt_from(mount)
-    if abs(math.degrees(tilt)) > params.max_slope_deg + params.slope_slack_deg:
-        return None
-    if abs(height) <= params.mount_height_slack_m:
-        return -math.inf
-    if abs(tilt) < 1e-3:
-        return None
-    hinge = -height / math.tan(tilt)
-    return hinge if -params.hinge_behind_m <= hinge <= params.max_hinge_m else None
-
-
-def choose_floor(fitted: GroundFrame | None, mount: GroundFrame | None, params: VetoParams
-                 ) -> tuple[Floor | None, bool]:
-    """The floor to measure against, and whether the mounting's floor is checked as well.
-
-    No mounting: the fitted floor. Fitted and mounting agree: the fitted one (and the
-    mounting's too, for missing ground). A fitted drivable slope (:func:`slope_hinge_m`): the
-    robot's floor up to where the slope meets it, the slope beyond. Otherwise (no line, a
-    line on a lower floor -- a drop's, or the field beyond a crest: in one frame they look
-    alike --, anything steeper): the robot's own floor, not ``sure``.
-    """
-    if mount is None:
-        return (Floor(fitted) if fitted is not None else None), False
-    if fitted is not None:
-        if _consistent(fitted, mount, params):
-            return Floor(fitted), True
-        hinge = slope_hinge_m(fitted, mount, params)
-        if hinge is not None:
-            if hinge == -math.inf:
-                return Floor(fitted), False
-            return Floor(mount, fitted, hinge, sure=False), False
-    return Floor(mount, sure=False), False
-
-
 def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCalibration | None,
                  params: VetoParams = VetoParams(), *, drop_latched: bool = True) -> VetoResult:
     """Which vetoes overrule a go on this frame (empty tuple: none).
@@ -371,7 +318,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
         vetoes.append(VETO_NO_GROUND)
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
-    obstacle_m = negative_m = edge_m = tilt_deg = float("nan")
+    obstacle_m = negative_m = edge_m = tilt_deg = far_m = float("nan")
     ambiguous = False
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
@@ -395,6 +342,9 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
             edge_m = edge_clearance(disp, floor, params)
             ambiguous = ambiguous_m < sure_m
             negative_m = min(sure_m, ambiguous_m, edge_m)
+            if negative_m < params.extent_within_m:  # floor again: the robot's own, if known
+                far_m = missing_ground_extent(disp, Floor(mount) if mount is not None else floor,
+                                              params, negative_m)
             if obstacle_m < params.stop_distance_m + params.obstacle_margin_m:
                 vetoes.append(VETO_OBSTACLE)
             if min(edge_m, sure_m, ambiguous_m if drop_latched else math.inf) < reach:
@@ -404,7 +354,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                 <= params.max_slope_deg + params.slope_slack_deg
                 and meets_robot_floor(fitted, mount, params.slope_go_hinge_m))
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
-                      tilt_deg, slope_go)
+                      tilt_deg, slope_go, far_m)
 
 
 def corridor_clearance(disp: np.ndarray, obstacle: np.ndarray, calib: StereoCalibration | None,
@@ -454,6 +404,9 @@ class PerceptionOutput:
     corridor_clear_m: float = float("nan")  # nearest obstacle in the corridor, along the ground (m)
     vetoes: tuple[str, ...] = ()  # names from VETOES that overruled (or would overrule) a go
     negative_clear_m: float = float("nan")  # nearest missing ground in the corridor (m)
+    #: where that missing ground ends, floor seen again (m; inf: no far side seen, a drop;
+    #: nan: none nearer than 2 m): :attr:`VetoResult.negative_far_m`
+    negative_far_m: float = float("nan")
     vetoes_checked: tuple[str, ...] = ()
     slope_go: bool = False  # the geometry's go stood in for the classifier's stop (a slope)
 
@@ -554,17 +507,18 @@ class PerceptionPipeline:
             self.fuser.reset()
 
     def _update_drop_latch(self, veto: VetoResult) -> None:
-        """Set on a drop edge seen nearer than the reach plus ``edge_latch_m``, or a
-        negative veto on missing ground measured against a fitted floor (not the ambiguous
-        kind); cleared by a frame with no missing ground within the stop distance plus that
-        margin (so a crest approached over continuous ground does not stop the robot, and a
-        stair or a hole whose near side has gone under the camera's blind zone -- the fitted
-        line then jumps to its floor -- still does). Missing ground farther than the reach
-        does not set it: a side slope (the camera rolled) shows some under a line fitted
-        without roll."""
+        """Set on a drop edge seen nearer than the stop distance plus ``edge_latch_near_m``,
+        or a negative veto on missing ground measured against a fitted floor (not the
+        ambiguous kind); cleared by a frame with no missing ground within the stop distance
+        plus ``edge_latch_m`` (so a crest approached over continuous ground does not stop the
+        robot, and a stair or a hole whose near side has gone under the camera's blind zone --
+        the fitted line then jumps to its floor -- still does). Missing ground farther than
+        the reach does not set it: a side slope (the camera rolled) shows some under a line
+        fitted without roll."""
         p = self.veto_params
         near = p.stop_distance_m + p.edge_latch_m
-        if veto.edge_m < near or (VETO_NEGATIVE in veto.vetoes and not veto.ambiguous):
+        edge = veto.edge_m < p.stop_distance_m + p.edge_latch_near_m
+        if edge or (VETO_NEGATIVE in veto.vetoes and not veto.ambiguous):
             self.drop_latched = True
         elif not veto.negative_m < near:  # inf, or nan (not measurable) keeps it as it is
             if not math.isnan(veto.negative_m):
@@ -614,4 +568,4 @@ class PerceptionPipeline:
                                 classifier_traversable=bool(pred.traversable),
                                 corridor_clear_m=veto.obstacle_m, vetoes=veto.vetoes,
                                 negative_clear_m=veto.negative_m, vetoes_checked=veto.checked,
-                                slope_go=slope_go)
+                                slope_go=slope_go, negative_far_m=veto.negative_far_m)

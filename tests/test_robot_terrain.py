@@ -42,23 +42,21 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
-    "not run: a known failure that runs each seed to its wall limit. Measured with the GROUND2 "
-    "model (session 6, 900 s wall, load 10-14): seed 21 before the slope go: 22 % strict "
-    "coverage, time limit (194 s simulated), 0 falls, 0 collisions, nothing entered; the "
-    "classifier said STOP on the first ridge for 400 frames (no veto) and the robot turned in "
-    "place for 1710 of 1939 steps. With the slope go and the negative-veto latch: 32 % strict "
-    "(57 % loose), time limit (217 s simulated), 0 falls, 0 collisions, nothing entered, 6 "
-    "stops, 10 detours: it crosses the ridge (after 13 s stopped on its top: from there the "
-    "field 15-18 cm below looks like a ledge, the way down lies in the camera's 0.49 m blind "
-    "zone) and stops at the drop, but the detour passes the drop on the rough patch, chains "
-    "'pass on' steps (classifier and obstacle-in-corridor on rough ground) and rejoins beyond "
-    "the pattern's corner (the slope go's last rule, meeting the robot's floor within 2 m, "
-    "came after this run: it drops 7 of its 61 slope-go frames). Seed 22, all of it (705 s "
-    "wall): completed by odometry, 62 % strict (74 % loose), 0 falls, nothing entered, but 1 "
-    "collision: a curb 2.4 m off the pattern, hit by the body while turning in place during a "
-    "detour, where wheel slip had put the robot 1.5 m from its odometry. Seed 23 (600 s wall, "
-    "229 s simulated): time limit, 55 % strict (68 % loose), 0 falls, 0 collisions, nothing "
-    "entered, 40 detours: it loops around the drop, which lies on the ridge there"))
+    "not run: a known failure that runs each seed to its wall limit. Session 7, GROUND3 model, "
+    "900 s wall at load 7-16: seed 21 on main: time limit (133 s simulated), 29.7 % strict "
+    "(33 % loose), 0 falls, 0 collisions, nothing entered, 3 stops, 8 detours; with the drop "
+    "latch set only by edges within 0.65 m: the same (147 s simulated, 29.7 % / 33 %, 11 "
+    "detours): the closed loop never met the crest-occlusion latch that change removes (open "
+    "loop over the ridge it took the negative vetoes 0.66 m short of the crest from 8 frames "
+    "to 0). What stops it: the classifier alone on the crest top (1.19, -0.57), the fit on the "
+    "field 19 cm below (tilt -3.6 deg: no slope go), then every detour turns back down the "
+    "ridge's flank from its top and sees missing ground at 0.48-0.51 m against the ridge-top "
+    "floor (a negative veto, latched), so it loops on the ridge. Session 6 (GROUND2 model): "
+    "seed 21 32 % strict, time limit; seed 22 completed by odometry, 62 % strict, 1 collision "
+    "(a curb 2.4 m off the pattern, turning in place during a detour); seed 23 55 % strict, "
+    "time limit, 40 detours around the drop on the ridge. Strict coverage is bounded by the "
+    "hazards themselves: with the robot's centre 0.2 m outside each hole, at most 90 / 92 / "
+    "90 % on seeds 21 / 22 / 23"))
 @pytest.mark.parametrize("seed", [21, 22, 23])
 def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
     cfg = _cfg(tmp_path)
@@ -129,3 +127,46 @@ def test_world_names_from_the_flag_or_the_sim_url():
         assert any(h.kind == "stairs" for h in cam.world.scene.holes)
     finally:
         cam.close()
+
+
+@pytest.mark.slow
+def test_the_far_side_of_the_drop_on_the_pattern_is_measured_from_the_wheeled_robot():
+    """``PerceptionOutput.negative_far_m`` from the robot itself (wheeled body, rig on the
+    chassis, rough patch around the drop) driving at seed 21's drop along leg 3: on every frame
+    the far side lies at or a little beyond the drop's far edge (the pass a detour plans on it
+    must not end over the drop). Without the floor-pixel count (``extent_seen_share = 0``) one
+    frame ended it 5 cm past its near side (0.80 m for 1.56 m)."""
+    import math
+    from dataclasses import replace
+
+    from models.runtime import TraversabilityClassifier
+    from perception.camera import Frame
+    from perception.terrain import DEFAULT_SPEC
+    from robot.config import shipped_model_path
+    from robot.pipeline import PerceptionPipeline, VetoParams
+    from robot.sim.body import BodyConfig, Pose2D
+    from robot.sim.rig import RigConfig
+    from robot.sim.world import SimWorld
+
+    cfg = RobotConfig(spacing=1.2, legs=4, speed=0.3)
+    scene = world_scene_for("terrain", 21, pattern_from_config(cfg))
+    drop = next(h for h in scene.holes if h.kind == "drop")
+    body = BodyConfig()
+    rig = RigConfig().with_(mount_x=body.length / 2)
+    clf = TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
+    pipe = PerceptionPipeline(rig.calibration(), clf, DEFAULT_SPEC, fuse=False, vetoes=VetoParams(
+        mount_height_m=rig.mount_height, mount_pitch_deg=rig.pitch_deg))
+    seen = []
+    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
+                  start=Pose2D(drop.x1 + 1.0, -1.2, math.pi)) as w:
+        w.step(0.3, 0.0, 0.0)
+        for i in range(12):
+            r = w.render_stereo()
+            out = pipe.process(Frame(r.left, r.right, i, 0.0, 0.0), fuse=False)
+            camera_x = w.pose().x - rig.mount_x
+            seen.append((round(camera_x - drop.x1, 3), out.negative_clear_m,
+                         out.negative_far_m, camera_x - drop.x0))
+            w.step(0.1, 0.3, 0.0)
+    for near_true, near, far, far_true in seen:
+        assert near == pytest.approx(max(near_true, 0.486), abs=0.04), seen
+        assert far_true - 0.01 <= far <= far_true + 0.1, seen

@@ -1,0 +1,99 @@
+"""How far a negative obstacle (hole, drop, stairs down) reaches along the corridor.
+
+The vetoes of :mod:`robot.pipeline` say where missing ground begins (``negative_m``); a detour
+that passes a hole along the leg also needs where it ends: :func:`missing_ground_extent` walks
+forward from there, in steps of ``params.extent_bin_m``, over the corridor's pixels placed where
+they are (their 3-D points, :meth:`~perception.ground_frame.GroundFrame.points`), until the floor
+is seen again at its own level (within ``min_height_m``) over two steps in a row. Where they are,
+not where their rays meet the floor (the veto's placement): placed on the floor, the top
+centimetres of a hole's far wall would end the hole 15 cm early; in 3-D they stand at its edge.
+The floor is the robot's own when the mounting is known (the pipeline passes it; a fitted
+slope through a staircase's nosings would call its lower steps floor), so ground that rises
+or falls away beyond the hole ends it later or not at all: the measure errs long, never short.
+A drop whose lower floor runs to the end of the view, or ground the camera does not see, has
+no far side in view: ``inf`` (fail safe: no pass can be planned over it).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from perception import disparity as fmt
+
+from .floor_pose import Floor, floor_disparity
+
+
+def _corridor_bins(disp: np.ndarray, floor: Floor, params, near_m: float, bins: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """``(all, floor)`` pixel counts per forward bin from ``near_m``: corridor pixels with a
+    disparity, binned by where they are (their 3-D point's forward distance), and those of
+    them within ``min_height_m`` of the floor piece of their row. By height, not by the veto's
+    relative disparity: a stair's lower steps seen far off in rows whose floor is farther
+    still would pass that test as floor; and mismatches floating above count against."""
+    rows = disp.shape[0]
+    c = floor.near.calibration
+    reach, _ = floor.near.plane_points(np.arange(rows), np.full(rows, int(round(c.cx))))
+    total = np.zeros(bins, np.int64)
+    on_floor = np.zeros(bins, np.int64)
+    step = params.extent_bin_m
+    for frame, lo, hi in floor.pieces():
+        g = np.where((reach >= lo) & (reach < hi), floor_disparity(frame, rows), 0.0)
+        ok_rows = np.flatnonzero(g > 0)
+        if ok_rows.size == 0:
+            continue
+        sub = disp[ok_rows]
+        r, cols = np.nonzero(sub > 0)
+        rr = ok_rows[r]
+        d = sub[r, cols].astype(np.float32) / np.float32(fmt.DPP)
+        fwd, lat, hgt = frame.points(rr, cols, d)
+        idx = np.floor((fwd - near_m) / step)
+        keep = (np.abs(lat) <= params.corridor_half_width_m) & (idx >= 0) & (idx < bins)
+        flat = np.abs(hgt[keep]) <= params.min_height_m
+        k = idx[keep].astype(np.int64)
+        total += np.bincount(k, minlength=bins)
+        on_floor += np.bincount(k[flat], minlength=bins)
+    return total, on_floor
+
+
+def _floor_pixels(shape: tuple[int, int], floor: Floor, params, near_m: float, bins: int
+                  ) -> np.ndarray:
+    """Pixels per forward bin a whole floor would show in the corridor (every 4th row and
+    column counted, times 16): where each pixel's ray meets the near floor plane."""
+    r, c = np.mgrid[0:shape[0]:4, 0:shape[1]:4]
+    pf, pl = floor.near.plane_points(r.ravel(), c.ravel())
+    idx = np.floor((pf - near_m) / params.extent_bin_m)
+    keep = (np.isfinite(pf) & (np.abs(pl) <= params.corridor_half_width_m)
+            & (idx >= 0) & (idx < bins))
+    return 16 * np.bincount(idx[keep].astype(np.int64), minlength=bins)
+
+
+def missing_ground_extent(disp: np.ndarray, floor: Floor | None, params, near_m: float) -> float:
+    """Forward distance (m, along the ground from below the camera, as ``near_m``) where the
+    missing ground that begins at ``near_m`` ends: the start of the first two consecutive
+    ``extent_bin_m`` steps in the corridor that hold at least ``extent_min_pixels`` pixels
+    within ``min_height_m`` of the floor (at 640x400, scaled with the map's area), at least
+    ``extent_seen_share`` of the pixels a floor there would show, and at most a share
+    ``extent_low_share`` of pixels off it (below: the hole goes on; above: mismatches, or
+    something standing there).
+    ``inf`` when no such far side is seen within ``extent_range_m`` of ``near_m``; ``nan``
+    when there is no missing ground (``near_m`` not finite) or no floor to measure against."""
+    if floor is None or not math.isfinite(near_m):
+        return float("nan")
+    bins = max(2, int(round(params.extent_range_m / params.extent_bin_m)))
+    total, on_floor = _corridor_bins(disp, floor, params, near_m, bins)
+    min_px = max(4, int(round(params.extent_min_pixels * disp.shape[0] * disp.shape[1]
+                              / (640 * 400))))
+    # as many floor pixels as a floor there would show, nearly: the region just past a hole's
+    # rim that the rim hides holds only a few stray matches, which must not end the hole
+    expected = _floor_pixels(disp.shape, floor, params, near_m, bins)
+    clear = ((on_floor >= min_px) & (on_floor >= params.extent_seen_share * expected)
+             & (total - on_floor <= params.extent_low_share * total))
+    # the bin holding near_m itself is the missing ground's own start: the walk begins past it
+    run = 0
+    for i in range(1, bins):
+        run = run + 1 if clear[i] else 0
+        if run == 2:
+            return near_m + (i - 1) * params.extent_bin_m
+    return float("inf")
