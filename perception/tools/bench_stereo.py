@@ -111,12 +111,14 @@ def _load() -> str:
 def _thread_control(cores: int) -> float:
     """Wall-clock scaling of ``cores`` threads of plain ``cv2.blur`` calls (which release the
     GIL and share nothing) over one thread doing the same per-thread work: what this machine
-    can show at this moment. Below the goal, the matcher's scaling cannot be judged either."""
+    can show at this moment. Below the goal, the matcher's scaling cannot be judged either.
+    Some 40 ms of work per thread: with 150 calls (~4 ms) the wake-up of an idle core decided
+    the ratio (1.02-3.49x in six tries on an idle machine; 1,500 calls: 1.80-2.06x)."""
     img = np.zeros((400, 640), np.uint8)
 
     def work() -> None:
         out = np.empty_like(img)
-        for _ in range(150):
+        for _ in range(1500):
             cv2.blur(img, (5, 5), dst=out, borderType=cv2.BORDER_REPLICATE)
 
     walls = []
