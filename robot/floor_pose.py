@@ -4,6 +4,8 @@ Pure geometry on two :class:`~perception.ground_frame.GroundFrame` planes seen f
 camera: the fitted one (from the disparity map's ground line) and the mounting's (the robot's
 own floor). :func:`choose_floor` picks the :class:`Floor` the vetoes of :mod:`robot.pipeline`
 measure against from these; ``params`` is the pipeline's ``VetoParams`` (read by attribute).
+Also the first veto's measure, depth along the optical axis (:func:`corridor_clearance`), for
+callers without a ground line.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from perception import disparity as fmt
 from perception.calibration import StereoCalibration
 from perception.ground_frame import GroundFrame
 
@@ -134,3 +137,33 @@ def convex_break(fitted: GroundFrame | None, mount: GroundFrame | None, params) 
         return False
     tilt, height = fitted.tilt_from(mount)
     return math.degrees(tilt) < -params.mount_pitch_slack_deg and height > 0.0
+
+
+def corridor_clearance(disp: np.ndarray, obstacle: np.ndarray, calib: StereoCalibration | None,
+                       half_width_m: float, max_range_m: float = 3.0,
+                       min_pixels: int = 150) -> float:
+    """Depth (m) along the optical axis to the nearest obstacle inside the driving corridor.
+
+    The first veto's measure, kept for callers without a ground line; the pipeline measures
+    along the ground instead (:func:`obstacle_clearance`).
+
+    Obstacle pixels (the terrain stage's mask, with a disparity) are back-projected with the
+    calibration; those within ``half_width_m`` of the optical axis count, and the distance is
+    the ``min_pixels``-th nearest, so a few speckles never stop the robot but a real surface
+    does. ``inf`` when fewer than ``min_pixels`` pixels are in the corridor within
+    ``max_range_m``; ``nan`` without a calibration.
+    """
+    if calib is None:
+        return float("nan")
+    if calib.size != (disp.shape[1], disp.shape[0]):
+        calib = calib.scaled(disp.shape[1], disp.shape[0])
+    rows, cols = np.nonzero(obstacle & (disp > 0))
+    if rows.size < min_pixels:
+        return float("inf")
+    d = disp[rows, cols].astype(np.float32) / fmt.DPP + calib.doffs
+    z = calib.f * calib.baseline / d
+    lateral = np.abs(cols - calib.cx) * z / calib.f
+    zc = z[(lateral <= half_width_m) & (z <= max_range_m)]
+    if zc.size < min_pixels:
+        return float("inf")
+    return float(np.partition(zc, min_pixels - 1)[min_pixels - 1])

@@ -342,6 +342,7 @@ class RobotLoop:
         status = self._status(seen.now)
         self._watch_failsafe(status, seen.now)
         healthy, reasons, odom = self._judge_health(status, seen)
+        getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now)  # memory veto
         cmd, reason = self._decide(seen, status, healthy, reasons, odom)
         self._command(cmd, seen.now)
         return self._record(seen, healthy, cmd, reason, odom)

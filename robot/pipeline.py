@@ -33,12 +33,14 @@ from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, t
     Floor,
     choose_floor,
     convex_break,
+    corridor_clearance,
     floor_disparity,
     meets_robot_floor,
     mount_frame,
     nearest_visible_ground_m,
     slope_hinge_m,
 )
+from .hazard_memory import VETO_REMEMBERED, HazardMemory, MemoryParams, Sighting, sighting_of
 from .missing_ground import missing_ground_extent
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
@@ -202,6 +204,11 @@ class VetoResult:
     #: seen again beyond it; ``inf``: no far side in view (a drop); ``nan``: no missing ground
     #: nearer than ``VetoParams.extent_within_m``, or not measurable.
     negative_far_m: float = float("nan")
+    #: Where the floor's nearest visible ground is (m): the camera's blind zone ends there.
+    visible_m: float = float("nan")
+    #: ``(forward, lateral)`` (m, float32, N x 2) of the corridor's missing-ground and drop-edge
+    #: pixels, where the vetoes placed them (None: not measured), for the hazard memory.
+    negative_points: np.ndarray | None = None
 
 
 def veto_params_for(camera_info, **overrides) -> VetoParams:
@@ -248,14 +255,16 @@ def obstacle_clearance(disp: np.ndarray, frame: GroundFrame | Floor, params: Vet
 
 
 def missing_ground_clearance(disp: np.ndarray, floor_disparity: np.ndarray, frame: GroundFrame,
-                             params: VetoParams, tolerance: float | None = None) -> float:
+                             params: VetoParams, tolerance: float | None = None,
+                             points: list | None = None) -> float:
     """Forward distance to the nearest missing ground in the corridor.
 
     ``floor_disparity`` is the floor's disparity per image row (pixels; <= 0 above the
     horizon or where the row is not checked). Pixels seen more than ``tolerance`` (relative;
     default ``floor_tolerance``) farther than that floor -- into a hole, over a drop, down
     stairs -- are placed where their ray meets the floor, i.e. where the floor should have been;
-    the ``min_pixels``-th nearest of those inside the corridor (``inf`` if too few). Relative,
+    the ``min_pixels``-th nearest of those inside the corridor (``inf`` if too few; their
+    ``(forward, lateral)`` are appended to ``points`` if given). Relative,
     not the band's +-2 px: near the camera a floor fitted on rough ground is a few pixels off,
     while a hole's bottom is tens of percent farther.
     """
@@ -267,11 +276,13 @@ def missing_ground_clearance(disp: np.ndarray, floor_disparity: np.ndarray, fram
     rows, cols = np.nonzero(low)
     pf, pl = frame.plane_points(rows, cols)
     sel = (np.abs(pl) <= params.corridor_half_width_m) & np.isfinite(pf)
+    if points is not None:
+        points.append((pf[sel], pl[sel]))
     return _kth_nearest(pf[sel], params.pixels_for(disp.shape))
 
 
-def floor_missing_clearance(disp: np.ndarray, floor: Floor, params: VetoParams
-                            ) -> tuple[float, float]:
+def floor_missing_clearance(disp: np.ndarray, floor: Floor, params: VetoParams,
+                            points: list | None = None) -> tuple[float, float]:
     """:func:`missing_ground_clearance` over each piece of ``floor`` on the image rows whose
     central ray meets it: ``(sure_m, ambiguous_m)``, the nearest on a fitted piece and on the
     robot's own floor (the ``near`` piece of a floor that is not ``sure``)."""
@@ -283,11 +294,13 @@ def floor_missing_clearance(disp: np.ndarray, floor: Floor, params: VetoParams
         g = np.where((reach >= lo) & (reach < hi), floor_disparity(frame, rows), 0.0)
         if np.any(g > 0):
             k = 1 if (i == 0 and not floor.sure) else 0
-            best[k] = min(best[k], missing_ground_clearance(disp, g, frame, params))
+            best[k] = min(best[k], missing_ground_clearance(disp, g, frame, params,
+                                                            points=points))
     return best[0], best[1]
 
 
-def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams) -> float:
+def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams,
+                   points: list | None = None) -> float:
     """Forward distance to the nearest drop edge in the corridor (:func:`drop_edges` on the
     near pixels whose point lies on the ground, not on top of an obstacle); ``inf`` if none."""
     c = floor.near.calibration
@@ -295,6 +308,8 @@ def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams) -> float:
     edges = drop_edges(disp, params.edge_jump, params.edge_rows, disp > near_fp)
     fwd, lat, hgt = _points_over(disp, floor, edges)
     inside = (np.abs(lat) <= params.corridor_half_width_m) & (hgt < params.min_height_m) & (fwd > 0)
+    if points is not None:
+        points.append((fwd[inside], lat[inside]))
     return _kth_nearest(fwd[inside], params.pixels_for(disp.shape))
 
 
@@ -318,8 +333,8 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
         vetoes.append(VETO_NO_GROUND)
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
-    obstacle_m = negative_m = edge_m = tilt_deg = far_m = float("nan")
-    ambiguous = False
+    obstacle_m = negative_m = edge_m = tilt_deg = far_m = visible_m = float("nan")
+    ambiguous, pts = False, []
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
         fitted = ground_frame(terrain.ground, calibration, disp.shape)
@@ -333,13 +348,13 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
             if convex_break(fitted, mount, params):  # :func:`robot.floor_pose.convex_break`
                 obstacle_m = min(obstacle_m, obstacle_clearance(disp, Floor(mount), replace(
                     params, max_height_m=mount.height_m + params.mount_height_slack_m)))
-            reach = max(params.stop_distance_m,
-                        nearest_visible_ground_m(floor.near, rows) + params.negative_margin_m)
-            sure_m, ambiguous_m = floor_missing_clearance(disp, floor, params)
+            visible_m = nearest_visible_ground_m(floor.near, rows)
+            reach = max(params.stop_distance_m, visible_m + params.negative_margin_m)
+            sure_m, ambiguous_m = floor_missing_clearance(disp, floor, params, pts)
             if also_mount and mount is not None:
                 sure_m = min(sure_m, missing_ground_clearance(
-                    disp, floor_disparity(mount, rows), mount, params))
-            edge_m = edge_clearance(disp, floor, params)
+                    disp, floor_disparity(mount, rows), mount, params, points=pts))
+            edge_m = edge_clearance(disp, floor, params, pts)
             ambiguous = ambiguous_m < sure_m
             negative_m = min(sure_m, ambiguous_m, edge_m)
             if negative_m < params.extent_within_m:  # floor again: the robot's own, if known
@@ -354,37 +369,9 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                 <= params.max_slope_deg + params.slope_slack_deg
                 and meets_robot_floor(fitted, mount, params.slope_go_hinge_m))
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
-                      tilt_deg, slope_go, far_m)
-
-
-def corridor_clearance(disp: np.ndarray, obstacle: np.ndarray, calib: StereoCalibration | None,
-                       half_width_m: float, max_range_m: float = 3.0,
-                       min_pixels: int = 150) -> float:
-    """Depth (m) along the optical axis to the nearest obstacle inside the driving corridor.
-
-    The first veto's measure, kept for callers without a ground line; the pipeline measures
-    along the ground instead (:func:`obstacle_clearance`).
-
-    Obstacle pixels (the terrain stage's mask, with a disparity) are back-projected with the
-    calibration; those within ``half_width_m`` of the optical axis count, and the distance is
-    the ``min_pixels``-th nearest, so a few speckles never stop the robot but a real surface
-    does. ``inf`` when fewer than ``min_pixels`` pixels are in the corridor within
-    ``max_range_m``; ``nan`` without a calibration.
-    """
-    if calib is None:
-        return float("nan")
-    if calib.size != (disp.shape[1], disp.shape[0]):
-        calib = calib.scaled(disp.shape[1], disp.shape[0])
-    rows, cols = np.nonzero(obstacle & (disp > 0))
-    if rows.size < min_pixels:
-        return float("inf")
-    d = disp[rows, cols].astype(np.float32) / fmt.DPP + calib.doffs
-    z = calib.f * calib.baseline / d
-    lateral = np.abs(cols - calib.cx) * z / calib.f
-    zc = z[(lateral <= half_width_m) & (z <= max_range_m)]
-    if zc.size < min_pixels:
-        return float("inf")
-    return float(np.partition(zc, min_pixels - 1)[min_pixels - 1])
+                      tilt_deg, slope_go, far_m, visible_m, np.stack(
+                          [np.concatenate([p[i] for p in pts]) for i in (0, 1)], axis=1)
+                      if pts else None)
 
 
 @dataclass
@@ -409,6 +396,11 @@ class PerceptionOutput:
     negative_far_m: float = float("nan")
     vetoes_checked: tuple[str, ...] = ()
     slope_go: bool = False  # the geometry's go stood in for the classifier's stop (a slope)
+    #: this frame's missing ground and seen floor, for the memory (:meth:`PerceptionPipeline.remember`)
+    sighting: Sighting | None = None
+    #: nearest remembered missing ground in the corridor (m, like negative_clear_m; nan: not asked)
+    remembered_m: float = float("nan")
+    slope_go_held: bool = False  # a slope go refused: a drop remembered within the blind zone's reach
 
     @property
     def ground_found(self) -> bool:
@@ -418,7 +410,8 @@ class PerceptionOutput:
     def why_not(self) -> str:
         """What said stop (``classifier``, veto names; ``slope-go``: see :attr:`slope_go`)."""
         return " ".join((["classifier"] if not self.classifier_traversable else [])
-                        + list(self.vetoes) + (["slope-go"] if self.slope_go else []))
+                        + list(self.vetoes) + (["slope-go"] if self.slope_go else [])
+                        + (["slope-go-held"] if self.slope_go_held else []))
 
 
 def make_host_matcher(name: str, spec: FeatureSpec) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
@@ -499,9 +492,13 @@ class PerceptionPipeline:
             stop_distance_m=stop_distance_m, corridor_half_width_m=corridor_half_width_m,
             min_valid_fraction=min_valid_fraction)
         self.drop_latched = True  # fail safe until a frame shows the way ahead whole
+        vp = self.veto_params
+        self.memory = HazardMemory(MemoryParams(corridor_half_width_m=vp.corridor_half_width_m,
+                                                reach_m=vp.stop_distance_m))
 
     def reset(self) -> None:
         self.drop_latched = True
+        self.memory.reset()
         self.terrain.reset()
         if self.fuser is not None:
             self.fuser.reset()
@@ -568,4 +565,31 @@ class PerceptionPipeline:
                                 classifier_traversable=bool(pred.traversable),
                                 corridor_clear_m=veto.obstacle_m, vetoes=veto.vetoes,
                                 negative_clear_m=veto.negative_m, vetoes_checked=veto.checked,
-                                slope_go=slope_go, negative_far_m=veto.negative_far_m)
+                                slope_go=slope_go, negative_far_m=veto.negative_far_m,
+                                sighting=sighting_of(veto, VETO_NEGATIVE in veto.vetoes,
+                                                     self.memory.params,
+                                                     disp.shape[0] * disp.shape[1] / 256000))
+
+    def remember(self, out: PerceptionOutput | None, odom: tuple[float, float, float] | None,
+                 now: float) -> PerceptionOutput | None:
+        """The memory's part (:mod:`robot.hazard_memory`), on the odometry the loop has from
+        the base's STATUS for this step (``(x, y, heading)``; None: no fresh STATUS, and the
+        decision stops anyway): follow the pose, lay ``out``'s sighting, and update ``out`` in
+        place (the loop's ``last_output`` is the same object): :data:`VETO_REMEMBERED` added
+        while remembered missing ground lies in the corridor within the stop distance, no slope
+        go while any lies within the blind zone's reach (``slope_go_held``). Returns ``out``;
+        ``out`` None (no frame this step): the pose only."""
+        if odom is None or out is None:
+            if odom is not None:
+                self.memory.advance(odom, now)
+            return out
+        self.memory.advance(odom, now)
+        if out.sighting is not None:
+            self.memory.observe(odom, now, out.sighting)
+        out.remembered_m = ahead = self.memory.nearest_ahead(odom, now)
+        if ahead < self.memory.params.reach_m and VETO_REMEMBERED not in out.vetoes:
+            out.vetoes = out.vetoes + (VETO_REMEMBERED,)
+        out.slope_go_held = out.slope_go and self.memory.holds_slope_go(odom, now)
+        out.slope_go = out.slope_go and not out.slope_go_held
+        out.traversable = (out.classifier_traversable or out.slope_go) and not out.vetoes
+        return out

@@ -382,3 +382,51 @@ def test_the_drop_latch_is_set_by_an_edge_about_to_go_under_the_blind_zone_not_a
         pipe.terrain.reset()
         out = _through(pipe, ledge(near))
         assert not out.traversable and VETO_NEGATIVE in out.vetoes, near
+
+
+def test_a_drop_remembered_on_odometry_vetoes_facing_it_and_not_turned_away():
+    # The seed-23 fall's rule: a drop seen ahead, the robot nearer (its edge under the blind
+    # zone) and turned away and back. Whatever the frames then say -- here a level floor, as
+    # a cleared latch and a slope go did -- the drop remembered on odometry vetoes while the
+    # corridor points at it, and not once the corridor points away.
+    from robot.pipeline import VETO_REMEMBERED
+
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysGo(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    flat = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0), rng=1).disp
+    drop = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0,
+                              pits=(Pit(x=(-1.0, 1.0), z=(0.55, 6.0), depth=0.5),)), rng=1).disp
+    poses = ([(flat, (0.0, 0.0, 0.0)), (drop, (0.0, 0.0, 0.0)), (flat, (0.12, 0.0, 0.0))]
+             + [(flat, (0.12, 0.0, 0.1 * k)) for k in range(1, 16)]      # turn away, 1.5 rad
+             + [(flat, (0.12, 0.0, 0.1 * k)) for k in range(14, -1, -1)])  # and back
+    seen = []
+    for t, (disp, pose) in enumerate(poses):
+        out = pipe.remember(_through(pipe, disp), pose, 0.1 * t)
+        seen.append((pose[2], out.traversable, out.vetoes))
+    assert seen[0][1] and seen[0][2] == ()                 # nothing seen, nothing remembered
+    assert not seen[1][1] and VETO_REMEMBERED in seen[1][2], seen  # seen at 0.55 m
+    assert VETO_NEGATIVE not in seen[2][2] and seen[2][2] == (VETO_REMEMBERED,), seen
+    turned = [(h, go) for h, go, _ in seen[3:18]]
+    assert all(go for h, go in turned if h >= 1.0), turned     # turned away: free to drive
+    back = [(h, go, v) for h, go, v in seen[18:]]
+    assert all(not go and v == (VETO_REMEMBERED,) for h, go, v in back if h <= 0.3), back
+    assert out.why_not == "remembered-negative"
+    pipe.reset()
+    assert len(pipe.memory) == 0
+
+
+def test_a_remembered_drop_holds_the_slope_go():
+    # The slope go (a classifier stop overruled on a slope) never fires while a drop is
+    # remembered within the blind zone's reach; the classifier's stop then stands.
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    slope = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0 - 8.0),
+                         noise_px=0.15, rng=1).disp
+    for t in range(2):
+        out = pipe.remember(_through(pipe, slope), (0.0, 0.0, 0.0), 0.1 * t)
+    assert out.traversable and out.slope_go and math.isinf(out.remembered_m)
+    from robot.hazard_memory import Sighting
+
+    # laid 0.62 m to the side: beside the corridor, within the blind zone's reach of the band
+    pipe.memory.observe((0.0, -0.62, 0.0), 0.2, Sighting((0.45, 0.9), None))
+    out = pipe.remember(_through(pipe, slope), (0.0, 0.0, 0.0), 0.3)
+    assert not out.traversable and not out.slope_go and out.slope_go_held and out.vetoes == ()
+    assert out.why_not == "classifier slope-go-held"

@@ -170,3 +170,62 @@ def test_the_far_side_of_the_drop_on_the_pattern_is_measured_from_the_wheeled_ro
     for near_true, near, far, far_true in seen:
         assert near == pytest.approx(max(near_true, 0.486), abs=0.04), seen
         assert far_true - 0.01 <= far <= far_true + 0.1, seen
+
+
+@pytest.mark.slow
+def test_a_drop_under_the_blind_zone_stays_remembered_through_a_turn_in_place():
+    """Seed 23's drop (the one beside leg 4, on the ridge), met as the fall on the detour branch
+    met it: the robot drives at its edge until the edge is 0.40 m ahead of the camera (under
+    the 0.49 m blind zone), turns in place 1.2 rad away and back. The drop remembered on the
+    simulated wheel odometry (``PerceptionPipeline.remember``) vetoes every frame from the stop
+    until the corridor points off it -- also frames on which the live vetoes said go, the edge
+    being out of view -- not at the end of the turn away, and again on the way back."""
+    import math
+    from dataclasses import replace
+
+    from models.runtime import TraversabilityClassifier
+    from perception.camera import Frame
+    from perception.terrain import DEFAULT_SPEC
+    from robot.config import shipped_model_path
+    from robot.pipeline import VETO_REMEMBERED, PerceptionPipeline, VetoParams
+    from robot.sim.body import BodyConfig, Pose2D
+    from robot.sim.rig import RigConfig
+    from robot.sim.world import SimWorld
+
+    scene = world_scene_for("terrain", 23, pattern_from_config(RobotConfig(spacing=1.2, legs=4)))
+    drop = next(h for h in scene.holes if h.kind == "drop")
+    body = BodyConfig()
+    rig = RigConfig().with_(mount_x=body.length / 2)
+    clf = TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
+    pipe = PerceptionPipeline(rig.calibration(), clf, DEFAULT_SPEC, fuse=False, vetoes=VetoParams(
+        mount_height_m=rig.mount_height, mount_pitch_deg=rig.pitch_deg))
+    y = (drop.y0 + drop.y1) / 2
+    seen = []
+    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=23,
+                  start=Pose2D(drop.x0 - 1.25, y, 0.0)) as w:
+        w.step(0.3, 0.0, 0.0)
+
+        def frame(i, v, om, phase):
+            r = w.render_stereo()
+            out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
+            live = out.traversable
+            o = w.odometry()
+            pipe.remember(out, (o.x, o.y, o.yaw), 0.1 * i)
+            seen.append((phase, round(w.pose().yaw, 2), live, out.traversable, out.vetoes))
+            w.step(0.1, v, om)
+
+        i = 0
+        while drop.x0 - (w.pose().x + rig.mount_x) > 0.40:   # up to the edge, whatever is said
+            frame(i, 0.3, 0.0, "in")
+            i += 1
+        for phase, om in (("away", 0.6), ("back", -0.6)):
+            for _ in range(20):
+                frame(i, 0.0, om, phase)
+                i += 1
+        assert w.safety.count("fall") == 0
+    stop = next(k for k, s in enumerate(seen) if not s[3])
+    first_free = next(k for k, s in enumerate(seen) if k > stop and s[3])
+    assert all(VETO_REMEMBERED in s[4] for s in seen[stop + 2:first_free]), seen
+    assert any(s[2] for s in seen[stop:first_free]), seen   # live go the memory refused
+    assert seen[first_free][1] > 1.0, seen                  # turned 1.0+ rad away: free
+    assert seen[-1][1] < 0.3 and all(not s[3] for s in seen if s[0] == "back" and s[1] < 0.8), seen

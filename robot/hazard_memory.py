@@ -1,0 +1,306 @@
+"""Negative obstacles remembered on odometry: where the camera saw one and can see it no more.
+
+The camera sees the ground only from about 0.49 m ahead of the point below it (the blind zone),
+and one frame alone cannot tell a drop whose near edge has gone under that zone from the ground
+just past a crest (:class:`robot.pipeline.PerceptionPipeline`'s drop latch). The latch is one
+bit: a turn in place that looks away clears it, and turned back the robot faces the drop with
+nothing in view to say so (seed 23 on the ridge: the slope go said clear, the base drove in).
+So what the frames did see is kept here, on the odometry the decision loop has from the base's
+STATUS: each frame's missing ground in the corridor (:class:`Sighting`: from its near side to
+its far side where measured, else ``default_depth_m``) is laid as cells of ``cell_m`` in the
+odometry frame of the pose the loop had when it judged that frame; while the corridor the robot
+would drive into from its current pose (from its odometry point to ``reach_m`` ahead of the
+camera's point, ``corridor_half_width_m`` wide plus each cell's error bound) holds a cell, the
+pipeline reports :data:`VETO_REMEMBERED`. Only forward motion is refused: a turn in place that
+points the corridor away from the cells has no veto at its end.
+
+Forgetting is honest, by three rules:
+
+- **seen clear**: a frame that shows floor (no missing ground, no obstacle hiding it) over a
+  stretch of its corridor that the camera sees (beyond its blind zone) erases the cells there;
+- **time**: a cell not seen again for ``keep_s`` is dropped;
+- **odometry error**: each cell's position error is bounded by ``margin_m`` + ``drift_per_m`` x
+  the path driven since it was seen (measured: <= 1.1 cm per 1.5 m on slopes) +
+  ``heading_error_per_rad`` x the heading turned since then x its distance from the robot
+  (turning in place slips 0.6-4 degrees a turn); the corridor is widened by that bound, and a
+  cell whose bound passes ``max_margin_m`` can no longer be placed and is dropped. A jump of the
+  pose between two steps (odometry restarted) drops everything.
+
+Distances of a :class:`Sighting` are along the ground from the point below the camera, as the
+vetoes measure them (``negative_clear_m``); the camera's point is ``camera_ahead_m`` ahead of
+the odometry point (the sim rig sits at the chassis' front, half its 0.40 m length).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: The veto's name in ``PerceptionOutput.vetoes``.
+VETO_REMEMBERED = "remembered-negative"
+
+
+@dataclass(frozen=True)
+class MemoryParams:
+    """How the memory places, keeps and queries remembered missing ground (metres, seconds,
+    radians). See the module's docstring for the rules."""
+
+    camera_ahead_m: float = 0.2
+    corridor_half_width_m: float = 0.25
+    #: forward from the camera's point: a cell nearer than this in the corridor vetoes (the
+    #: stop distance; a cell's near side is taken at its centre less half a cell and its
+    #: error bound, so missing ground seen at 0.53-0.58 m already vetoes from memory)
+    reach_m: float = 0.5
+    #: a remembered cell this wide a band (half width) within ``reach_m`` holds the slope go
+    hold_half_width_m: float = 0.35
+    cell_m: float = 0.05
+    #: missing ground with no far side in view (a drop) is remembered this deep
+    default_depth_m: float = 0.6
+    max_depth_m: float = 1.0
+    keep_s: float = 30.0
+    margin_m: float = 0.03
+    drift_per_m: float = 0.01
+    heading_error_per_rad: float = 0.05
+    max_margin_m: float = 0.2
+    #: a pose step longer than this (or a heading step over ``jump_rad``) restarts the memory
+    jump_m: float = 0.5
+    jump_rad: float = 1.0
+    #: a frame's missing ground is remembered when it vetoed, or when it is sure (a drop edge,
+    #: or measured against a fitted floor) and nearer than this: a ledge's edge comes nearer
+    #: frame by frame (0.96 -> 0.49 m), while the occlusion behind a crest seen from its
+    #: upslope stays ~0.9 m ahead (the drop latch's ``edge_latch_near_m`` rule)
+    record_within_m: float = 0.65
+    #: a frame vouches for floor from its nearest visible ground plus this, up to the nearest
+    #: missing ground or obstacle, at most ``clear_within_m`` ahead
+    clear_margin_m: float = 0.02
+    clear_within_m: float = 1.5
+    #: a cell of a frame's missing ground counts with at least this many of its pixels (at
+    #: 640x400, scaled with the map's area): speckle is not remembered
+    cell_pixels: int = 10
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """What one frame saw in its corridor, forward along the ground from the camera's point.
+
+    ``hazard``: missing ground from its near side to its far side (``inf``: no far side in
+    view), None if the frame saw none worth remembering. ``points``: where in the corridor it
+    lies (``(forward, lateral)`` centres of ``cell_m`` bins holding enough of its pixels, M x 2;
+    None: the whole corridor's width from ``hazard``'s near to its far side). ``clear``: a
+    stretch the camera saw as floor, None if none (no ground line, a blind map, missing ground
+    at its first row)."""
+
+    hazard: tuple[float, float] | None = None
+    clear: tuple[float, float] | None = None
+    points: np.ndarray | None = None
+
+
+def _binned(points: np.ndarray, near: float, far: float, params: MemoryParams, scale: float
+            ) -> np.ndarray:
+    """Centres of the ``cell_m`` bins (forward, lateral) holding at least ``cell_pixels`` (x
+    ``scale``) of ``points`` between ``near`` and ``far``."""
+    c = params.cell_m
+    pts = points[(points[:, 0] >= near - c) & (points[:, 0] <= far)]
+    if pts.size == 0:
+        return np.zeros((0, 2))
+    bins, counts = np.unique(np.floor(pts / c).astype(np.int64), axis=0, return_counts=True)
+    return (bins[counts >= max(2, round(params.cell_pixels * scale))] + 0.5) * c
+
+
+def sighting_of(veto, vetoed: bool, params: MemoryParams = MemoryParams(),
+                scale: float = 1.0) -> Sighting:
+    """The :class:`Sighting` of one frame's vetoes (a :class:`robot.pipeline.VetoResult`, read
+    by attribute; ``vetoed``: its negative veto fired). Missing ground is remembered from its
+    nearest measure (``negative_m``) when it vetoed or is sure and near; the ambiguous kind
+    alone (measured against the robot's floor only: the ground past a crest looks so) is not.
+    The floor is vouched for beyond the blind zone up to the nearest missing ground or obstacle.
+    With the pixels (``veto.negative_points``) the missing ground is laid where they are (bins
+    of at least ``cell_pixels`` x ``scale``, the map's area over 640x400's), not corridor-wide."""
+    neg = float(veto.negative_m)
+    if math.isnan(neg):
+        return Sighting()
+    hazard = None
+    sure = float(veto.edge_m) < params.record_within_m or (
+        not veto.ambiguous and neg < params.record_within_m)
+    points = None
+    if vetoed or sure:
+        hazard = (neg, float(veto.negative_far_m))
+        raw = getattr(veto, "negative_points", None)
+        if raw is not None:
+            far = hazard[1] if math.isfinite(hazard[1]) and hazard[1] > neg else neg + params.default_depth_m
+            points = _binned(np.asarray(raw, np.float64), neg, min(far, neg + params.max_depth_m),
+                             params, scale)
+    clear = None
+    lo = float(getattr(veto, "visible_m", math.nan)) + params.clear_margin_m
+    obstacle = float(veto.obstacle_m)
+    hi = min(neg, obstacle if not math.isnan(obstacle) else math.inf, params.clear_within_m)
+    if math.isfinite(lo) and hi > lo:
+        clear = (lo, hi)
+    return Sighting(hazard, clear, points)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class HazardMemory:
+    """Remembered missing ground in the odometry frame. Clocked and posed by the caller: poses
+    are ``(x_m, y_m, heading_rad)`` from odometry, ``now`` the loop's clock."""
+
+    def __init__(self, params: MemoryParams = MemoryParams()) -> None:
+        self.params = params
+        self.reset()
+
+    def reset(self) -> None:
+        # cell (ix, iy) -> (time seen, path driven then, heading turned then)
+        self._cells: dict[tuple[int, int], tuple[float, float, float]] = {}
+        self._pose: tuple[float, float, float] | None = None
+        self.path_m = 0.0
+        self.turned_rad = 0.0
+        self.restarts = 0
+
+    def __len__(self) -> int:
+        return len(self._cells)
+
+    # -- odometry ----------------------------------------------------------------------------
+    def advance(self, pose: tuple[float, float, float], now: float) -> None:
+        """Follow the odometry to ``pose``: path driven, heading turned; forget what expired.
+        A jump (odometry restarted: a reboot, a FAILSAFE) forgets everything."""
+        p = self.params
+        if self._pose is not None:
+            step = math.hypot(pose[0] - self._pose[0], pose[1] - self._pose[1])
+            turn = abs(_wrap(pose[2] - self._pose[2]))
+            if step > p.jump_m or turn > p.jump_rad:
+                self._cells.clear()
+                self.restarts += 1
+            else:
+                self.path_m += step
+                self.turned_rad += turn
+        self._pose = tuple(float(v) for v in pose)
+        self._expire(now)
+
+    def _bounds(self, xy: np.ndarray, meta: np.ndarray, pose) -> np.ndarray:
+        """Each cell's position error bound (m) at ``pose``."""
+        p = self.params
+        r = np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1])
+        return (p.margin_m + p.drift_per_m * (self.path_m - meta[:, 1])
+                + p.heading_error_per_rad * (self.turned_rad - meta[:, 2]) * r)
+
+    def _arrays(self) -> tuple[list, np.ndarray, np.ndarray]:
+        keys = list(self._cells)
+        if not keys:
+            return keys, np.zeros((0, 2)), np.zeros((0, 3))
+        xy = (np.asarray(keys, np.float64) + 0.5) * self.params.cell_m
+        meta = np.asarray([self._cells[k] for k in keys], np.float64)
+        return keys, xy, meta
+
+    def _expire(self, now: float) -> None:
+        if not self._cells or self._pose is None:
+            return
+        p = self.params
+        keys, xy, meta = self._arrays()
+        old = (now - meta[:, 0] > p.keep_s) | (self._bounds(xy, meta, self._pose) > p.max_margin_m)
+        for i in np.flatnonzero(old):
+            del self._cells[keys[i]]
+
+    # -- frames ------------------------------------------------------------------------------
+    def _cells_in(self, pose, near_m: float, far_m: float, shrink: float = 0.0
+                  ) -> set[tuple[int, int]]:
+        """Cells the corridor ``near_m..far_m`` ahead of the camera's point at ``pose`` covers
+        (sampled every half cell); with ``shrink``, only those whose centre lies at least that
+        far inside its forward ends (a cell straddling an end is not wholly seen)."""
+        p = self.params
+        if far_m < near_m:
+            return set()
+        h = p.cell_m / 2
+        fwd = np.arange(near_m, far_m + 1e-9, h)
+        lat = np.arange(-p.corridor_half_width_m, p.corridor_half_width_m + 1e-9, h)
+        f, s = np.meshgrid(fwd + p.camera_ahead_m, lat, indexing="ij")
+        c, sn = math.cos(pose[2]), math.sin(pose[2])
+        x = pose[0] + f * c + s * sn   # lateral + = right of the heading
+        y = pose[1] + f * sn - s * c
+        ix = np.floor(x / p.cell_m).astype(np.int64).ravel()
+        iy = np.floor(y / p.cell_m).astype(np.int64).ravel()
+        cells = set(zip(ix.tolist(), iy.tolist()))
+        if shrink > 0:
+            keys = list(cells)
+            xy = (np.asarray(keys, np.float64) + 0.5) * p.cell_m
+            fx, _ = self._local(pose, xy[:, 0], xy[:, 1])
+            inside = (fx >= near_m + shrink) & (fx <= far_m - shrink)
+            cells = {k for k, ok in zip(keys, inside) if ok}
+        return cells
+
+    def _local(self, pose, x, y):
+        """``(forward from the camera's point, lateral)`` of odometry point(s) ``x, y``."""
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        dx, dy = x - pose[0], y - pose[1]
+        return dx * c + dy * s - self.params.camera_ahead_m, dx * s - dy * c
+
+    def observe(self, pose: tuple[float, float, float], now: float, seen: Sighting) -> None:
+        """Lay one frame's :class:`Sighting`, judged at ``pose``: erase the cells it saw clear,
+        then remember (or refresh) those of its missing ground."""
+        p = self.params
+        if seen.clear is not None and self._cells:
+            # whole cells only: a cell straddling the stretch's end may hold the hazard's start
+            for k in self._cells_in(pose, seen.clear[0], seen.clear[1], p.cell_m * 0.71):
+                self._cells.pop(k, None)
+        if seen.hazard is None:
+            return
+        stamp = (float(now), self.path_m, self.turned_rad)
+        if seen.points is not None:
+            cells = self._cells_at(pose, seen.points)
+        else:
+            near, far = seen.hazard
+            far = near + p.default_depth_m if not math.isfinite(far) or far <= near else far
+            cells = self._cells_in(pose, near, min(far, near + p.max_depth_m))
+        for k in cells:
+            self._cells[k] = stamp
+
+    def _cells_at(self, pose, points: np.ndarray) -> set[tuple[int, int]]:
+        """Cells covered by the ``cell_m`` bins centred on ``points`` (forward from the camera's
+        point, lateral) at ``pose``: each bin sampled at its centre and four inner points."""
+        p = self.params
+        if len(points) == 0:
+            return set()
+        q = p.cell_m / 4
+        offs = np.array([[0, 0], [q, q], [q, -q], [-q, q], [-q, -q]], np.float64)
+        pts = (np.asarray(points, np.float64)[:, None, :] + offs[None]).reshape(-1, 2)
+        c, sn = math.cos(pose[2]), math.sin(pose[2])
+        f = pts[:, 0] + p.camera_ahead_m
+        x = pose[0] + f * c + pts[:, 1] * sn
+        y = pose[1] + f * sn - pts[:, 1] * c
+        ix = np.floor(x / p.cell_m).astype(np.int64)
+        iy = np.floor(y / p.cell_m).astype(np.int64)
+        return set(zip(ix.tolist(), iy.tolist()))
+
+    # -- queries -----------------------------------------------------------------------------
+    def nearest_ahead(self, pose: tuple[float, float, float], now: float,
+                      half_width_m: float | None = None) -> float:
+        """Forward distance (m, from the camera's point, along the heading) to the nearest
+        remembered cell in the corridor ahead of ``pose`` -- ``half_width_m`` (default the
+        corridor's) widened by each cell's error bound and half size; ``inf`` if none. Cells
+        behind the odometry point do not count (forward motion leaves them)."""
+        p = self.params
+        self._expire(now)
+        keys, xy, meta = self._arrays()
+        if not keys:
+            return math.inf
+        hw = p.corridor_half_width_m if half_width_m is None else half_width_m
+        err = self._bounds(xy, meta, pose) + p.cell_m / 2
+        fx, ly = self._local(pose, xy[:, 0], xy[:, 1])
+        inside = (np.abs(ly) <= hw + err) & (fx + err >= -p.camera_ahead_m)
+        if not inside.any():
+            return math.inf
+        return float(np.min(fx[inside] - err[inside]))
+
+    def blocks(self, pose: tuple[float, float, float], now: float) -> bool:
+        """Whether a remembered cell lies in the corridor nearer than ``reach_m``."""
+        return self.nearest_ahead(pose, now) < self.params.reach_m
+
+    def holds_slope_go(self, pose: tuple[float, float, float], now: float) -> bool:
+        """Whether a remembered cell lies within the blind zone's reach of a band
+        ``hold_half_width_m`` wide ahead: the slope go must not stand in for the classifier."""
+        p = self.params
+        return self.nearest_ahead(pose, now, p.hold_half_width_m) < p.reach_m
