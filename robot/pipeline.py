@@ -9,7 +9,8 @@ line, a blind camera, an obstacle standing in the corridor nearer than the stop 
 missing ground (a hole, drop or stair down) nearer than that. Distances are measured the way
 the label measures them: forward along the ground from the point below the camera, with the
 camera's height and pitch taken from the ground line (:mod:`perception.ground_frame`), not as
-depth along a pitched optical axis.
+depth along a pitched optical axis. Missing ground once seen is remembered on the loop's
+odometry and vetoes while the corridor points at it (:meth:`PerceptionPipeline.remember`).
 """
 
 from __future__ import annotations
