@@ -50,8 +50,8 @@ class MemoryParams:
     camera_ahead_m: float = 0.2
     corridor_half_width_m: float = 0.25
     #: forward from the camera's point: a cell nearer than this in the corridor vetoes (the
-    #: stop distance; a cell's near side is taken at its centre less half a cell and its
-    #: error bound, so missing ground seen at 0.53-0.58 m already vetoes from memory)
+    #: stop distance; a cell's near side is taken at its centre less half a cell and the
+    #: odometry's error growth, so missing ground seen at 0.50-0.55 m vetoes from memory)
     reach_m: float = 0.5
     #: a remembered cell this wide a band (half width) within ``reach_m`` holds the slope go
     hold_half_width_m: float = 0.35
@@ -102,7 +102,7 @@ def _binned(points: np.ndarray, near: float, far: float, params: MemoryParams, s
     """Centres of the ``cell_m`` bins (forward, lateral) holding at least ``cell_pixels`` (x
     ``scale``) of ``points`` between ``near`` and ``far``."""
     c = params.cell_m
-    pts = points[(points[:, 0] >= near - c) & (points[:, 0] <= far)]
+    pts = points[(points[:, 0] >= near) & (points[:, 0] <= far)]
     if pts.size == 0:
         return np.zeros((0, 2))
     bins, counts = np.unique(np.floor(pts / c).astype(np.int64), axis=0, return_counts=True)
@@ -293,7 +293,9 @@ class HazardMemory:
         inside = (np.abs(ly) <= hw + err) & (fx + err >= -p.camera_ahead_m)
         if not inside.any():
             return math.inf
-        return float(np.min(fx[inside] - err[inside]))
+        # forward, only the odometry's growth: a cell just seen stops where the live veto
+        # does (its ``margin_m`` is for the sides, where the corridor's width is a guess)
+        return float(np.min(fx[inside] - (err - p.margin_m)[inside]))
 
     def blocks(self, pose: tuple[float, float, float], now: float) -> bool:
         """Whether a remembered cell lies in the corridor nearer than ``reach_m``."""

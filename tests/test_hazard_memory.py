@@ -82,7 +82,7 @@ def test_floor_seen_where_a_cell_lies_erases_it_but_not_what_is_under_the_blind_
     pose = (0.0, 0.0, 0.0)
     mem.advance(pose, 0.0)
     mem.observe(pose, 0.0, Sighting((0.60, 0.90), None))    # a false alarm, seen once
-    assert mem.nearest_ahead(pose, 0.0) == pytest.approx(0.60 - 0.055, abs=0.03)
+    assert mem.nearest_ahead(pose, 0.0) == pytest.approx(0.60 - P.cell_m / 2, abs=0.03)
     mem.observe(pose, 0.1, Sighting(None, (0.51, 1.5)))      # the next frame sees floor there
     assert len(mem) == 0 and not mem.blocks(pose, 0.1)
     mem.observe(pose, 0.2, Sighting((0.40, 0.70), None))    # near side under the blind zone

@@ -403,7 +403,7 @@ def test_a_drop_remembered_on_odometry_vetoes_facing_it_and_not_turned_away():
         out = pipe.remember(_through(pipe, disp), pose, 0.1 * t)
         seen.append((pose[2], out.traversable, out.vetoes))
     assert seen[0][1] and seen[0][2] == ()                 # nothing seen, nothing remembered
-    assert not seen[1][1] and VETO_REMEMBERED in seen[1][2], seen  # seen at 0.55 m
+    assert seen[1][1] and seen[1][2] == (), seen  # seen at 0.55 m: neither vetoes yet
     assert VETO_NEGATIVE not in seen[2][2] and seen[2][2] == (VETO_REMEMBERED,), seen
     turned = [(h, go) for h, go, _ in seen[3:18]]
     assert all(go for h, go in turned if h >= 1.0), turned     # turned away: free to drive
