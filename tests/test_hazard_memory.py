@@ -150,3 +150,22 @@ def test_which_frames_are_remembered_and_which_floor_they_vouch_for():
     assert sighting_of(veto(0.50), False).clear is None
     # not measurable (no ground line): nothing either way
     assert sighting_of(veto(math.nan), False) == Sighting()
+
+
+def test_the_loop_stops_the_base_for_a_drop_remembered_on_its_odometry(approach, classifier):
+    # robot/loop.py hands the pipeline each step's odometry (from the base's STATUS) after the
+    # frame: a drop remembered ahead of the pose the base reports stops the running pattern,
+    # the veto's name is the step's why_not, and with the memory cleared it goes again.
+    from firmware_link.protocol import State
+    from test_robot_failsafe import _searching_loop, _step_until
+
+    with _searching_loop(approach, classifier) as (loop, link, base, camera):
+        rec = loop.records[-1]
+        assert rec.odom is not None and loop.decider.mode.value == "searching"
+        loop.pipeline.memory.observe(rec.odom, rec.t, Sighting((0.25, 0.6), None))
+        assert _step_until(loop, lambda: loop.records[-1].command == "stop", 5.0)
+        stop = loop.records[-1]
+        assert "remembered-negative" in stop.why_not and stop.mode == "stopped", stop
+        assert _step_until(loop, lambda: base.core.state != State.SEARCHING, 5.0)
+        loop.pipeline.memory.reset()
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
