@@ -129,7 +129,8 @@ def sighting_of(veto, vetoed: bool, params: MemoryParams = MemoryParams(),
         hazard = (neg, float(veto.negative_far_m))
         raw = getattr(veto, "negative_points", None)
         if raw is not None:
-            far = hazard[1] if math.isfinite(hazard[1]) and hazard[1] > neg else neg + params.default_depth_m
+            deep = neg + params.default_depth_m
+            far = hazard[1] if math.isfinite(hazard[1]) and hazard[1] > neg else deep
             points = _binned(np.asarray(raw, np.float64), neg, min(far, neg + params.max_depth_m),
                              params, scale)
     clear = None
