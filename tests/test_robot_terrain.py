@@ -42,7 +42,12 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
-    "not run: a known failure that runs each seed to its wall limit. Session 7, GROUND3 model, "
+    "not run: a known failure that runs each seed to its wall limit. Session 8 (the drop "
+    "remembered on odometry, main's detour; run_seed.py, 900 s wall): seed 23 time limit, "
+    "45.5 % strict, 0 falls / 0 collisions, nothing entered (152 s simulated, load 10-12; main "
+    "the same day: 45.5 %, 177 s simulated, 0 falls); seed 21 time limit, 30.3 % strict "
+    "(40.7 % loose), 0 / 0, nothing entered (205 s simulated, load 3-6); seed 22 not run. "
+    "Session 7, GROUND3 model, "
     "900 s wall at load 7-16: seed 21 on main: time limit (133 s simulated), 29.7 % strict "
     "(33 % loose), 0 falls, 0 collisions, nothing entered, 3 stops, 8 detours; with the drop "
     "latch set only by edges within 0.65 m: the same (147 s simulated, 29.7 % / 33 %, 11 "
