@@ -36,6 +36,7 @@ from sklearn.preprocessing import MinMaxScaler, StandardScaler
 from sklearn.svm import SVC
 
 from .errors import ExportError
+from .rule import RULE_CAP, MissingFloorRule
 from .runtime import (
     LABELS,
     MODEL_FORMAT,
@@ -83,13 +84,15 @@ def _affine_of(pipeline: Pipeline, n_features: int) -> tuple[np.ndarray, np.ndar
     return a, c
 
 
-def _svm_graph(pipeline: Pipeline, n_features: int) -> onnx.ModelProto:
+def _svm_graph(pipeline: Pipeline, n_features: int,
+               rule: MissingFloorRule | None = None) -> onnx.ModelProto:
     """The SVC's decision function as standard ONNX operators evaluated in float64.
 
     ``decision = sum_i dual_coef_i K(sv_i, x') + intercept`` with ``x'`` the scaled input;
     ``label = decision > 0``. (ai.onnx.ml's SVMClassifier, which skl2onnx emits, works in
     float32 even for double input; with C = 100 the dual sum cancels and misses scikit-learn by
-    more than 1e-4.) A linear kernel is evaluated in its primal form ``w . x' + b``.
+    more than 1e-4.) A linear kernel is evaluated in its primal form ``w . x' + b``. With a
+    ``rule`` (:class:`models.rule.MissingFloorRule`) the decision is capped where it fires.
     """
     svc = pipeline[-1]
     a, c = _affine_of(pipeline, n_features)
@@ -137,7 +140,12 @@ def _svm_graph(pipeline: Pipeline, n_features: int) -> onnx.ModelProto:
     nodes += [
         helper.make_node("Add", ["margin", const("intercept", np.asarray(svc.intercept_, float))],
                          ["dec2d"]),
-        helper.make_node("Reshape", ["dec2d", const("flat", [-1], np.int64)], ["dec64"]),
+        helper.make_node("Reshape", ["dec2d", const("flat", [-1], np.int64)],
+                         ["dec64" if rule is None else "svm64"]),
+    ]
+    if rule is not None:
+        nodes += _rule_nodes(rule, const)
+    nodes += [
         helper.make_node("Cast", ["dec64"], ["decision"], to=TensorProto.FLOAT),
         helper.make_node("Greater", ["dec64", const("threshold0", 0.0)], ["is_pos"]),
         helper.make_node("Cast", ["is_pos"], ["label"], to=TensorProto.INT64),
@@ -151,6 +159,19 @@ def _svm_graph(pipeline: Pipeline, n_features: int) -> onnx.ModelProto:
     )
     return helper.make_model(graph, opset_imports=[helper.make_opsetid("", TARGET_OPSET[""])],
                              ir_version=8)
+
+
+def _rule_nodes(rule: MissingFloorRule, const: Any) -> list[Any]:
+    """``dec64`` = ``svm64`` capped at RULE_CAP where feature ``rule.column`` (of ``x64``, the
+    unscaled input) is below ``rule.min_value`` (:mod:`models.rule`)."""
+    return [
+        helper.make_node("Gather", ["x64", const("rule_column", [rule.column], np.int64)],
+                         ["rule_x2d"], axis=1),
+        helper.make_node("Reshape", ["rule_x2d", "flat"], ["rule_x"]),
+        helper.make_node("Less", ["rule_x", const("rule_min", rule.min_value)], ["rule_fired"]),
+        helper.make_node("Min", ["svm64", const("rule_cap", RULE_CAP)], ["svm_capped"]),
+        helper.make_node("Where", ["rule_fired", "svm_capped", "svm64"], ["dec64"]),
+    ]
 
 
 def _append_decision(model: onnx.ModelProto, column: int, sign: float, offset: float) -> None:
@@ -192,11 +213,13 @@ def to_onnx(pipeline: Pipeline, X_check: np.ndarray) -> onnx.ModelProto:
     X_check = np.ascontiguousarray(X_check, dtype=np.float32)
     n_features = int(X_check.shape[1])
     if isinstance(clf, SVC):
-        model = _svm_graph(pipeline, n_features)
+        model = _svm_graph(pipeline, n_features,
+                           pipeline if isinstance(pipeline, MissingFloorRule) else None)
         onnx.checker.check_model(model)
         return model
-    if not isinstance(clf, KNeighborsClassifier):
-        raise ExportError(f"cannot export classifier {type(clf).__name__}")
+    if not isinstance(clf, KNeighborsClassifier) or isinstance(pipeline, MissingFloorRule):
+        raise ExportError(f"cannot export classifier {type(clf).__name__}"
+                          + (" with a rule (SVMs only)" if isinstance(pipeline, MissingFloorRule) else ""))
     convertible = pipeline
     final = convertible[-1]
     options: dict[Any, Any] = {}
@@ -328,6 +351,7 @@ def _metadata(pipeline: Pipeline, spec: Any, spec_dict: dict[str, Any], X_train:
         "classifier": classifier,
         "classifier_params": clf_params,
         "pipeline": [name for name, _ in pipeline.steps],
+        "rule": pipeline.describe() if isinstance(pipeline, MissingFloorRule) else None,
         "training_set_digest": training_digest(X_train, y_train, spec),
         "training_set": dict(training_set or {})
         | {"n": len(y_train), "n_traversable": int((y_train == 1).sum())},

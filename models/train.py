@@ -42,7 +42,10 @@ __all__ = [
     "CVResult",
     "GridResult",
     "cross_validate",
+    "WeightedMinMaxScaler",
     "decision_values",
+    "feature_groups",
+    "feature_weights",
     "format_grid",
     "format_table1",
     "grid_search",
@@ -67,6 +70,71 @@ DISPLAY_NAMES: dict[str, str] = {
 SCALERS = ("standard", "minmax", "none")
 
 
+class WeightedMinMaxScaler(MinMaxScaler):
+    """Min-max scaling to [0, 1], then feature ``j`` times ``weights[j]``.
+
+    In an RBF kernel every scaled feature counts the same in the distance; a weight above 1
+    makes a block of values (e.g. the nearest distances against the rig's mounting) count
+    more, so that what it says carries over to scenes unlike the training scenes in the other
+    values. It is still an affine map ``x * scale_ + min_``: the ONNX export folds it into
+    the same two constants as plain min-max scaling.
+    """
+
+    def __init__(self, feature_range: tuple[float, float] = (0, 1), *, copy: bool = True,
+                 clip: bool = False, weights: Any = None) -> None:
+        super().__init__(feature_range=feature_range, copy=copy, clip=clip)
+        self.weights = weights
+
+    def fit(self, X: Any, y: Any = None) -> WeightedMinMaxScaler:
+        super().fit(X, y)
+        if self.weights is not None:
+            w = np.asarray(self.weights, dtype=np.float64)
+            if w.shape != self.scale_.shape or not (np.isfinite(w).all() and (w > 0).all()):
+                raise TrainingError(f"feature weights must be {self.scale_.shape[0]} positive "
+                                    f"values, got shape {w.shape}")
+            self.scale_ = self.scale_ * w
+            self.min_ = self.min_ * w
+        return self
+
+
+def feature_groups(spec: Any) -> dict[str, tuple[int, int]]:
+    """The ``"ground"`` form's blocks of values, ``name -> (start, stop)``: ``bins`` (obstacle /
+    floor / missing shares per distance bin), ``pose`` (fitted height, pitch, support),
+    ``nearest`` (obstacle then missing-floor nearest distances against the fitted floor),
+    ``mount_nearest`` (the same against the spec's ``mount_pose``), ``blind``. ``{}`` for the
+    other forms. ``spec``: a FeatureSpec or its dict."""
+    d = spec.to_dict() if hasattr(spec, "to_dict") else dict(spec)
+    if d.get("form") != "ground":
+        return {}
+    n_near = 2 * len(d.get("nearest_px") or ())
+    sizes = [("bins", 3 * (len(d.get("distance_edges_m") or ()) + 1)), ("pose", 3),
+             ("nearest", n_near), ("mount_nearest", n_near if d.get("mount_pose") else 0),
+             ("blind", int(d.get("blind_strips") or 0))]
+    out, start = {}, 0
+    for name, n in sizes:
+        if n:
+            out[name] = (start, start + n)
+        start += n
+    return out
+
+
+def feature_weights(spec: Any, n_features: int, weights: dict[str, float]) -> np.ndarray | None:
+    """Per-feature weights from ``{group: weight}`` (see :func:`feature_groups`); None if empty."""
+    if not weights:
+        return None
+    groups = feature_groups(spec)
+    w = np.ones(n_features)
+    for name, value in weights.items():
+        if name not in groups:
+            raise TrainingError(f"no feature group {name!r} in this spec; it has "
+                                f"{', '.join(groups) or 'none'}")
+        if not (value > 0 and np.isfinite(value)):
+            raise TrainingError(f"weight of {name} must be > 0, got {value!r}")
+        lo, hi = groups[name]
+        w[lo:hi] = float(value)
+    return w
+
+
 def paper_params(name: str) -> dict[str, Any]:
     """The paper's settings for classifier ``name`` as scikit-learn keyword arguments."""
     table: dict[str, dict[str, Any]] = {
@@ -81,7 +149,8 @@ def paper_params(name: str) -> dict[str, Any]:
     return dict(table[name])
 
 
-def make_classifier(name: str, *, scaler: str = "minmax", **overrides: Any) -> Pipeline:
+def make_classifier(name: str, *, scaler: str = "minmax", weights: Any = None,
+                    **overrides: Any) -> Pipeline:
     """A scikit-learn pipeline ``scaler -> classifier`` with the paper's settings.
 
     Parameters
@@ -93,6 +162,9 @@ def make_classifier(name: str, *, scaler: str = "minmax", **overrides: Any) -> P
         Standard scaling blows rarely-nonzero features up to large values; with C = 100 that
         made the linear SVC 10-50x slower to fit and the polynomial SVC markedly worse on the
         sim sets (MODEL_CARD.md).
+    weights : array of float, optional
+        Per-feature weights after min-max scaling (:class:`WeightedMinMaxScaler`; needs
+        ``scaler="minmax"``).
     **overrides
         Replace individual classifier parameters (e.g. ``C=10`` for a grid search point).
     """
@@ -109,7 +181,11 @@ def make_classifier(name: str, *, scaler: str = "minmax", **overrides: Any) -> P
         # probability=False: decision values come from the margin (see NOTES on Platt scaling).
         clf = SVC(**params)
     steps: list[tuple[str, Any]] = []
-    if scaler == "standard":
+    if weights is not None and scaler != "minmax":
+        raise TrainingError("feature weights need the minmax scaler")
+    if weights is not None:
+        steps.append(("scale", WeightedMinMaxScaler(weights=weights)))
+    elif scaler == "standard":
         steps.append(("scale", StandardScaler()))
     elif scaler == "minmax":
         steps.append(("scale", MinMaxScaler()))
@@ -223,6 +299,7 @@ def cross_validate(
     seed: int = 0,
     scaler: str = "minmax",
     n_jobs: int | None = 1,
+    weights: Any = None,
     **overrides: Any,
 ) -> CVResult:
     """Leave-one-out or stratified k-fold accuracy of classifier ``name``.
@@ -242,7 +319,7 @@ def cross_validate(
     X = np.asarray(X, dtype=np.float64)
     y = np.asarray(y).astype(np.int64)
     check_training_set(X, y)
-    pipe = make_classifier(name, scaler=scaler, **overrides)
+    pipe = make_classifier(name, scaler=scaler, weights=weights, **overrides)
     if scheme == "loo":
         cv: Any = LeaveOneOut()
         label = "loo"
@@ -435,9 +512,9 @@ def format_grid(results: Sequence[GridResult]) -> str:
 
 
 def fit(name: str, X: np.ndarray, y: np.ndarray, *, scaler: str = "minmax",
-        **overrides: Any) -> Pipeline:
-    """Fit classifier ``name`` on the whole set."""
+        weights: Any = None, **overrides: Any) -> Pipeline:
+    """Fit classifier ``name`` on the whole set (``weights``: see :func:`make_classifier`)."""
     X = np.asarray(X, dtype=np.float64)
     y = np.asarray(y).astype(np.int64)
     check_training_set(X, y)
-    return make_classifier(name, scaler=scaler, **overrides).fit(X, y)
+    return make_classifier(name, scaler=scaler, weights=weights, **overrides).fit(X, y)

@@ -139,3 +139,66 @@ def test_decision_threshold_is_applied_by_runtime(data, tmp_path):
     got = clf.predict_labels(Xte)
     assert np.array_equal(got, dec > thr)
     assert got.sum() < (pipe.predict(Xte) == 1).sum()
+
+
+def test_weighted_minmax_rbf_exports_with_its_weights(data, tmp_path):
+    """Feature weights after min-max scaling fold into the graph's affine step: the runtime
+    reproduces scikit-learn, and the weights really change the model (not a no-op)."""
+    Xtr, ytr, Xte, _ = data
+    w = np.ones(Xtr.shape[1])
+    w[:6] = 3.0
+    pipe = train.fit("rbf", Xtr, ytr, weights=w, C=10, gamma=0.3)
+    plain = train.fit("rbf", Xtr, ytr, C=10, gamma=0.3)
+    assert isinstance(pipe[0], train.WeightedMinMaxScaler)
+    scaled = pipe[0].transform(Xte.astype(np.float64))
+    assert np.allclose(scaled[:, :6], 3.0 * plain[0].transform(Xte.astype(np.float64))[:, :6])
+    path = export_model(pipe, tmp_path / "w.onnx", spec=SPEC, X_train=Xtr, y_train=ytr,
+                        classifier="rbf", extra={"feature_weights": {"first6": 3.0}})
+    clf = TraversabilityClassifier.load(path, SPEC)
+    sk_dec = train.decision_values(pipe, Xte.astype(np.float64))
+    assert np.max(np.abs(clf.decision_function(Xte) - sk_dec)) < 1e-5
+    assert np.max(np.abs(sk_dec - train.decision_values(plain, Xte.astype(np.float64)))) > 1e-2
+    assert clf.info.metadata["feature_weights"] == {"first6": 3.0}
+
+
+def test_missing_floor_rule_caps_the_decision_in_the_graph_as_in_python(data, tmp_path):
+    """models.rule: where the rule's column is below its value the decision is capped below 0
+    (STOP at any threshold the operating point may choose), elsewhere it is the SVM's; the
+    exported graph does the same and records the rule."""
+    from models.rule import RULE_CAP, MissingFloorRule
+
+    Xtr, ytr, Xte, _ = data
+    inner = train.fit("rbf", Xtr, ytr, C=10, gamma=0.3)
+    col = 5
+    least = float(np.median(Xte[:, col]))
+    model = MissingFloorRule(inner, col, least, distance_m=0.5)
+    fired = Xte[:, col] < least
+    assert 0 < fired.sum() < len(fired)
+    plain = train.decision_values(inner, Xte.astype(np.float64))
+    dec = train.decision_values(model, Xte.astype(np.float64))
+    assert np.array_equal(dec[~fired], plain[~fired])
+    assert (dec[fired] <= RULE_CAP).all() and (model.predict(Xte)[fired] == 0).all()
+    # Some scenes the SVM alone calls traversable are stopped by the rule: not a no-op.
+    assert (plain[fired] > 0).any()
+    path = export_model(model, tmp_path / "rule.onnx", spec=SPEC, X_train=Xtr, y_train=ytr,
+                        classifier="rbf", decision_threshold=0.3)
+    clf = TraversabilityClassifier.load(path, SPEC)
+    assert np.max(np.abs(clf.decision_function(Xte) - dec)) < 1e-5
+    assert not clf.predict_labels(Xte)[fired].any()
+    assert clf.info.metadata["rule"] == {"kind": "missing_floor_mount", "feature_index": col,
+                                         "min_value": least, "distance_m": 0.5, "cap": RULE_CAP}
+
+
+def test_missing_floor_rule_reads_the_mount_frame_missing_floor_of_the_spec():
+    from perception.terrain import GROUND2_SPEC, GROUND3_SPEC
+
+    from models.errors import TrainingError
+    from models.rule import missing_floor_column
+
+    # GROUND3: mount_nearest = obstacle 20/100/400 (42-44), missing floor 20/100/400 (45-47).
+    assert missing_floor_column(GROUND3_SPEC, 0.5) == (47, pytest.approx(0.5))
+    assert missing_floor_column(GROUND3_SPEC, 0.45)[1] == pytest.approx(0.25)
+    with pytest.raises(TrainingError, match="mount_pose"):
+        missing_floor_column(GROUND2_SPEC, 0.5)
+    with pytest.raises(TrainingError, match="nearest range"):
+        missing_floor_column(GROUND3_SPEC, 0.7)

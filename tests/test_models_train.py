@@ -103,3 +103,22 @@ def test_a_setting_the_classifier_does_not_take_is_a_training_error() -> None:
         train.make_classifier("knn", C=10.0)
     assert train.make_classifier("knn", n_neighbors=3)[-1].n_neighbors == 3  # its own settings go through
     assert train.make_classifier("rbf", C=10.0, gamma=1.0)[-1].C == 10.0
+
+
+def test_feature_groups_follow_the_ground_spec_layout() -> None:
+    from perception.terrain import GROUND2_SPEC, GROUND3_SPEC, PAPER_SPEC
+
+    g3 = train.feature_groups(GROUND3_SPEC)
+    assert g3 == {"bins": (0, 33), "pose": (33, 36), "nearest": (36, 42),
+                  "mount_nearest": (42, 48), "blind": (48, 52)}
+    assert max(hi for _, hi in g3.values()) == GROUND3_SPEC.n_features
+    assert "mount_nearest" not in train.feature_groups(GROUND2_SPEC)
+    assert max(hi for _, hi in train.feature_groups(GROUND2_SPEC).values()) == GROUND2_SPEC.n_features
+    assert train.feature_groups(PAPER_SPEC) == {}
+    w = train.feature_weights(GROUND3_SPEC, 52, {"mount_nearest": 3.0})
+    assert w is not None and (w[42:48] == 3).all() and (np.delete(w, range(42, 48)) == 1).all()
+    assert train.feature_weights(GROUND3_SPEC, 52, {}) is None
+    with pytest.raises(TrainingError, match="no feature group"):
+        train.feature_weights(GROUND2_SPEC, 46, {"mount_nearest": 3.0})
+    with pytest.raises(TrainingError, match="minmax"):
+        train.make_classifier("rbf", scaler="standard", weights=w)

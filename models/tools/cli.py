@@ -72,6 +72,20 @@ def _analysis(ds: Any, pred: np.ndarray, decision: np.ndarray, threshold_m: floa
     return out
 
 
+def _weights(args: argparse.Namespace) -> dict[str, float]:
+    """``--weight GROUP=W`` as ``{group: w}`` (later ones win)."""
+    out: dict[str, float] = {}
+    for item in getattr(args, "weight", None) or ():
+        name, sep, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ModelError(f"--weight takes GROUP=W (e.g. mount_nearest=3), got {item!r}")
+    return out
+
+
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The exported classifier's settings that differ from the paper's (``--C``, ``--gamma``)."""
     out: dict[str, Any] = {}
@@ -102,7 +116,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise ModelError("--threshold-data needs --false-go-target")
     if args.false_go_target is not None and not args.threshold_data:
         threshold = _operating_point(args, ds, validation)
-    pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler, **_overrides(args))
+    pipe = train.fit(args.classifier, ds.X, ds.y, scaler=args.scaler,
+                     weights=train.feature_weights(spec, ds.X.shape[1], _weights(args)),
+                     **_overrides(args))
+    if args.missing_floor_rule is not None:
+        from ..rule import MissingFloorRule, missing_floor_column
+
+        pipe = MissingFloorRule(pipe, *missing_floor_column(spec, args.missing_floor_rule),
+                                distance_m=args.missing_floor_rule)
     if args.threshold_data:
         threshold = _validation_operating_point(args, spec, pipe, validation)
     out = export_model(
@@ -110,6 +131,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         validation=validation, decision_threshold=threshold,
         label_threshold_m=threshold_m, stereo_params=_stereo_params(spec),
         training_set=ds.provenance(),
+        extra={"feature_weights": _weights(args)} if _weights(args) else None,
     )
     print(f"\nwrote {out} ({out.stat().st_size} bytes): {args.classifier}, "
           f"trained on all {len(ds)} scenes, checked against scikit-learn")
@@ -128,6 +150,8 @@ def _validate(args: argparse.Namespace, ds: Any, schemes: tuple[str, ...], thres
 
     results = train.validate_all(ds.X, ds.y, schemes=schemes, folds=args.folds,
                                  seed=args.seed, scaler=args.scaler, n_jobs=args.jobs)
+    # Table 1 keeps the paper's settings (unweighted); the held-out figures below are the
+    # paper's classifier too, --C/--gamma/--weight apply to the exported model.
     print()
     print(train.format_table1(results, ds.y, title=f"validation on {ds.root}"))
     chosen = results[args.classifier]
@@ -172,7 +196,15 @@ def _operating_point(args: argparse.Namespace, ds: Any, validation: dict[str, An
 
     held = train.cross_validate(args.classifier, ds.X, ds.y, scheme="kfold",
                                 folds=args.folds, seed=args.seed, scaler=args.scaler,
-                                n_jobs=args.jobs, **_overrides(args))
+                                n_jobs=args.jobs,
+                                weights=train.feature_weights(ds.spec, ds.X.shape[1], _weights(args)),
+                                **_overrides(args))
+    if args.missing_floor_rule is not None:  # the rule is a function of X: cap as the model will
+        from ..rule import RULE_CAP, missing_floor_column
+
+        col, least = missing_floor_column(ds.spec, args.missing_floor_rule)
+        held.decision = np.where(ds.X[:, col] < least, np.minimum(held.decision, RULE_CAP),
+                                 held.decision)
     op = operating.choose_threshold(held.decision, ds.y, args.false_go_target)
     fg0, fs0 = operating.rates(held.decision, ds.y, 0.0)
     print(f"\noperating point ({held.scheme} held-out decisions of {args.classifier}): "
@@ -294,8 +326,12 @@ def _cmd_learning_curve(args: argparse.Namespace) -> int:
     val = build_features(args.val, spec, cache_dir=args.cache, use_cache=not args.no_cache,
                          workers=args.workers, progress=not args.no_progress)
     sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
+    from ..train import feature_weights
+
     rows = learning_curve(ds, val, sizes, classifier=args.classifier, scaler=args.scaler,
-                          repeats=args.repeats, **_overrides(args))
+                          repeats=args.repeats,
+                          weights=feature_weights(spec, ds.X.shape[1], _weights(args)),
+                          **_overrides(args))
     for r in rows:
         print(f"n={r['n']:>5}: accuracy {100 * r['accuracy']:.2f} % +- {100 * r['accuracy_std']:.2f}, "
               f"false go {100 * r['false_go_rate']:.2f} %, false stop {100 * r['false_stop_rate']:.2f} %")
@@ -341,6 +377,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the exported classifier's C (default: the paper's 100; Table 1 keeps the paper's)")
     p.add_argument("--gamma", type=float, default=None,
                    help="the exported classifier's gamma (poly/rbf; default: the paper's 0.1)")
+    p.add_argument("--weight", action="append", default=None, metavar="GROUP=W",
+                   help="weight a block of features after min-max scaling (RBF/poly: it counts "
+                        "W times in the kernel), e.g. mount_nearest=3; groups of the ground "
+                        "form: bins, pose, nearest, mount_nearest, blind; repeatable")
+    p.add_argument("--missing-floor-rule", type=float, default=None, metavar="M",
+                   help="a rule inside the model (models/rule.py): no GO while the floor the "
+                        "spec's mount_pose implies is missing nearer than M metres (the label's "
+                        "threshold, 0.5); needs a spec with mount_pose and an SVM")
     p.add_argument("--det-plot", type=Path, default=None, metavar="PNG",
                    help="with --false-go-target: write the DET curve with the operating point")
     p.add_argument("--seed", type=int, default=0, help="seed of the k-fold shuffles")
@@ -372,6 +416,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="training-set sizes (first N scenes, balanced by construction)")
     lc.add_argument("--C", type=float, default=None, help="classifier C (default the paper's)")
     lc.add_argument("--gamma", type=float, default=None, help="classifier gamma (default the paper's)")
+    lc.add_argument("--weight", action="append", default=None, metavar="GROUP=W",
+                   help="weight a block of features after min-max scaling (RBF/poly: it counts "
+                        "W times in the kernel), e.g. mount_nearest=3; groups of the ground "
+                        "form: bins, pose, nearest, mount_nearest, blind; repeatable")
     lc.add_argument("--repeats", type=int, default=3,
                     help="random subsets per size (the first N when 1)")
     lc.add_argument("--out", required=True, type=Path, help="PNG to write")
