@@ -133,3 +133,31 @@ def test_threshold_chosen_on_validation_folders_is_stored(folders, tmp_path, cap
     assert not (go & (ds.y == 0)).any()  # target 0 on these scenes: none of them a false go
     dec = clf.decision_function(ds.X)
     assert (dec[ds.y == 0] <= op["threshold"]).all()
+
+
+def test_train_with_the_missing_floor_rule_and_weights_records_them(folders, capsys):
+    """``train --missing-floor-rule 0.5 --weight mount_nearest=2``: the file records both, its
+    k-fold threshold is chosen, and where the rule's value is near the decision is capped."""
+    from models.rule import RULE_CAP
+    from models.runtime import TraversabilityClassifier
+    from perception.terrain import DEFAULT_SPEC
+
+    train_dir, _, root = folders
+    model = root / "rule.onnx"
+    rc = main(["train", "--data", str(train_dir), "--out", str(model), "--cache", str(root / "c"),
+               "--workers", "1", "--no-progress", "--validate", "none", "--classifier", "rbf",
+               "--folds", "4", "--false-go-target", "0.1", "--missing-floor-rule", "0.5",
+               "--weight", "mount_nearest=2"])
+    assert rc == 0
+    clf = TraversabilityClassifier.load(model, DEFAULT_SPEC)
+    meta = clf.info.metadata
+    assert meta["rule"]["feature_index"] == 47 and meta["rule"]["min_value"] == pytest.approx(0.5)
+    assert meta["feature_weights"] == {"mount_nearest": 2.0}
+    x = np.full((2, DEFAULT_SPEC.n_features), 0.5, np.float32)
+    x[0, 47] = 0.2  # missing floor at 0.44 m against the mounting: the rule fires
+    dec = clf.decision_function(x)
+    assert dec[0] <= RULE_CAP + 1e-6 and not clf.predict_labels(x)[0]
+    rc = main(["train", "--data", str(train_dir), "--out", str(root / "bad.onnx"),
+               "--no-progress", "--cache", str(root / "c"), "--workers", "1",
+               "--validate", "none", "--weight", "mount_nearest"])
+    assert rc == 2 and "GROUP=W" in capsys.readouterr().err
