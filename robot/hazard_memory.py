@@ -218,13 +218,8 @@ class HazardMemory:
         h = p.cell_m / 2
         fwd = np.arange(near_m, far_m + 1e-9, h)
         lat = np.arange(-p.corridor_half_width_m, p.corridor_half_width_m + 1e-9, h)
-        f, s = np.meshgrid(fwd + p.camera_ahead_m, lat, indexing="ij")
-        c, sn = math.cos(pose[2]), math.sin(pose[2])
-        x = pose[0] + f * c + s * sn   # lateral + = right of the heading
-        y = pose[1] + f * sn - s * c
-        ix = np.floor(x / p.cell_m).astype(np.int64).ravel()
-        iy = np.floor(y / p.cell_m).astype(np.int64).ravel()
-        cells = set(zip(ix.tolist(), iy.tolist()))
+        f, s = np.meshgrid(fwd, lat, indexing="ij")
+        cells = self._keys(pose, f, s)
         if shrink > 0:
             keys = list(cells)
             xy = (np.asarray(keys, np.float64) + 0.5) * p.cell_m
@@ -232,6 +227,17 @@ class HazardMemory:
             inside = (fx >= near_m + shrink) & (fx <= far_m - shrink)
             cells = {k for k, ok in zip(keys, inside) if ok}
         return cells
+
+    def _keys(self, pose, fwd, lat) -> set[tuple[int, int]]:
+        """The cells holding the points ``(forward from the camera's point, lateral)`` at
+        ``pose`` (lateral + = right of the heading)."""
+        p = self.params
+        c, sn = math.cos(pose[2]), math.sin(pose[2])
+        f = np.ravel(fwd) + p.camera_ahead_m
+        s = np.ravel(lat)
+        ix = np.floor((pose[0] + f * c + s * sn) / p.cell_m).astype(np.int64)
+        iy = np.floor((pose[1] + f * sn - s * c) / p.cell_m).astype(np.int64)
+        return set(zip(ix.tolist(), iy.tolist()))
 
     def _local(self, pose, x, y):
         """``(forward from the camera's point, lateral)`` of odometry point(s) ``x, y``."""
@@ -268,13 +274,7 @@ class HazardMemory:
         q = p.cell_m / 4
         offs = np.array([[0, 0], [q, q], [q, -q], [-q, q], [-q, -q]], np.float64)
         pts = (np.asarray(points, np.float64)[:, None, :] + offs[None]).reshape(-1, 2)
-        c, sn = math.cos(pose[2]), math.sin(pose[2])
-        f = pts[:, 0] + p.camera_ahead_m
-        x = pose[0] + f * c + pts[:, 1] * sn
-        y = pose[1] + f * sn - pts[:, 1] * c
-        ix = np.floor(x / p.cell_m).astype(np.int64)
-        iy = np.floor(y / p.cell_m).astype(np.int64)
-        return set(zip(ix.tolist(), iy.tolist()))
+        return self._keys(pose, pts[:, 0], pts[:, 1])
 
     # -- queries -----------------------------------------------------------------------------
     def nearest_ahead(self, pose: tuple[float, float, float], now: float,

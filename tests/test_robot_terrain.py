@@ -134,6 +134,24 @@ def test_world_names_from_the_flag_or_the_sim_url():
         cam.close()
 
 
+def _wheeled_robot_pipeline():
+    """The wheeled body, its rig with the camera at the body's front, and the robot's pipeline
+    (shipped model, the rig's mounting for the vetoes), as the closed loop builds them."""
+    from models.runtime import TraversabilityClassifier
+    from perception.terrain import DEFAULT_SPEC
+    from robot.config import shipped_model_path
+    from robot.pipeline import PerceptionPipeline, VetoParams
+    from robot.sim.body import BodyConfig
+    from robot.sim.rig import RigConfig
+
+    body = BodyConfig()
+    rig = RigConfig().with_(mount_x=body.length / 2)
+    clf = TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
+    pipe = PerceptionPipeline(rig.calibration(), clf, DEFAULT_SPEC, fuse=False, vetoes=VetoParams(
+        mount_height_m=rig.mount_height, mount_pitch_deg=rig.pitch_deg))
+    return body, rig, pipe
+
+
 @pytest.mark.slow
 def test_the_far_side_of_the_drop_on_the_pattern_is_measured_from_the_wheeled_robot():
     """``PerceptionOutput.negative_far_m`` from the robot itself (wheeled body, rig on the
@@ -144,23 +162,14 @@ def test_the_far_side_of_the_drop_on_the_pattern_is_measured_from_the_wheeled_ro
     import math
     from dataclasses import replace
 
-    from models.runtime import TraversabilityClassifier
     from perception.camera import Frame
-    from perception.terrain import DEFAULT_SPEC
-    from robot.config import shipped_model_path
-    from robot.pipeline import PerceptionPipeline, VetoParams
-    from robot.sim.body import BodyConfig, Pose2D
-    from robot.sim.rig import RigConfig
+    from robot.sim.body import Pose2D
     from robot.sim.world import SimWorld
 
     cfg = RobotConfig(spacing=1.2, legs=4, speed=0.3)
     scene = world_scene_for("terrain", 21, pattern_from_config(cfg))
     drop = next(h for h in scene.holes if h.kind == "drop")
-    body = BodyConfig()
-    rig = RigConfig().with_(mount_x=body.length / 2)
-    clf = TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
-    pipe = PerceptionPipeline(rig.calibration(), clf, DEFAULT_SPEC, fuse=False, vetoes=VetoParams(
-        mount_height_m=rig.mount_height, mount_pitch_deg=rig.pitch_deg))
+    body, rig, pipe = _wheeled_robot_pipeline()
     seen = []
     with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
                   start=Pose2D(drop.x1 + 1.0, -1.2, math.pi)) as w:
@@ -188,22 +197,14 @@ def test_a_drop_under_the_blind_zone_stays_remembered_through_a_turn_in_place():
     import math
     from dataclasses import replace
 
-    from models.runtime import TraversabilityClassifier
     from perception.camera import Frame
-    from perception.terrain import DEFAULT_SPEC
-    from robot.config import shipped_model_path
-    from robot.pipeline import VETO_REMEMBERED, PerceptionPipeline, VetoParams
-    from robot.sim.body import BodyConfig, Pose2D
-    from robot.sim.rig import RigConfig
+    from robot.pipeline import VETO_REMEMBERED
+    from robot.sim.body import Pose2D
     from robot.sim.world import SimWorld
 
     scene = world_scene_for("terrain", 23, pattern_from_config(RobotConfig(spacing=1.2, legs=4)))
     drop = next(h for h in scene.holes if h.kind == "drop")
-    body = BodyConfig()
-    rig = RigConfig().with_(mount_x=body.length / 2)
-    clf = TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
-    pipe = PerceptionPipeline(rig.calibration(), clf, DEFAULT_SPEC, fuse=False, vetoes=VetoParams(
-        mount_height_m=rig.mount_height, mount_pitch_deg=rig.pitch_deg))
+    body, rig, pipe = _wheeled_robot_pipeline()
     y = (drop.y0 + drop.y1) / 2
     seen = []
     with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=23,
