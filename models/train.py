@@ -34,6 +34,8 @@ from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import MinMaxScaler, StandardScaler
 from sklearn.svm import SVC
 
+from perception.terrain import FeatureSpec
+
 from .errors import TrainingError
 
 __all__ = [
@@ -98,24 +100,11 @@ class WeightedMinMaxScaler(MinMaxScaler):
 
 
 def feature_groups(spec: Any) -> dict[str, tuple[int, int]]:
-    """The ``"ground"`` form's blocks of values, ``name -> (start, stop)``: ``bins`` (obstacle /
-    floor / missing shares per distance bin), ``pose`` (fitted height, pitch, support),
-    ``nearest`` (obstacle then missing-floor nearest distances against the fitted floor),
-    ``mount_nearest`` (the same against the spec's ``mount_pose``), ``blind``. ``{}`` for the
-    other forms. ``spec``: a FeatureSpec or its dict."""
-    d = spec.to_dict() if hasattr(spec, "to_dict") else dict(spec)
-    if d.get("form") != "ground":
-        return {}
-    n_near = 2 * len(d.get("nearest_px") or ())
-    sizes = [("bins", 3 * (len(d.get("distance_edges_m") or ()) + 1)), ("pose", 3),
-             ("nearest", n_near), ("mount_nearest", n_near if d.get("mount_pose") else 0),
-             ("blind", int(d.get("blind_strips") or 0))]
-    out, start = {}, 0
-    for name, n in sizes:
-        if n:
-            out[name] = (start, start + n)
-        start += n
-    return out
+    """The spec's blocks of values, ``name -> (start, stop)``
+    (:meth:`perception.terrain.FeatureSpec.blocks`); ``spec``: a FeatureSpec or its dict."""
+    if not hasattr(spec, "blocks"):
+        spec = FeatureSpec.from_dict(dict(spec))
+    return spec.blocks()
 
 
 def feature_weights(spec: Any, n_features: int, weights: dict[str, float]) -> np.ndarray | None:

@@ -160,13 +160,30 @@ class FeatureSpec:
             raise InputError("FeatureSpec: the binned form must be normalised ('area' or 'width')")
         _check_binning(self.disparity_range, self.min_disparity, self.bins_per_px)
 
+    def blocks(self) -> dict[str, tuple[int, int]]:
+        """The ``"ground"`` form's blocks of values, ``name -> (start, stop)``: ``bins``
+        (obstacle / floor / missing shares per distance bin), ``pose`` (fitted height, pitch,
+        support), ``nearest`` (obstacle then missing-floor nearest distances against the fitted
+        floor), ``mount_nearest`` (the same against ``mount_pose``), ``blind``; empty blocks
+        left out. ``{}`` for the other forms."""
+        if self.form != "ground":
+            return {}
+        n_near = 2 * len(self.nearest_px)
+        sizes = [("bins", 3 * (len(self.distance_edges_m) + 1)), ("pose", 3),
+                 ("nearest", n_near), ("mount_nearest", n_near if self.mount_pose else 0),
+                 ("blind", int(self.blind_strips))]
+        out, start = {}, 0
+        for name, n in sizes:
+            if n:
+                out[name] = (start, start + n)
+            start += n
+        return out
+
     @property
     def n_features(self) -> int:
         """Length of the feature vector."""
         if self.form == "ground":
-            return (3 * (len(self.distance_edges_m) + 1) + 3
-                    + 2 * len(self.nearest_px) * (2 if self.mount_pose else 1)
-                    + int(self.blind_strips))
+            return max(stop for _, stop in self.blocks().values())
         return int(self.bins) * int(self.disparity_bins) + int(self.blind_strips)
 
     def to_dict(self) -> dict[str, Any]:
