@@ -23,8 +23,20 @@ Forgetting is honest, by three rules:
   the path driven since it was seen (measured: <= 1.1 cm per 1.5 m on slopes) +
   ``heading_error_per_rad`` x the heading turned since then x its distance from the robot
   (turning in place slips 0.6-4 degrees a turn); the corridor is widened by that bound, and a
-  cell whose bound passes ``max_margin_m`` can no longer be placed and is dropped. A jump of the
-  pose between two steps (odometry restarted) drops everything.
+  cell whose bound passes ``max_margin_m`` can no longer be placed and is dropped.
+
+**Odometry restarts are not forgetting.** A base that reboots (its STATUS carries a new
+``boot_id``; the odometry restarts near (0, 0)) or whose pose jumps between two steps (more
+than ``jump_m`` / ``jump_rad``: faster than the robot moves) has not carried the robot anywhere:
+the motors stop at a reset, and the host re-arms and sends GO only after it has seen the new
+boot's STATUS. Forgetting then is the dangerous direction (a robot stopped with a drop's edge
+under its blind zone would be sent into it), so the cells are **re-anchored**: each is carried
+from where it lay relative to the last trusted pose to the same place relative to the new pose,
+its error bound grown by ``reanchor_m`` + the last step's motion (what the robot may have
+coasted since the last STATUS) + ``reanchor_rad`` x its distance. After a jump on the same boot
+the cells also stay where the odometry had them (the jump may have been real motion during a
+STATUS gap): both placements veto. Only a cell whose grown bound passes ``max_margin_m`` (it
+cannot be placed) is forgotten.
 
 Distances of a :class:`Sighting` are along the ground from the point below the camera, as the
 vetoes measure them (``negative_clear_m``); the camera's point is ``camera_ahead_m`` ahead of
@@ -64,9 +76,14 @@ class MemoryParams:
     drift_per_m: float = 0.01
     heading_error_per_rad: float = 0.05
     max_margin_m: float = 0.2
-    #: a pose step longer than this (or a heading step over ``jump_rad``) restarts the memory
+    #: a pose step longer than this (or a heading step over ``jump_rad``) is an odometry jump:
+    #: the cells are re-anchored (and kept where they were)
     jump_m: float = 0.5
     jump_rad: float = 1.0
+    #: a re-anchored cell's error bound grows by this + the last step's motion (m) + this (rad)
+    #: x its distance from the robot
+    reanchor_m: float = 0.05
+    reanchor_rad: float = 0.05
     #: a frame's missing ground is remembered when it vetoed, or when it is sure (a drop edge,
     #: or measured against a fitted floor) and nearer than this: a ledge's edge comes nearer
     #: frame by frame (0.96 -> 0.49 m), while the occlusion behind a crest seen from its
@@ -155,44 +172,83 @@ class HazardMemory:
         self.reset()
 
     def reset(self) -> None:
-        # cell (ix, iy) -> (time seen, path driven then, heading turned then)
-        self._cells: dict[tuple[int, int], tuple[float, float, float]] = {}
+        # cell (ix, iy) -> (time seen, path driven then, heading turned then, added error bound)
+        self._cells: dict[tuple[int, int], tuple[float, float, float, float]] = {}
         self._pose: tuple[float, float, float] | None = None
+        self._boot: int | None = None
+        self._last_step_m = 0.0
         self.path_m = 0.0
         self.turned_rad = 0.0
+        #: odometry restarts (reboots, jumps) the cells were re-anchored across
         self.restarts = 0
 
     def __len__(self) -> int:
         return len(self._cells)
 
     # -- odometry ----------------------------------------------------------------------------
-    def advance(self, pose: tuple[float, float, float], now: float) -> None:
+    def advance(self, pose: tuple[float, float, float], now: float,
+                boot: int | None = None) -> None:
         """Follow the odometry to ``pose``: path driven, heading turned; forget what expired.
-        A jump (odometry restarted: a reboot, a FAILSAFE) forgets everything."""
+        ``boot``: the boot id of the STATUS the pose is from (None: not known). A new boot id
+        (the base rebooted) or a jump re-anchors the cells (the module's docstring)."""
         p = self.params
+        rebooted = boot is not None and self._boot is not None and boot != self._boot
+        if boot is not None:
+            self._boot = boot
         if self._pose is not None:
             step = math.hypot(pose[0] - self._pose[0], pose[1] - self._pose[1])
             turn = abs(_wrap(pose[2] - self._pose[2]))
-            if step > p.jump_m or turn > p.jump_rad:
-                self._cells.clear()
+            if rebooted or step > p.jump_m or turn > p.jump_rad:
+                self._reanchor(self._pose, pose, keep=not rebooted, step=(step, turn))
                 self.restarts += 1
             else:
                 self.path_m += step
                 self.turned_rad += turn
+                self._last_step_m = step
         self._pose = tuple(float(v) for v in pose)
         self._expire(now)
+
+    def _reanchor(self, old, new, keep: bool, step: tuple[float, float]) -> None:
+        """Carry every cell from where it lies relative to pose ``old`` to the same place
+        relative to ``new`` (each cell's square sampled at its centre and near its corners),
+        its bound grown by the re-anchor's error; with ``keep``, also leave it where it was,
+        its bound grown as if ``step`` (distance, turn) had been driven."""
+        p = self.params
+        keys, xy, meta = self._arrays()
+        if not keys:
+            return
+        r_old = np.hypot(xy[:, 0] - old[0], xy[:, 1] - old[1])
+        grow = p.reanchor_m + self._last_step_m + p.reanchor_rad * r_old
+        q = 0.45 * p.cell_m
+        offs = np.array([[0, 0], [q, q], [q, -q], [-q, q], [-q, -q]], np.float64)
+        moved: dict[tuple[int, int], tuple[float, float, float, float]] = {}
+        for i, k in enumerate(keys):
+            pts = xy[i] + offs
+            fwd, lat = self._local(old, pts[:, 0], pts[:, 1])
+            stamp = (*meta[i, :3], meta[i, 3] + grow[i])
+            for nk in self._keys(new, fwd, lat):
+                if nk not in moved or moved[nk][3] < stamp[3]:
+                    moved[nk] = stamp
+        if keep:
+            r_new = np.hypot(xy[:, 0] - new[0], xy[:, 1] - new[1])
+            drove = p.drift_per_m * step[0] + p.heading_error_per_rad * step[1] * r_new
+            for i, k in enumerate(keys):
+                stamp = (*meta[i, :3], meta[i, 3] + drove[i])
+                if k not in moved or moved[k][3] < stamp[3]:
+                    moved[k] = stamp
+        self._cells = {k: tuple(float(v) for v in st) for k, st in moved.items()}
 
     def _bounds(self, xy: np.ndarray, meta: np.ndarray, pose) -> np.ndarray:
         """Each cell's position error bound (m) at ``pose``."""
         p = self.params
         r = np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1])
-        return (p.margin_m + p.drift_per_m * (self.path_m - meta[:, 1])
+        return (p.margin_m + meta[:, 3] + p.drift_per_m * (self.path_m - meta[:, 1])
                 + p.heading_error_per_rad * (self.turned_rad - meta[:, 2]) * r)
 
     def _arrays(self) -> tuple[list, np.ndarray, np.ndarray]:
         keys = list(self._cells)
         if not keys:
-            return keys, np.zeros((0, 2)), np.zeros((0, 3))
+            return keys, np.zeros((0, 2)), np.zeros((0, 4))
         xy = (np.asarray(keys, np.float64) + 0.5) * self.params.cell_m
         meta = np.asarray([self._cells[k] for k in keys], np.float64)
         return keys, xy, meta
@@ -255,7 +311,7 @@ class HazardMemory:
                 self._cells.pop(k, None)
         if seen.hazard is None:
             return
-        stamp = (float(now), self.path_m, self.turned_rad)
+        stamp = (float(now), self.path_m, self.turned_rad, 0.0)
         if seen.points is not None:
             cells = self._cells_at(pose, seen.points)
         else:

@@ -342,7 +342,8 @@ class RobotLoop:
         status = self._status(seen.now)
         self._watch_failsafe(status, seen.now)
         healthy, reasons, odom = self._judge_health(status, seen)
-        getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now)  # memory veto
+        boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
+        getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now, boot)
         cmd, reason = self._decide(seen, status, healthy, reasons, odom)
         self._command(cmd, seen.now)
         return self._record(seen, healthy, cmd, reason, odom)

@@ -572,19 +572,20 @@ class PerceptionPipeline:
                                                      disp.shape[0] * disp.shape[1] / 256000))
 
     def remember(self, out: PerceptionOutput | None, odom: tuple[float, float, float] | None,
-                 now: float) -> PerceptionOutput | None:
+                 now: float, boot: int | None = None) -> PerceptionOutput | None:
         """The memory's part (:mod:`robot.hazard_memory`), on the odometry the loop has from
         the base's STATUS for this step (``(x, y, heading)``; None: no fresh STATUS, and the
-        decision stops anyway): follow the pose, lay ``out``'s sighting, and update ``out`` in
-        place (the loop's ``last_output`` is the same object): :data:`VETO_REMEMBERED` added
-        while remembered missing ground lies in the corridor within the stop distance, no slope
-        go while any lies within the blind zone's reach (``slope_go_held``). Returns ``out``;
+        decision stops anyway; ``boot``: that STATUS's boot id, so a reboot's restarted
+        odometry re-anchors the memory): follow the pose, lay ``out``'s sighting, and update
+        ``out`` in place (the loop's ``last_output`` is the same object): :data:`VETO_REMEMBERED`
+        added while remembered missing ground lies in the corridor within the stop distance, no
+        slope go while any lies within the blind zone's reach (``slope_go_held``). Returns ``out``;
         ``out`` None (no frame this step): the pose only."""
         if odom is None or out is None:
             if odom is not None:
-                self.memory.advance(odom, now)
+                self.memory.advance(odom, now, boot)
             return out
-        self.memory.advance(odom, now)
+        self.memory.advance(odom, now, boot)
         if out.sighting is not None:
             self.memory.observe(odom, now, out.sighting)
         out.remembered_m = ahead = self.memory.nearest_ahead(odom, now)

@@ -91,7 +91,7 @@ def test_floor_seen_where_a_cell_lies_erases_it_but_not_what_is_under_the_blind_
     assert mem.nearest_ahead(pose, 0.3) < 0.45
 
 
-def test_time_path_and_turns_forget_and_a_pose_jump_restarts():
+def test_time_path_and_turns_forget():
     def seen_once():
         mem = HazardMemory()
         mem.advance((0.0, 0.0, 0.0), 0.0)
@@ -120,14 +120,32 @@ def test_time_path_and_turns_forget_and_a_pose_jump_restarts():
         if len(mem) == 0:
             break
     assert len(mem) == 0 and 3.0 < mem.turned_rad < 2 * 2 * math.pi, mem.turned_rad
-    # odometry restarted (a reboot): the old cells are in another frame
-    mem = seen_once()
-    mem.advance((3.0, 1.0, 0.0), 0.1)
-    assert len(mem) == 0 and mem.restarts == 1
 
 
 def _wrap(a):
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _stopped_before_the_drop(boot=None):
+    """Driven at the drop along +x until its edge is 0.40 m ahead of the camera (under the
+    blind zone, where no frame shows it): ``(memory, pose, t)``."""
+    mem = HazardMemory()
+    x = EDGE_X - P.camera_ahead_m - 0.40
+    t, x_end = 0.0, 0.0
+    while x_end <= x + 1e-9:
+        pose = (x_end, 0.0, 0.0)
+        mem.advance(pose, t, boot)
+        mem.observe(pose, t, _frame_at(x_end))
+        x_end += 0.03
+        t += 0.1
+    pose = (x_end - 0.03, 0.0, 0.0)
+    assert mem.blocks(pose, t) and 0.3 < mem.nearest_ahead(pose, t) < 0.45
+    return mem, pose, t
+
+
+#: how much nearer a re-anchored drop may come: its bound's growth (the coast allowance, the
+#: last 0.03 m step, the heading allowance at up to 1 m) and one cell of re-binning
+GROWN = P.reanchor_m + 0.03 + P.reanchor_rad * 1.0 + P.cell_m
 
 
 def test_which_frames_are_remembered_and_which_floor_they_vouch_for():
@@ -169,3 +187,114 @@ def test_the_loop_stops_the_base_for_a_drop_remembered_on_its_odometry(approach,
         assert _step_until(loop, lambda: base.core.state != State.SEARCHING, 5.0)
         loop.pipeline.memory.reset()
         assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+
+
+def test_a_pose_jump_re_anchors_the_drop_and_keeps_it_where_odometry_had_it_too():
+    mem, pose, t = _stopped_before_the_drop()
+    ahead = mem.nearest_ahead(pose, t)
+    jumped = (pose[0] + 3.0, pose[1] + 1.0, 0.4)       # odometry jumps: the robot did not move
+    mem.advance(jumped, t + 0.1)
+    assert mem.restarts == 1
+    # the drop is still ahead of the robot, nearer by its grown bound, and vetoes
+    assert mem.blocks(jumped, t + 0.1)
+    assert ahead - GROWN < mem.nearest_ahead(jumped, t + 0.1) < ahead
+    # and where the odometry had it (the jump may have been real motion in a STATUS gap) it
+    # vetoes too: from the pose before the jump, facing it
+    assert mem.blocks(pose, t + 0.1)
+    # a frame from the new pose seeing its corridor clear beyond the blind zone leaves it
+    mem.observe(jumped, t + 0.2, Sighting(None, (BLIND + P.clear_margin_m, P.clear_within_m)))
+    assert mem.blocks(jumped, t + 0.2)
+    # turning in place away from it frees the way, as before the jump (a longer turn: the
+    # grown bound widens the corridor)
+    away = (jumped[0], jumped[1], jumped[2] + 1.5)
+    mem.advance((jumped[0], jumped[1], jumped[2] + 0.75), t + 0.3)
+    mem.advance(away, t + 0.4)
+    assert not mem.blocks(away, t + 0.4)
+
+
+def test_a_base_reboot_re_anchors_the_drop_on_the_restarted_odometry():
+    mem, pose, t = _stopped_before_the_drop(boot=7)
+    ahead = mem.nearest_ahead(pose, t)
+    assert pose[0] > 1.0                               # far from where the new boot starts
+    # the base reboots: its odometry restarts at (0, 0, 0), the robot has not moved
+    mem.advance((0.0, 0.0, 0.0), t + 1.0, boot=8)
+    assert mem.restarts == 1 and len(mem) > 0
+    assert mem.blocks((0.0, 0.0, 0.0), t + 1.0)
+    assert ahead - GROWN < mem.nearest_ahead((0.0, 0.0, 0.0), t + 1.0) < ahead
+    # the old frame's placement is gone: 0.2 m on from where the robot stood in the old
+    # frame, the drop's old cells would lie 0.22 m ahead (the carried ones are 1 m behind)
+    assert not mem.blocks((pose[0] + 0.2, 0.0, 0.0), t + 1.0)
+    # the same boot id again is no reboot: a normal step
+    mem.advance((0.01, 0.0, 0.0), t + 1.1, boot=8)
+    assert mem.restarts == 1 and mem.blocks((0.01, 0.0, 0.0), t + 1.1)
+    # a reboot at an odd heading: the drop is carried with the robot's frame, not the pose's
+    mem, pose, t = _stopped_before_the_drop(boot=1)
+    new = (0.3, -0.2, 2.0)
+    mem.advance(new, t + 1.0, boot=2)
+    assert mem.blocks(new, t + 1.0)
+    assert not mem.blocks((new[0], new[1], new[2] + 1.5), t + 1.0)
+
+
+def test_a_reboot_forgets_only_the_cells_it_cannot_place():
+    # two stretches seen from (0, 0, 0), one ahead (0.6 m from the odometry point) and one 1 m
+    # to the left of it; then 7.6 m driven back and forth (bound 0.03 + 0.076 m). Carried
+    # across a reboot a cell's bound grows by 0.05 + 0.05 x its distance: the near one's to
+    # ~0.19 m (still placed), the far one's past max_margin_m 0.2 m (no longer placed).
+    mem = HazardMemory()
+    mem.advance((0.0, 0.0, 0.0), 0.0, boot=1)
+    mem.observe((0.0, 0.0, 0.0), 0.0, Sighting((0.40, 0.45), None))
+    far = (0.0, 1.0, 0.0)
+    mem.observe(far, 0.0, Sighting((0.40, 0.45), None))
+    cells = len(mem)
+    for i in range(1, 77):                             # 0 -> -3.8 -> 0 m, backwards and back
+        mem.advance((-0.1 * (i if i <= 38 else 76 - i), 0.0, 0.0), 0.1 * i, boot=1)
+    here = (0.0, 0.0, 0.0)
+    mem.advance(here, 7.7, boot=1)                     # and stopped there (no coasting)
+    assert mem.path_m == pytest.approx(7.6) and len(mem) == cells
+    assert mem.blocks(here, 7.7) and mem.blocks(far, 7.7)
+    mem.advance((0.0, 0.0, 0.0), 7.8, boot=2)
+    assert mem.blocks(here, 7.8)                       # the near stretch is still placed
+    assert not mem.blocks(far, 7.8)                    # the far one is forgotten
+    assert 0 < len(mem) < cells
+
+
+@pytest.mark.parametrize("along", [0.3, 0.6])
+def test_a_base_reboot_does_not_make_the_loop_forget_a_drop_ahead(along, approach, classifier):
+    # The robot runs its pattern ``along`` m of leg 1, a drop is remembered ahead under its
+    # blind zone (the clear frames erase what they see beyond it), the loop stops; then the
+    # base power-cycles (new boot id, odometry restarts at (0, 0)). The loop re-arms and
+    # re-sends the pattern, whose first leg points straight at the drop: the memory,
+    # re-anchored on the new odometry, still vetoes, so the new boot never runs. Main's
+    # memory: after 0.6 m the restart was a jump (> 0.5 m) that cleared it; after 0.3 m it was
+    # taken for motion, the drop 0.3 m farther away than it is; the base drove on both times.
+    from firmware_link.protocol import MsgType, State
+    from firmware_link.simbase import BaseCore
+    from test_robot_failsafe import _searching_loop, _step_until
+
+    with _searching_loop(approach, classifier, rearm="healthy",
+                         rearm_after_s=0.5) as (loop, link, base, camera):
+        assert _step_until(loop, lambda: loop.records[-1].odom is not None
+                           and loop.records[-1].odom[0] > along, 30.0)
+        rec = loop.records[-1]
+        loop.pipeline.memory.observe(rec.odom, rec.t, Sighting((0.25, 0.6), None))
+        assert _step_until(loop, lambda: base.core.state == State.PAUSED, 5.0)
+        assert "remembered-negative" in loop.records[-1].why_not
+        with base.lock:  # power cycle: a new core, new boot id, no pattern, odometry at 0
+            base.core = BaseCore(now=base.clock())
+            base._write(base.core.boot_frames())
+            fresh = base.core
+        assert _step_until(loop, lambda: loop.failsafe_recoveries == 1, 10.0)
+        assert "rebooted" in loop.failsafe_events[-1].cause
+        assert _step_until(loop, lambda: fresh.executor is not None, 5.0)  # pattern re-sent
+        _step_until(loop, lambda: False, 4.0)   # the loop would GO after 2 good frames
+        after = [r for r in loop.records if r.t > loop.failsafe_events[-1].rearmed_t]
+        with base.lock:
+            x, y, _ = fresh.drivetrain.pose()
+            ran = any(t == MsgType.GO for _, t, _ in fresh.journal)
+        assert fresh.state != State.SEARCHING and not ran and math.hypot(x, y) < 0.01, (x, y)
+        assert after and all(r.command != "go" for r in after)
+        assert all("remembered-negative" in r.why_not for r in after if r.seq is not None)
+        assert loop.pipeline.memory.restarts == 1
+        # the memory is what holds it: forgotten, the new boot runs its pattern
+        loop.pipeline.memory.reset()
+        assert _step_until(loop, lambda: fresh.state == State.SEARCHING, 10.0)
