@@ -18,7 +18,10 @@ Forgetting is honest, by three rules:
 
 - **seen clear**: a frame that shows floor (no missing ground, no obstacle hiding it) over a
   stretch of its corridor that the camera sees (beyond its blind zone) erases the cells there;
-- **time**: a cell not seen again for ``keep_s`` is dropped;
+- **time**: a cell not seen again for ``keep_s`` of moving (driving or turning) is dropped;
+  time standing still does not count (a drop does not go away while the robot waits: a
+  FAILSAFE held for an operator's re-arm, a link cut, a stale camera, each longer than
+  ``keep_s``, would otherwise end in a GO towards what it stopped for);
 - **odometry error**: each cell's position error is bounded by ``margin_m`` + ``drift_per_m`` x
   the path driven since it was seen (measured: <= 1.1 cm per 1.5 m on slopes) +
   ``heading_error_per_rad`` x the heading turned since then x its distance from the robot
@@ -72,6 +75,9 @@ class MemoryParams:
     default_depth_m: float = 0.6
     max_depth_m: float = 1.0
     keep_s: float = 30.0
+    #: a step of the pose under this (m and rad) is standing still: its time does not age cells
+    still_m: float = 0.002
+    still_rad: float = 0.002
     margin_m: float = 0.03
     drift_per_m: float = 0.01
     heading_error_per_rad: float = 0.05
@@ -165,18 +171,22 @@ def _wrap(a: float) -> float:
 
 class HazardMemory:
     """Remembered missing ground in the odometry frame. Clocked and posed by the caller: poses
-    are ``(x_m, y_m, heading_rad)`` from odometry, ``now`` the loop's clock."""
+    are ``(x_m, y_m, heading_rad)`` from odometry, ``now`` the loop's clock; cells age on the
+    time of the :meth:`advance` steps that moved (``moving_s``), not on ``now`` alone."""
 
     def __init__(self, params: MemoryParams = MemoryParams()) -> None:
         self.params = params
         self.reset()
 
     def reset(self) -> None:
-        # cell (ix, iy) -> (time seen, path driven then, heading turned then, added error bound)
+        # cell (ix, iy) -> (moving time seen, path driven then, heading turned then, added bound)
         self._cells: dict[tuple[int, int], tuple[float, float, float, float]] = {}
         self._pose: tuple[float, float, float] | None = None
         self._boot: int | None = None
         self._last_step_m = 0.0
+        self._t: float | None = None
+        #: the memory's clock: time of the steps that moved (what ``keep_s`` is counted on)
+        self.moving_s = 0.0
         self.path_m = 0.0
         self.turned_rad = 0.0
         #: odometry restarts (reboots, jumps) the cells were re-anchored across
@@ -205,8 +215,11 @@ class HazardMemory:
                 self.path_m += step
                 self.turned_rad += turn
                 self._last_step_m = step
+                if (step >= p.still_m or turn >= p.still_rad) and self._t is not None:
+                    self.moving_s += max(0.0, now - self._t)
         self._pose = tuple(float(v) for v in pose)
-        self._expire(now)
+        self._t = float(now)
+        self._expire()
 
     def _reanchor(self, old, new, keep: bool, step: tuple[float, float]) -> None:
         """Carry every cell from where it lies relative to pose ``old`` to the same place
@@ -253,12 +266,13 @@ class HazardMemory:
         meta = np.asarray([self._cells[k] for k in keys], np.float64)
         return keys, xy, meta
 
-    def _expire(self, now: float) -> None:
+    def _expire(self) -> None:
         if not self._cells or self._pose is None:
             return
         p = self.params
         keys, xy, meta = self._arrays()
-        old = (now - meta[:, 0] > p.keep_s) | (self._bounds(xy, meta, self._pose) > p.max_margin_m)
+        old = ((self.moving_s - meta[:, 0] > p.keep_s)
+               | (self._bounds(xy, meta, self._pose) > p.max_margin_m))
         for i in np.flatnonzero(old):
             del self._cells[keys[i]]
 
@@ -311,7 +325,7 @@ class HazardMemory:
                 self._cells.pop(k, None)
         if seen.hazard is None:
             return
-        stamp = (float(now), self.path_m, self.turned_rad, 0.0)
+        stamp = (self.moving_s, self.path_m, self.turned_rad, 0.0)
         if seen.points is not None:
             cells = self._cells_at(pose, seen.points)
         else:
@@ -340,7 +354,7 @@ class HazardMemory:
         corridor's) widened by each cell's error bound and half size; ``inf`` if none. Cells
         behind the odometry point do not count (forward motion leaves them)."""
         p = self.params
-        self._expire(now)
+        self._expire()
         keys, xy, meta = self._arrays()
         if not keys:
             return math.inf

@@ -91,16 +91,34 @@ def test_floor_seen_where_a_cell_lies_erases_it_but_not_what_is_under_the_blind_
     assert mem.nearest_ahead(pose, 0.3) < 0.45
 
 
-def test_time_path_and_turns_forget():
+def test_moving_time_path_and_turns_forget_and_standing_still_does_not():
     def seen_once():
         mem = HazardMemory()
         mem.advance((0.0, 0.0, 0.0), 0.0)
         mem.observe((0.0, 0.0, 0.0), 0.0, Sighting((0.5, 0.8), None))
         return mem
 
+    # time ages a cell while the robot moves: creeping 1 cm back and forth every 0.1 s (0.1
+    # m/s, 3 m in keep_s: its bound grows 3 cm only), it is forgotten after keep_s
     mem = seen_once()
-    assert mem.blocks((0.0, 0.0, 0.0), P.keep_s - 0.1)
-    assert not mem.blocks((0.0, 0.0, 0.0), P.keep_s + 0.1) and len(mem) == 0
+    for i in range(1, round(P.keep_s * 10) + 2):
+        mem.advance((-0.01 * (i % 2), 0.0, 0.0), 0.1 * i)
+        if i == round(P.keep_s * 10) - 1:
+            assert mem.blocks((0.0, 0.0, 0.0), 0.1 * i)
+    assert not mem.blocks((0.0, 0.0, 0.0), 0.1 * i) and len(mem) == 0
+    # and turning in place counts as moving (0.01 rad per 0.1 s, back and forth)
+    mem = seen_once()
+    for i in range(1, round(P.keep_s * 10) + 2):
+        mem.advance((0.0, 0.0, 0.01 * (i % 2)), 0.1 * i)
+    assert len(mem) == 0 and mem.moving_s > P.keep_s
+    # standing still (a FAILSAFE held for the operator, a link cut, a stale camera) does not
+    # age it: ten minutes later it still vetoes
+    mem = seen_once()
+    for i in range(1, 6001):
+        mem.advance((0.0, 0.0, 0.0), 0.1 * i)
+    assert mem.blocks((0.0, 0.0, 0.0), 600.0) and mem.moving_s == 0.0
+    mem.advance((0.0, 0.0, 0.0), 1200.0)                 # nor a STATUS gap standing there
+    assert mem.blocks((0.0, 0.0, 0.0), 1200.0)
     # driven away and back (odometry drift grows with the path): forgotten after ~17 m
     mem = seen_once()
     for i in range(1, 81):
@@ -298,3 +316,49 @@ def test_a_base_reboot_does_not_make_the_loop_forget_a_drop_ahead(along, approac
         # the memory is what holds it: forgotten, the new boot runs its pattern
         loop.pipeline.memory.reset()
         assert _step_until(loop, lambda: fresh.state == State.SEARCHING, 10.0)
+
+
+def test_a_failsafe_held_longer_than_keep_s_does_not_forget_a_drop_ahead(approach, classifier):
+    # Stopped for a remembered drop, the host hangs past the deadman: the base latches
+    # FAILSAFE (odometry kept) and the loop re-arms it after rearm_after_s of healthy inputs,
+    # then would GO. The hold is made longer than the memory's keep_s (1.5 s here for the
+    # test's sake; 30 s in use: an operator's re-arm, a long link cut): time standing still
+    # does not age the drop, so nothing goes. (Aged on the loop's clock, it was forgotten and
+    # the base drove on.)
+    import dataclasses
+    import time
+
+    from firmware_link.protocol import MsgType, State
+    from test_robot_failsafe import _searching_loop, _step_until
+
+    deadman = 600
+    with _searching_loop(approach, classifier, deadman_ms=deadman, rearm="healthy",
+                         rearm_after_s=2.0) as (loop, link, base, camera):
+        mem = loop.pipeline.memory
+        mem.params = dataclasses.replace(mem.params, keep_s=1.5)
+        rec = loop.records[-1]
+        mem.observe(rec.odom, rec.t, Sighting((0.25, 0.6), None))
+        assert _step_until(loop, lambda: base.core.state == State.PAUSED, 5.0)
+        real = loop.pipeline.process
+        loop.pipeline.process = lambda *a, **k: (time.sleep((deadman + 300) / 1000),
+                                                 real(*a, **k))[1]
+        loop.step()  # hangs past the deadman
+        loop.pipeline.process = real
+        assert _step_until(loop, lambda: loop.failsafe_events and
+                           loop.failsafe_events[-1].rearmed_t is not None, 10.0)
+        assert "deadman" in loop.failsafe_events[-1].cause
+        with base.lock:
+            x0, y0, _ = base.core.drivetrain.pose()
+            sent = len(base.core.journal)
+        _step_until(loop, lambda: False, 3.0)   # the loop would GO after 2 good frames
+        ev = loop.failsafe_events[-1]
+        with base.lock:
+            x, y, _ = base.core.drivetrain.pose()
+            ran = any(t == MsgType.GO for _, t, _ in list(base.core.journal)[sent:])
+        assert loop.records[-1].t - ev.t > 2 * mem.params.keep_s   # held longer than keep_s
+        assert base.core.state != State.SEARCHING and not ran
+        assert math.hypot(x - x0, y - y0) < 0.01 and len(mem) > 0
+        after = [r for r in loop.records if r.t > ev.rearmed_t and r.seq is not None]
+        assert after and all("remembered-negative" in r.why_not for r in after)
+        mem.reset()   # the memory is what holds it: forgotten, the base runs its pattern
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
