@@ -35,8 +35,10 @@ the motors stop at a reset, and the host re-arms and sends GO only after it has 
 boot's STATUS. Forgetting then is the dangerous direction (a robot stopped with a drop's edge
 under its blind zone would be sent into it), so the cells are **re-anchored**: each is carried
 from where it lay relative to the last trusted pose to the same place relative to the new pose,
-its error bound grown by ``reanchor_m`` + the last step's motion (what the robot may have
-coasted since the last STATUS) + ``reanchor_rad`` x its distance. After a jump on the same boot
+its error bound grown by ``reanchor_m`` + the last measured speed x the time since the last
+trusted pose, at most ``coast_s`` (what the robot may have driven before its motors stopped:
+the deadman stops them within ``deadman_ms``, 0.4 s by default) + ``reanchor_rad`` x its
+distance. After a jump on the same boot
 the cells also stay where the odometry had them (the jump may have been real motion during a
 STATUS gap): both placements veto. Only a cell whose grown bound passes ``max_margin_m`` (it
 cannot be placed) is forgotten.
@@ -86,10 +88,11 @@ class MemoryParams:
     #: the cells are re-anchored (and kept where they were)
     jump_m: float = 0.5
     jump_rad: float = 1.0
-    #: a re-anchored cell's error bound grows by this + the last step's motion (m) + this (rad)
-    #: x its distance from the robot
+    #: a re-anchored cell's error bound grows by this (m) + the last speed x the time since the
+    #: last trusted pose (at most ``coast_s``) + this (rad) x its distance from the robot
     reanchor_m: float = 0.05
     reanchor_rad: float = 0.05
+    coast_s: float = 1.0
     #: a frame's missing ground is remembered when it vetoed, or when it is sure (a drop edge,
     #: or measured against a fitted floor) and nearer than this: a ledge's edge comes nearer
     #: frame by frame (0.96 -> 0.49 m), while the occlusion behind a crest seen from its
@@ -183,7 +186,7 @@ class HazardMemory:
         self._cells: dict[tuple[int, int], tuple[float, float, float, float]] = {}
         self._pose: tuple[float, float, float] | None = None
         self._boot: int | None = None
-        self._last_step_m = 0.0
+        self._speed = 0.0  # m/s over the last step that was not a jump
         self._t: float | None = None
         #: the memory's clock: time of the steps that moved (what ``keep_s`` is counted on)
         self.moving_s = 0.0
@@ -208,30 +211,33 @@ class HazardMemory:
         if self._pose is not None:
             step = math.hypot(pose[0] - self._pose[0], pose[1] - self._pose[1])
             turn = abs(_wrap(pose[2] - self._pose[2]))
+            dt = max(0.0, now - self._t)
             if rebooted or step > p.jump_m or turn > p.jump_rad:
-                self._reanchor(self._pose, pose, keep=not rebooted, step=(step, turn))
+                self._reanchor(self._pose, pose, keep=not rebooted, step=(step, turn),
+                               coast=self._speed * min(dt, p.coast_s))
                 self.restarts += 1
             else:
                 self.path_m += step
                 self.turned_rad += turn
-                self._last_step_m = step
-                if (step >= p.still_m or turn >= p.still_rad) and self._t is not None:
-                    self.moving_s += max(0.0, now - self._t)
+                self._speed = step / dt if dt > 0 else self._speed
+                if step >= p.still_m or turn >= p.still_rad:
+                    self.moving_s += dt
         self._pose = tuple(float(v) for v in pose)
         self._t = float(now)
         self._expire()
 
-    def _reanchor(self, old, new, keep: bool, step: tuple[float, float]) -> None:
+    def _reanchor(self, old, new, keep: bool, step: tuple[float, float], coast: float) -> None:
         """Carry every cell from where it lies relative to pose ``old`` to the same place
         relative to ``new`` (each cell's square sampled at its centre and near its corners),
-        its bound grown by the re-anchor's error; with ``keep``, also leave it where it was,
-        its bound grown as if ``step`` (distance, turn) had been driven."""
+        its bound grown by the re-anchor's error (``coast``: m the robot may have driven since
+        ``old``); with ``keep``, also leave it where it was, its bound grown as if ``step``
+        (distance, turn) had been driven."""
         p = self.params
         keys, xy, meta = self._arrays()
         if not keys:
             return
         r_old = np.hypot(xy[:, 0] - old[0], xy[:, 1] - old[1])
-        grow = p.reanchor_m + self._last_step_m + p.reanchor_rad * r_old
+        grow = p.reanchor_m + coast + p.reanchor_rad * r_old
         q = 0.45 * p.cell_m
         offs = np.array([[0, 0], [q, q], [q, -q], [-q, q], [-q, -q]], np.float64)
         moved: dict[tuple[int, int], tuple[float, float, float, float]] = {}

@@ -157,13 +157,14 @@ def _stopped_before_the_drop(boot=None):
         x_end += 0.03
         t += 0.1
     pose = (x_end - 0.03, 0.0, 0.0)
+    mem.advance(pose, t, boot)                          # and stopped there
     assert mem.blocks(pose, t) and 0.3 < mem.nearest_ahead(pose, t) < 0.45
     return mem, pose, t
 
 
 #: how much nearer a re-anchored drop may come: its bound's growth (the coast allowance, the
-#: last 0.03 m step, the heading allowance at up to 1 m) and one cell of re-binning
-GROWN = P.reanchor_m + 0.03 + P.reanchor_rad * 1.0 + P.cell_m
+#: heading allowance at up to 1 m; stopped, so nothing for the speed) and one cell of re-binning
+GROWN = P.reanchor_m + P.reanchor_rad * 1.0 + P.cell_m
 
 
 def test_which_frames_are_remembered_and_which_floor_they_vouch_for():
@@ -251,6 +252,30 @@ def test_a_base_reboot_re_anchors_the_drop_on_the_restarted_odometry():
     mem.advance(new, t + 1.0, boot=2)
     assert mem.blocks(new, t + 1.0)
     assert not mem.blocks((new[0], new[1], new[2] + 1.5), t + 1.0)
+
+
+def test_a_reboot_while_driving_grows_the_bound_by_what_the_robot_may_have_driven():
+    # driving at the drop at 0.3 m/s, edge 0.6 m ahead (seen, not yet vetoing)
+    def driving(boot):
+        mem = HazardMemory()
+        for i in range(41):
+            pose = (0.03 * i, 0.0, 0.0)
+            mem.advance(pose, 0.1 * i, boot)
+            mem.observe(pose, 0.1 * i, _frame_at(pose[0]))
+        assert len(mem) > 0 and not mem.blocks(pose, 4.0)
+        return mem, pose, 4.0
+
+    mem, pose, t = driving(1)
+    ahead = mem.nearest_ahead(pose, t)
+    # the base reboots right after its last STATUS: the 0.1 s since allow 0.03 m more
+    mem.advance((0.0, 0.0, 0.0), t + 0.1, boot=2)
+    assert len(mem) > 0
+    got = mem.nearest_ahead((0.0, 0.0, 0.0), t + 0.1)
+    assert ahead - GROWN - 0.03 < got < ahead - 0.03 - P.reanchor_m + P.cell_m / 2
+    # a whole second of silence before the new boot: 0.3 m more, it cannot be placed
+    mem, pose, t = driving(1)
+    mem.advance((0.0, 0.0, 0.0), t + 1.0, boot=2)
+    assert len(mem) == 0 and mem.restarts == 1
 
 
 def test_a_reboot_forgets_only_the_cells_it_cannot_place():
