@@ -38,10 +38,11 @@ from where it lay relative to the last trusted pose to the same place relative t
 its error bound grown by ``reanchor_m`` + the last measured speed x the time since the last
 trusted pose, at most ``coast_s`` (what the robot may have driven before its motors stopped:
 the deadman stops them within ``deadman_ms``, 0.4 s by default) + ``reanchor_rad`` x its
-distance. After a jump on the same boot
-the cells also stay where the odometry had them (the jump may have been real motion during a
-STATUS gap): both placements veto. Only a cell whose grown bound passes ``max_margin_m`` (it
-cannot be placed) is forgotten.
+distance. After a jump on the same boot the cells also stay where the odometry had them (the
+jump may have been real motion during a STATUS gap): both placements veto. Only a cell whose
+grown bound passes ``max_margin_m`` (it cannot be placed) is forgotten. A FAILSAFE without a
+reboot keeps the odometry (the base does not reset it on ARM): nothing to re-anchor, and the
+time it is held does not age the cells (above).
 
 Distances of a :class:`Sighting` are along the ground from the point below the camera, as the
 vetoes measure them (``negative_clear_m``); the camera's point is ``camera_ahead_m`` ahead of
