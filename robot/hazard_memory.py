@@ -37,8 +37,8 @@ under its blind zone would be sent into it), so the cells are **re-anchored**: e
 from where it lay relative to the last trusted pose to the same place relative to the new pose,
 its error bound grown by ``reanchor_m`` + the last measured speed x the time since the last
 trusted pose, at most ``coast_s`` (what the robot may have driven before its motors stopped:
-the deadman stops them within ``deadman_ms``, 0.4 s by default) + ``reanchor_rad`` x its
-distance. After a jump on the same boot the cells also stay where the odometry had them (the
+the deadman stops them within ``deadman_ms``, 0.4 s by default) + (``reanchor_rad`` + the last
+turn rate x that time) x its distance. After a jump on the same boot the cells also stay where the odometry had them (the
 jump may have been real motion during a STATUS gap): both placements veto. Only a cell whose
 grown bound passes ``max_margin_m`` (it cannot be placed) is forgotten. A FAILSAFE without a
 reboot keeps the odometry (the base does not reset it on ARM): nothing to re-anchor, and the
@@ -90,7 +90,8 @@ class MemoryParams:
     jump_m: float = 0.5
     jump_rad: float = 1.0
     #: a re-anchored cell's error bound grows by this (m) + the last speed x the time since the
-    #: last trusted pose (at most ``coast_s``) + this (rad) x its distance from the robot
+    #: last trusted pose (at most ``coast_s``) + (this (rad) + the last turn rate x that time)
+    #: x its distance from the robot
     reanchor_m: float = 0.05
     reanchor_rad: float = 0.05
     coast_s: float = 1.0
@@ -187,7 +188,7 @@ class HazardMemory:
         self._cells: dict[tuple[int, int], tuple[float, float, float, float]] = {}
         self._pose: tuple[float, float, float] | None = None
         self._boot: int | None = None
-        self._speed = 0.0  # m/s over the last step that was not a jump
+        self._speed = self._turn_rate = 0.0  # m/s and rad/s over the last step not a jump
         self._t: float | None = None
         #: the memory's clock: time of the steps that moved (what ``keep_s`` is counted on)
         self.moving_s = 0.0
@@ -214,31 +215,34 @@ class HazardMemory:
             turn = abs(_wrap(pose[2] - self._pose[2]))
             dt = max(0.0, now - self._t)
             if rebooted or step > p.jump_m or turn > p.jump_rad:
+                coast = min(dt, p.coast_s)
                 self._reanchor(self._pose, pose, keep=not rebooted, step=(step, turn),
-                               coast=self._speed * min(dt, p.coast_s))
+                               coast=(self._speed * coast, self._turn_rate * coast))
                 self.restarts += 1
             else:
                 self.path_m += step
                 self.turned_rad += turn
-                self._speed = step / dt if dt > 0 else self._speed
+                if dt > 0:
+                    self._speed, self._turn_rate = step / dt, turn / dt
                 if step >= p.still_m or turn >= p.still_rad:
                     self.moving_s += dt
         self._pose = tuple(float(v) for v in pose)
         self._t = float(now)
         self._expire()
 
-    def _reanchor(self, old, new, keep: bool, step: tuple[float, float], coast: float) -> None:
+    def _reanchor(self, old, new, keep: bool, step: tuple[float, float],
+                  coast: tuple[float, float]) -> None:
         """Carry every cell from where it lies relative to pose ``old`` to the same place
         relative to ``new`` (each cell's square sampled at its centre and near its corners),
-        its bound grown by the re-anchor's error (``coast``: m the robot may have driven since
-        ``old``); with ``keep``, also leave it where it was, its bound grown as if ``step``
+        its bound grown by the re-anchor's error (``coast``: m and rad the robot may have
+        driven and turned since ``old``); with ``keep``, also leave it where it was, its bound grown as if ``step``
         (distance, turn) had been driven."""
         p = self.params
         keys, xy, meta = self._arrays()
         if not keys:
             return
         r_old = np.hypot(xy[:, 0] - old[0], xy[:, 1] - old[1])
-        grow = p.reanchor_m + coast + p.reanchor_rad * r_old
+        grow = p.reanchor_m + coast[0] + (p.reanchor_rad + coast[1]) * r_old
         q = 0.45 * p.cell_m
         offs = np.array([[0, 0], [q, q], [q, -q], [-q, q], [-q, -q]], np.float64)
         moved: dict[tuple[int, int], tuple[float, float, float, float]] = {}

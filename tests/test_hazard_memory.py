@@ -278,6 +278,26 @@ def test_a_reboot_while_driving_grows_the_bound_by_what_the_robot_may_have_drive
     assert len(mem) == 0 and mem.restarts == 1
 
 
+def test_a_reboot_while_turning_grows_the_bound_by_what_the_robot_may_have_turned():
+    # stopped with the edge 0.40 m ahead, turning in place at 0.6 rad/s (0.06 rad a frame)
+    def turning(boot):
+        mem, pose, t = _stopped_before_the_drop(boot)
+        for i in range(1, 4):
+            t += 0.1
+            mem.advance((pose[0], 0.0, 0.06 * i), t, boot)
+        return mem, (pose[0], 0.0, 0.18), t
+
+    mem, pose, t = turning(1)
+    assert mem.blocks(pose, t)
+    # 0.1 s of silence: 0.06 rad more (x ~0.7 m: 4 cm) on top of the coast allowance; placed
+    mem.advance((0.0, 0.0, 0.0), t + 0.1, boot=2)
+    assert len(mem) > 0 and mem.blocks((0.0, 0.0, 0.0), t + 0.1)
+    # a whole second: 0.6 rad more (x ~0.7 m: 0.4 m), it cannot be placed
+    mem, pose, t = turning(1)
+    mem.advance((0.0, 0.0, 0.0), t + 1.0, boot=2)
+    assert len(mem) == 0
+
+
 def test_a_reboot_forgets_only_the_cells_it_cannot_place():
     # two stretches seen from (0, 0, 0), one ahead (0.6 m from the odometry point) and one 1 m
     # to the left of it; then 7.6 m driven back and forth (bound 0.03 + 0.076 m). Carried
