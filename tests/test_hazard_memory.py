@@ -376,7 +376,7 @@ def test_a_failsafe_held_longer_than_keep_s_does_not_forget_a_drop_ahead(approac
     from firmware_link.protocol import MsgType, State
     from test_robot_failsafe import _searching_loop, _step_until
 
-    deadman = 600
+    deadman = 1000   # test_robot_failsafe.DEADMAN_MS: a live loop keeps it fed under load
     with _searching_loop(approach, classifier, deadman_ms=deadman, rearm="healthy",
                          rearm_after_s=2.0) as (loop, link, base, camera):
         mem = loop.pipeline.memory
@@ -391,12 +391,12 @@ def test_a_failsafe_held_longer_than_keep_s_does_not_forget_a_drop_ahead(approac
         loop.pipeline.process = real
         assert _step_until(loop, lambda: loop.failsafe_events and
                            loop.failsafe_events[-1].rearmed_t is not None, 10.0)
-        assert "deadman" in loop.failsafe_events[-1].cause
+        ev = loop.failsafe_events[-1]
+        assert "deadman" in ev.cause
         with base.lock:
             x0, y0, _ = base.core.drivetrain.pose()
             sent = len(base.core.journal)
         _step_until(loop, lambda: False, 3.0)   # the loop would GO after 2 good frames
-        ev = loop.failsafe_events[-1]
         with base.lock:
             x, y, _ = base.core.drivetrain.pose()
             ran = any(t == MsgType.GO for _, t, _ in list(base.core.journal)[sent:])
