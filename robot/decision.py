@@ -6,6 +6,16 @@ One bad frame stops at once; ``resume_frames`` good frames in a
 row are needed to go again. When the way stays blocked for ``blocked_timeout_s`` the decider asks
 for a detour: turn toward the freest heading, drive a short way while it stays clear, then hand
 the pattern back to the base.
+
+A hole or drop whose footprint the loop measured (``Inputs.negative_extent``: near and far
+edge, how far it reaches to each side) gets a *planned* detour instead: out to the narrower side
+by what it measured plus the robot's turning radius, diagonally so that the pattern before the
+hole is driven, parallel past its far edge (never past the leg's end), square back onto the leg
+just behind it. Every step still needs a fresh verdict and odometry; the camera checks each
+heading before the robot drives it. A turn in place during a detour sweeps the body's corners
+through a disc of ``sweep_radius_m``: the planned detour keeps that disc off the measured hole,
+and no detour goes further than ``max_offset_m`` from the leg's line (chained turns once took the
+robot 2.4 m off the pattern into a curb it had never looked at): it STOPs instead.
 """
 
 from __future__ import annotations
@@ -13,6 +23,8 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
+
+from .sweep import SweepMemory
 
 
 class Mode(enum.Enum):
@@ -54,6 +66,20 @@ class DecisionParams:
     pass_clearance_m: float = 0.1
     pass_step_m: float = 0.25
     rejoin_tolerance_m: float = 0.03
+    # The planned detour around a measured hole (see the module docstring). The measure
+    # places the far edge and the sides short of the real ones by up to ~0.15 m (the top of a
+    # hole's walls reads as floor within the tolerance): ``extent_margin_m`` makes up for it.
+    sweep_radius_m: float = 0.26       # half the body's diagonal: what a turn in place sweeps
+    sweep_clearance_m: float = 0.06
+    extent_margin_m: float = 0.15      # on the far edge (measured 0.11-0.16 m short)
+    side_margin_m: float = 0.1         # on the sides (measured 0.05-0.08 m short)
+    body_front_m: float = 0.2          # the body ahead of the odometry point
+    max_offset_m: float = 1.1          # farthest from the leg's line a planned detour goes
+    leg_end_margin_m: float = 0.02     # a pass ends this much before the leg's end at most
+    out_step_m: float = 0.25           # still in the way beside it: out this much further
+    out_stop_m: float = 0.6            # ... unless something stands in the corridor this near
+    open_extra_m: float = 0.2          # a side cut off by the view: assumed this much wider
+    side_tie_m: float = 0.15           # sides this close in reach: go round the outside
 
 
 @dataclass(frozen=True)
@@ -72,6 +98,11 @@ class Inputs:
     odometry_heading: float | None = None  # rad; None: no fresh STATUS
     pattern_done: bool = False
     reason: str = ""
+    # A hole or drop ahead measured this frame (``near_m``, ``far_m``, ``left_m``, ``right_m``:
+    # metres from the point below the camera; sides inf when open), or None.
+    negative_extent: object | None = None
+    leg_remaining_m: float | None = None   # from the base's STATUS: the current leg's rest
+    inside_side: float | None = None  # the pattern's next turn: +1 left, -1 right (its legs)
 
 
 @dataclass(frozen=True)
@@ -104,6 +135,12 @@ class StopGoDecider:
         self.pass_until: float | None = None    # along the leg from the origin: pass ends
         self._last_t: float | None = None
         self.held_detour: Mode | None = None   # a detour stopped by bad inputs, to resume
+        self.out_distance = self.params.bypass_distance_m  # how far this detour drives out
+        self.leg_end: float | None = None       # along the leg from the origin: the leg ends
+        self.planned = False                    # this detour is planned on a measured hole
+        self.planned_detours = 0
+        self.sweep = SweepMemory()
+        self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
         self.detours = 0
 
@@ -132,6 +169,7 @@ class StopGoDecider:
                 self.held_detour = self.mode
             reason = (inp.reason or "unhealthy input") if not inp.healthy else "no fresh odometry"
             return self._stop(inp, reason)
+        self.sweep.add(inp.odometry_xy[0], inp.odometry_xy[1], inp.odometry_heading, inp.obstacle_m)
         if self.held_detour is not None and self.mode is Mode.STOPPED:
             self.mode, self.held_detour = self.held_detour, None
             self._last_t = inp.now
@@ -144,8 +182,12 @@ class StopGoDecider:
             if self.blocked_since is None or self.mode is not Mode.STOPPED:
                 self.blocked_since = inp.now
             cmd = self._stop(inp, inp.reason or "obstacle ahead")
-            if inp.now - self.blocked_since >= p.blocked_timeout_s and inp.best_heading_rad is not None:
-                return self._start_turn(inp)
+            if inp.now - self.blocked_since >= p.blocked_timeout_s:
+                plan = self._plan(inp) if self.path_heading is None else None
+                if plan is not None:
+                    return self._start_planned(inp, *plan)
+                if inp.best_heading_rad is not None:
+                    return self._start_turn(inp)
             return cmd
 
         self.blocked_since = None
@@ -157,24 +199,77 @@ class StopGoDecider:
             return Command("go", reason="clear")
         return Command("stop", reason=f"clear {self.good_streak}/{p.resume_frames}")
 
-    def _start_turn(self, inp: Inputs) -> Command:
+    def _plan(self, inp: Inputs) -> tuple[float, float, float, float] | None:
+        """``(side, offset, angle, pass_until)`` of a planned detour around the measured hole
+        (leg frame from here: along, + = left), or None when nothing usable was measured (no
+        extent, both sides open, or wider than ``max_offset_m`` allows)."""
+        ext, p = inp.negative_extent, self.params
+        if ext is None or not all(math.isfinite(getattr(ext, k, math.nan)) for k in ("near_m", "far_m")):
+            return None
+        # A side the view cut off reaches at least as far as seen: assume ``open_extra_m``
+        # more; the pass looks along the leg and goes out further if that was too little.
+        left = float(ext.left_m) + (p.open_extra_m if getattr(ext, "open_left", False) else 0.0)
+        right = float(ext.right_m) + (p.open_extra_m if getattr(ext, "open_right", False) else 0.0)
+        # The narrower side; about as wide both ways, the outside of the pattern (its other
+        # legs, and what lies on them, are inside).
+        if abs(left - right) < p.side_tie_m and inp.inside_side:
+            side = -1.0 if inp.inside_side > 0 else 1.0
+        else:
+            side = 1.0 if left <= right else -1.0
+        reach = left if side > 0 else right
+        offset = reach + p.side_margin_m + p.sweep_radius_m + p.sweep_clearance_m
+        if not math.isfinite(offset) or offset > p.max_offset_m + 1e-9:
+            return None
+        near_x = p.camera_ahead_m + float(ext.near_m)
+        room = near_x - p.body_front_m - p.sweep_clearance_m
+        angle = math.pi / 2 if room <= 0 else min(max(math.atan2(offset, room), p.min_turn_rad),
+                                                  math.pi / 2)
+        far_x = p.camera_ahead_m + float(ext.far_m) + p.extent_margin_m
+        return side, offset, angle, far_x + p.sweep_radius_m + p.sweep_clearance_m
+
+    def _start_planned(self, inp: Inputs, side: float, offset: float, angle: float,
+                       pass_until: float) -> Command:
+        self._start_turn(inp, side * angle)
+        self.planned = True
+        self.planned_detours += 1
+        self.out_distance = offset / math.sin(angle)
+        self.pass_until = pass_until if self.leg_end is None else \
+            min(pass_until, self.leg_end - self.params.leg_end_margin_m)
+        return self._turn_cmd("planned detour: out beside the hole")
+
+    def _start_turn(self, inp: Inputs, target: float | None = None) -> Command:
         self.mode = Mode.TURNING
         self.detours += 1
         self.turn_started = inp.now
-        best = float(inp.best_heading_rad)
-        sign = 1.0 if best >= 0 else -1.0
-        self.turn_target = sign * min(max(abs(best), self.params.min_turn_rad), math.pi / 2)
+        if target is None:
+            best = float(inp.best_heading_rad)
+            sign = 1.0 if best >= 0 else -1.0
+            target = sign * min(max(abs(best), self.params.min_turn_rad), math.pi / 2)
+        self.turn_target = target
         self.out_angle = self.turn_target
         self._merging = False
         self.turned = 0.0
         self.turn_from = inp.odometry_heading
+        self.out_distance = self.params.bypass_distance_m
         if self.path_heading is None:
+            self.planned = False
             self.path_heading = inp.odometry_heading
             self.detour_origin = inp.odometry_xy
             p, ob = self.params, inp.obstacle_m
+            rest = inp.leg_remaining_m
+            self.leg_end = float(rest) if rest is not None and math.isfinite(rest) else None
             self.pass_until = (p.camera_ahead_m + ob + p.assumed_depth_m + p.body_rear_m
                                + p.pass_clearance_m) if ob is not None and math.isfinite(ob) else None
+            if self.pass_until is not None and self.leg_end is not None:
+                self.pass_until = min(self.pass_until, self.leg_end - p.leg_end_margin_m)
+        self._note_turn(inp)
         return self._turn_cmd("turn toward freest heading")
+
+    def _note_turn(self, inp: Inputs) -> None:
+        """A turn in place begins: how much of its sweep the robot has not looked at."""
+        n = self.sweep.unseen(inp.odometry_xy[0], inp.odometry_xy[1], inp.odometry_heading,
+                              self.turn_target)
+        self.turn_checks.append((self.turn_target, n))
 
     def _turn_cmd(self, reason: str) -> Command:
         sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0
@@ -224,9 +319,46 @@ class StopGoDecider:
         pass on a step further before looking again."""
         if self.pass_until is not None:
             frame = self._leg_frame(inp)
-            self.pass_until = max(self.pass_until, frame[0] if frame else 0.0) + self.params.pass_step_m
+            here = max(self.pass_until, frame[0] if frame else 0.0)
+            if self.leg_end is not None:
+                end = self.leg_end - self.params.leg_end_margin_m
+                if here >= end - 1e-6:
+                    # No way back onto this leg before its end: never rejoin beyond it (the
+                    # base would skip to the next leg, diagonally across what is in the way).
+                    return self._give_up(inp, "detour: no way back onto the leg before its end")
+                self.pass_until = min(here + self.params.pass_step_m, end)
+            else:
+                self.pass_until = here + self.params.pass_step_m
         self._merging = False
         return self._turn_to(inp, self.path_heading, Mode.RETURNING, "pass on, still in the way")
+
+    def _thing_ahead(self, inp: Inputs) -> bool:
+        """Something standing in the corridor within the stop distance (not a hole): going
+        out further toward it is no way round."""
+        ob = inp.obstacle_m
+        return ob is not None and math.isfinite(ob) and ob < self.params.out_stop_m
+
+    def _give_up(self, inp: Inputs, reason: str) -> Command:
+        """STOP where it stands. The leg it left is kept (its heading, origin and end), so a
+        detour started from here later still finds its way back onto it."""
+        self.held_detour = None
+        self._merging = self.planned = False
+        self.blocked_since = inp.now
+        return self._stop(inp, reason)
+
+    def _out_further(self, inp: Inputs) -> Command:
+        """Facing the leg's direction beside the hole and it is still in the way: square out
+        ``out_step_m`` further, never beyond ``max_offset_m`` from the leg's line."""
+        frame = self._leg_frame(inp)
+        side = self._out_side()
+        if frame is None or side * frame[1] + self.params.out_step_m > self.params.max_offset_m:
+            return self._give_up(inp, "detour: still in the way at the widest offset")
+        cmd = self._turn_to(inp, self.path_heading + side * math.pi / 2, Mode.TURNING,
+                            "out further beside the hole")
+        self.turn_started = inp.now
+        self.out_angle = side * math.pi / 2
+        self.out_distance = self.params.out_step_m
+        return cmd
 
     def _rejoin(self) -> Command:
         self.held_detour = None
@@ -234,7 +366,9 @@ class StopGoDecider:
         self.path_heading = None
         self.detour_origin = None
         self.pass_until = None
+        self.leg_end = None
         self._merging = False
+        self.planned = False
         return Command("go", reason="rejoin pattern")
 
     def _detour(self, inp: Inputs, dt: float) -> Command:
@@ -244,6 +378,11 @@ class StopGoDecider:
         if self.mode is Mode.TURNING:
             self._turn_progress(inp, dt)
             facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
+            if self.planned and facing and not inp.traversable:
+                # The heading the plan needs is not clear: wait for it, never turn on past it.
+                if inp.now - (self.turn_started or inp.now) > p.max_turn_s:
+                    return self._give_up(inp, "planned detour: the way out is not clear")
+                return Command("drive", 0.0, 0.0, reason="planned detour: looking")
             if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
                 self.mode = Mode.BYPASSING
                 self.bypass_start = inp.odometry_xy
@@ -260,6 +399,10 @@ class StopGoDecider:
                 if not inp.traversable and self.mode is Mode.MERGING and \
                         self.path_heading is not None:
                     return self._pass_on(inp)
+                if not inp.traversable and self.planned and self.mode is Mode.RETURNING:
+                    if self._thing_ahead(inp):
+                        return self._give_up(inp, "planned detour: an obstacle beside the hole")
+                    return self._out_further(inp)
                 if not inp.traversable:
                     # Still in the way: go out further.
                     self.blocked_since = inp.now
@@ -273,6 +416,12 @@ class StopGoDecider:
         # BYPASSING or PASSING: straight ahead while clear
         if not inp.traversable and self._merging and self.path_heading is not None:
             return self._pass_on(inp)
+        if not inp.traversable and self.planned and self.mode is Mode.PASSING and \
+                not self._thing_ahead(inp):
+            return self._out_further(inp)   # the hole reaches further out than measured
+        if not inp.traversable and self.planned:
+            # Planned on what was measured, and now something is in the way: stop here.
+            return self._give_up(inp, "blocked during a planned detour")
         if not inp.traversable:
             self.blocked_since = inp.now
             return self._start_turn(inp) if inp.best_heading_rad is not None else \
@@ -282,7 +431,7 @@ class StopGoDecider:
                 if not self._on_leg_line(inp):
                     return Command("drive", p.bypass_speed_mps, 0.0, reason="rejoin the leg")
                 return self._rejoin()   # back on the leg's line: the base takes over
-            if self._travelled(inp) < p.bypass_distance_m:
+            if self._travelled(inp) < self.out_distance:
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
             if self.path_heading is None or inp.odometry_heading is None:
                 return self._rejoin()   # no heading to find the leg by
@@ -300,4 +449,5 @@ class StopGoDecider:
         self.turn_from = inp.odometry_heading
         self.turned = 0.0
         self.turn_target = _wrap(heading - inp.odometry_heading)
+        self._note_turn(inp)
         return self._turn_cmd(reason)

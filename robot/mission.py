@@ -82,3 +82,35 @@ def coverage(pattern_points: np.ndarray, path: np.ndarray, radius_m: float = 0.3
         d2 = ((samples[:, None, :] - chunk[None, :, :]) ** 2).sum(axis=2)
         covered |= (d2 <= radius_m ** 2).any(axis=1)
     return Coverage(float(covered.mean()), total, polyline_length(path), radius_m)
+
+
+def leg_remaining_m(status, pattern: SearchPattern | None) -> float | None:
+    """What is left of the leg the base drives (metres), from its STATUS (``leg``,
+    ``along_mm``) and the pattern it was given; None when either is unknown."""
+    legs = _leg(status, pattern)
+    if legs is None:
+        return None
+    pts, leg = legs
+    (ax, ay), (bx, by) = pts[leg], pts[leg + 1]
+    return float(np.hypot(bx - ax, by - ay)) - int(getattr(status, "along_mm", 0)) / 1000.0
+
+
+def inside_side(status, pattern: SearchPattern | None) -> float | None:
+    """Which side of the current leg the pattern turns to at its end: +1 left, -1 right (the
+    side its other legs lie on); None for the last leg or when unknown."""
+    legs = _leg(status, pattern)
+    if legs is None or legs[1] + 2 >= len(legs[0]):
+        return None
+    pts, leg = legs
+    a, b, c = (np.asarray(pts[i], float) for i in (leg, leg + 1, leg + 2))
+    u, w = b - a, c - b
+    cross = float(u[0] * w[1] - u[1] * w[0])
+    return None if abs(cross) < 1e-9 else (1.0 if cross > 0 else -1.0)
+
+
+def _leg(status, pattern: SearchPattern | None):
+    if status is None or pattern is None:
+        return None
+    pts = waypoints(pattern)
+    leg = int(getattr(status, "leg", -1))
+    return (pts, leg) if 0 <= leg < len(pts) - 1 else None

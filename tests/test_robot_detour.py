@@ -1,0 +1,274 @@
+"""The planned detour around a measured hole, the leg's end, the turn sweep memory, the hole's
+measured extent, and the decider on the outdoor worlds' geometry (kinematic, seconds)."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from robot.decision import DecisionParams, Inputs, Mode, StopGoDecider
+from robot.sim.detour_check import Extent
+
+
+def _in(t, trav=False, xy=(0.0, 0.0), th=0.0, **kw):
+    return Inputs(now=t, healthy=True, traversable=trav, odometry_xy=xy, odometry_heading=th, **kw)
+
+
+def _blocked_until_planned(d, ext, t=0.0, **kw):
+    cmd = None
+    for i in range(20):
+        cmd = d.step(_in(t + 0.1 * i, negative_extent=ext, best_heading_rad=0.0, **kw))
+        if d.mode is Mode.TURNING:
+            return cmd, t + 0.1 * i
+    raise AssertionError(f"no detour started: {cmd}")
+
+
+def test_planned_detour_goes_out_on_the_narrower_side_by_the_measured_extent():
+    p = DecisionParams(blocked_timeout_s=0.5)
+    for left, right, sign in ((0.2, 0.5, 1.0), (0.5, 0.2, -1.0)):
+        d = StopGoDecider(p)
+        cmd, _ = _blocked_until_planned(d, Extent(0.5, 0.9, left, right))
+        assert d.planned and cmd.kind == "drive" and cmd.v_mps == 0 and cmd.w_radps * sign > 0
+        offset = min(left, right) + p.side_margin_m + p.sweep_radius_m + p.sweep_clearance_m
+        assert d.out_distance * math.sin(abs(d.turn_target)) == pytest.approx(offset)
+        # the out angle keeps the body's front off the near edge on the way out
+        room = p.camera_ahead_m + 0.5 - p.body_front_m - p.sweep_clearance_m
+        assert math.tan(abs(d.turn_target)) >= offset / room - 1e-9
+        # the pass ends so far behind the measured far edge that a turn there clears it
+        assert d.pass_until == pytest.approx(p.camera_ahead_m + 0.9 + p.extent_margin_m
+                                             + p.sweep_radius_m + p.sweep_clearance_m)
+
+
+def test_about_as_wide_both_ways_it_goes_round_the_outside_of_the_pattern():
+    for inside, sign in ((-1.0, 1.0), (1.0, -1.0)):
+        d = StopGoDecider(DecisionParams(blocked_timeout_s=0.2))
+        cmd, _ = _blocked_until_planned(d, Extent(0.5, 0.9, 0.3, 0.32), inside_side=inside)
+        assert cmd.w_radps * sign > 0
+
+
+def test_too_wide_or_unmeasured_holes_get_no_plan():
+    p = DecisionParams(blocked_timeout_s=0.2)
+    d = StopGoDecider(p)
+    wide = p.max_offset_m  # reach alone already at the limit
+    cmd, _ = _blocked_until_planned(d, Extent(0.5, 0.9, wide, wide))
+    assert not d.planned  # the old detour toward the freest heading
+    d = StopGoDecider(p)
+    _blocked_until_planned(d, Extent(0.5, math.nan, 0.2, 0.2))
+    assert not d.planned
+
+
+def _drive_to_merge(d, t, th_leg=0.0):
+    """Walk a planned detour on odometry: out, back to the leg's heading, pass; returns the time
+    when it turned square toward the leg (MERGING)."""
+    side = 1.0 if d.turn_target > 0 else -1.0
+    x = y = 0.0
+    th = th_leg + d.turn_target
+    d.step(_in(t, trav=True, xy=(x, y), th=th))  # facing the way out, clear: drive out
+    assert d.mode is Mode.BYPASSING
+    a = th
+    x, y = d.out_distance * math.cos(a), d.out_distance * math.sin(a)
+    t += 0.1
+    d.step(_in(t, trav=True, xy=(x, y), th=th))
+    assert d.mode is Mode.RETURNING
+    t += 0.1
+    d.step(_in(t, trav=True, xy=(x, y), th=th_leg))
+    assert d.mode is Mode.PASSING
+    while d.mode is Mode.PASSING:
+        t += 0.1
+        x += 0.05
+        cmd = d.step(_in(t, trav=True, xy=(x, y), th=th_leg))
+        assert cmd.kind == "drive"
+    assert d.mode is Mode.MERGING
+    return t, x, y, side
+
+
+def test_the_pass_never_ends_past_the_legs_end_and_never_rejoins_beyond_it():
+    p = DecisionParams(blocked_timeout_s=0.2)
+    d = StopGoDecider(p)
+    # the hole's far edge plus the turn's clearance lies beyond the leg's end (1.3 m on)
+    _, t = _blocked_until_planned(d, Extent(0.5, 1.0, 0.2, 0.5), leg_remaining_m=1.3)
+    assert d.pass_until == pytest.approx(1.3 - p.leg_end_margin_m)
+    t, x, y, side = _drive_to_merge(d, t + 0.1)
+    assert x <= 1.3 + 0.05
+    # facing the leg at its end and the hole is still in the way: STOP, no pass-on, no GO
+    t += 0.1
+    cmd = d.step(_in(t, trav=False, xy=(x, y), th=-side * math.pi / 2))
+    assert cmd.kind == "stop" and "end" in cmd.reason
+    assert d.mode is Mode.STOPPED and d.pass_until <= 1.3
+
+
+def test_the_old_detour_passes_on_only_up_to_the_legs_end():
+    p = DecisionParams(blocked_timeout_s=0.2, pass_step_m=0.25)
+    d = StopGoDecider(p)
+    d.step(_in(0.0, best_heading_rad=0.5, obstacle_m=0.5, leg_remaining_m=1.2))
+    d.step(_in(0.3, best_heading_rad=0.5, obstacle_m=0.5, leg_remaining_m=1.2))
+    assert d.mode is Mode.TURNING and not d.planned
+    assert d.pass_until <= 1.2 - p.leg_end_margin_m + 1e-9
+    d.mode, d.pass_until = Mode.MERGING, 1.1
+    d.turn_target, d.turned, d.turn_from = -math.pi / 2, -math.pi / 2, 0.0
+    cmd = d.step(_in(0.4, trav=False, xy=(1.1, 0.6), th=-math.pi / 2))
+    assert d.mode is Mode.RETURNING and d.pass_until == pytest.approx(1.18)
+    d.mode, d.turn_from, d.turned, d.turn_target = Mode.MERGING, 0.0, -math.pi / 2, -math.pi / 2
+    cmd = d.step(_in(0.5, trav=False, xy=(1.18, 0.6), th=-math.pi / 2))
+    assert cmd.kind == "stop" and d.mode is Mode.STOPPED
+
+
+def test_still_in_the_way_beside_the_hole_goes_out_further_but_never_past_the_max_offset():
+    p = DecisionParams(blocked_timeout_s=0.2)
+    d = StopGoDecider(p)
+    _, t = _blocked_until_planned(d, Extent(0.5, 0.9, 0.2, 0.6))
+    side = 1.0
+    y = d.out_distance * math.sin(d.turn_target)
+    # facing the leg's direction beside it, blocked (the hole is wider than measured)
+    d.mode, d.turn_from, d.turned = Mode.RETURNING, 0.0, 0.0
+    d.turn_target = 0.0
+    cmd = d.step(_in(t + 0.1, trav=False, xy=(0.3, y), th=0.0))
+    assert d.mode is Mode.TURNING and cmd.w_radps > 0 and d.out_distance == p.out_step_m
+    # at the widest offset it stops instead
+    d.mode, d.turn_from, d.turned, d.turn_target = Mode.RETURNING, 0.0, 0.0, 0.0
+    cmd = d.step(_in(t + 0.2, trav=False, xy=(0.3, side * (p.max_offset_m - 0.1)), th=0.0))
+    assert cmd.kind == "stop" and "widest" in cmd.reason
+    # something standing beside it: no way round there either
+    d = StopGoDecider(p)
+    _, t = _blocked_until_planned(d, Extent(0.5, 0.9, 0.2, 0.6))
+    d.mode, d.turn_from, d.turned, d.turn_target = Mode.RETURNING, 0.0, 0.0, 0.0
+    cmd = d.step(_in(t + 0.1, trav=False, xy=(0.3, 0.6), th=0.0, obstacle_m=0.5))
+    assert cmd.kind == "stop" and d.mode is Mode.STOPPED
+
+
+def test_a_planned_detour_never_moves_without_odometry_or_on_a_bad_frame():
+    d = StopGoDecider(DecisionParams(blocked_timeout_s=0.2))
+    _, t = _blocked_until_planned(d, Extent(0.5, 0.9, 0.2, 0.6))
+    cmd = d.step(Inputs(now=t + 0.1, healthy=True, traversable=True, odometry_xy=None,
+                        odometry_heading=None))
+    assert cmd.kind == "stop" and d.held_detour is Mode.TURNING
+    cmd = d.step(Inputs(now=t + 0.2, healthy=False, traversable=True, odometry_xy=(0, 0),
+                        odometry_heading=0.0, reason="camera: stale"))
+    assert cmd.kind == "stop"
+    # the planned heading not clear: it waits (no motion), then gives up, never turns past it
+    d = StopGoDecider(DecisionParams(blocked_timeout_s=0.2, max_turn_s=1.0))
+    _, t = _blocked_until_planned(d, Extent(0.5, 0.9, 0.2, 0.6))
+    th = d.turn_target
+    cmd = d.step(_in(t + 0.1, trav=False, th=th))
+    assert cmd.kind == "drive" and cmd.v_mps == 0 and cmd.w_radps == 0
+    cmd = d.step(_in(t + 1.5, trav=False, th=th))
+    assert cmd.kind == "stop" and d.mode is Mode.STOPPED
+
+
+# -- leg context from STATUS ---------------------------------------------------------------
+
+def test_leg_rest_and_inside_side_from_the_status():
+    from robot.config import RobotConfig
+    from robot.mission import inside_side, leg_remaining_m, pattern_from_config
+
+    pat = pattern_from_config(RobotConfig(spacing=1.2, legs=4, speed=0.3))
+    st = SimpleNamespace(leg=2, along_mm=1000)  # the 2.4 m leg
+    assert leg_remaining_m(st, pat) == pytest.approx(1.4)
+    assert inside_side(st, pat) == -1.0  # this expanding square turns right
+    assert inside_side(SimpleNamespace(leg=3, along_mm=0), pat) is None  # the last leg
+    assert leg_remaining_m(None, pat) is None and leg_remaining_m(st, None) is None
+    assert leg_remaining_m(SimpleNamespace(leg=9, along_mm=0), pat) is None
+
+
+# -- what a turn in place sweeps ------------------------------------------------------------
+
+def test_a_turn_after_a_long_straight_run_sweeps_only_looked_at_ground():
+    from robot.sweep import SweepMemory
+
+    m = SweepMemory()
+    for i in range(40):  # 2 m straight along +x, every frame's corridor clear to 3 m
+        m.add(0.05 * i, 0.0, 0.0, math.inf)
+    assert m.unseen(2.0, 0.0, 0.0, math.pi / 2) == 0
+    fresh = SweepMemory()
+    fresh.add(0.0, 0.0, 0.0, math.inf)  # just arrived, nothing seen around it
+    assert fresh.unseen(0.0, 0.0, 0.0, math.pi / 2) > 0
+    # an obstacle seen 0.6 m ahead: the corridor beyond it is not clear
+    near = SweepMemory()
+    for i in range(40):
+        near.add(0.05 * i - 2.0, 0.0, 0.0, 0.6)
+    assert near.unseen(0.0, 0.0, 0.0, math.pi / 2) == 0  # the sweep stays short of it
+    m2 = SweepMemory()
+    for i in range(40):
+        m2.add(0.05 * i - 2.0, 0.0, 0.0, math.nan)  # unmeasurable frames add no view
+    assert m2.unseen(0.0, 0.0, 0.0, math.pi / 2) > 0
+
+
+# -- the measured extent of a hole ----------------------------------------------------------
+
+def _pit_extent(pit):
+    from perception.calibration import StereoCalibration
+    from perception.terrain import DEFAULT_SPEC, TerrainAnalyzer
+    from perception.tools.scenes import Scene, render_scene
+    from robot.negative_extent import negative_extent
+    from robot.pipeline import VETO_NEGATIVE, VetoParams, frame_vetoes
+
+    cal = StereoCalibration(f=440.0, cx=320.0, cy=199.0, baseline=0.075, width=640, height=400)
+    params = VetoParams(mount_height_m=0.40, mount_pitch_deg=15.0)
+    r = render_scene(Scene(calibration=cal, height_m=0.40, pitch_deg=15.0, pits=(pit,)),
+                     noise_px=0.15, rng=1)
+    t = TerrainAnalyzer(DEFAULT_SPEC, cal, track=False).analyze(r.disp)
+    v = frame_vetoes(r.disp, t, cal, params)
+    assert VETO_NEGATIVE in v.vetoes
+    return negative_extent(r.disp, t, cal, params, v.negative_m)
+
+
+@pytest.mark.parametrize("x,z", [((-0.3, 0.3), (0.45, 1.05)), ((-0.45, 0.2), (0.5, 1.3)),
+                                 ((-0.2, 0.35), (0.48, 0.9))])
+def test_a_holes_far_edge_and_sides_are_measured_a_little_short(x, z):
+    from perception.tools.scenes import Pit
+
+    e = _pit_extent(Pit(x=x, z=z, depth=0.3))
+    p = DecisionParams()
+    # never long (the detour's margins are on top), never short by more than the margins
+    assert z[1] - p.extent_margin_m - 0.02 <= e.far_m <= z[1] + 0.02, e
+    # scene x is to the right; left_m / right_m are how far it reaches to each side
+    assert -x[0] - p.side_margin_m <= e.left_m <= -x[0] + 0.02, e
+    assert x[1] - p.side_margin_m <= e.right_m <= x[1] + 0.02, e
+    assert e.closed and not e.open_left and not e.open_right
+
+
+def test_a_hole_wider_than_the_view_is_open_on_both_sides():
+    from perception.tools.scenes import Pit
+
+    e = _pit_extent(Pit(x=(-3.0, 3.0), z=(0.5, 1.2), depth=0.4))
+    assert e.open_left and e.open_right
+
+
+# -- the decider on the outdoor worlds' geometry ------------------------------------------
+
+@pytest.mark.parametrize("seed", [21, 22, 23])
+def test_with_ideal_perception_every_hole_is_planned_round_and_the_mission_completes(seed):
+    """The planning half alone, on the terrain worlds' holes and curbs (geometric eyes, a
+    unicycle, the base's own pattern follower): it completes, never enters or touches a hole
+    or a curb, plans round both negatives, and loses no more of the pattern than the holes'
+    own length along it plus the 0.35 m in front of each that the out diagonal cannot hold."""
+    from robot.config import RobotConfig
+    from robot.mission import pattern_from_config, pattern_polyline
+    from robot.sim.detour_check import run_kinematic
+    from robot.sim.missions import negative_obstacles_on_path
+    from robot.simulation import world_scene_for
+
+    pattern = pattern_from_config(RobotConfig(spacing=1.2, legs=4, speed=0.3))
+    scene = world_scene_for("terrain", seed, pattern)
+    r = run_kinematic(scene, pattern)
+    assert r.result == "completed" and r.entered == 0 and r.falls == 0 and r.collisions == 0
+    assert r.planned_detours == 2 and r.detours == 2
+    pts = pattern_polyline(pattern)
+    on = negative_obstacles_on_path(scene, pts)
+    lost = 0.0
+    for h in on:  # the legs are axis-aligned: the stretch of the leg inside the hole
+        lost += _along(h, pts)
+    total = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    assert r.coverage_strict >= 1.0 - (lost + 0.35 * len(on)) / total, (r.coverage_strict, lost)
+
+
+def _along(h, pts) -> float:
+    """Length of the pattern inside hole ``h``'s footprint."""
+    from robot.mission import _resample
+
+    q = _resample(np.asarray(pts, float), 0.01)
+    inside = (q[:, 0] > h.x0) & (q[:, 0] < h.x1) & (q[:, 1] > h.y0) & (q[:, 1] < h.y1)
+    return 0.01 * int(np.count_nonzero(inside))
