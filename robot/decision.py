@@ -80,6 +80,7 @@ class DecisionParams:
     out_stop_m: float = 0.6            # ... unless something stands in the corridor this near
     open_extra_m: float = 0.2          # a side cut off by the view: assumed this much wider
     side_tie_m: float = 0.15           # sides this close in reach: go round the outside
+    planned_wait_s: float = 3.0        # a planned step not clear: hold this long, then act
 
 
 @dataclass(frozen=True)
@@ -139,10 +140,18 @@ class StopGoDecider:
         self.leg_end: float | None = None       # along the leg from the origin: the leg ends
         self.planned = False                    # this detour is planned on a measured hole
         self.planned_detours = 0
+        self._wait_since: float | None = None
         self.sweep = SweepMemory()
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
         self.detours = 0
+
+    def detour_stats(self) -> dict[str, object]:
+        """For the run's summary: planned detours, and the turns in place that swept ground
+        no recent frame had seen clear (their count and the most points one swept so)."""
+        unseen = [n for _, n in self.turn_checks if n > 0]
+        return {"planned_detours": self.planned_detours, "turns": len(self.turn_checks),
+                "turns_sweeping_unseen": len(unseen), "most_unseen_points": max(unseen, default=0)}
 
     def _stop(self, inp: Inputs, reason: str) -> Command:
         if self.mode not in (Mode.STOPPED,):
@@ -332,6 +341,19 @@ class StopGoDecider:
         self._merging = False
         return self._turn_to(inp, self.path_heading, Mode.RETURNING, "pass on, still in the way")
 
+    def _planned_wait(self, inp: Inputs) -> Command | None:
+        """A planned detour whose next step is not clear holds still for ``planned_wait_s``
+        first (rough ground makes the classifier say stop now and then); None: act."""
+        if not self.planned or inp.traversable:
+            self._wait_since = None
+            return None
+        if self._wait_since is None:
+            self._wait_since = inp.now
+        if inp.now - self._wait_since < self.params.planned_wait_s:
+            return Command("drive", 0.0, 0.0, reason="planned detour: waiting for a clear view")
+        self._wait_since = None
+        return None
+
     def _thing_ahead(self, inp: Inputs) -> bool:
         """Something standing in the corridor within the stop distance (not a hole): going
         out further toward it is no way round."""
@@ -396,6 +418,9 @@ class StopGoDecider:
             self._turn_progress(inp, dt)
             if abs(self.turn_target - self.turned) <= p.heading_tolerance_rad or \
                     inp.now - (self.turn_started or inp.now) > p.max_turn_s:
+                wait = self._planned_wait(inp)
+                if wait is not None:
+                    return wait
                 if not inp.traversable and self.mode is Mode.MERGING and \
                         self.path_heading is not None:
                     return self._pass_on(inp)
@@ -414,6 +439,9 @@ class StopGoDecider:
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
             return self._turn_cmd("turning back")
         # BYPASSING or PASSING: straight ahead while clear
+        wait = self._planned_wait(inp)
+        if wait is not None:
+            return wait
         if not inp.traversable and self._merging and self.path_heading is not None:
             return self._pass_on(inp)
         if not inp.traversable and self.planned and self.mode is Mode.PASSING and \

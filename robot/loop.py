@@ -610,7 +610,7 @@ class RobotLoop:
             "frames": frames,
             "fps": frames / span if span > 0 else 0.0,
             "stops": self.decider.stops,
-            "detours": self.decider.detours,
+            "detours": self.decider.detours, **self.decider.detour_stats(),
             "link_errors": self.link_errors,
             "perception_errors": self.perception_errors,
             "failsafe_recoveries": self.failsafe_recoveries,

@@ -86,7 +86,7 @@ def _drive_to_merge(d, t, th_leg=0.0):
 
 
 def test_the_pass_never_ends_past_the_legs_end_and_never_rejoins_beyond_it():
-    p = DecisionParams(blocked_timeout_s=0.2)
+    p = DecisionParams(blocked_timeout_s=0.2, planned_wait_s=0.0)
     d = StopGoDecider(p)
     # the hole's far edge plus the turn's clearance lies beyond the leg's end (1.3 m on)
     _, t = _blocked_until_planned(d, Extent(0.5, 1.0, 0.2, 0.5), leg_remaining_m=1.3)
@@ -117,7 +117,7 @@ def test_the_old_detour_passes_on_only_up_to_the_legs_end():
 
 
 def test_still_in_the_way_beside_the_hole_goes_out_further_but_never_past_the_max_offset():
-    p = DecisionParams(blocked_timeout_s=0.2)
+    p = DecisionParams(blocked_timeout_s=0.2, planned_wait_s=0.0)
     d = StopGoDecider(p)
     _, t = _blocked_until_planned(d, Extent(0.5, 0.9, 0.2, 0.6))
     side = 1.0
@@ -137,6 +137,21 @@ def test_still_in_the_way_beside_the_hole_goes_out_further_but_never_past_the_ma
     d.mode, d.turn_from, d.turned, d.turn_target = Mode.RETURNING, 0.0, 0.0, 0.0
     cmd = d.step(_in(t + 0.1, trav=False, xy=(0.3, 0.6), th=0.0, obstacle_m=0.5))
     assert cmd.kind == "stop" and d.mode is Mode.STOPPED
+
+
+def test_a_planned_step_not_clear_holds_still_first_then_acts():
+    p = DecisionParams(blocked_timeout_s=0.2, planned_wait_s=1.0)
+    d = StopGoDecider(p)
+    _, t = _blocked_until_planned(d, Extent(0.5, 0.9, 0.2, 0.6))
+    d.mode, d.turn_from, d.turned, d.turn_target = Mode.RETURNING, 0.0, 0.0, 0.0
+    for i in range(9):  # the classifier says stop beside the hole for 0.9 s: hold still
+        cmd = d.step(_in(t + 0.1 * (i + 1), trav=False, xy=(0.3, 0.6), th=0.0))
+        assert cmd.kind == "drive" and cmd.v_mps == 0 and cmd.w_radps == 0, cmd
+    cmd = d.step(_in(t + 1.0, trav=True, xy=(0.3, 0.6), th=0.0))  # clear again: pass
+    assert d.mode is Mode.PASSING and cmd.v_mps > 0
+    for i in range(12):  # blocked for good: after the wait it goes out further
+        cmd = d.step(_in(t + 1.1 + 0.1 * i, trav=False, xy=(0.35, 0.6), th=0.0))
+    assert d.mode is Mode.TURNING and cmd.w_radps > 0
 
 
 def test_a_planned_detour_never_moves_without_odometry_or_on_a_bad_frame():
@@ -272,3 +287,15 @@ def _along(h, pts) -> float:
     q = _resample(np.asarray(pts, float), 0.01)
     inside = (q[:, 0] > h.x0) & (q[:, 0] < h.x1) & (q[:, 1] > h.y0) & (q[:, 1] < h.y1)
     return 0.01 * int(np.count_nonzero(inside))
+
+
+def test_coverage_bound_loses_the_hole_less_what_its_ends_can_reach():
+    from robot.sim.missions import coverage_bound
+    from robot.sim.scene import HoleSpec
+
+    scene = SimpleNamespace(holes=(HoleSpec(1.5, 2.5, -1.0, 1.0, 0.3, kind="hole"),))
+    pts = np.array([[0.0, 0.0], [4.0, 0.0]])
+    for clear in (0.0, 0.2, 0.3):
+        expect = 1 - (1.0 - 2 * (0.35 - clear)) / 4  # 1 m of hole, 0.35 m radius at each end
+        assert coverage_bound(scene, pts, clear) == pytest.approx(expect, abs=0.015)
+    assert coverage_bound(SimpleNamespace(holes=()), pts, 0.3) == 1.0

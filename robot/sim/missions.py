@@ -195,3 +195,29 @@ def path_entered(hole: HoleSpec, path: np.ndarray, margin: float = 0.0) -> bool:
         return False
     return bool(np.any((q[:, 0] > hole.x0 - margin) & (q[:, 0] < hole.x1 + margin) &
                        (q[:, 1] > hole.y0 - margin) & (q[:, 1] < hole.y1 + margin)))
+
+
+def coverage_bound(scene: SceneSpec, pattern_points: np.ndarray, clearance_m: float,
+                   radius_m: float = 0.35, step_m: float = 0.05) -> float:
+    """The best strict coverage any path could reach whose centre keeps ``clearance_m`` from
+    every hole, drop or stair (their footprints; 0: merely not over them): the share of the
+    pattern's samples (every ``step_m``) with such a point within ``radius_m``. A turn in place
+    needs the body's half-diagonal (0.26 m for the default body) clear of a hole."""
+    pts = np.asarray(pattern_points, float).reshape(-1, 2)
+    samples = [pts[0]]
+    for a, b in zip(pts[:-1], pts[1:]):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / step_m)))
+        samples.extend(a + np.linspace(0, 1, n + 1)[1:, None] * (b - a))
+    s = np.asarray(samples)
+    r = np.sqrt(np.linspace(0.0, 1.0, 24))[1:] * radius_m
+    ang = np.linspace(0.0, 2 * math.pi, 48, endpoint=False)
+    disc = np.concatenate([[[0.0, 0.0]], (r[:, None, None] * np.stack(
+        [np.cos(ang), np.sin(ang)], axis=1)[None]).reshape(-1, 2)])
+    q = s[:, None, :] + disc[None]
+    blocked = np.zeros(q.shape[:2], bool)
+    for h in scene.holes:
+        dx = np.maximum(np.maximum(h.x0 - q[..., 0], q[..., 0] - h.x1), 0.0)
+        dy = np.maximum(np.maximum(h.y0 - q[..., 1], q[..., 1] - h.y1), 0.0)
+        inside = (q[..., 0] > h.x0) & (q[..., 0] < h.x1) & (q[..., 1] > h.y0) & (q[..., 1] < h.y1)
+        blocked |= inside | (np.hypot(dx, dy) < clearance_m)
+    return float((~blocked).any(axis=1).mean())
