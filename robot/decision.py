@@ -81,6 +81,7 @@ class DecisionParams:
     open_extra_m: float = 0.2          # a side cut off by the view: assumed this much wider
     side_tie_m: float = 0.15           # sides this close in reach: go round the outside
     planned_wait_s: float = 3.0        # a planned step not clear: hold this long, then act
+    align_rad: float = 0.35            # heading this close to the leg's: its line is the frame
 
 
 @dataclass(frozen=True)
@@ -104,6 +105,7 @@ class Inputs:
     negative_extent: object | None = None
     leg_remaining_m: float | None = None   # from the base's STATUS: the current leg's rest
     inside_side: float | None = None  # the pattern's next turn: +1 left, -1 right (its legs)
+    leg_line: tuple[tuple[float, float], tuple[float, float]] | None = None  # the leg's ends
 
 
 @dataclass(frozen=True)
@@ -141,6 +143,7 @@ class StopGoDecider:
         self.planned = False                    # this detour is planned on a measured hole
         self.planned_detours = 0
         self._wait_since: float | None = None
+        self._aligning = False                  # host finishing a turn toward the leg
         self.sweep = SweepMemory()
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
@@ -191,8 +194,17 @@ class StopGoDecider:
             if self.blocked_since is None or self.mode is not Mode.STOPPED:
                 self.blocked_since = inp.now
             cmd = self._stop(inp, inp.reason or "obstacle ahead")
+            if inp.now - self.blocked_since >= p.blocked_timeout_s and self.path_heading is None \
+                    and not self._aligned(inp):
+                # Stopped while the base turned toward its next leg: the view is not the way
+                # it will drive. Finish the turn first, then judge the leg itself.
+                (ax, ay), (bx, by) = inp.leg_line
+                self._aligning = True
+                return self._turn_to(inp, math.atan2(by - ay, bx - ax), Mode.TURNING,
+                                     "align with the leg before judging it")
             if inp.now - self.blocked_since >= p.blocked_timeout_s:
-                plan = self._plan(inp) if self.path_heading is None else None
+                plan = self._plan(inp) if self.path_heading is None and self._aligned(inp) \
+                    else None
                 if plan is not None:
                     return self._start_planned(inp, *plan)
                 if inp.best_heading_rad is not None:
@@ -247,6 +259,14 @@ class StopGoDecider:
         return self._turn_cmd("planned detour: out beside the hole")
 
     def _start_turn(self, inp: Inputs, target: float | None = None) -> Command:
+        frame = self._leg_frame(inp) if target is None else None
+        if frame is not None and abs(frame[1]) >= self.params.max_offset_m:
+            # As far off the leg as a detour may go: the way on is back toward the leg's
+            # line, not out toward the freest heading (chained turns once went 2.4 m off).
+            self.out_angle = 1.0 if frame[1] > 0 else -1.0
+            self._merging = False
+            return self._turn_to(inp, self.path_heading - self.out_angle * math.pi / 2,
+                                 Mode.MERGING, "back toward the leg: widest offset")
         self.mode = Mode.TURNING
         self.detours += 1
         self.turn_started = inp.now
@@ -262,8 +282,7 @@ class StopGoDecider:
         self.out_distance = self.params.bypass_distance_m
         if self.path_heading is None:
             self.planned = False
-            self.path_heading = inp.odometry_heading
-            self.detour_origin = inp.odometry_xy
+            self.path_heading, self.detour_origin = self._leg_origin(inp)
             p, ob = self.params, inp.obstacle_m
             rest = inp.leg_remaining_m
             self.leg_end = float(rest) if rest is not None and math.isfinite(rest) else None
@@ -279,6 +298,31 @@ class StopGoDecider:
         n = self.sweep.unseen(inp.odometry_xy[0], inp.odometry_xy[1], inp.odometry_heading,
                               self.turn_target)
         self.turn_checks.append((self.turn_target, n))
+
+    def _aligned(self, inp: Inputs) -> bool:
+        """Heading along the leg (or the leg unknown): a plan made in the camera's frame
+        then holds in the leg's."""
+        if inp.leg_line is None:
+            return True
+        (ax, ay), (bx, by) = inp.leg_line
+        return abs(_wrap(inp.odometry_heading - math.atan2(by - ay, bx - ax))) <= self.params.align_rad
+
+    def _leg_origin(self, inp: Inputs) -> tuple[float, tuple[float, float]]:
+        """The detour's leg frame: the leg's own line when the base is on it and heading
+        along it (``align_rad``), so the way back is onto the pattern whatever the robot's
+        heading when it stopped; else the odometry heading and position."""
+        h, xy = inp.odometry_heading, inp.odometry_xy
+        if inp.leg_line is None:
+            return h, xy
+        (ax, ay), (bx, by) = inp.leg_line
+        n = math.hypot(bx - ax, by - ay)
+        if n < 1e-6:
+            return h, xy
+        lh = math.atan2(by - ay, bx - ax)
+        if abs(_wrap(h - lh)) > self.params.align_rad:
+            return h, xy
+        t = ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n
+        return lh, (ax + t * (bx - ax) / n, ay + t * (by - ay) / n)
 
     def _turn_cmd(self, reason: str) -> Command:
         sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0
@@ -309,7 +353,9 @@ class StopGoDecider:
     def _passed(self, inp: Inputs) -> bool:
         frame = self._leg_frame(inp)
         if self.pass_until is None or frame is None:
-            return self._travelled(inp) >= self.params.pass_distance_m
+            end = self.leg_end is not None and frame is not None and \
+                frame[0] >= self.leg_end - self.params.leg_end_margin_m
+            return end or self._travelled(inp) >= self.params.pass_distance_m
         return frame[0] >= self.pass_until
 
     def _out_side(self) -> float:
@@ -326,8 +372,10 @@ class StopGoDecider:
     def _pass_on(self, inp: Inputs) -> Command:
         """Turned toward the leg but the way is not clear: back to the leg's direction and
         pass on a step further before looking again."""
+        frame = self._leg_frame(inp)
+        if self.pass_until is None and frame is not None and self.leg_end is not None:
+            self.pass_until = frame[0]   # no measured pass: the leg's end still bounds it
         if self.pass_until is not None:
-            frame = self._leg_frame(inp)
             here = max(self.pass_until, frame[0] if frame else 0.0)
             if self.leg_end is not None:
                 end = self.leg_end - self.params.leg_end_margin_m
@@ -400,6 +448,12 @@ class StopGoDecider:
         if self.mode is Mode.TURNING:
             self._turn_progress(inp, dt)
             facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
+            if self._aligning:
+                if facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s:
+                    self._aligning = False
+                    self.blocked_since = inp.now
+                    return self._stop(inp, "aligned with the leg")
+                return self._turn_cmd("aligning with the leg")
             if self.planned and facing and not inp.traversable:
                 # The heading the plan needs is not clear: wait for it, never turn on past it.
                 if inp.now - (self.turn_started or inp.now) > p.max_turn_s:
@@ -459,7 +513,9 @@ class StopGoDecider:
                 if not self._on_leg_line(inp):
                     return Command("drive", p.bypass_speed_mps, 0.0, reason="rejoin the leg")
                 return self._rejoin()   # back on the leg's line: the base takes over
-            if self._travelled(inp) < self.out_distance:
+            frame = self._leg_frame(inp)
+            wide = frame is not None and abs(frame[1]) >= p.max_offset_m
+            if self._travelled(inp) < self.out_distance and not wide:
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
             if self.path_heading is None or inp.odometry_heading is None:
                 return self._rejoin()   # no heading to find the leg by

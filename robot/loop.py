@@ -29,7 +29,7 @@ from perception.errors import PerceptionError
 from .config import RobotConfig
 from .decision import DETOUR_MODES, Command, DecisionParams, Inputs, Mode, StopGoDecider
 from .health import StreamHealth
-from .mission import inside_side, leg_remaining_m
+from .mission import inside_side, leg_line, leg_remaining_m
 from .negative_extent import extent_for_decision
 from .pipeline import PerceptionOutput, PerceptionPipeline
 from .stall_guard import StallGuard
@@ -469,7 +469,7 @@ class RobotLoop:
             negative_extent=extent_for_decision(seen.out, self.pipeline,
                                                 self.decider.mode is Mode.STOPPED),
             leg_remaining_m=leg_remaining_m(status, self._pattern),
-            inside_side=inside_side(status, self._pattern))
+            inside_side=inside_side(status, self._pattern), leg_line=leg_line(status, self._pattern))
         if not fresh and healthy and not inp.pattern_done:
             # No new frame this step, but the camera is still within its timeout: decisions are
             # made on frames only, so hold what was last decided (a held STOP stays a STOP).

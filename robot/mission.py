@@ -108,6 +108,12 @@ def inside_side(status, pattern: SearchPattern | None) -> float | None:
     return None if abs(cross) < 1e-9 else (1.0 if cross > 0 else -1.0)
 
 
+def leg_line(status, pattern: SearchPattern | None):
+    """``((ax, ay), (bx, by))``: the ends of the leg the base drives (odometry frame), or None."""
+    legs = _leg(status, pattern)
+    return None if legs is None else (tuple(legs[0][legs[1]]), tuple(legs[0][legs[1] + 1]))
+
+
 def _leg(status, pattern: SearchPattern | None):
     if status is None or pattern is None:
         return None

@@ -299,3 +299,52 @@ def test_coverage_bound_loses_the_hole_less_what_its_ends_can_reach():
         expect = 1 - (1.0 - 2 * (0.35 - clear)) / 4  # 1 m of hole, 0.35 m radius at each end
         assert coverage_bound(scene, pts, clear) == pytest.approx(expect, abs=0.015)
     assert coverage_bound(SimpleNamespace(holes=()), pts, 0.3) == 1.0
+
+
+def test_blocked_while_the_base_turns_to_its_next_leg_it_aligns_first_then_judges_the_leg():
+    d = StopGoDecider(DecisionParams(blocked_timeout_s=0.3))
+    leg = ((1.2, 0.0), (1.2, -1.2))  # heading -90 deg; the robot is still at 0 deg
+    for i in range(5):
+        cmd = d.step(_in(0.1 * i, xy=(1.2, 0.0), th=-0.6, leg_line=leg, best_heading_rad=0.3))
+    assert d.mode is Mode.TURNING and cmd.w_radps < 0 and d.detours == 0  # toward -90 deg
+    assert d.path_heading is None   # no detour frame on a half-turned heading
+    cmd = d.step(_in(0.6, xy=(1.2, 0.0), th=-math.pi / 2, leg_line=leg))
+    assert cmd.kind == "stop" and d.mode is Mode.STOPPED
+    kinds = [d.step(_in(0.7 + 0.1 * i, trav=True, xy=(1.2, 0.0), th=-math.pi / 2,
+                        leg_line=leg)).kind for i in range(3)]
+    assert kinds[-1] == "go"  # the leg itself is clear: the base goes on
+
+
+def test_the_detour_frame_is_the_legs_own_line_when_the_base_drives_along_it():
+    d = StopGoDecider(DecisionParams(blocked_timeout_s=0.2))
+    leg = ((0.0, 0.0), (2.4, 0.0))
+    # 5 cm beside the line and 0.2 rad off its heading (the base steering back onto it)
+    for i in range(4):
+        d.step(_in(0.1 * i, xy=(1.0, 0.05), th=0.2, leg_line=leg, obstacle_m=0.5,
+                   best_heading_rad=0.5, leg_remaining_m=1.4))
+    assert d.mode is Mode.TURNING
+    assert d.path_heading == pytest.approx(0.0) and d.detour_origin == pytest.approx((1.0, 0.0))
+    assert d.leg_end == pytest.approx(1.4)
+
+
+def test_false_stops_on_clear_ground_never_take_a_detour_far_off_the_pattern():
+    """Classifier-like STOP bursts (0.3-2 s, 0.1 per second) on the terrain worlds: detours
+    around nothing stay within the widest offset (plus the body and a turn), the mission
+    completes, and nothing is entered or hit."""
+    from robot.config import RobotConfig
+    from robot.mission import pattern_from_config, pattern_polyline
+    from robot.sim.detour_check import GeometricEyes, run_kinematic
+    from robot.sim.missions import distance_to_polyline
+    from robot.simulation import world_scene_for
+
+    pattern = pattern_from_config(RobotConfig(spacing=1.2, legs=4, speed=0.3))
+    pts = pattern_polyline(pattern)
+    p = DecisionParams()
+    for seed in (21, 23):
+        scene = world_scene_for("terrain", seed, pattern)
+        for k in range(3):
+            r = run_kinematic(scene, pattern, eyes=GeometricEyes(scene, false_stops_per_s=0.1,
+                                                                 seed=k))
+            assert r.result == "completed" and r.entered == r.falls == r.collisions == 0
+            off = max(distance_to_polyline(q, pts) for q in r.path[::10])
+            assert off <= p.max_offset_m + 0.1, (seed, k, off)

@@ -75,6 +75,10 @@ class GeometricEyes:
     hfov_deg: float = 72.0
     far_short_m: float = 0.12
     side_short_m: float = 0.06
+    #: False STOPs as the classifier gives them on rough ground: bursts (0.3-2 s) starting at
+    #: this rate per second of frames (0: none), from ``seed``.
+    false_stops_per_s: float = 0.0
+    seed: int = 0
 
     def __post_init__(self) -> None:
         self.holes = [_rect(h) for h in self.scene.holes]
@@ -82,6 +86,8 @@ class GeometricEyes:
         f = np.arange(0.0, self.range_m, 0.02)
         lat = np.arange(-1.5, 1.5001, 0.02)
         self._f, self._l = np.meshgrid(f, lat, indexing="ij")
+        self._rng = np.random.default_rng(self.seed)
+        self._false_left = 0
 
     def _world(self, x, y, th, f, lat):
         cx, cy = x + self.camera_ahead_m * math.cos(th), y + self.camera_ahead_m * math.sin(th)
@@ -122,6 +128,11 @@ class GeometricEyes:
                 obstacle_m = min(obstacle_m, float(f[hit].min()))
         if obstacle_m < self.stop_m:
             traversable = False
+        if self._false_left > 0:
+            self._false_left -= 1
+            traversable = False
+        elif self.false_stops_per_s and self._rng.uniform() < self.false_stops_per_s / 10.0:
+            self._false_left = int(self._rng.integers(3, 20))
         return {"traversable": traversable, "negative_extent": best if not traversable else None,
                 "obstacle_m": obstacle_m, "best_heading_rad": self._steer(wx, wy, visible)}
 
@@ -188,8 +199,9 @@ def run_kinematic(scene: SceneSpec, pattern: SearchPattern, *, fps: float = 10.0
     result = "time limit"
     while t < max_s:
         seen = eyes.see(x, y, th)
-        seg = inside = None
+        seg = inside = line = None
         if not ex.done:
+            line = (tuple(pts[ex.leg]), tuple(pts[ex.leg + 1]))
             a, b = pts[ex.leg], pts[ex.leg + 1]
             seg = float(np.hypot(*(b - a))) - ex.along(x, y)
             if ex.leg + 2 < len(pts):
@@ -199,7 +211,7 @@ def run_kinematic(scene: SceneSpec, pattern: SearchPattern, *, fps: float = 10.0
                      best_heading_rad=seen["best_heading_rad"], obstacle_m=seen["obstacle_m"],
                      odometry_xy=(x, y), odometry_heading=th, pattern_done=ex.done,
                      negative_extent=seen["negative_extent"] if dec.mode is Mode.STOPPED else None,
-                     leg_remaining_m=seg, inside_side=inside)
+                     leg_remaining_m=seg, inside_side=inside, leg_line=line)
         cmd = dec.step(inp)
         modes.append(dec.mode.value)
         if dec.mode is Mode.DONE:
