@@ -268,6 +268,7 @@ class StopGoDecider:
             return self._turn_to(inp, self.path_heading - self.out_angle * math.pi / 2,
                                  Mode.MERGING, "back toward the leg: widest offset")
         self.mode = Mode.TURNING
+        self._aligning = False
         self.detours += 1
         self.turn_started = inp.now
         if target is None:
@@ -423,6 +424,7 @@ class StopGoDecider:
         side = self._out_side()
         if frame is None or side * frame[1] + self.params.out_step_m > self.params.max_offset_m:
             return self._give_up(inp, "detour: still in the way at the widest offset")
+        self._aligning = False
         cmd = self._turn_to(inp, self.path_heading + side * math.pi / 2, Mode.TURNING,
                             "out further beside the hole")
         self.turn_started = inp.now
@@ -441,33 +443,39 @@ class StopGoDecider:
         self.planned = False
         return Command("go", reason="rejoin pattern")
 
+    def _detour_turning(self, inp: Inputs, dt: float) -> Command:
+        """TURNING: out toward the way round (or aligning with the leg); drive out once facing
+        it and it is clear."""
+        p = self.params
+        self._turn_progress(inp, dt)
+        facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
+        if self._aligning:
+            if facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s:
+                self._aligning = False
+                self.blocked_since = inp.now
+                return self._stop(inp, "aligned with the leg")
+            return self._turn_cmd("aligning with the leg")
+        if self.planned and facing and not inp.traversable:
+            # The heading the plan needs is not clear: wait for it, never turn on past it.
+            if inp.now - (self.turn_started or inp.now) > p.max_turn_s:
+                return self._give_up(inp, "planned detour: the way out is not clear")
+            return Command("drive", 0.0, 0.0, reason="planned detour: looking")
+        if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
+            self.mode = Mode.BYPASSING
+            self.bypass_start = inp.odometry_xy
+            return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
+        if inp.now - (self.turn_started or inp.now) > p.max_turn_s and not inp.traversable:
+            # Keep turning the same way: an enclosed corner is escaped by rotating.
+            self.turn_target = self.turned + (0.8 if self.turn_target >= 0 else -0.8)
+            self.turn_started = inp.now
+        return self._turn_cmd("turning")
+
     def _detour(self, inp: Inputs, dt: float) -> Command:
         """Turn out toward the freer side, drive out beside the obstacle, turn back to the leg's
         direction, drive on past it, then give the pattern back to the base."""
         p = self.params
         if self.mode is Mode.TURNING:
-            self._turn_progress(inp, dt)
-            facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
-            if self._aligning:
-                if facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s:
-                    self._aligning = False
-                    self.blocked_since = inp.now
-                    return self._stop(inp, "aligned with the leg")
-                return self._turn_cmd("aligning with the leg")
-            if self.planned and facing and not inp.traversable:
-                # The heading the plan needs is not clear: wait for it, never turn on past it.
-                if inp.now - (self.turn_started or inp.now) > p.max_turn_s:
-                    return self._give_up(inp, "planned detour: the way out is not clear")
-                return Command("drive", 0.0, 0.0, reason="planned detour: looking")
-            if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
-                self.mode = Mode.BYPASSING
-                self.bypass_start = inp.odometry_xy
-                return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
-            if inp.now - (self.turn_started or inp.now) > p.max_turn_s and not inp.traversable:
-                # Keep turning the same way: an enclosed corner is escaped by rotating.
-                self.turn_target = self.turned + (0.8 if self.turn_target >= 0 else -0.8)
-                self.turn_started = inp.now
-            return self._turn_cmd("turning")
+            return self._detour_turning(inp, dt)
         if self.mode in (Mode.RETURNING, Mode.MERGING):
             self._turn_progress(inp, dt)
             if abs(self.turn_target - self.turned) <= p.heading_tolerance_rad or \
