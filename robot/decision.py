@@ -260,9 +260,10 @@ class StopGoDecider:
 
     def _start_turn(self, inp: Inputs, target: float | None = None) -> Command:
         frame = self._leg_frame(inp) if target is None else None
-        if frame is not None and abs(frame[1]) >= self.params.max_offset_m:
-            # As far off the leg as a detour may go: the way on is back toward the leg's
-            # line, not out toward the freest heading (chained turns once went 2.4 m off).
+        if self._beyond(frame) and abs(frame[1]) > self.params.rejoin_tolerance_m:
+            # As far off the leg (or along it) as a detour may go: the way on is back toward
+            # the leg's line, not out toward the freest heading (chained turns once went 2.4 m
+            # off the pattern, and 1.6 m past a leg's end).
             self.out_angle = 1.0 if frame[1] > 0 else -1.0
             self._merging = False
             return self._turn_to(inp, self.path_heading - self.out_angle * math.pi / 2,
@@ -299,6 +300,13 @@ class StopGoDecider:
         n = self.sweep.unseen(inp.odometry_xy[0], inp.odometry_xy[1], inp.odometry_heading,
                               self.turn_target)
         self.turn_checks.append((self.turn_target, n))
+
+    def _beyond(self, frame: tuple[float, float] | None) -> bool:
+        """Out as far as a detour may go: ``max_offset_m`` off the leg's line, or at its end."""
+        if frame is None:
+            return False
+        end = self.leg_end is not None and frame[0] >= self.leg_end - self.params.leg_end_margin_m
+        return end or abs(frame[1]) >= self.params.max_offset_m
 
     def _aligned(self, inp: Inputs) -> bool:
         """Heading along the leg (or the leg unknown): a plan made in the camera's frame
@@ -521,8 +529,7 @@ class StopGoDecider:
                 if not self._on_leg_line(inp):
                     return Command("drive", p.bypass_speed_mps, 0.0, reason="rejoin the leg")
                 return self._rejoin()   # back on the leg's line: the base takes over
-            frame = self._leg_frame(inp)
-            wide = frame is not None and abs(frame[1]) >= p.max_offset_m
+            wide = self._beyond(self._leg_frame(inp))
             if self._travelled(inp) < self.out_distance and not wide:
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
             if self.path_heading is None or inp.odometry_heading is None:

@@ -348,3 +348,19 @@ def test_false_stops_on_clear_ground_never_take_a_detour_far_off_the_pattern():
             assert r.result == "completed" and r.entered == r.falls == r.collisions == 0
             off = max(distance_to_polyline(q, pts) for q in r.path[::10])
             assert off <= p.max_offset_m + 0.1, (seed, k, off)
+
+
+def test_a_chain_of_detour_turns_never_drives_on_past_the_legs_end():
+    """Blocked again and again while going round (classifier stops on rough ground): at the
+    leg's end the next move is back toward the leg's line, not out toward the freest heading."""
+    d = StopGoDecider(DecisionParams(blocked_timeout_s=0.2, bypass_distance_m=0.8))
+    for i in range(4):
+        d.step(_in(0.1 * i, xy=(0.9, 0.0), best_heading_rad=0.3, leg_remaining_m=0.3,
+                   leg_line=((0.0, 0.0), (1.2, 0.0))))
+    assert d.mode is Mode.TURNING and d.leg_end == pytest.approx(0.3)
+    d.mode, d.bypass_start = Mode.BYPASSING, (0.9, 0.0)
+    cmd = d.step(_in(1.0, trav=True, xy=(1.2, 0.2), th=0.6))  # at the leg's end: no further out
+    assert d.mode is Mode.RETURNING and cmd.v_mps == 0
+    d.mode, d.bypass_start = Mode.BYPASSING, (1.0, 0.1)
+    cmd = d.step(_in(1.1, trav=False, xy=(1.25, 0.3), th=0.3, best_heading_rad=0.2))
+    assert d.mode is Mode.MERGING and cmd.w_radps < 0   # square back toward the line (right)
