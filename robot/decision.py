@@ -143,7 +143,6 @@ class StopGoDecider:
         self.planned = False                    # this detour is planned on a measured hole
         self.planned_detours = 0
         self._wait_since: float | None = None
-        self._aligning = False                  # host finishing a turn toward the leg
         self.sweep = SweepMemory()
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
@@ -194,14 +193,6 @@ class StopGoDecider:
             if self.blocked_since is None or self.mode is not Mode.STOPPED:
                 self.blocked_since = inp.now
             cmd = self._stop(inp, inp.reason or "obstacle ahead")
-            if inp.now - self.blocked_since >= p.blocked_timeout_s and self.path_heading is None \
-                    and not self._aligned(inp):
-                # Stopped while the base turned toward its next leg: the view is not the way
-                # it will drive. Finish the turn first, then judge the leg itself.
-                (ax, ay), (bx, by) = inp.leg_line
-                self._aligning = True
-                return self._turn_to(inp, math.atan2(by - ay, bx - ax), Mode.TURNING,
-                                     "align with the leg before judging it")
             if inp.now - self.blocked_since >= p.blocked_timeout_s:
                 plan = self._plan(inp) if self.path_heading is None and self._aligned(inp) \
                     else None
@@ -269,7 +260,6 @@ class StopGoDecider:
             return self._turn_to(inp, self.path_heading - self.out_angle * math.pi / 2,
                                  Mode.MERGING, "back toward the leg: widest offset")
         self.mode = Mode.TURNING
-        self._aligning = False
         self.detours += 1
         self.turn_started = inp.now
         if target is None:
@@ -432,7 +422,6 @@ class StopGoDecider:
         side = self._out_side()
         if frame is None or side * frame[1] + self.params.out_step_m > self.params.max_offset_m:
             return self._give_up(inp, "detour: still in the way at the widest offset")
-        self._aligning = False
         cmd = self._turn_to(inp, self.path_heading + side * math.pi / 2, Mode.TURNING,
                             "out further beside the hole")
         self.turn_started = inp.now
@@ -452,17 +441,10 @@ class StopGoDecider:
         return Command("go", reason="rejoin pattern")
 
     def _detour_turning(self, inp: Inputs, dt: float) -> Command:
-        """TURNING: out toward the way round (or aligning with the leg); drive out once facing
-        it and it is clear."""
+        """TURNING: out toward the way round; drive out once facing it and it is clear."""
         p = self.params
         self._turn_progress(inp, dt)
         facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
-        if self._aligning:
-            if facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s:
-                self._aligning = False
-                self.blocked_since = inp.now
-                return self._stop(inp, "aligned with the leg")
-            return self._turn_cmd("aligning with the leg")
         if self.planned and facing and not inp.traversable:
             # The heading the plan needs is not clear: wait for it, never turn on past it.
             if inp.now - (self.turn_started or inp.now) > p.max_turn_s:

@@ -63,7 +63,10 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
     "simulated), 0 falls, 0 collisions, nothing entered: classifier STOPs with no veto on leg 1 "
     "chain detours 1.6 m past its end; with the planned detour and the detour bounds (leg's "
     "end, 1.1 m off the leg) 21 % strict, time limit, 0 falls, 0 collisions, nothing entered: "
-    "the same STOPs now hold it at leg 1's end. The drop on the ridge measured 1.4 x 1.8 m "
+    "the same STOPs now hold it at leg 1's end. Seed 23 (600 s wall) with a rule since removed "
+    "(stopped mid-way through the base's turn, the host finished the turn first): completed by "
+    "odometry, 55 % strict, 0 collisions, 1 fall: it turned to face the drop on the ridge, its "
+    "edge under the blind zone, the slope go said clear, the base drove in. The drop on the ridge measured 1.4 x 1.8 m "
     "(robot.negative_extent, offline at an earlier run's stop pose: the field past the crest "
     "reads as missing ground), too wide to plan round. No path keeping its centre 0.30 m from every hole reaches 85 % strict on these "
     "worlds (robot.sim.missions.coverage_bound: 85.5 / 86.2 / 84.8 %)"))
