@@ -13,7 +13,8 @@ by what it measured plus the robot's turning radius, diagonally so that the patt
 hole is driven, parallel past its far edge (never past the leg's end), square back onto the leg
 just behind it. Every step still needs a fresh verdict and odometry; the camera checks each
 heading before the robot drives it. A turn in place during a detour sweeps the body's corners
-through a disc of ``sweep_radius_m``: the planned detour keeps that disc off the measured hole,
+through a disc of ``sweep_radius_m``, its wheels and casters through ``hole_sweep_m``: the
+planned detour keeps that smaller disc off the measured hole (a corner may overhang it),
 and no detour goes further than ``max_offset_m`` from the leg's line (chained turns once took the
 robot 2.4 m off the pattern into a curb it had never looked at): it STOPs instead.
 """
@@ -70,6 +71,10 @@ class DecisionParams:
     # places the far edge and the sides short of the real ones by up to ~0.15 m (the top of a
     # hole's walls reads as floor within the tolerance): ``extent_margin_m`` makes up for it.
     sweep_radius_m: float = 0.26       # half the body's diagonal: what a turn in place sweeps
+    # What a turn in place sweeps of the ground contacts (the wheels on the axle, 0.13 m out,
+    # reach 0.17 m; the casters 0.175 m fore and aft): the body's corners may overhang a hole,
+    # a wheel or caster may not (0.26 here cost 2.7 % strict on seeds 21/22 with ideal eyes).
+    hole_sweep_m: float = 0.2
     sweep_clearance_m: float = 0.06
     extent_margin_m: float = 0.15      # on the far edge (measured 0.11-0.16 m short)
     side_margin_m: float = 0.1         # on the sides (measured 0.05-0.08 m short)
@@ -80,7 +85,11 @@ class DecisionParams:
     out_stop_m: float = 0.6            # ... unless something stands in the corridor this near
     open_extra_m: float = 0.2          # a side cut off by the view: assumed this much wider
     side_tie_m: float = 0.15           # sides this close in reach: go round the outside
-    planned_wait_s: float = 3.0        # a planned step not clear: hold this long, then act
+    planned_wait_s: float = 3.0        # a detour step not clear: hold this long, then act
+    # Blocked with nothing measured (no obstacle within ``out_stop_m``, no hole's extent): a
+    # classifier STOP on rough ground, mostly 0.7-1.5 s long on seed 22's gravel; a detour
+    # waits this long for it to clear (each one started there chained on into a wander).
+    unmeasured_wait_s: float = 3.0
     align_rad: float = 0.35            # heading this close to the leg's: its line is the frame
 
 
@@ -193,7 +202,9 @@ class StopGoDecider:
             if self.blocked_since is None or self.mode is not Mode.STOPPED:
                 self.blocked_since = inp.now
             cmd = self._stop(inp, inp.reason or "obstacle ahead")
-            if inp.now - self.blocked_since >= p.blocked_timeout_s:
+            measured = self._thing_ahead(inp) or inp.negative_extent is not None
+            if inp.now - self.blocked_since >= (p.blocked_timeout_s if measured
+                                                else max(p.blocked_timeout_s, p.unmeasured_wait_s)):
                 plan = self._plan(inp) if self.path_heading is None and self._aligned(inp) \
                     else None
                 if plan is not None:
@@ -229,7 +240,7 @@ class StopGoDecider:
         else:
             side = 1.0 if left <= right else -1.0
         reach = left if side > 0 else right
-        offset = reach + p.side_margin_m + p.sweep_radius_m + p.sweep_clearance_m
+        offset = reach + p.side_margin_m + p.hole_sweep_m + p.sweep_clearance_m
         if not math.isfinite(offset) or offset > p.max_offset_m + 1e-9:
             return None
         near_x = p.camera_ahead_m + float(ext.near_m)
@@ -237,7 +248,10 @@ class StopGoDecider:
         angle = math.pi / 2 if room <= 0 else min(max(math.atan2(offset, room), p.min_turn_rad),
                                                   math.pi / 2)
         far_x = p.camera_ahead_m + float(ext.far_m) + p.extent_margin_m
-        return side, offset, angle, far_x + p.sweep_radius_m + p.sweep_clearance_m
+        long_m = float(getattr(ext, "far_long_m", math.nan))  # a far edge that errs long
+        if math.isfinite(long_m):
+            far_x = max(far_x, p.camera_ahead_m + long_m)
+        return side, offset, angle, far_x + p.hole_sweep_m + p.sweep_clearance_m
 
     def _start_planned(self, inp: Inputs, side: float, offset: float, angle: float,
                        pass_until: float) -> Command:
@@ -274,9 +288,12 @@ class StopGoDecider:
         self.out_distance = self.params.bypass_distance_m
         if self.path_heading is None:
             self.planned = False
-            self.path_heading, self.detour_origin = self._leg_origin(inp)
+            self.path_heading, self.detour_origin, _ = self._leg_origin(inp)
             p, ob = self.params, inp.obstacle_m
+            # The leg's end bounds the detour, unless the leg is over: at its end it bounded
+            # every detour from there at once (seed 22 held STOPs at leg 1's end 175 s).
             rest = inp.leg_remaining_m
+            rest = rest if rest is not None and rest > 2 * p.leg_end_margin_m else None
             self.leg_end = float(rest) if rest is not None and math.isfinite(rest) else None
             self.pass_until = (p.camera_ahead_m + ob + p.assumed_depth_m + p.body_rear_m
                                + p.pass_clearance_m) if ob is not None and math.isfinite(ob) else None
@@ -306,22 +323,23 @@ class StopGoDecider:
         (ax, ay), (bx, by) = inp.leg_line
         return abs(_wrap(inp.odometry_heading - math.atan2(by - ay, bx - ax))) <= self.params.align_rad
 
-    def _leg_origin(self, inp: Inputs) -> tuple[float, tuple[float, float]]:
+    def _leg_origin(self, inp: Inputs) -> tuple[float, tuple[float, float], bool]:
         """The detour's leg frame: the leg's own line when the base is on it and heading
         along it (``align_rad``), so the way back is onto the pattern whatever the robot's
-        heading when it stopped; else the odometry heading and position."""
+        heading when it stopped; else the odometry heading and position. The flag: the
+        frame is the leg's line."""
         h, xy = inp.odometry_heading, inp.odometry_xy
         if inp.leg_line is None:
-            return h, xy
+            return h, xy, False
         (ax, ay), (bx, by) = inp.leg_line
         n = math.hypot(bx - ax, by - ay)
         if n < 1e-6:
-            return h, xy
+            return h, xy, False
         lh = math.atan2(by - ay, bx - ax)
         if abs(_wrap(h - lh)) > self.params.align_rad:
-            return h, xy
+            return h, xy, False
         t = ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n
-        return lh, (ax + t * (bx - ax) / n, ay + t * (by - ay) / n)
+        return lh, (ax + t * (bx - ax) / n, ay + t * (by - ay) / n), True
 
     def _turn_cmd(self, reason: str) -> Command:
         sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0
@@ -379,19 +397,28 @@ class StopGoDecider:
             if self.leg_end is not None:
                 end = self.leg_end - self.params.leg_end_margin_m
                 if here >= end - 1e-6:
-                    # No way back onto this leg before its end: never rejoin beyond it (the
-                    # base would skip to the next leg, diagonally across what is in the way).
-                    return self._give_up(inp, "detour: no way back onto the leg before its end")
-                self.pass_until = min(here + self.params.pass_step_m, end)
-            else:
+                    # No way back onto this leg before its end. Round a measured hole: STOP,
+                    # never rejoin beyond it (the base would skip to the next leg, diagonally
+                    # across the hole). On a STOP with nothing measured: pass on beyond it as
+                    # on main (held at the end, seed 22's classifier STOPs on gravel kept the
+                    # robot at leg 1's end 175 s: 56 -> 21 % strict). Either way the end no
+                    # longer bounds what follows (else every later detour stops at once).
+                    self.leg_end = None
+                    if self.planned:
+                        return self._give_up(inp, "detour: no way back onto the leg before its end")
+                    here = max(here, end)
+                else:
+                    self.pass_until = min(here + self.params.pass_step_m, end)
+            if self.leg_end is None:
                 self.pass_until = here + self.params.pass_step_m
         self._merging = False
         return self._turn_to(inp, self.path_heading, Mode.RETURNING, "pass on, still in the way")
 
     def _planned_wait(self, inp: Inputs) -> Command | None:
-        """A planned detour whose next step is not clear holds still for ``planned_wait_s``
-        first (rough ground makes the classifier say stop now and then); None: act."""
-        if not self.planned or inp.traversable:
+        """A detour whose next step is not clear holds still for ``planned_wait_s`` first
+        (rough ground makes the classifier say stop now and then: turning out again at once
+        chained detours into a wander); None: act."""
+        if inp.traversable:
             self._wait_since = None
             return None
         if self._wait_since is None:
@@ -429,15 +456,19 @@ class StopGoDecider:
         self.out_distance = self.params.out_step_m
         return cmd
 
-    def _rejoin(self) -> Command:
-        self.held_detour = None
-        self.mode = Mode.SEARCHING
+    def _forget_leg(self) -> None:
+        """The detour is over: the next one starts from where the robot is."""
         self.path_heading = None
         self.detour_origin = None
         self.pass_until = None
         self.leg_end = None
         self._merging = False
         self.planned = False
+
+    def _rejoin(self) -> Command:
+        self.held_detour = None
+        self._forget_leg()
+        self.mode = Mode.SEARCHING
         return Command("go", reason="rejoin pattern")
 
     def _detour_turning(self, inp: Inputs, dt: float) -> Command:

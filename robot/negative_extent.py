@@ -19,6 +19,7 @@ far edge is only where the view stops seeing it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -41,6 +42,9 @@ class NegativeExtent:
     closed: bool     # ground seen again beyond far_m
     open_left: bool = False   # it reaches the image's edge on that side: may go on beyond
     open_right: bool = False
+    #: the pipeline's own far edge (:attr:`PerceptionOutput.negative_far_m`, which errs long,
+    #: never short; nan when it has none): the pass goes at least that far
+    far_long_m: float = math.nan
 
 
 def _missing_points(disp: np.ndarray, terrain, calibration, params: VetoParams
@@ -137,5 +141,9 @@ def extent_for_decision(out, pipeline, blocked: bool) -> NegativeExtent | None:
     if not blocked or out is None or params is None or \
             VETO_NEGATIVE not in getattr(out, "vetoes", ()):
         return None
-    return negative_extent(out.disparity, out.terrain, getattr(pipeline, "calibration", None),
-                           params, float(getattr(out, "negative_clear_m", math.nan)))
+    ext = negative_extent(out.disparity, out.terrain, getattr(pipeline, "calibration", None),
+                          params, float(getattr(out, "negative_clear_m", math.nan)))
+    far = float(getattr(out, "negative_far_m", math.nan))
+    if ext is None or not math.isfinite(far) or far <= ext.near_m:
+        return ext
+    return dataclasses.replace(ext, far_long_m=far)

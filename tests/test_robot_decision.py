@@ -3,6 +3,10 @@
 from robot.decision import DecisionParams, Inputs, Mode, StopGoDecider
 from robot.health import StreamHealth
 
+#: These tests are of the detour's geometry: no hold-still waits (they have their own tests in
+#: test_robot_detour.py: a STOP with nothing measured, a detour step not clear).
+_NO_WAITS = {"planned_wait_s": 0.0, "unmeasured_wait_s": 0.0}
+
 
 def _in(**kw):
     """Inputs with odometry (the loop gives the decider odometry only from a fresh STATUS)."""
@@ -37,7 +41,7 @@ def test_unhealthy_input_always_stops_and_never_detours():
 
 
 def test_blocked_long_enough_turns_then_bypasses_then_rejoins():
-    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.5, turn_rate_radps=1.0,
+    p = DecisionParams(resume_frames=1, **_NO_WAITS, blocked_timeout_s=0.5, turn_rate_radps=1.0,
                        heading_tolerance_rad=0.05, bypass_distance_m=0.5, min_turn_rad=0.4)
     d = StopGoDecider(p)
     d.step(_go(0.0))
@@ -64,7 +68,7 @@ def test_blocked_long_enough_turns_then_bypasses_then_rejoins():
 
 def test_no_odometry_never_moves_and_never_crashes():
     """STATUS late during a detour: no (0, 0), no None heading inside the detour, a STOP."""
-    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+    p = DecisionParams(resume_frames=1, **_NO_WAITS, blocked_timeout_s=0.0, min_turn_rad=0.8,
                        heading_tolerance_rad=0.05, bypass_distance_m=0.5, pass_distance_m=0.6)
     for mode in (Mode.TURNING, Mode.BYPASSING, Mode.RETURNING, Mode.PASSING, Mode.MERGING,
                  Mode.STOPPED):
@@ -85,7 +89,7 @@ def test_no_odometry_never_moves_and_never_crashes():
 def test_detour_turns_back_to_the_leg_and_passes_before_rejoining():
     """No obstacle distance measured: the pass is ``pass_distance_m`` long, then the host
     turns square toward the leg, drives onto its line and hands over."""
-    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+    p = DecisionParams(resume_frames=1, **_NO_WAITS, blocked_timeout_s=0.0, min_turn_rad=0.8,
                        heading_tolerance_rad=0.05, bypass_distance_m=0.5, pass_distance_m=0.6)
     d = StopGoDecider(p)
     d.step(_go(0.0, odometry_heading=0.0))
@@ -134,7 +138,7 @@ def _detour_to_the_pass(d, obstacle_m, heading=0.0):
 def test_the_pass_ends_behind_the_measured_obstacle_whatever_the_leg_direction():
     import math
 
-    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+    p = DecisionParams(resume_frames=1, **_NO_WAITS, blocked_timeout_s=0.0, min_turn_rad=0.8,
                        heading_tolerance_rad=0.05, bypass_distance_m=0.5)
     for heading in (0.0, math.pi / 2, -2.5):
         for obstacle_m in (0.5, 1.0):
@@ -150,7 +154,7 @@ def test_the_pass_ends_behind_the_measured_obstacle_whatever_the_leg_direction()
 
 
 def test_still_blocked_toward_the_leg_passes_on_instead_of_cutting_in():
-    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+    p = DecisionParams(resume_frames=1, **_NO_WAITS, blocked_timeout_s=0.0, min_turn_rad=0.8,
                        heading_tolerance_rad=0.05, bypass_distance_m=0.5)
     d = StopGoDecider(p)
     _detour_to_the_pass(d, 0.5)
@@ -174,7 +178,7 @@ def test_still_blocked_toward_the_leg_passes_on_instead_of_cutting_in():
 
 
 def test_detour_turn_uses_odometry_heading_and_a_minimum_angle():
-    d = StopGoDecider(DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+    d = StopGoDecider(DecisionParams(resume_frames=1, **_NO_WAITS, blocked_timeout_s=0.0, min_turn_rad=0.8,
                                      heading_tolerance_rad=0.05))
     d.step(_go(0.0, odometry_heading=0.0))
     cmd = d.step(_in(now=0.1, healthy=True, traversable=False, best_heading_rad=-0.1,
@@ -213,7 +217,7 @@ def test_stream_health_alive_rate_valid():
 def test_a_detour_interrupted_by_bad_inputs_resumes_instead_of_rejoining():
     """A late STATUS beside the obstacle: STOP, then go on around it (a GO from there would
     send the base diagonally back to its leg, into the obstacle)."""
-    p = DecisionParams(resume_frames=1, blocked_timeout_s=0.0, min_turn_rad=0.8,
+    p = DecisionParams(resume_frames=1, **_NO_WAITS, blocked_timeout_s=0.0, min_turn_rad=0.8,
                        heading_tolerance_rad=0.05, bypass_distance_m=0.5, pass_distance_m=0.6)
     d = StopGoDecider(p)
     d.step(_go(0.0))

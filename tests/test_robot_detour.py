@@ -32,14 +32,14 @@ def test_planned_detour_goes_out_on_the_narrower_side_by_the_measured_extent():
         d = StopGoDecider(p)
         cmd, _ = _blocked_until_planned(d, Extent(0.5, 0.9, left, right))
         assert d.planned and cmd.kind == "drive" and cmd.v_mps == 0 and cmd.w_radps * sign > 0
-        offset = min(left, right) + p.side_margin_m + p.sweep_radius_m + p.sweep_clearance_m
+        offset = min(left, right) + p.side_margin_m + p.hole_sweep_m + p.sweep_clearance_m
         assert d.out_distance * math.sin(abs(d.turn_target)) == pytest.approx(offset)
         # the out angle keeps the body's front off the near edge on the way out
         room = p.camera_ahead_m + 0.5 - p.body_front_m - p.sweep_clearance_m
         assert math.tan(abs(d.turn_target)) >= offset / room - 1e-9
         # the pass ends so far behind the measured far edge that a turn there clears it
         assert d.pass_until == pytest.approx(p.camera_ahead_m + 0.9 + p.extent_margin_m
-                                             + p.sweep_radius_m + p.sweep_clearance_m)
+                                             + p.hole_sweep_m + p.sweep_clearance_m)
 
 
 def test_about_as_wide_both_ways_it_goes_round_the_outside_of_the_pattern():
@@ -100,8 +100,11 @@ def test_the_pass_never_ends_past_the_legs_end_and_never_rejoins_beyond_it():
     assert d.mode is Mode.STOPPED and d.pass_until <= 1.3
 
 
-def test_the_old_detour_passes_on_only_up_to_the_legs_end():
-    p = DecisionParams(blocked_timeout_s=0.2, pass_step_m=0.25)
+def test_with_nothing_measured_the_detour_passes_on_beyond_the_legs_end():
+    """A detour on a STOP with nothing measured (a classifier STOP on gravel) passes on beyond
+    the leg's end as on main, and the end bounds no later detour (on s7-detour it STOPped there,
+    and every detour from there STOPped at once: seed 22 held 175 s at leg 1's end)."""
+    p = DecisionParams(blocked_timeout_s=0.2, pass_step_m=0.25, planned_wait_s=0.0)
     d = StopGoDecider(p)
     d.step(_in(0.0, best_heading_rad=0.5, obstacle_m=0.5, leg_remaining_m=1.2))
     d.step(_in(0.3, best_heading_rad=0.5, obstacle_m=0.5, leg_remaining_m=1.2))
@@ -113,7 +116,56 @@ def test_the_old_detour_passes_on_only_up_to_the_legs_end():
     assert d.mode is Mode.RETURNING and d.pass_until == pytest.approx(1.18)
     d.mode, d.turn_from, d.turned, d.turn_target = Mode.MERGING, 0.0, -math.pi / 2, -math.pi / 2
     cmd = d.step(_in(0.5, trav=False, xy=(1.18, 0.6), th=-math.pi / 2))
-    assert cmd.kind == "stop" and d.mode is Mode.STOPPED
+    assert cmd.kind == "drive" and d.mode is Mode.RETURNING   # on, not a STOP
+    assert d.leg_end is None and d.pass_until == pytest.approx(1.18 + 0.25)
+
+
+def test_round_a_measured_hole_the_legs_end_stops_once_and_then_bounds_nothing():
+    p = DecisionParams(blocked_timeout_s=0.2, planned_wait_s=0.0)
+    d = StopGoDecider(p)
+    _, t = _blocked_until_planned(d, Extent(0.5, 1.0, 0.2, 0.5), leg_remaining_m=1.3)
+    t, x, y, side = _drive_to_merge(d, t + 0.1)
+    cmd = d.step(_in(t + 0.1, trav=False, xy=(x, y), th=-side * math.pi / 2))
+    assert cmd.kind == "stop" and "end" in cmd.reason and d.leg_end is None
+    # blocked on there: a detour again (it is not held at the end for ever)
+    for i in range(2, 40):
+        cmd = d.step(_in(t + 0.1 * i, trav=False, xy=(x, y), th=-side * math.pi / 2,
+                         best_heading_rad=0.5, obstacle_m=0.4))
+        if cmd.kind == "drive":
+            break
+    assert cmd.kind == "drive" and d.mode in (Mode.TURNING, Mode.MERGING)
+
+
+def test_a_stop_with_nothing_measured_waits_longer_before_a_detour():
+    """A classifier STOP alone (no obstacle within out_stop_m, no hole measured) waits
+    ``unmeasured_wait_s`` before turning out; something measured waits ``blocked_timeout_s``."""
+    p = DecisionParams(blocked_timeout_s=1.5, unmeasured_wait_s=3.0)
+    for obstacle, wait in ((math.inf, 3.0), (0.45, 1.5)):
+        d = StopGoDecider(p)
+        first = None
+        for i in range(60):
+            d.step(_in(0.1 * i, best_heading_rad=0.5, obstacle_m=obstacle))
+            if d.mode is Mode.TURNING:
+                first = 0.1 * i
+                break
+        assert first == pytest.approx(wait, abs=0.11)
+
+
+def test_a_detour_step_not_clear_holds_still_before_turning_out_again():
+    """Blocked while driving out on a detour with nothing measured: hold still first (a STOP
+    burst on gravel clears), never turn out at once (that chained detours into a wander)."""
+    p = DecisionParams(blocked_timeout_s=0.2, unmeasured_wait_s=0.2, planned_wait_s=2.0)
+    d = StopGoDecider(p)
+    for i in range(4):
+        d.step(_in(0.1 * i, best_heading_rad=0.5, obstacle_m=math.inf))
+    assert d.mode is Mode.TURNING and not d.planned
+    d.mode, d.bypass_start = Mode.BYPASSING, (0.0, 0.0)
+    for i in range(19):
+        cmd = d.step(_in(1.0 + 0.1 * i, trav=False, xy=(0.1, 0.1), th=0.8, best_heading_rad=0.5))
+        assert cmd.kind == "drive" and cmd.v_mps == 0 and cmd.w_radps == 0
+        assert d.mode is Mode.BYPASSING
+    cmd = d.step(_in(3.1, trav=False, xy=(0.1, 0.1), th=0.8, best_heading_rad=0.5))
+    assert d.mode is Mode.TURNING   # then it acts
 
 
 def test_still_in_the_way_beside_the_hole_goes_out_further_but_never_past_the_max_offset():
@@ -313,28 +365,33 @@ def test_the_detour_frame_is_the_legs_own_line_when_the_base_drives_along_it():
     assert d.leg_end == pytest.approx(1.4)
 
 
-def test_false_stops_on_clear_ground_still_complete_without_entering_or_hitting_anything():
-    """Classifier-like STOP bursts (0.3-2 s, 0.1 per second) on the terrain worlds: the mission
-    completes and nothing is entered or hit. (A STOP while the base turns to its next leg still
-    starts a detour on the half-turned heading: up to 1.6 m off the pattern here.)"""
+def test_false_stops_on_clear_ground_cost_no_coverage_and_hit_nothing():
+    """Classifier-like STOP bursts (0.3-2 s, 0.1 and 0.3 per second) on the terrain worlds: the
+    mission completes, nothing is entered or hit, both holes are still planned round, and the
+    strict coverage is within 2 % of the run without them (on s7-detour, which turned out again
+    at once: 46-64 % at 0.3 per second, one time limit, one run hitting a curb)."""
     from robot.config import RobotConfig
     from robot.mission import pattern_from_config
     from robot.sim.detour_check import GeometricEyes, run_kinematic
     from robot.simulation import world_scene_for
 
     pattern = pattern_from_config(RobotConfig(spacing=1.2, legs=4, speed=0.3))
-    for seed in (21, 23):
+    for seed in (21, 22, 23):
         scene = world_scene_for("terrain", seed, pattern)
-        for k in range(3):
-            r = run_kinematic(scene, pattern, eyes=GeometricEyes(scene, false_stops_per_s=0.1,
+        clean = run_kinematic(scene, pattern).coverage_strict
+        for rate, k in ((0.1, 2), (0.3, 0)):
+            r = run_kinematic(scene, pattern, eyes=GeometricEyes(scene, false_stops_per_s=rate,
                                                                  seed=k))
             assert r.result == "completed" and r.entered == r.falls == r.collisions == 0
+            assert r.planned_detours == 2, (seed, rate, k)
+            assert r.coverage_strict >= clean - 0.02, (seed, rate, k, r.coverage_strict, clean)
 
 
 def test_a_chain_of_detour_turns_never_drives_on_past_the_legs_end():
     """Blocked again and again while going round (classifier stops on rough ground): at the
     leg's end the next move is back toward the leg's line, not out toward the freest heading."""
-    d = StopGoDecider(DecisionParams(blocked_timeout_s=0.2, bypass_distance_m=0.8))
+    d = StopGoDecider(DecisionParams(blocked_timeout_s=0.2, bypass_distance_m=0.8,
+                                     unmeasured_wait_s=0.2, planned_wait_s=0.0))
     for i in range(4):
         d.step(_in(0.1 * i, xy=(0.9, 0.0), best_heading_rad=0.3, leg_remaining_m=0.3,
                    leg_line=((0.0, 0.0), (1.2, 0.0))))

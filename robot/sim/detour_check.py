@@ -15,7 +15,7 @@ corridor nearer than the stop distance vetoes, an unseen one does not. The steer
 heading ignores holes (the fused map cannot see them: ARCHITECTURE.md). The measured extent of
 a hole is its true footprint shortened as the real measure shortens it
 (:mod:`robot.negative_extent` on analytic pits: far edge 0.1-0.16 m short, sides 0.05-0.08 m),
-open on a side the field of view cuts.
+open on a side the field of view cuts; the pipeline's far edge (``negative_far_m``) errs long.
 
 Safety from the geometry, every step: ``entered`` (the centre over a hole), ``falls`` (a wheel
 contact over a hole), ``collisions`` (the body's rectangle overlapping a curb).
@@ -44,6 +44,7 @@ class Extent:
     right_m: float
     open_left: bool = False
     open_right: bool = False
+    far_long_m: float = math.nan
 
 
 def _rect(o) -> tuple[float, float, float, float, float]:
@@ -74,6 +75,7 @@ class GeometricEyes:
     range_m: float = 3.0
     hfov_deg: float = 72.0
     far_short_m: float = 0.12
+    far_long_by_m: float = 0.03   # the pipeline's negative_far_m: +0.03..0.07 on analytic pits
     side_short_m: float = 0.06
     #: False STOPs as the classifier gives them on rough ground: bursts (0.3-2 s) starting at
     #: this rate per second of frames (0: none), from ``seed``.
@@ -105,8 +107,9 @@ class GeometricEyes:
             hit = _inside(rect, wx, wy) & corr
             if not hit.any():
                 continue
-            if float(f[hit].min()) < self.reach_m:
-                traversable = False
+            if float(f[hit].min()) >= self.reach_m:
+                continue   # seen, but not vetoed: the loop measures a hole's extent only then
+            traversable = False
             seen_hit = hit & (f >= self.blind_m)
             # the nearest missing ground *seen*: an edge under the blind zone reads at its limit
             near = float(f[seen_hit].min()) if seen_hit.any() else math.inf
@@ -121,7 +124,8 @@ class GeometricEyes:
                 right = float(-lats.min()) - self.side_short_m
                 open_l = bool((inside & ~visible & (lat > 0) & (f >= near) & (f <= far)).any())
                 open_r = bool((inside & ~visible & (lat < 0) & (f >= near) & (f <= far)).any())
-                best = Extent(near, max(far, near + 0.05), left, right, open_l, open_r)
+                best = Extent(near, max(far, near + 0.05), left, right, open_l, open_r,
+                              far + self.far_short_m + self.far_long_by_m)
         for rect in self.curbs:
             hit = _inside(rect, wx, wy) & corr & visible
             if hit.any():
