@@ -324,10 +324,11 @@ class StopGoDecider:
         return abs(_wrap(inp.odometry_heading - math.atan2(by - ay, bx - ax))) <= self.params.align_rad
 
     def _leg_origin(self, inp: Inputs) -> tuple[float, tuple[float, float], bool]:
-        """The detour's leg frame: the leg's own line when the base is on it and heading
-        along it (``align_rad``), so the way back is onto the pattern whatever the robot's
-        heading when it stopped; else the odometry heading and position. The flag: the
-        frame is the leg's line."""
+        """The detour's leg frame: the leg's own line whenever the leg is known, so the way
+        back is onto the pattern whatever the robot's heading when it stopped (stopped while
+        the base turned to its next leg, a detour in the half-turned heading's frame wandered
+        2.2 m off the pattern on seed 22); else the odometry heading and position. The flag:
+        the frame is the leg's line."""
         h, xy = inp.odometry_heading, inp.odometry_xy
         if inp.leg_line is None:
             return h, xy, False
@@ -336,8 +337,6 @@ class StopGoDecider:
         if n < 1e-6:
             return h, xy, False
         lh = math.atan2(by - ay, bx - ax)
-        if abs(_wrap(h - lh)) > self.params.align_rad:
-            return h, xy, False
         t = ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n
         return lh, (ax + t * (bx - ax) / n, ay + t * (by - ay) / n), True
 
@@ -375,8 +374,13 @@ class StopGoDecider:
             return end or self._travelled(inp) >= self.params.pass_distance_m
         return frame[0] >= self.pass_until
 
-    def _out_side(self) -> float:
-        """+1 when the detour went out to the left of the leg, -1 to the right."""
+    def _out_side(self, inp: Inputs | None = None) -> float:
+        """+1 when the robot is out to the left of the leg's line, -1 to the right: the side
+        its odometry lies on (a chained turn's sign once said right while it stood 0.28 m
+        left: it 'rejoined' there, beyond the leg's end), else the way the detour went out."""
+        frame = self._leg_frame(inp) if inp is not None else None
+        if frame is not None and abs(frame[1]) > self.params.rejoin_tolerance_m:
+            return 1.0 if frame[1] > 0 else -1.0
         return 1.0 if self.out_angle >= 0 else -1.0
 
     def _on_leg_line(self, inp: Inputs) -> bool:
@@ -384,7 +388,7 @@ class StopGoDecider:
         frame = self._leg_frame(inp)
         if frame is None:
             return self._travelled(inp) >= self.params.bypass_distance_m
-        return self._out_side() * frame[1] <= self.params.rejoin_tolerance_m
+        return self._out_side(inp) * frame[1] <= self.params.rejoin_tolerance_m
 
     def _pass_on(self, inp: Inputs) -> Command:
         """Turned toward the leg but the way is not clear: back to the leg's direction and
@@ -446,7 +450,7 @@ class StopGoDecider:
         """Facing the leg's direction beside the hole and it is still in the way: square out
         ``out_step_m`` further, never beyond ``max_offset_m`` from the leg's line."""
         frame = self._leg_frame(inp)
-        side = self._out_side()
+        side = self._out_side(inp)
         if frame is None or side * frame[1] + self.params.out_step_m > self.params.max_offset_m:
             return self._give_up(inp, "detour: still in the way at the widest offset")
         cmd = self._turn_to(inp, self.path_heading + side * math.pi / 2, Mode.TURNING,
@@ -552,7 +556,7 @@ class StopGoDecider:
             return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
         # Past it: turn square toward the leg's line (the shortest way back onto it, so the
         # pattern just behind the obstacle is driven), look, drive onto it, hand over.
-        return self._turn_to(inp, self.path_heading - self._out_side() * math.pi / 2, Mode.MERGING,
+        return self._turn_to(inp, self.path_heading - self._out_side(inp) * math.pi / 2, Mode.MERGING,
                              "merge back")
 
     def _turn_to(self, inp: Inputs, heading: float, mode: Mode, reason: str) -> Command:
