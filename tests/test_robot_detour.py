@@ -402,3 +402,37 @@ def test_a_chain_of_detour_turns_never_drives_on_past_the_legs_end():
     d.mode, d.bypass_start = Mode.BYPASSING, (1.0, 0.1)
     cmd = d.step(_in(1.1, trav=False, xy=(1.25, 0.3), th=0.3, best_heading_rad=0.2))
     assert d.mode is Mode.MERGING and cmd.w_radps < 0   # square back toward the line (right)
+
+
+def test_the_way_back_is_toward_the_side_odometry_puts_the_robot_on():
+    """A chained turn to the right while the robot stands left of the leg: merging still turns
+    right (toward the line) and the detour does not count itself back on the leg there."""
+    p = DecisionParams(blocked_timeout_s=0.2, unmeasured_wait_s=0.2, planned_wait_s=0.0)
+    d = StopGoDecider(p)
+    leg = ((0.0, 0.0), (2.4, 0.0))
+    for i in range(4):
+        d.step(_in(0.1 * i, best_heading_rad=0.5, obstacle_m=math.inf, leg_line=leg,
+                   leg_remaining_m=2.4))
+    assert d.mode is Mode.TURNING
+    d.out_angle = -0.8                      # the last chained turn went right ...
+    d.mode, d.pass_until = Mode.PASSING, 0.5
+    cmd = d.step(_in(1.0, trav=True, xy=(0.6, 0.3), th=0.0))   # ... but it is 0.3 m left
+    assert d.mode is Mode.MERGING and cmd.w_radps < 0          # square back: to the right
+    assert abs(d.turn_target + math.pi / 2) < 1e-6
+    d.turn_from, d.turned = 0.0, d.turn_target
+    d.step(_in(1.1, trav=True, xy=(0.6, 0.3), th=-math.pi / 2))
+    cmd = d.step(_in(1.2, trav=True, xy=(0.6, 0.25), th=-math.pi / 2))
+    assert d.mode is Mode.BYPASSING and cmd.reason == "rejoin the leg"   # not "rejoined"
+
+
+def test_a_detour_begun_mid_turn_takes_the_legs_line_as_its_frame():
+    """Stopped while the base turns onto its next leg (heading 1 rad off it): the detour's
+    frame is still that leg's line, so the pass and the way back are along the pattern."""
+    d = StopGoDecider(DecisionParams(blocked_timeout_s=0.2, unmeasured_wait_s=0.2))
+    leg = ((1.2, 0.0), (1.2, -1.2))
+    for i in range(4):
+        d.step(_in(0.1 * i, xy=(1.25, 0.02), th=-0.6, leg_line=leg, best_heading_rad=0.5,
+                   leg_remaining_m=1.2, obstacle_m=math.inf))
+    assert d.mode is Mode.TURNING
+    assert d.path_heading == pytest.approx(-math.pi / 2)
+    assert d.detour_origin == pytest.approx((1.2, 0.02))
