@@ -37,6 +37,7 @@ class Mode(enum.Enum):
     PASSING = "passing"      # detour: host drives on, parallel to the leg, past it (DRIVE)
     MERGING = "merging"      # detour: host angles back onto the leg's line (DRIVE)
     DONE = "done"
+    GAVE_UP = "gave up"      # boxed in at the widest offset too long: STOP, the mission ends
 
 
 DETOUR_MODES = (Mode.TURNING, Mode.BYPASSING, Mode.RETURNING, Mode.PASSING, Mode.MERGING)
@@ -91,6 +92,11 @@ class DecisionParams:
     # waits this long for it to clear (each one started there chained on into a wander).
     unmeasured_wait_s: float = 3.0
     align_rad: float = 0.35            # heading this close to the leg's: its line is the frame
+    # Boxed in at the widest offset (the leg's heading and the way back both blocked): hold
+    # still, look the other way at most every ``boxed_look_s``; still boxed after
+    # ``boxed_give_up_s``, STOP the mission (seed 23 turned +-90 degrees every 5.5 s for 98 s).
+    boxed_look_s: float = 15.0
+    boxed_give_up_s: float = 45.0
 
 
 @dataclass(frozen=True)
@@ -156,6 +162,8 @@ class StopGoDecider:
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
         self.detours = 0
+        self._boxed_since: float | None = None  # boxed in at the widest offset since
+        self._boxed_look: float | None = None   # ... and looked the other way last then
 
     def detour_stats(self) -> dict[str, object]:
         """For the run's summary: planned detours, and the turns in place that swept ground
@@ -179,6 +187,8 @@ class StopGoDecider:
             self.held_detour = None
             self.mode = Mode.DONE
             return Command("stop", reason="pattern done")
+        if self.mode is Mode.GAVE_UP:
+            return Command("stop", reason="gave up: boxed in at the widest offset")
         if not inp.healthy or inp.odometry_xy is None or inp.odometry_heading is None:
             # Unhealthy inputs always stop, and never count as "blocked by an obstacle"; never
             # move on invented data (a detour step or a GO needs to know where the base is).
@@ -269,6 +279,9 @@ class StopGoDecider:
             # As far off the leg (or along it) as a detour may go: the way on is back toward
             # the leg's line, not out toward the freest heading (chained turns once went 2.4 m
             # off the pattern, and 1.6 m past a leg's end).
+            boxed = self._boxed(inp, frame)
+            if boxed is not None:
+                return boxed
             self.out_angle = 1.0 if frame[1] > 0 else -1.0
             self._merging = False
             return self._turn_to(inp, self.path_heading - self.out_angle * math.pi / 2,
@@ -394,6 +407,9 @@ class StopGoDecider:
         """Turned toward the leg but the way is not clear: back to the leg's direction and
         pass on a step further before looking again."""
         frame = self._leg_frame(inp)
+        boxed = self._boxed(inp, frame, hold=False)   # held facing the leg's way on, not here
+        if boxed is not None:
+            return boxed
         if self.pass_until is None and frame is not None and self.leg_end is not None:
             self.pass_until = frame[0]   # no measured pass: the leg's end still bounds it
         if self.pass_until is not None:
@@ -417,6 +433,36 @@ class StopGoDecider:
                 self.pass_until = here + self.params.pass_step_m
         self._merging = False
         return self._turn_to(inp, self.path_heading, Mode.RETURNING, "pass on, still in the way")
+
+    def _boxed(self, inp: Inputs, frame: tuple[float, float] | None,
+               hold: bool = True) -> Command | None:
+        """At the widest offset and the way faced is blocked, about to turn to the other one
+        (the leg's heading, or back toward its line): None to turn, else hold still. It holds
+        facing the leg's heading (the way on: a hole's remembered cells toward the line stay,
+        a STOP along it may clear) and looks back toward the line at most every
+        ``boxed_look_s``; boxed in for
+        ``boxed_give_up_s``, it gives the mission up: STOP for good. No route on is known to
+        be safe: a GO sends the base straight at the leg's end past what blocks both ways,
+        and a way round would go beyond ``max_offset_m`` onto ground never looked at."""
+        p = self.params
+        if frame is None or abs(frame[1]) < p.max_offset_m - p.rejoin_tolerance_m:
+            self._boxed_since = None
+            return None
+        if self._boxed_since is None:
+            self._boxed_since = self._boxed_look = inp.now
+            return None
+        if inp.now - self._boxed_since >= p.boxed_give_up_s:
+            self.held_detour = None
+            self._forget_leg()
+            self.mode = Mode.GAVE_UP
+            self.stops += 1
+            return Command("stop", reason="gave up: boxed in at the widest offset")
+        if not hold or inp.now - self._boxed_look >= p.boxed_look_s:
+            self._boxed_look = inp.now
+            return None
+        if self.mode is Mode.STOPPED:
+            return Command("stop", reason="boxed in at the widest offset: holding")
+        return Command("drive", 0.0, 0.0, reason="boxed in at the widest offset: holding")
 
     def _planned_wait(self, inp: Inputs) -> Command | None:
         """A detour whose next step is not clear holds still for ``planned_wait_s`` first
@@ -468,6 +514,7 @@ class StopGoDecider:
         self.leg_end = None
         self._merging = False
         self.planned = False
+        self._boxed_since = None
 
     def _rejoin(self) -> Command:
         self.held_detour = None
@@ -487,6 +534,7 @@ class StopGoDecider:
             return Command("drive", 0.0, 0.0, reason="planned detour: looking")
         if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
             self.mode = Mode.BYPASSING
+            self._boxed_since = None
             self.bypass_start = inp.odometry_xy
             return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
         if inp.now - (self.turn_started or inp.now) > p.max_turn_s and not inp.traversable:
@@ -520,6 +568,7 @@ class StopGoDecider:
                     self.blocked_since = inp.now
                     return self._start_turn(inp) if inp.best_heading_rad is not None else \
                         self._stop(inp, "blocked while turning back")
+                self._boxed_since = None   # a way on is clear: no longer boxed in
                 self.mode = Mode.PASSING if self.mode is Mode.RETURNING else Mode.BYPASSING
                 self._merging = self.mode is Mode.BYPASSING
                 self.bypass_start = inp.odometry_xy

@@ -596,7 +596,7 @@ class RobotLoop:
 
     @property
     def done(self) -> bool:
-        return self.decider.mode is Mode.DONE
+        return self.decider.mode in (Mode.DONE, Mode.GAVE_UP)
 
     def summary(self) -> dict[str, Any]:
         stages: dict[str, list[float]] = {}

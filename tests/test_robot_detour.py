@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from robot.decision import DecisionParams, Inputs, Mode, StopGoDecider
+from robot.decision import DecisionParams, Inputs, Mode, StopGoDecider, _wrap
 from robot.sim.detour_check import Extent
 
 
@@ -436,3 +436,49 @@ def test_a_detour_begun_mid_turn_takes_the_legs_line_as_its_frame():
     assert d.mode is Mode.TURNING
     assert d.path_heading == pytest.approx(-math.pi / 2)
     assert d.detour_origin == pytest.approx((1.2, 0.02))
+
+
+def _boxed_in(d, p, t_end, clear=lambda t, th: False):
+    """A robot at the widest offset right of a leg along +x (the detour's frame set up as a
+    chained detour leaves it), every heading blocked unless ``clear``; the base turns as told.
+    Returns the commands and the times the turn's direction flipped."""
+    d.path_heading, d.detour_origin, d.out_angle = 0.0, (0.0, 0.0), -1.0
+    x, y, th, t, dt = 0.5, -p.max_offset_m, 0.0, 0.0, 0.1
+    cmds, flips, last_w = [], [], 0.0
+    while t < t_end:
+        cmd = d.step(_in(t, trav=clear(t, th), xy=(x, y), th=th, best_heading_rad=-0.5))
+        cmds.append((t, cmd, d.mode))
+        if cmd.kind == "drive":
+            th += cmd.w_radps * dt
+            x, y = x + cmd.v_mps * dt * math.cos(th), y + cmd.v_mps * dt * math.sin(th)
+            if cmd.w_radps and last_w and (cmd.w_radps > 0) != (last_w > 0):
+                flips.append(t)
+            last_w = cmd.w_radps or last_w
+        t += dt
+    return cmds, flips
+
+
+def test_boxed_in_at_the_widest_offset_holds_then_gives_the_mission_up_never_oscillating():
+    # Seed 23 (closed loop with the remembered-negative veto): 1.1 m off leg 3, the way back
+    # and the leg's heading both blocked, it turned +-90 degrees every 5.5 s for 98 s.
+    p = DecisionParams(blocked_timeout_s=0.5)
+    d = StopGoDecider(p)
+    cmds, flips = _boxed_in(d, p, 100.0)
+    # held still between looks: in its first 45 s boxed in, at most 4 turns change direction
+    # (it turned about 8 times before; the hold and the give-up time are the defaults)
+    assert len([f for f in flips if f < 45.0]) <= 4, flips
+    assert all(c.v_mps == 0 for _, c, _ in cmds if c.kind == "drive")  # never drove on a veto
+    assert d.mode is Mode.GAVE_UP and cmds[-1][1].kind == "stop"
+    gave = next(t for t, _, m in cmds if m is Mode.GAVE_UP)
+    assert p.boxed_give_up_s <= gave <= p.boxed_give_up_s + 10
+    assert all(c.kind == "stop" for t, c, _ in cmds if t >= gave)
+
+
+def test_boxed_in_goes_on_when_the_heading_it_faces_clears():
+    p = DecisionParams(blocked_timeout_s=0.5)
+    d = StopGoDecider(p)
+    # the leg's heading (+x) clears after 30 s; the way back never does
+    cmds, _ = _boxed_in(d, p, 40.0, clear=lambda t, th: t > 30.0 and abs(_wrap(th)) < 0.15)
+    assert not any("gave up" in c.reason for _, c, _ in cmds)
+    moving = [(t, c) for t, c, _ in cmds if c.kind == "drive" and c.v_mps > 0]
+    assert moving and moving[0][0] > 30.0

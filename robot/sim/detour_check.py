@@ -221,6 +221,9 @@ def run_kinematic(scene: SceneSpec, pattern: SearchPattern, *, fps: float = 10.0
         if dec.mode is Mode.DONE:
             result = "completed"
             break
+        if dec.mode is Mode.GAVE_UP:
+            result = "gave up"
+            break
         if cmd.kind == "stop":
             going, v, w = False, 0.0, 0.0
         elif cmd.kind == "go":
