@@ -6,6 +6,17 @@ One bad frame stops at once; ``resume_frames`` good frames in a
 row are needed to go again. When the way stays blocked for ``blocked_timeout_s`` the decider asks
 for a detour: turn toward the freest heading, drive a short way while it stays clear, then hand
 the pattern back to the base.
+
+A hole or drop whose footprint the loop measured (``Inputs.negative_extent``: near and far
+edge, how far it reaches to each side) gets a *planned* detour instead: out to the narrower side
+by what it measured plus the robot's turning radius, diagonally so that the pattern before the
+hole is driven, parallel past its far edge (never past the leg's end), square back onto the leg
+just behind it. Every step still needs a fresh verdict and odometry; the camera checks each
+heading before the robot drives it. A turn in place during a detour sweeps the body's corners
+through a disc of ``sweep_radius_m``, its wheels and casters through ``hole_sweep_m``: the
+planned detour keeps that smaller disc off the measured hole (a corner may overhang it),
+and no detour goes further than ``max_offset_m`` from the leg's line (chained turns once took the
+robot 2.4 m off the pattern into a curb it had never looked at): it STOPs instead.
 """
 
 from __future__ import annotations
@@ -13,6 +24,8 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
+
+from .sweep import SweepMemory
 
 
 class Mode(enum.Enum):
@@ -24,6 +37,7 @@ class Mode(enum.Enum):
     PASSING = "passing"      # detour: host drives on, parallel to the leg, past it (DRIVE)
     MERGING = "merging"      # detour: host angles back onto the leg's line (DRIVE)
     DONE = "done"
+    GAVE_UP = "gave up"      # boxed in at the widest offset too long: STOP, the mission ends
 
 
 DETOUR_MODES = (Mode.TURNING, Mode.BYPASSING, Mode.RETURNING, Mode.PASSING, Mode.MERGING)
@@ -54,6 +68,35 @@ class DecisionParams:
     pass_clearance_m: float = 0.1
     pass_step_m: float = 0.25
     rejoin_tolerance_m: float = 0.03
+    # The planned detour around a measured hole (see the module docstring). The measure
+    # places the far edge and the sides short of the real ones by up to ~0.15 m (the top of a
+    # hole's walls reads as floor within the tolerance): ``extent_margin_m`` makes up for it.
+    sweep_radius_m: float = 0.26       # half the body's diagonal: what a turn in place sweeps
+    # What a turn in place sweeps of the ground contacts (the wheels on the axle, 0.13 m out,
+    # reach 0.17 m; the casters 0.175 m fore and aft): the body's corners may overhang a hole,
+    # a wheel or caster may not (0.26 here cost 2.7 % strict on seeds 21/22 with ideal eyes).
+    hole_sweep_m: float = 0.2
+    sweep_clearance_m: float = 0.06
+    extent_margin_m: float = 0.15      # on the far edge (measured 0.11-0.16 m short)
+    side_margin_m: float = 0.1         # on the sides (measured 0.05-0.08 m short)
+    body_front_m: float = 0.2          # the body ahead of the odometry point
+    max_offset_m: float = 1.1          # farthest from the leg's line a planned detour goes
+    leg_end_margin_m: float = 0.02     # a pass ends this much before the leg's end at most
+    out_step_m: float = 0.25           # still in the way beside it: out this much further
+    out_stop_m: float = 0.6            # ... unless something stands in the corridor this near
+    open_extra_m: float = 0.2          # a side cut off by the view: assumed this much wider
+    side_tie_m: float = 0.15           # sides this close in reach: go round the outside
+    planned_wait_s: float = 3.0        # a detour step not clear: hold this long, then act
+    # Blocked with nothing measured (no obstacle within ``out_stop_m``, no hole's extent): a
+    # classifier STOP on rough ground, mostly 0.7-1.5 s long on seed 22's gravel; a detour
+    # waits this long for it to clear (each one started there chained on into a wander).
+    unmeasured_wait_s: float = 3.0
+    align_rad: float = 0.35            # heading this close to the leg's: its line is the frame
+    # Boxed in at the widest offset (the leg's heading and the way back both blocked): hold
+    # still, look the other way at most every ``boxed_look_s``; still boxed after
+    # ``boxed_give_up_s``, STOP the mission (seed 23 turned +-90 degrees every 5.5 s for 98 s).
+    boxed_look_s: float = 15.0
+    boxed_give_up_s: float = 45.0
 
 
 @dataclass(frozen=True)
@@ -72,6 +115,12 @@ class Inputs:
     odometry_heading: float | None = None  # rad; None: no fresh STATUS
     pattern_done: bool = False
     reason: str = ""
+    # A hole or drop ahead measured this frame (``near_m``, ``far_m``, ``left_m``, ``right_m``:
+    # metres from the point below the camera; sides inf when open), or None.
+    negative_extent: object | None = None
+    leg_remaining_m: float | None = None   # from the base's STATUS: the current leg's rest
+    inside_side: float | None = None  # the pattern's next turn: +1 left, -1 right (its legs)
+    leg_line: tuple[tuple[float, float], tuple[float, float]] | None = None  # the leg's ends
 
 
 @dataclass(frozen=True)
@@ -104,8 +153,24 @@ class StopGoDecider:
         self.pass_until: float | None = None    # along the leg from the origin: pass ends
         self._last_t: float | None = None
         self.held_detour: Mode | None = None   # a detour stopped by bad inputs, to resume
+        self.out_distance = self.params.bypass_distance_m  # how far this detour drives out
+        self.leg_end: float | None = None       # along the leg from the origin: the leg ends
+        self.planned = False                    # this detour is planned on a measured hole
+        self.planned_detours = 0
+        self._wait_since: float | None = None
+        self.sweep = SweepMemory()
+        self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
         self.detours = 0
+        self._boxed_since: float | None = None  # boxed in at the widest offset since
+        self._boxed_look: float | None = None   # ... and looked the other way last then
+
+    def detour_stats(self) -> dict[str, object]:
+        """For the run's summary: planned detours, and the turns in place that swept ground
+        no recent frame had seen clear (their count and the most points one swept so)."""
+        unseen = [n for _, n in self.turn_checks if n > 0]
+        return {"planned_detours": self.planned_detours, "turns": len(self.turn_checks),
+                "turns_sweeping_unseen": len(unseen), "most_unseen_points": max(unseen, default=0)}
 
     def _stop(self, inp: Inputs, reason: str) -> Command:
         if self.mode not in (Mode.STOPPED,):
@@ -122,6 +187,8 @@ class StopGoDecider:
             self.held_detour = None
             self.mode = Mode.DONE
             return Command("stop", reason="pattern done")
+        if self.mode is Mode.GAVE_UP:
+            return Command("stop", reason="gave up: boxed in at the widest offset")
         if not inp.healthy or inp.odometry_xy is None or inp.odometry_heading is None:
             # Unhealthy inputs always stop, and never count as "blocked by an obstacle"; never
             # move on invented data (a detour step or a GO needs to know where the base is).
@@ -132,6 +199,7 @@ class StopGoDecider:
                 self.held_detour = self.mode
             reason = (inp.reason or "unhealthy input") if not inp.healthy else "no fresh odometry"
             return self._stop(inp, reason)
+        self.sweep.add(inp.odometry_xy[0], inp.odometry_xy[1], inp.odometry_heading, inp.obstacle_m)
         if self.held_detour is not None and self.mode is Mode.STOPPED:
             self.mode, self.held_detour = self.held_detour, None
             self._last_t = inp.now
@@ -144,8 +212,15 @@ class StopGoDecider:
             if self.blocked_since is None or self.mode is not Mode.STOPPED:
                 self.blocked_since = inp.now
             cmd = self._stop(inp, inp.reason or "obstacle ahead")
-            if inp.now - self.blocked_since >= p.blocked_timeout_s and inp.best_heading_rad is not None:
-                return self._start_turn(inp)
+            measured = self._thing_ahead(inp) or inp.negative_extent is not None
+            if inp.now - self.blocked_since >= (p.blocked_timeout_s if measured
+                                                else max(p.blocked_timeout_s, p.unmeasured_wait_s)):
+                plan = self._plan(inp) if self.path_heading is None and self._aligned(inp) \
+                    else None
+                if plan is not None:
+                    return self._start_planned(inp, *plan)
+                if inp.best_heading_rad is not None:
+                    return self._start_turn(inp)
             return cmd
 
         self.blocked_since = None
@@ -157,24 +232,126 @@ class StopGoDecider:
             return Command("go", reason="clear")
         return Command("stop", reason=f"clear {self.good_streak}/{p.resume_frames}")
 
-    def _start_turn(self, inp: Inputs) -> Command:
+    def _plan(self, inp: Inputs) -> tuple[float, float, float, float] | None:
+        """``(side, offset, angle, pass_until)`` of a planned detour around the measured hole
+        (leg frame from here: along, + = left), or None when nothing usable was measured (no
+        extent, both sides open, or wider than ``max_offset_m`` allows)."""
+        ext, p = inp.negative_extent, self.params
+        if ext is None or not all(math.isfinite(getattr(ext, k, math.nan)) for k in ("near_m", "far_m")):
+            return None
+        # A side the view cut off reaches at least as far as seen: assume ``open_extra_m``
+        # more; the pass looks along the leg and goes out further if that was too little.
+        left = float(ext.left_m) + (p.open_extra_m if getattr(ext, "open_left", False) else 0.0)
+        right = float(ext.right_m) + (p.open_extra_m if getattr(ext, "open_right", False) else 0.0)
+        # The narrower side; about as wide both ways, the outside of the pattern (its other
+        # legs, and what lies on them, are inside).
+        if abs(left - right) < p.side_tie_m and inp.inside_side:
+            side = -1.0 if inp.inside_side > 0 else 1.0
+        else:
+            side = 1.0 if left <= right else -1.0
+        reach = left if side > 0 else right
+        offset = reach + p.side_margin_m + p.hole_sweep_m + p.sweep_clearance_m
+        if not math.isfinite(offset) or offset > p.max_offset_m + 1e-9:
+            return None
+        near_x = p.camera_ahead_m + float(ext.near_m)
+        room = near_x - p.body_front_m - p.sweep_clearance_m
+        angle = math.pi / 2 if room <= 0 else min(max(math.atan2(offset, room), p.min_turn_rad),
+                                                  math.pi / 2)
+        far_x = p.camera_ahead_m + float(ext.far_m) + p.extent_margin_m
+        long_m = float(getattr(ext, "far_long_m", math.nan))  # a far edge that errs long
+        if math.isfinite(long_m):
+            far_x = max(far_x, p.camera_ahead_m + long_m)
+        return side, offset, angle, far_x + p.hole_sweep_m + p.sweep_clearance_m
+
+    def _start_planned(self, inp: Inputs, side: float, offset: float, angle: float,
+                       pass_until: float) -> Command:
+        self._start_turn(inp, side * angle)
+        self.planned = True
+        self.planned_detours += 1
+        self.out_distance = offset / math.sin(angle)
+        self.pass_until = pass_until if self.leg_end is None else \
+            min(pass_until, self.leg_end - self.params.leg_end_margin_m)
+        return self._turn_cmd("planned detour: out beside the hole")
+
+    def _start_turn(self, inp: Inputs, target: float | None = None) -> Command:
+        frame = self._leg_frame(inp) if target is None else None
+        if self._beyond(frame) and abs(frame[1]) > self.params.rejoin_tolerance_m:
+            # As far off the leg (or along it) as a detour may go: the way on is back toward
+            # the leg's line, not out toward the freest heading (chained turns once went 2.4 m
+            # off the pattern, and 1.6 m past a leg's end).
+            boxed = self._boxed(inp, frame)
+            if boxed is not None:
+                return boxed
+            self.out_angle = 1.0 if frame[1] > 0 else -1.0
+            self._merging = False
+            return self._turn_to(inp, self.path_heading - self.out_angle * math.pi / 2,
+                                 Mode.MERGING, "back toward the leg: widest offset")
         self.mode = Mode.TURNING
         self.detours += 1
         self.turn_started = inp.now
-        best = float(inp.best_heading_rad)
-        sign = 1.0 if best >= 0 else -1.0
-        self.turn_target = sign * min(max(abs(best), self.params.min_turn_rad), math.pi / 2)
+        if target is None:
+            best = float(inp.best_heading_rad)
+            sign = 1.0 if best >= 0 else -1.0
+            target = sign * min(max(abs(best), self.params.min_turn_rad), math.pi / 2)
+        self.turn_target = target
         self.out_angle = self.turn_target
         self._merging = False
         self.turned = 0.0
         self.turn_from = inp.odometry_heading
+        self.out_distance = self.params.bypass_distance_m
         if self.path_heading is None:
-            self.path_heading = inp.odometry_heading
-            self.detour_origin = inp.odometry_xy
+            self.planned = False
+            self.path_heading, self.detour_origin, _ = self._leg_origin(inp)
             p, ob = self.params, inp.obstacle_m
+            # The leg's end bounds the detour, unless the leg is over: at its end it bounded
+            # every detour from there at once (seed 22 held STOPs at leg 1's end 175 s).
+            rest = inp.leg_remaining_m
+            rest = rest if rest is not None and rest > 2 * p.leg_end_margin_m else None
+            self.leg_end = float(rest) if rest is not None and math.isfinite(rest) else None
             self.pass_until = (p.camera_ahead_m + ob + p.assumed_depth_m + p.body_rear_m
                                + p.pass_clearance_m) if ob is not None and math.isfinite(ob) else None
+            if self.pass_until is not None and self.leg_end is not None:
+                self.pass_until = min(self.pass_until, self.leg_end - p.leg_end_margin_m)
+        self._note_turn(inp)
         return self._turn_cmd("turn toward freest heading")
+
+    def _note_turn(self, inp: Inputs) -> None:
+        """A turn in place begins: how much of its sweep the robot has not looked at."""
+        n = self.sweep.unseen(inp.odometry_xy[0], inp.odometry_xy[1], inp.odometry_heading,
+                              self.turn_target)
+        self.turn_checks.append((self.turn_target, n))
+
+    def _beyond(self, frame: tuple[float, float] | None) -> bool:
+        """Out as far as a detour may go: ``max_offset_m`` off the leg's line, or at its end."""
+        if frame is None:
+            return False
+        end = self.leg_end is not None and frame[0] >= self.leg_end - self.params.leg_end_margin_m
+        return end or abs(frame[1]) >= self.params.max_offset_m
+
+    def _aligned(self, inp: Inputs) -> bool:
+        """Heading along the leg (or the leg unknown): a plan made in the camera's frame
+        then holds in the leg's."""
+        if inp.leg_line is None:
+            return True
+        (ax, ay), (bx, by) = inp.leg_line
+        return abs(_wrap(inp.odometry_heading - math.atan2(by - ay, bx - ax))) <= self.params.align_rad
+
+    def _leg_origin(self, inp: Inputs) -> tuple[float, tuple[float, float], bool]:
+        """The detour's leg frame: the leg's own line whenever the leg is known, so the way
+        back is onto the pattern whatever the robot's heading when it stopped (stopped while
+        the base turned to its next leg, a detour in the half-turned heading's frame wandered
+        2.2 m off the pattern on seed 22); else the odometry heading and position. The flag:
+        the frame is the leg's line."""
+        h, xy = inp.odometry_heading, inp.odometry_xy
+        if inp.leg_line is None:
+            return h, xy, False
+        (ax, ay), (bx, by) = inp.leg_line
+        n = math.hypot(bx - ax, by - ay)
+        if n < 1e-6:
+            return h, xy, False
+        lh = math.atan2(by - ay, bx - ax)
+        t = ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n
+        return lh, (ax + t * (bx - ax) / n, ay + t * (by - ay) / n), True
 
     def _turn_cmd(self, reason: str) -> Command:
         sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0
@@ -205,11 +382,18 @@ class StopGoDecider:
     def _passed(self, inp: Inputs) -> bool:
         frame = self._leg_frame(inp)
         if self.pass_until is None or frame is None:
-            return self._travelled(inp) >= self.params.pass_distance_m
+            end = self.leg_end is not None and frame is not None and \
+                frame[0] >= self.leg_end - self.params.leg_end_margin_m
+            return end or self._travelled(inp) >= self.params.pass_distance_m
         return frame[0] >= self.pass_until
 
-    def _out_side(self) -> float:
-        """+1 when the detour went out to the left of the leg, -1 to the right."""
+    def _out_side(self, inp: Inputs | None = None) -> float:
+        """+1 when the robot is out to the left of the leg's line, -1 to the right: the side
+        its odometry lies on (a chained turn's sign once said right while it stood 0.28 m
+        left: it 'rejoined' there, beyond the leg's end), else the way the detour went out."""
+        frame = self._leg_frame(inp) if inp is not None else None
+        if frame is not None and abs(frame[1]) > self.params.rejoin_tolerance_m:
+            return 1.0 if frame[1] > 0 else -1.0
         return 1.0 if self.out_angle >= 0 else -1.0
 
     def _on_leg_line(self, inp: Inputs) -> bool:
@@ -217,62 +401,191 @@ class StopGoDecider:
         frame = self._leg_frame(inp)
         if frame is None:
             return self._travelled(inp) >= self.params.bypass_distance_m
-        return self._out_side() * frame[1] <= self.params.rejoin_tolerance_m
+        return self._out_side(inp) * frame[1] <= self.params.rejoin_tolerance_m
 
     def _pass_on(self, inp: Inputs) -> Command:
         """Turned toward the leg but the way is not clear: back to the leg's direction and
         pass on a step further before looking again."""
+        frame = self._leg_frame(inp)
+        boxed = self._boxed(inp, frame, hold=False)   # held facing the leg's way on, not here
+        if boxed is not None:
+            return boxed
+        if self.pass_until is None and frame is not None and self.leg_end is not None:
+            self.pass_until = frame[0]   # no measured pass: the leg's end still bounds it
         if self.pass_until is not None:
-            frame = self._leg_frame(inp)
-            self.pass_until = max(self.pass_until, frame[0] if frame else 0.0) + self.params.pass_step_m
+            here = max(self.pass_until, frame[0] if frame else 0.0)
+            if self.leg_end is not None:
+                end = self.leg_end - self.params.leg_end_margin_m
+                if here >= end - 1e-6:
+                    # No way back onto this leg before its end. Round a measured hole: STOP,
+                    # never rejoin beyond it (the base would skip to the next leg, diagonally
+                    # across the hole). On a STOP with nothing measured: pass on beyond it as
+                    # on main (held at the end, seed 22's classifier STOPs on gravel kept the
+                    # robot at leg 1's end 175 s: 56 -> 21 % strict). Either way the end no
+                    # longer bounds what follows (else every later detour stops at once).
+                    self.leg_end = None
+                    if self.planned:
+                        return self._give_up(inp, "detour: no way back onto the leg before its end")
+                    here = max(here, end)
+                else:
+                    self.pass_until = min(here + self.params.pass_step_m, end)
+            if self.leg_end is None:
+                self.pass_until = here + self.params.pass_step_m
         self._merging = False
         return self._turn_to(inp, self.path_heading, Mode.RETURNING, "pass on, still in the way")
 
-    def _rejoin(self) -> Command:
+    def _boxed(self, inp: Inputs, frame: tuple[float, float] | None,
+               hold: bool = True) -> Command | None:
+        """At the widest offset and the way faced is blocked, about to turn to the other one
+        (the leg's heading, or back toward its line): None to turn, else hold still. It holds
+        facing the leg's heading (the way on: a hole's remembered cells toward the line stay,
+        a STOP along it may clear) and looks back toward the line at most every
+        ``boxed_look_s``; boxed in for
+        ``boxed_give_up_s``, it gives the mission up: STOP for good. No route on is known to
+        be safe: a GO sends the base straight at the leg's end past what blocks both ways,
+        and a way round would go beyond ``max_offset_m`` onto ground never looked at."""
+        p = self.params
+        if frame is None or abs(frame[1]) < p.max_offset_m - p.rejoin_tolerance_m:
+            self._boxed_since = None
+            return None
+        if self._boxed_since is None:
+            self._boxed_since = self._boxed_look = inp.now
+            return None
+        if inp.now - self._boxed_since >= p.boxed_give_up_s:
+            self.held_detour = None
+            self._forget_leg()
+            self.mode = Mode.GAVE_UP
+            self.stops += 1
+            return Command("stop", reason="gave up: boxed in at the widest offset")
+        if not hold or inp.now - self._boxed_look >= p.boxed_look_s:
+            self._boxed_look = inp.now
+            return None
+        if self.mode is Mode.STOPPED:
+            return Command("stop", reason="boxed in at the widest offset: holding")
+        return Command("drive", 0.0, 0.0, reason="boxed in at the widest offset: holding")
+
+    def _planned_wait(self, inp: Inputs) -> Command | None:
+        """A detour whose next step is not clear holds still for ``planned_wait_s`` first
+        (rough ground makes the classifier say stop now and then: turning out again at once
+        chained detours into a wander); None: act."""
+        if inp.traversable:
+            self._wait_since = None
+            return None
+        if self._wait_since is None:
+            self._wait_since = inp.now
+        if inp.now - self._wait_since < self.params.planned_wait_s:
+            return Command("drive", 0.0, 0.0, reason="planned detour: waiting for a clear view")
+        self._wait_since = None
+        return None
+
+    def _thing_ahead(self, inp: Inputs) -> bool:
+        """Something standing in the corridor within the stop distance (not a hole): going
+        out further toward it is no way round."""
+        ob = inp.obstacle_m
+        return ob is not None and math.isfinite(ob) and ob < self.params.out_stop_m
+
+    def _give_up(self, inp: Inputs, reason: str) -> Command:
+        """STOP where it stands. The leg it left is kept (its heading, origin and end), so a
+        detour started from here later still finds its way back onto it."""
         self.held_detour = None
-        self.mode = Mode.SEARCHING
+        self._merging = self.planned = False
+        self.blocked_since = inp.now
+        return self._stop(inp, reason)
+
+    def _out_further(self, inp: Inputs) -> Command:
+        """Facing the leg's direction beside the hole and it is still in the way: square out
+        ``out_step_m`` further, never beyond ``max_offset_m`` from the leg's line."""
+        frame = self._leg_frame(inp)
+        side = self._out_side(inp)
+        if frame is None or side * frame[1] + self.params.out_step_m > self.params.max_offset_m:
+            return self._give_up(inp, "detour: still in the way at the widest offset")
+        cmd = self._turn_to(inp, self.path_heading + side * math.pi / 2, Mode.TURNING,
+                            "out further beside the hole")
+        self.turn_started = inp.now
+        self.out_angle = side * math.pi / 2
+        self.out_distance = self.params.out_step_m
+        return cmd
+
+    def _forget_leg(self) -> None:
+        """The detour is over: the next one starts from where the robot is."""
         self.path_heading = None
         self.detour_origin = None
         self.pass_until = None
+        self.leg_end = None
         self._merging = False
+        self.planned = False
+        self._boxed_since = None
+
+    def _rejoin(self) -> Command:
+        self.held_detour = None
+        self._forget_leg()
+        self.mode = Mode.SEARCHING
         return Command("go", reason="rejoin pattern")
+
+    def _detour_turning(self, inp: Inputs, dt: float) -> Command:
+        """TURNING: out toward the way round; drive out once facing it and it is clear."""
+        p = self.params
+        self._turn_progress(inp, dt)
+        facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
+        if self.planned and facing and not inp.traversable:
+            # The heading the plan needs is not clear: wait for it, never turn on past it.
+            if inp.now - (self.turn_started or inp.now) > p.max_turn_s:
+                return self._give_up(inp, "planned detour: the way out is not clear")
+            return Command("drive", 0.0, 0.0, reason="planned detour: looking")
+        if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
+            self.mode = Mode.BYPASSING
+            self._boxed_since = None
+            self.bypass_start = inp.odometry_xy
+            return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
+        if inp.now - (self.turn_started or inp.now) > p.max_turn_s and not inp.traversable:
+            # Keep turning the same way: an enclosed corner is escaped by rotating.
+            self.turn_target = self.turned + (0.8 if self.turn_target >= 0 else -0.8)
+            self.turn_started = inp.now
+        return self._turn_cmd("turning")
 
     def _detour(self, inp: Inputs, dt: float) -> Command:
         """Turn out toward the freer side, drive out beside the obstacle, turn back to the leg's
         direction, drive on past it, then give the pattern back to the base."""
         p = self.params
         if self.mode is Mode.TURNING:
-            self._turn_progress(inp, dt)
-            facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
-            if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
-                self.mode = Mode.BYPASSING
-                self.bypass_start = inp.odometry_xy
-                return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
-            if inp.now - (self.turn_started or inp.now) > p.max_turn_s and not inp.traversable:
-                # Keep turning the same way: an enclosed corner is escaped by rotating.
-                self.turn_target = self.turned + (0.8 if self.turn_target >= 0 else -0.8)
-                self.turn_started = inp.now
-            return self._turn_cmd("turning")
+            return self._detour_turning(inp, dt)
         if self.mode in (Mode.RETURNING, Mode.MERGING):
             self._turn_progress(inp, dt)
             if abs(self.turn_target - self.turned) <= p.heading_tolerance_rad or \
                     inp.now - (self.turn_started or inp.now) > p.max_turn_s:
+                wait = self._planned_wait(inp)
+                if wait is not None:
+                    return wait
                 if not inp.traversable and self.mode is Mode.MERGING and \
                         self.path_heading is not None:
                     return self._pass_on(inp)
+                if not inp.traversable and self.planned and self.mode is Mode.RETURNING:
+                    if self._thing_ahead(inp):
+                        return self._give_up(inp, "planned detour: an obstacle beside the hole")
+                    return self._out_further(inp)
                 if not inp.traversable:
                     # Still in the way: go out further.
                     self.blocked_since = inp.now
                     return self._start_turn(inp) if inp.best_heading_rad is not None else \
                         self._stop(inp, "blocked while turning back")
+                self._boxed_since = None   # a way on is clear: no longer boxed in
                 self.mode = Mode.PASSING if self.mode is Mode.RETURNING else Mode.BYPASSING
                 self._merging = self.mode is Mode.BYPASSING
                 self.bypass_start = inp.odometry_xy
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
             return self._turn_cmd("turning back")
         # BYPASSING or PASSING: straight ahead while clear
+        wait = self._planned_wait(inp)
+        if wait is not None:
+            return wait
         if not inp.traversable and self._merging and self.path_heading is not None:
             return self._pass_on(inp)
+        if not inp.traversable and self.planned and self.mode is Mode.PASSING and \
+                not self._thing_ahead(inp):
+            return self._out_further(inp)   # the hole reaches further out than measured
+        if not inp.traversable and self.planned:
+            # Planned on what was measured, and now something is in the way: stop here.
+            return self._give_up(inp, "blocked during a planned detour")
         if not inp.traversable:
             self.blocked_since = inp.now
             return self._start_turn(inp) if inp.best_heading_rad is not None else \
@@ -282,7 +595,8 @@ class StopGoDecider:
                 if not self._on_leg_line(inp):
                     return Command("drive", p.bypass_speed_mps, 0.0, reason="rejoin the leg")
                 return self._rejoin()   # back on the leg's line: the base takes over
-            if self._travelled(inp) < p.bypass_distance_m:
+            wide = self._beyond(self._leg_frame(inp))
+            if self._travelled(inp) < self.out_distance and not wide:
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
             if self.path_heading is None or inp.odometry_heading is None:
                 return self._rejoin()   # no heading to find the leg by
@@ -291,7 +605,7 @@ class StopGoDecider:
             return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")
         # Past it: turn square toward the leg's line (the shortest way back onto it, so the
         # pattern just behind the obstacle is driven), look, drive onto it, hand over.
-        return self._turn_to(inp, self.path_heading - self._out_side() * math.pi / 2, Mode.MERGING,
+        return self._turn_to(inp, self.path_heading - self._out_side(inp) * math.pi / 2, Mode.MERGING,
                              "merge back")
 
     def _turn_to(self, inp: Inputs, heading: float, mode: Mode, reason: str) -> Command:
@@ -300,4 +614,5 @@ class StopGoDecider:
         self.turn_from = inp.odometry_heading
         self.turned = 0.0
         self.turn_target = _wrap(heading - inp.odometry_heading)
+        self._note_turn(inp)
         return self._turn_cmd(reason)

@@ -287,6 +287,8 @@ def _drive(loop, pattern, cfg: RobotConfig, link, clock, t0: float, wall0: float
             now = clock()
             wall = time.monotonic()
             if loop.done:
+                if loop.decider.mode.value == "gave up":
+                    result = "gave up: boxed in at the widest offset of a detour"
                 break
             if viewer is not None and viewer.stop_requested:
                 # The latched loop keeps sending STOP and reading STATUS; end once the base has
@@ -362,6 +364,8 @@ def _mission_info(loop, cfg: RobotConfig, link, result: str, model_path: Path, p
         "final_state": (st.state.name if st is not None and hasattr(st.state, "name") else str(getattr(st, "state", None))),
         "link_health": {k: v for k, v in vars(_health(link)).items()} if hasattr(_health(link), "__dict__") else str(_health(link)),
         "config": cfg.to_dict(),
+        "detour_turns": {k: v for k, v in summary.items() if k in (
+            "planned_detours", "turns", "turns_sweeping_unseen", "most_unseen_points")},
     }
     return info, stages, odom_path
 
