@@ -25,6 +25,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
+from .detour_plan import plan_round
 from .sweep import SweepMemory
 
 
@@ -95,8 +96,12 @@ class DecisionParams:
     # Boxed in at the widest offset (the leg's heading and the way back both blocked): hold
     # still, look the other way at most every ``boxed_look_s``; still boxed after
     # ``boxed_give_up_s``, STOP the mission (seed 23 turned +-90 degrees every 5.5 s for 98 s).
+    # The clock is tied to the place: only driving ``boxed_progress_m`` from where it started
+    # restarts it (a clear frame now and then passed on a few cm and restarted it each time:
+    # seed 23 went back and forth for 240 s and never gave up).
     boxed_look_s: float = 15.0
     boxed_give_up_s: float = 45.0
+    boxed_progress_m: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -164,6 +169,7 @@ class StopGoDecider:
         self.detours = 0
         self._boxed_since: float | None = None  # boxed in at the widest offset since
         self._boxed_look: float | None = None   # ... and looked the other way last then
+        self._boxed_at: tuple[float, float] | None = None  # ... where (odometry) it began
 
     def detour_stats(self) -> dict[str, object]:
         """For the run's summary: planned detours, and the turns in place that swept ground
@@ -215,7 +221,8 @@ class StopGoDecider:
             measured = self._thing_ahead(inp) or inp.negative_extent is not None
             if inp.now - self.blocked_since >= (p.blocked_timeout_s if measured
                                                 else max(p.blocked_timeout_s, p.unmeasured_wait_s)):
-                plan = self._plan(inp) if self.path_heading is None and self._aligned(inp) \
+                plan = plan_round(inp.negative_extent, p, inp.inside_side) \
+                    if self.path_heading is None and self._aligned(inp) \
                     else None
                 if plan is not None:
                     return self._start_planned(inp, *plan)
@@ -232,37 +239,6 @@ class StopGoDecider:
             return Command("go", reason="clear")
         return Command("stop", reason=f"clear {self.good_streak}/{p.resume_frames}")
 
-    def _plan(self, inp: Inputs) -> tuple[float, float, float, float] | None:
-        """``(side, offset, angle, pass_until)`` of a planned detour around the measured hole
-        (leg frame from here: along, + = left), or None when nothing usable was measured (no
-        extent, both sides open, or wider than ``max_offset_m`` allows)."""
-        ext, p = inp.negative_extent, self.params
-        if ext is None or not all(math.isfinite(getattr(ext, k, math.nan)) for k in ("near_m", "far_m")):
-            return None
-        # A side the view cut off reaches at least as far as seen: assume ``open_extra_m``
-        # more; the pass looks along the leg and goes out further if that was too little.
-        left = float(ext.left_m) + (p.open_extra_m if getattr(ext, "open_left", False) else 0.0)
-        right = float(ext.right_m) + (p.open_extra_m if getattr(ext, "open_right", False) else 0.0)
-        # The narrower side; about as wide both ways, the outside of the pattern (its other
-        # legs, and what lies on them, are inside).
-        if abs(left - right) < p.side_tie_m and inp.inside_side:
-            side = -1.0 if inp.inside_side > 0 else 1.0
-        else:
-            side = 1.0 if left <= right else -1.0
-        reach = left if side > 0 else right
-        offset = reach + p.side_margin_m + p.hole_sweep_m + p.sweep_clearance_m
-        if not math.isfinite(offset) or offset > p.max_offset_m + 1e-9:
-            return None
-        near_x = p.camera_ahead_m + float(ext.near_m)
-        room = near_x - p.body_front_m - p.sweep_clearance_m
-        angle = math.pi / 2 if room <= 0 else min(max(math.atan2(offset, room), p.min_turn_rad),
-                                                  math.pi / 2)
-        far_x = p.camera_ahead_m + float(ext.far_m) + p.extent_margin_m
-        long_m = float(getattr(ext, "far_long_m", math.nan))  # a far edge that errs long
-        if math.isfinite(long_m):
-            far_x = max(far_x, p.camera_ahead_m + long_m)
-        return side, offset, angle, far_x + p.hole_sweep_m + p.sweep_clearance_m
-
     def _start_planned(self, inp: Inputs, side: float, offset: float, angle: float,
                        pass_until: float) -> Command:
         self._start_turn(inp, side * angle)
@@ -275,10 +251,12 @@ class StopGoDecider:
 
     def _start_turn(self, inp: Inputs, target: float | None = None) -> Command:
         frame = self._leg_frame(inp) if target is None else None
-        if self._beyond(frame) and abs(frame[1]) > self.params.rejoin_tolerance_m:
+        tol = self.params.rejoin_tolerance_m
+        if self._beyond(frame, tol) and abs(frame[1]) > tol:
             # As far off the leg (or along it) as a detour may go: the way on is back toward
             # the leg's line, not out toward the freest heading (chained turns once went 2.4 m
-            # off the pattern, and 1.6 m past a leg's end).
+            # off the pattern, and 1.6 m past a leg's end). Within ``tol`` of the widest
+            # offset counts (a pass on 1 cm inside it turned out again for 16 s).
             boxed = self._boxed(inp, frame)
             if boxed is not None:
                 return boxed
@@ -321,12 +299,14 @@ class StopGoDecider:
                               self.turn_target)
         self.turn_checks.append((self.turn_target, n))
 
-    def _beyond(self, frame: tuple[float, float] | None) -> bool:
-        """Out as far as a detour may go: ``max_offset_m`` off the leg's line, or at its end."""
+    def _beyond(self, frame: tuple[float, float] | None, tol: float = 0.0) -> bool:
+        """Out as far as a detour may go (less ``tol``): ``max_offset_m`` off the leg's line,
+        or at its end."""
         if frame is None:
             return False
-        end = self.leg_end is not None and frame[0] >= self.leg_end - self.params.leg_end_margin_m
-        return end or abs(frame[1]) >= self.params.max_offset_m
+        p = self.params
+        end = self.leg_end is not None and frame[0] >= self.leg_end - p.leg_end_margin_m
+        return end or abs(frame[1]) >= p.max_offset_m - tol
 
     def _aligned(self, inp: Inputs) -> bool:
         """Heading along the leg (or the leg unknown): a plan made in the camera's frame
@@ -445,11 +425,15 @@ class StopGoDecider:
         be safe: a GO sends the base straight at the leg's end past what blocks both ways,
         and a way round would go beyond ``max_offset_m`` onto ground never looked at."""
         p = self.params
+        if self._boxed_at is not None and math.hypot(
+                inp.odometry_xy[0] - self._boxed_at[0],
+                inp.odometry_xy[1] - self._boxed_at[1]) >= p.boxed_progress_m:
+            self._boxed_since = self._boxed_at = None   # it got somewhere: a new place
         if frame is None or abs(frame[1]) < p.max_offset_m - p.rejoin_tolerance_m:
-            self._boxed_since = None
-            return None
+            return None   # not at the widest offset here (the clock keeps its place)
         if self._boxed_since is None:
             self._boxed_since = self._boxed_look = inp.now
+            self._boxed_at = inp.odometry_xy
             return None
         if inp.now - self._boxed_since >= p.boxed_give_up_s:
             self.held_detour = None
@@ -514,7 +498,7 @@ class StopGoDecider:
         self.leg_end = None
         self._merging = False
         self.planned = False
-        self._boxed_since = None
+        self._boxed_since = self._boxed_at = None
 
     def _rejoin(self) -> Command:
         self.held_detour = None
@@ -534,7 +518,6 @@ class StopGoDecider:
             return Command("drive", 0.0, 0.0, reason="planned detour: looking")
         if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
             self.mode = Mode.BYPASSING
-            self._boxed_since = None
             self.bypass_start = inp.odometry_xy
             return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
         if inp.now - (self.turn_started or inp.now) > p.max_turn_s and not inp.traversable:
@@ -568,7 +551,6 @@ class StopGoDecider:
                     self.blocked_since = inp.now
                     return self._start_turn(inp) if inp.best_heading_rad is not None else \
                         self._stop(inp, "blocked while turning back")
-                self._boxed_since = None   # a way on is clear: no longer boxed in
                 self.mode = Mode.PASSING if self.mode is Mode.RETURNING else Mode.BYPASSING
                 self._merging = self.mode is Mode.BYPASSING
                 self.bypass_start = inp.odometry_xy

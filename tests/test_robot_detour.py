@@ -482,3 +482,46 @@ def test_boxed_in_goes_on_when_the_heading_it_faces_clears():
     assert not any("gave up" in c.reason for _, c, _ in cmds)
     moving = [(t, c) for t, c, _ in cmds if c.kind == "drive" and c.v_mps > 0]
     assert moving and moving[0][0] > 30.0
+
+
+def test_boxed_in_a_short_clear_step_is_no_way_on_the_give_up_still_comes():
+    # Seed 23's closed loop (s8-detour + memory): boxed in 1.1 m off the leg, a frame or a few
+    # said clear now and then; each one passed on a few centimetres, restarted the boxed-in
+    # clock, and the robot went back and forth from 39 s to the run's end at 281 s. Here: 0.3 s
+    # clear every 20 s, whatever the heading (the old code never gave up in 200 s).
+    p = DecisionParams(blocked_timeout_s=0.5)
+    d = StopGoDecider(p)
+    cmds, _ = _boxed_in(d, p, 200.0, clear=lambda t, th: (t % 20.0) > 19.7)
+    driven = sum(c.v_mps * 0.1 for _, c, _ in cmds if c.kind == "drive")
+    assert driven < p.boxed_progress_m          # it never got anywhere ...
+    assert d.mode is Mode.GAVE_UP               # ... so it gave up
+    gave = next(t for t, _, m in cmds if m is Mode.GAVE_UP)
+    assert gave <= p.boxed_give_up_s + 15.0, gave
+    assert all(c.kind == "stop" for t, c, _ in cmds if t >= gave)
+
+
+def test_boxed_in_driving_on_a_pass_step_is_progress_and_restarts_the_clock():
+    # The way on clears for 2.5 s every 25 s: each time it drives on ~0.3 m along the leg, a
+    # real way on, so it is not boxed in at one place and does not give up.
+    p = DecisionParams(blocked_timeout_s=0.5)
+    d = StopGoDecider(p)
+    cmds, _ = _boxed_in(d, p, 120.0,
+                        clear=lambda t, th: (t % 25.0) > 22.5 and abs(_wrap(th)) < 0.15)
+    assert not any(m is Mode.GAVE_UP for _, _, m in cmds)
+    driven = sum(c.v_mps * 0.1 for _, c, _ in cmds if c.kind == "drive")
+    assert driven > 2 * p.boxed_progress_m, driven
+
+
+def test_boxed_in_at_an_offset_a_little_short_of_the_widest_never_turns_further_out():
+    # Odometry puts the robot a centimetre inside the widest offset (a turn in place drifts
+    # it): still boxed in, it must turn back toward the leg, not out toward the freest heading.
+    p = DecisionParams(blocked_timeout_s=0.5)
+    d = StopGoDecider(p)
+    d.path_heading, d.detour_origin, d.out_angle = 0.0, (0.0, 0.0), -1.0
+    y = -(p.max_offset_m - p.rejoin_tolerance_m / 3)
+    cmd = None
+    for i in range(40):
+        cmd = d.step(_in(0.1 * i, xy=(0.5, y), th=0.0, best_heading_rad=-0.5))
+        if cmd.kind == "drive" and cmd.w_radps:
+            break
+    assert d.mode is Mode.MERGING and cmd.w_radps > 0, (d.mode, cmd)   # left, toward the line
