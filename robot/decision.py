@@ -96,9 +96,9 @@ class DecisionParams:
     # Boxed in at the widest offset (the leg's heading and the way back both blocked): hold
     # still, look the other way at most every ``boxed_look_s``; still boxed after
     # ``boxed_give_up_s``, STOP the mission (seed 23 turned +-90 degrees every 5.5 s for 98 s).
-    # The clock is tied to the place: only driving ``boxed_progress_m`` from where it started
-    # restarts it (a clear frame now and then passed on a few cm and restarted it each time:
-    # seed 23 went back and forth for 240 s and never gave up).
+    # The clock runs until the robot gets ``boxed_progress_m`` further along the leg than where
+    # it started (or rejoins it), whatever it does meanwhile (a clear frame now and then passed
+    # on a few cm and restarted it each time: seed 23 went back and forth 240 s, never gave up).
     boxed_look_s: float = 15.0
     boxed_give_up_s: float = 45.0
     boxed_progress_m: float = 0.25
@@ -169,7 +169,7 @@ class StopGoDecider:
         self.detours = 0
         self._boxed_since: float | None = None  # boxed in at the widest offset since
         self._boxed_look: float | None = None   # ... and looked the other way last then
-        self._boxed_at: tuple[float, float] | None = None  # ... where (odometry) it began
+        self._boxed_at: float | None = None     # ... how far along the leg it was then
 
     def detour_stats(self) -> dict[str, object]:
         """For the run's summary: planned detours, and the turns in place that swept ground
@@ -212,6 +212,8 @@ class StopGoDecider:
             return self._detour(inp, 0.0)
 
         if self.mode in DETOUR_MODES:
+            if not inp.traversable and self._boxed_expired(inp):
+                return self._end_mission()   # whatever step the detour is at (a turn, a look)
             return self._detour(inp, dt)
 
         if not inp.traversable:
@@ -425,28 +427,39 @@ class StopGoDecider:
         be safe: a GO sends the base straight at the leg's end past what blocks both ways,
         and a way round would go beyond ``max_offset_m`` onto ground never looked at."""
         p = self.params
-        if self._boxed_at is not None and math.hypot(
-                inp.odometry_xy[0] - self._boxed_at[0],
-                inp.odometry_xy[1] - self._boxed_at[1]) >= p.boxed_progress_m:
-            self._boxed_since = self._boxed_at = None   # it got somewhere: a new place
+        if self._boxed_expired(inp):
+            return self._end_mission()
         if frame is None or abs(frame[1]) < p.max_offset_m - p.rejoin_tolerance_m:
-            return None   # not at the widest offset here (the clock keeps its place)
+            return None   # not at the widest offset here (the clock runs on)
         if self._boxed_since is None:
             self._boxed_since = self._boxed_look = inp.now
-            self._boxed_at = inp.odometry_xy
+            self._boxed_at = frame[0]
             return None
-        if inp.now - self._boxed_since >= p.boxed_give_up_s:
-            self.held_detour = None
-            self._forget_leg()
-            self.mode = Mode.GAVE_UP
-            self.stops += 1
-            return Command("stop", reason="gave up: boxed in at the widest offset")
         if not hold or inp.now - self._boxed_look >= p.boxed_look_s:
             self._boxed_look = inp.now
             return None
         if self.mode is Mode.STOPPED:
             return Command("stop", reason="boxed in at the widest offset: holding")
         return Command("drive", 0.0, 0.0, reason="boxed in at the widest offset: holding")
+
+    def _boxed_expired(self, inp: Inputs) -> bool:
+        """The boxed-in clock has run ``boxed_give_up_s``; it stops once the robot is
+        ``boxed_progress_m`` further along the leg than where it started."""
+        if self._boxed_since is None:
+            return False
+        frame = self._leg_frame(inp)
+        if frame is None or frame[0] >= self._boxed_at + self.params.boxed_progress_m:
+            self._boxed_since = self._boxed_at = None   # it got on: a new place
+            return False
+        return inp.now - self._boxed_since >= self.params.boxed_give_up_s
+
+    def _end_mission(self) -> Command:
+        """Boxed in too long: STOP for good, the mission ends."""
+        self.held_detour = None
+        self._forget_leg()
+        self.mode = Mode.GAVE_UP
+        self.stops += 1
+        return Command("stop", reason="gave up: boxed in at the widest offset")
 
     def _planned_wait(self, inp: Inputs) -> Command | None:
         """A detour whose next step is not clear holds still for ``planned_wait_s`` first

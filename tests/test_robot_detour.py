@@ -525,3 +525,19 @@ def test_boxed_in_at_an_offset_a_little_short_of_the_widest_never_turns_further_
         if cmd.kind == "drive" and cmd.w_radps:
             break
     assert d.mode is Mode.MERGING and cmd.w_radps > 0, (d.mode, cmd)   # left, toward the line
+
+
+def test_boxed_in_a_way_back_toward_the_line_that_gets_nowhere_along_the_leg_still_gives_up():
+    # Boxed in, the way back toward the leg's line clears for 2.5 s: it drives 0.3 m toward the
+    # line and is blocked again (no way on along the leg). It got nowhere along the leg, so the
+    # clock runs on whatever it does next (the parent restarted nothing here, but turned in
+    # place from 16 s to the end, 200 s, and never gave up).
+    p = DecisionParams(blocked_timeout_s=0.5)
+    d = StopGoDecider(p)
+    cmds, _ = _boxed_in(d, p, 200.0,
+                        clear=lambda t, th: 5.0 < t < 7.5 and abs(_wrap(th - math.pi / 2)) < 0.15)
+    assert any(c.v_mps > 0 for _, c, _ in cmds if c.kind == "drive")   # it did drive back
+    assert d.mode is Mode.GAVE_UP
+    gave = next(t for t, _, m in cmds if m is Mode.GAVE_UP)
+    assert gave <= p.boxed_give_up_s + 15.0, gave
+    assert all(c.kind == "stop" for t, c, _ in cmds if t >= gave)
