@@ -170,6 +170,7 @@ class StopGoDecider:
         self._boxed_since: float | None = None  # boxed in at the widest offset since
         self._boxed_look: float | None = None   # ... and looked the other way last then
         self._boxed_at: float | None = None     # ... how far along the leg it was then
+        self._boxed_leg: object = None           # ... and the base's leg then
 
     def detour_stats(self) -> dict[str, object]:
         """For the run's summary: planned detours, and the turns in place that swept ground
@@ -433,7 +434,7 @@ class StopGoDecider:
             return None   # not at the widest offset here (the clock runs on)
         if self._boxed_since is None:
             self._boxed_since = self._boxed_look = inp.now
-            self._boxed_at = frame[0]
+            self._boxed_at, self._boxed_leg = frame[0], inp.leg_line
             return None
         if not hold or inp.now - self._boxed_look >= p.boxed_look_s:
             self._boxed_look = inp.now
@@ -444,11 +445,13 @@ class StopGoDecider:
 
     def _boxed_expired(self, inp: Inputs) -> bool:
         """The boxed-in clock has run ``boxed_give_up_s``; it stops once the robot is
-        ``boxed_progress_m`` further along the leg than where it started."""
+        ``boxed_progress_m`` further along the leg than where it started (or the base is on
+        another leg)."""
         if self._boxed_since is None:
             return False
         frame = self._leg_frame(inp)
-        if frame is None or frame[0] >= self._boxed_at + self.params.boxed_progress_m:
+        if frame is None or frame[0] >= self._boxed_at + self.params.boxed_progress_m or \
+                inp.leg_line != self._boxed_leg:
             self._boxed_since = self._boxed_at = None   # it got on: a new place
             return False
         return inp.now - self._boxed_since >= self.params.boxed_give_up_s

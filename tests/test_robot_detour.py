@@ -541,3 +541,17 @@ def test_boxed_in_a_way_back_toward_the_line_that_gets_nowhere_along_the_leg_sti
     gave = next(t for t, _, m in cmds if m is Mode.GAVE_UP)
     assert gave <= p.boxed_give_up_s + 15.0, gave
     assert all(c.kind == "stop" for t, c, _ in cmds if t >= gave)
+
+
+def test_boxed_in_clock_stops_when_the_base_is_on_another_leg():
+    p = DecisionParams(blocked_timeout_s=0.5)
+    leg, late = ((0.0, 0.0), (2.4, 0.0)), p.unmeasured_wait_s + p.boxed_give_up_s + 1.0
+    here = dict(xy=(0.5, -p.max_offset_m), best_heading_rad=-0.5)
+    for other, expired in ((leg, True), (((2.4, 0.0), (2.4, -2.4)), False)):
+        d = StopGoDecider(p)
+        d.path_heading, d.detour_origin, d.out_angle = 0.0, (0.0, 0.0), -1.0
+        for t in (0.0, p.unmeasured_wait_s + 0.1):   # blocked, nothing measured: then boxed
+            d.step(_in(t, leg_line=leg, **here))
+        assert d._boxed_since is not None
+        assert d._boxed_expired(_in(late, leg_line=other, **here)) is expired
+        assert (d._boxed_since is None) is not expired
