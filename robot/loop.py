@@ -18,7 +18,6 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 from firmware_link.protocol import State
@@ -32,6 +31,7 @@ from .health import StreamHealth
 from .mission import inside_side, leg_line, leg_remaining_m
 from .negative_extent import extent_for_decision
 from .pipeline import PerceptionOutput, PerceptionPipeline
+from .loop_records import FailsafeEvent, StepRecord  # noqa: F401  (re-exported)
 from .stall_guard import StallGuard
 
 log = logging.getLogger(__name__)
@@ -44,45 +44,6 @@ HEARTBEAT_S = 0.1
 READ_SLICE_S = 0.05
 FAILSAFE_STATE = int(State.FAILSAFE)
 DRIVE_TTL_S = 0.3
-
-
-@dataclass
-class FailsafeEvent:
-    """The base latched FAILSAFE (or rebooted): when, why, and what the host did about it."""
-
-    t: float
-    cause: str
-    action: str
-    rearmed_t: float | None = None
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"t": self.t, "cause": self.cause, "action": self.action, "rearmed_t": self.rearmed_t}
-
-
-@dataclass
-class StepRecord:
-    """One loop iteration, as the report and the replay tests see it."""
-
-    t: float
-    seq: int | None
-    healthy: bool
-    traversable: bool | None
-    ground: bool | None
-    decision: float | None
-    command: str
-    v: float
-    w: float
-    mode: str
-    reason: str
-    odom: tuple[float, float, float] | None
-    timings_ms: dict[str, float] = field(default_factory=dict)
-    wall: float | None = None  # wall-clock seconds (monotonic); ``t`` is the loop's clock
-    why_not: str = ""  # what said stop on this step's frame (PerceptionOutput.why_not)
-
-    def key(self) -> tuple:
-        """The fields that must repeat exactly in a replay (no wall-clock values)."""
-        return (self.seq, self.healthy, self.traversable, self.ground, self.command,
-                round(self.v, 3), round(self.w, 3), self.mode)
 
 
 class _Perceived(NamedTuple):
