@@ -232,8 +232,9 @@ def test_the_callers_share_of_rows_changes_no_output_bit(motorcycle):
     try:
         m.match(l, r)
         seen = set()
-        for share in (1, 16, 53, 80, 111, 150):
+        for share, cut in ((1, 120), (16, 3), (53, 40), (80, 80), (111, 150), (150, 60)):
             m._procs.caller_rows = share
+            m._procs.speckle_at = cut  # the speckle filter's own cut, anywhere too
             got = m.match_with_confidence(l, r)
             seen.add(m.caller_rows)
             np.testing.assert_array_equal(got[0], want[0])
@@ -266,6 +267,28 @@ def test_balance_gives_rows_to_the_process_that_waits():
     assert [b - a for a, b in pb.spans(16)] == [100, 300]
     pb.caller_rows = 3
     assert pb.spans(16)[0] == (0, 16)
+
+
+def test_balance_speckle_moves_the_filters_cut_towards_the_idle_process():
+    """ProcessBands.balance_speckle: the caller's filter slower than the worker's moves the cut
+    up (fewer rows for the caller), faster moves it down, equal leaves it; damped, and kept
+    within a quarter and three quarters of the rows."""
+    from perception.stereo.procs import ProcessBands
+
+    pb = object.__new__(ProcessBands)
+    pb.shape, pb.procs = (400, 640), [None]
+    pb.speckle_at = None
+    assert pb.speckle_cut(190) == 190  # starts at the match's cut
+    pb.balance_speckle(0.0011, 0.0009)  # caller 20 % slower: ~40 rows' worth, halved
+    assert 175 < pb.speckle_at < 190
+    before = pb.speckle_at
+    pb.balance_speckle(0.001, 0.001)
+    assert pb.speckle_at == before
+    pb.balance_speckle(0.0008, 0.0012)
+    assert pb.speckle_at > before
+    for _ in range(60):
+        pb.balance_speckle(0.0001, 0.002)
+    assert pb.speckle_at == 300.0 and pb.speckle_cut(0) == 300
 
 
 @pytest.mark.parametrize("size", [3, 20, 100])

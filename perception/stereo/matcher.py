@@ -323,10 +323,14 @@ class StereoMatcher(_VolumePath):
             groups = [[s] for s in procs.spans(max(4 * self._halo, 16))]
         c0 = time.thread_time()
         sh = procs.arrays
-        np.copyto(sh["left"], left)
-        np.copyto(sh["right"], right)
-        out = np.empty((rows, cols), fmt.DTYPE)
+        procs.spun_s = 0.0
         b0 = groups[0][-1][1]
+        # only the rows the workers read (their halo and the LoG kernel's reach): this process
+        # matches from its own arrays
+        lo = max(0, b0 - self._halo - self._log_kernel.shape[0] // 2)
+        np.copyto(sh["left"][lo:], left[lo:])
+        np.copyto(sh["right"][lo:], right[lo:])
+        out = np.empty((rows, cols), fmt.DTYPE)
         try:
             procs.start([("match", g, want_conf) for g in groups[1:]])
             self._match_span(left, right, groups[0], sh["out"], *self._span_buffers(rows, cols, dmax))
@@ -334,18 +338,25 @@ class StereoMatcher(_VolumePath):
             # One worker: its speckle rows read only its own rows and this process's, matched
             # now, so the job is queued behind its match and it goes on without a round trip.
             # (With more workers a window may reach a neighbour worker's rows still matching.)
+            # The speckle cut has its own balance (the filter's cost per row differs).
             queue = len(groups) == 2
+            cuts = [g[0][0] for g in groups[1:]]
             if speckle and queue:
-                procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
+                cuts = [procs.speckle_cut(b0) if adaptive else b0]
+                procs.start([("speckle", cuts[0], rows)])
             self.caller_ahead_s = time.thread_time() - c0  # its share beside the workers
-            self.worker_cpu_s = procs.wait()
+            self.worker_cpu_s = match_cpu = procs.wait()
             if speckle:  # in bands too (exact, see speckle_span), from the shared rows
                 if not queue:
-                    procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
-                out[:b0] = speckle_span(sh["out"], 0, b0, p.speckle_size, p.speckle_range * fmt.DPP)
-                self.caller_ahead_s = time.thread_time() - c0
-                self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, procs.wait())]
-                out[b0:] = sh["out2"][b0:]
+                    procs.start([("speckle", a, b) for a, b in zip(cuts, cuts[1:] + [rows])])
+                s0 = time.thread_time()
+                out[:cuts[0]] = speckle_span(sh["out"], 0, cuts[0], p.speckle_size, p.speckle_range * fmt.DPP)
+                caller_speckle = time.thread_time() - s0
+                worker_speckle = procs.wait()
+                if queue and adaptive:
+                    procs.balance_speckle(caller_speckle, worker_speckle[0])
+                self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, worker_speckle)]
+                out[cuts[0]:] = sh["out2"][cuts[0]:]
             else:
                 out[:] = sh["out"]
         except BaseException:  # Ctrl-C or a failed worker: its answers may still come; restart
@@ -357,8 +368,8 @@ class StereoMatcher(_VolumePath):
             self._sum[b0:] = sh["sum"][b0:]
         self.caller_cpu_s = time.thread_time() - c0
         self.caller_rows = b0
-        if adaptive:  # what follows the wait is serial: balance what runs beside the workers
-            procs.balance(self.caller_ahead_s, self.worker_cpu_s)
+        if adaptive:  # the match beside the workers' match (the filter has its own cut)
+            procs.balance(self.caller_ahead_s, match_cpu)
         if not want_conf:
             return out, None
         return out, _confidence(self._sum, self._best, self._n_valid(cols))

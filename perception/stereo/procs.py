@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import signal
+import threading
 import time
 
 import cv2
@@ -65,7 +66,7 @@ def speckle_span(disp: np.ndarray, a: int, b: int, size: int, max_diff: int,
     m = min(margin, size)
     lo, hi = max(0, a - m), min(rows, b + m)
     win = disp[lo:hi].copy()
-    cv2.filterSpeckles(win, fmt.INVALID, size, max_diff)
+    _SPECKLE.buf = cv2.filterSpeckles(win, fmt.INVALID, size, max_diff, getattr(_SPECKLE, "buf", None))[1]
     if m < size:
         for e, beyond in ((hi - 1, hi), (lo, lo - 1)):
             if 0 <= beyond < rows:
@@ -73,6 +74,11 @@ def speckle_span(disp: np.ndarray, a: int, b: int, size: int, max_diff: int,
                 if seeds:
                     _restore_large(disp, win, lo, a, b, e, seeds, size, max_diff)
     return win[a - lo: b - lo]
+
+
+#: ``cv2.filterSpeckles``' scratch (13 bytes a pixel in OpenCV 5), one per thread, kept between
+#: calls: OpenCV grows it when a window is larger and uses it as it is otherwise
+_SPECKLE = threading.local()
 
 
 def _edge_pieces(disp, win, lo: int, e: int, beyond: int, a: int, b: int, size: int,
@@ -183,6 +189,11 @@ class ProcessBands:
         self.shape, self.dmax = shape, dmax
         #: rows the calling process matches (a float, moved by :meth:`balance` after each match)
         self.caller_rows = shape[0] / (workers + 1)
+        #: with one worker: the first row the worker filters (:meth:`balance_speckle`)
+        self.speckle_at: float | None = None
+        #: seconds the caller polls an answer before it blocks (:meth:`wait`)
+        self.spin_s = 0.0003
+        self.spun_s = 0.0  # CPU seconds spent polling in the last match (for CPU estimates)
         self.conns, self.procs = [], []
         try:
             for _ in range(workers):
@@ -229,6 +240,25 @@ class ProcessBands:
         share = rows / n
         self.caller_rows = min(max(b0 - 0.5 * x, 0.5 * share), 1.5 * share)
 
+    def speckle_cut(self, b0: int) -> int:
+        """The speckle filter's cut with one worker: the caller filters the rows above it, the
+        worker the rest (both read every matched row, so any cut gives the same bits). Starts
+        at the match's cut ``b0``; then follows the filter's CPU times (:meth:`balance_speckle`)."""
+        if self.speckle_at is None:
+            self.speckle_at = float(b0)
+        return min(max(int(round(self.speckle_at)), 0), self.shape[0])
+
+    def balance_speckle(self, caller_cpu: float, worker_cpu: float) -> None:
+        """Move the speckle cut so that the two filters' CPU times meet: half a Newton step on
+        a cost linear in rows, kept within a quarter and three quarters of the image. (The
+        match's cut cannot do it: the caller's extra work before it waits is another cost.)"""
+        rows = self.shape[0]
+        per_row = (caller_cpu + worker_cpu) / rows
+        if per_row <= 0 or self.speckle_at is None:
+            return
+        x = (caller_cpu - worker_cpu) / (2.0 * per_row)
+        self.speckle_at = min(max(self.speckle_at - 0.5 * x, 0.25 * rows), 0.75 * rows)
+
     def start(self, jobs: list[tuple]) -> None:
         """Send each worker its job: ``("match", [(first_row, end_row), ...], want_conf)`` or
         ``("speckle", first_row, end_row)``."""
@@ -243,6 +273,13 @@ class ProcessBands:
         CPU seconds for its bands."""
         errors, cpu = [], []
         for conn in self.conns:
+            # Poll a little before blocking: on idle cores an answer due within a fraction of
+            # a millisecond comes sooner than the wake-up from a blocking read would (which
+            # is also CPU time). Bounded, so that on a busy machine it yields soon.
+            c0, end = time.thread_time(), time.perf_counter() + self.spin_s
+            while not conn.poll(0) and time.perf_counter() < end:
+                pass
+            self.spun_s += time.thread_time() - c0
             try:
                 answer = conn.recv()
             except (EOFError, OSError):

@@ -182,6 +182,7 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
             if name == proc_key:
                 worker_cpu.append(max(mats[name].worker_cpu_s, default=0.0))
                 split.append(mats[name].caller_rows)
+                cpu[name][-1] -= mats[name]._procs.spun_s  # polling for answers is not work
     for m in mats.values():
         m.close()
     med = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
@@ -241,6 +242,56 @@ def _report(size: tuple[int, int, int], repeats: int, cores: int, med: dict[str,
           f"all cores {s1 / sn:.2f}x faster{busy}")
 
 
+def cpu_ab(size: tuple[int, int, int], rounds: int, base_dir: str) -> dict[str, float]:
+    """Interleaved A/B on CPU time (which a busy machine disturbs less than the wall clock) of
+    the one-thread and the 2-process matcher: a base copy of the package, importable as
+    ``perception_base`` from ``base_dir`` (e.g. ``git archive main perception | tar -x -C
+    DIR/perception_base --strip-components=1``), against this one. Per round both, in
+    alternating order; prints the medians and the CPU estimate of the scaling (one thread over
+    the busier process, the caller's polling for answers not counted). Returns new / base of
+    the busier process's CPU (median of the per-round ratios)."""
+    import importlib
+
+    sys.path.insert(0, str(base_dir))
+    w, h, n = size
+    left, right = demo_pair((w, h))
+    mats = {}
+    for tag, pkg in (("base", "perception_base"), ("new", "perception")):
+        st = importlib.import_module(pkg + ".stereo")
+        p = st.StereoParams(disparity_range=n)
+        mats[tag] = (st.StereoMatcher(p), st.StereoMatcher(p, threads=2, processes=True))
+    want = mats["base"][0].match(left, right)
+    for one, two in mats.values():
+        for _ in range(8):  # warm-up, the split settles; both give the same bits
+            if not (np.array_equal(two.match(left, right), want) and np.array_equal(one.match(left, right), want)):
+                raise RuntimeError("base and new disagree: not an A/B of the same output")
+    rec = {t: {k: [] for k in ("one", "caller", "worker", "rows")} for t in mats}
+    for i in range(rounds):
+        for tag, (one, two) in (list(mats.items()) if i % 2 == 0 else list(mats.items())[::-1]):
+            c0 = time.thread_time()
+            one.match(left, right)
+            c1 = time.thread_time()
+            two.match(left, right)
+            rec[tag]["one"].append(c1 - c0)
+            rec[tag]["caller"].append(time.thread_time() - c1 - getattr(two._procs, "spun_s", 0.0))
+            rec[tag]["worker"].append(max(two.worker_cpu_s))
+            rec[tag]["rows"].append(two.caller_rows)
+    print(f"CPU A/B {w}x{h}/{n}, {rounds} interleaved rounds, base from {base_dir}; {_load()}")
+    busy = {}
+    for tag, r in rec.items():
+        a = {k: np.array(v) for k, v in r.items()}
+        busy[tag] = np.maximum(a["caller"], a["worker"])
+        print(f"  {tag:4s} one thread {1e3 * np.median(a['one']):.3f} ms, caller {1e3 * np.median(a['caller']):.3f}"
+              f" (rows 0-{np.median(a['rows']):.0f}), worker {1e3 * np.median(a['worker']):.3f}: CPU "
+              f"estimate {np.median(a['one'] / busy[tag]):.3f}x")
+    ratio = float(np.median(busy["new"] / busy["base"]))
+    one = float(np.median(np.array(rec["new"]["one"]) / np.array(rec["base"]["one"])))
+    print(f"  new / base: busier process {ratio:.3f}, one thread {one:.3f}")
+    for _, two in mats.values():
+        two.close()
+    return {"busier": ratio, "one": one}
+
+
 def _accuracy_table(title: str, frames, n: int) -> dict[str, dict[str, float]]:
     """Per frame and mean coverage / bad2 of each matcher; returns the means."""
     mats = _matchers(n)
@@ -275,9 +326,16 @@ def bench_stereo(argv: list[str] | None = None) -> int:
                     help="folder with real frames *_left.png, *_right.png, *_disp.png (KITTI "
                          "uint16 GT), searched recursively")
     ap.add_argument("--kitti-disparities", type=int, default=128)
+    ap.add_argument("--cpu-ab", metavar="DIR",
+                    help="instead: interleaved CPU-time A/B of the 2-process matcher against a base "
+                         "copy of the package importable as perception_base from DIR")
     args = ap.parse_args(argv or [])
     cv2.setNumThreads(1)
     print(f"machine: {machine_description()}")
+    if args.cpu_ab:
+        for size in args.sizes:
+            cpu_ab(size, args.repeats, args.cpu_ab)
+        return 0
     if not args.no_speed:
         for size in args.sizes:
             _speed(size, args.repeats if size[0] * size[2] <= 640 * 64 else max(3, args.repeats // 2))
