@@ -398,3 +398,22 @@ def test_bench_stereo_does_not_judge_thread_scaling_on_busy_cores(monkeypatch):
     assert "NOT JUDGED: load 4.5 > 2 cores" in bs._busy(2)
     monkeypatch.setattr(bs.os, "getloadavg", lambda: (1.2, 3.0, 2.0))
     assert bs._busy(2) == ""
+
+
+def test_bench_cpu_ab_compares_a_base_copy_with_this_package(tmp_path, capsys):
+    """bench stereo --cpu-ab DIR: the interleaved CPU-time A/B runs both the base copy (here
+    this package copied as perception_base) and this one, checks they agree bit for bit, and
+    prints both CPU estimates and the ratio."""
+    import shutil
+    from pathlib import Path
+
+    import perception
+    from perception.tools.bench_stereo import bench_stereo
+
+    shutil.copytree(Path(perception.__file__).parent, tmp_path / "perception_base",
+                    ignore=shutil.ignore_patterns("__pycache__", "data"))
+    assert bench_stereo(["--cpu-ab", str(tmp_path), "--sizes", "160x100x16", "--repeats", "3"]) == 0
+    out = capsys.readouterr().out
+    for text in ("CPU A/B 160x100/16, 3 interleaved rounds", "base one thread", "new  one thread",
+                 "CPU estimate", "new / base: busier process"):
+        assert text in out, text
