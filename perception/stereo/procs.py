@@ -90,6 +90,19 @@ def _edge_pieces(disp, win, lo: int, e: int, beyond: int, a: int, b: int, size: 
     q &= np.abs(ra - rb) <= max_diff
     if not q.any():
         return []
+    # A piece that reaches the rows a:b from e crosses every row between on pixels the window
+    # removed (its first pixel in a:b is on the nearest such row, the path before it between):
+    # pieces whose removed-pixel component there stops short cannot, and need no flood fill.
+    y0, y1 = (b - 1, e + 1) if beyond > e else (e, a + 1)
+    if y1 - y0 >= 2 and lo <= y0 and y1 <= lo + win.shape[0]:
+        removed = (win[y0 - lo: y1 - lo] == fmt.INVALID) & (disp[y0:y1] != fmt.INVALID)
+        n, lab = cv2.connectedComponents(removed.view(np.uint8), connectivity=4)
+        reach = np.zeros(n, bool)
+        reach[lab[0] if beyond > e else lab[-1]] = True
+        reach[0] = False  # (the label of kept pixels)
+        q &= reach[lab[-1] if beyond > e else lab[0]]
+        if not q.any():
+            return []
     # a removed piece has at most `size` pixels: it lies within size - 1 rows of e
     t0, t1 = (max(lo, e - size + 1), e + 1) if beyond > e else (e, min(lo + win.shape[0], e + size))
     strip = disp[t0:t1].astype(np.int32)
