@@ -291,6 +291,28 @@ def test_balance_speckle_moves_the_filters_cut_towards_the_idle_process():
     assert pb.speckle_at == 300.0 and pb.speckle_cut(0) == 300
 
 
+def test_the_workers_start_delay_counts_in_the_balance_capped(motorcycle):
+    """ProcessBands.start_delay: the median of the last 9 measured delays between sending a
+    match and the worker starting it (wall clock), at most 0.15 ms; a real match measures one."""
+    from perception.stereo.procs import ProcessBands
+
+    pb = object.__new__(ProcessBands)
+    assert pb.start_delay() == 0.0
+    pb._late = [0.00005, 0.00007, 0.004]
+    assert pb.start_delay() == 0.00007
+    pb._late = [0.003] * 5
+    assert pb.start_delay() == 0.00015
+    left, right, _ = motorcycle
+    m = StereoMatcher(StereoParams(disparity_range=32), threads=2, processes=True)
+    try:
+        for _ in range(3):
+            m.match(left[:100, :300].copy(), right[:100, :300].copy())
+        assert len(m._procs._late) == 3 and all(x >= 0 for x in m._procs._late)
+        assert 0.0 <= m._procs.start_delay() <= 0.00015
+    finally:
+        m.close()
+
+
 @pytest.mark.parametrize("size", [3, 20, 100])
 def test_speckle_filter_in_row_bands_equals_the_whole_image_filter(size):
     """speckle_rows and speckle_span (the worker processes' share of the speckle filter) give

@@ -369,7 +369,7 @@ class StereoMatcher(_VolumePath):
         self.caller_cpu_s = time.thread_time() - c0
         self.caller_rows = b0
         if adaptive:  # the match beside the workers' match (the filter has its own cut)
-            procs.balance(self.caller_ahead_s, match_cpu)
+            procs.balance(self.caller_ahead_s, [w + procs.start_delay() for w in match_cpu])
         if not want_conf:
             return out, None
         return out, _confidence(self._sum, self._best, self._n_valid(cols))

@@ -170,6 +170,7 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
             return
         if msg is None:
             return
+        t_in = time.perf_counter()  # (CLOCK_MONOTONIC: the caller's clock too)
         try:
             t0 = time.thread_time()
             if msg[0] == "speckle":
@@ -183,7 +184,7 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
                     if want_conf:
                         sh["best"][a:b] = m._best[a:b]
                         sh["sum"][a:b] = m._sum[a:b]
-            conn.send(time.thread_time() - t0)
+            conn.send((time.thread_time() - t0, t_in))
         except Exception as exc:  # pragma: no cover - reported to the caller, which raises
             conn.send(f"{type(exc).__name__}: {exc}")
 
@@ -275,16 +276,26 @@ class ProcessBands:
     def start(self, jobs: list[tuple]) -> None:
         """Send each worker its job: ``("match", [(first_row, end_row), ...], want_conf)`` or
         ``("speckle", first_row, end_row)``."""
+        if jobs and jobs[0][0] == "match":  # (the next wait's answers: their start times)
+            self._sent_at = time.perf_counter()
         for conn, job in zip(self.conns, jobs, strict=True):
             try:
                 conn.send(job)
             except OSError as exc:
                 raise RuntimeError(f"stereo band worker failed: the worker process ended ({exc})") from exc
 
+    def start_delay(self) -> float:
+        """How late (wall seconds) the workers started the last jobs after :meth:`start`: the
+        median over the last 9 matches of the latest one, at most 0.15 ms. (A woken process
+        starts some tens of microseconds late on idle cores, which the CPU times do not show;
+        on a busy machine it is noise, hence the cap.)"""
+        late = getattr(self, "_late", [])
+        return min(float(np.median(late)), 0.00015) if late else 0.0
+
     def wait(self) -> list[float]:
         """Wait for every worker's answer; raise if one failed or died. Returns each worker's
         CPU seconds for its bands."""
-        errors, cpu = [], []
+        errors, cpu, started = [], [], 0.0
         for conn in self.conns:
             # Poll a little before blocking: on idle cores an answer due within a fraction of
             # a millisecond comes sooner than the wake-up from a blocking read would (which
@@ -297,12 +308,18 @@ class ProcessBands:
                 answer = conn.recv()
             except (EOFError, OSError):
                 answer = "the worker process ended"
-            if isinstance(answer, float):
-                cpu.append(answer)
+            if isinstance(answer, tuple):
+                cpu.append(answer[0])
+                started = max(started, answer[1]) if cpu[1:] else answer[1]
             else:
                 errors.append(answer)
         if errors:
             raise RuntimeError(f"stereo band worker failed: {errors[0]}")
+        sent = self.__dict__.pop("_sent_at", None)
+        if sent is not None:
+            late = self.__dict__.setdefault("_late", [])
+            late.append(max(0.0, started - sent))
+            del late[:-9]
         return cpu
 
     def close(self) -> None:
