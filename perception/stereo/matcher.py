@@ -130,7 +130,7 @@ class StereoMatcher(_VolumePath):
         #: CPU seconds each worker process spent on its bands in the last match (processes=True)
         self.worker_cpu_s: list[float] = []
         #: the calling process's CPU seconds in the last match (processes=True): in all, and
-        #: before it waited for the workers; and the rows it matched
+        #: before it first waited for the workers (its match); and the rows it matched
         self.caller_cpu_s = self.caller_ahead_s = 0.0
         self.caller_rows = 0
         self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)

@@ -235,10 +235,10 @@ class ProcessBands:
         return [(edges[i], edges[i + 1]) for i in range(n)]
 
     def balance(self, caller_cpu: float, worker_cpu: list[float]) -> None:
-        """Move rows between the caller and the workers so that their CPU times per match
-        meet (``caller_cpu``: its share before it waits for them; the serial work after the wait
-        -- copies out, the speckle cuts -- is on the path whatever the split), as bands differ
-        in cost and the caller has its own overheads. Half
+        """Move rows between the caller and the workers so that their match times meet
+        (``caller_cpu``: its CPU share before it first waits for them; ``worker_cpu``: theirs,
+        to which the caller adds :meth:`start_delay`; the speckle filter has its own cut,
+        :meth:`balance_speckle`), as bands differ in cost and the caller has its own overheads. Half
         a Newton step on a cost linear in rows (damped: CPU times are noisy), kept within
         half to one and a half of an equal share."""
         if not worker_cpu:
