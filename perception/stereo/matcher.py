@@ -226,9 +226,23 @@ class StereoMatcher(_VolumePath):
         # dyadic weight (gain / 16, or / 256 for the 5-tap prefilter), rounded half to even.
         # Both OpenCV calls are pinned against perception.stereo_reference by tests (the
         # superposition exhaustively over every uint8 x int16 input).
-        lap = cv2.filter2D(img, cv2.CV_16S, self._log_kernel, borderType=cv2.BORDER_REPLICATE)
-        return cv2.addWeighted(img.astype(np.int16), 1.0, lap, -gain / self._log_norm, 0.0,
-                               dst=dst, dtype=cv2.CV_8U)
+        # (The int16 temporaries are kept per thread: fresh ones came from new pages.)
+        lap = cv2.filter2D(img, cv2.CV_16S, self._log_kernel,
+                           dst=self._scratch("lap", img.shape, np.int16), borderType=cv2.BORDER_REPLICATE)
+        i16 = self._scratch("i16", img.shape, np.int16)
+        np.copyto(i16, img)
+        return cv2.addWeighted(i16, 1.0, lap, -gain / self._log_norm, 0.0, dst=dst, dtype=cv2.CV_8U)
+
+    def _scratch(self, name: str, shape: tuple[int, int], dtype) -> np.ndarray:
+        """A kept scratch image of this thread (rows ``:shape[0]`` of one at least as tall;
+        made as tall as the current image, so that a moving split does not grow it)."""
+        key = "scratch_" + name
+        buf = getattr(self._local, key, None)
+        if buf is None or buf.shape[0] < shape[0] or buf.shape[1:] != shape[1:] or buf.dtype != dtype:
+            tall = max(shape[0], self._shape[0] if self._shape and self._shape[1] == shape[1] else 0)
+            buf = np.empty((tall, *shape[1:]), dtype)
+            setattr(self._local, key, buf)
+        return buf[: shape[0]]
 
     def _aggregate(self, src: np.ndarray, dst: np.ndarray, tmp: np.ndarray | None = None) -> np.ndarray:
         """Binomial-weighted window sum (normalised) of ``src`` into ``dst`` (same dtype)."""
@@ -350,7 +364,8 @@ class StereoMatcher(_VolumePath):
                 if not queue:
                     procs.start([("speckle", a, b) for a, b in zip(cuts, cuts[1:] + [rows])])
                 s0 = time.thread_time()
-                out[:cuts[0]] = speckle_span(sh["out"], 0, cuts[0], p.speckle_size, p.speckle_range * fmt.DPP)
+                speckle_span(sh["out"], 0, cuts[0], p.speckle_size, p.speckle_range * fmt.DPP,
+                             out=out[:cuts[0]])
                 caller_speckle = time.thread_time() - s0
                 worker_speckle = procs.wait()
                 if queue and adaptive:
@@ -389,9 +404,11 @@ class StereoMatcher(_VolumePath):
         lo, hi = max(0, top - r), min(rows, bottom + r)
         if (lo, hi) == (top, bottom):  # the whole image: straight into le
             self.enhance(left[lo:hi], le[top:bottom])
-        else:
-            le[top:bottom] = self.enhance(left[lo:hi])[top - lo: bottom - lo]
-        cv2.copyMakeBorder(self.enhance(right[lo:hi])[top - lo: bottom - lo], 0, 0, dmax, 0,
+        else:  # (through a kept scratch: fresh images came from new pages)
+            enh = self._scratch("enh", (hi - lo, left.shape[1]), np.uint8)
+            le[top:bottom] = self.enhance(left[lo:hi], enh)[top - lo: bottom - lo]
+        enh = self._scratch("enh", (hi - lo, left.shape[1]), np.uint8)
+        cv2.copyMakeBorder(self.enhance(right[lo:hi], enh)[top - lo: bottom - lo], 0, 0, dmax, 0,
                            cv2.BORDER_REPLICATE, dst=rpad[top:bottom])
         for a, b in bands:
             self._band_job(le, rpad, a, b, out)

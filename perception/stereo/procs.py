@@ -52,7 +52,7 @@ def speckle_rows(disp: np.ndarray, a: int, b: int, size: int, max_diff: int) -> 
 
 
 def speckle_span(disp: np.ndarray, a: int, b: int, size: int, max_diff: int,
-                 margin: int = 16) -> np.ndarray:
+                 margin: int = 16, out: np.ndarray | None = None) -> np.ndarray:
     """Rows ``a:b`` of ``cv2.filterSpeckles(disp, INVALID, size, max_diff)`` on the whole
     image, as :func:`speckle_rows`, from a window only ``margin`` rows taller on each cut side
     and a check of the regions the window cuts (a new array; ``disp`` untouched).
@@ -61,23 +61,33 @@ def speckle_span(disp: np.ndarray, a: int, b: int, size: int, max_diff: int,
     part in the window is not. Such a part meets the window's edge row where it is joined to
     the row beyond; only those parts that reach the rows ``a:b`` matter (:func:`_edge_pieces`)
     and each is decided on its whole region (:func:`_restore_large`). Exact for any margin
-    (tests against the whole-image filter); ``margin`` only trades window rows for checks."""
+    (tests against the whole-image filter); ``margin`` only trades window rows for checks.
+    Into ``out`` (``b - a`` rows) when given; the window is a scratch kept per thread."""
     rows = disp.shape[0]
     m = min(margin, size)
     lo, hi = max(0, a - m), min(rows, b + m)
-    win = disp[lo:hi].copy()
-    _SPECKLE.buf = cv2.filterSpeckles(win, fmt.INVALID, size, max_diff, getattr(_SPECKLE, "buf", None))[1]
+    win = getattr(_SPECKLE, "win", None)
+    if win is None or win.shape[0] < hi - lo or win.shape[1:] != disp.shape[1:] \
+            or win.dtype != disp.dtype:
+        win = _SPECKLE.win = np.empty(disp.shape, disp.dtype)  # whole-image sized: no regrowth
+        _SPECKLE.buf = np.empty((1, 16 * disp.size), np.uint8)
+    win = win[: hi - lo]
+    np.copyto(win, disp[lo:hi])
+    _SPECKLE.buf = cv2.filterSpeckles(win, fmt.INVALID, size, max_diff, _SPECKLE.buf)[1]
     if m < size:
         for e, beyond in ((hi - 1, hi), (lo, lo - 1)):
             if 0 <= beyond < rows:
                 seeds = _edge_pieces(disp, win, lo, e, beyond, a, b, size, max_diff)
                 if seeds:
                     _restore_large(disp, win, lo, a, b, e, seeds, size, max_diff)
-    return win[a - lo: b - lo]
+    if out is None:
+        return win[a - lo: b - lo].copy()
+    np.copyto(out, win[a - lo: b - lo])
+    return out
 
 
-#: ``cv2.filterSpeckles``' scratch (13 bytes a pixel in OpenCV 5), one per thread, kept between
-#: calls: OpenCV grows it when a window is larger and uses it as it is otherwise
+#: ``cv2.filterSpeckles``' scratch (13 bytes a pixel in OpenCV 5; 16 for the whole image are
+#: made) and the window, one per thread, kept: OpenCV grows the scratch only when it is short
 _SPECKLE = threading.local()
 
 
@@ -175,8 +185,8 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
             t0 = time.thread_time()
             if msg[0] == "speckle":
                 _, a, b = msg
-                sh["out2"][a:b] = speckle_span(sh["out"], a, b, params.speckle_size,
-                                               params.speckle_range * fmt.DPP)
+                speckle_span(sh["out"], a, b, params.speckle_size, params.speckle_range * fmt.DPP,
+                             out=sh["out2"][a:b])
             else:
                 _, bands, want_conf = msg
                 m._match_span(sh["left"], sh["right"], bands, sh["out"], le, rpad)
