@@ -409,8 +409,23 @@ def test_bench_stereo_prints_both_matchers_one_thread_and_all_cores(capsys):
     for name in ("kostavelis 1 thread", "kostavelis-triangle 1 thread", "scanline 1 thread",
                  "processes", "worker process",
                  "StereoBM(15)", "SGBM_3WAY(5)",
-                 "load average", "goal <= 2.5", "goal >= 1.7"):
+                 "load average", "goal <= 2.5", "goal >= 1.7", "wall timeline of a 2-process match"):
         assert name in out, name
+
+
+def test_bench_timeline_reads_where_the_caller_waited():
+    """The bench's wall timeline from ProcessBands' events: the worker's start, both matches'
+    ends, the caller's two waits and the end, medians, in ms from sending the match."""
+    from perception.tools.bench_stereo import _timeline
+
+    log = [("start", "match", 10.0), ("start", "speckle", 10.0070),
+           ("wait", 10.0071, 10.0075, [(10.00006, 10.0074)]),
+           ("wait", 10.0080, 10.0081, [(10.0075, 10.0080)])]
+    line = _timeline([log, log, log])
+    assert "worker starts 0.060" in line and "match ends: caller 7.00, worker 7.40" in line
+    assert "caller waits 0.400" in line and "speckle rows end: caller 8.00, worker 8.00" in line
+    assert "caller waits 0.100; done 8.10" in line
+    assert _timeline([log[:3]]) is None  # another shape: no line
 
 
 def test_bench_stereo_does_not_judge_thread_scaling_on_busy_cores(monkeypatch):

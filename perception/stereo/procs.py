@@ -194,7 +194,7 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
                     if want_conf:
                         sh["best"][a:b] = m._best[a:b]
                         sh["sum"][a:b] = m._sum[a:b]
-            conn.send((time.thread_time() - t0, t_in))
+            conn.send((time.thread_time() - t0, t_in, time.perf_counter()))
         except Exception as exc:  # pragma: no cover - reported to the caller, which raises
             conn.send(f"{type(exc).__name__}: {exc}")
 
@@ -288,6 +288,8 @@ class ProcessBands:
         ``("speckle", first_row, end_row)``."""
         if jobs and jobs[0][0] == "match":  # (the next wait's answers: their start times)
             self._sent_at = time.perf_counter()
+            self.log = []
+        self.__dict__.setdefault("log", []).append(("start", jobs[0][0] if jobs else "", time.perf_counter()))
         for conn, job in zip(self.conns, jobs, strict=True):
             try:
                 conn.send(job)
@@ -305,7 +307,7 @@ class ProcessBands:
     def wait(self) -> list[float]:
         """Wait for every worker's answer; raise if one failed or died. Returns each worker's
         CPU seconds for its bands."""
-        errors, cpu, started = [], [], 0.0
+        errors, cpu, started, spans, called = [], [], 0.0, [], time.perf_counter()
         for conn in self.conns:
             # Poll a little before blocking: on idle cores an answer due within a fraction of
             # a millisecond comes sooner than the wake-up from a blocking read would (which
@@ -321,10 +323,14 @@ class ProcessBands:
             if isinstance(answer, tuple):
                 cpu.append(answer[0])
                 started = max(started, answer[1]) if cpu[1:] else answer[1]
+                spans.append(answer[1:])
             else:
                 errors.append(answer)
         if errors:
             raise RuntimeError(f"stereo band worker failed: {errors[0]}")
+        #: the last match's events (wall clock): ("start", job, t) and ("wait", called, returned,
+        #: [(worker started, worker answered), ...]) -- where the caller waited, for the bench
+        self.__dict__.setdefault("log", []).append(("wait", called, time.perf_counter(), spans))
         sent = self.__dict__.pop("_sent_at", None)
         if sent is not None:
             late = self.__dict__.setdefault("_late", [])

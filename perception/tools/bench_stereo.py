@@ -172,6 +172,7 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     worker_cpu: list[float] = []
     split: list[int] = []  # the rows the calling process matched (the split follows CPU time)
     controls = []  # the machine control, once per round (the load moves during the run)
+    logs: list[list] = []  # the processes' wall-clock events per match (where the caller waits)
     for _ in range(repeats):
         controls.append(_thread_control(cores))
         for name, fn in runs.items():
@@ -183,12 +184,39 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
                 worker_cpu.append(max(mats[name].worker_cpu_s, default=0.0))
                 split.append(mats[name].caller_rows)
                 cpu[name][-1] -= mats[name]._procs.spun_s  # polling for answers is not work
+                logs.append(list(getattr(mats[name]._procs, "log", [])))
     for m in mats.values():
         m.close()
     med = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
     cpu_med = {k: float(np.median(v)) * 1e3 for k, v in cpu.items()}
     _report(size, repeats, cores, med, cpu_med, controls, worker_cpu, split)
+    line = _timeline(logs)
+    if line:
+        print(line)
     return med
+
+
+def _timeline(logs: list[list]) -> str | None:
+    """The 2-process match's wall-clock timeline (medians, ms from sending the worker its
+    match): when the worker starts and ends its match and its speckle rows, when the caller's
+    own parts end and how long it waits at each of its two waits."""
+    rows = []
+    for log in logs:
+        kinds = [e[0] for e in log]
+        if kinds != ["start", "start", "wait", "wait"] or len(log[2][3]) != 1 or len(log[3][3]) != 1:
+            return None  # (another shape: more workers, no speckle filter)
+        t0, c_match = log[0][2], log[1][2]  # the speckle job goes out when the caller's match ends
+        _, called, mid, ((w_in, w_out),) = log[2]
+        _, c_spk, end, ((_, s_out),) = log[3]
+        rows.append([w_in - t0, c_match - t0, w_out - t0, mid - called, c_spk - t0, s_out - t0,
+                     end - c_spk, end - t0])
+    if not rows:
+        return None
+    m = 1e3 * np.median(np.array(rows), axis=0)
+    return (f"    wall timeline of a 2-process match (medians, ms from sending the worker its rows): "
+            f"worker starts {m[0]:.3f}; match ends: caller {m[1]:.2f}, worker {m[2]:.2f}; caller "
+            f"waits {m[3]:.3f}; speckle rows end: caller {m[4]:.2f}, worker {m[5]:.2f}; caller waits "
+            f"{m[6]:.3f}; done {m[7]:.2f}")
 
 
 def _report(size: tuple[int, int, int], repeats: int, cores: int, med: dict[str, float],
