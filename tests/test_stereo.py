@@ -232,8 +232,9 @@ def test_the_callers_share_of_rows_changes_no_output_bit(motorcycle):
     try:
         m.match(l, r)
         seen = set()
-        for share in (1, 16, 53, 80, 111, 150):
+        for share, cut in ((1, 120), (16, 3), (53, 40), (80, 80), (111, 150), (150, 60)):
             m._procs.caller_rows = share
+            m._procs.speckle_at = cut  # the speckle filter's own cut, anywhere too
             got = m.match_with_confidence(l, r)
             seen.add(m.caller_rows)
             np.testing.assert_array_equal(got[0], want[0])
@@ -266,6 +267,50 @@ def test_balance_gives_rows_to_the_process_that_waits():
     assert [b - a for a, b in pb.spans(16)] == [100, 300]
     pb.caller_rows = 3
     assert pb.spans(16)[0] == (0, 16)
+
+
+def test_balance_speckle_moves_the_filters_cut_towards_the_idle_process():
+    """ProcessBands.balance_speckle: the caller's filter slower than the worker's moves the cut
+    up (fewer rows for the caller), faster moves it down, equal leaves it; damped, and kept
+    within a quarter and three quarters of the rows."""
+    from perception.stereo.procs import ProcessBands
+
+    pb = object.__new__(ProcessBands)
+    pb.shape, pb.procs = (400, 640), [None]
+    pb.speckle_at = None
+    assert pb.speckle_cut(190) == 190  # starts at the match's cut
+    pb.balance_speckle(0.0011, 0.0009)  # caller 20 % slower: ~40 rows' worth, halved
+    assert 175 < pb.speckle_at < 190
+    before = pb.speckle_at
+    pb.balance_speckle(0.001, 0.001)
+    assert pb.speckle_at == before
+    pb.balance_speckle(0.0008, 0.0012)
+    assert pb.speckle_at > before
+    for _ in range(60):
+        pb.balance_speckle(0.0001, 0.002)
+    assert pb.speckle_at == 300.0 and pb.speckle_cut(0) == 300
+
+
+def test_the_workers_start_delay_counts_in_the_balance_capped(motorcycle):
+    """ProcessBands.start_delay: the median of the last 9 measured delays between sending a
+    match and the worker starting it (wall clock), at most 0.15 ms; a real match measures one."""
+    from perception.stereo.procs import ProcessBands
+
+    pb = object.__new__(ProcessBands)
+    assert pb.start_delay() == 0.0
+    pb._late = [0.00005, 0.00007, 0.004]
+    assert pb.start_delay() == 0.00007
+    pb._late = [0.003] * 5
+    assert pb.start_delay() == 0.00015
+    left, right, _ = motorcycle
+    m = StereoMatcher(StereoParams(disparity_range=32), threads=2, processes=True)
+    try:
+        for _ in range(3):
+            m.match(left[:100, :300].copy(), right[:100, :300].copy())
+        assert len(m._procs._late) == 3 and all(x >= 0 for x in m._procs._late)
+        assert 0.0 <= m._procs.start_delay() <= 0.00015
+    finally:
+        m.close()
 
 
 @pytest.mark.parametrize("size", [3, 20, 100])
@@ -364,8 +409,23 @@ def test_bench_stereo_prints_both_matchers_one_thread_and_all_cores(capsys):
     for name in ("kostavelis 1 thread", "kostavelis-triangle 1 thread", "scanline 1 thread",
                  "processes", "worker process",
                  "StereoBM(15)", "SGBM_3WAY(5)",
-                 "load average", "goal <= 2.5", "goal >= 1.7"):
+                 "load average", "goal <= 2.5", "goal >= 1.7", "wall timeline of a 2-process match"):
         assert name in out, name
+
+
+def test_bench_timeline_reads_where_the_caller_waited():
+    """The bench's wall timeline from ProcessBands' events: the worker's start, both matches'
+    ends, the caller's two waits and the end, medians, in ms from sending the match."""
+    from perception.tools.bench_stereo import _timeline
+
+    log = [("start", "match", 10.0), ("start", "speckle", 10.0070),
+           ("wait", 10.0071, 10.0075, [(10.00006, 10.0074)]),
+           ("wait", 10.0080, 10.0081, [(10.0075, 10.0080)])]
+    line = _timeline([log, log, log])
+    assert "worker starts 0.060" in line and "match ends: caller 7.00, worker 7.40" in line
+    assert "caller waits 0.400" in line and "speckle rows end: caller 8.00, worker 8.00" in line
+    assert "caller waits 0.100; done 8.10" in line
+    assert _timeline([log[:3]]) is None  # another shape: no line
 
 
 def test_bench_stereo_does_not_judge_thread_scaling_on_busy_cores(monkeypatch):
@@ -375,3 +435,22 @@ def test_bench_stereo_does_not_judge_thread_scaling_on_busy_cores(monkeypatch):
     assert "NOT JUDGED: load 4.5 > 2 cores" in bs._busy(2)
     monkeypatch.setattr(bs.os, "getloadavg", lambda: (1.2, 3.0, 2.0))
     assert bs._busy(2) == ""
+
+
+def test_bench_cpu_ab_compares_a_base_copy_with_this_package(tmp_path, capsys):
+    """bench stereo --cpu-ab DIR: the interleaved CPU-time A/B runs both the base copy (here
+    this package copied as perception_base) and this one, checks they agree bit for bit, and
+    prints both CPU estimates and the ratio."""
+    import shutil
+    from pathlib import Path
+
+    import perception
+    from perception.tools.bench_stereo import bench_stereo
+
+    shutil.copytree(Path(perception.__file__).parent, tmp_path / "perception_base",
+                    ignore=shutil.ignore_patterns("__pycache__", "data"))
+    assert bench_stereo(["--cpu-ab", str(tmp_path), "--sizes", "160x100x16", "--repeats", "3"]) == 0
+    out = capsys.readouterr().out
+    for text in ("CPU A/B 160x100/16, 3 interleaved rounds", "base one thread", "new  one thread",
+                 "CPU estimate", "new / base: busier process"):
+        assert text in out, text

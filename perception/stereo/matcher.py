@@ -130,7 +130,7 @@ class StereoMatcher(_VolumePath):
         #: CPU seconds each worker process spent on its bands in the last match (processes=True)
         self.worker_cpu_s: list[float] = []
         #: the calling process's CPU seconds in the last match (processes=True): in all, and
-        #: before it waited for the workers; and the rows it matched
+        #: before it first waited for the workers (its match); and the rows it matched
         self.caller_cpu_s = self.caller_ahead_s = 0.0
         self.caller_rows = 0
         self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
@@ -226,9 +226,23 @@ class StereoMatcher(_VolumePath):
         # dyadic weight (gain / 16, or / 256 for the 5-tap prefilter), rounded half to even.
         # Both OpenCV calls are pinned against perception.stereo_reference by tests (the
         # superposition exhaustively over every uint8 x int16 input).
-        lap = cv2.filter2D(img, cv2.CV_16S, self._log_kernel, borderType=cv2.BORDER_REPLICATE)
-        return cv2.addWeighted(img.astype(np.int16), 1.0, lap, -gain / self._log_norm, 0.0,
-                               dst=dst, dtype=cv2.CV_8U)
+        # (The int16 temporaries are kept per thread: fresh ones came from new pages.)
+        lap = cv2.filter2D(img, cv2.CV_16S, self._log_kernel,
+                           dst=self._scratch("lap", img.shape, np.int16), borderType=cv2.BORDER_REPLICATE)
+        i16 = self._scratch("i16", img.shape, np.int16)
+        np.copyto(i16, img)
+        return cv2.addWeighted(i16, 1.0, lap, -gain / self._log_norm, 0.0, dst=dst, dtype=cv2.CV_8U)
+
+    def _scratch(self, name: str, shape: tuple[int, int], dtype) -> np.ndarray:
+        """A kept scratch image of this thread (rows ``:shape[0]`` of one at least as tall;
+        made as tall as the current image, so that a moving split does not grow it)."""
+        key = "scratch_" + name
+        buf = getattr(self._local, key, None)
+        if buf is None or buf.shape[0] < shape[0] or buf.shape[1:] != shape[1:] or buf.dtype != dtype:
+            tall = max(shape[0], self._shape[0] if self._shape and self._shape[1] == shape[1] else 0)
+            buf = np.empty((tall, *shape[1:]), dtype)
+            setattr(self._local, key, buf)
+        return buf[: shape[0]]
 
     def _aggregate(self, src: np.ndarray, dst: np.ndarray, tmp: np.ndarray | None = None) -> np.ndarray:
         """Binomial-weighted window sum (normalised) of ``src`` into ``dst`` (same dtype)."""
@@ -323,10 +337,14 @@ class StereoMatcher(_VolumePath):
             groups = [[s] for s in procs.spans(max(4 * self._halo, 16))]
         c0 = time.thread_time()
         sh = procs.arrays
-        np.copyto(sh["left"], left)
-        np.copyto(sh["right"], right)
-        out = np.empty((rows, cols), fmt.DTYPE)
+        procs.spun_s = 0.0
         b0 = groups[0][-1][1]
+        # only the rows the workers read (their halo and the LoG kernel's reach): this process
+        # matches from its own arrays
+        lo = max(0, b0 - self._halo - self._log_kernel.shape[0] // 2)
+        np.copyto(sh["left"][lo:], left[lo:])
+        np.copyto(sh["right"][lo:], right[lo:])
+        out = np.empty((rows, cols), fmt.DTYPE)
         try:
             procs.start([("match", g, want_conf) for g in groups[1:]])
             self._match_span(left, right, groups[0], sh["out"], *self._span_buffers(rows, cols, dmax))
@@ -334,18 +352,26 @@ class StereoMatcher(_VolumePath):
             # One worker: its speckle rows read only its own rows and this process's, matched
             # now, so the job is queued behind its match and it goes on without a round trip.
             # (With more workers a window may reach a neighbour worker's rows still matching.)
+            # The speckle cut has its own balance (the filter's cost per row differs).
             queue = len(groups) == 2
+            cuts = [g[0][0] for g in groups[1:]]
             if speckle and queue:
-                procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
+                cuts = [procs.speckle_cut(b0) if adaptive else b0]
+                procs.start([("speckle", cuts[0], rows)])
             self.caller_ahead_s = time.thread_time() - c0  # its share beside the workers
-            self.worker_cpu_s = procs.wait()
+            self.worker_cpu_s = match_cpu = procs.wait()
             if speckle:  # in bands too (exact, see speckle_span), from the shared rows
                 if not queue:
-                    procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
-                out[:b0] = speckle_span(sh["out"], 0, b0, p.speckle_size, p.speckle_range * fmt.DPP)
-                self.caller_ahead_s = time.thread_time() - c0
-                self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, procs.wait())]
-                out[b0:] = sh["out2"][b0:]
+                    procs.start([("speckle", a, b) for a, b in zip(cuts, cuts[1:] + [rows])])
+                s0 = time.thread_time()
+                speckle_span(sh["out"], 0, cuts[0], p.speckle_size, p.speckle_range * fmt.DPP,
+                             out=out[:cuts[0]])
+                caller_speckle = time.thread_time() - s0
+                worker_speckle = procs.wait()
+                if queue and adaptive:
+                    procs.balance_speckle(caller_speckle, worker_speckle[0])
+                self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, worker_speckle)]
+                out[cuts[0]:] = sh["out2"][cuts[0]:]
             else:
                 out[:] = sh["out"]
         except BaseException:  # Ctrl-C or a failed worker: its answers may still come; restart
@@ -357,8 +383,8 @@ class StereoMatcher(_VolumePath):
             self._sum[b0:] = sh["sum"][b0:]
         self.caller_cpu_s = time.thread_time() - c0
         self.caller_rows = b0
-        if adaptive:  # what follows the wait is serial: balance what runs beside the workers
-            procs.balance(self.caller_ahead_s, self.worker_cpu_s)
+        if adaptive:  # the match beside the workers' match (the filter has its own cut)
+            procs.balance(self.caller_ahead_s, [w + procs.start_delay() for w in match_cpu])
         if not want_conf:
             return out, None
         return out, _confidence(self._sum, self._best, self._n_valid(cols))
@@ -378,9 +404,11 @@ class StereoMatcher(_VolumePath):
         lo, hi = max(0, top - r), min(rows, bottom + r)
         if (lo, hi) == (top, bottom):  # the whole image: straight into le
             self.enhance(left[lo:hi], le[top:bottom])
-        else:
-            le[top:bottom] = self.enhance(left[lo:hi])[top - lo: bottom - lo]
-        cv2.copyMakeBorder(self.enhance(right[lo:hi])[top - lo: bottom - lo], 0, 0, dmax, 0,
+        else:  # (through a kept scratch: fresh images came from new pages)
+            enh = self._scratch("enh", (hi - lo, left.shape[1]), np.uint8)
+            le[top:bottom] = self.enhance(left[lo:hi], enh)[top - lo: bottom - lo]
+        enh = self._scratch("enh", (hi - lo, left.shape[1]), np.uint8)
+        cv2.copyMakeBorder(self.enhance(right[lo:hi], enh)[top - lo: bottom - lo], 0, 0, dmax, 0,
                            cv2.BORDER_REPLICATE, dst=rpad[top:bottom])
         for a, b in bands:
             self._band_job(le, rpad, a, b, out)

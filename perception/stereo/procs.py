@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import signal
+import threading
 import time
 
 import cv2
@@ -51,7 +52,7 @@ def speckle_rows(disp: np.ndarray, a: int, b: int, size: int, max_diff: int) -> 
 
 
 def speckle_span(disp: np.ndarray, a: int, b: int, size: int, max_diff: int,
-                 margin: int = 16) -> np.ndarray:
+                 margin: int = 16, out: np.ndarray | None = None) -> np.ndarray:
     """Rows ``a:b`` of ``cv2.filterSpeckles(disp, INVALID, size, max_diff)`` on the whole
     image, as :func:`speckle_rows`, from a window only ``margin`` rows taller on each cut side
     and a check of the regions the window cuts (a new array; ``disp`` untouched).
@@ -60,19 +61,34 @@ def speckle_span(disp: np.ndarray, a: int, b: int, size: int, max_diff: int,
     part in the window is not. Such a part meets the window's edge row where it is joined to
     the row beyond; only those parts that reach the rows ``a:b`` matter (:func:`_edge_pieces`)
     and each is decided on its whole region (:func:`_restore_large`). Exact for any margin
-    (tests against the whole-image filter); ``margin`` only trades window rows for checks."""
+    (tests against the whole-image filter); ``margin`` only trades window rows for checks.
+    Into ``out`` (``b - a`` rows) when given; the window is a scratch kept per thread."""
     rows = disp.shape[0]
     m = min(margin, size)
     lo, hi = max(0, a - m), min(rows, b + m)
-    win = disp[lo:hi].copy()
-    cv2.filterSpeckles(win, fmt.INVALID, size, max_diff)
+    win = getattr(_SPECKLE, "win", None)
+    if win is None or win.shape[0] < hi - lo or win.shape[1:] != disp.shape[1:] \
+            or win.dtype != disp.dtype:
+        win = _SPECKLE.win = np.empty(disp.shape, disp.dtype)  # whole-image sized: no regrowth
+        _SPECKLE.buf = np.empty((1, 16 * disp.size), np.uint8)
+    win = win[: hi - lo]
+    np.copyto(win, disp[lo:hi])
+    _SPECKLE.buf = cv2.filterSpeckles(win, fmt.INVALID, size, max_diff, _SPECKLE.buf)[1]
     if m < size:
         for e, beyond in ((hi - 1, hi), (lo, lo - 1)):
             if 0 <= beyond < rows:
                 seeds = _edge_pieces(disp, win, lo, e, beyond, a, b, size, max_diff)
                 if seeds:
                     _restore_large(disp, win, lo, a, b, e, seeds, size, max_diff)
-    return win[a - lo: b - lo]
+    if out is None:
+        return win[a - lo: b - lo].copy()
+    np.copyto(out, win[a - lo: b - lo])
+    return out
+
+
+#: ``cv2.filterSpeckles``' scratch (13 bytes a pixel in OpenCV 5; 16 for the whole image are
+#: made) and the window, one per thread, kept: OpenCV grows the scratch only when it is short
+_SPECKLE = threading.local()
 
 
 def _edge_pieces(disp, win, lo: int, e: int, beyond: int, a: int, b: int, size: int,
@@ -84,6 +100,19 @@ def _edge_pieces(disp, win, lo: int, e: int, beyond: int, a: int, b: int, size: 
     q &= np.abs(ra - rb) <= max_diff
     if not q.any():
         return []
+    # A piece that reaches the rows a:b from e crosses every row between on pixels the window
+    # removed (its first pixel in a:b is on the nearest such row, the path before it between):
+    # pieces whose removed-pixel component there stops short cannot, and need no flood fill.
+    y0, y1 = (b - 1, e + 1) if beyond > e else (e, a + 1)
+    if y1 - y0 >= 2 and lo <= y0 and y1 <= lo + win.shape[0]:
+        removed = (win[y0 - lo: y1 - lo] == fmt.INVALID) & (disp[y0:y1] != fmt.INVALID)
+        n, lab = cv2.connectedComponents(removed.view(np.uint8), connectivity=4)
+        reach = np.zeros(n, bool)
+        reach[lab[0] if beyond > e else lab[-1]] = True
+        reach[0] = False  # (the label of kept pixels)
+        q &= reach[lab[-1] if beyond > e else lab[0]]
+        if not q.any():
+            return []
     # a removed piece has at most `size` pixels: it lies within size - 1 rows of e
     t0, t1 = (max(lo, e - size + 1), e + 1) if beyond > e else (e, min(lo + win.shape[0], e + size))
     strip = disp[t0:t1].astype(np.int32)
@@ -151,12 +180,13 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
             return
         if msg is None:
             return
+        t_in = time.perf_counter()  # (CLOCK_MONOTONIC: the caller's clock too)
         try:
             t0 = time.thread_time()
             if msg[0] == "speckle":
                 _, a, b = msg
-                sh["out2"][a:b] = speckle_span(sh["out"], a, b, params.speckle_size,
-                                               params.speckle_range * fmt.DPP)
+                speckle_span(sh["out"], a, b, params.speckle_size, params.speckle_range * fmt.DPP,
+                             out=sh["out2"][a:b])
             else:
                 _, bands, want_conf = msg
                 m._match_span(sh["left"], sh["right"], bands, sh["out"], le, rpad)
@@ -164,7 +194,7 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
                     if want_conf:
                         sh["best"][a:b] = m._best[a:b]
                         sh["sum"][a:b] = m._sum[a:b]
-            conn.send(time.thread_time() - t0)
+            conn.send((time.thread_time() - t0, t_in, time.perf_counter()))
         except Exception as exc:  # pragma: no cover - reported to the caller, which raises
             conn.send(f"{type(exc).__name__}: {exc}")
 
@@ -183,6 +213,11 @@ class ProcessBands:
         self.shape, self.dmax = shape, dmax
         #: rows the calling process matches (a float, moved by :meth:`balance` after each match)
         self.caller_rows = shape[0] / (workers + 1)
+        #: with one worker: the first row the worker filters (:meth:`balance_speckle`)
+        self.speckle_at: float | None = None
+        #: seconds the caller polls an answer before it blocks (:meth:`wait`)
+        self.spin_s = 0.0003
+        self.spun_s = 0.0  # CPU seconds spent polling in the last match (for CPU estimates)
         self.conns, self.procs = [], []
         try:
             for _ in range(workers):
@@ -210,10 +245,10 @@ class ProcessBands:
         return [(edges[i], edges[i + 1]) for i in range(n)]
 
     def balance(self, caller_cpu: float, worker_cpu: list[float]) -> None:
-        """Move rows between the caller and the workers so that their CPU times per match
-        meet (``caller_cpu``: its share before it waits for them; the serial work after the wait
-        -- copies out, the speckle cuts -- is on the path whatever the split), as bands differ
-        in cost and the caller has its own overheads. Half
+        """Move rows between the caller and the workers so that their match times meet
+        (``caller_cpu``: its CPU share before it first waits for them; ``worker_cpu``: theirs,
+        to which the caller adds :meth:`start_delay`; the speckle filter has its own cut,
+        :meth:`balance_speckle`), as bands differ in cost and the caller has its own overheads. Half
         a Newton step on a cost linear in rows (damped: CPU times are noisy), kept within
         half to one and a half of an equal share."""
         if not worker_cpu:
@@ -229,30 +264,78 @@ class ProcessBands:
         share = rows / n
         self.caller_rows = min(max(b0 - 0.5 * x, 0.5 * share), 1.5 * share)
 
+    def speckle_cut(self, b0: int) -> int:
+        """The speckle filter's cut with one worker: the caller filters the rows above it, the
+        worker the rest (both read every matched row, so any cut gives the same bits). Starts
+        at the match's cut ``b0``; then follows the filter's CPU times (:meth:`balance_speckle`)."""
+        if self.speckle_at is None:
+            self.speckle_at = float(b0)
+        return min(max(int(round(self.speckle_at)), 0), self.shape[0])
+
+    def balance_speckle(self, caller_cpu: float, worker_cpu: float) -> None:
+        """Move the speckle cut so that the two filters' CPU times meet: half a Newton step on
+        a cost linear in rows, kept within a quarter and three quarters of the image. (The
+        match's cut cannot do it: the caller's extra work before it waits is another cost.)"""
+        rows = self.shape[0]
+        per_row = (caller_cpu + worker_cpu) / rows
+        if per_row <= 0 or self.speckle_at is None:
+            return
+        x = (caller_cpu - worker_cpu) / (2.0 * per_row)
+        self.speckle_at = min(max(self.speckle_at - 0.5 * x, 0.25 * rows), 0.75 * rows)
+
     def start(self, jobs: list[tuple]) -> None:
         """Send each worker its job: ``("match", [(first_row, end_row), ...], want_conf)`` or
         ``("speckle", first_row, end_row)``."""
+        if jobs and jobs[0][0] == "match":  # (the next wait's answers: their start times)
+            self._sent_at = time.perf_counter()
+            self.log = []
+        self.__dict__.setdefault("log", []).append(("start", jobs[0][0] if jobs else "", time.perf_counter()))
         for conn, job in zip(self.conns, jobs, strict=True):
             try:
                 conn.send(job)
             except OSError as exc:
                 raise RuntimeError(f"stereo band worker failed: the worker process ended ({exc})") from exc
 
+    def start_delay(self) -> float:
+        """How late (wall seconds) the workers started the last jobs after :meth:`start`: the
+        median over the last 9 matches of the latest one, at most 0.15 ms. (A woken process
+        starts some tens of microseconds late on idle cores, which the CPU times do not show;
+        on a busy machine it is noise, hence the cap.)"""
+        late = getattr(self, "_late", [])
+        return min(float(np.median(late)), 0.00015) if late else 0.0
+
     def wait(self) -> list[float]:
         """Wait for every worker's answer; raise if one failed or died. Returns each worker's
         CPU seconds for its bands."""
-        errors, cpu = [], []
+        errors, cpu, started, spans, called = [], [], 0.0, [], time.perf_counter()
         for conn in self.conns:
+            # Poll a little before blocking: on idle cores an answer due within a fraction of
+            # a millisecond comes sooner than the wake-up from a blocking read would (which
+            # is also CPU time). Bounded, so that on a busy machine it yields soon.
+            c0, end = time.thread_time(), time.perf_counter() + self.spin_s
+            while not conn.poll(0) and time.perf_counter() < end:
+                pass
+            self.spun_s += time.thread_time() - c0
             try:
                 answer = conn.recv()
             except (EOFError, OSError):
                 answer = "the worker process ended"
-            if isinstance(answer, float):
-                cpu.append(answer)
+            if isinstance(answer, tuple):
+                cpu.append(answer[0])
+                started = max(started, answer[1]) if cpu[1:] else answer[1]
+                spans.append(answer[1:])
             else:
                 errors.append(answer)
         if errors:
             raise RuntimeError(f"stereo band worker failed: {errors[0]}")
+        #: the last match's events (wall clock): ("start", job, t) and ("wait", called, returned,
+        #: [(worker started, worker answered), ...]) -- where the caller waited, for the bench
+        self.__dict__.setdefault("log", []).append(("wait", called, time.perf_counter(), spans))
+        sent = self.__dict__.pop("_sent_at", None)
+        if sent is not None:
+            late = self.__dict__.setdefault("_late", [])
+            late.append(max(0.0, started - sent))
+            del late[:-9]
         return cpu
 
     def close(self) -> None:

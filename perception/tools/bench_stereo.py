@@ -172,6 +172,7 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     worker_cpu: list[float] = []
     split: list[int] = []  # the rows the calling process matched (the split follows CPU time)
     controls = []  # the machine control, once per round (the load moves during the run)
+    logs: list[list] = []  # the processes' wall-clock events per match (where the caller waits)
     for _ in range(repeats):
         controls.append(_thread_control(cores))
         for name, fn in runs.items():
@@ -182,12 +183,40 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
             if name == proc_key:
                 worker_cpu.append(max(mats[name].worker_cpu_s, default=0.0))
                 split.append(mats[name].caller_rows)
+                cpu[name][-1] -= mats[name]._procs.spun_s  # polling for answers is not work
+                logs.append(list(getattr(mats[name]._procs, "log", [])))
     for m in mats.values():
         m.close()
     med = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
     cpu_med = {k: float(np.median(v)) * 1e3 for k, v in cpu.items()}
     _report(size, repeats, cores, med, cpu_med, controls, worker_cpu, split)
+    line = _timeline(logs)
+    if line:
+        print(line)
     return med
+
+
+def _timeline(logs: list[list]) -> str | None:
+    """The 2-process match's wall-clock timeline (medians, ms from sending the worker its
+    match): when the worker starts and ends its match and its speckle rows, when the caller's
+    own parts end and how long it waits at each of its two waits."""
+    rows = []
+    for log in logs:
+        kinds = [e[0] for e in log]
+        if kinds != ["start", "start", "wait", "wait"] or len(log[2][3]) != 1 or len(log[3][3]) != 1:
+            return None  # (another shape: more workers, no speckle filter)
+        t0, c_match = log[0][2], log[1][2]  # the speckle job goes out when the caller's match ends
+        _, called, mid, ((w_in, w_out),) = log[2]
+        _, c_spk, end, ((_, s_out),) = log[3]
+        rows.append([w_in - t0, c_match - t0, w_out - t0, mid - called, c_spk - t0, s_out - t0,
+                     end - c_spk, end - t0])
+    if not rows:
+        return None
+    m = 1e3 * np.median(np.array(rows), axis=0)
+    return (f"    wall timeline of a 2-process match (medians, ms from sending the worker its rows): "
+            f"worker starts {m[0]:.3f}; match ends: caller {m[1]:.2f}, worker {m[2]:.2f}; caller "
+            f"waits {m[3]:.3f}; speckle rows end: caller {m[4]:.2f}, worker {m[5]:.2f}; caller waits "
+            f"{m[6]:.3f}; done {m[7]:.2f}")
 
 
 def _report(size: tuple[int, int, int], repeats: int, cores: int, med: dict[str, float],
@@ -241,6 +270,56 @@ def _report(size: tuple[int, int, int], repeats: int, cores: int, med: dict[str,
           f"all cores {s1 / sn:.2f}x faster{busy}")
 
 
+def cpu_ab(size: tuple[int, int, int], rounds: int, base_dir: str) -> dict[str, float]:
+    """Interleaved A/B on CPU time (which a busy machine disturbs less than the wall clock) of
+    the one-thread and the 2-process matcher: a base copy of the package, importable as
+    ``perception_base`` from ``base_dir`` (e.g. ``git archive main perception | tar -x -C
+    DIR/perception_base --strip-components=1``), against this one. Per round both, in
+    alternating order; prints the medians and the CPU estimate of the scaling (one thread over
+    the busier process, the caller's polling for answers not counted). Returns new / base of
+    the busier process's CPU (median of the per-round ratios)."""
+    import importlib
+
+    sys.path.insert(0, str(base_dir))
+    w, h, n = size
+    left, right = demo_pair((w, h))
+    mats = {}
+    for tag, pkg in (("base", "perception_base"), ("new", "perception")):
+        st = importlib.import_module(pkg + ".stereo")
+        p = st.StereoParams(disparity_range=n)
+        mats[tag] = (st.StereoMatcher(p), st.StereoMatcher(p, threads=2, processes=True))
+    want = mats["base"][0].match(left, right)
+    for one, two in mats.values():
+        for _ in range(8):  # warm-up, the split settles; both give the same bits
+            if not (np.array_equal(two.match(left, right), want) and np.array_equal(one.match(left, right), want)):
+                raise RuntimeError("base and new disagree: not an A/B of the same output")
+    rec = {t: {k: [] for k in ("one", "caller", "worker", "rows")} for t in mats}
+    for i in range(rounds):
+        for tag, (one, two) in (list(mats.items()) if i % 2 == 0 else list(mats.items())[::-1]):
+            c0 = time.thread_time()
+            one.match(left, right)
+            c1 = time.thread_time()
+            two.match(left, right)
+            rec[tag]["one"].append(c1 - c0)
+            rec[tag]["caller"].append(time.thread_time() - c1 - getattr(two._procs, "spun_s", 0.0))
+            rec[tag]["worker"].append(max(two.worker_cpu_s))
+            rec[tag]["rows"].append(two.caller_rows)
+    print(f"CPU A/B {w}x{h}/{n}, {rounds} interleaved rounds, base from {base_dir}; {_load()}")
+    busy = {}
+    for tag, r in rec.items():
+        a = {k: np.array(v) for k, v in r.items()}
+        busy[tag] = np.maximum(a["caller"], a["worker"])
+        print(f"  {tag:4s} one thread {1e3 * np.median(a['one']):.3f} ms, caller {1e3 * np.median(a['caller']):.3f}"
+              f" (rows 0-{np.median(a['rows']):.0f}), worker {1e3 * np.median(a['worker']):.3f}: CPU "
+              f"estimate {np.median(a['one'] / busy[tag]):.3f}x")
+    ratio = float(np.median(busy["new"] / busy["base"]))
+    one = float(np.median(np.array(rec["new"]["one"]) / np.array(rec["base"]["one"])))
+    print(f"  new / base: busier process {ratio:.3f}, one thread {one:.3f}")
+    for _, two in mats.values():
+        two.close()
+    return {"busier": ratio, "one": one}
+
+
 def _accuracy_table(title: str, frames, n: int) -> dict[str, dict[str, float]]:
     """Per frame and mean coverage / bad2 of each matcher; returns the means."""
     mats = _matchers(n)
@@ -275,9 +354,16 @@ def bench_stereo(argv: list[str] | None = None) -> int:
                     help="folder with real frames *_left.png, *_right.png, *_disp.png (KITTI "
                          "uint16 GT), searched recursively")
     ap.add_argument("--kitti-disparities", type=int, default=128)
+    ap.add_argument("--cpu-ab", metavar="DIR",
+                    help="instead: interleaved CPU-time A/B of the 2-process matcher against a base "
+                         "copy of the package importable as perception_base from DIR")
     args = ap.parse_args(argv or [])
     cv2.setNumThreads(1)
     print(f"machine: {machine_description()}")
+    if args.cpu_ab:
+        for size in args.sizes:
+            cpu_ab(size, args.repeats, args.cpu_ab)
+        return 0
     if not args.no_speed:
         for size in args.sizes:
             _speed(size, args.repeats if size[0] * size[2] <= 640 * 64 else max(3, args.repeats // 2))
