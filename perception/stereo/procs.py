@@ -26,7 +26,10 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
+import select
 import signal
+import struct
 import threading
 import time
 
@@ -90,6 +93,55 @@ def speckle_span(disp: np.ndarray, a: int, b: int, size: int, max_diff: int,
 #: made) and the window, one per thread, kept: OpenCV grows the scratch only when it is short
 _SPECKLE = threading.local()
 
+#: the pipes' frames (raw bytes, not pickles: measured ~0.1 ms a message with the caches cold
+#: after a match): a job ``(kind, want_conf, bands)`` then the bands' rows, an answer
+#: ``(ok, len(error text), CPU s, started, ended)`` then the text
+_JOB, _BAND, _ANSWER = struct.Struct("<iii"), struct.Struct("<ii"), struct.Struct("<iiddd")
+_KINDS = {"match": 1, "speckle": 2}
+
+
+def _read(fd: int, n: int) -> bytes:
+    """Exactly ``n`` bytes from ``fd`` (EOFError when it closes first)."""
+    buf = os.read(fd, n)
+    while len(buf) < n:
+        more = os.read(fd, n - len(buf))
+        if not more:
+            raise EOFError
+        buf += more
+    return buf
+
+
+def _encode(job: tuple | None) -> bytes:
+    """``("match", [(a, b), ...], want_conf)``, ``("speckle", a, b)`` or ``None`` (stop)."""
+    if job is None:
+        return _JOB.pack(0, 0, 0)
+    if job[0] == "match":
+        _, bands, want = job
+    else:
+        _, a, b = job
+        bands, want = [(a, b)], False
+    return _JOB.pack(_KINDS[job[0]], int(bool(want)), len(bands)) + b"".join(_BAND.pack(a, b) for a, b in bands)
+
+
+def _decode_job(fd: int) -> tuple | None:
+    kind, want, n = _JOB.unpack(_read(fd, _JOB.size))
+    if kind == 0:
+        return None
+    raw = _read(fd, n * _BAND.size) if n else b""
+    bands = [_BAND.unpack_from(raw, i * _BAND.size) for i in range(n)]
+    return ("match", bands, bool(want)) if kind == 1 else ("speckle", *bands[0])
+
+
+def _answer(fd: int, cpu: float = 0.0, t_in: float = 0.0, t_out: float = 0.0, error: str = "") -> None:
+    text = error.encode()
+    os.write(fd, _ANSWER.pack(0 if error else 1, len(text), cpu, t_in, t_out) + text)
+
+
+def _read_answer(fd: int) -> tuple | str:
+    """``(CPU s, started, ended)`` or the worker's error text."""
+    ok, n, cpu, t_in, t_out = _ANSWER.unpack(_read(fd, _ANSWER.size))
+    return (cpu, t_in, t_out) if ok else _read(fd, n).decode(errors="replace")
+
 
 def _edge_pieces(disp, win, lo: int, e: int, beyond: int, a: int, b: int, size: int,
                  max_diff: int) -> list[int]:
@@ -113,8 +165,10 @@ def _edge_pieces(disp, win, lo: int, e: int, beyond: int, a: int, b: int, size: 
         q &= reach[lab[-1] if beyond > e else lab[0]]
         if not q.any():
             return []
-    # a removed piece has at most `size` pixels: it lies within size - 1 rows of e
-    t0, t1 = (max(lo, e - size + 1), e + 1) if beyond > e else (e, min(lo + win.shape[0], e + size))
+    # The fill runs on the rows between e and the nearest output row only: a path in the piece
+    # from e into the rows a:b first meets that row with all of it before in those rows (the
+    # piece lies in the window, on the rows up to e). (From e +- size + 1: 6x the rows filled.)
+    t0, t1 = (b - 1, e + 1) if beyond > e else (e, a + 1)
     strip = disp[t0:t1].astype(np.int32)
     mask = np.zeros((t1 - t0 + 2, strip.shape[1] + 2), np.uint8)
     line, out = mask[e - t0 + 1, 1:-1], []
@@ -160,23 +214,28 @@ def _views(raw: dict, rows: int, cols: int, dmax: int) -> dict[str, np.ndarray]:
 
 
 def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], dmax: int,
-                 cv_threads: int) -> None:
+                 cv_threads: int, spin_s: float = 0.0) -> None:
     """A worker's loop: ``("match", bands, want_conf)`` matches the bands into the shared
     outputs with a one-thread ``matcher_cls(params)`` (the caller's class, passed by
     reference: no import cycle); ``("speckle", a, b)`` filters rows ``a:b`` of the shared
     disparity into ``out2`` (:func:`speckle_span`). Each answer is the CPU seconds it took (or
-    the error's text); ``None`` or a closed pipe ends the worker."""
+    the error's text); ``None`` or a closed pipe ends the worker. After a match it polls up to
+    ``spin_s`` for the next job (the speckle rows, sent when the caller's match ends) before
+    it blocks: a sleeping worker costs the caller's send a wake-up and itself the delay."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     cv2.setNumThreads(cv_threads)
     rows, cols = shape
     sh = _views(raw, rows, cols, dmax)
     m = matcher_cls(params)
     m._ensure_buffers(shape)
+    fd = conn.fileno()
+    ready = select.poll()
+    ready.register(fd, select.POLLIN)
     le, rpad = np.empty((rows, cols), np.uint8), np.empty((rows, cols + dmax), np.uint8)
     while True:
         try:
-            msg = conn.recv()
-        except (EOFError, OSError):
+            msg = _decode_job(fd)
+        except (EOFError, OSError, struct.error):
             return
         if msg is None:
             return
@@ -194,9 +253,13 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
                     if want_conf:
                         sh["best"][a:b] = m._best[a:b]
                         sh["sum"][a:b] = m._sum[a:b]
-            conn.send((time.thread_time() - t0, t_in, time.perf_counter()))
+            _answer(fd, time.thread_time() - t0, t_in, time.perf_counter())
+            if msg[0] == "match":
+                end = time.perf_counter() + spin_s
+                while not ready.poll(0) and time.perf_counter() < end:
+                    pass
         except Exception as exc:  # pragma: no cover - reported to the caller, which raises
-            conn.send(f"{type(exc).__name__}: {exc}")
+            _answer(fd, error=f"{type(exc).__name__}: {exc}")
 
 
 class ProcessBands:
@@ -218,15 +281,18 @@ class ProcessBands:
         #: seconds the caller polls an answer before it blocks (:meth:`wait`)
         self.spin_s = 0.0003
         self.spun_s = 0.0  # CPU seconds spent polling in the last match (for CPU estimates)
-        self.conns, self.procs = [], []
+        self.conns, self.procs, self._ready = [], [], []
         try:
             for _ in range(workers):
                 mine, theirs = ctx.Pipe()
                 p = ctx.Process(target=_worker_main, name="stereo-band", daemon=True,
-                                args=(theirs, matcher_cls, params, self.raw, shape, dmax, cv_threads))
+                                args=(theirs, matcher_cls, params, self.raw, shape, dmax, cv_threads,
+                                      self.spin_s))
                 p.start()
                 theirs.close()
                 self.conns.append(mine)
+                self._ready.append(select.poll())
+                self._ready[-1].register(mine.fileno(), select.POLLIN)
                 self.procs.append(p)
         except BaseException:
             self.close()
@@ -292,7 +358,7 @@ class ProcessBands:
         self.__dict__.setdefault("log", []).append(("start", jobs[0][0] if jobs else "", time.perf_counter()))
         for conn, job in zip(self.conns, jobs, strict=True):
             try:
-                conn.send(job)
+                os.write(conn.fileno(), _encode(job))
             except OSError as exc:
                 raise RuntimeError(f"stereo band worker failed: the worker process ended ({exc})") from exc
 
@@ -301,24 +367,27 @@ class ProcessBands:
         median over the last 9 matches of the latest one, at most 0.15 ms. (A woken process
         starts some tens of microseconds late on idle cores, which the CPU times do not show;
         on a busy machine it is noise, hence the cap.)"""
-        late = getattr(self, "_late", [])
-        return min(float(np.median(late)), 0.00015) if late else 0.0
+        late = sorted(getattr(self, "_late", []))  # (not np.median: ~0.1 ms with cold caches)
+        if not late:
+            return 0.0
+        mid = len(late) // 2
+        return min(late[mid] if len(late) % 2 else 0.5 * (late[mid - 1] + late[mid]), 0.00015)
 
     def wait(self) -> list[float]:
         """Wait for every worker's answer; raise if one failed or died. Returns each worker's
         CPU seconds for its bands."""
         errors, cpu, started, spans, called = [], [], 0.0, [], time.perf_counter()
-        for conn in self.conns:
+        for conn, ready in zip(self.conns, self._ready):
             # Poll a little before blocking: on idle cores an answer due within a fraction of
             # a millisecond comes sooner than the wake-up from a blocking read would (which
             # is also CPU time). Bounded, so that on a busy machine it yields soon.
             c0, end = time.thread_time(), time.perf_counter() + self.spin_s
-            while not conn.poll(0) and time.perf_counter() < end:
+            while not ready.poll(0) and time.perf_counter() < end:
                 pass
             self.spun_s += time.thread_time() - c0
             try:
-                answer = conn.recv()
-            except (EOFError, OSError):
+                answer = _read_answer(conn.fileno())
+            except (EOFError, OSError, struct.error):
                 answer = "the worker process ended"
             if isinstance(answer, tuple):
                 cpu.append(answer[0])
@@ -341,7 +410,7 @@ class ProcessBands:
     def close(self) -> None:
         for conn in self.conns:
             with contextlib.suppress(Exception):
-                conn.send(None)
+                os.write(conn.fileno(), _encode(None))
             with contextlib.suppress(Exception):
                 conn.close()
         for p in self.procs:
@@ -349,4 +418,4 @@ class ProcessBands:
             if p.is_alive():  # pragma: no cover - a stuck worker
                 p.terminate()
                 p.join(timeout=1.0)
-        self.conns, self.procs = [], []
+        self.conns, self.procs, self._ready = [], [], []
