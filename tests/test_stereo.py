@@ -302,6 +302,8 @@ def test_the_workers_start_delay_counts_in_the_balance_capped(motorcycle):
     assert pb.start_delay() == 0.00007
     pb._late = [0.003] * 5
     assert pb.start_delay() == 0.00015
+    pb._late = [0.00004, 0.00008]  # an even count: the mean of the middle two
+    assert pb.start_delay() == pytest.approx(0.00006)
     left, right, _ = motorcycle
     m = StereoMatcher(StereoParams(disparity_range=32), threads=2, processes=True)
     try:
@@ -311,6 +313,38 @@ def test_the_workers_start_delay_counts_in_the_balance_capped(motorcycle):
         assert 0.0 <= m._procs.start_delay() <= 0.00015
     finally:
         m.close()
+
+
+def test_the_workers_pipe_frames_round_trip():
+    """The raw frames on the workers' pipes (jobs, answers, errors) decode to what was sent,
+    also when the reader gets them in pieces."""
+    import os
+
+    from perception.stereo import procs
+
+    jobs = [("match", [(0, 7), (7, 400)], True), ("match", [(194, 400)], False),
+            ("speckle", 201, 400), None]
+    r, w = os.pipe()
+    try:
+        for job in jobs:
+            os.write(w, procs._encode(job))
+            assert procs._decode_job(r) == job
+        procs._answer(w, 0.0093, 1.5, 1.75)
+        procs._answer(w, error="ValueError: bad rows")
+        assert procs._read_answer(r) == (0.0093, 1.5, 1.75)
+        assert procs._read_answer(r) == "ValueError: bad rows"
+        frame = procs._encode(jobs[0])
+        os.write(w, frame[:5])  # a short read: the rest follows
+        os.write(w, frame[5:])
+        assert procs._decode_job(r) == jobs[0]
+        os.close(w)
+        w = -1
+        with pytest.raises(EOFError):
+            procs._decode_job(r)
+    finally:
+        os.close(r)
+        if w >= 0:
+            os.close(w)
 
 
 @pytest.mark.parametrize("size", [3, 20, 100])
