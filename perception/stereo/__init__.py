@@ -21,7 +21,8 @@ Pipeline, all in integer arithmetic with OpenCV's integer filters:
 The parameters use ROS ``stereo_image_proc`` names where one applies.
 
 Where each part lives: :mod:`.params` (parameters, presets, the window's Gaussians),
-:mod:`.matcher` (the matcher and the paper's banded SAD path), :mod:`.volume` (the census /
+:mod:`.matcher` (the matcher and the paper's banded SAD path), :mod:`.finish` (its certainty,
+left-right and sub-pixel stage), :mod:`.procs` (worker processes), :mod:`.volume` (the census /
 scanline cost-volume path) and :mod:`.integer` (integer helpers both paths share).
 """
 
