@@ -257,7 +257,7 @@ def _worker_main(conn, matcher_cls, params, raw: dict, shape: tuple[int, int], d
             if msg[0] == "match":
                 end = time.perf_counter() + spin_s
                 while not ready.poll(0) and time.perf_counter() < end:
-                    pass
+                    os.sched_yield()  # (a busy machine's other processes go first)
         except Exception as exc:  # pragma: no cover - reported to the caller, which raises
             _answer(fd, error=f"{type(exc).__name__}: {exc}")
 
@@ -383,7 +383,7 @@ class ProcessBands:
             # is also CPU time). Bounded, so that on a busy machine it yields soon.
             c0, end = time.thread_time(), time.perf_counter() + self.spin_s
             while not ready.poll(0) and time.perf_counter() < end:
-                pass
+                os.sched_yield()  # on a busy machine: the process we wait for may be queued here
             self.spun_s += time.thread_time() - c0
             try:
                 answer = _read_answer(conn.fileno())
