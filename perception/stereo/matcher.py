@@ -8,15 +8,15 @@ import contextlib
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from fractions import Fraction
 
 import cv2
 import numpy as np
 
 from .. import disparity as fmt
 from ..errors import InputError
+from .finish import _FinishBuffers, _FinishStage
 from .integer import _confidence
-from .params import AGGREGATIONS, BORDER_COST, LR_BORDER, StereoParams
+from .params import AGGREGATIONS, BORDER_COST, StereoParams
 from .procs import ProcessBands, speckle_span
 from .volume import _VolumePath
 
@@ -81,27 +81,7 @@ class _BandBuffers:
         self.kfill = np.empty(shape, u8)  # the current disparity index, everywhere
 
 
-class _FinishBuffers:
-    """Whole-image scratch of the certainty, left-right and sub-pixel stage, and its tables."""
-
-    def __init__(self, shape: tuple[int, int], lut: np.ndarray, n_valid: np.ndarray,
-                 threshold: float) -> None:
-        t = Fraction(threshold).limit_denominator(1000)
-        self.q, self.r = t.denominator, t.numerator
-        self.lut, self.n_valid = lut, n_valid.astype(np.int64)
-        self.need = np.empty(shape, np.uint16)
-        self.ok, self.back, self.lr_ok, self.inner = (np.empty(shape, np.uint8) for _ in range(4))
-        self.disp, self.num, self.den, self.c2, self.off = (np.empty(shape, np.int16) for _ in range(5))
-
-    def rows(self, a: int, b: int) -> _FinishBuffers:
-        """The same tables with every image cut to rows ``a:b`` (one band's share)."""
-        view = object.__new__(_FinishBuffers)
-        for k, v in self.__dict__.items():
-            view.__dict__[k] = v[a:b] if isinstance(v, np.ndarray) and v.ndim == 2 and k != "n_valid" else v
-        return view
-
-
-class StereoMatcher(_VolumePath):
+class StereoMatcher(_VolumePath, _FinishStage):
     """Reusable matcher: holds the parameters and scratch buffers for one image size.
 
     ``match(left, right)`` returns the fixed-point disparity of the left image (int16, ``DPP``
@@ -130,7 +110,7 @@ class StereoMatcher(_VolumePath):
         #: CPU seconds each worker process spent on its bands in the last match (processes=True)
         self.worker_cpu_s: list[float] = []
         #: the calling process's CPU seconds in the last match (processes=True): in all, and
-        #: before it waited for the workers; and the rows it matched
+        #: before it first waited for the workers (its match); and the rows it matched
         self.caller_cpu_s = self.caller_ahead_s = 0.0
         self.caller_rows = 0
         self._passes = AGGREGATIONS[self.params.aggregation](self.params.correlation_window_size)
@@ -143,6 +123,7 @@ class StereoMatcher(_VolumePath):
         self._pool = None
         self._local = threading.local()
         self._slice_cache: dict = {}  # (band, buffers) -> per-disparity views (_slices)
+        self._cache_lock = threading.Lock()
         self._tmp = None
 
     def close(self) -> None:
@@ -207,6 +188,8 @@ class StereoMatcher(_VolumePath):
         if buf is None or buf.shape[0] < rows or buf.shape[1] != cols:
             buf = _BandBuffers((rows, cols))
             self._local.buf = buf
+            with self._cache_lock:  # (the views of the old buffers would keep them alive)
+                self._slice_cache.clear()
         return buf
 
     # -- stages ----------------------------------------------------------------------------
@@ -226,9 +209,23 @@ class StereoMatcher(_VolumePath):
         # dyadic weight (gain / 16, or / 256 for the 5-tap prefilter), rounded half to even.
         # Both OpenCV calls are pinned against perception.stereo_reference by tests (the
         # superposition exhaustively over every uint8 x int16 input).
-        lap = cv2.filter2D(img, cv2.CV_16S, self._log_kernel, borderType=cv2.BORDER_REPLICATE)
-        return cv2.addWeighted(img.astype(np.int16), 1.0, lap, -gain / self._log_norm, 0.0,
-                               dst=dst, dtype=cv2.CV_8U)
+        # (The int16 temporaries are kept per thread: fresh ones came from new pages.)
+        lap = cv2.filter2D(img, cv2.CV_16S, self._log_kernel,
+                           dst=self._scratch("lap", img.shape, np.int16), borderType=cv2.BORDER_REPLICATE)
+        i16 = self._scratch("i16", img.shape, np.int16)
+        np.copyto(i16, img)
+        return cv2.addWeighted(i16, 1.0, lap, -gain / self._log_norm, 0.0, dst=dst, dtype=cv2.CV_8U)
+
+    def _scratch(self, name: str, shape: tuple[int, int], dtype) -> np.ndarray:
+        """A kept scratch image of this thread (rows ``:shape[0]`` of one at least as tall;
+        made as tall as the current image, so that a moving split does not grow it)."""
+        key = "scratch_" + name
+        buf = getattr(self._local, key, None)
+        if buf is None or buf.shape[0] < shape[0] or buf.shape[1:] != shape[1:] or buf.dtype != dtype:
+            tall = max(shape[0], self._shape[0] if self._shape and self._shape[1] == shape[1] else 0)
+            buf = np.empty((tall, *shape[1:]), dtype)
+            setattr(self._local, key, buf)
+        return buf[: shape[0]]
 
     def _aggregate(self, src: np.ndarray, dst: np.ndarray, tmp: np.ndarray | None = None) -> np.ndarray:
         """Binomial-weighted window sum (normalised) of ``src`` into ``dst`` (same dtype)."""
@@ -323,10 +320,14 @@ class StereoMatcher(_VolumePath):
             groups = [[s] for s in procs.spans(max(4 * self._halo, 16))]
         c0 = time.thread_time()
         sh = procs.arrays
-        np.copyto(sh["left"], left)
-        np.copyto(sh["right"], right)
-        out = np.empty((rows, cols), fmt.DTYPE)
+        procs.spun_s = 0.0
         b0 = groups[0][-1][1]
+        # only the rows the workers read (their halo and the LoG kernel's reach): this process
+        # matches from its own arrays
+        lo = max(0, b0 - self._halo - self._log_kernel.shape[0] // 2)
+        np.copyto(sh["left"][lo:], left[lo:])
+        np.copyto(sh["right"][lo:], right[lo:])
+        out = np.empty((rows, cols), fmt.DTYPE)
         try:
             procs.start([("match", g, want_conf) for g in groups[1:]])
             self._match_span(left, right, groups[0], sh["out"], *self._span_buffers(rows, cols, dmax))
@@ -334,18 +335,26 @@ class StereoMatcher(_VolumePath):
             # One worker: its speckle rows read only its own rows and this process's, matched
             # now, so the job is queued behind its match and it goes on without a round trip.
             # (With more workers a window may reach a neighbour worker's rows still matching.)
+            # The speckle cut has its own balance (the filter's cost per row differs).
             queue = len(groups) == 2
+            cuts = [g[0][0] for g in groups[1:]]
             if speckle and queue:
-                procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
+                cuts = [procs.speckle_cut(b0) if adaptive else b0]
+                procs.start([("speckle", cuts[0], rows)])
             self.caller_ahead_s = time.thread_time() - c0  # its share beside the workers
-            self.worker_cpu_s = procs.wait()
+            self.worker_cpu_s = match_cpu = procs.wait()
             if speckle:  # in bands too (exact, see speckle_span), from the shared rows
                 if not queue:
-                    procs.start([("speckle", g[0][0], g[-1][1]) for g in groups[1:]])
-                out[:b0] = speckle_span(sh["out"], 0, b0, p.speckle_size, p.speckle_range * fmt.DPP)
-                self.caller_ahead_s = time.thread_time() - c0
-                self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, procs.wait())]
-                out[b0:] = sh["out2"][b0:]
+                    procs.start([("speckle", a, b) for a, b in zip(cuts, cuts[1:] + [rows])])
+                s0 = time.thread_time()
+                speckle_span(sh["out"], 0, cuts[0], p.speckle_size, p.speckle_range * fmt.DPP,
+                             out=out[:cuts[0]])
+                caller_speckle = time.thread_time() - s0
+                worker_speckle = procs.wait()
+                if queue and adaptive:
+                    procs.balance_speckle(caller_speckle, worker_speckle[0])
+                self.worker_cpu_s = [x + y for x, y in zip(self.worker_cpu_s, worker_speckle)]
+                out[cuts[0]:] = sh["out2"][cuts[0]:]
             else:
                 out[:] = sh["out"]
         except BaseException:  # Ctrl-C or a failed worker: its answers may still come; restart
@@ -357,8 +366,8 @@ class StereoMatcher(_VolumePath):
             self._sum[b0:] = sh["sum"][b0:]
         self.caller_cpu_s = time.thread_time() - c0
         self.caller_rows = b0
-        if adaptive:  # what follows the wait is serial: balance what runs beside the workers
-            procs.balance(self.caller_ahead_s, self.worker_cpu_s)
+        if adaptive:  # the match beside the workers' match (the filter has its own cut)
+            procs.balance(self.caller_ahead_s, [w + procs.start_delay() for w in match_cpu])
         if not want_conf:
             return out, None
         return out, _confidence(self._sum, self._best, self._n_valid(cols))
@@ -378,9 +387,11 @@ class StereoMatcher(_VolumePath):
         lo, hi = max(0, top - r), min(rows, bottom + r)
         if (lo, hi) == (top, bottom):  # the whole image: straight into le
             self.enhance(left[lo:hi], le[top:bottom])
-        else:
-            le[top:bottom] = self.enhance(left[lo:hi])[top - lo: bottom - lo]
-        cv2.copyMakeBorder(self.enhance(right[lo:hi])[top - lo: bottom - lo], 0, 0, dmax, 0,
+        else:  # (through a kept scratch: fresh images came from new pages)
+            enh = self._scratch("enh", (hi - lo, left.shape[1]), np.uint8)
+            le[top:bottom] = self.enhance(left[lo:hi], enh)[top - lo: bottom - lo]
+        enh = self._scratch("enh", (hi - lo, left.shape[1]), np.uint8)
+        cv2.copyMakeBorder(self.enhance(right[lo:hi], enh)[top - lo: bottom - lo], 0, 0, dmax, 0,
                            cv2.BORDER_REPLICATE, dst=rpad[top:bottom])
         for a, b in bands:
             self._band_job(le, rpad, a, b, out)
@@ -500,88 +511,13 @@ class StereoMatcher(_VolumePath):
                           (agg_cur[:, xb:], tmp[:, xb:]), c, agg_prev[inner] if k > 0 else None,
                           buf.mask[cur][:hb], buf.mask[1 - cur][:hb], right))
         out = (buf, lpad[top:bottom], top, views)
-        if len(self._slice_cache) >= 16:  # (bands x threads, or the processes' moving split)
-            self._slice_cache.clear()
-        self._slice_cache[key] = (lpad, rpad, out)
+        # Kept for many bands: the processes' split moves by a few rows every other match or
+        # so (rebuilding the views cost ~0.2 ms each time); the oldest entry goes first.
+        with self._cache_lock:
+            while len(self._slice_cache) >= 64:
+                del self._slice_cache[next(iter(self._slice_cache))]
+            self._slice_cache[key] = (lpad, rpad, out)
         return out
-
-    def _certainty_table(self) -> np.ndarray:
-        """Smallest passing S per winning cost c0 (uint16 LUT), for columns with all candidates.
-
-        Certainty: (mean - c0) / c0 >= t  <=>  S * q >= (q + r) * n * c0 with t = r / q in
-        lowest terms and S = sum_d SAD(d) over the candidates inside the right image. Both
-        conditions are thresholds on S that depend only on c0 (uint8): ceil((q + r) * n * c0 / q)
-        and n * c0 + 1 (cert > 0 -- a blank wall, where every candidate costs the same, is
-        never certain)."""
-        p = self.params
-        t = Fraction(p.certainty_threshold).limit_denominator(1000)
-        q, r = t.denominator, t.numerator
-        n = p.disparity_range
-        c0s = np.arange(256, dtype=np.int64)
-        need = np.maximum(-((-(q + r) * n * c0s) // q), n * c0s + 1)
-        return np.minimum(need, 65535).astype(np.uint16)  # S <= 256 * 252 < 65535: never passes
-
-    def _finish(self, a: int, b: int, out: np.ndarray) -> None:
-        """Certainty test, left-right check and sub-pixel refinement of rows ``a:b`` into
-        ``out`` (those rows), in integer arithmetic; the speckle filter runs afterwards.
-
-        OpenCV calls into the matcher's own buffers: numpy expressions here (temporaries,
-        int16 casts, boolean indexing) cost as much as a tenth of the match."""
-        p = self.params
-        n, dmin = p.disparity_range, p.min_disparity
-        cols = out.shape[1]
-        fin = self._fin.rows(a, b)
-        idx, idx_r, best = self._idx[a:b], self._idx_r, self._best[a:b]
-        cm, cp, ssum = self._cm[a:b], self._cp[a:b], self._sum[a:b]
-        mapxy, colsi = self._mapxy[a:b], self._colsi[a:b]
-        q, r = fin.q, fin.r
-        ok = cv2.compare(ssum, cv2.LUT(best, fin.lut, dst=fin.need), cv2.CMP_GE, dst=fin.ok)
-        # Columns left of the full range see fewer candidates: redo them with their own count.
-        edge = min(cols, dmin + n - 1)
-        if edge > 0:
-            n_valid = fin.n_valid[:, :edge]
-            c0e = best[:, :edge].astype(np.int32) * n_valid
-            se = ssum[:, :edge].astype(np.int32)
-            ok[:, :edge] = np.where(
-                (se * q >= (q + r) * c0e) & (se > c0e) & (n_valid > 0), 255, 0,
-            )
-        # Left-right check: the right-referenced winner at x - d* must agree. Pixels whose
-        # match falls outside the right image read the border value and fail.
-        # Integer coordinates throughout: a CV_16SC2 table with INTER_NEAREST is a plain gather.
-        xs = mapxy[..., 0]
-        np.subtract(colsi, idx, out=xs, casting="unsafe")
-        if dmin:
-            xs -= dmin
-        if p.lr_tolerance >= 0:
-            back = cv2.remap(idx_r, mapxy, None, cv2.INTER_NEAREST, dst=fin.back,
-                             borderMode=cv2.BORDER_CONSTANT, borderValue=LR_BORDER)
-            cv2.absdiff(idx, back, dst=back)
-            cv2.compare(back, p.lr_tolerance, cv2.CMP_LE, dst=fin.lr_ok)
-            cv2.bitwise_and(ok, fin.lr_ok, dst=ok)
-        else:
-            cv2.bitwise_and(ok, cv2.compare(xs, 0, cv2.CMP_GE, dst=fin.lr_ok), dst=ok)
-        disp = fin.disp
-        np.left_shift(idx, fmt.DPP.bit_length() - 1, out=disp, dtype=np.int16)  # * DPP
-        if dmin:
-            disp += dmin * fmt.DPP
-        if p.subpixel:
-            # Parabola through (d*-1, d*, d*+1): offset = (cm - cp) / (2 (cm + cp - 2 c0)), in
-            # DPP steps; cv2.divide rounds to nearest (halves to even) and gives 0 where the
-            # curvature is 0. It divides in floating point, but every quotient it can see here
-            # (|num| <= 255 * DPP / 2, |den| <= 510) is checked against the integer rule in
-            # tests/test_stereo_reference.py, exhaustively. The other calls are exact int16.
-            num = cv2.subtract(cm, cp, dst=fin.num, dtype=cv2.CV_16S)
-            np.left_shift(num, fmt.DPP.bit_length() - 2, out=num)  # * DPP / 2
-            den = cv2.add(cm, cp, dst=fin.den, dtype=cv2.CV_16S)
-            cv2.subtract(den, cv2.add(best, best, dst=fin.c2, dtype=cv2.CV_16S), dst=den)
-            off = cv2.divide(num, den, dst=fin.off)
-            np.clip(off, -(fmt.DPP // 2), fmt.DPP // 2, out=off)
-            # No neighbour on one side at the ends of the range: keep the whole pixel.
-            inner = cv2.inRange(idx, 1, n - 2, dst=fin.inner)
-            cv2.add(disp, off, dst=disp, mask=inner)
-        out.fill(fmt.INVALID)
-        cv2.copyTo(disp, ok, out)
-
 
 def compute_disparity(left: np.ndarray, right: np.ndarray, params: StereoParams | None = None) -> np.ndarray:
     """One-shot convenience around :class:`StereoMatcher` (allocates buffers each call)."""
