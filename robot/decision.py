@@ -25,7 +25,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-from .detour_plan import plan_round
+from .detour_plan import aligned, leg_origin, plan_round
 from .sweep import SweepMemory
 
 
@@ -225,8 +225,8 @@ class StopGoDecider:
             if inp.now - self.blocked_since >= (p.blocked_timeout_s if measured
                                                 else max(p.blocked_timeout_s, p.unmeasured_wait_s)):
                 plan = plan_round(inp.negative_extent, p, inp.inside_side) \
-                    if self.path_heading is None and self._aligned(inp) \
-                    else None
+                    if self.path_heading is None and \
+                    aligned(inp.leg_line, inp.odometry_heading, p.align_rad) else None
                 if plan is not None:
                     return self._start_planned(inp, *plan)
                 if inp.best_heading_rad is not None:
@@ -282,7 +282,8 @@ class StopGoDecider:
         self.out_distance = self.params.bypass_distance_m
         if self.path_heading is None:
             self.planned = False
-            self.path_heading, self.detour_origin, _ = self._leg_origin(inp)
+            self.path_heading, self.detour_origin, _ = leg_origin(
+                inp.leg_line, inp.odometry_heading, inp.odometry_xy)
             p, ob = self.params, inp.obstacle_m
             # The leg's end bounds the detour, unless the leg is over: at its end it bounded
             # every detour from there at once (seed 22 held STOPs at leg 1's end 175 s).
@@ -310,31 +311,6 @@ class StopGoDecider:
         p = self.params
         end = self.leg_end is not None and frame[0] >= self.leg_end - p.leg_end_margin_m
         return end or abs(frame[1]) >= p.max_offset_m - tol
-
-    def _aligned(self, inp: Inputs) -> bool:
-        """Heading along the leg (or the leg unknown): a plan made in the camera's frame
-        then holds in the leg's."""
-        if inp.leg_line is None:
-            return True
-        (ax, ay), (bx, by) = inp.leg_line
-        return abs(_wrap(inp.odometry_heading - math.atan2(by - ay, bx - ax))) <= self.params.align_rad
-
-    def _leg_origin(self, inp: Inputs) -> tuple[float, tuple[float, float], bool]:
-        """The detour's leg frame: the leg's own line whenever the leg is known, so the way
-        back is onto the pattern whatever the robot's heading when it stopped (stopped while
-        the base turned to its next leg, a detour in the half-turned heading's frame wandered
-        2.2 m off the pattern on seed 22); else the odometry heading and position. The flag:
-        the frame is the leg's line."""
-        h, xy = inp.odometry_heading, inp.odometry_xy
-        if inp.leg_line is None:
-            return h, xy, False
-        (ax, ay), (bx, by) = inp.leg_line
-        n = math.hypot(bx - ax, by - ay)
-        if n < 1e-6:
-            return h, xy, False
-        lh = math.atan2(by - ay, bx - ax)
-        t = ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n
-        return lh, (ax + t * (bx - ax) / n, ay + t * (by - ay) / n), True
 
     def _turn_cmd(self, reason: str) -> Command:
         sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0

@@ -1,4 +1,5 @@
-"""The planned detour's geometry round a measured hole or drop (used by :mod:`robot.decision`).
+"""The planned detour's geometry round a measured hole or drop, and the leg's frame a detour
+is planned in (used by :mod:`robot.decision`).
 
 Pure: from what the loop measured of a negative obstacle ahead (its near and far edge, how far
 it reaches to each side) and the decider's parameters, the side to go round, how far out, at
@@ -43,3 +44,34 @@ def plan_round(ext, p, inside_side: float | None) -> tuple[float, float, float, 
     if math.isfinite(long_m):
         far_x = max(far_x, p.camera_ahead_m + long_m)
     return side, offset, angle, far_x + p.hole_sweep_m + p.sweep_clearance_m
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def aligned(leg_line, heading: float, align_rad: float) -> bool:
+    """Heading along the leg ``((ax, ay), (bx, by))`` within ``align_rad`` (or the leg unknown:
+    None): a plan made in the camera's frame then holds in the leg's."""
+    if leg_line is None:
+        return True
+    (ax, ay), (bx, by) = leg_line
+    return abs(_wrap(heading - math.atan2(by - ay, bx - ax))) <= align_rad
+
+
+def leg_origin(leg_line, heading: float,
+               xy: tuple[float, float]) -> tuple[float, tuple[float, float], bool]:
+    """A detour's leg frame (heading, origin, and whether it is the leg's own line): the leg's
+    line whenever the leg is known, so the way back is onto the pattern whatever the robot's
+    heading when it stopped (stopped while the base turned to its next leg, a detour in the
+    half-turned heading's frame wandered 2.2 m off the pattern on seed 22); else the odometry
+    heading and position ``xy``. The origin is ``xy``'s foot on the leg's line."""
+    if leg_line is None:
+        return heading, xy, False
+    (ax, ay), (bx, by) = leg_line
+    n = math.hypot(bx - ax, by - ay)
+    if n < 1e-6:
+        return heading, xy, False
+    lh = math.atan2(by - ay, bx - ax)
+    t = ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n
+    return lh, (ax + t * (bx - ax) / n, ay + t * (by - ay) / n), True
