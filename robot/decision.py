@@ -163,6 +163,7 @@ class StopGoDecider:
         self.planned = False                    # this detour is planned on a measured hole
         self.planned_detours = 0
         self._wait_since: float | None = None
+        self._faced: float | None = None        # turn_started of the turn that faced its target
         self.sweep = SweepMemory()
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
@@ -503,16 +504,24 @@ class StopGoDecider:
         p = self.params
         self._turn_progress(inp, dt)
         facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
-        if self.planned and facing and not inp.traversable:
+        if facing:
+            self._faced = self.turn_started   # this turn has faced its target
+        faced = facing or (self._faced is not None and self._faced == self.turn_started)
+        timed_out = inp.now - (self.turn_started or inp.now) > p.max_turn_s
+        if faced and not inp.traversable and not timed_out:
+            # Faced the target and the way is not clear: hold still and look, never turn on
+            # past it nor back toward it (a base that lags overshoots the tolerance: seed 23
+            # flipped w round its target every 0.4 s for 11 s).
+            why = "planned detour: looking" if self.planned else "looking"
+            return Command("drive", 0.0, 0.0, reason=why)
+        if self.planned and faced and not inp.traversable:
             # The heading the plan needs is not clear: wait for it, never turn on past it.
-            if inp.now - (self.turn_started or inp.now) > p.max_turn_s:
-                return self._give_up(inp, "planned detour: the way out is not clear")
-            return Command("drive", 0.0, 0.0, reason="planned detour: looking")
-        if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
+            return self._give_up(inp, "planned detour: the way out is not clear")
+        if (facing or timed_out) and inp.traversable:
             self.mode = Mode.BYPASSING
             self.bypass_start = inp.odometry_xy
             return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
-        if inp.now - (self.turn_started or inp.now) > p.max_turn_s and not inp.traversable:
+        if timed_out and not inp.traversable:
             # Keep turning the same way: an enclosed corner is escaped by rotating.
             self.turn_target = self.turned + (0.8 if self.turn_target >= 0 else -0.8)
             self.turn_started = inp.now

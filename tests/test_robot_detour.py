@@ -555,3 +555,63 @@ def test_boxed_in_clock_stops_when_the_base_is_on_another_leg():
         assert d._boxed_since is not None
         assert d._boxed_expired(_in(late, leg_line=other, **here)) is expired
         assert (d._boxed_since is None) is not expired
+
+
+def _turn_blocked(d, p, t_end, lag_steps=4, best=-1.0):
+    """An unplanned detour turn (a classifier STOP, nothing measured) that stays blocked on
+    every heading; the base turns as told ``lag_steps`` steps late (a lagging base overshoots
+    the heading tolerance). Returns the turn's first target and (t, w, facing) for each of its
+    steps."""
+    th, dt, queue, out, target0 = 0.0, 0.1, [0.0] * lag_steps, [], None
+    for i in range(int(t_end / dt)):
+        t = dt * i
+        cmd = d.step(_in(t, best_heading_rad=best, obstacle_m=math.inf, th=th))
+        if d.mode is Mode.TURNING and target0 is None:
+            target0 = d.turn_target
+        if target0 is not None and d.mode is Mode.TURNING and d.turn_target == target0:
+            out.append((t, cmd.w_radps, abs(target0 - _wrap(th)) <= p.heading_tolerance_rad))
+        queue.append(cmd.w_radps if cmd.kind == "drive" else 0.0)
+        th += queue.pop(0) * dt
+        assert cmd.kind in ("stop", "drive") and cmd.v_mps == 0   # never drives on a veto
+    return target0, out
+
+
+def test_an_unplanned_turn_facing_its_target_and_blocked_holds_still_never_dithering():
+    # Seed 23 (closed loop): an unplanned TURNING facing its target while not clear flipped w
+    # every 0.4 s round the target until max_turn_s ran out (61.3-65.7 s and 67.3-71.7 s).
+    p, lag = DecisionParams(), 4
+    d = StopGoDecider(p)
+    target0, steps = _turn_blocked(d, p, 12.0, lag_steps=lag)
+    first = next(i for i, (_, _, facing) in enumerate(steps) if facing)
+    after = steps[first:]
+    assert after[-1][0] - after[0][0] > p.max_turn_s / 2   # it faced its target, blocked, long
+    flips = [t for (t, w, _), (_, w0, _) in zip(after[1:], after) if w and w0 and (w > 0) != (w0 > 0)]
+    assert flips == [], flips
+    # once facing it holds still (the lag carries it on past the tolerance: no turn back), so
+    # it turns no more than it takes to face the target once
+    assert all(w == 0 for _, w, _ in after), after
+    to_face = math.ceil((abs(target0) - p.heading_tolerance_rad) / (p.turn_rate_radps * 0.1))
+    assert sum(1 for _, w, _ in steps if w) <= to_face + lag
+    # max_turn_s out, still blocked: it turns on the same way, as before (a corner is escaped
+    # by rotating)
+    assert d.mode is Mode.TURNING and d.turn_target < target0 - 0.5
+
+def test_a_planned_turn_facing_its_target_and_blocked_holds_still_through_an_overshoot():
+    p = DecisionParams(blocked_timeout_s=0.2)
+    d = StopGoDecider(p)
+    _blocked_until_planned(d, Extent(0.5, 0.9, 0.2, 0.6))
+    assert d.planned and d.mode is Mode.TURNING
+    # the base turns as told 4 steps late: it overshoots the heading tolerance
+    th, target, lag, ws, t0 = 0.0, d.turn_target, [0.0] * 4, [], d.turn_started
+    for i in range(int((p.max_turn_s + 1.0) / 0.1)):
+        cmd = d.step(_in(t0 + 0.1 * (i + 1), th=th))
+        ws.append((cmd.w_radps, abs(target - th) <= p.heading_tolerance_rad))
+        lag.append(cmd.w_radps if cmd.kind == "drive" else 0.0)
+        th += lag.pop(0) * 0.1
+        if cmd.kind == "stop":
+            break
+    first = next(i for i, (_, f) in enumerate(ws) if f)
+    assert all(w == 0 for w, _ in ws[first:]), ws   # looking, never turning back nor on
+    # max_turn_s out (overshot, not within the tolerance): it gives the plan up, never turns on
+    assert abs(target - th) > p.heading_tolerance_rad
+    assert cmd.kind == "stop" and "not clear" in cmd.reason and d.mode is Mode.STOPPED
