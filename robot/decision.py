@@ -522,9 +522,12 @@ class StopGoDecider:
             self.bypass_start = inp.odometry_xy
             return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
         if timed_out and not inp.traversable:
-            # Keep turning the same way: an enclosed corner is escaped by rotating.
-            self.turn_target = self.turned + (0.8 if self.turn_target >= 0 else -0.8)
-            self.turn_started = inp.now
+            # Keep turning the same way: an enclosed corner is escaped by rotating. A new turn
+            # from here (0.8 beyond the turn so far wrapped at pi: never faced, seed 22 spun 3.6
+            # rad at a time past headings seen clear 2-3 s).
+            self.turn_target = 0.8 if self.turn_target >= 0 else -0.8
+            self.turn_started, self.turn_from, self.turned = inp.now, inp.odometry_heading, 0.0
+            self._note_turn(inp)
         return self._turn_cmd("turning")
 
     def _detour(self, inp: Inputs, dt: float) -> Command:

@@ -561,7 +561,7 @@ def _turn_blocked(d, p, t_end, lag_steps=4, best=-1.0):
     """An unplanned detour turn (a classifier STOP, nothing measured) that stays blocked on
     every heading; the base turns as told ``lag_steps`` steps late (a lagging base overshoots
     the heading tolerance). Returns the turn's first target and (t, w, facing) for each of its
-    steps."""
+    steps, and the heading at the end."""
     th, dt, queue, out, target0 = 0.0, 0.1, [0.0] * lag_steps, [], None
     for i in range(int(t_end / dt)):
         t = dt * i
@@ -573,7 +573,7 @@ def _turn_blocked(d, p, t_end, lag_steps=4, best=-1.0):
         queue.append(cmd.w_radps if cmd.kind == "drive" else 0.0)
         th += queue.pop(0) * dt
         assert cmd.kind in ("stop", "drive") and cmd.v_mps == 0   # never drives on a veto
-    return target0, out
+    return target0, out, th
 
 
 def test_an_unplanned_turn_facing_its_target_and_blocked_holds_still_never_dithering():
@@ -581,7 +581,7 @@ def test_an_unplanned_turn_facing_its_target_and_blocked_holds_still_never_dithe
     # every 0.4 s round the target until max_turn_s ran out (61.3-65.7 s and 67.3-71.7 s).
     p, lag = DecisionParams(), 4
     d = StopGoDecider(p)
-    target0, steps = _turn_blocked(d, p, 12.0, lag_steps=lag)
+    target0, steps, th = _turn_blocked(d, p, 12.0, lag_steps=lag)
     first = next(i for i, (_, _, facing) in enumerate(steps) if facing)
     after = steps[first:]
     assert after[-1][0] - after[0][0] > p.max_turn_s / 2   # it faced its target, blocked, long
@@ -594,7 +594,7 @@ def test_an_unplanned_turn_facing_its_target_and_blocked_holds_still_never_dithe
     assert sum(1 for _, w, _ in steps if w) <= to_face + lag
     # max_turn_s out, still blocked: it turns on the same way, as before (a corner is escaped
     # by rotating)
-    assert d.mode is Mode.TURNING and d.turn_target < target0 - 0.5
+    assert d.mode is Mode.TURNING and d.turn_target < 0 and th < target0 - 0.5
 
 def test_a_planned_turn_facing_its_target_and_blocked_holds_still_through_an_overshoot():
     p = DecisionParams(blocked_timeout_s=0.2)
@@ -615,3 +615,27 @@ def test_a_planned_turn_facing_its_target_and_blocked_holds_still_through_an_ove
     # max_turn_s out (overshot, not within the tolerance): it gives the plan up, never turns on
     assert abs(target - th) > p.heading_tolerance_rad
     assert cmd.kind == "stop" and "not clear" in cmd.reason and d.mode is Mode.STOPPED
+
+
+def test_an_unplanned_turn_blocked_all_round_turns_on_in_steps_and_takes_a_clear_heading():
+    # Seed 22 (closed loop): each turn on past max_turn_s aimed 0.8 rad beyond the turn so far,
+    # which wraps at pi: the target past -pi was never faced, so it spun 3.6 rad in one go and
+    # turned on past headings seen clear for 2-3 s (86.0-87.9 s, 110.0-113.0 s).
+    p = DecisionParams()
+    clear_at = _wrap(-1.0 - 3 * 0.8 - 0.3)   # reached on the 4th turn on, past -pi
+    for clear in (False, True):
+        d = StopGoDecider(p)
+        th, run, longest, bypass = 0.0, 0, 0, None
+        for i in range(600):
+            trav = clear and abs(_wrap(th - clear_at)) < 0.2
+            cmd = d.step(_in(0.1 * i, trav=trav, best_heading_rad=-1.0, obstacle_m=math.inf, th=th))
+            if cmd.kind == "drive" and cmd.v_mps > 0:
+                bypass = th
+                break
+            run = run + 1 if cmd.w_radps else 0
+            longest = max(longest, run)
+            th = _wrap(th + cmd.w_radps * 0.1)
+        # it turns on 0.8 rad at a time (as far as the first turn, 1.0 rad, at most), then looks
+        assert longest <= math.ceil(1.0 / (p.turn_rate_radps * 0.1)) + 1, longest
+        if clear:
+            assert bypass is not None and abs(_wrap(bypass - clear_at)) < 0.2 + p.heading_tolerance_rad
