@@ -25,7 +25,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-from .detour_plan import plan_round
+from .detour_plan import aligned, leg_origin, plan_round
 from .sweep import SweepMemory
 
 
@@ -163,6 +163,7 @@ class StopGoDecider:
         self.planned = False                    # this detour is planned on a measured hole
         self.planned_detours = 0
         self._wait_since: float | None = None
+        self._faced: float | None = None        # turn_started of the turn that faced its target
         self.sweep = SweepMemory()
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
@@ -225,8 +226,8 @@ class StopGoDecider:
             if inp.now - self.blocked_since >= (p.blocked_timeout_s if measured
                                                 else max(p.blocked_timeout_s, p.unmeasured_wait_s)):
                 plan = plan_round(inp.negative_extent, p, inp.inside_side) \
-                    if self.path_heading is None and self._aligned(inp) \
-                    else None
+                    if self.path_heading is None and \
+                    aligned(inp.leg_line, inp.odometry_heading, p.align_rad) else None
                 if plan is not None:
                     return self._start_planned(inp, *plan)
                 if inp.best_heading_rad is not None:
@@ -282,7 +283,8 @@ class StopGoDecider:
         self.out_distance = self.params.bypass_distance_m
         if self.path_heading is None:
             self.planned = False
-            self.path_heading, self.detour_origin, _ = self._leg_origin(inp)
+            self.path_heading, self.detour_origin, _ = leg_origin(
+                inp.leg_line, inp.odometry_heading, inp.odometry_xy)
             p, ob = self.params, inp.obstacle_m
             # The leg's end bounds the detour, unless the leg is over: at its end it bounded
             # every detour from there at once (seed 22 held STOPs at leg 1's end 175 s).
@@ -310,31 +312,6 @@ class StopGoDecider:
         p = self.params
         end = self.leg_end is not None and frame[0] >= self.leg_end - p.leg_end_margin_m
         return end or abs(frame[1]) >= p.max_offset_m - tol
-
-    def _aligned(self, inp: Inputs) -> bool:
-        """Heading along the leg (or the leg unknown): a plan made in the camera's frame
-        then holds in the leg's."""
-        if inp.leg_line is None:
-            return True
-        (ax, ay), (bx, by) = inp.leg_line
-        return abs(_wrap(inp.odometry_heading - math.atan2(by - ay, bx - ax))) <= self.params.align_rad
-
-    def _leg_origin(self, inp: Inputs) -> tuple[float, tuple[float, float], bool]:
-        """The detour's leg frame: the leg's own line whenever the leg is known, so the way
-        back is onto the pattern whatever the robot's heading when it stopped (stopped while
-        the base turned to its next leg, a detour in the half-turned heading's frame wandered
-        2.2 m off the pattern on seed 22); else the odometry heading and position. The flag:
-        the frame is the leg's line."""
-        h, xy = inp.odometry_heading, inp.odometry_xy
-        if inp.leg_line is None:
-            return h, xy, False
-        (ax, ay), (bx, by) = inp.leg_line
-        n = math.hypot(bx - ax, by - ay)
-        if n < 1e-6:
-            return h, xy, False
-        lh = math.atan2(by - ay, bx - ax)
-        t = ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n
-        return lh, (ax + t * (bx - ax) / n, ay + t * (by - ay) / n), True
 
     def _turn_cmd(self, reason: str) -> Command:
         sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0
@@ -527,19 +504,30 @@ class StopGoDecider:
         p = self.params
         self._turn_progress(inp, dt)
         facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
-        if self.planned and facing and not inp.traversable:
+        if facing:
+            self._faced = self.turn_started   # this turn has faced its target
+        faced = facing or (self._faced is not None and self._faced == self.turn_started)
+        timed_out = inp.now - (self.turn_started or inp.now) > p.max_turn_s
+        if faced and not inp.traversable and not timed_out:
+            # Faced the target and the way is not clear: hold still and look, never turn on
+            # past it nor back toward it (a base that lags overshoots the tolerance: seed 23
+            # flipped w round its target every 0.4 s for 11 s).
+            why = "planned detour: looking" if self.planned else "looking"
+            return Command("drive", 0.0, 0.0, reason=why)
+        if self.planned and faced and not inp.traversable:
             # The heading the plan needs is not clear: wait for it, never turn on past it.
-            if inp.now - (self.turn_started or inp.now) > p.max_turn_s:
-                return self._give_up(inp, "planned detour: the way out is not clear")
-            return Command("drive", 0.0, 0.0, reason="planned detour: looking")
-        if (facing or inp.now - (self.turn_started or inp.now) > p.max_turn_s) and inp.traversable:
+            return self._give_up(inp, "planned detour: the way out is not clear")
+        if (facing or timed_out) and inp.traversable:
             self.mode = Mode.BYPASSING
             self.bypass_start = inp.odometry_xy
             return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
-        if inp.now - (self.turn_started or inp.now) > p.max_turn_s and not inp.traversable:
-            # Keep turning the same way: an enclosed corner is escaped by rotating.
-            self.turn_target = self.turned + (0.8 if self.turn_target >= 0 else -0.8)
-            self.turn_started = inp.now
+        if timed_out and not inp.traversable:
+            # Keep turning the same way: an enclosed corner is escaped by rotating. A new turn
+            # from here (0.8 beyond the turn so far wrapped at pi: never faced, seed 22 spun 3.6
+            # rad at a time past headings seen clear 2-3 s).
+            self.turn_target = 0.8 if self.turn_target >= 0 else -0.8
+            self.turn_started, self.turn_from, self.turned = inp.now, inp.odometry_heading, 0.0
+            self._note_turn(inp)
         return self._turn_cmd("turning")
 
     def _detour(self, inp: Inputs, dt: float) -> Command:
