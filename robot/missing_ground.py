@@ -12,6 +12,8 @@ slope through a staircase's nosings would call its lower steps floor), so ground
 or falls away beyond the hole ends it later or not at all: the measure errs long, never short.
 A drop whose lower floor runs to the end of the view, or ground the camera does not see, has
 no far side in view: ``inf`` (fail safe: no pass can be planned over it).
+Also how deep the nearest missing ground lies (:func:`missing_depth_m`): a drop's full depth,
+or a crest's rounding just past the veto's tolerance.
 """
 
 from __future__ import annotations
@@ -97,3 +99,36 @@ def missing_ground_extent(disp: np.ndarray, floor: Floor | None, params, near_m:
         if run == 2:
             return near_m + (i - 1) * params.extent_bin_m
     return float("inf")
+
+
+def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> float:
+    """How deep the nearest missing ground lies (m, + = below): the ``min_pixels`` nearest
+    corridor pixels seen more than ``floor_tolerance`` farther than the floor piece of their
+    row (nearest where their ray meets it, as the veto places them), the median of their 3-D
+    points' depth below that piece or below any of the planes ``others`` (the robot's own floor),
+    whichever is deeper; ``nan`` when there are too few. A drop's lower floor lies its full
+    depth down (the mission worlds' shallowest, a stair's riser, 14 cm), while ground that
+    rounds off past a crest is missing from just past the tolerance on (8-10 cm, seed 21)."""
+    rows = disp.shape[0]
+    c = floor.near.calibration
+    reach, _ = floor.near.plane_points(np.arange(rows), np.full(rows, int(round(c.cx))))
+    placed, depth = [], []
+    for frame, lo, hi in floor.pieces():
+        g = np.where((reach >= lo) & (reach < hi), floor_disparity(frame, rows), 0.0)
+        lim = np.where(g > 0, g * (1.0 - params.floor_tolerance), -np.inf)
+        lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
+        r, cols = np.nonzero((disp > 0) & (disp.astype(np.int32) < lim_fp))
+        pf, pl = frame.plane_points(r, cols)
+        sel = (np.abs(pl) <= params.corridor_half_width_m) & np.isfinite(pf)
+        r, cols = r[sel], cols[sel]
+        d = disp[r, cols].astype(np.float32) / np.float32(fmt.DPP)
+        deepest = -frame.points(r, cols, d)[2]
+        for other in others:
+            deepest = np.maximum(deepest, -other.points(r, cols, d)[2])
+        placed.append(pf[sel])
+        depth.append(deepest)
+    k = params.pixels_for(disp.shape)
+    placed_all, depth_all = np.concatenate(placed), np.concatenate(depth)
+    if placed_all.size < k:
+        return float("nan")
+    return float(np.median(depth_all[np.argpartition(placed_all, k - 1)[:k]]))

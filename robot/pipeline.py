@@ -42,7 +42,7 @@ from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, t
     slope_hinge_m,
 )
 from .hazard_memory import VETO_REMEMBERED, HazardMemory, MemoryParams, Sighting, sighting_of
-from .missing_ground import missing_ground_extent
+from .missing_ground import missing_depth_m, missing_ground_extent
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -137,6 +137,13 @@ class VetoParams:
         there would show, and at most a share ``extent_low_share`` off it.
     extent_low_share, extent_seen_share : float
         See ``extent_within_m``.
+    crest_depth_m, crest_edge_m : float
+        Missing ground measured against a fitted floor is ambiguous all the same when no drop
+        edge is seen nearer than it plus ``crest_edge_m`` and its nearest pixels lie less than
+        ``crest_depth_m`` below the floor (:func:`robot.missing_ground.missing_depth_m`): ground
+        rounding off past a crest seen at an angle from the ridge's flank (seed 21's corner:
+        8-10 cm down at the corridor's uphill edge, 0.5-0.6 m ahead, under a line that agrees
+        with the robot's floor) -- or a shallow drop whose edge the matcher smeared.
     """
 
     stop_distance_m: float = 0.5
@@ -169,6 +176,8 @@ class VetoParams:
     extent_min_pixels: int = 15
     extent_low_share: float = 0.1
     extent_seen_share: float = 0.3
+    crest_depth_m: float = 0.12
+    crest_edge_m: float = 0.1
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
@@ -324,7 +333,8 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
     floor followed by a fitted slope, or the robot's floor alone). Missing ground is ground
     seen farther than that floor, or the near side of a drop edge (:func:`edge_clearance`).
     Past a convex break obstacles are measured against the robot's floor too (up to its camera).
-    Missing ground measured against the robot's floor alone (``ambiguous``) vetoes only when
+    Missing ground measured against the robot's floor alone, or shallow with no drop edge at
+    or before it (``crest_depth_m``), is ``ambiguous``: it vetoes only when
     ``drop_latched`` (the default, fail safe: one frame alone cannot tell a drop under the
     blind zone from the ground past a crest); a drop edge always does.
     """
@@ -356,6 +366,10 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                 sure_m = min(sure_m, missing_ground_clearance(
                     disp, floor_disparity(mount, rows), mount, params, points=pts))
             edge_m = edge_clearance(disp, floor, params, pts)
+            if (mount is not None and math.isfinite(sure_m)
+                    and not edge_m <= sure_m + params.crest_edge_m
+                    and not missing_depth_m(disp, floor, (mount,), params) >= params.crest_depth_m):
+                ambiguous_m, sure_m = min(ambiguous_m, sure_m), math.inf  # a crest's, maybe
             ambiguous = ambiguous_m < sure_m
             negative_m = min(sure_m, ambiguous_m, edge_m)
             if negative_m < params.extent_within_m:  # floor again: the robot's own, if known

@@ -235,3 +235,41 @@ def test_a_drop_under_the_blind_zone_stays_remembered_through_a_turn_in_place():
     assert any(s[2] for s in seen[stop:first_free]), seen   # live go the memory refused
     assert seen[first_free][1] > 1.0, seen                  # turned 1.0+ rad away: free
     assert seen[-1][1] < 0.3 and all(not s[3] for s in seen if s[0] == "back" and s[1] < 0.8), seen
+
+
+@pytest.mark.slow
+def test_the_ground_past_a_ridge_crest_seen_at_an_angle_does_not_set_the_drop_latch():
+    """Seed 21's leg-1 corner (1.27, 0.04), on the flank of the ridge (0.6 m from its crest line,
+    10 cm up it), turning in place towards the ridge from yaw -0.6: the fitted ground line
+    agrees with the robot's own floor (the near flank holds most of the view), and the corridor's
+    uphill edge sees the crest round off 8-10 cm below that floor, 0.5-0.6 m ahead, with no
+    drop edge at or before it. One frame cannot tell that from a drop whose edge the matcher
+    smeared, so it is the ambiguous kind: no negative veto with the drop latch clear, the latch
+    stays clear and nothing is remembered. Before, it read sure: a negative veto from yaw
+    -0.78 that set the latch (the robot then looped on the ridge)."""
+    import math
+    from dataclasses import replace
+
+    from perception.camera import Frame
+    from robot.pipeline import VETO_NEGATIVE
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    scene = world_scene_for("terrain", 21, pattern_from_config(RobotConfig(spacing=1.2, legs=4)))
+    body, rig, pipe = _wheeled_robot_pipeline()
+    seen = []
+    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
+                  start=Pose2D(1.27, 0.04, -0.6)) as w:
+        w.step(0.3, 0.0, 0.0)
+        pipe.drop_latched = False   # arrived over continuous ground
+        for i in range(6):
+            r = w.render_stereo()
+            out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
+            o = w.odometry()
+            pipe.remember(out, (o.x, o.y, o.yaw), 0.1 * i)
+            seen.append((round(w.pose().yaw, 2), round(out.negative_clear_m, 2), out.vetoes,
+                         pipe.drop_latched, out.sighting.hazard))
+            w.step(0.1, 0.0, -0.6)
+    assert sum(s[1] < 0.6 for s in seen) >= 3, seen          # the crest's ground is seen near
+    assert all(VETO_NEGATIVE not in s[2] and not s[3] and s[4] is None for s in seen), seen
+    assert len(pipe.memory) == 0, seen
