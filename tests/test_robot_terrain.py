@@ -42,26 +42,20 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
-    "not run: a known failure that runs each seed to its wall limit. Session 8 (the drop "
-    "remembered on odometry, main's detour; run_seed.py, 900 s wall): seed 23 time limit, "
-    "45.5 % strict, 0 falls / 0 collisions, nothing entered (152 s simulated, load 10-12; main "
-    "the same day: 45.5 %, 177 s simulated, 0 falls); seed 21 time limit, 30.3 % strict "
-    "(40.7 % loose), 0 / 0, nothing entered (205 s simulated, load 3-6); seed 22 not run. "
-    "Session 7, GROUND3 model, "
-    "900 s wall at load 7-16: seed 21 on main: time limit (133 s simulated), 29.7 % strict "
-    "(33 % loose), 0 falls, 0 collisions, nothing entered, 3 stops, 8 detours; with the drop "
-    "latch set only by edges within 0.65 m: the same (147 s simulated, 29.7 % / 33 %, 11 "
-    "detours): the closed loop never met the crest-occlusion latch that change removes (open "
-    "loop over the ridge it took the negative vetoes 0.66 m short of the crest from 8 frames "
-    "to 0). What stops it: the classifier alone on the crest top (1.19, -0.57), the fit on the "
-    "field 19 cm below (tilt -3.6 deg: no slope go), then every detour turns back down the "
-    "ridge's flank from its top and sees missing ground at 0.48-0.51 m against the ridge-top "
-    "floor (a negative veto, latched), so it loops on the ridge. Session 6 (GROUND2 model): "
-    "seed 21 32 % strict, time limit; seed 22 completed by odometry, 62 % strict, 1 collision "
-    "(a curb 2.4 m off the pattern, turning in place during a detour); seed 23 55 % strict, "
-    "time limit, 40 detours around the drop on the ridge. Strict coverage is bounded by the "
-    "hazards themselves: with the robot's centre 0.2 m outside each hole, at most 90 / 92 / "
-    "90 % on seeds 21 / 22 / 23"))
+    "not run: a known failure that runs each seed to its wall limit (run_seed.py, 900 s wall). "
+    "Session 9, each fix measured on its own branch: seed 21 with the crest-depth rule time "
+    "limit, 57.2 % strict / 69.0 % loose (304 s simulated; before 30.3 / 40.7 % at 224 s), now "
+    "stopped mostly by the classifier alone; seed 22 with the detour turn fixes (no dither, no "
+    "wrap past -pi) time limit, 64.8 / 80.0 % (300 s simulated), turning and looking at leg 4's "
+    "widest offset at the end; seed 23 with the boxed-in clock fixed: gave up (boxed in beside "
+    "the drop, classifier and remembered drop) at 140 s simulated, 45.5 / 49.0 %; 0 falls, 0 "
+    "collisions, nothing entered in all. With ideal perception the planner reaches 76.6 / 77.9 / "
+    "77.9 % (robot/sim/detour_check.py run_kinematic), and no path keeping its centre 0.30 m off "
+    "every hole can pass 85.5 / 86.2 / 84.8 % (robot.sim.missions.coverage_bound): the 0.5 m "
+    "stop distance leaves the leg just before each head-on hazard uncovered. Session 8 (main's "
+    "detour): seed 23 45.5 %, seed 21 30.3 %, time limits, 0 / 0. Sessions 6-7: seed 21 "
+    "30-32 %, seed 22 62 % (1 collision, a curb off the pattern), seed 23 55 %, the robot "
+    "looping on the ridge"))
 @pytest.mark.parametrize("seed", [21, 22, 23])
 def test_terrain_mission_detours_every_negative_obstacle(seed, tmp_path):
     cfg = _cfg(tmp_path)
