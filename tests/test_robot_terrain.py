@@ -43,7 +43,13 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
     "not run: a known failure that runs each seed to its wall limit (run_seed.py, 900 s wall). "
-    "Session 9, each fix measured on its own branch: seed 21 with the crest-depth rule time "
+    "Session 9, all merged (a71a948, 840 s wall, two runs at once, load 0-5.4): seed 21 time "
+    "limit, 71.0 % strict / 88.3 % loose at 434 s simulated, **1 fall and the hole entered**: a "
+    "wheel 5 cm below the ground at (-1.29, 0.05), t = 251.2 s, during a turn in place (w -0.6, "
+    "v 0) begun at 250.4 s ('turn toward freest heading') after a planned detour's bypass had "
+    "stopped beside the hole at 247.4 s -- the turn's sweep is not checked against the hole beside "
+    "the robot; seed 22 time limit, 73.1 / 85.5 %, 295 s, 0 / 0, nothing entered; seed 23 gave up "
+    "boxed in at 127 s, 47.6 / 51.7 %, 0 / 0. Each fix on its own branch: seed 21 with the crest-depth rule time "
     "limit, 57.2 % strict / 69.0 % loose (304 s simulated; before 30.3 / 40.7 % at 224 s), now "
     "stopped mostly by the classifier alone; seed 22 with the detour turn fixes (no dither, no "
     "wrap past -pi) time limit, 64.8 / 80.0 % (300 s simulated), turning and looking at leg 4's "
