@@ -38,6 +38,19 @@ class Floor:
             return [(self.near, -math.inf, math.inf)]
         return [(self.near, -math.inf, self.hinge_m), (self.far, self.hinge_m, math.inf)]
 
+    def row_disparities(self, rows: int) -> list[tuple[int, GroundFrame, np.ndarray]]:
+        """``(index, frame, g)`` for each piece that holds an image row: ``g`` its floor's
+        disparity on the rows whose central ray meets the ground in the piece's range, 0 on
+        the others (a row belongs to the piece where ``near``'s plane puts it)."""
+        c = self.near.calibration
+        reach, _ = self.near.plane_points(np.arange(rows), np.full(rows, int(round(c.cx))))
+        out = []
+        for i, (frame, lo, hi) in enumerate(self.pieces()):
+            g = np.where((reach >= lo) & (reach < hi), floor_disparity(frame, rows), 0.0)
+            if np.any(g > 0):
+                out.append((i, frame, g))
+        return out
+
 
 def floor_disparity(frame: GroundFrame, rows: int) -> np.ndarray:
     """Disparity (pixels) of the frame's floor plane on each image row."""

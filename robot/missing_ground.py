@@ -24,7 +24,7 @@ import numpy as np
 
 from perception import disparity as fmt
 
-from .floor_pose import Floor, floor_disparity
+from .floor_pose import Floor
 
 
 def _corridor_bins(disp: np.ndarray, floor: Floor, params, near_m: float, bins: int
@@ -34,17 +34,11 @@ def _corridor_bins(disp: np.ndarray, floor: Floor, params, near_m: float, bins: 
     them within ``min_height_m`` of the floor piece of their row. By height, not by the veto's
     relative disparity: a stair's lower steps seen far off in rows whose floor is farther
     still would pass that test as floor; and mismatches floating above count against."""
-    rows = disp.shape[0]
-    c = floor.near.calibration
-    reach, _ = floor.near.plane_points(np.arange(rows), np.full(rows, int(round(c.cx))))
     total = np.zeros(bins, np.int64)
     on_floor = np.zeros(bins, np.int64)
     step = params.extent_bin_m
-    for frame, lo, hi in floor.pieces():
-        g = np.where((reach >= lo) & (reach < hi), floor_disparity(frame, rows), 0.0)
+    for _, frame, g in floor.row_disparities(disp.shape[0]):
         ok_rows = np.flatnonzero(g > 0)
-        if ok_rows.size == 0:
-            continue
         sub = disp[ok_rows]
         r, cols = np.nonzero(sub > 0)
         rr = ok_rows[r]
@@ -109,12 +103,8 @@ def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> fl
     whichever is deeper; ``nan`` when there are too few. A drop's lower floor lies its full
     depth down (the mission worlds' shallowest, a stair's riser, 14 cm), while ground that
     rounds off past a crest is missing from just past the tolerance on (8-10 cm, seed 21)."""
-    rows = disp.shape[0]
-    c = floor.near.calibration
-    reach, _ = floor.near.plane_points(np.arange(rows), np.full(rows, int(round(c.cx))))
     placed, depth = [], []
-    for frame, lo, hi in floor.pieces():
-        g = np.where((reach >= lo) & (reach < hi), floor_disparity(frame, rows), 0.0)
+    for _, frame, g in floor.row_disparities(disp.shape[0]):
         lim = np.where(g > 0, g * (1.0 - params.floor_tolerance), -np.inf)
         lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
         r, cols = np.nonzero((disp > 0) & (disp.astype(np.int32) < lim_fp))

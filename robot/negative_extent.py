@@ -28,7 +28,7 @@ import numpy as np
 from perception import disparity as fmt
 from perception.ground_frame import ground_frame
 
-from .pipeline import VetoParams, choose_floor, floor_disparity, mount_frame
+from .pipeline import VetoParams, choose_floor, mount_frame
 
 
 @dataclass(frozen=True)
@@ -57,14 +57,9 @@ def _missing_points(disp: np.ndarray, terrain, calibration, params: VetoParams
     floor, _ = choose_floor(fitted, mount, params)
     if floor is None:
         return np.empty(0), np.empty(0), np.empty(0, int)
-    c = floor.near.calibration
-    reach, _ = floor.near.plane_points(np.arange(rows_n), np.full(rows_n, int(round(c.cx))))
     tol = params.floor_tolerance
     fw, la, co = [], [], []
-    for frame, lo, hi in floor.pieces():
-        g = np.where((reach >= lo) & (reach < hi), floor_disparity(frame, rows_n), 0.0)
-        if not np.any(g > 0):
-            continue
+    for _, frame, g in floor.row_disparities(rows_n):
         lim = np.where(g > 0, g * (1.0 - tol), -np.inf)
         lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
         hi_fp = np.clip(np.ceil(np.where(g > 0, g * (1.0 + tol), -np.inf) * fmt.DPP),

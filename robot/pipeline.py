@@ -296,16 +296,10 @@ def floor_missing_clearance(disp: np.ndarray, floor: Floor, params: VetoParams,
     """:func:`missing_ground_clearance` over each piece of ``floor`` on the image rows whose
     central ray meets it: ``(sure_m, ambiguous_m)``, the nearest on a fitted piece and on the
     robot's own floor (the ``near`` piece of a floor that is not ``sure``)."""
-    rows = disp.shape[0]
-    c = floor.near.calibration
-    reach, _ = floor.near.plane_points(np.arange(rows), np.full(rows, int(round(c.cx))))
     best = [float("inf"), float("inf")]
-    for i, (frame, lo, hi) in enumerate(floor.pieces()):
-        g = np.where((reach >= lo) & (reach < hi), floor_disparity(frame, rows), 0.0)
-        if np.any(g > 0):
-            k = 1 if (i == 0 and not floor.sure) else 0
-            best[k] = min(best[k], missing_ground_clearance(disp, g, frame, params,
-                                                            points=points))
+    for i, frame, g in floor.row_disparities(disp.shape[0]):
+        k = 1 if (i == 0 and not floor.sure) else 0
+        best[k] = min(best[k], missing_ground_clearance(disp, g, frame, params, points=points))
     return best[0], best[1]
 
 
