@@ -119,6 +119,8 @@ class StopGoDecider:
         self._boxed_look: float | None = None   # ... and looked the other way last then
         self._boxed_at: float | None = None     # ... how far along the leg it was then
         self._boxed_leg: object = None           # ... and the base's leg then
+        self.side: float | None = None           # the side of the leg a detour keeps to
+        self._side_turned: list = [None, 0]      # ... where it last turned back to keep it, times
 
     def detour_stats(self) -> dict[str, object]:
         """For the run's summary: planned detours, and the turns in place that swept ground
@@ -221,7 +223,8 @@ class StopGoDecider:
         if target is None:
             best = float(inp.best_heading_rad)
             sign = 1.0 if best >= 0 else -1.0
-            target = sign * min(max(abs(best), self.params.min_turn_rad), math.pi / 2)
+            target = self._keep_side(inp, sign * min(max(abs(best), self.params.min_turn_rad),
+                                                     math.pi / 2))
         self.turn_target = target
         self.out_angle = self.turn_target
         self._merging = False
@@ -238,6 +241,9 @@ class StopGoDecider:
             rest = inp.leg_remaining_m
             rest = rest if rest is not None and rest > 2 * p.leg_end_margin_m else None
             self.leg_end = float(rest) if rest is not None and math.isfinite(rest) else None
+            out = _wrap(inp.odometry_heading + target - self.path_heading)
+            self.side = (1.0 if out > 0 else -1.0) if abs(out) > 1e-6 else \
+                (1.0 if target >= 0 else -1.0)
             self.pass_until = (p.camera_ahead_m + ob + p.assumed_depth_m + p.body_rear_m
                                + p.pass_clearance_m) if ob is not None and math.isfinite(ob) else None
             if self.pass_until is not None and self.leg_end is not None:
@@ -439,6 +445,38 @@ class StopGoDecider:
         self._merging = False
         self.planned = False
         self._boxed_since = self._boxed_at = None
+        self.side, self._side_turned = None, [None, 0]
+
+    def _keep_side(self, inp: Inputs, turn: float) -> float:
+        """A chained detour turn (the leg still held) keeps to the side the detour went out on:
+        ``turn`` (radians, + = left) unless it would aim the robot toward the leg's line, then
+        the same turn the other way, else round to the leg's heading. Following the freest
+        heading alone, seed 22's chained turns in front of the drop went left, back across the
+        line and out right, then left again (118-246 s, back where it began). A side is left
+        when something standing is measured in the corridor it faces, or once the turns have
+        swept its half edge to edge in one place (blocked all round there: on past the line as
+        before, a corner is escaped by rotating); at the widest offset the way is back toward
+        the line (:meth:`_start_turn`)."""
+        frame = self._leg_frame(inp)
+        if frame is None or self.side is None or inp.odometry_heading is None:
+            return turn
+        if abs(frame[1]) > self.params.sweep_radius_m:
+            self.side = 1.0 if frame[1] > 0 else -1.0   # clearly out on a side: that one
+        side = self.side
+        rel = _wrap(inp.odometry_heading - self.path_heading)
+        if self._thing_ahead(inp) and side * rel > self.params.align_rad:
+            return turn   # the side faced is measured blocked: the freest heading, as before
+        if side * _wrap(rel + turn) >= -self.params.heading_tolerance_rad:
+            return turn
+        at, n = self._side_turned
+        xy = inp.odometry_xy
+        n = 1 if at is None or math.hypot(xy[0] - at[0], xy[1] - at[1]) > 0.1 else n + 1
+        self._side_turned = [xy, n]
+        if n > 1:
+            return turn   # its half swept edge to edge here, blocked all round
+        if side * _wrap(rel - turn) >= -self.params.heading_tolerance_rad:
+            return -turn
+        return -rel   # facing the line whichever way it turns: round to the leg's heading
 
     def _rejoin(self) -> Command:
         self.held_detour = None
@@ -472,7 +510,7 @@ class StopGoDecider:
             # Keep turning the same way: an enclosed corner is escaped by rotating. A new turn
             # from here (0.8 beyond the turn so far wrapped at pi: never faced, seed 22 spun 3.6
             # rad at a time past headings seen clear 2-3 s).
-            self.turn_target = 0.8 if self.turn_target >= 0 else -0.8
+            self.turn_target = self._keep_side(inp, 0.8 if self.turn_target >= 0 else -0.8)
             self.turn_started, self.turn_from, self.turned = inp.now, inp.odometry_heading, 0.0
             self._note_turn(inp)
         return self._turn_cmd("turning")

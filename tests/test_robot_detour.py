@@ -621,11 +621,16 @@ def test_an_unplanned_turn_blocked_all_round_turns_on_in_steps_and_takes_a_clear
     # Seed 22 (closed loop): each turn on past max_turn_s aimed 0.8 rad beyond the turn so far,
     # which wraps at pi: the target past -pi was never faced, so it spun 3.6 rad in one go and
     # turned on past headings seen clear for 2-3 s (86.0-87.9 s, 110.0-113.0 s).
+    # (s10: a chained turn keeps to the detour's side of the leg's line, here its right: the
+    # robot faces -y, so the right half reaches past -pi; each step turns 0.72 rad, within the
+    # tolerance of 0.8.)
     p = DecisionParams()
-    clear_at = _wrap(-1.0 - 3 * 0.8 - 0.3)   # reached on the 4th turn on, past -pi
+    th0 = -math.pi / 2
+    clear_at = _wrap(th0 - 1.0 - 2 * 0.72)   # reached on the 2nd turn on, past -pi
+    assert clear_at > 0
     for clear in (False, True):
         d = StopGoDecider(p)
-        th, run, longest, bypass = 0.0, 0, 0, None
+        th, run, longest, bypass = th0, 0, 0, None
         for i in range(600):
             trav = clear and abs(_wrap(th - clear_at)) < 0.2
             cmd = d.step(_in(0.1 * i, trav=trav, best_heading_rad=-1.0, obstacle_m=math.inf, th=th))
