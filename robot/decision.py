@@ -111,6 +111,7 @@ class StopGoDecider:
         self.planned_detours = 0
         self._wait_since: float | None = None
         self._faced: float | None = None        # turn_started of the turn that faced its target
+        self._faced_at = 0.0                     # ... and when it first faced it
         self.sweep = SweepMemory()
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
@@ -489,10 +490,13 @@ class StopGoDecider:
         p = self.params
         self._turn_progress(inp, dt)
         facing = abs(self.turn_target - self.turned) <= p.heading_tolerance_rad
-        if facing:
-            self._faced = self.turn_started   # this turn has faced its target
+        if facing and self._faced != self.turn_started:
+            self._faced, self._faced_at = self.turn_started, inp.now   # this turn faced it
         faced = facing or (self._faced is not None and self._faced == self.turn_started)
         timed_out = inp.now - (self.turn_started or inp.now) > p.max_turn_s
+        if faced and not self.planned and inp.now - self._faced_at >= p.look_s:
+            timed_out = True   # looked long enough (seeds 21/22: a view that cleared did so
+            # within 0.5 s of facing; looking on to max_turn_s cost 4.8 s a turn, 178 s of 434)
         if faced and not inp.traversable and not timed_out:
             # Faced the target and the way is not clear: hold still and look, never turn on
             # past it nor back toward it (a base that lags overshoots the tolerance: seed 23

@@ -21,6 +21,10 @@ class DecisionParams:
     min_turn_rad: float = 0.8          # turn at least this far: clears the robot's half-width
     bypass_speed_mps: float = 0.15
     max_turn_s: float = 6.0
+    # An unplanned detour turn that faced its target and is not clear looks this long, then
+    # turns on (it looked until ``max_turn_s``: 6 s a 0.8 rad step; on seeds 21/22 a view that
+    # cleared while looking did so within 0.5 s of facing, in all 6 of 52 looks).
+    look_s: float = 2.0
     # Where the pass ends, from the obstacle distance measured when the detour began: the
     # camera's offset ahead of the odometry point, the depth a face hides (assumed: only the
     # face is seen), the body behind the odometry point and a clearance. Then the host turns

@@ -85,7 +85,7 @@ def test_a_turn_on_past_max_turn_s_keeps_to_the_side_then_sweeps_the_other_way()
     xy, th, t = (-0.34, 0.58), 0.0, 5.0
     # the right turn from rel +0.8 has faced its target, the leg's heading
     d.mode, d.turn_started, d.turn_from, d.turned, d.turn_target = Mode.TURNING, t, 0.8, -0.8, -0.8
-    d._faced = t
+    d._faced = d._faced_at = t
     aims = [(t, 0.0)]
     for i in range(int(60 / 0.1)):
         cmd = d.step(_in(t + 0.1 * i, xy=xy, th=th, best_heading_rad=-0.5))
@@ -125,3 +125,47 @@ def test_the_side_is_forgotten_when_the_detour_rejoins():
         d.step(_in(t, xy=(1.5, 0.0), best_heading_rad=-0.5, obstacle_m=None, leg_remaining_m=0.9))
         t += 0.1
     assert d.turn_target < 0 and d.side == -1.0
+
+
+def _look(p, clear_after=None, lag_steps=4, t_end=20.0):
+    """An unplanned detour turn (classifier STOP, nothing measured, no leg known) blocked on
+    every heading, unless ``clear_after`` s after it first faced its target; the base turns as
+    told ``lag_steps`` steps late. Returns (time it first faced, time of the next turn on or
+    None, the first drive's heading or None)."""
+    d = StopGoDecider(p)
+    th, dt, queue, faced_t, first_target = 0.0, 0.1, [0.0] * lag_steps, None, None
+    for i in range(int(t_end / dt)):
+        t = dt * i
+        trav = faced_t is not None and clear_after is not None and t - faced_t >= clear_after
+        cmd = d.step(Inputs(now=t, healthy=True, traversable=trav, odometry_xy=(0.0, 0.0),
+                            odometry_heading=th, best_heading_rad=-1.0, obstacle_m=math.inf))
+        if d.mode is Mode.TURNING and first_target is None:
+            first_target, started = d.turn_target, d.turn_started
+        if first_target is not None and faced_t is None and \
+                abs(first_target - th) <= p.heading_tolerance_rad:
+            faced_t = t
+        if cmd.v_mps > 0:
+            return faced_t, None, th
+        if first_target is not None and d.turn_started != started:
+            return faced_t, t, None
+        queue.append(cmd.w_radps if cmd.kind == "drive" else 0.0)
+        th += queue.pop(0) * dt
+    raise AssertionError("neither a turn on nor a drive")
+
+
+def test_a_turn_blocked_after_facing_looks_look_s_then_turns_on_not_until_max_turn_s():
+    # Seed 22 on main: each 0.8 rad step was 1.3 s turning and 4.8 s looking (max_turn_s 6 s
+    # from the turn's start); seeds 21/22: every view that cleared while looking did so within
+    # 0.5 s of facing.
+    p = DecisionParams()
+    assert p.look_s < p.max_turn_s - 2.0
+    faced, turned_on, _ = _look(p)
+    assert faced is not None and turned_on is not None
+    assert p.look_s - 0.05 <= turned_on - faced <= p.look_s + 0.25, (faced, turned_on)
+
+
+def test_a_view_that_clears_while_looking_is_taken_on_the_heading_faced():
+    p = DecisionParams()
+    faced, turned_on, heading = _look(p, clear_after=p.look_s - 0.5)
+    assert turned_on is None and heading is not None
+    assert abs(heading - (-1.0)) <= p.heading_tolerance_rad + 4 * 0.1 * p.turn_rate_radps

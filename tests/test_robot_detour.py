@@ -584,7 +584,9 @@ def test_an_unplanned_turn_facing_its_target_and_blocked_holds_still_never_dithe
     target0, steps, th = _turn_blocked(d, p, 12.0, lag_steps=lag)
     first = next(i for i, (_, _, facing) in enumerate(steps) if facing)
     after = steps[first:]
-    assert after[-1][0] - after[0][0] > p.max_turn_s / 2   # it faced its target, blocked, long
+    # it faced its target, blocked, and looked as long as it looks (s10: look_s, not on to
+    # max_turn_s)
+    assert after[-1][0] - after[0][0] >= p.look_s - 0.15
     flips = [t for (t, w, _), (_, w0, _) in zip(after[1:], after) if w and w0 and (w > 0) != (w0 > 0)]
     assert flips == [], flips
     # once facing it holds still (the lag carries it on past the tolerance: no turn back), so
