@@ -129,14 +129,20 @@ def write_report(out: Path, summary: dict[str, Any], stages_ms: dict[str, list[f
 
 def write_decisions(path: Path, records, t0: float, wall0: float) -> None:
     """``decisions.csv``: one row per loop step, times relative to the mission's start (``t``
-    on the loop's clock, ``wall`` on the wall clock)."""
+    on the loop's clock, ``wall`` on the wall clock), and the odometry pose the step decided on
+    (``odom_x``, ``odom_y`` m, ``odom_heading`` rad; empty without a fresh STATUS): a detour's
+    analysis needs where the robot believed it was, not only what it did."""
     path.write_text(
-        "t,wall,seq,healthy,traversable,ground,decision,command,v,w,mode,reason,why_not\n" + "".join(
+        "t,wall,seq,healthy,traversable,ground,decision,command,v,w,mode,reason,why_not,odom_x,odom_y,odom_heading\n" + "".join(
             f"{r.t - t0:.3f},{(r.wall or wall0) - wall0:.3f},{'' if r.seq is None else r.seq},{int(r.healthy)},"
             f"{'' if r.traversable is None else int(r.traversable)},"
             f"{'' if r.ground is None else int(r.ground)},"
             f"{'' if r.decision is None else f'{r.decision:.4f}'},{r.command},{r.v:.3f},{r.w:.3f},"
-            f"{r.mode},\"{r.reason}\",{getattr(r, 'why_not', '')}\n" for r in records))
+            f"{r.mode},\"{r.reason}\",{getattr(r, 'why_not', '')},{_pose(r.odom)}\n" for r in records))
+
+
+def _pose(odom) -> str:
+    return ",," if odom is None else f"{odom[0]:.4f},{odom[1]:.4f},{odom[2]:.4f}"
 
 
 def _fmt(v: Any) -> str:

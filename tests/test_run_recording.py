@@ -110,10 +110,18 @@ def test_link_bytes_decode_to_the_commands_in_decisions_csv(recorded) -> None:
                 (P.SetParam, P.GetParam) if i == 0 else ())
             assert all(isinstance(m, allowed) for m in msgs), (i, cmd, msgs)
         motion_seen += len(motion)
+        odom = step["record"]["odom"]
+        pose = [row["odom_x"], row["odom_y"], row["odom_heading"]]
+        if odom is None:
+            assert pose == ["", "", ""], (i, pose)
+        else:
+            assert [float(p) for p in pose] == pytest.approx(odom, abs=1e-4), (i, pose, odom)
         # what the loop asked the link for is what went on the wire, in order
         assert [m.TYPE.name for m in msgs] == [
             s["cmd"].upper().removeprefix("SEND_") for s in step["sent"]], (i, msgs, step["sent"])
     assert motion_seen > 0, "the robot never moved: nothing to compare"
+    moved = [float(r["odom_x"]) for r in rows if r["odom_x"]]
+    assert max(moved) - min(moved) > 0.05, "the odometry columns never changed"
 
 
 def test_base_status_decodes_from_the_rx_bytes(recorded) -> None:
