@@ -315,7 +315,14 @@ class StopGoDecider:
 
     def _turn_cmd(self, reason: str) -> Command:
         sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0
-        return Command("drive", 0.0, sign * self.params.turn_rate_radps, reason=reason)
+        cmd = Command("drive", 0.0, sign * self.params.turn_rate_radps, reason=reason)
+        guard = getattr(self, "motion_guard", None)   # robot/motion_guard.py, set by the loop
+        cmd = cmd if guard is None else guard.for_turn(cmd, self.turn_target - self.turned)
+        if cmd.kind != "stop":
+            return cmd   # the turn, the other way round, or backing off along its own track
+        self.held_detour, self._merging, self.planned = None, False, False
+        self.blocked_since = self._last_t   # no turn clear, no way back: blocked, STOP
+        return self._stop(None, cmd.reason)
 
     def _turn_progress(self, inp: Inputs, dt: float) -> None:
         if self.turn_from is not None and inp.odometry_heading is not None:

@@ -29,6 +29,7 @@ from .config import RobotConfig
 from .decision import DETOUR_MODES, Command, DecisionParams, Inputs, Mode, StopGoDecider
 from .health import StreamHealth
 from .mission import inside_side, leg_line, leg_remaining_m
+from .motion_guard import MotionGuard
 from .negative_extent import extent_for_decision
 from .pipeline import PerceptionOutput, PerceptionPipeline
 from .loop_records import FailsafeEvent, StepRecord  # noqa: F401  (re-exported)
@@ -104,6 +105,10 @@ class RobotLoop:
             link.auto_heartbeat_s = None
         self.decider = StopGoDecider(decision or DecisionParams(
             resume_frames=config.resume_frames, blocked_timeout_s=config.blocked_timeout))
+        # Turns in place and reverse are judged on the ground beside and behind (no camera
+        # sees it): refused before they are sent, and the decider told (robot/motion_guard.py).
+        self.motion_guard = self.decider.motion_guard = MotionGuard(
+            getattr(pipeline, "memory", None), self.decider.sweep)
         self.camera_health = StreamHealth("camera", config.camera_timeout)
         self.link_health = StreamHealth("link", config.link_timeout)
         self.on_step = on_step
@@ -307,7 +312,11 @@ class RobotLoop:
         healthy, reasons, odom = self._judge_health(status, seen)
         boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
         getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now, boot)
+        self.motion_guard.update(odom, seen.out)
         cmd, reason = self._decide(seen, status, healthy, reasons, odom)
+        cmd = self.motion_guard.check(cmd, DRIVE_TTL_S, leg_line(status, self._pattern))
+        if cmd.kind == "stop" and self.decider.mode is Mode.SEARCHING:   # a GO refused
+            self.decider.mode, self.decider.good_streak = Mode.STOPPED, 0
         self._command(cmd, seen.now)
         return self._record(seen, healthy, cmd, reason, odom)
 

@@ -40,15 +40,19 @@ class SweepMemory:
         self.p = params or SweepParams()
         self.views: deque[tuple[float, float, float, float]] = deque(maxlen=self.p.keep)
         self.poses: deque[tuple[float, float, float]] = deque(maxlen=self.p.keep)
+        #: the pose of the latest frame added (None: none yet)
+        self.last: tuple[float, float, float] | None = None
 
     def clear(self) -> None:
         self.views.clear()
         self.poses.clear()
+        self.last = None
 
     def add(self, x: float, y: float, th: float, clear_m: float | None) -> None:
         """One frame at odometry pose ``(x, y, th)``; ``clear_m`` the distance ahead of the
         camera to the nearest obstacle in the corridor (inf: none; None or nan: not known,
         so nothing is added)."""
+        self.last = (float(x), float(y), float(th))
         if not self.poses or math.hypot(x - self.poses[-1][0], y - self.poses[-1][1]) > 0.02 \
                 or abs(th - self.poses[-1][2]) > 0.05:
             self.poses.append((x, y, th))

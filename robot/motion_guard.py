@@ -1,0 +1,266 @@
+"""The last line of defence for the motion the camera cannot vouch for: turns in place, reverse.
+
+The camera looks ahead, and not nearer than its blind zone (~0.5 m past the point below it);
+every veto and the hazard memory's corridor (:mod:`robot.hazard_memory`) speak for forward
+motion only. A turn in place swings the wheels and casters through a disc of ~0.15 m and the
+body's corners through one of 0.26 m, all of it ground beside and under the robot, out of view
+(seed 21 stood on a hole's edge after a detour's bypass, turned toward the freest heading and
+a wheel went in). :class:`MotionGuard` judges such motion on what is known of the ground there:
+
+- **missing ground**: the hazard memory's cells (each with its position bound, every side, not
+  only ahead: :meth:`~robot.hazard_memory.HazardMemory.cells_near`) and the current frame's
+  missing ground (laid on the odometry as the memory would, the ambiguous kind too). A turn is
+  refused when a ground contact (the wheels on the axle, the ball casters fore and aft:
+  :mod:`robot.sim.body`), at any step of the turn from where it stands now, comes within
+  ``contact_margin_m`` of that, or the body's outline sweeps within ``body_margin_m`` of it;
+- **reverse**: allowed only back along the track the body itself drove (its recent footprints,
+  :class:`robot.sweep.SweepMemory`: ground that held it), straight, and never bringing a contact
+  onto a remembered cell's reach (the contacts retrace ground they stood on, so no margin
+  beyond the cells' own bound; nearer than it is now only if it stays off it). Nothing else is
+  known behind the robot.
+
+Two places use it. The decision loop (:mod:`robot.loop`) applies :meth:`MotionGuard.check` to
+every command before it is sent, over what the command can do before the next one (at least
+``min_turn_rad`` of turn, ``back_ahead_m`` of reverse; a GO on which the base's pattern follower
+would turn on the spot toward its leg's end, over that whole turn): a refused one becomes STOP
+(a GO refused also puts the decider back to STOPPED). And the
+decider asks :meth:`MotionGuard.for_turn` for each turn command with the rest of its turn, so it
+does something sensible instead of being stopped by the last line: the turn as asked if its
+sweep is clear; else the same heading the other way round if that sweep is clear; else back
+off along its own track (at most ``max_back_m`` from where it began to) until a turn is clear;
+else STOP (the decider then waits as for any blocked way). When in doubt, STOP: no odometry, no
+turn.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .hazard_memory import HazardMemory
+from .sweep import SweepMemory
+
+
+@dataclass(frozen=True)
+class GuardParams:
+    """Geometry and margins (metres, radians) of :class:`MotionGuard`."""
+
+    #: ground contacts, ``(forward, left)`` of the odometry point: the wheels (track 0.26 m)
+    #: and the ball casters 0.15 m fore and aft (robot/sim/body.py's wheeled body)
+    contacts: tuple[tuple[float, float], ...] = ((0.0, 0.13), (0.0, -0.13), (0.15, 0.0),
+                                                 (-0.15, 0.0))
+    #: a contact this near missing ground (beyond a cell's bound) is refused: the wheel is a
+    #: 0.07 m sphere, it rolls in once its contact passes the edge
+    contact_margin_m: float = 0.05
+    #: the body's outline (SweepMemory's) may not sweep nearer than this to missing ground
+    body_margin_m: float = 0.0
+    #: what a decider's turn must clear by beyond the margins to begin (its cells' bound
+    #: grows 0.05 x the turn x their distance as it turns)
+    start_slack_m: float = 0.03
+    #: a turn command is judged over at least this much turn (the base turns 0.18 rad in a
+    #: drive's 0.3 s TTL at 0.6 rad/s), and sampled every ``step_rad``
+    min_turn_rad: float = 0.25
+    step_rad: float = 0.05
+    #: |v| under this with w turning: a turn in place (what the decider sends is v = 0)
+    turn_v_mps: float = 0.02
+    #: backing off: speed, how far ahead a reverse command is judged, the most from where it began
+    back_speed_mps: float = 0.08
+    back_ahead_m: float = 0.06
+    max_back_m: float = 0.5
+    #: a pose counts as on the track when within this (m, rad) of a footprint the body stood on
+    track_tol_m: float = 0.03
+    track_tol_rad: float = 0.1
+    #: the base's pattern follower turns on the spot above this heading error (firmware
+    #: base.c TURN_IN_PLACE, simbase.TURN_IN_PLACE_RAD): a GO is then a turn in place
+    go_turn_rad: float = 0.15
+    #: the current frame's missing ground with no far side in view is taken this deep (m)
+    frame_depth_m: float = 0.6
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class MotionGuard:
+    """Judges turns in place and reverse against known missing ground (the module docstring).
+
+    ``memory``: the pipeline's :class:`~robot.hazard_memory.HazardMemory` (None: none kept);
+    ``track``: the decider's :class:`~robot.sweep.SweepMemory` (its footprints are the track
+    reverse may follow). The loop calls :meth:`update` each step with the odometry and the
+    frame's output, before the decision."""
+
+    def __init__(self, memory: HazardMemory | None, track: SweepMemory | None,
+                 params: GuardParams | None = None) -> None:
+        self.memory = memory
+        self.track = track
+        self.p = params or GuardParams()
+        self.pose: tuple[float, float, float] | None = None
+        self._frame = np.zeros((0, 2))     # this frame's missing ground, odometry frame
+        self._frame_reach = 0.0
+        self._back_from: tuple[float, float] | None = None
+        self._steps, self._turn_step = 0, -2   # update() calls; the last that turned
+        #: every refusal: (pose, what was asked, why)
+        self.refusals: list[tuple[tuple[float, float, float] | None, str, str]] = []
+
+    # -- inputs ----------------------------------------------------------------------------
+    def update(self, pose: tuple[float, float, float] | None, out=None) -> None:
+        """This step's odometry pose (None: no fresh STATUS) and perception output (its
+        missing ground in the corridor, ``negative_clear_m`` .. ``negative_far_m`` from the
+        camera's point, or where its sighting's points lie)."""
+        self.pose = None if pose is None else tuple(float(v) for v in pose)
+        self._steps += 1
+        self._frame = np.zeros((0, 2))
+        if pose is None or out is None or self.memory is None:
+            return
+        near = float(getattr(out, "negative_clear_m", math.nan))
+        if not math.isfinite(near):
+            return
+        mem = self.memory
+        far = float(getattr(out, "negative_far_m", math.nan))
+        far = far if math.isfinite(far) and far > near else near + self.p.frame_depth_m
+        seen = getattr(out, "sighting", None)
+        pts = getattr(seen, "points", None)
+        cells = (mem._cells_at(pose, pts) if pts is not None and len(pts)
+                 else mem._cells_in(pose, near, min(far, near + mem.params.max_depth_m)))
+        if cells:
+            self._frame = (np.asarray(list(cells), np.float64) + 0.5) * mem.params.cell_m
+            self._frame_reach = mem.params.cell_m * math.sqrt(0.5)
+
+    def _hazards(self, pose, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """Missing ground that may lie within ``radius`` of ``pose``: centres and reaches."""
+        xy, reach = (self.memory.cells_near(pose, radius) if self.memory is not None
+                     else (np.zeros((0, 2)), np.zeros(0)))
+        if len(self._frame):
+            d = np.hypot(self._frame[:, 0] - pose[0], self._frame[:, 1] - pose[1])
+            f = self._frame[d <= radius + self._frame_reach]
+            xy = np.vstack([xy, f])
+            reach = np.concatenate([reach, np.full(len(f), self._frame_reach)])
+        return xy, reach
+
+    def _gap(self, pts: np.ndarray, xy: np.ndarray, reach: np.ndarray) -> float:
+        """Least clearance of ``pts`` from the missing ground (centres ``xy``, ``reach``)."""
+        if not len(pts) or not len(xy):
+            return math.inf
+        d = np.hypot(pts[:, None, 0] - xy[None, :, 0], pts[:, None, 1] - xy[None, :, 1])
+        return float((d - reach[None, :]).min())
+
+    def _near(self, pts: np.ndarray, xy: np.ndarray, reach: np.ndarray, margin: float) -> bool:
+        return self._gap(pts, xy, reach) < margin
+
+    def _contacts(self, x: float, y: float, th: np.ndarray) -> np.ndarray:
+        c = np.asarray(self.p.contacts, np.float64)
+        cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+        px = x + cs * c[None, :, 0] - sn * c[None, :, 1]
+        py = y + sn * c[None, :, 0] + cs * c[None, :, 1]
+        return np.stack([px.ravel(), py.ravel()], axis=1)
+
+    # -- judgements ------------------------------------------------------------------------
+    def turn_refused(self, pose, delta: float, slack: float = 0.0) -> str | None:
+        """Why a turn in place by ``delta`` (rad, + = left) from ``pose`` is refused (None:
+        its sweep is clear, by ``slack`` beyond the margins). Judged over at least
+        ``min_turn_rad`` in its direction."""
+        if pose is None:
+            return "no odometry"
+        p = self.p
+        x, y, th = pose
+        sign = 1.0 if delta >= 0 else -1.0
+        delta = sign * max(abs(delta), p.min_turn_rad)
+        xy, reach = self._hazards(pose, 0.3)
+        if not len(xy):
+            return None
+        n = max(1, int(math.ceil(abs(delta) / p.step_rad)))
+        ths = th + np.linspace(0.0, delta, n + 1)
+        if self._near(self._contacts(x, y, ths), xy, reach, p.contact_margin_m + slack):
+            return "a wheel or caster would sweep missing ground"
+        body = SweepMemory().sweep_points(x, y, th, delta) if self.track is None else \
+            self.track.sweep_points(x, y, th, delta)
+        if self._near(body, xy, reach, p.body_margin_m + slack):
+            return "the body would sweep over missing ground"
+        return None
+
+    def back_refused(self, pose, dist: float) -> str | None:
+        """Why reversing straight by ``dist`` (m) from ``pose`` is refused (None: it follows
+        the body's own track and stays clear of missing ground)."""
+        if pose is None:
+            return "no odometry"
+        p = self.p
+        x, y, th = pose
+        s = np.linspace(0.0, dist, max(2, int(math.ceil(dist / 0.02)) + 1))
+        cx, cy = x - s * math.cos(th), y - s * math.sin(th)
+        poses = np.asarray(self.track.poses, np.float64) if self.track is not None else \
+            np.zeros((0, 3))
+        if not len(poses):
+            return "no known track behind"
+        d = np.hypot(cx[:, None] - poses[None, :, 0], cy[:, None] - poses[None, :, 1])
+        on = (d <= p.track_tol_m) & (np.abs(_wrap(th - poses[None, :, 2])) <= p.track_tol_rad)
+        if not on[1:].any(axis=1).all():
+            return "off the track it drove"
+        xy, reach = self._hazards(pose, dist + 0.3)
+        if not len(xy):
+            return None
+        # clearance of the contacts at each point on the way (the first: where it stands)
+        gap = [self._gap(self._contacts(float(a), float(b), np.array([th])), xy, reach)
+               for a, b in zip(cx, cy)]
+        if min(gap[1:]) < min(0.0, gap[0] - 1e-3):
+            return "a wheel or caster would back onto missing ground"
+        return None
+
+    # -- the two uses ----------------------------------------------------------------------
+    def check(self, cmd, ttl_s: float = 0.3, leg=None):
+        """The last line: ``cmd`` as it is, or STOP if it is a turn in place or a reverse the
+        guard refuses (judged over what it can do in ``ttl_s``), or a GO on which the base
+        would turn in place toward the end of ``leg`` (``((ax, ay), (bx, by))``: its pattern
+        follower turns on the spot while its heading is off by more than ``go_turn_rad``)."""
+        kind = getattr(cmd, "kind", None)
+        if kind == "go" and leg is not None and self.pose is not None:
+            x, y, th = self.pose
+            err = math.remainder(math.atan2(leg[1][1] - y, leg[1][0] - x) - th, 2 * math.pi)
+            why = self.turn_refused(self.pose, err) if abs(err) > self.p.go_turn_rad else None
+            if why is None:
+                return cmd
+            self.refusals.append((self.pose, f"GO, a turn of {err:+.2f} rad", why))
+            return type(cmd)("stop", reason=f"motion guard: GO refused, {why}")
+        if kind != "drive":
+            return cmd
+        v, w = float(cmd.v_mps), float(cmd.w_radps)
+        why = None
+        if v < -1e-3:
+            why = ("reverse while turning" if abs(w) > 0.05 else
+                   self.back_refused(self.pose, max(self.p.back_ahead_m, -v * ttl_s)))
+        elif abs(v) < self.p.turn_v_mps and abs(w) > 1e-3:
+            why = self.turn_refused(self.pose, math.copysign(abs(w) * ttl_s, w))
+        if why is None:
+            return cmd
+        self.refusals.append((self.pose, f"drive {v:+.2f} m/s {w:+.2f} rad/s", why))
+        return type(cmd)("stop", reason=f"motion guard: {why}")
+
+    def for_turn(self, cmd, remaining: float):
+        """What a decider's turn command becomes, ``remaining`` (rad) the rest of its turn:
+        the turn, the other way round, a back-off along the track, or STOP (the docstring)."""
+        pose = self.pose
+        # a turn begins only with ``start_slack_m`` to spare (the cells' bound grows as it
+        # turns: begun on the margin's edge, it would be refused half way, off its track)
+        slack = 0.0 if self._turn_step == self._steps - 1 else self.p.start_slack_m
+        why = self.turn_refused(pose, remaining, slack)
+        if why is None:
+            self._back_from, self._turn_step = None, self._steps
+            return cmd
+        make = type(cmd)
+        if pose is None:
+            return make("stop", reason="turn refused: no odometry")
+        other = remaining - math.copysign(2 * math.pi, remaining)
+        if self.turn_refused(pose, other, slack) is None:
+            self._turn_step = self._steps
+            return make("drive", 0.0, math.copysign(abs(cmd.w_radps), other),
+                        reason=f"{cmd.reason} (the other way round: {why})")
+        if self._back_from is None:
+            self._back_from = pose[:2]
+        backed = math.hypot(pose[0] - self._back_from[0], pose[1] - self._back_from[1])
+        if backed + self.p.back_ahead_m <= self.p.max_back_m and \
+                self.back_refused(pose, self.p.back_ahead_m) is None:
+            return make("drive", -self.p.back_speed_mps, 0.0,
+                        reason=f"turn refused ({why}): backing off along the track")
+        self.refusals.append((pose, f"turn {remaining:+.2f} rad", why))
+        return make("stop", reason=f"turn refused ({why}): no turn clear, no track back")

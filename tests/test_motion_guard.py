@@ -1,0 +1,227 @@
+"""The motion guard (robot/motion_guard.py): a turn in place or a reverse that would sweep a
+wheel, a caster or the body into remembered missing ground is refused -- by the decider, which
+turns the other way round, backs off along its own track or stops, and as the loop's last line
+before any command goes out. Seed 21's fall (a turn toward the freest heading on a hole's edge
+after a detour's bypass) is reconstructed from that run's pose and memory."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from robot.decision import Command, DecisionParams, Inputs, Mode, StopGoDecider
+from robot.hazard_memory import HazardMemory, Sighting
+from robot.motion_guard import GuardParams, MotionGuard
+from robot.sweep import SweepMemory
+
+G = GuardParams()
+
+
+def _lay(mem: HazardMemory, pose, region, now: float = 0.0) -> None:
+    """Remember missing ground over ``region`` = (fwd0, fwd1, left0, left1), metres from the
+    odometry point of ``pose`` along and left of its heading (cells of the memory's size)."""
+    c = mem.params.cell_m
+    f, l = np.meshgrid(np.arange(region[0] + c / 2, region[1], c / 2),
+                       np.arange(region[2] + c / 2, region[3], c / 2), indexing="ij")
+    pts = np.stack([f.ravel() - mem.params.camera_ahead_m, -l.ravel()], axis=1)
+    mem.observe(pose, now, Sighting((0.0, math.inf), None, points=pts))
+
+
+def _in_region(pose, region, x, y, th, contacts=G.contacts) -> bool:
+    """Whether a ground contact of the robot at (x, y, th) lies in ``region`` of ``pose``."""
+    c, s = math.cos(th), math.sin(th)
+    c0, s0 = math.cos(pose[2]), math.sin(pose[2])
+    for u, v in contacts:
+        px, py = x + c * u - s * v - pose[0], y + s * u + c * v - pose[1]
+        fwd, left = c0 * px + s0 * py, -s0 * px + c0 * py
+        if region[0] <= fwd <= region[1] and region[2] <= left <= region[3]:
+            return True
+    return False
+
+
+def _driven_in(track: SweepMemory, pose, length: float = 1.0) -> None:
+    """The body drove in straight along ``pose``'s heading over ``length`` to ``pose``."""
+    x, y, th = pose
+    for s in np.arange(length, -1e-9, -0.02):
+        track.add(x - s * math.cos(th), y - s * math.sin(th), th, None)
+
+
+# -- the guard alone ---------------------------------------------------------------------------
+def test_a_turn_sweeping_a_contact_or_the_body_into_missing_ground_is_refused_and_a_clear_one_not():
+    mem, track = HazardMemory(), SweepMemory()
+    pose = (1.0, 2.0, 0.7)
+    _driven_in(track, pose)
+    guard = MotionGuard(mem, track)
+    guard.update(pose)
+    assert guard.turn_refused(pose, 1.2) is None and guard.turn_refused(pose, -1.2) is None
+    # missing ground to the front left, 0.1 m off the present contacts' circle
+    _lay(mem, pose, (0.03, 0.5, 0.08, 0.5))
+    why = guard.turn_refused(pose, 1.2)
+    assert why is not None and "wheel or caster" in why
+    # the same hole 0.27 m to the left: no contact reaches it, the body's corner would
+    mem.reset()
+    _lay(mem, pose, (-0.3, 0.3, 0.27, 0.6))
+    assert guard.turn_refused(pose, 0.8) == "the body would sweep over missing ground"
+    # ... and so would it turning right (the rear left corner swings toward the left)
+    assert guard.turn_refused(pose, -0.8) is not None
+    # 0.4 m off to the left: every turn is clear
+    mem.reset()
+    _lay(mem, pose, (-0.3, 0.3, 0.4, 0.8))
+    assert guard.turn_refused(pose, 3.0) is None and guard.turn_refused(pose, -3.0) is None
+
+
+def test_the_cells_bound_widens_what_a_turn_must_keep_off():
+    mem, track = HazardMemory(), SweepMemory()
+    pose = (0.0, 0.0, 0.0)
+    _driven_in(track, pose)
+    guard = MotionGuard(mem, track)
+    _lay(mem, pose, (-0.3, 0.3, 0.36, 0.6))
+    assert guard.turn_refused(pose, 1.0) is None
+    # driven 8 m and turned 2 rad since (odometry error: the cells' bound grows)
+    mem.path_m += 8.0
+    mem.turned_rad += 2.0
+    assert guard.turn_refused(pose, 1.0) is not None
+
+
+def test_reverse_is_allowed_only_back_along_the_track_and_clear_of_missing_ground():
+    mem, track = HazardMemory(), SweepMemory()
+    pose = (0.5, -0.2, -1.0)
+    guard = MotionGuard(mem, track)
+    guard.update(pose)
+    assert guard.back_refused(pose, 0.06) == "no known track behind"
+    _driven_in(track, pose, 0.5)
+    assert guard.back_refused(pose, 0.06) is None
+    assert guard.back_refused(pose, 0.6) == "off the track it drove"
+    other = (pose[0], pose[1], pose[2] + 0.5)   # turned since: behind is not the track
+    assert guard.back_refused(other, 0.06) == "off the track it drove"
+    # missing ground just behind the track (a drop it drove along the edge of)
+    _lay(mem, pose, (-0.3, -0.1, 0.08, 0.3))
+    assert guard.back_refused(pose, 0.06) is not None
+
+
+def test_the_last_line_stops_a_refused_turn_or_reverse_and_passes_everything_else():
+    mem, track = HazardMemory(), SweepMemory()
+    pose = (0.0, 0.0, 0.0)
+    _driven_in(track, pose)
+    guard = MotionGuard(mem, track)
+    guard.update(pose)
+    _lay(mem, pose, (0.03, 0.5, 0.08, 0.5))
+    turn_left, turn_right = Command("drive", 0.0, 0.6), Command("drive", 0.0, -0.6)
+    assert guard.check(turn_left).kind == "stop"
+    assert "motion guard" in guard.check(turn_left).reason
+    assert guard.check(turn_right).kind == "stop"   # its caster is within the margin now
+    for cmd in (Command("go"), Command("stop"), Command("none"), Command("drive", 0.15, 0.0),
+                Command("drive", 0.0, 0.0)):
+        assert guard.check(cmd) == cmd
+    assert guard.check(Command("drive", -0.08, 0.0)).kind == "drive"
+    assert guard.check(Command("drive", -0.08, 0.3)).kind == "stop"   # reverse while turning
+    # a GO: the base's pattern follower turns on the spot toward its leg's end first
+    assert guard.check(Command("go"), leg=((-1.0, 0.0), (3.0, 0.1))).kind == "go"
+    go = guard.check(Command("go"), leg=((-1.0, 0.0), (0.0, 3.0)))
+    assert go.kind == "stop" and "GO refused" in go.reason
+    guard.update(None)   # no odometry: no turn, no reverse
+    assert guard.check(Command("drive", 0.0, 0.6)).kind == "stop"
+    assert guard.check(Command("drive", -0.08, 0.0)).kind == "stop"
+    # nothing remembered: a turn goes out as it is
+    mem.reset()
+    guard.update(pose)
+    assert guard.check(turn_left) == turn_left
+
+
+# -- the decider with the guard: a turn in place next to a hole, kinematic -----------------------
+def _turn_beside(region, target: float, guard_on: bool, seconds: float = 12.0):
+    """A decider that drove 1 m along +x to (0, 0) and is sent into a detour turn by
+    ``target`` (rad) with missing ground over ``region``; a unicycle follows its commands at
+    10 Hz. Returns ``(poses, reasons, guard)``."""
+    mem = HazardMemory()
+    dec = StopGoDecider(DecisionParams())
+    guard = MotionGuard(mem, dec.sweep)
+    if guard_on:
+        dec.motion_guard = guard
+    x, y, th = 0.0, 0.0, 0.0
+    for i, s in enumerate(np.arange(1.0, -1e-9, -0.02)):
+        dec.sweep.add(-s, 0.0, 0.0, 2.0)
+    _lay(mem, (0.0, 0.0, 0.0), region)
+    poses, reasons = [(x, y, th)], []
+    t = 0.0
+    dec.mode, dec._last_t = Mode.TURNING, 0.0
+    dec.turn_started, dec.turn_from, dec.turned, dec.turn_target = 0.0, 0.0, 0.0, target
+    dec.path_heading, dec.detour_origin = 0.0, (0.0, 0.0)
+    while t < seconds:
+        t += 0.1
+        guard.update((x, y, th))
+        inp = Inputs(now=t, healthy=True, traversable=False, best_heading_rad=target,
+                     obstacle_m=math.inf, odometry_xy=(x, y), odometry_heading=th)
+        cmd = guard.check(dec.step(inp)) if guard_on else dec.step(inp)
+        reasons.append(cmd.reason)
+        v, w = (cmd.v_mps, cmd.w_radps) if cmd.kind == "drive" else (0.0, 0.0)
+        for _ in range(5):
+            x += v * math.cos(th) * 0.02
+            y += v * math.sin(th) * 0.02
+            th = math.remainder(th + w * 0.02, 2 * math.pi)
+            poses.append((x, y, th))
+    return poses, reasons, guard
+
+
+REGION = (0.03, 0.5, 0.08, 0.5)   # missing ground to the front left of (0, 0)
+
+
+@pytest.mark.parametrize("guard_on", [False, True])
+def test_a_detour_turn_toward_missing_ground_backs_off_its_track_then_turns_clear_of_it(guard_on):
+    poses, reasons, guard = _turn_beside(REGION, 1.2, guard_on)
+    entered = [p for p in poses if _in_region((0.0, 0.0, 0.0), REGION, *p)]
+    if not guard_on:
+        # the decider alone (main): the turn swings the front caster into it
+        assert entered, "without the guard the turn should sweep the hole (the test's premise)"
+        return
+    assert not entered, entered[:3]
+    assert any("backing off along the track" in r for r in reasons)
+    back = min(p[0] for p in poses)
+    assert -0.5 - 1e-6 <= back <= -0.15, back          # it backed off, along its track, bounded
+    assert max(abs(p[1]) for p in poses if p[0] < -0.01 and abs(p[2]) < 1e-6) < 1e-6
+    assert max(p[2] for p in poses) > 1.0   # then the turn it wanted, clear of the hole
+
+
+def test_boxed_in_on_every_side_the_decider_stops_instead_of_turning():
+    # Missing ground in front-left and behind: no turn clear, and the track is cut.
+    poses, reasons, guard = _turn_beside((-1.2, 0.5, -0.5, 0.5), 1.2, True, seconds=4.0)
+    assert all(abs(p[2]) < 1e-9 and abs(p[0]) < 1e-9 for p in poses)
+    assert any("no turn clear, no track back" in r for r in reasons), reasons[:5]
+
+
+# -- the loop over a pty: the simulated base, real perception and the shipped model -------------
+def test_the_loop_never_lets_the_base_turn_a_wheel_into_remembered_missing_ground(approach, classifier):
+    # The base runs the pattern a while (the track behind it), missing ground is remembered to
+    # its front left and the decider is set on a detour turn toward it (as seed 21's was, on a
+    # hole's edge). The base's own pose, each step: no wheel or caster ever inside the hole;
+    # the loop backs off along the track and then makes the turn it wanted, clear of it.
+    # Without the guard (main) the base turns at once and its front caster sweeps into it.
+    import time
+
+    from test_robot_failsafe import _searching_loop, _step_until
+
+    def base_pose():
+        with base.lock:
+            return base.core.drivetrain.pose()
+
+    with _searching_loop(approach, classifier) as (loop, link, base, camera):
+        x0 = base_pose()[0]
+        assert _step_until(loop, lambda: base_pose()[0] - x0 > 0.5, 30.0)
+        link.stop()   # standing, as the detour's bypass was when its turn began
+        time.sleep(0.3)
+        pose, t = base_pose(), loop.clock()
+        _lay(loop.pipeline.memory, pose, REGION, t)
+        dec = loop.decider
+        dec.mode, dec.turn_started, dec.turn_from, dec.turned = Mode.TURNING, t, pose[2], 0.0
+        dec.turn_target, dec.path_heading, dec.detour_origin = 1.2, pose[2], pose[:2]
+        seen, end = [], time.monotonic() + 40.0
+        while time.monotonic() < end and dec.mode is Mode.TURNING:
+            loop.step()
+            seen.append((base_pose(), loop.records[-1].reason))
+        entered = [p for p, _ in seen if _in_region(pose, REGION, *p)]
+        assert not entered, entered[:3]
+        assert any("backing off along the track" in r for _, r in seen)
+        turned = max(math.remainder(p[2] - pose[2], 2 * math.pi) for p, _ in seen)
+        assert turned > 1.0, (turned, [r for _, r in seen][-5:])
