@@ -12,7 +12,7 @@ a wheel went in). :class:`MotionGuard` judges such motion on what is known of th
   missing ground (laid on the odometry as the memory would, the ambiguous kind too). A turn is
   refused when a ground contact (the wheels on the axle, the ball casters fore and aft:
   :mod:`robot.sim.body`), at any step of the turn from where it stands now, comes within
-  ``contact_margin_m`` of that, or the body's outline sweeps within ``body_margin_m`` of it;
+  ``contact_margin_m`` of that (optionally also the body's outline within ``body_margin_m``);
 - **reverse**: allowed only back along the track the body itself drove (its recent footprints,
   :class:`robot.sweep.SweepMemory`: ground that held it), straight, and never bringing a contact
   onto a remembered cell's reach (the contacts retrace ground they stood on, so no margin
@@ -35,6 +35,7 @@ turn.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,8 +55,11 @@ class GuardParams:
     #: a contact this near missing ground (beyond a cell's bound) is refused: the wheel is a
     #: 0.07 m sphere, it rolls in once its contact passes the edge
     contact_margin_m: float = 0.05
-    #: the body's outline (SweepMemory's) may not sweep nearer than this to missing ground
-    body_margin_m: float = 0.0
+    #: the body's outline (SweepMemory's) may not sweep nearer than this to missing ground;
+    #: None: not judged (the default, as the planned detour has it: a corner may overhang a
+    #: hole, a wheel or caster may not; judged, it refused the GO at a planned detour's
+    #: rejoin, whose turn to the leg keeps 0.26 m off the hole's far edge)
+    body_margin_m: float | None = None
     #: what a decider's turn must clear by beyond the margins to begin (its cells' bound
     #: grows 0.05 x the turn x their distance as it turns)
     start_slack_m: float = 0.03
@@ -75,6 +79,13 @@ class GuardParams:
     #: the base's pattern follower turns on the spot above this heading error (firmware
     #: base.c TURN_IN_PLACE, simbase.TURN_IN_PLACE_RAD): a GO is then a turn in place
     go_turn_rad: float = 0.15
+    #: remembered missing ground this near the odometry point (m): a turn's contacts must stay
+    #: on ground known to hold (a contact's own track, or floor a frame saw), since missing
+    #: ground seen ahead may reach back through the blind zone under the robot (seed 21: seen
+    #: from 0.41 m, the hole reached under its centre)
+    near_hazard_m: float = 0.7
+    corridor_half_m: float = 0.25
+    camera_ahead_m: float = 0.2
     #: the current frame's missing ground with no far side in view is taken this deep (m)
     frame_depth_m: float = 0.6
 
@@ -101,6 +112,8 @@ class MotionGuard:
         self._frame_reach = 0.0
         self._back_from: tuple[float, float] | None = None
         self._steps, self._turn_step = 0, -2   # update() calls; the last that turned
+        #: floor the frames saw: (camera point x, y, heading, from, to) on odometry
+        self.floor: deque[tuple[float, float, float, float, float]] = deque(maxlen=400)
         #: every refusal: (pose, what was asked, why)
         self.refusals: list[tuple[tuple[float, float, float] | None, str, str]] = []
 
@@ -114,6 +127,11 @@ class MotionGuard:
         self._frame = np.zeros((0, 2))
         if pose is None or out is None or self.memory is None:
             return
+        clear = getattr(getattr(out, "sighting", None), "clear", None)
+        if clear is not None:
+            a = self.p.camera_ahead_m
+            self.floor.append((pose[0] + a * math.cos(pose[2]), pose[1] + a * math.sin(pose[2]),
+                               pose[2], float(clear[0]), float(clear[1])))
         near = float(getattr(out, "negative_clear_m", math.nan))
         if not math.isfinite(near):
             return
@@ -149,6 +167,34 @@ class MotionGuard:
     def _near(self, pts: np.ndarray, xy: np.ndarray, reach: np.ndarray, margin: float) -> bool:
         return self._gap(pts, xy, reach) < margin
 
+    def _known(self, pts: np.ndarray, xy: np.ndarray, reach: np.ndarray) -> np.ndarray:
+        """Which of ``pts`` lie on ground known to hold: within ``track_tol_m`` of where a
+        contact of the body has stood (its footprints), or in floor a frame saw, short of any
+        missing ground remembered now in its corridor (``xy``, ``reach``: a frame that called
+        floor what is now remembered missing was wrong from there on)."""
+        p = self.p
+        ok = np.zeros(len(pts), bool)
+        poses = np.asarray(self.track.poses, np.float64) if self.track is not None else \
+            np.zeros((0, 3))
+        if len(poses):
+            past = np.vstack([self._contacts(float(q[0]), float(q[1]), np.array([q[2]]))
+                              for q in poses[-200:]])
+            d = np.hypot(pts[:, None, 0] - past[None, :, 0], pts[:, None, 1] - past[None, :, 1])
+            ok |= (d <= p.track_tol_m).any(axis=1)
+        if self.floor:
+            v = np.asarray(self.floor, np.float64)
+            c, s = np.cos(v[:, 2]), np.sin(v[:, 2])
+            hx, hy = xy[:, None, 0] - v[None, :, 0], xy[:, None, 1] - v[None, :, 1]
+            f, lat = c * hx + s * hy, -s * hx + c * hy
+            band = (np.abs(lat) <= p.corridor_half_m + reach[:, None]) & \
+                (f + reach[:, None] >= v[None, :, 3])
+            hi = np.minimum(v[:, 4], np.where(band, f - reach[:, None], np.inf).min(axis=0))
+            px, py = pts[:, None, 0] - v[None, :, 0], pts[:, None, 1] - v[None, :, 1]
+            f, lat = c * px + s * py, -s * px + c * py
+            ok |= ((f >= v[None, :, 3]) & (f <= hi[None, :])
+                   & (np.abs(lat) <= p.corridor_half_m)).any(axis=1)
+        return ok
+
     def _contacts(self, x: float, y: float, th: np.ndarray) -> np.ndarray:
         c = np.asarray(self.p.contacts, np.float64)
         cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
@@ -167,13 +213,18 @@ class MotionGuard:
         x, y, th = pose
         sign = 1.0 if delta >= 0 else -1.0
         delta = sign * max(abs(delta), p.min_turn_rad)
-        xy, reach = self._hazards(pose, 0.3)
+        xy, reach = self._hazards(pose, max(0.35, p.near_hazard_m))
         if not len(xy):
             return None
         n = max(1, int(math.ceil(abs(delta) / p.step_rad)))
         ths = th + np.linspace(0.0, delta, n + 1)
         if self._near(self._contacts(x, y, ths), xy, reach, p.contact_margin_m + slack):
             return "a wheel or caster would sweep missing ground"
+        near = np.hypot(xy[:, 0] - x, xy[:, 1] - y) <= p.near_hazard_m + reach
+        if near.any() and not self._known(self._contacts(x, y, ths), xy, reach).all():
+            return "a wheel or caster would sweep ground not known to hold, beside missing ground"
+        if p.body_margin_m is None:
+            return None
         body = SweepMemory().sweep_points(x, y, th, delta) if self.track is None else \
             self.track.sweep_points(x, y, th, delta)
         if self._near(body, xy, reach, p.body_margin_m + slack):

@@ -48,24 +48,41 @@ def _driven_in(track: SweepMemory, pose, length: float = 1.0) -> None:
         track.add(x - s * math.cos(th), y - s * math.sin(th), th, None)
 
 
+def _saw_floor(guard: MotionGuard, pose, length: float = 2.0) -> None:
+    """The frames of that drive saw floor in their corridor from 0.51 to 1.5 m ahead of the
+    camera (their missing ground, laid later, cuts each stretch short)."""
+    x, y, th = pose
+    for s in np.arange(length, -1e-9, -0.02):
+        cx, cy = x + (0.2 - s) * math.cos(th), y + (0.2 - s) * math.sin(th)
+        guard.floor.append((cx, cy, th, 0.51, 1.5))
+
+
 # -- the guard alone ---------------------------------------------------------------------------
 def test_a_turn_sweeping_a_contact_or_the_body_into_missing_ground_is_refused_and_a_clear_one_not():
     mem, track = HazardMemory(), SweepMemory()
     pose = (1.0, 2.0, 0.7)
     _driven_in(track, pose)
     guard = MotionGuard(mem, track)
+    _saw_floor(guard, pose)
     guard.update(pose)
     assert guard.turn_refused(pose, 1.2) is None and guard.turn_refused(pose, -1.2) is None
     # missing ground to the front left, 0.1 m off the present contacts' circle
     _lay(mem, pose, (0.03, 0.5, 0.08, 0.5))
     why = guard.turn_refused(pose, 1.2)
     assert why is not None and "wheel or caster" in why
-    # the same hole 0.27 m to the left: no contact reaches it, the body's corner would
+    # the same hole 0.27 m to the left: no contact reaches it, but the frames' floor stopped
+    # short of it in their corridor, so the ground the contacts would sweep is not known
     mem.reset()
     _lay(mem, pose, (-0.3, 0.3, 0.27, 0.6))
-    assert guard.turn_refused(pose, 0.8) == "the body would sweep over missing ground"
+    assert guard.turn_refused(pose, 0.8) == \
+        "a wheel or caster would sweep ground not known to hold, beside missing ground"
+    # the body's corner would sweep it (judged only when asked: by default a corner may
+    # overhang a hole, as in the planned detour)
+    body = MotionGuard(mem, track, GuardParams(body_margin_m=0.0, near_hazard_m=0.0))
+    _saw_floor(body, pose)
+    assert body.turn_refused(pose, 0.8) == "the body would sweep over missing ground"
     # ... and so would it turning right (the rear left corner swings toward the left)
-    assert guard.turn_refused(pose, -0.8) is not None
+    assert body.turn_refused(pose, -0.8) is not None
     # 0.4 m off to the left: every turn is clear
     mem.reset()
     _lay(mem, pose, (-0.3, 0.3, 0.4, 0.8))
@@ -76,13 +93,12 @@ def test_the_cells_bound_widens_what_a_turn_must_keep_off():
     mem, track = HazardMemory(), SweepMemory()
     pose = (0.0, 0.0, 0.0)
     _driven_in(track, pose)
-    guard = MotionGuard(mem, track)
-    _lay(mem, pose, (-0.3, 0.3, 0.36, 0.6))
-    assert guard.turn_refused(pose, 1.0) is None
-    # driven 8 m and turned 2 rad since (odometry error: the cells' bound grows)
+    guard = MotionGuard(mem, track, GuardParams(near_hazard_m=0.0))   # the margins alone
+    _lay(mem, pose, (-0.3, 0.3, 0.27, 0.6))
+    assert guard.turn_refused(pose, 3.0) is None
+    # driven 8 m since (odometry error: the cells' bound grows by 8 cm)
     mem.path_m += 8.0
-    mem.turned_rad += 2.0
-    assert guard.turn_refused(pose, 1.0) is not None
+    assert guard.turn_refused(pose, 3.0) is not None
 
 
 def test_reverse_is_allowed_only_back_along_the_track_and_clear_of_missing_ground():
@@ -138,6 +154,7 @@ def _turn_beside(region, target: float, guard_on: bool, seconds: float = 12.0):
     mem = HazardMemory()
     dec = StopGoDecider(DecisionParams())
     guard = MotionGuard(mem, dec.sweep)
+    _saw_floor(guard, (0.0, 0.0, 0.0))
     if guard_on:
         dec.motion_guard = guard
     x, y, th = 0.0, 0.0, 0.0
@@ -200,15 +217,24 @@ def test_the_loop_never_lets_the_base_turn_a_wheel_into_remembered_missing_groun
     # Without the guard (main) the base turns at once and its front caster sweeps into it.
     import time
 
-    from test_robot_failsafe import _searching_loop, _step_until
+    from firmware_link import open_link
+    from firmware_link.protocol import State
+    from robot.config import RobotConfig
+    from robot.mission import pattern_from_config
+    from test_robot_failsafe import ClearView, _loop, _step_until
 
     def base_pose():
         with base.lock:
             return base.core.drivetrain.pose()
 
-    with _searching_loop(approach, classifier) as (loop, link, base, camera):
-        x0 = base_pose()[0]
-        assert _step_until(loop, lambda: base_pose()[0] - x0 > 0.5, 30.0)
+    link = open_link("pty://")
+    base, camera = link.sim_base, ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier)
+        loop.start(pattern_from_config(RobotConfig(spacing=3.0, legs=2, speed=0.3)))
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+        # 1.6 m of the first leg: its frames saw the floor round where it will stand
+        assert _step_until(loop, lambda: base_pose()[0] > 1.6, 40.0)
         link.stop()   # standing, as the detour's bypass was when its turn began
         time.sleep(0.3)
         pose, t = base_pose(), loop.clock()
@@ -225,3 +251,6 @@ def test_the_loop_never_lets_the_base_turn_a_wheel_into_remembered_missing_groun
         assert any("backing off along the track" in r for _, r in seen)
         turned = max(math.remainder(p[2] - pose[2], 2 * math.pi) for p, _ in seen)
         assert turned > 1.0, (turned, [r for _, r in seen][-5:])
+    finally:
+        link.close()
+        camera.close()
