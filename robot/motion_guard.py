@@ -244,9 +244,20 @@ class MotionGuard:
             np.zeros((0, 3))
         if not len(poses):
             return "no known track behind"
-        d = np.hypot(cx[:, None] - poses[None, :, 0], cy[:, None] - poses[None, :, 1])
-        on = (d <= p.track_tol_m) & (np.abs(_wrap(th - poses[None, :, 2])) <= p.track_tol_rad)
-        if not on[1:].any(axis=1).all():
+        # on the track: near a footprint, or on the straight between two (frames come 2-10 cm
+        # apart at 0.3 m/s on a loaded host), heading within ``track_tol_rad``
+        a, b = (poses[:-1], poses[1:]) if len(poses) > 1 else (poses, poses)
+        seg = np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
+        straight = (seg <= 0.3) & (np.abs(_wrap(b[:, 2] - a[:, 2])) <= p.track_tol_rad)
+        ux, uy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+        t = np.clip(((cx[:, None] - a[None, :, 0]) * ux + (cy[:, None] - a[None, :, 1]) * uy)
+                    / np.maximum(seg ** 2, 1e-12), 0.0, 1.0)
+        t = np.where(straight[None, :], t, 0.0)
+        d = np.hypot(cx[:, None] - a[None, :, 0] - t * ux, cy[:, None] - a[None, :, 1] - t * uy)
+        on = (d <= p.track_tol_m) & (np.abs(_wrap(th - a[None, :, 2])) <= p.track_tol_rad)
+        end = np.hypot(cx - poses[-1, 0], cy - poses[-1, 1]) <= p.track_tol_m
+        on = on.any(axis=1) | (end & (abs(_wrap(th - poses[-1, 2])) <= p.track_tol_rad))
+        if not on[1:].all():
             return "off the track it drove"
         xy, reach = self._hazards(pose, dist + 0.3)
         if not len(xy):

@@ -7,6 +7,7 @@ after a detour's bypass) is reconstructed from that run's pose and memory."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -248,9 +249,150 @@ def test_the_loop_never_lets_the_base_turn_a_wheel_into_remembered_missing_groun
             seen.append((base_pose(), loop.records[-1].reason))
         entered = [p for p, _ in seen if _in_region(pose, REGION, *p)]
         assert not entered, entered[:3]
-        assert any("backing off along the track" in r for _, r in seen)
+        assert any("backing off along the track" in r for _, r in seen), [r for _, r in seen]
         turned = max(math.remainder(p[2] - pose[2], 2 * math.pi) for p, _ in seen)
-        assert turned > 1.0, (turned, [r for _, r in seen][-5:])
+        assert turned > 1.0, (turned, pose, loop.motion_guard.refusals[:3], seen[-3:])
     finally:
         link.close()
         camera.close()
+
+
+# -- seed 21 at 250.4 s, from a replay of that run on main (the terrain world, lock-step) --------
+# The odometry the loop had and the memory's cells at 249.9 s (standing still since 247.5 s,
+# nothing new remembered until the turn began at 250.4 s), the decider's track (its footprints
+# from 240 s: standing, the detour's turn, the bypass), the floor the frames from 240 s saw
+# (odometry pose, Sighting.clear), and the true pose then (robot/sim). The hole:
+# world_scene_for("terrain", 21, pattern) -> HoleSpec(x0=-1.4572, x1=-0.9428, y0=0.0,
+# y1=0.4846); the true centre already stood 4 cm inside its edge (the bypass drove it there
+# blind: the hole was seen from 0.41 m only), so a margin round the cells alone lets the turn go.
+S21_ODOM = (-1.31, 0.183, 0.745)
+S21_TRUE = (-1.3022, 0.0384, 0.8042)
+S21_HOLE = (-1.4572, -0.9428, 0.0, 0.4846)
+S21_CELLS = [(-21, 11), (-20, 11), (-22, 10), (-21, 10), (-20, 10), (-19, 10), (-21, 9), (-20, 9),
+             (-19, 9), (-20, 8), (-22, 11)]
+S21_SEEN = (155.7, 14.8595, 37.9836)          # the cells' stamp: moving s, path m, turned rad
+S21_MEMORY = (155.7, 14.8615, 37.98856)        # the memory's clocks at 249.9 s
+S21_TRACK = [
+    (-1.694, -0.151, 1.502), (-1.694, -0.152, 1.425), (-1.694, -0.152, 1.365), (-1.694, -0.152, 1.305),
+    (-1.694, -0.153, 1.245), (-1.694, -0.153, 1.185), (-1.694, -0.153, 1.125), (-1.694, -0.153, 1.065),
+    (-1.694, -0.153, 1.005), (-1.694, -0.153, 0.944), (-1.694, -0.153, 0.884), (-1.695, -0.153, 0.824),
+    (-1.695, -0.153, 0.764), (-1.67, -0.131, 0.72), (-1.647, -0.112, 0.72), (-1.625, -0.092, 0.72),
+    (-1.603, -0.073, 0.719), (-1.58, -0.053, 0.719), (-1.558, -0.034, 0.719), (-1.536, -0.014, 0.719),
+    (-1.513, 0.005, 0.719), (-1.491, 0.025, 0.718), (-1.469, 0.045, 0.718), (-1.446, 0.064, 0.718),
+    (-1.424, 0.084, 0.717), (-1.401, 0.104, 0.717), (-1.378, 0.123, 0.717), (-1.356, 0.143, 0.717),
+    (-1.333, 0.163, 0.716), (-1.315, 0.179, 0.716)]
+S21_FLOOR = [
+    ((-1.695, -0.153, 0.764), (0.922, 1.085)), ((-1.691, -0.15, 0.725), (0.915, 1.191)),
+    ((-1.681, -0.141, 0.72), (0.906, 1.149)), ((-1.67, -0.131, 0.72), (0.899, 1.142)),
+    ((-1.659, -0.122, 0.72), (0.899, 1.105)), ((-1.647, -0.112, 0.72), (0.894, 1.096)),
+    ((-1.636, -0.102, 0.72), (0.891, 1.05)), ((-1.625, -0.092, 0.72), (0.885, 1.033)),
+    ((-1.614, -0.083, 0.72), (0.876, 1.012)), ((-1.603, -0.073, 0.719), (0.878, 0.976)),
+    ((-1.592, -0.063, 0.719), (0.872, 0.959)), ((-1.58, -0.053, 0.719), (0.861, 0.92)),
+    ((-1.569, -0.043, 0.719), (0.856, 0.875)), ((-1.525, -0.004, 0.719), (0.813, 0.871)),
+    ((-1.502, 0.015, 0.718), (0.792, 0.798)), ((-1.491, 0.025, 0.718), (0.78, 0.782)),
+    ((-1.435, 0.074, 0.717), (0.706, 0.745)), ((-1.412, 0.094, 0.717), (0.684, 0.705)),
+    ((-1.401, 0.104, 0.717), (0.668, 0.682)), ((-1.39, 0.113, 0.717), (0.66, 0.671)),
+    ((-1.378, 0.123, 0.717), (0.65, 0.666)), ((-1.367, 0.133, 0.717), (0.639, 0.651)),
+    ((-1.356, 0.143, 0.717), (0.626, 0.673))]
+
+
+def _seed21_guard(track: SweepMemory | None = None) -> MotionGuard:
+    from robot.hazard_memory import MemoryParams
+
+    from robot.pipeline import VetoParams
+
+    mem = HazardMemory(MemoryParams(corridor_half_width_m=VetoParams().corridor_half_width_m,
+                                    reach_m=VetoParams().stop_distance_m))
+    mem.advance(S21_ODOM, 249.9)
+    mem.moving_s, mem.path_m, mem.turned_rad = S21_MEMORY
+    for k in S21_CELLS:
+        mem._cells[k] = (*S21_SEEN, 0.0)
+    track = track if track is not None else SweepMemory()
+    for x, y, th in S21_TRACK:
+        track.add(x, y, th, None)
+    guard = MotionGuard(mem, track)
+    for (x, y, th), clear in S21_FLOOR:
+        guard.update((x, y, th), SimpleNamespace(negative_clear_m=math.inf,
+                                                 sighting=Sighting(None, clear)))
+    guard.update(S21_ODOM)
+    return guard
+
+
+def _wheel_in(hole, x, y, th, depth: float = 0.07) -> bool:
+    """A wheel's contact more than ``depth`` inside the hole's footprint (the 0.07 m wheel has
+    nothing left under it; the sim's fall is a wheel 5 cm down). The front caster rides 4 mm
+    off the ground (robot/sim/body.py): at 250.4 s it already hung over the hole."""
+    c, s = math.cos(th), math.sin(th)
+    for u, v in G.contacts[:2]:
+        px, py = x + c * u - s * v, y + s * u + c * v
+        if min(px - hole[0], hole[1] - px, py - hole[2], hole[3] - py) > depth:
+            return True
+    return False
+
+
+def _to_true(p):
+    """Odometry -> true pose by the rigid offset the replay had at 249.9 s."""
+    d = S21_TRUE[2] - S21_ODOM[2]
+    dx, dy = p[0] - S21_ODOM[0], p[1] - S21_ODOM[1]
+    return (S21_TRUE[0] + math.cos(d) * dx - math.sin(d) * dy,
+            S21_TRUE[1] + math.sin(d) * dx + math.cos(d) * dy, p[2] + d)
+
+
+def test_seed_21_the_turn_toward_the_freest_heading_on_the_holes_edge_is_refused():
+    from robot.hazard_memory import MemoryParams
+
+    guard = _seed21_guard()
+    assert len(guard.memory) == len(S21_CELLS)
+    # the decider's turn at 250.4 s: toward the freest heading (-0.77 rad), at least 0.8 rad
+    assert guard.turn_refused(S21_ODOM, -0.8) is not None
+    assert guard.turn_refused(S21_ODOM, -0.8 + 2 * math.pi) is not None   # the long way round
+    # nearest cell 0.41 m ahead: the margin alone would have let it go (what happened)
+    margins_only = MotionGuard(guard.memory, guard.track, GuardParams(near_hazard_m=0.0))
+    margins_only.update(S21_ODOM)
+    assert margins_only.turn_refused(S21_ODOM, -0.8) is None
+    # ... and in truth that turn takes the left wheel into the hole (its contact 0.06 m inside
+    # the edge, on the rim, before the turn)
+    assert not _wheel_in(S21_HOLE, *S21_TRUE)
+    assert _wheel_in(S21_HOLE, *S21_TRUE[:2], S21_TRUE[2] - 0.8)
+    # what the decider gets instead: back off along the bypass it drove in on
+    cmd = guard.for_turn(Command("drive", 0.0, -0.6, reason="turn toward freest heading"), -0.8)
+    assert cmd.kind == "drive" and cmd.v_mps < 0 and cmd.w_radps == 0.0, cmd
+    assert guard.check(cmd).kind == "drive"
+    assert guard.check(Command("drive", 0.0, -0.6)).kind == "stop"
+    assert MemoryParams().reach_m == 0.5   # (the memory's own forward rule is not what refuses)
+
+
+@pytest.mark.parametrize("guard_on", [False, True])
+def test_seed_21_the_decider_with_the_guard_backs_out_and_never_puts_a_wheel_in_the_hole(guard_on):
+    # From the 250.4 s state: the decider's detour turn toward the freest heading (-0.8 rad),
+    # a unicycle on the odometry, each pose mapped onto the world by the replay's offset.
+    dec = StopGoDecider(DecisionParams())
+    guard = _seed21_guard(dec.sweep)
+    if guard_on:
+        dec.motion_guard = guard
+    x, y, th = S21_ODOM
+    dec.mode, dec._last_t = Mode.TURNING, 250.4
+    dec.turn_started, dec.turn_from, dec.turned, dec.turn_target = 250.4, th, 0.0, -0.8
+    dec.path_heading, dec.detour_origin = 1.5, (-1.694, -0.151)
+    poses, reasons, t = [(x, y, th)], [], 250.4
+    while t < 262.0:
+        t += 0.1
+        guard.update((x, y, th))
+        inp = Inputs(now=t, healthy=True, traversable=False, best_heading_rad=-0.77,
+                     obstacle_m=0.3, odometry_xy=(x, y), odometry_heading=th)
+        cmd = guard.check(dec.step(inp)) if guard_on else dec.step(inp)
+        reasons.append(cmd.reason)
+        v, w = (cmd.v_mps, cmd.w_radps) if cmd.kind == "drive" else (0.0, 0.0)
+        for _ in range(5):
+            x += v * math.cos(th) * 0.02
+            y += v * math.sin(th) * 0.02
+            th = math.remainder(th + w * 0.02, 2 * math.pi)
+            poses.append((x, y, th))
+    fell = [p for p in poses if _wheel_in(S21_HOLE, *_to_true(p))]
+    if not guard_on:
+        assert fell, "the decider alone (main) should turn a wheel into the hole (the premise)"
+        return
+    assert not fell, fell[:3]
+    assert any("backing off along the track" in r for r in reasons)
+    back = math.hypot(poses[-1][0] - S21_ODOM[0], poses[-1][1] - S21_ODOM[1])
+    assert 0.05 < back <= GuardParams().max_back_m + 0.01, back
