@@ -79,11 +79,12 @@ class GuardParams:
     #: the base's pattern follower turns on the spot above this heading error (firmware
     #: base.c TURN_IN_PLACE, simbase.TURN_IN_PLACE_RAD): a GO is then a turn in place
     go_turn_rad: float = 0.15
-    #: remembered missing ground this near the odometry point (m): a turn's contacts must stay
-    #: on ground known to hold (a contact's own track, or floor a frame saw), since missing
-    #: ground seen ahead may reach back through the blind zone under the robot (seed 21: seen
-    #: from 0.41 m, the hole reached under its centre)
-    near_hazard_m: float = 0.7
+    #: remembered missing ground this near the odometry point (m, beyond a cell's reach): a
+    #: turn's contacts may not sweep ground nearer it than the centre is unless that ground is
+    #: known to hold (a contact's own track, or floor a frame saw), since missing ground seen
+    #: ahead may reach back through the blind zone under the robot (seed 21: seen from 0.41 m,
+    #: the hole reached under its centre)
+    near_hazard_m: float = 0.55
     corridor_half_m: float = 0.25
     camera_ahead_m: float = 0.2
     #: the current frame's missing ground with no far side in view is taken this deep (m)
@@ -220,9 +221,16 @@ class MotionGuard:
         ths = th + np.linspace(0.0, delta, n + 1)
         if self._near(self._contacts(x, y, ths), xy, reach, p.contact_margin_m + slack):
             return "a wheel or caster would sweep missing ground"
-        near = np.hypot(xy[:, 0] - x, xy[:, 1] - y) <= p.near_hazard_m + reach
-        if near.any() and not self._known(self._contacts(x, y, ths), xy, reach).all():
-            return "a wheel or caster would sweep ground not known to hold, beside missing ground"
+        centre = np.hypot(xy[:, 0] - x, xy[:, 1] - y) - reach
+        if centre.min() <= p.near_hazard_m:
+            # unknown ground nearer the missing ground than the robot's centre: what the
+            # missing ground seen ahead may reach back through (not the ground behind)
+            pts = self._contacts(x, y, ths)
+            d = np.hypot(pts[:, None, 0] - xy[None, :, 0], pts[:, None, 1] - xy[None, :, 1])
+            toward = (d - reach[None, :]).min(axis=1) < centre.min()
+            if (toward & ~self._known(pts, xy, reach)).any():
+                return ("a wheel or caster would sweep ground not known to hold, toward "
+                        "missing ground")
         if p.body_margin_m is None:
             return None
         body = SweepMemory().sweep_points(x, y, th, delta) if self.track is None else \

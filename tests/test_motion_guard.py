@@ -76,7 +76,7 @@ def test_a_turn_sweeping_a_contact_or_the_body_into_missing_ground_is_refused_an
     mem.reset()
     _lay(mem, pose, (-0.3, 0.3, 0.27, 0.6))
     assert guard.turn_refused(pose, 0.8) == \
-        "a wheel or caster would sweep ground not known to hold, beside missing ground"
+        "a wheel or caster would sweep ground not known to hold, toward missing ground"
     # the body's corner would sweep it (judged only when asked: by default a corner may
     # overhang a hole, as in the planned detour)
     body = MotionGuard(mem, track, GuardParams(body_margin_m=0.0, near_hazard_m=0.0))
