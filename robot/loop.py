@@ -429,6 +429,11 @@ class RobotLoop:
             reason = "no ground line"
         else:
             reason = "obstacle ahead"
+        dec = self.decider
+        if traversable and not reasons and dec.mode is Mode.STOPPED and dec.held_detour is None:
+            # a GO the motion guard would refuse is a blocked way (robot/motion_guard.py)
+            refused = self.motion_guard.go_refused(leg_line(status, self._pattern))
+            traversable, reason = refused is None, refused or reason
         # Decisions on measured data only: no odometry -> not healthy (above), never (0, 0).
         inp = Inputs(
             now=now, healthy=healthy, traversable=traversable,

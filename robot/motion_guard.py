@@ -23,7 +23,10 @@ Two places use it. The decision loop (:mod:`robot.loop`) applies :meth:`MotionGu
 every command before it is sent, over what the command can do before the next one (at least
 ``min_turn_rad`` of turn, ``back_ahead_m`` of reverse; a GO on which the base's pattern follower
 would turn on the spot toward its leg's end, over that whole turn): a refused one becomes STOP
-(a GO refused also puts the decider back to STOPPED). And the
+(a GO refused also puts the decider back to STOPPED; while the view is clear the loop asks
+:meth:`MotionGuard.go_refused` before the decision, and a GO it would refuse is a blocked way
+for the decider, so its blocked timeout leads to a detour turn and its boxed-in clock runs,
+instead of a STOP held for good). And the
 decider asks :meth:`MotionGuard.for_turn` for each turn command with the rest of its turn, so it
 does something sensible instead of being stopped by the last line: the turn as asked if its
 sweep is clear; else the same heading the other way round if that sweep is clear; else back
@@ -284,14 +287,12 @@ class MotionGuard:
         would turn in place toward the end of ``leg`` (``((ax, ay), (bx, by))``: its pattern
         follower turns on the spot while its heading is off by more than ``go_turn_rad``)."""
         kind = getattr(cmd, "kind", None)
-        if kind == "go" and leg is not None and self.pose is not None:
-            x, y, th = self.pose
-            err = math.remainder(math.atan2(leg[1][1] - y, leg[1][0] - x) - th, 2 * math.pi)
-            why = self.turn_refused(self.pose, err) if abs(err) > self.p.go_turn_rad else None
+        if kind == "go":
+            why = self.go_refused(leg)
             if why is None:
                 return cmd
-            self.refusals.append((self.pose, f"GO, a turn of {err:+.2f} rad", why))
-            return type(cmd)("stop", reason=f"motion guard: GO refused, {why}")
+            self.refusals.append((self.pose, "GO", why))
+            return type(cmd)("stop", reason=why)
         if kind != "drive":
             return cmd
         v, w = float(cmd.v_mps), float(cmd.w_radps)
@@ -305,6 +306,21 @@ class MotionGuard:
             return cmd
         self.refusals.append((self.pose, f"drive {v:+.2f} m/s {w:+.2f} rad/s", why))
         return type(cmd)("stop", reason=f"motion guard: {why}")
+
+    def go_refused(self, leg) -> str | None:
+        """Why a GO now would be refused (None: it may go): the base's pattern follower would
+        turn on the spot toward the end of ``leg`` (``((ax, ay), (bx, by))``, None: not known)
+        by more than ``go_turn_rad``, and that turn is refused. The loop asks this before the
+        decision too: a GO it would refuse is a blocked way for the decider (its timeout leads
+        to a detour turn, judged by :meth:`for_turn`; the boxed-in clock runs), not a STOP held
+        for good while the view stays clear."""
+        if leg is None or self.pose is None:
+            return None
+        x, y, th = self.pose
+        err = math.remainder(math.atan2(leg[1][1] - y, leg[1][0] - x) - th, 2 * math.pi)
+        why = self.turn_refused(self.pose, err) if abs(err) > self.p.go_turn_rad else None
+        return None if why is None else \
+            f"motion guard: GO refused (a turn of {err:+.2f} rad), {why}"
 
     def for_turn(self, cmd, remaining: float):
         """What a decider's turn command becomes, ``remaining`` (rad) the rest of its turn:

@@ -396,3 +396,56 @@ def test_seed_21_the_decider_with_the_guard_backs_out_and_never_puts_a_wheel_in_
     assert any("backing off along the track" in r for r in reasons)
     back = math.hypot(poses[-1][0] - S21_ODOM[0], poses[-1][1] - S21_ODOM[1])
     assert 0.05 < back <= GuardParams().max_back_m + 0.01, back
+
+
+def test_a_go_the_guard_refuses_is_a_blocked_way_so_the_loop_detours_instead_of_sitting(
+        approach, classifier):
+    # The base stands off its leg's heading (turned 0.6 rad left) with a clear view: the GO
+    # would make its pattern follower turn right on the spot, and that turn is refused (missing
+    # ground to the right, stood for by a guard refusing every right turn in place). On the
+    # branch before this test the loop held STOP (GO asked, refused, asked again...) for good;
+    # a refused GO is a blocked way: after the decider's blocked timeout it turns to detour
+    # (left, clear), and the record says why it stood.
+    import time
+
+    from firmware_link import open_link
+    from firmware_link.protocol import State
+    from robot.config import RobotConfig
+    from robot.mission import pattern_from_config
+    from test_robot_failsafe import ClearView, _loop, _step_until
+
+    link = open_link("pty://")
+    base, camera = link.sim_base, ClearView(approach)
+    try:
+        loop = _loop(camera, link, classifier, blocked_timeout=1.5)
+        loop.start(pattern_from_config(RobotConfig(spacing=3.0, legs=2, speed=0.3)))
+        assert _step_until(loop, lambda: base.core.state == State.SEARCHING, 10.0)
+        assert _step_until(loop, lambda: loop.records[-1].odom is not None
+                           and loop.records[-1].odom[0] > 0.6, 40.0)
+        link.stop()
+        for _ in range(10):   # turn the base 0.6 rad left, off its leg's heading
+            link.drive(0.0, 0.6, 0.3)
+            time.sleep(0.1)
+        link.stop()
+        time.sleep(0.3)
+        guard, dec = loop.motion_guard, loop.decider
+        turn_refused = guard.turn_refused
+        guard.turn_refused = lambda pose, delta, slack=0.0: (
+            "missing ground to the right" if delta < 0 else turn_refused(pose, delta, slack))
+        dec.mode, dec.good_streak = Mode.STOPPED, 0
+        recs, end = [], time.monotonic() + 40.0
+        while time.monotonic() < end and dec.mode not in (Mode.TURNING, Mode.GAVE_UP):
+            loop.step()
+            recs.append(loop.records[-1])
+        assert dec.mode in (Mode.TURNING, Mode.GAVE_UP), [(r.t, r.command, r.reason)
+                                                          for r in recs[-5:]]
+        refused = [r for r in recs if "GO refused" in r.reason]
+        assert refused, [r.reason for r in recs[:5]]
+        waited = recs[-1].t - refused[0].t
+        p = dec.params
+        assert waited <= max(p.blocked_timeout_s, p.unmeasured_wait_s) + 1.0, waited
+        assert not [r for r in recs if r.command == "go"], "a refused GO was sent"
+        assert recs[-1].command == "drive" and recs[-1].w > 0   # the detour turn, left
+    finally:
+        link.close()
+        camera.close()
