@@ -92,6 +92,16 @@ class GuardParams:
     camera_ahead_m: float = 0.2
     #: the current frame's missing ground with no far side in view is taken this deep (m)
     frame_depth_m: float = 0.6
+    #: a frame's view of the floor beyond the corridor (``PerceptionOutput.view_floor``): its
+    #: extent along each of the sectors across the field of view
+    view_half_rad: float = math.radians(36.0)
+
+
+def _rel(pts: np.ndarray, x: float, y: float, th: float) -> tuple[np.ndarray, np.ndarray]:
+    """``pts`` (N x 2, odometry) as (forward, left) of the pose ``(x, y, th)``."""
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = pts[:, 0] - x, pts[:, 1] - y
+    return c * dx + s * dy, -s * dx + c * dy
 
 
 def _wrap(a):
@@ -118,6 +128,9 @@ class MotionGuard:
         self._steps, self._turn_step = 0, -2   # update() calls; the last that turned
         #: floor the frames saw: (camera point x, y, heading, from, to) on odometry
         self.floor: deque[tuple[float, float, float, float, float]] = deque(maxlen=400)
+        #: floor the frames saw across their view: (camera point x, y, heading, from, the
+        #: range it reached along each sector of ``view_half_rad`` either side, K,)
+        self.view: deque[tuple[float, float, float, float, np.ndarray]] = deque(maxlen=400)
         #: every refusal: (pose, what was asked, why)
         self.refusals: list[tuple[tuple[float, float, float] | None, str, str]] = []
 
@@ -136,6 +149,9 @@ class MotionGuard:
             a = self.p.camera_ahead_m
             self.floor.append((pose[0] + a * math.cos(pose[2]), pose[1] + a * math.sin(pose[2]),
                                pose[2], float(clear[0]), float(clear[1])))
+        view = getattr(out, "view_floor", None)
+        if view is not None:
+            self.saw_view(pose, float(view[0]), np.asarray(view[1], np.float64))
         near = float(getattr(out, "negative_clear_m", math.nan))
         if not math.isfinite(near):
             return
@@ -149,6 +165,40 @@ class MotionGuard:
         if cells:
             self._frame = (np.asarray(list(cells), np.float64) + 0.5) * mem.params.cell_m
             self._frame_reach = mem.params.cell_m * math.sqrt(0.5)
+
+    def saw_view(self, pose, lo: float, ranges: np.ndarray) -> None:
+        """A frame at odometry ``pose`` saw floor from ``lo`` (m ahead of the camera's point)
+        out to ``ranges[k]`` (m from it) along each of K sectors spanning ``view_half_rad``
+        either side of its heading, right to left (the nearest missing ground or obstacle in
+        the sector, or the range it measured to)."""
+        a = self.p.camera_ahead_m
+        self.view.append((pose[0] + a * math.cos(pose[2]), pose[1] + a * math.sin(pose[2]),
+                          pose[2], lo, np.asarray(ranges, np.float64)))
+
+    def _in_view(self, pts: np.ndarray, xy: np.ndarray, reach: np.ndarray) -> np.ndarray:
+        """Which of ``pts`` lie in floor a frame saw across its view: past its ``lo``, and
+        nearer along their sector than its range there and than any missing ground remembered
+        now in that sector (``xy``, ``reach``: as the corridor's floor is cut short)."""
+        ok = np.zeros(len(pts), bool)
+        half = self.p.view_half_rad
+        mid = pts.mean(axis=0)
+        for cx, cy, th, lo, ranges in self.view:
+            if math.hypot(mid[0] - cx, mid[1] - cy) > float(ranges.max()) + 0.5:
+                continue   # too far to have seen them
+            k = len(ranges)
+            edges = np.linspace(-half, half, k + 1)
+            hf, hl = _rel(xy, cx, cy, th)
+            hr, hb = np.hypot(hf, hl), np.arctan2(hl, hf)
+            ha = np.arcsin(np.clip(reach / np.maximum(hr, 1e-9), 0.0, 1.0))
+            hit = ((hb + ha)[:, None] >= edges[None, :-1]) & \
+                ((hb - ha)[:, None] <= edges[None, 1:]) & (hf + reach >= lo)[:, None]
+            hi = np.minimum(ranges, np.where(hit, (hr - reach)[:, None], np.inf).min(axis=0,
+                                                                                  initial=np.inf))
+            pf, pl = _rel(pts, cx, cy, th)
+            j = np.floor((np.arctan2(pl, pf) + half) / (2 * half) * k).astype(int)
+            inside = (j >= 0) & (j < k) & (pf >= lo)
+            ok[inside] |= np.hypot(pf, pl)[inside] <= hi[j[inside]]
+        return ok
 
     def _hazards(self, pose, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """Missing ground that may lie within ``radius`` of ``pose``: centres and reaches."""
@@ -197,6 +247,8 @@ class MotionGuard:
             f, lat = c * px + s * py, -s * px + c * py
             ok |= ((f >= v[None, :, 3]) & (f <= hi[None, :])
                    & (np.abs(lat) <= p.corridor_half_m)).any(axis=1)
+        if self.view and not ok.all():
+            ok[~ok] = self._in_view(pts[~ok], xy, reach)
         return ok
 
     def _contacts(self, x: float, y: float, th: np.ndarray) -> np.ndarray:
@@ -348,5 +400,24 @@ class MotionGuard:
                 self.back_refused(pose, self.p.back_ahead_m) is None:
             return make("drive", -self.p.back_speed_mps, 0.0,
                         reason=f"turn refused ({why}): backing off along the track")
+        head = self._arrival_heading(pose)
+        if head is not None and backed == 0.0:
+            # turned in place off the heading it drove in on: turn back onto it (the contacts
+            # retrace their own footprints) to back off along the track from there
+            d = math.remainder(head - pose[2], 2 * math.pi)
+            if abs(d) > self.p.track_tol_rad and self.turn_refused(pose, d, slack) is None:
+                self._turn_step = self._steps
+                return make("drive", 0.0, math.copysign(abs(cmd.w_radps), d),
+                            reason=f"turn refused ({why}): back onto its track's heading")
         self.refusals.append((pose, f"turn {remaining:+.2f} rad", why))
         return make("stop", reason=f"turn refused ({why}): no turn clear, no track back")
+
+    def _arrival_heading(self, pose) -> float | None:
+        """The heading the body drove in on to where it stands (its footprints before the
+        turns in place here), None if it did not drive in (or no track is kept)."""
+        poses = list(self.track.poses) if self.track is not None else []
+        tol = self.p.track_tol_m
+        i = len(poses)
+        while i > 0 and math.hypot(poses[i - 1][0] - pose[0], poses[i - 1][1] - pose[1]) <= tol:
+            i -= 1
+        return float(poses[i][2]) if 0 < i < len(poses) else None
