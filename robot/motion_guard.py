@@ -31,7 +31,8 @@ decider asks :meth:`MotionGuard.for_turn` for each turn command with the rest of
 does something sensible instead of being stopped by the last line: the turn as asked if its
 sweep is clear; else the same heading the other way round if that sweep is clear; else back
 off along its own track (at most ``max_back_m`` from where it began to) until a turn is clear;
-else STOP (the decider then waits as for any blocked way). When in doubt, STOP: no odometry, no
+else, turned in place off the heading it drove in on, turn back onto it (over its own
+footprints) to back off from there; else STOP (the decider then waits as for any blocked way). When in doubt, STOP: no odometry, no
 turn.
 """
 
@@ -138,7 +139,9 @@ class MotionGuard:
     def update(self, pose: tuple[float, float, float] | None, out=None) -> None:
         """This step's odometry pose (None: no fresh STATUS) and perception output (its
         missing ground in the corridor, ``negative_clear_m`` .. ``negative_far_m`` from the
-        camera's point, or where its sighting's points lie)."""
+        camera's point, or where its sighting's points lie; the floor it saw: its sighting's
+        ``clear`` in the corridor and, if the output has it, ``view_floor`` = ``(from, ranges)``
+        across the whole view, :meth:`saw_view`; today's pipeline gives the corridor's only)."""
         self.pose = None if pose is None else tuple(float(v) for v in pose)
         self._steps += 1
         self._frame = np.zeros((0, 2))

@@ -449,3 +449,82 @@ def test_a_go_the_guard_refuses_is_a_blocked_way_so_the_loop_detours_instead_of_
     finally:
         link.close()
         camera.close()
+
+
+# -- the kinematic world with every hole known: the guard's cost in coverage -------------------
+def _kinematic(seed: int, guard_on: bool, view: bool, monkeypatch):
+    """``run_kinematic`` on the terrain world of ``seed``; with ``guard_on`` the decider asks a
+    guard whose memory holds every hole's cells from the start and whose frames' floor is the
+    corridor's (the eyes' corridor up to its first hole) and, with ``view``, the eyes' whole
+    72-degree view in 12 sectors, each up to its first hole."""
+    from robot.config import RobotConfig
+    from robot.hazard_memory import MemoryParams
+    from robot.mission import pattern_from_config
+    from robot.sim import detour_check as dc
+    from robot.simulation import world_scene_for
+
+    pattern = pattern_from_config(RobotConfig(spacing=1.2, legs=4, speed=0.3))
+    scene = world_scene_for("terrain", seed, pattern)
+    half, k = math.radians(36.0), 12
+
+    class Eyes(dc.GeometricEyes):
+        guard = None
+
+        def see(self, x, y, th):
+            seen = super().see(x, y, th)
+            if self.guard is None:
+                return seen
+            f, lat = self._f, self._l
+            wx, wy = self._world(x, y, th, f, lat)
+            hole = np.zeros(f.shape, bool)
+            for rect in self.holes:
+                hole |= dc._inside(rect, wx, wy)
+            vis = (f >= self.blind_m) & (np.abs(lat) <= f * math.tan(half))
+            r, sector = np.hypot(f, lat), np.floor((np.arctan2(lat, f) + half) / (2 * half) * k)
+            corr = vis & hole & (np.abs(lat) <= 0.25)
+            lo, hi = self.blind_m + 0.02, min(1.5, float(f[corr].min()) if corr.any() else 1.5)
+            self.guard.update((x, y, th))
+            if hi > lo:
+                self.guard.floor.append((x + 0.2 * math.cos(th), y + 0.2 * math.sin(th), th, lo, hi))
+            if view:
+                ranges = [min(2.0, float(r[vis & hole & (sector == j)].min(initial=2.0)))
+                          for j in range(k)]
+                self.guard.saw_view((x, y, th), lo, np.asarray(ranges))
+            return seen
+
+    eyes = Eyes(scene)
+
+    class Guarded(StopGoDecider):
+        def __post_init__(self):
+            super().__post_init__()
+            mem = HazardMemory(MemoryParams(keep_s=1e9, max_margin_m=10))
+            c = mem.params.cell_m
+            for h in scene.holes:
+                for ix in range(int(math.floor(h.x0 / c)), int(math.ceil(h.x1 / c))):
+                    for iy in range(int(math.floor(h.y0 / c)), int(math.ceil(h.y1 / c))):
+                        mem._cells[(ix, iy)] = (0.0, 0.0, 0.0, 0.0)
+            mem._pose, mem._t = (0.0, 0.0, 0.0), 0.0
+            self.motion_guard = eyes.guard = MotionGuard(mem, self.sweep)
+
+        def step(self, inp):
+            return self.motion_guard.check(super().step(inp))
+
+    if guard_on:
+        monkeypatch.setattr(dc, "StopGoDecider", Guarded)
+    return dc.run_kinematic(scene, pattern, max_s=400, eyes=eyes)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [21, 23])
+def test_with_the_views_floor_the_guard_costs_no_coverage_in_the_kinematic_world(seed, monkeypatch):
+    # Seeds 21 and 23 stalled beside a hole's corner with the corridor's floor only (66.2 and
+    # 46.9 % strict at the 400 s limit; without the guard 76.6 and 77.9 %): their turns swept
+    # ground beside the corridor that the frames had seen as floor all the same.
+    free = _kinematic(seed, False, False, monkeypatch)
+    narrow = _kinematic(seed, True, False, monkeypatch)
+    wide = _kinematic(seed, True, True, monkeypatch)
+    assert narrow.result == "time limit", (narrow.result, narrow.coverage_strict)  # the premise
+    assert wide.result == "completed", (wide.result, wide.coverage_strict)
+    assert wide.entered == wide.falls == wide.collisions == 0
+    assert wide.coverage_strict >= free.coverage_strict - 0.005, (wide.coverage_strict,
+                                                                  free.coverage_strict)
