@@ -168,7 +168,7 @@ class VetoParams:
     edge_jump: float = 0.12
     edge_rows: int = 6
     slope_go_min_deg: float = 5.0
-    slope_go_edge_m: float = 1.5
+    slope_go_edge_m: float = 0.65
     slope_go_hinge_m: float = 2.0
     extent_within_m: float = 2.0
     extent_range_m: float = 3.0
@@ -339,7 +339,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
     obstacle_m = negative_m = edge_m = tilt_deg = far_m = visible_m = float("nan")
-    ambiguous, pts = False, []
+    ambiguous, crest, pts = False, False, []
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
         fitted = ground_frame(terrain.ground, calibration, disp.shape)
@@ -365,6 +365,9 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                     and not missing_depth_m(disp, floor, (mount,), params) >= params.crest_depth_m):
                 ambiguous_m, sure_m = min(ambiguous_m, sure_m), math.inf  # a crest's, maybe
             ambiguous = ambiguous_m < sure_m
+            crest = (mount is not None and ambiguous  # only shallow, ambiguous missing ground
+                     and not sure_m < params.stop_distance_m + params.edge_latch_m
+                     and missing_depth_m(disp, floor, (mount,), params) < params.crest_depth_m)
             negative_m = min(sure_m, ambiguous_m, edge_m)
             if negative_m < params.extent_within_m:  # floor again: the robot's own, if known
                 far_m = missing_ground_extent(disp, Floor(mount) if mount is not None else floor,
@@ -374,9 +377,9 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
             if min(edge_m, sure_m, ambiguous_m if drop_latched else math.inf) < reach:
                 vetoes.append(VETO_NEGATIVE)
     slope_go = (not vetoes and len(checked) == len(VETOES) and not edge_m < params.slope_go_edge_m
-                and params.slope_go_min_deg <= abs(tilt_deg)
-                <= params.max_slope_deg + params.slope_slack_deg
-                and meets_robot_floor(fitted, mount, params.slope_go_hinge_m))
+                and abs(tilt_deg) <= params.max_slope_deg + params.slope_slack_deg
+                and (crest or (params.slope_go_min_deg <= abs(tilt_deg)
+                               and meets_robot_floor(fitted, mount, params.slope_go_hinge_m))))
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
                       tilt_deg, slope_go, far_m, visible_m, np.stack(
                           [np.concatenate([p[i] for p in pts]) for i in (0, 1)], axis=1)
