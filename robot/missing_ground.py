@@ -122,3 +122,20 @@ def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> fl
     if placed_all.size < k:
         return float("nan")
     return float(np.median(depth_all[np.argpartition(placed_all, k - 1)[:k]]))
+
+
+def rounds_off(disp: np.ndarray, floor: Floor, fitted, mount, near_m: float, params) -> bool:
+    """Whether the nearest missing ground (``near_m`` ahead) is the ground rounding off past
+    a crest: shallow (:func:`missing_depth_m` below ``crest_depth_m``) and not lying on the
+    fitted floor -- the fitted floor there is the robot's own (a ridge seen along its top or
+    from its flank) or lies at least ``crest_margin_m`` deeper (the field beyond the crest:
+    the ground goes on falling). A drop filling the view fits its lower floor, and its
+    nearest missing ground lies on it at the drop's depth, whatever that depth."""
+    if fitted is None or mount is None or not math.isfinite(near_m):
+        return False
+    depth = missing_depth_m(disp, floor, (mount,), params)
+    if not depth < params.crest_depth_m:  # nan: too few pixels
+        return False
+    tilt, height = fitted.tilt_from(mount)
+    fitted_below = -(height + math.tan(tilt) * near_m)
+    return abs(fitted_below - depth) >= params.crest_margin_m

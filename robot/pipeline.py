@@ -42,7 +42,7 @@ from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, t
     slope_hinge_m,
 )
 from .hazard_memory import VETO_REMEMBERED, HazardMemory, MemoryParams, Sighting, sighting_of
-from .missing_ground import missing_depth_m, missing_ground_extent
+from .missing_ground import missing_depth_m, missing_ground_extent, rounds_off
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -126,8 +126,13 @@ class VetoParams:
         slope_slack_deg``) from the robot's own and meeting it within ``slope_go_hinge_m``
         ahead or behind -- a climb, a crest, the foot of a slope, a pose the classifier never
         saw in training; a drop's or a stair's lower floor is parallel and never qualifies,
-        nor does a pit's floor seen from its rim -- and no drop edge nearer than
-        ``slope_go_edge_m``.
+        nor does a pit's floor seen from its rim -- or, at any tilt within the limit, the
+        nearest missing ground the ground rounding off past a crest (ambiguous, within the
+        latch's ``edge_latch_m``; :func:`robot.missing_ground.rounds_off`: shallower than
+        ``crest_depth_m`` and ``crest_margin_m`` off the fitted floor; on main the classifier's
+        missing-floor rule stopped seed 21 on every ridge top) -- and no drop edge nearer than
+        ``slope_go_edge_m`` (the drop latch's distance: nearer, the latch takes over; 1.5 m
+        kept seed 23 1.1 m short of its drop, where no extent is measured).
     extent_within_m, extent_range_m, extent_bin_m, extent_min_pixels : float, int
         The far side of missing ground nearer than ``extent_within_m``
         (:func:`robot.missing_ground.missing_ground_extent`, :attr:`VetoResult.negative_far_m`):
@@ -137,7 +142,7 @@ class VetoParams:
         there would show, and at most a share ``extent_low_share`` off it.
     extent_low_share, extent_seen_share : float
         See ``extent_within_m``.
-    crest_depth_m, crest_edge_m : float
+    crest_depth_m, crest_edge_m, crest_margin_m : float
         Missing ground measured against a fitted floor is ambiguous all the same when no drop
         edge is seen nearer than it plus ``crest_edge_m`` and its nearest pixels lie less than
         ``crest_depth_m`` below the floor (:func:`robot.missing_ground.missing_depth_m`): ground
@@ -177,6 +182,7 @@ class VetoParams:
     extent_low_share: float = 0.1
     extent_seen_share: float = 0.3
     crest_depth_m: float = 0.12
+    crest_margin_m: float = 0.04
     crest_edge_m: float = 0.1
 
     def __post_init__(self) -> None:
@@ -207,7 +213,8 @@ class VetoResult:
     #: The fitted floor's tilt from the robot's own (degrees, + = rising ahead; nan: unknown).
     tilt_deg: float = float("nan")
     #: All four vetoes checked, none fired, and the ground ahead is a drivable slope seen from
-    #: a robot not standing on it (``VetoParams.slope_go_min_deg``): the pipeline then takes
+    #: a robot not standing on it (``VetoParams.slope_go_min_deg``) or a crest rounding off
+    #: (``crest_margin_m``): the pipeline then takes
     #: the geometry's go over the classifier's stop, unless the drop latch is set.
     slope_go: bool = False
     #: Where the nearest missing ground ends (m, along the ground like ``negative_m``): floor
@@ -365,9 +372,8 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                     and not missing_depth_m(disp, floor, (mount,), params) >= params.crest_depth_m):
                 ambiguous_m, sure_m = min(ambiguous_m, sure_m), math.inf  # a crest's, maybe
             ambiguous = ambiguous_m < sure_m
-            crest = (mount is not None and ambiguous  # only shallow, ambiguous missing ground
-                     and not sure_m < params.stop_distance_m + params.edge_latch_m
-                     and missing_depth_m(disp, floor, (mount,), params) < params.crest_depth_m)
+            crest = (ambiguous and ambiguous_m < params.stop_distance_m + params.edge_latch_m
+                     and rounds_off(disp, floor, fitted, mount, ambiguous_m, params))
             negative_m = min(sure_m, ambiguous_m, edge_m)
             if negative_m < params.extent_within_m:  # floor again: the robot's own, if known
                 far_m = missing_ground_extent(disp, Floor(mount) if mount is not None else floor,

@@ -430,3 +430,60 @@ def test_a_remembered_drop_holds_the_slope_go():
     out = pipe.remember(_through(pipe, slope), (0.0, 0.0, 0.0), 0.3)
     assert not out.traversable and not out.slope_go and out.slope_go_held and out.vetoes == ()
     assert out.why_not == "classifier slope-go-held"
+
+
+def _ridge_disp(past_m: float, height_m: float = 0.2, sigma_m: float = 0.52) -> np.ndarray:
+    """The robot ``past_m`` beyond a ridge's crest line (< 0: before it, on its flank), seen
+    straight across it: the ground ``height_m * (exp(-(x + past)^2 / 2 s^2) - exp(-past^2 /
+    2 s^2))`` above the robot's floor at ``x`` ahead (the mission worlds' ridges: 0.2 m high,
+    sigma 0.52-0.60 m), each image row's ray cast onto it, 0.15 px noise; no roll."""
+    c, p, h = SIM_CAL, math.radians(15.0), 0.40
+    t = np.tan(p + np.arctan((np.arange(400) - c.cy) / c.f))
+    xs = np.linspace(0.01, 30.0, 30000)
+    g = height_m * (np.exp(-(xs + past_m) ** 2 / (2 * sigma_m ** 2))
+                    - math.exp(-past_m ** 2 / (2 * sigma_m ** 2)))
+    d = np.full(400, np.nan)
+    for i in np.flatnonzero(t > 0):
+        under = -xs * t[i] <= g - h
+        if under.any():
+            x = xs[np.argmax(under)]
+            d[i] = c.f * c.baseline / (x * (math.cos(p) + t[i] * math.sin(p)))
+    dd = d[:, None] + np.random.default_rng(1).normal(0.0, 0.15, (400, 640))
+    return np.where(np.isfinite(dd) & (dd > 0), np.round(dd * fmt.DPP), fmt.INVALID).astype(fmt.DTYPE)
+
+
+@pytest.mark.parametrize("past", [-0.3, -0.15, 0.0])
+def test_on_a_ridge_top_the_ground_rounding_off_is_no_drop_and_the_geometry_go_stands_in(past):
+    # Near a ridge's crest the ground falls away from the robot's floor 9-15 cm at the blind
+    # zone's edge (0.49 m) and on: the classifier (its missing-floor rule: mount-frame missing
+    # floor nearer than 0.5 m) stops there, on every ridge of seed 21, and the fitted floor is
+    # tilted under 5 degrees, so the slope go did not stand in. The vetoes call that missing
+    # ground ambiguous; shallow and off the fitted floor (the field beyond lies deeper), it
+    # is a crest's and the geometry's go stands in -- unless latched, or a box stands there.
+    ridge = _ridge_disp(past)
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    assert not _through(pipe, ridge).traversable  # fresh: latched
+    pipe.drop_latched = False  # arrived over continuous ground
+    out = _through(pipe, ridge)
+    assert out.negative_clear_m < 0.9  # the ground past the crest is missing, near
+    assert out.traversable and out.slope_go and out.why_not == "classifier slope-go", past
+    v = frame_vetoes(ridge, pipe.terrain.analyze(ridge), SIM_CAL, MOUNT, drop_latched=False)
+    assert v.ambiguous and abs(v.tilt_deg) < 5.0 and v.slope_go
+    pipe.drop_latched = True
+    assert not _through(pipe, ridge).traversable
+
+
+@pytest.mark.parametrize("depth", [0.08, 0.10, 0.14, 0.30])
+@pytest.mark.parametrize("near", [0.30, 0.45])
+def test_a_drop_under_the_blind_zone_is_no_crest_whatever_its_depth(depth, near):
+    # A drop whose edge is already under the blind zone (0.49 m) with the latch clear (a turn
+    # in place that faced it): its nearest missing ground lies on the lower floor the line
+    # fits, so it never reads as a crest rounding off -- shallow or deep, the classifier's
+    # stop stands (and the latch, the memory and the edge catch it when driven at).
+    drop = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0, pits=(
+        Pit(x=(-1.0, 1.0), z=(near, 6.0), depth=depth),)), noise_px=0.15, rng=1).disp
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    pipe.drop_latched = False
+    for _ in range(3):
+        out = _through(pipe, drop)
+        assert not out.traversable and not out.slope_go, (depth, near, out.why_not)

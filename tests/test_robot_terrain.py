@@ -273,3 +273,54 @@ def test_the_ground_past_a_ridge_crest_seen_at_an_angle_does_not_set_the_drop_la
     assert sum(s[1] < 0.6 for s in seen) >= 3, seen          # the crest's ground is seen near
     assert all(VETO_NEGATIVE not in s[2] and not s[3] and s[4] is None for s in seen), seen
     assert len(pipe.memory) == 0, seen
+
+
+@pytest.mark.slow
+def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_stops():
+    """What held seed 21 on main (1,063 of its 1,240 classifier-only STOP frames had the
+    decision -1.0, the model's missing-floor rule): the robot on the ridge's top, at leg 2's
+    crossing (1.21, -0.59) facing south-west and (2.32, -0.60) facing along the crest. The
+    ground rounds off 9-10 cm below the robot's floor at the blind zone's edge; the classifier
+    stops, the fitted floor is tilted under 5 degrees (no slope go before) and the vetoes rate
+    that missing ground ambiguous. Now the geometry's go stands in on every frame. Then, the
+    safety half: driving at seed 23's drop (cut into its ridge) along leg 3, no frame whose
+    corridor holds the drop nearer than the stop distance is a go."""
+    import math
+    from dataclasses import replace
+
+    from perception.camera import Frame
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    cfg = RobotConfig(spacing=1.2, legs=4)
+    scene = world_scene_for("terrain", 21, pattern_from_config(cfg))
+    seen = []
+    for start in ((1.21, -0.59, -0.63), (2.32, -0.60, 0.34)):
+        body, rig, pipe = _wheeled_robot_pipeline()
+        with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
+                      start=Pose2D(*start)) as w:
+            w.step(0.3, 0.0, 0.0)
+            pipe.drop_latched = False  # arrived over continuous ground
+            for i in range(3):
+                r = w.render_stereo()
+                out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
+                seen.append((start, out.classifier_traversable, out.why_not,
+                             round(out.negative_clear_m, 2), w.corridor(0.5).distance))
+    assert all(not s[1] and s[2] == "classifier slope-go" and s[3] < 0.6 and s[4] is None
+               for s in seen), seen
+    scene = world_scene_for("terrain", 23, pattern_from_config(cfg))
+    drop = next(h for h in scene.holes if h.kind == "drop")
+    body, rig, pipe = _wheeled_robot_pipeline()
+    seen = []
+    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=23,
+                  start=Pose2D(drop.x1 + 0.9, -1.2, math.pi)) as w:
+        w.step(0.3, 0.0, 0.0)
+        for i in range(18):
+            r = w.render_stereo()
+            out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
+            hit = w.corridor(0.5)
+            near = math.inf if hit.distance is None else hit.distance
+            seen.append((i, near, out.traversable, out.why_not))
+            w.step(0.1, 0.3 if near > 0.5 else 0.0, 0.0)
+    assert min(s[1] for s in seen) < 0.5, seen  # it got there
+    assert not any(s[2] for s in seen if s[1] < 0.5 + 0.02), seen
