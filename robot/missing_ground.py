@@ -95,15 +95,11 @@ def missing_ground_extent(disp: np.ndarray, floor: Floor | None, params, near_m:
     return float("inf")
 
 
-def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> float:
-    """How deep the nearest missing ground lies (m, + = below): the ``min_pixels`` nearest
-    corridor pixels seen more than ``floor_tolerance`` farther than the floor piece of their
-    row (nearest where their ray meets it, as the veto places them), the median of their 3-D
-    points' depth below that piece or below any of the planes ``others`` (the robot's own floor),
-    whichever is deeper; ``nan`` when there are too few. A drop's lower floor lies its full
-    depth down (the mission worlds' shallowest, a stair's riser, 14 cm), while ground that
-    rounds off past a crest is missing from just past the tolerance on (8-10 cm, seed 21)."""
-    placed, depth = [], []
+def _missing_points(disp: np.ndarray, floor: Floor, others: tuple, params
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(placed, lateral, depth)`` of the corridor's missing-ground pixels (see
+    :func:`missing_depth_m`)."""
+    placed, lateral, depth = [], [], []
     for _, frame, g in floor.row_disparities(disp.shape[0]):
         lim = np.where(g > 0, g * (1.0 - params.floor_tolerance), -np.inf)
         lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
@@ -116,26 +112,57 @@ def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> fl
         for other in others:
             deepest = np.maximum(deepest, -other.points(r, cols, d)[2])
         placed.append(pf[sel])
+        lateral.append(pl[sel])
         depth.append(deepest)
+    if not placed:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    return np.concatenate(placed), np.concatenate(lateral), np.concatenate(depth)
+
+
+def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> float:
+    """How deep the nearest missing ground lies (m, + = below): the ``min_pixels`` nearest
+    corridor pixels seen more than ``floor_tolerance`` farther than the floor piece of their
+    row (nearest where their ray meets it, as the veto places them), the median of their 3-D
+    points' depth below that piece or below any of the planes ``others`` (the robot's own floor),
+    whichever is deeper; ``nan`` when there are too few. A drop's lower floor lies its full
+    depth down (the mission worlds' shallowest, a stair's riser, 14 cm), while ground that
+    rounds off past a crest is missing from just past the tolerance on (8-10 cm, seed 21)."""
+    placed_all, _, depth_all = _missing_points(disp, floor, others, params)
     k = params.pixels_for(disp.shape)
-    placed_all, depth_all = np.concatenate(placed), np.concatenate(depth)
     if placed_all.size < k:
         return float("nan")
     return float(np.median(depth_all[np.argpartition(placed_all, k - 1)[:k]]))
 
 
-def rounds_off(disp: np.ndarray, floor: Floor, fitted, mount, near_m: float, params) -> bool:
+def rounds_off(disp: np.ndarray, floor: Floor, fitted, mount, near_m: float, params,
+               strips: int = 5) -> bool:
     """Whether the nearest missing ground (``near_m`` ahead) is the ground rounding off past
-    a crest: shallow (:func:`missing_depth_m` below ``crest_depth_m``) and not lying on the
-    fitted floor -- the fitted floor there is the robot's own (a ridge seen along its top or
-    from its flank) or lies at least ``crest_margin_m`` deeper (the field beyond the crest:
-    the ground goes on falling). A drop filling the view fits its lower floor, and its
-    nearest missing ground lies on it at the drop's depth, whatever that depth."""
+    a crest: shallow -- in each of ``strips`` lateral strips of the corridor, the median depth
+    of its nearest missing pixels (a fifth of ``min_pixels``; :func:`missing_depth_m`'s depth)
+    below ``crest_depth_m``: a drop's corner in one side of the corridor, beside a crest's
+    shallow ground, shows there -- and, over the corridor, not lying on the fitted floor: the
+    fitted floor there is the robot's own (a ridge seen along its top or from its flank) or
+    lies at least ``crest_margin_m`` deeper (the field beyond the crest: the ground goes on
+    falling). A drop filling the view fits its lower floor, and its nearest missing ground
+    lies on it at the drop's depth, whatever that depth."""
     if fitted is None or mount is None or not math.isfinite(near_m):
         return False
-    depth = missing_depth_m(disp, floor, (mount,), params)
-    if not depth < params.crest_depth_m:  # nan: too few pixels
+    placed, lateral, depth = _missing_points(disp, floor, (mount,), params)
+    k = params.pixels_for(disp.shape)
+    if placed.size < k:
+        return False
+    overall = float(np.median(depth[np.argpartition(placed, k - 1)[:k]]))
+    w = 2.0 * params.corridor_half_width_m / strips
+    strip = np.clip(((lateral + params.corridor_half_width_m) / w).astype(np.int64), 0, strips - 1)
+    ks = max(4, k // strips)
+    for i in range(strips):
+        mine = strip == i
+        if np.count_nonzero(mine) >= ks:
+            p, dd = placed[mine], depth[mine]
+            if not np.median(dd[np.argpartition(p, ks - 1)[:ks]]) < params.crest_depth_m:
+                return False
+    if not overall < params.crest_depth_m:
         return False
     tilt, height = fitted.tilt_from(mount)
     fitted_below = -(height + math.tan(tilt) * near_m)
-    return abs(fitted_below - depth) >= params.crest_margin_m
+    return abs(fitted_below - overall) >= params.crest_margin_m
