@@ -139,8 +139,10 @@ def rounds_off(disp: np.ndarray, floor: Floor, fitted, mount, near_m: float, par
     """Whether the nearest missing ground (``near_m`` ahead) is the ground rounding off past
     a crest: shallow -- in each of ``strips`` lateral strips of the corridor, the median depth
     of its nearest missing pixels (a fifth of ``min_pixels``; :func:`missing_depth_m`'s depth)
-    below ``crest_depth_m``: a drop's corner in one side of the corridor, beside a crest's
-    shallow ground, shows there -- and, over the corridor, not lying on the fitted floor: the
+    below ``crest_depth_m`` (a precaution: a drop's corner in one side of the corridor, beside
+    a crest's shallow ground, would show there; no such frame was found, and the one seen
+    beside seed 23's drop had the corner out of view, under the blind zone: the memory's
+    case) -- and, over the corridor, not lying on the fitted floor: the
     fitted floor there is the robot's own (a ridge seen along its top or from its flank) or
     lies at least ``crest_margin_m`` deeper (the field beyond the crest: the ground goes on
     falling). A drop filling the view fits its lower floor, and its nearest missing ground
