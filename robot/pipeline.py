@@ -131,8 +131,11 @@ class VetoParams:
         latch's ``edge_latch_m``; :func:`robot.missing_ground.rounds_off`: shallower than
         ``crest_depth_m`` and ``crest_margin_m`` off the fitted floor; on main the classifier's
         missing-floor rule stopped seed 21 on every ridge top) -- and no drop edge nearer than
-        ``slope_go_edge_m`` (the drop latch's distance: nearer, the latch takes over; 1.5 m
-        kept seed 23 1.1 m short of its drop, where no extent is measured).
+        ``slope_go_edge_m``. The crest case is opt-in (``slope_go_crest``; with it,
+        ``slope_go_edge_m`` = 0.65 m, the drop latch's distance, lets seed 23 reach its drop):
+        seed 21's closed loop with both fell into its drop at 134 s on slope-go frames that
+        the tilt case alone also gives (the drop's corner beside the corridor, under the
+        blind zone, not remembered).
     extent_within_m, extent_range_m, extent_bin_m, extent_min_pixels : float, int
         The far side of missing ground nearer than ``extent_within_m``
         (:func:`robot.missing_ground.missing_ground_extent`, :attr:`VetoResult.negative_far_m`):
@@ -173,7 +176,8 @@ class VetoParams:
     edge_jump: float = 0.12
     edge_rows: int = 6
     slope_go_min_deg: float = 5.0
-    slope_go_edge_m: float = 0.65
+    slope_go_edge_m: float = 1.5
+    slope_go_crest: bool = False
     slope_go_hinge_m: float = 2.0
     extent_within_m: float = 2.0
     extent_range_m: float = 3.0
@@ -372,7 +376,8 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                     and not missing_depth_m(disp, floor, (mount,), params) >= params.crest_depth_m):
                 ambiguous_m, sure_m = min(ambiguous_m, sure_m), math.inf  # a crest's, maybe
             ambiguous = ambiguous_m < sure_m
-            crest = (ambiguous and ambiguous_m < params.stop_distance_m + params.edge_latch_m
+            crest = (params.slope_go_crest and ambiguous
+                     and ambiguous_m < params.stop_distance_m + params.edge_latch_m
                      and rounds_off(disp, floor, fitted, mount, ambiguous_m, params))
             negative_m = min(sure_m, ambiguous_m, edge_m)
             if negative_m < params.extent_within_m:  # floor again: the robot's own, if known

@@ -454,20 +454,26 @@ def _ridge_disp(past_m: float, height_m: float = 0.2, sigma_m: float = 0.52) -> 
 
 @pytest.mark.parametrize("past", [-0.3, -0.15, 0.0])
 def test_on_a_ridge_top_the_ground_rounding_off_is_no_drop_and_the_geometry_go_stands_in(past):
+    from dataclasses import replace
+
     # Near a ridge's crest the ground falls away from the robot's floor 9-15 cm at the blind
     # zone's edge (0.49 m) and on: the classifier (its missing-floor rule: mount-frame missing
     # floor nearer than 0.5 m) stops there, on every ridge of seed 21, and the fitted floor is
     # tilted under 5 degrees, so the slope go did not stand in. The vetoes call that missing
     # ground ambiguous; shallow and off the fitted floor (the field beyond lies deeper), it
     # is a crest's and the geometry's go stands in -- unless latched, or a box stands there.
+    crest = replace(MOUNT, slope_go_crest=True)  # opt-in (VetoParams.slope_go_crest)
     ridge = _ridge_disp(past)
-    pipe = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    plain = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    plain.drop_latched = False
+    assert not [_through(plain, ridge) for _ in range(2)][-1].traversable  # the default
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=crest)
     assert not _through(pipe, ridge).traversable  # fresh: latched
     pipe.drop_latched = False  # arrived over continuous ground
     out = _through(pipe, ridge)
     assert out.negative_clear_m < 0.9  # the ground past the crest is missing, near
     assert out.traversable and out.slope_go and out.why_not == "classifier slope-go", past
-    v = frame_vetoes(ridge, pipe.terrain.analyze(ridge), SIM_CAL, MOUNT, drop_latched=False)
+    v = frame_vetoes(ridge, pipe.terrain.analyze(ridge), SIM_CAL, crest, drop_latched=False)
     assert v.ambiguous and abs(v.tilt_deg) < 5.0 and v.slope_go
     pipe.drop_latched = True
     assert not _through(pipe, ridge).traversable
@@ -482,7 +488,10 @@ def test_a_drop_under_the_blind_zone_is_no_crest_whatever_its_depth(depth, near)
     # stop stands (and the latch, the memory and the edge catch it when driven at).
     drop = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0, pits=(
         Pit(x=(-1.0, 1.0), z=(near, 6.0), depth=depth),)), noise_px=0.15, rng=1).disp
-    pipe = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+    from dataclasses import replace
+
+    crest = replace(MOUNT, slope_go_crest=True, slope_go_edge_m=0.65)
+    pipe = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=crest)
     pipe.drop_latched = False
     for _ in range(3):
         out = _through(pipe, drop)

@@ -282,7 +282,9 @@ def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_st
     crossing (1.21, -0.59) facing south-west and (2.32, -0.60) facing along the crest. The
     ground rounds off 9-10 cm below the robot's floor at the blind zone's edge; the classifier
     stops, the fitted floor is tilted under 5 degrees (no slope go before) and the vetoes rate
-    that missing ground ambiguous. Now the geometry's go stands in on every frame. Then, the
+    that missing ground ambiguous. With ``VetoParams.slope_go_crest`` (opt-in: seed 21's
+    closed loop with it fell into its drop, see ARCHITECTURE.md) the geometry's go stands in
+    on every frame. Then, the
     safety half: driving at seed 23's drop (cut into its ridge) along leg 3, no frame whose
     corridor holds the drop nearer than the stop distance is a go."""
     import math
@@ -297,6 +299,7 @@ def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_st
     seen = []
     for start in ((1.21, -0.59, -0.63), (2.32, -0.60, 0.34)):
         body, rig, pipe = _wheeled_robot_pipeline()
+        pipe.veto_params = replace(pipe.veto_params, slope_go_crest=True, slope_go_edge_m=0.65)
         with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
                       start=Pose2D(*start)) as w:
             w.step(0.3, 0.0, 0.0)
@@ -311,6 +314,7 @@ def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_st
     scene = world_scene_for("terrain", 23, pattern_from_config(cfg))
     drop = next(h for h in scene.holes if h.kind == "drop")
     body, rig, pipe = _wheeled_robot_pipeline()
+    pipe.veto_params = replace(pipe.veto_params, slope_go_crest=True, slope_go_edge_m=0.65)
     seen = []
     with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=23,
                   start=Pose2D(drop.x1 + 0.9, -1.2, math.pi)) as w:
