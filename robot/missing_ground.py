@@ -13,7 +13,8 @@ or falls away beyond the hole ends it later or not at all: the measure errs long
 A drop whose lower floor runs to the end of the view, or ground the camera does not see, has
 no far side in view: ``inf`` (fail safe: no pass can be planned over it).
 Also how deep the nearest missing ground lies (:func:`missing_depth_m`): a drop's full depth,
-or a crest's rounding just past the veto's tolerance.
+or a crest's rounding just past the veto's tolerance; per lateral strip of the corridor, for
+the slope go (:func:`deep_beside`, :func:`rounds_off`).
 """
 
 from __future__ import annotations
@@ -134,25 +135,17 @@ def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> fl
     return float(np.median(depth_all[np.argpartition(placed_all, k - 1)[:k]]))
 
 
-def rounds_off(disp: np.ndarray, floor: Floor, fitted, mount, near_m: float, params,
-               strips: int = 5) -> bool:
-    """Whether the nearest missing ground (``near_m`` ahead) is the ground rounding off past
-    a crest: shallow -- in each of ``strips`` lateral strips of the corridor, the median depth
-    of its nearest missing pixels (a fifth of ``min_pixels``; :func:`missing_depth_m`'s depth)
-    below ``crest_depth_m`` (a precaution: a drop's corner in one side of the corridor, beside
-    a crest's shallow ground, would show there; no such frame was found, and the one seen
-    beside seed 23's drop had the corner out of view, under the blind zone: the memory's
-    case) -- and, over the corridor, not lying on the fitted floor: the
-    fitted floor there is the robot's own (a ridge seen along its top or from its flank) or
-    lies at least ``crest_margin_m`` deeper (the field beyond the crest: the ground goes on
-    falling). A drop filling the view fits its lower floor, and its nearest missing ground
-    lies on it at the drop's depth, whatever that depth."""
-    if fitted is None or mount is None or not math.isfinite(near_m):
-        return False
+def _shallow_strips(disp: np.ndarray, floor: Floor, mount, params, strips: int
+                    ) -> tuple[bool, float]:
+    """Whether the nearest missing ground is shallow in each of ``strips`` lateral strips of
+    the corridor (the median depth of a strip's nearest missing pixels, a ``strips``-th of
+    ``min_pixels``, :func:`missing_depth_m`'s depth, below ``crest_depth_m``; a strip with
+    fewer pixels counts as shallow), and that median over the corridor's ``min_pixels``
+    nearest (``nan``: too few, and ``False``)."""
     placed, lateral, depth = _missing_points(disp, floor, (mount,), params)
     k = params.pixels_for(disp.shape)
     if placed.size < k:
-        return False
+        return False, float("nan")
     overall = float(np.median(depth[np.argpartition(placed, k - 1)[:k]]))
     w = 2.0 * params.corridor_half_width_m / strips
     strip = np.clip(((lateral + params.corridor_half_width_m) / w).astype(np.int64), 0, strips - 1)
@@ -162,8 +155,39 @@ def rounds_off(disp: np.ndarray, floor: Floor, fitted, mount, near_m: float, par
         if np.count_nonzero(mine) >= ks:
             p, dd = placed[mine], depth[mine]
             if not np.median(dd[np.argpartition(p, ks - 1)[:ks]]) < params.crest_depth_m:
-                return False
-    if not overall < params.crest_depth_m:
+                return False, overall
+    return overall < params.crest_depth_m, overall
+
+
+def deep_beside(disp: np.ndarray, floor: Floor, mount, near_m: float, params,
+                strips: int = 5) -> bool:
+    """Whether the missing ground ``near_m`` ahead, within the drop latch's reach
+    (``stop_distance_m + edge_latch_m``), may be a drop's: deep in some lateral strip of the
+    corridor (:func:`_shallow_strips`), or not measurable (no mounting). The slope go's tilt
+    case is refused then: seed 21's robot, driving down a ridge's flank (fitted floor tilted
+    -7 to -11 degrees) along the west edge of its 0.45 m drop, had the drop's corner at one
+    side of the corridor under the blind zone (12-30 cm deep in the nearest strips, 7-8 cm
+    in the others: the ground rounding off) and fell in on slope-go frames."""
+    if not near_m < params.stop_distance_m + params.edge_latch_m:
+        return False
+    return mount is None or not _shallow_strips(disp, floor, mount, params, strips)[0]
+
+
+def rounds_off(disp: np.ndarray, floor: Floor, fitted, mount, near_m: float, params,
+               strips: int = 5) -> bool:
+    """Whether the nearest missing ground (``near_m`` ahead) is the ground rounding off past
+    a crest: shallow -- in each of ``strips`` lateral strips of the corridor
+    (:func:`_shallow_strips`: a drop's corner in one side of the corridor, beside a crest's
+    shallow ground, shows there; seed 21's fall, see :func:`deep_beside`) and over it -- and,
+    over the corridor, not lying on the fitted floor: the
+    fitted floor there is the robot's own (a ridge seen along its top or from its flank) or
+    lies at least ``crest_margin_m`` deeper (the field beyond the crest: the ground goes on
+    falling). A drop filling the view fits its lower floor, and its nearest missing ground
+    lies on it at the drop's depth, whatever that depth."""
+    if fitted is None or mount is None or not math.isfinite(near_m):
+        return False
+    shallow, overall = _shallow_strips(disp, floor, mount, params, strips)
+    if not shallow:
         return False
     tilt, height = fitted.tilt_from(mount)
     fitted_below = -(height + math.tan(tilt) * near_m)

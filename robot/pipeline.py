@@ -42,7 +42,7 @@ from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, t
     slope_hinge_m,
 )
 from .hazard_memory import VETO_REMEMBERED, HazardMemory, MemoryParams, Sighting, sighting_of
-from .missing_ground import missing_depth_m, missing_ground_extent, rounds_off
+from .missing_ground import deep_beside, missing_depth_m, missing_ground_extent, rounds_off
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -126,16 +126,15 @@ class VetoParams:
         slope_slack_deg``) from the robot's own and meeting it within ``slope_go_hinge_m``
         ahead or behind -- a climb, a crest, the foot of a slope, a pose the classifier never
         saw in training; a drop's or a stair's lower floor is parallel and never qualifies,
-        nor does a pit's floor seen from its rim -- or, at any tilt within the limit, the
-        nearest missing ground the ground rounding off past a crest (ambiguous, within the
+        nor does a pit's floor seen from its rim; missing ground within the drop latch's
+        reach shallow in each lateral strip (:func:`robot.missing_ground.deep_beside`) -- or,
+        at any tilt within the limit, the nearest missing ground the ground rounding off past
+        a crest (ambiguous, within the
         latch's ``edge_latch_m``; :func:`robot.missing_ground.rounds_off`: shallower than
         ``crest_depth_m`` and ``crest_margin_m`` off the fitted floor; on main the classifier's
         missing-floor rule stopped seed 21 on every ridge top) -- and no drop edge nearer than
         ``slope_go_edge_m``. The crest case is opt-in (``slope_go_crest``; with it,
-        ``slope_go_edge_m`` = 0.65 m, the drop latch's distance, lets seed 23 reach its drop):
-        seed 21's closed loop with both fell into its drop at 134 s on slope-go frames that
-        the tilt case alone also gives (the drop's corner beside the corridor, under the
-        blind zone, not remembered).
+        ``slope_go_edge_m`` = 0.65 m, the drop latch's distance, lets seed 23 reach its drop).
     extent_within_m, extent_range_m, extent_bin_m, extent_min_pixels : float, int
         The far side of missing ground nearer than ``extent_within_m``
         (:func:`robot.missing_ground.missing_ground_extent`, :attr:`VetoResult.negative_far_m`):
@@ -350,7 +349,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
     obstacle_m = negative_m = edge_m = tilt_deg = far_m = visible_m = float("nan")
-    ambiguous, crest, pts = False, False, []
+    ambiguous, crest, beside, pts = False, False, True, []
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
         fitted = ground_frame(terrain.ground, calibration, disp.shape)
@@ -380,6 +379,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                      and ambiguous_m < params.stop_distance_m + params.edge_latch_m
                      and rounds_off(disp, floor, fitted, mount, ambiguous_m, params))
             negative_m = min(sure_m, ambiguous_m, edge_m)
+            beside = deep_beside(disp, floor, mount, min(sure_m, ambiguous_m), params)
             if negative_m < params.extent_within_m:  # floor again: the robot's own, if known
                 far_m = missing_ground_extent(disp, Floor(mount) if mount is not None else floor,
                                               params, negative_m)
@@ -389,7 +389,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                 vetoes.append(VETO_NEGATIVE)
     slope_go = (not vetoes and len(checked) == len(VETOES) and not edge_m < params.slope_go_edge_m
                 and abs(tilt_deg) <= params.max_slope_deg + params.slope_slack_deg
-                and (crest or (params.slope_go_min_deg <= abs(tilt_deg)
+                and (crest or (not beside and params.slope_go_min_deg <= abs(tilt_deg)
                                and meets_robot_floor(fitted, mount, params.slope_go_hinge_m))))
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
                       tilt_deg, slope_go, far_m, visible_m, np.stack(
