@@ -328,3 +328,47 @@ def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_st
             w.step(0.1, 0.3 if near > 0.5 else 0.0, 0.0)
     assert min(s[1] for s in seen) < 0.5, seen  # it got there
     assert not any(s[2] for s in seen if s[1] < 0.5 + 0.02), seen
+
+
+#: Seed 21's robot (closed loop, the crest case on) driving a detour north-east down a ridge's
+#: flank along the west edge of the drop, then turning onto it: 14 poses of its true path in
+#: the 1.4 s before it fell in at 134.4 s (-0.77, -0.91).
+_FALL_21 = ((-1.159, -1.072, 0.774), (-1.129, -1.043, 0.785), (-1.099, -1.014, 0.785),
+            (-1.070, -0.985, 0.785), (-1.040, -0.955, 0.785), (-1.010, -0.925, 0.797),
+            (-0.981, -0.895, 0.785), (-0.951, -0.866, 0.808), (-0.922, -0.836, 0.797),
+            (-0.894, -0.807, 0.717), (-0.863, -0.778, 0.153), (-0.828, -0.759, -1.123),
+            (-0.806, -0.790, -1.427), (-0.800, -0.831, -1.190))
+
+
+@pytest.mark.slow
+def test_beside_seed_21s_drop_on_a_ridge_flank_the_slope_go_does_not_stand_in():
+    """The fitted floor tilted 7-11 degrees from the robot's (down the ridge's flank, then up
+    it after the turn): the slope go's tilt case stood in for the classifier's stop on 12 of
+    these 14 frames on main, with the drop's corner at the corridor's side under the blind
+    zone (0.0-0.06 m ahead in a 0.5 m corridor), never edged nor remembered. Its nearest
+    missing ground is 12-42 cm deep in some lateral strip of the corridor (the ground rounding
+    off is 7-8 cm): :func:`robot.missing_ground.deep_beside` refuses the slope go there.
+    Each frame fresh, the latch clear (the loop had it clear: the drop was never edged)."""
+    from perception.camera import Frame
+    from robot.pipeline import frame_vetoes
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    scene = world_scene_for("terrain", 21, pattern_from_config(RobotConfig(spacing=1.2, legs=4)))
+    body, rig, pipe = _wheeled_robot_pipeline()
+    seen = []
+    with SimWorld(scene, rig, rng=21) as w:
+        for i, (x, y, yaw) in enumerate(_FALL_21):
+            pose = Pose2D(x, y, yaw)
+            r = w.render_stereo(w.camera_pose(pose))
+            pipe.reset()
+            pipe.drop_latched = False
+            out = pipe.process(Frame(r.left, r.right, i, 0.0, 0.0), fuse=False)
+            v = frame_vetoes(out.disparity, out.terrain, pipe.calibration, pipe.veto_params,
+                             drop_latched=False)
+            hit = w.corridor(0.5, pose=pose)
+            seen.append((i, hit.kind, hit.distance, round(v.tilt_deg, 1), out.why_not,
+                         out.traversable))
+    assert all(s[1] == "drop" and s[2] < 0.5 for s in seen), seen  # the drop within the stop
+    assert sum(abs(s[3]) >= 5.0 for s in seen) >= 10, seen  # the tilt case's ground
+    assert not any(s[5] for s in seen), seen
