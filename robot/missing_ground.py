@@ -13,7 +13,8 @@ or falls away beyond the hole ends it later or not at all: the measure errs long
 A drop whose lower floor runs to the end of the view, or ground the camera does not see, has
 no far side in view: ``inf`` (fail safe: no pass can be planned over it).
 Also how deep the nearest missing ground lies (:func:`missing_depth_m`): a drop's full depth,
-or a crest's rounding just past the veto's tolerance.
+or a crest's rounding just past the veto's tolerance; per lateral strip of the corridor, for
+the slope go (:func:`deep_beside`, :func:`rounds_off`).
 """
 
 from __future__ import annotations
@@ -95,15 +96,11 @@ def missing_ground_extent(disp: np.ndarray, floor: Floor | None, params, near_m:
     return float("inf")
 
 
-def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> float:
-    """How deep the nearest missing ground lies (m, + = below): the ``min_pixels`` nearest
-    corridor pixels seen more than ``floor_tolerance`` farther than the floor piece of their
-    row (nearest where their ray meets it, as the veto places them), the median of their 3-D
-    points' depth below that piece or below any of the planes ``others`` (the robot's own floor),
-    whichever is deeper; ``nan`` when there are too few. A drop's lower floor lies its full
-    depth down (the mission worlds' shallowest, a stair's riser, 14 cm), while ground that
-    rounds off past a crest is missing from just past the tolerance on (8-10 cm, seed 21)."""
-    placed, depth = [], []
+def _missing_points(disp: np.ndarray, floor: Floor, others: tuple, params
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(placed, lateral, depth)`` of the corridor's missing-ground pixels (see
+    :func:`missing_depth_m`)."""
+    placed, lateral, depth = [], [], []
     for _, frame, g in floor.row_disparities(disp.shape[0]):
         lim = np.where(g > 0, g * (1.0 - params.floor_tolerance), -np.inf)
         lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
@@ -116,9 +113,82 @@ def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> fl
         for other in others:
             deepest = np.maximum(deepest, -other.points(r, cols, d)[2])
         placed.append(pf[sel])
+        lateral.append(pl[sel])
         depth.append(deepest)
+    if not placed:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    return np.concatenate(placed), np.concatenate(lateral), np.concatenate(depth)
+
+
+def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> float:
+    """How deep the nearest missing ground lies (m, + = below): the ``min_pixels`` nearest
+    corridor pixels seen more than ``floor_tolerance`` farther than the floor piece of their
+    row (nearest where their ray meets it, as the veto places them), the median of their 3-D
+    points' depth below that piece or below any of the planes ``others`` (the robot's own floor),
+    whichever is deeper; ``nan`` when there are too few. A drop's lower floor lies its full
+    depth down (the mission worlds' shallowest, a stair's riser, 14 cm), while ground that
+    rounds off past a crest is missing from just past the tolerance on (8-10 cm, seed 21)."""
+    placed_all, _, depth_all = _missing_points(disp, floor, others, params)
     k = params.pixels_for(disp.shape)
-    placed_all, depth_all = np.concatenate(placed), np.concatenate(depth)
     if placed_all.size < k:
         return float("nan")
     return float(np.median(depth_all[np.argpartition(placed_all, k - 1)[:k]]))
+
+
+def _shallow_strips(disp: np.ndarray, floor: Floor, mount, params, strips: int
+                    ) -> tuple[bool, float]:
+    """Whether the nearest missing ground is shallow in each of ``strips`` lateral strips of
+    the corridor (the median depth of a strip's nearest missing pixels, a ``strips``-th of
+    ``min_pixels``, :func:`missing_depth_m`'s depth, below ``crest_depth_m``; a strip with
+    fewer pixels counts as shallow), and that median over the corridor's ``min_pixels``
+    nearest (``nan``: too few, and ``False``)."""
+    placed, lateral, depth = _missing_points(disp, floor, (mount,), params)
+    k = params.pixels_for(disp.shape)
+    if placed.size < k:
+        return False, float("nan")
+    overall = float(np.median(depth[np.argpartition(placed, k - 1)[:k]]))
+    w = 2.0 * params.corridor_half_width_m / strips
+    strip = np.clip(((lateral + params.corridor_half_width_m) / w).astype(np.int64), 0, strips - 1)
+    ks = max(4, k // strips)
+    for i in range(strips):
+        mine = strip == i
+        if np.count_nonzero(mine) >= ks:
+            p, dd = placed[mine], depth[mine]
+            if not np.median(dd[np.argpartition(p, ks - 1)[:ks]]) < params.crest_depth_m:
+                return False, overall
+    return overall < params.crest_depth_m, overall
+
+
+def deep_beside(disp: np.ndarray, floor: Floor, mount, near_m: float, params,
+                strips: int = 5) -> bool:
+    """Whether the missing ground ``near_m`` ahead, within the drop latch's reach
+    (``stop_distance_m + edge_latch_m``), may be a drop's: deep in some lateral strip of the
+    corridor (:func:`_shallow_strips`), or not measurable (no mounting). The slope go's tilt
+    case is refused then: seed 21's robot, driving down a ridge's flank (fitted floor tilted
+    -7 to -11 degrees) along the west edge of its 0.45 m drop, had the drop's corner at one
+    side of the corridor under the blind zone (12-30 cm deep in the nearest strips, 7-8 cm
+    in the others: the ground rounding off) and fell in on slope-go frames."""
+    if not near_m < params.stop_distance_m + params.edge_latch_m:
+        return False
+    return mount is None or not _shallow_strips(disp, floor, mount, params, strips)[0]
+
+
+def rounds_off(disp: np.ndarray, floor: Floor, fitted, mount, near_m: float, params,
+               strips: int = 5) -> bool:
+    """Whether the nearest missing ground (``near_m`` ahead) is the ground rounding off past
+    a crest: shallow -- in each of ``strips`` lateral strips of the corridor
+    (:func:`_shallow_strips`: a drop's corner in one side of the corridor, beside a crest's
+    shallow ground, shows there; seed 21's fall, see :func:`deep_beside`) and over it -- and,
+    over the corridor, not lying on the fitted floor: the
+    fitted floor there is the robot's own (a ridge seen along its top or from its flank) or
+    lies at least ``crest_margin_m`` deeper (the field beyond the crest: the ground goes on
+    falling). A drop filling the view fits its lower floor, and its nearest missing ground
+    lies on it at the drop's depth, whatever that depth."""
+    if fitted is None or mount is None or not math.isfinite(near_m):
+        return False
+    shallow, overall = _shallow_strips(disp, floor, mount, params, strips)
+    if not shallow:
+        return False
+    tilt, height = fitted.tilt_from(mount)
+    fitted_below = -(height + math.tan(tilt) * near_m)
+    return abs(fitted_below - overall) >= params.crest_margin_m

@@ -42,7 +42,7 @@ from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, t
     slope_hinge_m,
 )
 from .hazard_memory import VETO_REMEMBERED, HazardMemory, MemoryParams, Sighting, sighting_of
-from .missing_ground import missing_depth_m, missing_ground_extent
+from .missing_ground import deep_beside, missing_depth_m, missing_ground_extent, rounds_off
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -126,8 +126,15 @@ class VetoParams:
         slope_slack_deg``) from the robot's own and meeting it within ``slope_go_hinge_m``
         ahead or behind -- a climb, a crest, the foot of a slope, a pose the classifier never
         saw in training; a drop's or a stair's lower floor is parallel and never qualifies,
-        nor does a pit's floor seen from its rim -- and no drop edge nearer than
-        ``slope_go_edge_m``.
+        nor does a pit's floor seen from its rim; missing ground within the drop latch's
+        reach shallow in each lateral strip (:func:`robot.missing_ground.deep_beside`) -- or,
+        at any tilt within the limit, the nearest missing ground the ground rounding off past
+        a crest (ambiguous, within the
+        latch's ``edge_latch_m``; :func:`robot.missing_ground.rounds_off`: shallower than
+        ``crest_depth_m`` and ``crest_margin_m`` off the fitted floor; on main the classifier's
+        missing-floor rule stopped seed 21 on every ridge top) -- and no drop edge nearer than
+        ``slope_go_edge_m``. The crest case is opt-in (``slope_go_crest``; with it,
+        ``slope_go_edge_m`` = 0.65 m, the drop latch's distance, lets seed 23 reach its drop).
     extent_within_m, extent_range_m, extent_bin_m, extent_min_pixels : float, int
         The far side of missing ground nearer than ``extent_within_m``
         (:func:`robot.missing_ground.missing_ground_extent`, :attr:`VetoResult.negative_far_m`):
@@ -137,7 +144,7 @@ class VetoParams:
         there would show, and at most a share ``extent_low_share`` off it.
     extent_low_share, extent_seen_share : float
         See ``extent_within_m``.
-    crest_depth_m, crest_edge_m : float
+    crest_depth_m, crest_edge_m, crest_margin_m : float
         Missing ground measured against a fitted floor is ambiguous all the same when no drop
         edge is seen nearer than it plus ``crest_edge_m`` and its nearest pixels lie less than
         ``crest_depth_m`` below the floor (:func:`robot.missing_ground.missing_depth_m`): ground
@@ -169,6 +176,7 @@ class VetoParams:
     edge_rows: int = 6
     slope_go_min_deg: float = 5.0
     slope_go_edge_m: float = 1.5
+    slope_go_crest: bool = False
     slope_go_hinge_m: float = 2.0
     extent_within_m: float = 2.0
     extent_range_m: float = 3.0
@@ -177,6 +185,7 @@ class VetoParams:
     extent_low_share: float = 0.1
     extent_seen_share: float = 0.3
     crest_depth_m: float = 0.12
+    crest_margin_m: float = 0.04
     crest_edge_m: float = 0.1
 
     def __post_init__(self) -> None:
@@ -207,7 +216,8 @@ class VetoResult:
     #: The fitted floor's tilt from the robot's own (degrees, + = rising ahead; nan: unknown).
     tilt_deg: float = float("nan")
     #: All four vetoes checked, none fired, and the ground ahead is a drivable slope seen from
-    #: a robot not standing on it (``VetoParams.slope_go_min_deg``): the pipeline then takes
+    #: a robot not standing on it (``VetoParams.slope_go_min_deg``) or a crest rounding off
+    #: (``crest_margin_m``): the pipeline then takes
     #: the geometry's go over the classifier's stop, unless the drop latch is set.
     slope_go: bool = False
     #: Where the nearest missing ground ends (m, along the ground like ``negative_m``): floor
@@ -339,7 +349,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
     obstacle_m = negative_m = edge_m = tilt_deg = far_m = visible_m = float("nan")
-    ambiguous, pts = False, []
+    ambiguous, crest, beside, pts = False, False, True, []
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
         fitted = ground_frame(terrain.ground, calibration, disp.shape)
@@ -365,7 +375,11 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                     and not missing_depth_m(disp, floor, (mount,), params) >= params.crest_depth_m):
                 ambiguous_m, sure_m = min(ambiguous_m, sure_m), math.inf  # a crest's, maybe
             ambiguous = ambiguous_m < sure_m
+            crest = (params.slope_go_crest and ambiguous
+                     and ambiguous_m < params.stop_distance_m + params.edge_latch_m
+                     and rounds_off(disp, floor, fitted, mount, ambiguous_m, params))
             negative_m = min(sure_m, ambiguous_m, edge_m)
+            beside = deep_beside(disp, floor, mount, min(sure_m, ambiguous_m), params)
             if negative_m < params.extent_within_m:  # floor again: the robot's own, if known
                 far_m = missing_ground_extent(disp, Floor(mount) if mount is not None else floor,
                                               params, negative_m)
@@ -374,9 +388,9 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
             if min(edge_m, sure_m, ambiguous_m if drop_latched else math.inf) < reach:
                 vetoes.append(VETO_NEGATIVE)
     slope_go = (not vetoes and len(checked) == len(VETOES) and not edge_m < params.slope_go_edge_m
-                and params.slope_go_min_deg <= abs(tilt_deg)
-                <= params.max_slope_deg + params.slope_slack_deg
-                and meets_robot_floor(fitted, mount, params.slope_go_hinge_m))
+                and abs(tilt_deg) <= params.max_slope_deg + params.slope_slack_deg
+                and (crest or (not beside and params.slope_go_min_deg <= abs(tilt_deg)
+                               and meets_robot_floor(fitted, mount, params.slope_go_hinge_m))))
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
                       tilt_deg, slope_go, far_m, visible_m, np.stack(
                           [np.concatenate([p[i] for p in pts]) for i in (0, 1)], axis=1)

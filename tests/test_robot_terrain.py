@@ -273,3 +273,102 @@ def test_the_ground_past_a_ridge_crest_seen_at_an_angle_does_not_set_the_drop_la
     assert sum(s[1] < 0.6 for s in seen) >= 3, seen          # the crest's ground is seen near
     assert all(VETO_NEGATIVE not in s[2] and not s[3] and s[4] is None for s in seen), seen
     assert len(pipe.memory) == 0, seen
+
+
+@pytest.mark.slow
+def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_stops():
+    """What held seed 21 on main (1,063 of its 1,240 classifier-only STOP frames had the
+    decision -1.0, the model's missing-floor rule): the robot on the ridge's top, at leg 2's
+    crossing (1.21, -0.59) facing south-west and (2.32, -0.60) facing along the crest. The
+    ground rounds off 9-10 cm below the robot's floor at the blind zone's edge; the classifier
+    stops, the fitted floor is tilted under 5 degrees (no slope go before) and the vetoes rate
+    that missing ground ambiguous. With ``VetoParams.slope_go_crest`` (opt-in: seed 21's
+    closed loop with it fell into its drop, see ARCHITECTURE.md) the geometry's go stands in
+    on every frame. Then, the
+    safety half: driving at seed 23's drop (cut into its ridge) along leg 3, no frame whose
+    corridor holds the drop nearer than the stop distance is a go."""
+    import math
+    from dataclasses import replace
+
+    from perception.camera import Frame
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    cfg = RobotConfig(spacing=1.2, legs=4)
+    scene = world_scene_for("terrain", 21, pattern_from_config(cfg))
+    seen = []
+    for start in ((1.21, -0.59, -0.63), (2.32, -0.60, 0.34)):
+        body, rig, pipe = _wheeled_robot_pipeline()
+        pipe.veto_params = replace(pipe.veto_params, slope_go_crest=True, slope_go_edge_m=0.65)
+        with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
+                      start=Pose2D(*start)) as w:
+            w.step(0.3, 0.0, 0.0)
+            pipe.drop_latched = False  # arrived over continuous ground
+            for i in range(3):
+                r = w.render_stereo()
+                out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
+                seen.append((start, out.classifier_traversable, out.why_not,
+                             round(out.negative_clear_m, 2), w.corridor(0.5).distance))
+    assert all(not s[1] and s[2] == "classifier slope-go" and s[3] < 0.6 and s[4] is None
+               for s in seen), seen
+    scene = world_scene_for("terrain", 23, pattern_from_config(cfg))
+    drop = next(h for h in scene.holes if h.kind == "drop")
+    body, rig, pipe = _wheeled_robot_pipeline()
+    pipe.veto_params = replace(pipe.veto_params, slope_go_crest=True, slope_go_edge_m=0.65)
+    seen = []
+    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=23,
+                  start=Pose2D(drop.x1 + 0.9, -1.2, math.pi)) as w:
+        w.step(0.3, 0.0, 0.0)
+        for i in range(18):
+            r = w.render_stereo()
+            out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
+            hit = w.corridor(0.5)
+            near = math.inf if hit.distance is None else hit.distance
+            seen.append((i, near, out.traversable, out.why_not))
+            w.step(0.1, 0.3 if near > 0.5 else 0.0, 0.0)
+    assert min(s[1] for s in seen) < 0.5, seen  # it got there
+    assert not any(s[2] for s in seen if s[1] < 0.5 + 0.02), seen
+
+
+#: Seed 21's robot (closed loop, the crest case on) driving a detour north-east down a ridge's
+#: flank along the west edge of the drop, then turning onto it: 14 poses of its true path in
+#: the 1.4 s before it fell in at 134.4 s (-0.77, -0.91).
+_FALL_21 = ((-1.159, -1.072, 0.774), (-1.129, -1.043, 0.785), (-1.099, -1.014, 0.785),
+            (-1.070, -0.985, 0.785), (-1.040, -0.955, 0.785), (-1.010, -0.925, 0.797),
+            (-0.981, -0.895, 0.785), (-0.951, -0.866, 0.808), (-0.922, -0.836, 0.797),
+            (-0.894, -0.807, 0.717), (-0.863, -0.778, 0.153), (-0.828, -0.759, -1.123),
+            (-0.806, -0.790, -1.427), (-0.800, -0.831, -1.190))
+
+
+@pytest.mark.slow
+def test_beside_seed_21s_drop_on_a_ridge_flank_the_slope_go_does_not_stand_in():
+    """The fitted floor tilted 7-11 degrees from the robot's (down the ridge's flank, then up
+    it after the turn): the slope go's tilt case stood in for the classifier's stop on 12 of
+    these 14 frames on main, with the drop's corner at the corridor's side under the blind
+    zone (0.0-0.06 m ahead in a 0.5 m corridor), never edged nor remembered. Its nearest
+    missing ground is 12-42 cm deep in some lateral strip of the corridor (the ground rounding
+    off is 7-8 cm): :func:`robot.missing_ground.deep_beside` refuses the slope go there.
+    Each frame fresh, the latch clear (the loop had it clear: the drop was never edged)."""
+    from perception.camera import Frame
+    from robot.pipeline import frame_vetoes
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    scene = world_scene_for("terrain", 21, pattern_from_config(RobotConfig(spacing=1.2, legs=4)))
+    body, rig, pipe = _wheeled_robot_pipeline()
+    seen = []
+    with SimWorld(scene, rig, rng=21) as w:
+        for i, (x, y, yaw) in enumerate(_FALL_21):
+            pose = Pose2D(x, y, yaw)
+            r = w.render_stereo(w.camera_pose(pose))
+            pipe.reset()
+            pipe.drop_latched = False
+            out = pipe.process(Frame(r.left, r.right, i, 0.0, 0.0), fuse=False)
+            v = frame_vetoes(out.disparity, out.terrain, pipe.calibration, pipe.veto_params,
+                             drop_latched=False)
+            hit = w.corridor(0.5, pose=pose)
+            seen.append((i, hit.kind, hit.distance, round(v.tilt_deg, 1), out.why_not,
+                         out.traversable))
+    assert all(s[1] == "drop" and s[2] < 0.5 for s in seen), seen  # the drop within the stop
+    assert sum(abs(s[3]) >= 5.0 for s in seen) >= 10, seen  # the tilt case's ground
+    assert not any(s[5] for s in seen), seen
