@@ -28,8 +28,11 @@ from .errors import ConfigError
 log = logging.getLogger("stereotrav.run")
 
 
-class _Terminate(Exception):
-    """SIGTERM, raised in the main thread like KeyboardInterrupt."""
+class _Terminate(BaseException):
+    """SIGTERM, raised in the main thread like KeyboardInterrupt -- and, like it, not an
+    ``Exception``: the loop takes any ``Exception`` from a link call as a link fault and goes
+    on, so a SIGTERM landing in a heartbeat's write was logged "link: heartbeat failed" and the
+    host ran on (seen under load: the process did not exit within 60 s)."""
 
 
 def _on_sigterm(signum, frame):

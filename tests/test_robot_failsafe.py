@@ -503,6 +503,29 @@ def test_sigterm_stops_the_base_writes_the_report_and_exits_143(approach, tmp_pa
         base.close()
 
 
+def test_a_sigterm_landing_in_a_link_write_ends_the_loop_not_logged_as_a_link_fault(approach, classifier):
+    """The loop takes any ``Exception`` from a link call as a health event and goes on; the
+    SIGTERM handler's exception must not be one (it was: under load it landed in a heartbeat's
+    write now and then and the host ran on)."""
+    from robot import run as run_mod
+
+    with _searching_loop(approach, classifier) as (loop, link, base, camera):
+        def tx_then_signal(fn, *args):
+            os.kill(os.getpid(), signal.SIGTERM)  # delivered while still inside the link call
+            return fn(*args)
+
+        old = signal.signal(signal.SIGTERM, run_mod._on_sigterm)
+        errors = loop.link_errors
+        try:
+            loop._tx, loop._last_tx_wall = tx_then_signal, -math.inf  # a command and a heartbeat due
+            with pytest.raises(run_mod._Terminate):
+                for _ in range(3):
+                    loop.step()
+        finally:
+            signal.signal(signal.SIGTERM, old)
+        assert loop.link_errors == errors
+
+
 def _fill_pty(path: str) -> int:
     """Write to the pty slave ``path`` until its buffer is full (what a host sends to a base
     that has stopped reading piles up there); the number of bytes that went in."""
