@@ -34,6 +34,7 @@ from .negative_extent import extent_for_decision
 from .pipeline import PerceptionOutput, PerceptionPipeline
 from .loop_records import FailsafeEvent, StepRecord  # noqa: F401  (re-exported)
 from .stall_guard import StallGuard
+from .view_floor import with_view_floor
 
 log = logging.getLogger(__name__)
 
@@ -312,7 +313,7 @@ class RobotLoop:
         healthy, reasons, odom = self._judge_health(status, seen)
         boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
         getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now, boot)
-        self.motion_guard.update(odom, seen.out)
+        self.motion_guard.update(odom, with_view_floor(seen.out, self.pipeline))  # whole view
         cmd, reason = self._decide(seen, status, healthy, reasons, odom)
         cmd = self.motion_guard.check(cmd, DRIVE_TTL_S, leg_line(status, self._pattern))
         if cmd.kind == "stop" and self.decider.mode is Mode.SEARCHING:   # a GO refused
