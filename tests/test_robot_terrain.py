@@ -47,7 +47,7 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
     "a deep drop, chained detours keep their side; 1500 s wall, two runs beside the suite, load "
     "2-9): seed 21 time limit, 21.4 % strict / 24.8 % loose at 186 s simulated, 0 falls / 0 "
     "collisions / nothing entered, **stalled 140 s (27.9-168.3 s) at odometry (0.4..0.7, -0.2) "
-    "beside missing ground remembered at 18.7 s (not checked against the world): every turn refused (ground not known to hold toward it), then the GO (the base "
+    "beside the drop remembered at 18.7 s (its corner (0.0, -0.75) ~0.7 m ahead-left): every turn refused (ground not known to hold toward it), then the GO (the base "
     "would turn 2.1 rad on the spot)**; seed 23 time limit, 45.5 / 49.0 % at 205 s, 0 / 0 / none, "
     "a 45-s cycle (out to the widest offset, back, rejoin, stopped by the remembered drop) three "
     "times. Session 9 (a71a948): seed 21 71.0 / 88.3 % at 434 s with 1 fall and the hole entered "
