@@ -162,16 +162,25 @@ def _turn_beside(region, target: float, guard_on: bool, seconds: float = 12.0):
     for i, s in enumerate(np.arange(1.0, -1e-9, -0.02)):
         dec.sweep.add(-s, 0.0, 0.0, 2.0)
     _lay(mem, (0.0, 0.0, 0.0), region)
-    poses, reasons = [(x, y, th)], []
-    t = 0.0
     dec.mode, dec._last_t = Mode.TURNING, 0.0
     dec.turn_started, dec.turn_from, dec.turned, dec.turn_target = 0.0, 0.0, 0.0, target
     dec.path_heading, dec.detour_origin = 0.0, (0.0, 0.0)
-    while t < seconds:
+    poses, reasons = _unicycle(dec, guard, guard_on, (x, y, th), 0.0, seconds,
+                               best_heading_rad=target, obstacle_m=math.inf)
+    return poses, reasons, guard
+
+
+def _unicycle(dec, guard, guard_on: bool, pose, t: float, t_end: float, **inputs):
+    """The decider (its commands through ``guard.check`` when ``guard_on``) at 10 Hz on a
+    unicycle that follows them in 0.02 s steps, from ``pose`` at ``t`` until ``t_end``, blocked
+    ahead (``inputs``: the rest of each step's :class:`Inputs`). Returns ``(poses, reasons)``."""
+    x, y, th = pose
+    poses, reasons = [(x, y, th)], []
+    while t < t_end:
         t += 0.1
         guard.update((x, y, th))
-        inp = Inputs(now=t, healthy=True, traversable=False, best_heading_rad=target,
-                     obstacle_m=math.inf, odometry_xy=(x, y), odometry_heading=th)
+        inp = Inputs(now=t, healthy=True, traversable=False, odometry_xy=(x, y),
+                     odometry_heading=th, **inputs)
         cmd = guard.check(dec.step(inp)) if guard_on else dec.step(inp)
         reasons.append(cmd.reason)
         v, w = (cmd.v_mps, cmd.w_radps) if cmd.kind == "drive" else (0.0, 0.0)
@@ -180,7 +189,7 @@ def _turn_beside(region, target: float, guard_on: bool, seconds: float = 12.0):
             y += v * math.sin(th) * 0.02
             th = math.remainder(th + w * 0.02, 2 * math.pi)
             poses.append((x, y, th))
-    return poses, reasons, guard
+    return poses, reasons
 
 
 REGION = (0.03, 0.5, 0.08, 0.5)   # missing ground to the front left of (0, 0)
@@ -374,20 +383,8 @@ def test_seed_21_the_decider_with_the_guard_backs_out_and_never_puts_a_wheel_in_
     dec.mode, dec._last_t = Mode.TURNING, 250.4
     dec.turn_started, dec.turn_from, dec.turned, dec.turn_target = 250.4, th, 0.0, -0.8
     dec.path_heading, dec.detour_origin = 1.5, (-1.694, -0.151)
-    poses, reasons, t = [(x, y, th)], [], 250.4
-    while t < 262.0:
-        t += 0.1
-        guard.update((x, y, th))
-        inp = Inputs(now=t, healthy=True, traversable=False, best_heading_rad=-0.77,
-                     obstacle_m=0.3, odometry_xy=(x, y), odometry_heading=th)
-        cmd = guard.check(dec.step(inp)) if guard_on else dec.step(inp)
-        reasons.append(cmd.reason)
-        v, w = (cmd.v_mps, cmd.w_radps) if cmd.kind == "drive" else (0.0, 0.0)
-        for _ in range(5):
-            x += v * math.cos(th) * 0.02
-            y += v * math.sin(th) * 0.02
-            th = math.remainder(th + w * 0.02, 2 * math.pi)
-            poses.append((x, y, th))
+    poses, reasons = _unicycle(dec, guard, guard_on, (x, y, th), 250.4, 262.0,
+                               best_heading_rad=-0.77, obstacle_m=0.3)
     fell = [p for p in poses if _wheel_in(S21_HOLE, *_to_true(p))]
     if not guard_on:
         assert fell, "the decider alone (main) should turn a wheel into the hole (the premise)"
