@@ -113,6 +113,7 @@ class StopGoDecider:
         self._faced: float | None = None        # turn_started of the turn that faced its target
         self._faced_at = 0.0                     # ... and when it first faced it
         self.sweep = SweepMemory()
+        self.motion_guard = None   # robot/motion_guard.MotionGuard, set by the loop: asked per turn
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
         self.detours = 0
@@ -270,7 +271,7 @@ class StopGoDecider:
     def _turn_cmd(self, reason: str) -> Command:
         sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0
         cmd = Command("drive", 0.0, sign * self.params.turn_rate_radps, reason=reason)
-        guard = getattr(self, "motion_guard", None)   # robot/motion_guard.py, set by the loop
+        guard = self.motion_guard
         cmd = cmd if guard is None else guard.for_turn(cmd, self.turn_target - self.turned)
         if cmd.kind != "stop":
             return cmd   # the turn, the other way round, or backing off along its own track

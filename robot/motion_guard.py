@@ -141,7 +141,7 @@ class MotionGuard:
         missing ground in the corridor, ``negative_clear_m`` .. ``negative_far_m`` from the
         camera's point, or where its sighting's points lie; the floor it saw: its sighting's
         ``clear`` in the corridor and, if the output has it, ``view_floor`` = ``(from, ranges)``
-        across the whole view, :meth:`saw_view`; today's pipeline gives the corridor's only)."""
+        across the whole view, :meth:`saw_view`, which the loop fills: robot/view_floor.py)."""
         self.pose = None if pose is None else tuple(float(v) for v in pose)
         self._steps += 1
         self._frame = np.zeros((0, 2))
