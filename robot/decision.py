@@ -25,6 +25,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
+from .boxed_in import GIVE_UP, BoxedIn
 from .decision_params import DecisionParams
 from .detour_plan import aligned, leg_origin, plan_round
 from .sweep import SweepMemory
@@ -117,10 +118,7 @@ class StopGoDecider:
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
         self.detours = 0
-        self._boxed_since: float | None = None  # boxed in at the widest offset since
-        self._boxed_look: float | None = None   # ... and looked the other way last then
-        self._boxed_at: float | None = None     # ... how far along the leg it was then
-        self._boxed_leg: object = None           # ... and the base's leg then
+        self.boxed = BoxedIn(self.params)        # the boxed-in clock (robot/boxed_in.py)
         self.side: float | None = None           # the side of the leg a detour keeps to
         self._side_turned: list = [None, 0]      # ... where it last turned back to keep it, times
 
@@ -359,41 +357,24 @@ class StopGoDecider:
     def _boxed(self, inp: Inputs, frame: tuple[float, float] | None,
                hold: bool = True) -> Command | None:
         """At the widest offset and the way faced is blocked, about to turn to the other one
-        (the leg's heading, or back toward its line): None to turn, else hold still. It holds
-        facing the leg's heading (the way on: a hole's remembered cells toward the line stay,
-        a STOP along it may clear) and looks back toward the line at most every
-        ``boxed_look_s``; boxed in for
-        ``boxed_give_up_s``, it gives the mission up: STOP for good. No route on is known to
-        be safe: a GO sends the base straight at the leg's end past what blocks both ways,
-        and a way round would go beyond ``max_offset_m`` onto ground never looked at."""
-        p = self.params
-        if self._boxed_expired(inp):
+        (the leg's heading, or back toward its line): None to turn, else hold still facing the
+        leg's heading (a hole's remembered cells toward the line stay, a STOP along it may
+        clear), or, boxed in too long, STOP for good (:class:`robot.boxed_in.BoxedIn`). No
+        route on is known to be safe: a GO sends the base straight at the leg's end past what
+        blocks both ways, and a way round would go beyond ``max_offset_m`` onto ground never
+        looked at."""
+        what = self.boxed.check(frame, inp.leg_line, inp.now, hold)
+        if what is None:
+            return None
+        if what == GIVE_UP:
             return self._end_mission()
-        if frame is None or abs(frame[1]) < p.max_offset_m - p.rejoin_tolerance_m:
-            return None   # not at the widest offset here (the clock runs on)
-        if self._boxed_since is None:
-            self._boxed_since = self._boxed_look = inp.now
-            self._boxed_at, self._boxed_leg = frame[0], inp.leg_line
-            return None
-        if not hold or inp.now - self._boxed_look >= p.boxed_look_s:
-            self._boxed_look = inp.now
-            return None
         if self.mode is Mode.STOPPED:
             return Command("stop", reason="boxed in at the widest offset: holding")
         return Command("drive", 0.0, 0.0, reason="boxed in at the widest offset: holding")
 
     def _boxed_expired(self, inp: Inputs) -> bool:
-        """The boxed-in clock has run ``boxed_give_up_s``; it stops once the robot is
-        ``boxed_progress_m`` further along the leg than where it started (or the base is on
-        another leg)."""
-        if self._boxed_since is None:
-            return False
-        frame = self._leg_frame(inp)
-        if frame is None or frame[0] >= self._boxed_at + self.params.boxed_progress_m or \
-                inp.leg_line != self._boxed_leg:
-            self._boxed_since = self._boxed_at = None   # it got on: a new place
-            return False
-        return inp.now - self._boxed_since >= self.params.boxed_give_up_s
+        """The boxed-in clock has run out here (see :meth:`BoxedIn.expired`)."""
+        return self.boxed.expired(self._leg_frame(inp), inp.leg_line, inp.now)
 
     def _end_mission(self) -> Command:
         """Boxed in too long: STOP for good, the mission ends."""
@@ -453,7 +434,7 @@ class StopGoDecider:
         self.leg_end = None
         self._merging = False
         self.planned = False
-        self._boxed_since = self._boxed_at = None
+        self.boxed.reset()
         self.side, self._side_turned = None, [None, 0]
 
     def _keep_side(self, inp: Inputs, turn: float) -> float:

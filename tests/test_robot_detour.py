@@ -552,9 +552,9 @@ def test_boxed_in_clock_stops_when_the_base_is_on_another_leg():
         d.path_heading, d.detour_origin, d.out_angle = 0.0, (0.0, 0.0), -1.0
         for t in (0.0, p.unmeasured_wait_s + 0.1):   # blocked, nothing measured: then boxed
             d.step(_in(t, leg_line=leg, **here))
-        assert d._boxed_since is not None
+        assert d.boxed.since is not None
         assert d._boxed_expired(_in(late, leg_line=other, **here)) is expired
-        assert (d._boxed_since is None) is not expired
+        assert (d.boxed.since is None) is not expired
 
 
 def _turn_blocked(d, p, t_end, lag_steps=4, best=-1.0):
