@@ -6,12 +6,23 @@ most every ``boxed_look_s``; boxed in for ``boxed_give_up_s`` it gives the missi
 good: no route on is known to be safe). The clock runs until the robot gets
 ``boxed_progress_m`` further along the leg than where it started, or the base is on another
 leg. Pure and clocked by the caller: it is given the robot's leg frame (``(along, left)`` from
-the detour's origin, None without one), the base's leg and the time, and answers what to do.
+the detour's origin, None without one), how far along the leg it is (from the leg's start when
+the base's leg is known, else the frame's), the base's leg and the time, and answers what to do.
+
+**The place is remembered past a rejoin.** Seed 23 (main 6eec817) went out to the widest offset
+on -y beside its drop, back onto the leg, rejoined, was stopped by the same remembered drop
+within 0.1 m of where it had been boxed in, and out the same way again (rejoins at 48.6, 89.5,
+138.1, 179.8 s): each rejoin restarted the clock, so it neither got on nor gave up. With the
+base's leg known, a rejoin keeps the clock and the side it was boxed in on (:meth:`rejoined`);
+a detour begun again at that place (less than ``boxed_progress_m`` further along the same leg)
+goes round the other side (:meth:`side_here`, the clock restarts for it once), and with both
+sides boxed in there the mission is given up. Without a known leg the place cannot be told
+again: a rejoin forgets it, as before.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .decision_params import DecisionParams
 
@@ -30,36 +41,72 @@ class BoxedIn:
     look: float | None = None    # ... and looked the other way last then
     at: float | None = None      # ... how far along the leg it was then
     leg: object = None           # ... and the base's leg then
+    failed: set = field(default_factory=set)   # sides (+1 left, -1 right) boxed in here
 
     def reset(self) -> None:
-        """A new place: the clock stops."""
+        """A new place: the clock stops, the sides tried are forgotten."""
         self.since = self.at = None
+        self.failed = set()
 
-    def expired(self, frame: tuple[float, float] | None, leg_line: object, now: float) -> bool:
+    def rejoined(self) -> None:
+        """The detour rejoined the leg: the place is kept while the base's leg is known (a
+        stop there again is the same place), else forgotten."""
+        if self.leg is None:
+            self.reset()
+
+    def _here(self, along: float | None, leg_line: object) -> bool:
+        """Still at the place it was boxed in: the same leg, not ``boxed_progress_m`` on."""
+        return self.since is not None and along is not None and leg_line == self.leg and \
+            along < self.at + self.params.boxed_progress_m
+
+    def expired(self, along: float | None, leg_line: object, now: float) -> bool:
         """The clock has run ``boxed_give_up_s``; it stops once the robot is
         ``boxed_progress_m`` further along the leg than where it started (or the base is on
         another leg)."""
         if self.since is None:
             return False
-        if frame is None or frame[0] >= self.at + self.params.boxed_progress_m or \
-                leg_line != self.leg:
+        if not self._here(along, leg_line):
             self.reset()   # it got on: a new place
             return False
         return now - self.since >= self.params.boxed_give_up_s
 
-    def check(self, frame: tuple[float, float] | None, leg_line: object, now: float,
-              hold: bool = True) -> str | None:
+    def side_here(self, along: float | None, leg_line: object, side: float,
+                  now: float) -> float | None:
+        """The side (+1 left, -1 right) a detour begun here goes round: ``side``, unless it
+        was boxed in on that side at this place, then the other (the clock restarts: the
+        other side gets its own ``boxed_give_up_s``); None: both were, give up."""
+        if not self._here(along, leg_line):
+            if self.since is not None:
+                self.reset()
+            return side
+        if side not in self.failed:
+            return side
+        if -side in self.failed:
+            return None
+        self.since = self.look = now
+        return -side
+
+    def check(self, frame: tuple[float, float] | None, along: float | None,
+              leg_line: object, now: float, hold: bool = True,
+              origin: float | None = None) -> str | None:
         """At the widest offset and the way faced is blocked, about to turn to the other one:
-        None to turn, :data:`HOLD` to hold still, :data:`GIVE_UP` to end the mission."""
+        None to turn, :data:`HOLD` to hold still, :data:`GIVE_UP` to end the mission.
+        ``origin``: how far along the leg the detour began (where it was stopped on the leg);
+        the place is the farther of that and where it is boxed in (a detour that went out
+        backwards was boxed in 0.3-0.4 m short of where the stop on the leg came again)."""
         p = self.params
-        if self.expired(frame, leg_line, now):
+        if self.expired(along, leg_line, now):
             return GIVE_UP
         if frame is None or abs(frame[1]) < p.max_offset_m - p.rejoin_tolerance_m:
             return None   # not at the widest offset here (the clock runs on)
+        side = 1.0 if frame[1] > 0 else -1.0
         if self.since is None:
             self.since = self.look = now
-            self.at, self.leg = frame[0], leg_line
+            self.at, self.leg = along if origin is None else max(along, origin), leg_line
+            self.failed = {side}
             return None
+        if side not in self.failed:
+            self.failed.add(side)   # boxed in on the other side too, at this place
         if not hold or now - self.look >= p.boxed_look_s:
             self.look = now
             return None

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 from .boxed_in import GIVE_UP, BoxedIn
 from .decision_params import DecisionParams
-from .detour_plan import aligned, leg_origin, plan_round
+from .detour_plan import aligned, leg_along, leg_origin, plan_round
 from .sweep import SweepMemory
 
 __all__ = ["DETOUR_MODES", "Command", "DecisionParams", "Inputs", "Mode", "StopGoDecider"]
@@ -177,6 +177,10 @@ class StopGoDecider:
                 plan = plan_round(inp.negative_extent, p, inp.inside_side) \
                     if self.path_heading is None and \
                     aligned(inp.leg_line, inp.odometry_heading, p.align_rad) else None
+                side = plan and self.boxed.side_here(self._along(inp), inp.leg_line, plan[0],
+                                                     inp.now)
+                if plan is not None and side != plan[0]:   # boxed in on its side here before
+                    plan = side and plan_round(inp.negative_extent, p, inp.inside_side, side)
                 if plan is not None:
                     return self._start_planned(inp, *plan)
                 if inp.best_heading_rad is not None:
@@ -217,14 +221,17 @@ class StopGoDecider:
             self._merging = False
             return self._turn_to(inp, self.path_heading - self.out_angle * math.pi / 2,
                                  Mode.MERGING, "back toward the leg: widest offset")
-        self.mode = Mode.TURNING
-        self.detours += 1
-        self.turn_started = inp.now
         if target is None:
             best = float(inp.best_heading_rad)
             sign = 1.0 if best >= 0 else -1.0
             target = self._keep_side(inp, sign * min(max(abs(best), self.params.min_turn_rad),
                                                      math.pi / 2))
+            target = self._side_here(inp, target) if self.path_heading is None else target
+            if target is None:
+                return self._end_mission()   # boxed in round both sides of this place
+        self.mode = Mode.TURNING
+        self.detours += 1
+        self.turn_started = inp.now
         self.turn_target = target
         self.out_angle = self.turn_target
         self._merging = False
@@ -250,6 +257,19 @@ class StopGoDecider:
                 self.pass_until = min(self.pass_until, self.leg_end - p.leg_end_margin_m)
         self._note_turn(inp)
         return self._turn_cmd("turn toward freest heading")
+
+    def _side_here(self, inp: Inputs, target: float) -> float | None:
+        """A new detour's turn ``target`` (radians, + = left), or the same turn round the other
+        side of the leg's line when it was boxed in on this side at this place (seed 23 went
+        out the same side four times, 45 s each); None: boxed in on both sides here."""
+        lh = leg_origin(inp.leg_line, inp.odometry_heading, inp.odometry_xy)[0]
+        out = _wrap(inp.odometry_heading + target - lh)
+        side = 1.0 if out > 0 or (abs(out) <= 1e-6 and target >= 0) else -1.0
+        want = self.boxed.side_here(self._along(inp), inp.leg_line, side, inp.now)
+        if want is None or want == side:
+            return None if want is None else target
+        turn = min(max(abs(out), self.params.min_turn_rad), math.pi / 2)
+        return _wrap(lh + want * turn - inp.odometry_heading)
 
     def _note_turn(self, inp: Inputs) -> None:
         """A turn in place begins: how much of its sweep the robot has not looked at."""
@@ -363,7 +383,9 @@ class StopGoDecider:
         route on is known to be safe: a GO sends the base straight at the leg's end past what
         blocks both ways, and a way round would go beyond ``max_offset_m`` onto ground never
         looked at."""
-        what = self.boxed.check(frame, inp.leg_line, inp.now, hold)
+        origin = None if inp.leg_line is None or self.detour_origin is None else \
+            leg_along(inp.leg_line, self.detour_origin)
+        what = self.boxed.check(frame, self._along(inp), inp.leg_line, inp.now, hold, origin)
         if what is None:
             return None
         if what == GIVE_UP:
@@ -374,7 +396,15 @@ class StopGoDecider:
 
     def _boxed_expired(self, inp: Inputs) -> bool:
         """The boxed-in clock has run out here (see :meth:`BoxedIn.expired`)."""
-        return self.boxed.expired(self._leg_frame(inp), inp.leg_line, inp.now)
+        return self.boxed.expired(self._along(inp), inp.leg_line, inp.now)
+
+    def _along(self, inp: Inputs) -> float | None:
+        """How far along the leg the robot is: from the base's leg's start when it is known
+        (a place told again after a rejoin), else from the detour's origin (None without)."""
+        if inp.leg_line is not None:
+            return leg_along(inp.leg_line, inp.odometry_xy)
+        frame = self._leg_frame(inp)
+        return None if frame is None else frame[0]
 
     def _end_mission(self) -> Command:
         """Boxed in too long: STOP for good, the mission ends."""
@@ -434,7 +464,7 @@ class StopGoDecider:
         self.leg_end = None
         self._merging = False
         self.planned = False
-        self.boxed.reset()
+        self.boxed.rejoined()
         self.side, self._side_turned = None, [None, 0]
 
     def _keep_side(self, inp: Inputs, turn: float) -> float:

@@ -12,13 +12,15 @@ from __future__ import annotations
 import math
 
 
-def plan_round(ext, p, inside_side: float | None) -> tuple[float, float, float, float] | None:
+def plan_round(ext, p, inside_side: float | None,
+               side: float | None = None) -> tuple[float, float, float, float] | None:
     """``(side, offset, angle, pass_until)`` of a planned detour around the measured hole
     (leg frame from here: along, + = left), or None when nothing usable was measured (no
     extent, both sides open, or wider than ``max_offset_m`` allows). ``ext``: the measured
     extent (``near_m``, ``far_m``, ``left_m``, ``right_m``, ``open_left``/``open_right``,
     ``far_long_m``); ``p``: the decider's :class:`~robot.decision.DecisionParams`;
-    ``inside_side``: the pattern's next turn, +1 left, -1 right."""
+    ``inside_side``: the pattern's next turn, +1 left, -1 right; ``side``: go round this side
+    (+1 left, -1 right) whatever the measure says (the other was tried here and failed)."""
     if ext is None or not all(math.isfinite(getattr(ext, k, math.nan)) for k in ("near_m", "far_m")):
         return None
     # A side the view cut off reaches at least as far as seen: assume ``open_extra_m``
@@ -27,7 +29,9 @@ def plan_round(ext, p, inside_side: float | None) -> tuple[float, float, float, 
     right = float(ext.right_m) + (p.open_extra_m if getattr(ext, "open_right", False) else 0.0)
     # The narrower side; about as wide both ways, the outside of the pattern (its other
     # legs, and what lies on them, are inside).
-    if abs(left - right) < p.side_tie_m and inside_side:
+    if side is not None:
+        side = 1.0 if side > 0 else -1.0
+    elif abs(left - right) < p.side_tie_m and inside_side:
         side = -1.0 if inside_side > 0 else 1.0
     else:
         side = 1.0 if left <= right else -1.0
@@ -75,3 +79,12 @@ def leg_origin(leg_line, heading: float,
     lh = math.atan2(by - ay, bx - ax)
     t = ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n
     return lh, (ax + t * (bx - ax) / n, ay + t * (by - ay) / n), True
+
+
+def leg_along(leg_line, xy: tuple[float, float]) -> float:
+    """How far along the leg ``((ax, ay), (bx, by))`` the foot of ``xy`` lies, from its start."""
+    (ax, ay), (bx, by) = leg_line
+    n = math.hypot(bx - ax, by - ay)
+    if n < 1e-6:
+        return 0.0
+    return ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n

@@ -1,0 +1,129 @@
+"""A detour boxed in at one place remembers it past a rejoin (seed 23's closed loop on main
+6eec817: stopped on leg 3 by its remembered drop at (0.74, -1.22), out to the widest offset on
+-y, boxed in there, back onto the leg, rejoined, stopped by the same drop and out the same way
+again; rejoins at 48.6, 89.5, 138.1, 179.8 s, 45 s a round, the boxed-in clock restarted by each
+rejoin: it neither got on nor gave up). Kinematic: the decider and a base that turns and drives
+as told, the views from a map of what the run's frames said blocked."""
+
+from __future__ import annotations
+
+import math
+
+from robot.boxed_in import GIVE_UP, HOLD, BoxedIn
+from robot.decision import DecisionParams, Inputs, Mode, StopGoDecider, _wrap
+
+LEG = ((1.2, -1.2), (-1.2, -1.2))          # seed 23's leg 3, heading pi: left of it is -y
+DROP = (-0.87, 0.0, -1.58, -0.82)          # seed 23's drop (x0, x1, y0, y1)
+# At the widest offset on -y (y -2.3) the run's frames facing the leg's heading said stop
+# (classifier and remembered-negative) every time: that side is blocked too.
+LEFT_BLOCK = (-0.87, 0.55, -2.7, -2.0)
+RIGHT_BLOCK = (-0.87, 0.55, -0.4, 0.3)     # for the boxed-on-both-sides case
+
+
+def _blocked(x, y, th, boxes):
+    """Something in a 0.4 m wide corridor from 0.2 to 0.8 m ahead lies in a box."""
+    c, s = math.cos(th), math.sin(th)
+    for ahead in (0.2, 0.35, 0.5, 0.65, 0.8):
+        for side in (-0.2, 0.0, 0.2):
+            px, py = x + ahead * c - side * s, y + ahead * s + side * c
+            if any(x0 <= px <= x1 and y0 <= py <= y1 for x0, x1, y0, y1 in boxes):
+                return True
+    return False
+
+
+def _mission(boxes, t_end=400.0, dt=0.1):
+    """From the run's stop at 50.0 s (odometry (0.74, -1.22) heading -3.06): the decider, and a
+    base that on GO turns to the leg's heading and follows it. Returns the decider, the
+    commands (t, cmd, mode, x, y) and the rejoins' times."""
+    d = StopGoDecider(DecisionParams())
+    x, y, th, t, base = 0.74, -1.22, -3.06, 0.0, False
+    log, rejoins = [], []
+    while t < t_end and d.mode is not Mode.GAVE_UP:
+        trav = not _blocked(x, y, th, boxes)
+        cmd = d.step(Inputs(now=t, healthy=True, traversable=trav, odometry_xy=(x, y),
+                            odometry_heading=th, best_heading_rad=None if trav else 0.8,
+                            reason="" if trav else "remembered-negative", leg_line=LEG,
+                            inside_side=-1.0, leg_remaining_m=x + 1.2))
+        log.append((t, cmd, d.mode, x, y))
+        if cmd.kind == "go":
+            base = True
+            rejoins += [t] if cmd.reason == "rejoin pattern" else []
+        elif cmd.kind in ("stop", "drive"):
+            base = False
+        v, w = (cmd.v_mps, cmd.w_radps) if cmd.kind == "drive" else (0.0, 0.0)
+        if base:   # the base's follower: to the leg's heading, then along it
+            err = _wrap(math.pi - th)
+            v, w = (0.3, 0.0) if abs(err) < 0.05 else (0.0, math.copysign(0.6, err))
+        th = _wrap(th + w * dt)
+        x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
+        if base and x < DROP[0] - 0.2:
+            break   # the base drives the leg on past the drop
+        t += dt
+    return d, log, rejoins
+
+
+def _outs(log):
+    """The sides (by odometry y: -1 for -y, +1 for +y) the robot drove out to, in turn."""
+    sides = []
+    for _, _, _, _, y in log:
+        s = -1 if y < LEG[0][1] - 0.5 else (1 if y > LEG[0][1] + 0.5 else 0)
+        if s and (not sides or sides[-1] != s):
+            sides.append(s)
+    return sides
+
+
+def _into(log, box):
+    x0, x1, y0, y1 = box
+    return [(t, x, y) for t, _, _, x, y in log if x0 < x < x1 and y0 < y < y1]
+
+
+def test_boxed_in_on_one_side_the_detour_from_that_place_again_goes_round_the_other():
+    d, log, rejoins = _mission([DROP, LEFT_BLOCK])
+    sides = _outs(log)
+    # out on -y once (as the run), boxed in, back; then round the +y side, not -y again
+    assert sides[:2] == [-1, 1], sides
+    assert sides.count(-1) == 1, sides
+    assert d.mode is not Mode.GAVE_UP
+    assert log[-1][3] < DROP[0], log[-1]          # got past the drop along the leg
+    assert not _into(log, DROP)                    # never over the drop
+    assert len(rejoins) >= 2
+
+
+def test_boxed_in_on_both_sides_of_one_place_the_mission_is_given_up_not_cycled():
+    d, log, rejoins = _mission([DROP, LEFT_BLOCK, RIGHT_BLOCK], t_end=600.0)
+    assert d.mode is Mode.GAVE_UP, (d.mode, _outs(log))
+    gave = next(t for t, _, m, _, _ in log if m is Mode.GAVE_UP)
+    sides = _outs(log)
+    assert sides.count(-1) == 1 and sides.count(1) == 1, sides
+    assert len(rejoins) <= 2, rejoins
+    # one round a side (each ~45 s in the run), not the run's four rounds and on
+    assert gave < 3 * (DecisionParams().boxed_give_up_s + 45.0), gave
+    assert not _into(log, DROP)
+    assert all(c.kind == "stop" for t, c, _, _, _ in log if t >= gave)
+
+
+def test_boxed_in_clock_and_sides_survive_a_rejoin_on_a_known_leg_not_without_one():
+    p = DecisionParams()
+    frame = (0.3, -p.max_offset_m)        # at the widest offset on the right (-1)
+    for leg, kept in ((LEG, True), (None, False)):
+        b = BoxedIn(p)
+        assert b.check(frame, 0.35, leg, 10.0) is None            # the clock starts
+        assert b.check(frame, 0.35, leg, 12.0) == HOLD
+        b.rejoined()
+        later = 10.0 + p.boxed_give_up_s + 1.0
+        # stopped again a little further on (within boxed_progress_m): the same place
+        assert b.expired(0.35 + 0.6 * p.boxed_progress_m, leg, later) is kept
+        assert (b.since is not None) is kept
+    b = BoxedIn(p)
+    b.check(frame, 0.35, LEG, 10.0)
+    b.rejoined()
+    assert b.side_here(0.4, LEG, -1.0, 20.0) == 1.0    # the other side, clock restarted
+    assert b.since == 20.0
+    assert b.side_here(0.4, LEG, 1.0, 21.0) == 1.0      # not failed there yet
+    b.check((0.3, p.max_offset_m), 0.4, LEG, 30.0)     # boxed in on the left too
+    assert b.side_here(0.4, LEG, -1.0, 40.0) is None    # both: give up
+    # further on along the leg, or on another leg: a new place
+    assert b.side_here(0.35 + p.boxed_progress_m + 0.01, LEG, -1.0, 41.0) == -1.0
+    assert b.since is None and not b.failed
+    b.check(frame, 0.35, LEG, 50.0)
+    assert b.check(frame, 0.35, LEG, 50.0 + p.boxed_give_up_s) == GIVE_UP
