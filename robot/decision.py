@@ -180,7 +180,9 @@ class StopGoDecider:
                 side = plan and self.boxed.side_here(self._along(inp), inp.leg_line, plan[0],
                                                      inp.now)
                 if plan is not None and side != plan[0]:   # boxed in on its side here before
-                    plan = side and plan_round(inp.negative_extent, p, inp.inside_side, side)
+                    if side is None:
+                        return self._end_mission()   # ... and on the other
+                    plan = plan_round(inp.negative_extent, p, inp.inside_side, side)
                 if plan is not None:
                     return self._start_planned(inp, *plan)
                 if inp.best_heading_rad is not None:

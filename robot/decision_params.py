@@ -65,6 +65,7 @@ class DecisionParams:
     # The clock runs until the robot gets ``boxed_progress_m`` further along the leg than where
     # it started (or rejoins it), whatever it does meanwhile (a clear frame now and then passed
     # on a few cm and restarted it each time: seed 23 went back and forth 240 s, never gave up).
+    # A rejoin at the same place keeps the clock and the side boxed in (robot/boxed_in.py).
     boxed_look_s: float = 15.0
     boxed_give_up_s: float = 45.0
     boxed_progress_m: float = 0.25

@@ -127,3 +127,26 @@ def test_boxed_in_clock_and_sides_survive_a_rejoin_on_a_known_leg_not_without_on
     assert b.since is None and not b.failed
     b.check(frame, 0.35, LEG, 50.0)
     assert b.check(frame, 0.35, LEG, 50.0 + p.boxed_give_up_s) == GIVE_UP
+
+
+def test_a_planned_detour_from_a_place_boxed_in_on_its_side_goes_round_the_other():
+    from robot.sim.detour_check import Extent
+    p = DecisionParams(blocked_timeout_s=0.5)
+    ext = Extent(0.5, 0.9, 0.3, 0.5)     # narrower on the left (-y here): the plan's side
+    for boxed, want in (((), 1.0), ((1.0,), -1.0), ((1.0, -1.0), None)):
+        d = StopGoDecider(p)
+        for i, side in enumerate(boxed):   # boxed in at the widest offset there before
+            d.boxed.check((0.4, side * p.max_offset_m), 0.46, LEG, 10.0 * i)
+        d.boxed.rejoined()
+        cmd = None
+        for i in range(20):
+            cmd = d.step(Inputs(now=30.0 + 0.1 * i, healthy=True, traversable=False,
+                                odometry_xy=(0.74, -1.2), odometry_heading=math.pi,
+                                best_heading_rad=0.0, negative_extent=ext, leg_line=LEG,
+                                inside_side=-1.0, leg_remaining_m=1.94))
+            if d.mode is not Mode.STOPPED:
+                break
+        if want is None:
+            assert d.mode is Mode.GAVE_UP and cmd.kind == "stop", (d.mode, cmd)
+        else:
+            assert d.planned and cmd.w_radps * want > 0, (boxed, d.mode, cmd)
