@@ -272,9 +272,14 @@ class StopGoDecider:
         sign = 1.0 if self.turn_target - self.turned >= 0 else -1.0
         cmd = Command("drive", 0.0, sign * self.params.turn_rate_radps, reason=reason)
         guard = self.motion_guard
-        cmd = cmd if guard is None else guard.for_turn(cmd, self.turn_target - self.turned)
+        cmd = cmd if guard is None else guard.for_turn(cmd, self.turn_target - self.turned,
+                                                       self._last_t)
         if cmd.kind != "stop":
             return cmd   # the turn, the other way round, or backing off along its own track
+        stuck = guard.stuck(self._last_t) if self._last_t is not None else None
+        if stuck is not None:   # refused in one place too long: an honest end, not for ever
+            self._end_mission()
+            return Command("stop", reason=f"gave up: {stuck}")
         self.held_detour, self._merging, self.planned = None, False, False
         self.blocked_since = self._last_t   # no turn clear, no way back: blocked, STOP
         return self._stop(None, cmd.reason)

@@ -31,9 +31,11 @@ decider asks :meth:`MotionGuard.for_turn` for each turn command with the rest of
 does something sensible instead of being stopped by the last line: the turn as asked if its
 sweep is clear; else the same heading the other way round if that sweep is clear; else back
 off along its own track (at most ``max_back_m`` from where it began to) until a turn is clear;
-else, turned in place off the heading it drove in on, turn back onto it (over its own
-footprints) to back off from there; else STOP (the decider then waits as for any blocked way). When in doubt, STOP: no odometry, no
-turn.
+else, turned in place off the heading it drove in on (or, part way back, drifted off it),
+turn back onto it (over its own footprints) to back off from there; else STOP (the decider
+then waits as for any blocked way; after :meth:`MotionGuard.stuck` says so, ``stuck_stops``
+such STOPs in one place, it gives the mission up: STOP for good). When in doubt, STOP: no
+odometry, no turn.
 """
 
 from __future__ import annotations
@@ -96,6 +98,14 @@ class GuardParams:
     #: a frame's view of the floor beyond the corridor (``PerceptionOutput.view_floor``): its
     #: extent along each of the sectors across the field of view
     view_half_rad: float = math.radians(36.0)
+    #: giving up (:meth:`MotionGuard.stuck`): ``stuck_stops`` STOPs of ``for_turn`` (no turn
+    #: clear, no track back) over at least ``stuck_s``, all within ``stuck_radius_m`` of the
+    #: first and none more than ``stuck_quiet_s`` after the one before (seed 21 had one every
+    #: ~3 s, the decider's blocked timeout and turn, for 140 s)
+    stuck_stops: int = 8
+    stuck_s: float = 30.0
+    stuck_radius_m: float = 1.0
+    stuck_quiet_s: float = 60.0
 
 
 def _rel(pts: np.ndarray, x: float, y: float, th: float) -> tuple[np.ndarray, np.ndarray]:
@@ -126,6 +136,9 @@ class MotionGuard:
         self._frame = np.zeros((0, 2))     # this frame's missing ground, odometry frame
         self._frame_reach = 0.0
         self._back_from: tuple[float, float] | None = None
+        self._turn_from: float | None = None   # heading where the decider's turn let go began
+        #: for_turn's STOPs in one place: (where the run began, first, last, how many)
+        self._stuck: tuple[tuple[float, float], float, float, int] | None = None
         self._steps, self._turn_step = 0, -2   # update() calls; the last that turned
         #: floor the frames saw: (camera point x, y, heading, from, to) on odometry
         self.floor: deque[tuple[float, float, float, float, float]] = deque(maxlen=400)
@@ -280,7 +293,7 @@ class MotionGuard:
         if self._near(self._contacts(x, y, ths), xy, reach, p.contact_margin_m + slack):
             return "a wheel or caster would sweep missing ground"
         centre = np.hypot(xy[:, 0] - x, xy[:, 1] - y) - reach
-        if centre.min() <= p.near_hazard_m:
+        if centre.min() <= p.near_hazard_m + slack:   # a turn begins with slack here too
             # unknown ground nearer the missing ground than the robot's centre: what the
             # missing ground seen ahead may reach back through (not the ground behind)
             pts = self._contacts(x, y, ths)
@@ -377,16 +390,22 @@ class MotionGuard:
         return None if why is None else \
             f"motion guard: GO refused (a turn of {err:+.2f} rad), {why}"
 
-    def for_turn(self, cmd, remaining: float):
+    def for_turn(self, cmd, remaining: float, now: float | None = None):
         """What a decider's turn command becomes, ``remaining`` (rad) the rest of its turn:
-        the turn, the other way round, a back-off along the track, or STOP (the docstring)."""
+        the turn, the other way round, a back-off along the track, or STOP (the docstring);
+        ``now`` (the decider's clock) times the STOPs for :meth:`stuck`."""
         pose = self.pose
         # a turn begins only with ``start_slack_m`` to spare (the cells' bound grows as it
         # turns: begun on the margin's edge, it would be refused half way, off its track)
         slack = 0.0 if self._turn_step == self._steps - 1 else self.p.start_slack_m
         why = self.turn_refused(pose, remaining, slack)
         if why is None:
-            self._back_from, self._turn_step = None, self._steps
+            if slack or self._turn_from is None:
+                self._turn_from = pose[2]
+            elif abs(math.remainder(pose[2] - self._turn_from, 2 * math.pi)) >= \
+                    self.p.min_turn_rad:
+                self._back_from = None   # it has turned (not a turn refused a step in)
+            self._turn_step = self._steps
             return cmd
         make = type(cmd)
         if pose is None:
@@ -403,17 +422,62 @@ class MotionGuard:
                 self.back_refused(pose, self.p.back_ahead_m) is None:
             return make("drive", -self.p.back_speed_mps, 0.0,
                         reason=f"turn refused ({why}): backing off along the track")
-        head = self._arrival_heading(pose)
-        if head is not None and backed == 0.0:
-            # turned in place off the heading it drove in on: turn back onto it (the contacts
-            # retrace their own footprints) to back off along the track from there
+        head = self._track_heading(pose)
+        head = self._arrival_heading(pose) if head is None and backed == 0.0 else head
+        if head is not None and backed + self.p.back_ahead_m <= self.p.max_back_m:
+            # turned in place off the heading it drove in on (or odometry's heading drifted
+            # off it while it backed or stood on a slope: seed 21 backed 3 cm and stood 130
+            # s): turn back onto it (the contacts retrace their own footprints) to back off
+            # along the track from there, the whole of ``max_back_m``
             d = math.remainder(head - pose[2], 2 * math.pi)
             if abs(d) > self.p.track_tol_rad and self.turn_refused(pose, d, slack) is None:
                 self._turn_step = self._steps
                 return make("drive", 0.0, math.copysign(abs(cmd.w_radps), d),
                             reason=f"turn refused ({why}): back onto its track's heading")
         self.refusals.append((pose, f"turn {remaining:+.2f} rad", why))
+        self._note_stuck(pose, now)
         return make("stop", reason=f"turn refused ({why}): no turn clear, no track back")
+
+    def _track_heading(self, pose) -> float | None:
+        """The heading the body last drove forward with over where it stands (a footprint
+        within ``track_tol_m`` that it reached driving forward, not turning in place nor
+        reversing), None if there is none (or no track is kept)."""
+        poses = np.asarray(self.track.poses, np.float64) if self.track is not None else \
+            np.zeros((0, 3))
+        if len(poses) < 2:
+            return None
+        step = poses[1:, :2] - poses[:-1, :2]
+        ahead = step[:, 0] * np.cos(poses[1:, 2]) + step[:, 1] * np.sin(poses[1:, 2])
+        forward = (ahead >= 0.01) & (np.hypot(step[:, 0], step[:, 1]) <= 0.3) & \
+            (np.abs(_wrap(poses[1:, 2] - poses[:-1, 2])) < 0.04)
+        near = np.hypot(poses[1:, 0] - pose[0], poses[1:, 1] - pose[1]) <= self.p.track_tol_m
+        hit = np.flatnonzero(forward & near)
+        return float(poses[1 + hit[-1], 2]) if len(hit) else None
+
+    # -- giving up -------------------------------------------------------------------------
+    def _note_stuck(self, pose, now: float | None) -> None:
+        """One more STOP of :meth:`for_turn` (no turn clear, no track back) at ``pose``: the
+        same place as the run of them so far if within ``stuck_radius_m`` of where it began
+        and within ``stuck_quiet_s`` of the last one, else a new run begins."""
+        if now is None or pose is None:
+            return
+        run, p = self._stuck, self.p
+        if run is None or math.hypot(pose[0] - run[0][0], pose[1] - run[0][1]) > \
+                p.stuck_radius_m or now - run[2] > p.stuck_quiet_s:
+            run = (pose[:2], now, now, 0)
+        self._stuck = (run[0], run[1], now, run[3] + 1)
+
+    def stuck(self, now: float) -> str | None:
+        """Why the decider should give the mission up (None: not yet): :meth:`for_turn` has
+        stopped it, no turn clear and no track back, ``stuck_stops`` times in one place over
+        at least ``stuck_s`` (the refusals are the guard's last word there: the ground round it
+        is not known to hold; standing for ever helps nothing, an honest end does)."""
+        run, p = self._stuck, self.p
+        if run is None or now - run[2] > p.stuck_quiet_s or run[3] < p.stuck_stops or \
+                now - run[1] < p.stuck_s:
+            return None
+        return (f"every turn refused by the motion guard ({run[3]} times in "
+                f"{now - run[1]:.0f} s within {p.stuck_radius_m:g} m)")
 
     def _arrival_heading(self, pose) -> float | None:
         """The heading the body drove in on to where it stands (its footprints before the

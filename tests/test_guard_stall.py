@@ -1,0 +1,107 @@
+"""Seed 21's stall behind the motion guard (robot/motion_guard.py), from that run's state.
+
+/tmp/s10-final/s21 (main 6eec817) stood STOPPED 140 s beside the real drop: from 27.8 s every
+turn the decider asked was refused ("ground not known to hold"), it backed off 3 cm at 36.9 s,
+its odometry's heading slid 0.1-0.17 rad off the bypass it had driven in on (the body on the
+ridge's flank), and from then on the back-off too was refused ("off the track it drove"), until
+168 s. The state (memory cells, the decider's track, the floor and view the frames saw) is
+reconstructed in ``tests/data/seed21-stall/state.json`` (how: its ``reconstruct.py``), then the
+run's own odometry from 28.0 to 37.5 s as the decider's track had it."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from robot.decision import Command, DecisionParams, Mode, StopGoDecider
+from robot.hazard_memory import HazardMemory, MemoryParams
+from robot.motion_guard import GuardParams, MotionGuard
+from robot.pipeline import VetoParams
+from robot.sweep import SweepMemory
+from test_motion_guard import _unicycle
+
+STATE = json.loads((Path(__file__).parent / "data" / "seed21-stall" / "state.json").read_text())
+BACKED_FROM = (0.421, -0.169)
+#: world_scene_for("terrain", 21, pattern): HoleSpec(kind="drop") x0..x1, y0..y1
+DROP = (-0.8035, 0.0, -1.6498, -0.7502)   # where the 36.9 s back-off began (the run's odometry)
+
+
+def _guard(track: SweepMemory, params: GuardParams | None = None) -> MotionGuard:
+    """The guard (and memory) of seed 21 at 37.5 s: the reconstructed 27.9 s state, then the
+    run's odometry to 37.5 s (standing, drifting, then the 3-cm back-off)."""
+    m = STATE["memory"]
+    vp = VetoParams()
+    mem = HazardMemory(MemoryParams(corridor_half_width_m=vp.corridor_half_width_m,
+                                    reach_m=vp.stop_distance_m))
+    mem.advance(tuple(m["pose"]), m["t"])
+    mem.moving_s, mem.path_m, mem.turned_rad = m["moving_s"], m["path_m"], m["turned_rad"]
+    for ix, iy, k in STATE["cells"]:
+        mem._cells[(ix, iy)] = tuple(STATE["stamps"][k])
+    for pose in STATE["track"]:
+        track.add(*pose, None)
+    guard = MotionGuard(mem, track, params)
+    guard.floor.extend(tuple(f) for f in STATE["floor"])
+    for v in STATE["view"]:
+        guard.view.append((*v[:4], np.asarray(v[4], np.float64)))
+    for t, x, y, th in STATE["stand"]:
+        mem.advance((x, y, th), t)
+        track.add(x, y, th, None)
+        guard.update((x, y, th))
+    guard._back_from = BACKED_FROM
+    return guard
+
+
+def _decider_at_37_5(params: GuardParams | None = None):
+    dec = StopGoDecider(DecisionParams())
+    guard = _guard(dec.sweep, params)
+    dec.motion_guard = guard
+    x, y, th = guard.pose
+    dec.mode, dec._last_t = Mode.TURNING, 37.5
+    dec.turn_started, dec.turn_from, dec.turned, dec.turn_target = 37.5, th, 0.0, -0.8
+    dec.path_heading, dec.detour_origin = -1.33, (1.18, 0.0)
+    return dec, guard
+
+
+def _min_gap(guard: MotionGuard, poses) -> float:
+    xy, reach = guard.memory.cells_near(poses[0], 2.0)
+    pts = np.vstack([guard._contacts(p[0], p[1], np.array([p[2]])) for p in poses])
+    return guard._gap(pts, xy, reach)
+
+
+def test_seed_21_at_37_5_s_the_state_refuses_every_turn_and_the_straight_back_off():
+    # The premise, as the run had it: the turn asked (right, away from the ridge), the other
+    # way round and the straight back-off are all refused (main then answered STOP for good).
+    guard = _guard(SweepMemory())
+    pose = guard.pose
+    assert pose == (0.454, -0.163, -3.049)
+    assert len(guard.memory) == len(STATE["cells"]) > 100
+    assert guard.turn_refused(pose, -0.8, 0.03) is not None
+    assert guard.turn_refused(pose, -0.8 + 2 * math.pi, 0.03) is not None
+    assert guard.back_refused(pose, 0.06) == "off the track it drove"
+    # the bypass it drove in on is 0.17 rad off the heading odometry has now
+    head = guard._track_heading(pose)
+    assert head is not None and 0.1 < abs(math.remainder(head - pose[2], 2 * math.pi)) < 0.2
+
+
+def test_seed_21_at_37_5_s_the_decider_turns_back_onto_its_bypass_and_backs_off_along_it():
+    dec, guard = _decider_at_37_5()
+    poses, reasons = _unicycle(dec, guard, True, guard.pose, 37.5, 57.5,
+                               best_heading_rad=-0.8, obstacle_m=math.inf)
+    assert any("back onto its track's heading" in r for r in reasons), reasons[:5]
+    assert any("backing off along the track" in r for r in reasons), reasons[:5]
+    assert not [r for r in reasons if "no turn clear" in r], "STOPPED as main was"
+    backed = max(math.hypot(p[0] - BACKED_FROM[0], p[1] - BACKED_FROM[1]) for p in poses)
+    # further along the bypass than main got (3.3 cm, then STOP for 130 s), within max_back_m
+    assert 0.04 <= backed <= GuardParams().max_back_m + 0.01, backed
+    # ... and then it gets its turn: the ground it sweeps is now far enough from the cells
+    assert max(abs(math.remainder(p[2] - poses[0][2], 2 * math.pi)) for p in poses) > 0.5
+    # never a contact within the guard's margin of a remembered cell, nor (in truth: odometry
+    # was ~2 cm south of the true pose there) within 0.3 m of the world's drop
+    assert _min_gap(guard, poses) >= GuardParams().contact_margin_m
+    pts = np.vstack([guard._contacts(p[0], p[1] + 0.02, np.array([p[2]])) for p in poses])
+    x0, x1, y0, y1 = DROP
+    out = np.maximum.reduce([x0 - pts[:, 0], pts[:, 0] - x1, y0 - pts[:, 1], pts[:, 1] - y1])
+    assert out.min() > 0.3, out.min()
