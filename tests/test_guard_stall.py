@@ -105,3 +105,40 @@ def test_seed_21_at_37_5_s_the_decider_turns_back_onto_its_bypass_and_backs_off_
     x0, x1, y0, y1 = DROP
     out = np.maximum.reduce([x0 - pts[:, 0], pts[:, 0] - x1, y0 - pts[:, 1], pts[:, 1] - y1])
     assert out.min() > 0.3, out.min()
+
+
+# -- a bounded give-up: refused in one place, the mission ends (the decider's _end_mission) ----
+def test_every_turn_refused_in_one_place_the_decider_gives_up_after_the_bounded_time():
+    from test_motion_guard import _turn_beside
+
+    # Missing ground in front-left and behind: no turn clear, the track cut (main: STOP, a
+    # new turn asked after each blocked timeout, refused again, for as long as it runs).
+    p = GuardParams()
+    poses, reasons, guard = _turn_beside((-1.2, 0.5, -0.5, 0.5), 1.2, True, seconds=p.stuck_s + 20)
+    assert all(abs(ph[2]) < 1e-9 and abs(ph[0]) < 1e-9 for ph in poses)   # never moved
+    refused = [i for i, r in enumerate(reasons) if "no turn clear, no track back" in r]
+    gave = [i for i, r in enumerate(reasons) if r.startswith("gave up: every turn refused")]
+    assert refused and gave, reasons[-3:]
+    t_refused, t_gave = 0.1 * (refused[0] + 1), 0.1 * (gave[0] + 1)
+    # not before stuck_s and stuck_stops refusals, and not much after (the blocked timeout)
+    assert p.stuck_s <= t_gave - t_refused <= p.stuck_s + 2 * DecisionParams().blocked_timeout_s
+    assert len([i for i in refused if i < gave[0]]) >= p.stuck_stops - 1
+    assert all(r.startswith("gave up") for r in reasons[gave[0]:])   # STOP for good
+
+
+def test_refusals_in_different_places_or_far_apart_in_time_do_not_add_up():
+    guard = MotionGuard(None, None)
+    p = guard.p
+    for i in range(p.stuck_stops):   # each refusal 1.5 m from the last: new places
+        guard._note_stuck((1.5 * i, 0.0, 0.0), 10.0 * i)
+    assert guard.stuck(10.0 * p.stuck_stops) is None
+    guard = MotionGuard(None, None)
+    for i in range(p.stuck_stops):   # one place, but with longer quiet spells than stuck_quiet_s
+        guard._note_stuck((0.0, 0.0, 0.0), (p.stuck_quiet_s + 1.0) * i)
+    assert guard.stuck((p.stuck_quiet_s + 1.0) * (p.stuck_stops - 1)) is None
+    guard = MotionGuard(None, None)
+    for i in range(p.stuck_stops):   # one place, every 5 s: gives up once stuck_s has run
+        guard._note_stuck((0.01 * i, 0.0, 0.0), 5.0 * i)
+    t = 5.0 * (p.stuck_stops - 1)
+    assert (guard.stuck(t) is None) == (t < p.stuck_s)
+    assert guard.stuck(max(t, p.stuck_s)) is not None
