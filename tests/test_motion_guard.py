@@ -520,7 +520,10 @@ def test_with_the_views_floor_the_guard_costs_no_coverage_in_the_kinematic_world
     free = _kinematic(seed, False, False, monkeypatch)
     narrow = _kinematic(seed, True, False, monkeypatch)
     wide = _kinematic(seed, True, True, monkeypatch)
-    assert narrow.result == "time limit", (narrow.result, narrow.coverage_strict)  # the premise
+    # the premise: stuck beside a hole (since the guard's bounded give-up it ends there,
+    # "gave up", instead of standing to the time limit; same coverage, 66.2 and 46.9 %)
+    assert narrow.result in ("time limit", "gave up"), (narrow.result, narrow.coverage_strict)
+    assert narrow.coverage_strict < free.coverage_strict - 0.05
     assert wide.result == "completed", (wide.result, wide.coverage_strict)
     assert wide.entered == wide.falls == wide.collisions == 0
     assert wide.coverage_strict >= free.coverage_strict - 0.005, (wide.coverage_strict,
