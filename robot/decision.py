@@ -278,6 +278,7 @@ class StopGoDecider:
             return cmd   # the turn, the other way round, or backing off along its own track
         stuck = guard.stuck(self._last_t) if self._last_t is not None else None
         if stuck is not None:   # refused in one place too long: an honest end, not for ever
+            guard.gave_up = stuck
             self._end_mission()
             return Command("stop", reason=f"gave up: {stuck}")
         self.held_detour, self._merging, self.planned = None, False, False

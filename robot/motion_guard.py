@@ -139,6 +139,8 @@ class MotionGuard:
         self._turn_from: float | None = None   # heading where the decider's turn let go began
         #: for_turn's STOPs in one place: (where the run began, first, last, how many)
         self._stuck: tuple[tuple[float, float], float, float, int] | None = None
+        #: why the decider gave the mission up on :meth:`stuck`'s word (None: it did not)
+        self.gave_up: str | None = None
         self._steps, self._turn_step = 0, -2   # update() calls; the last that turned
         #: floor the frames saw: (camera point x, y, heading, from, to) on odometry
         self.floor: deque[tuple[float, float, float, float, float]] = deque(maxlen=400)

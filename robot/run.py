@@ -291,7 +291,9 @@ def _drive(loop, pattern, cfg: RobotConfig, link, clock, t0: float, wall0: float
             wall = time.monotonic()
             if loop.done:
                 if loop.decider.mode.value == "gave up":
-                    result = "gave up: boxed in at the widest offset of a detour"
+                    why = loop.motion_guard.gave_up   # the guard's give-up, else boxed in
+                    result = f"gave up: {why}" if why else \
+                        "gave up: boxed in at the widest offset of a detour"
                 break
             if viewer is not None and viewer.stop_requested:
                 # The latched loop keeps sending STOP and reading STATUS; end once the base has

@@ -124,6 +124,7 @@ def test_every_turn_refused_in_one_place_the_decider_gives_up_after_the_bounded_
     assert p.stuck_s <= t_gave - t_refused <= p.stuck_s + 2 * DecisionParams().blocked_timeout_s
     assert len([i for i in refused if i < gave[0]]) >= p.stuck_stops - 1
     assert all(r.startswith("gave up") for r in reasons[gave[0]:])   # STOP for good
+    assert guard.gave_up is not None and guard.gave_up in reasons[gave[0]]   # the run's result
 
 
 def test_refusals_in_different_places_or_far_apart_in_time_do_not_add_up():
