@@ -295,7 +295,7 @@ class MotionGuard:
         if self._near(self._contacts(x, y, ths), xy, reach, p.contact_margin_m + slack):
             return "a wheel or caster would sweep missing ground"
         centre = np.hypot(xy[:, 0] - x, xy[:, 1] - y) - reach
-        if centre.min() <= p.near_hazard_m + slack:   # a turn begins with slack here too
+        if centre.min() <= p.near_hazard_m:
             # unknown ground nearer the missing ground than the robot's centre: what the
             # missing ground seen ahead may reach back through (not the ground behind)
             pts = self._contacts(x, y, ths)
