@@ -143,4 +143,3 @@ def test_refusals_in_different_places_or_far_apart_in_time_do_not_add_up():
     t = 5.0 * (p.stuck_stops - 1)
     assert (guard.stuck(t) is None) == (t < p.stuck_s)
     assert guard.stuck(max(t, p.stuck_s)) is not None
-
