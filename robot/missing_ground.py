@@ -1,6 +1,7 @@
-"""How far a negative obstacle (hole, drop, stairs down) reaches along the corridor.
+"""Where missing ground begins, how far a negative obstacle (hole, drop, stairs down) reaches.
 
-The vetoes of :mod:`robot.pipeline` say where missing ground begins (``negative_m``); a detour
+Where it begins (:func:`missing_ground_clearance`, per floor piece :func:`floor_missing_clearance`)
+is what the vetoes of :mod:`robot.pipeline` measure (``negative_m``); a detour
 that passes a hole along the leg also needs where it ends: :func:`missing_ground_extent` walks
 forward from there, in steps of ``params.extent_bin_m``, over the corridor's pixels placed where
 they are (their 3-D points, :meth:`~perception.ground_frame.GroundFrame.points`), until the floor
@@ -24,6 +25,7 @@ import math
 import numpy as np
 
 from perception import disparity as fmt
+from perception.ground_frame import GroundFrame
 
 from .floor_pose import Floor
 
@@ -192,3 +194,49 @@ def rounds_off(disp: np.ndarray, floor: Floor, fitted, mount, near_m: float, par
     tilt, height = fitted.tilt_from(mount)
     fitted_below = -(height + math.tan(tilt) * near_m)
     return abs(fitted_below - overall) >= params.crest_margin_m
+
+
+def kth_nearest(values: np.ndarray, k: int) -> float:
+    """The ``k``-th smallest of ``values`` (``inf`` if fewer): a distance speckle cannot set."""
+    if values.size < k:
+        return float("inf")
+    return float(np.partition(values, k - 1)[k - 1])
+
+
+def missing_ground_clearance(disp: np.ndarray, floor_disparity: np.ndarray, frame: GroundFrame,
+                             params, tolerance: float | None = None,
+                             points: list | None = None) -> float:
+    """Forward distance to the nearest missing ground in the corridor.
+
+    ``floor_disparity`` is the floor's disparity per image row (pixels; <= 0 above the
+    horizon or where the row is not checked). Pixels seen more than ``tolerance`` (relative;
+    default ``floor_tolerance``) farther than that floor -- into a hole, over a drop, down
+    stairs -- are placed where their ray meets the floor, i.e. where the floor should have been;
+    the ``min_pixels``-th nearest of those inside the corridor (``inf`` if too few; their
+    ``(forward, lateral)`` are appended to ``points`` if given). Relative,
+    not the band's +-2 px: near the camera a floor fitted on rough ground is a few pixels off,
+    while a hole's bottom is tens of percent farther.
+    """
+    tol = params.floor_tolerance if tolerance is None else tolerance
+    g = np.asarray(floor_disparity, np.float64)
+    lim = np.where(g > 0, g * (1.0 - tol), -np.inf)
+    lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
+    low = (disp > 0) & (disp.astype(np.int32) < lim_fp)
+    rows, cols = np.nonzero(low)
+    pf, pl = frame.plane_points(rows, cols)
+    sel = (np.abs(pl) <= params.corridor_half_width_m) & np.isfinite(pf)
+    if points is not None:
+        points.append((pf[sel], pl[sel]))
+    return kth_nearest(pf[sel], params.pixels_for(disp.shape))
+
+
+def floor_missing_clearance(disp: np.ndarray, floor: Floor, params,
+                            points: list | None = None) -> tuple[float, float]:
+    """:func:`missing_ground_clearance` over each piece of ``floor`` on the image rows whose
+    central ray meets it: ``(sure_m, ambiguous_m)``, the nearest on a fitted piece and on the
+    robot's own floor (the ``near`` piece of a floor that is not ``sure``)."""
+    best = [float("inf"), float("inf")]
+    for i, frame, g in floor.row_disparities(disp.shape[0]):
+        k = 1 if (i == 0 and not floor.sure) else 0
+        best[k] = min(best[k], missing_ground_clearance(disp, g, frame, params, points=points))
+    return best[0], best[1]

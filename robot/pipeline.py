@@ -42,7 +42,15 @@ from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, t
     slope_hinge_m,
 )
 from .hazard_memory import VETO_REMEMBERED, HazardMemory, MemoryParams, Sighting, sighting_of
-from .missing_ground import deep_beside, missing_depth_m, missing_ground_extent, rounds_off
+from .missing_ground import (  # noqa: F401  (the two clearances: re-exported, their old home)
+    deep_beside,
+    floor_missing_clearance,
+    kth_nearest,
+    missing_depth_m,
+    missing_ground_clearance,
+    missing_ground_extent,
+    rounds_off,
+)
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -241,12 +249,6 @@ def veto_params_for(camera_info, **overrides) -> VetoParams:
     return VetoParams(**overrides)
 
 
-def _kth_nearest(values: np.ndarray, k: int) -> float:
-    if values.size < k:
-        return float("inf")
-    return float(np.partition(values, k - 1)[k - 1])
-
-
 def _points_over(disp: np.ndarray, floor: Floor, select: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(forward, lateral, height)`` of the selected pixels over the floor piece they stand on."""
@@ -271,46 +273,7 @@ def obstacle_clearance(disp: np.ndarray, frame: GroundFrame | Floor, params: Vet
     fwd, lat, hgt = _points_over(disp, floor, disp > near_fp)
     inside = ((np.abs(lat) <= params.corridor_half_width_m) & (hgt >= params.min_height_m)
               & (hgt <= params.max_height_m) & (fwd > 0))
-    return _kth_nearest(fwd[inside], params.pixels_for(disp.shape))
-
-
-def missing_ground_clearance(disp: np.ndarray, floor_disparity: np.ndarray, frame: GroundFrame,
-                             params: VetoParams, tolerance: float | None = None,
-                             points: list | None = None) -> float:
-    """Forward distance to the nearest missing ground in the corridor.
-
-    ``floor_disparity`` is the floor's disparity per image row (pixels; <= 0 above the
-    horizon or where the row is not checked). Pixels seen more than ``tolerance`` (relative;
-    default ``floor_tolerance``) farther than that floor -- into a hole, over a drop, down
-    stairs -- are placed where their ray meets the floor, i.e. where the floor should have been;
-    the ``min_pixels``-th nearest of those inside the corridor (``inf`` if too few; their
-    ``(forward, lateral)`` are appended to ``points`` if given). Relative,
-    not the band's +-2 px: near the camera a floor fitted on rough ground is a few pixels off,
-    while a hole's bottom is tens of percent farther.
-    """
-    tol = params.floor_tolerance if tolerance is None else tolerance
-    g = np.asarray(floor_disparity, np.float64)
-    lim = np.where(g > 0, g * (1.0 - tol), -np.inf)
-    lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
-    low = (disp > 0) & (disp.astype(np.int32) < lim_fp)
-    rows, cols = np.nonzero(low)
-    pf, pl = frame.plane_points(rows, cols)
-    sel = (np.abs(pl) <= params.corridor_half_width_m) & np.isfinite(pf)
-    if points is not None:
-        points.append((pf[sel], pl[sel]))
-    return _kth_nearest(pf[sel], params.pixels_for(disp.shape))
-
-
-def floor_missing_clearance(disp: np.ndarray, floor: Floor, params: VetoParams,
-                            points: list | None = None) -> tuple[float, float]:
-    """:func:`missing_ground_clearance` over each piece of ``floor`` on the image rows whose
-    central ray meets it: ``(sure_m, ambiguous_m)``, the nearest on a fitted piece and on the
-    robot's own floor (the ``near`` piece of a floor that is not ``sure``)."""
-    best = [float("inf"), float("inf")]
-    for i, frame, g in floor.row_disparities(disp.shape[0]):
-        k = 1 if (i == 0 and not floor.sure) else 0
-        best[k] = min(best[k], missing_ground_clearance(disp, g, frame, params, points=points))
-    return best[0], best[1]
+    return kth_nearest(fwd[inside], params.pixels_for(disp.shape))
 
 
 def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams,
@@ -324,7 +287,7 @@ def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams,
     inside = (np.abs(lat) <= params.corridor_half_width_m) & (hgt < params.min_height_m) & (fwd > 0)
     if points is not None:
         points.append((fwd[inside], lat[inside]))
-    return _kth_nearest(fwd[inside], params.pixels_for(disp.shape))
+    return kth_nearest(fwd[inside], params.pixels_for(disp.shape))
 
 
 def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCalibration | None,
