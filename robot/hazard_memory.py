@@ -71,8 +71,15 @@ class MemoryParams:
     #: stop distance; a cell's near side is taken at its centre less half a cell and the
     #: odometry's error growth, so missing ground seen at 0.50-0.55 m vetoes from memory)
     reach_m: float = 0.5
-    #: a remembered cell this wide a band (half width) within ``reach_m`` holds the slope go
+    #: a remembered cell this wide a band (half width) within ``hold_reach_m`` holds the slope go
     hold_half_width_m: float = 0.35
+    #: forward from the camera's point, the slope go's hold: the drop latch's reach (the stop
+    #: distance + ``VetoParams.edge_latch_m``), not ``reach_m``. A cell lies where a frame saw
+    #: missing ground, which is not the hazard's near side when that lay under the blind zone:
+    #: seed 21's hole met at its corner was seen 0.82 m ahead with the corner 0.22 m ahead, and
+    #: the next frames (tilt-case slope go, no ground nearer than 0.64-0.79 m) had its cells
+    #: 0.58-0.70 m ahead while the hole was 0.0-0.1 m ahead
+    hold_reach_m: float = 0.9
     cell_m: float = 0.05
     #: missing ground with no far side in view (a drop) is remembered this deep
     default_depth_m: float = 0.6
@@ -399,7 +406,8 @@ class HazardMemory:
         return self.nearest_ahead(pose, now) < self.params.reach_m
 
     def holds_slope_go(self, pose: tuple[float, float, float], now: float) -> bool:
-        """Whether a remembered cell lies within the blind zone's reach of a band
-        ``hold_half_width_m`` wide ahead: the slope go must not stand in for the classifier."""
+        """Whether a remembered cell lies within ``hold_reach_m`` ahead in a band
+        ``hold_half_width_m`` wide: the slope go must not stand in for the classifier (what
+        was remembered may reach back under the blind zone from where it was seen)."""
         p = self.params
-        return self.nearest_ahead(pose, now, p.hold_half_width_m) < p.reach_m
+        return self.nearest_ahead(pose, now, p.hold_half_width_m) < p.hold_reach_m

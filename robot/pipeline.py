@@ -386,7 +386,7 @@ class PerceptionOutput:
     sighting: Sighting | None = None
     #: nearest remembered missing ground in the corridor (m, like negative_clear_m; nan: not asked)
     remembered_m: float = float("nan")
-    slope_go_held: bool = False  # a slope go refused: a drop remembered within the blind zone's reach
+    slope_go_held: bool = False  # a slope go refused: a drop remembered within the latch's reach
 
     @property
     def ground_found(self) -> bool:
@@ -479,8 +479,9 @@ class PerceptionPipeline:
             min_valid_fraction=min_valid_fraction)
         self.drop_latched = True  # fail safe until a frame shows the way ahead whole
         vp = self.veto_params
-        self.memory = HazardMemory(MemoryParams(corridor_half_width_m=vp.corridor_half_width_m,
-                                                reach_m=vp.stop_distance_m))
+        self.memory = HazardMemory(MemoryParams(
+            corridor_half_width_m=vp.corridor_half_width_m, reach_m=vp.stop_distance_m,
+            hold_reach_m=vp.stop_distance_m + vp.edge_latch_m))
 
     def reset(self) -> None:
         self.drop_latched = True
@@ -564,7 +565,7 @@ class PerceptionPipeline:
         odometry re-anchors the memory): follow the pose, lay ``out``'s sighting, and update
         ``out`` in place (the loop's ``last_output`` is the same object): :data:`VETO_REMEMBERED`
         added while remembered missing ground lies in the corridor within the stop distance, no
-        slope go while any lies within the blind zone's reach (``slope_go_held``). Returns ``out``;
+        slope go while any lies within the drop latch's reach (``slope_go_held``). Returns ``out``;
         ``out`` None (no frame this step): the pose only."""
         if odom is None or out is None:
             if odom is not None:

@@ -432,6 +432,31 @@ def test_a_remembered_drop_holds_the_slope_go():
     assert out.why_not == "classifier slope-go-held"
 
 
+def test_a_drop_remembered_past_the_stop_distance_holds_the_slope_go_to_the_latchs_reach():
+    # What a frame saw of a hole met at its corner lies past the stop distance while the corner
+    # is under the blind zone (seed 21: cells 0.53-0.70 m ahead, the hole 0.0-0.1 m): no
+    # remembered veto, but no slope go either, out to the drop latch's reach (0.5 + 0.4 m).
+    from robot.hazard_memory import Sighting
+
+    slope = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=15.0 - 8.0),
+                         noise_px=0.15, rng=1).disp
+    seen = []
+    for near in (0.70, 0.84, 0.95, 1.3):
+        pipe = PerceptionPipeline(SIM_CAL, _AlwaysStop(), DEFAULT_SPEC, fuse=False, vetoes=MOUNT)
+        assert pipe.memory.params.hold_reach_m == pytest.approx(
+            MOUNT.stop_distance_m + MOUNT.edge_latch_m)
+        for t in range(2):   # a fresh pipeline starts latched: the second frame's slope go
+            out = pipe.remember(_through(pipe, slope), (0.0, 0.0, 0.0), 0.1 * t)
+        assert out.slope_go and out.traversable
+        # laid 0.62 m to the side (within the band, out of the corridor the floor seen clears)
+        pipe.memory.observe((0.0, -0.62, 0.0), 0.2, Sighting((near, near + 0.1), None))
+        out = pipe.remember(_through(pipe, slope), (0.0, 0.0, 0.0), 0.3)
+        seen.append((near, out.remembered_m, out.vetoes, out.slope_go_held, out.traversable))
+    assert all(s[2] == () for s in seen), seen
+    assert [s[3] for s in seen] == [True, True, False, False], seen
+    assert [s[4] for s in seen] == [False, False, True, True], seen
+
+
 def _ridge_disp(past_m: float, height_m: float = 0.2, sigma_m: float = 0.52) -> np.ndarray:
     """The robot ``past_m`` beyond a ridge's crest line (< 0: before it, on its flank), seen
     straight across it: the ground ``height_m * (exp(-(x + past)^2 / 2 s^2) - exp(-past^2 /

@@ -369,3 +369,50 @@ def test_beside_seed_21s_drop_on_a_ridge_flank_the_slope_go_does_not_stand_in():
     assert all(s[1] == "drop" and s[2] < 0.5 for s in seen), seen  # the drop within the stop
     assert sum(abs(s[3]) >= 5.0 for s in seen) >= 10, seen  # the tilt case's ground
     assert not any(s[5] for s in seen), seen
+
+
+#: Seed 21's hole met at its south-west corner (-1.457, 0.0), heading north-east down a ridge's
+#: flank: 17 consecutive poses (every ~4 cm) of the true path the hole-entering run drove (as
+#: the ridge probe of the last session rendered them, its frames 334-350).
+_HOLE_21 = ((-1.719, -0.425, 1.479), (-1.718, -0.383, 1.219), (-1.693, -0.350, 0.971),
+            (-1.665, -0.321, 0.797), (-1.636, -0.292, 0.797), (-1.607, -0.262, 0.785),
+            (-1.578, -0.233, 0.780), (-1.548, -0.204, 0.768), (-1.517, -0.175, 0.752),
+            (-1.487, -0.146, 0.746), (-1.456, -0.118, 0.740), (-1.425, -0.089, 0.740),
+            (-1.394, -0.061, 0.740), (-1.363, -0.033, 0.780), (-1.333, -0.002, 0.842),
+            (-1.307, 0.030, 0.963), (-1.285, 0.065, 1.021))
+
+
+@pytest.mark.slow
+def test_seed_21s_hole_met_at_its_corner_holds_the_slope_go_from_memory():
+    """The hole's corner goes under the blind zone before any frame sees it (0.22 m ahead of
+    the camera's point when first vetoed); two frames see the hole's far part 0.82 m ahead (no
+    ground nearer) and veto, and it is remembered there. The frames after fit a floor tilted
+    7-13 degrees (the hole's inside, no missing ground in view): the slope go's tilt case stood
+    in for the classifier's stop on 7 of them with the hole 0.0-0.1 m ahead, because the
+    remembered cells lay 0.53-0.70 m ahead, beyond the stop distance the hold reached. Now the
+    hold reaches the drop latch's 0.9 m: no frame is a go, and the hold is what refuses. The
+    loop's odometry here is the true pose; the latch clear (it was, arriving: the ridge's
+    missing ground before was the ambiguous kind)."""
+    from perception.camera import Frame
+    from robot.pipeline import VETO_NEGATIVE
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    scene = world_scene_for("terrain", 21, pattern_from_config(RobotConfig(spacing=1.2, legs=4)))
+    body, rig, pipe = _wheeled_robot_pipeline()
+    pipe.drop_latched = False
+    seen = []
+    with SimWorld(scene, rig, rng=21) as w:
+        for i, pose in enumerate(_HOLE_21):
+            r = w.render_stereo(w.camera_pose(Pose2D(*pose)))
+            out = pipe.process(Frame(r.left, r.right, i, 0.13 * i, 0.13 * i), fuse=False)
+            live = VETO_NEGATIVE in out.vetoes
+            pipe.remember(out, pose, 0.13 * i)
+            hit = w.corridor(0.5, pose=Pose2D(*pose))
+            seen.append((i, hit.kind, hit.distance, live, out.slope_go_held,
+                         round(out.remembered_m, 2), out.traversable, out.why_not))
+    assert all(s[1] == "hole" and s[2] < 0.3 for s in seen), seen   # the hole under the blind zone
+    assert any(s[3] for s in seen[:4]), seen                         # seen and vetoed early
+    assert not any(s[6] for s in seen), seen
+    assert sum(s[4] for s in seen) >= 5, seen                        # the live slope go, held
+    assert any(s[4] and s[5] >= 0.5 for s in seen), seen             # by cells past the old reach
