@@ -111,6 +111,12 @@ class MemoryParams:
     #: missing ground or obstacle, at most ``clear_within_m`` ahead
     clear_margin_m: float = 0.02
     clear_within_m: float = 1.5
+    #: missing ground whose near side is within this of the frame's nearest visible ground,
+    #: that lying farther than this past the robot's own floor's (``VetoResult.blind_m``: a
+    #: floor fitted on a hole's inside or a drop's lower floor), is remembered from the robot's
+    #: floor's nearest visible ground on, corridor-wide: nothing between was seen as floor
+    #: (seed 21's hole met at its corner: seen 0.82 m ahead, no ground nearer, corner 0.22 m)
+    unseen_near_m: float = 0.05
     #: a cell of a frame's missing ground counts with at least this many of its pixels (at
     #: 640x400, scaled with the map's area): speckle is not remembered
     cell_pixels: int = 10
@@ -168,6 +174,7 @@ def sighting_of(veto, vetoed: bool, params: MemoryParams = MemoryParams(),
             far = hazard[1] if math.isfinite(hazard[1]) and hazard[1] > neg else deep
             points = _binned(np.asarray(raw, np.float64), neg, min(far, neg + params.max_depth_m),
                              params, scale)
+        hazard, points = _unseen_before(veto, hazard, points, params)
     clear = None
     lo = float(getattr(veto, "visible_m", math.nan)) + params.clear_margin_m
     obstacle = float(veto.obstacle_m)
@@ -175,6 +182,25 @@ def sighting_of(veto, vetoed: bool, params: MemoryParams = MemoryParams(),
     if math.isfinite(lo) and hi > lo:
         clear = (lo, hi)
     return Sighting(hazard, clear, points)
+
+
+def _unseen_before(veto, hazard: tuple[float, float], points: np.ndarray | None,
+                   params: MemoryParams) -> tuple[tuple[float, float], np.ndarray | None]:
+    """``hazard`` and ``points`` reaching back to the robot's floor's nearest visible ground
+    (``veto.blind_m``) when nothing in front of the missing ground was seen as floor (its near
+    side at the frame's nearest visible ground, which lies past the robot's: ``unseen_near_m``);
+    as they are otherwise."""
+    u = params.unseen_near_m
+    blind = float(getattr(veto, "blind_m", math.nan))
+    seen_from = float(getattr(veto, "visible_m", math.nan))
+    if not (u > 0 and hazard[0] <= seen_from + u and seen_from > blind + u):
+        return hazard, points
+    if points is not None:
+        h, hw = params.cell_m / 2, params.corridor_half_width_m   # as :meth:`_cells_in` samples
+        f, s = np.meshgrid(np.arange(blind, hazard[0], h), np.arange(-hw, hw + 1e-9, h),
+                           indexing="ij")
+        points = np.concatenate([points, np.stack([f.ravel(), s.ravel()], axis=1)])
+    return (blind, hazard[1]), points
 
 
 def _wrap(a: float) -> float:

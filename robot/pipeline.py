@@ -237,6 +237,8 @@ class VetoResult:
     #: ``(forward, lateral)`` (m, float32, N x 2) of the corridor's missing-ground and drop-edge
     #: pixels, where the vetoes placed them (None: not measured), for the hazard memory.
     negative_points: np.ndarray | None = None
+    #: ``visible_m`` on the robot's own floor (the mounting's; nan: not given), for the memory.
+    blind_m: float = float("nan")
 
 
 def veto_params_for(camera_info, **overrides) -> VetoParams:
@@ -311,7 +313,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
         vetoes.append(VETO_NO_GROUND)
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
-    obstacle_m = negative_m = edge_m = tilt_deg = far_m = visible_m = float("nan")
+    obstacle_m = negative_m = edge_m = tilt_deg = far_m = visible_m = blind_m = float("nan")
     ambiguous, crest, beside, pts = False, False, True, []
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
@@ -327,6 +329,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                 obstacle_m = min(obstacle_m, obstacle_clearance(disp, Floor(mount), replace(
                     params, max_height_m=mount.height_m + params.mount_height_slack_m)))
             visible_m = nearest_visible_ground_m(floor.near, rows)
+            blind_m = nearest_visible_ground_m(mount, rows) if mount is not None else blind_m
             reach = max(params.stop_distance_m, visible_m + params.negative_margin_m)
             sure_m, ambiguous_m = floor_missing_clearance(disp, floor, params, pts)
             if also_mount and mount is not None:
@@ -357,7 +360,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
                       tilt_deg, slope_go, far_m, visible_m, np.stack(
                           [np.concatenate([p[i] for p in pts]) for i in (0, 1)], axis=1)
-                      if pts else None)
+                      if pts else None, blind_m)
 
 
 @dataclass

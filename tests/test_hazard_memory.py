@@ -189,6 +189,42 @@ def test_which_frames_are_remembered_and_which_floor_they_vouch_for():
     assert sighting_of(veto(math.nan), False) == Sighting()
 
 
+def test_missing_ground_with_no_floor_seen_before_it_reaches_back_to_the_blind_zone():
+    # Seed 21's hole met at its corner: the frame's nearest visible ground (on a floor fitted
+    # on the hole's inside) is 0.82 m, its missing ground starts there, while the robot's own
+    # floor is seen from 0.49 m (``blind_m``): nothing between was seen as floor, so it is laid
+    # from 0.49 m on, corridor-wide, and blocks; the hole's far part alone did not.
+    import numpy as np
+
+    def veto(neg, visible, blind=BLIND):
+        pts = np.array([[neg + 0.01, 0.1]] * 20, np.float32)
+        return SimpleNamespace(negative_m=neg, edge_m=math.inf, ambiguous=False,
+                               negative_far_m=math.inf, visible_m=visible, obstacle_m=math.inf,
+                               negative_points=pts, blind_m=blind)
+
+    pose = (0.0, 0.0, 0.0)
+    s = sighting_of(veto(0.82, 0.82), True)
+    assert s.hazard[0] == BLIND and s.clear is None
+    assert s.points[:, 0].min() < BLIND + P.cell_m and s.points[:, 1].min() < -0.2
+    mem = HazardMemory()
+    mem.advance(pose, 0.0)
+    mem.observe(pose, 0.0, s)
+    assert mem.blocks(pose, 0.0) and mem.nearest_ahead(pose, 0.0) < 0.5
+    # floor seen before it (from 0.49 m), or missing ground 6+ cm past the nearest visible
+    # ground, or no mounting known: where it was seen only
+    for v in (veto(0.82, BLIND), veto(0.86, 0.80), veto(0.82, 0.82, blind=math.nan)):
+        s = sighting_of(v, True)
+        assert s.hazard[0] == v.negative_m and s.points[:, 0].min() > 0.8, v
+        mem = HazardMemory()
+        mem.advance(pose, 0.0)
+        mem.observe(pose, 0.0, s)
+        assert not mem.blocks(pose, 0.0) and mem.holds_slope_go(pose, 0.0), v
+    # without the pixels (corridor-wide from the hazard's near side): from the blind zone too
+    v = veto(0.82, 0.82)
+    v.negative_points = None
+    assert sighting_of(v, True).hazard[0] == BLIND
+
+
 def test_the_loop_stops_the_base_for_a_drop_remembered_on_its_odometry(approach, classifier):
     # robot/loop.py hands the pipeline each step's odometry (from the base's STATUS) after the
     # frame: a drop remembered ahead of the pose the base reports stops the running pattern,

@@ -383,36 +383,54 @@ _HOLE_21 = ((-1.719, -0.425, 1.479), (-1.718, -0.383, 1.219), (-1.693, -0.350, 0
 
 
 @pytest.mark.slow
-def test_seed_21s_hole_met_at_its_corner_holds_the_slope_go_from_memory():
+def test_seed_21s_hole_met_at_its_corner_is_remembered_from_the_blind_zone_on():
     """The hole's corner goes under the blind zone before any frame sees it (0.22 m ahead of
-    the camera's point when first vetoed); two frames see the hole's far part 0.82 m ahead (no
-    ground nearer) and veto, and it is remembered there. The frames after fit a floor tilted
-    7-13 degrees (the hole's inside, no missing ground in view): the slope go's tilt case stood
-    in for the classifier's stop on 7 of them with the hole 0.0-0.1 m ahead, because the
-    remembered cells lay 0.53-0.70 m ahead, beyond the stop distance the hold reached. Now the
-    hold reaches the drop latch's 0.9 m: no frame is a go, and the hold is what refuses. The
-    loop's odometry here is the true pose; the latch clear (it was, arriving: the ridge's
-    missing ground before was the ambiguous kind)."""
+    the camera's point when first vetoed); two frames see the hole's far part 0.82 m ahead,
+    with no ground nearer than that (the floor fitted 13 degrees off the robot's: the hole's
+    inside), and veto. The frames after see no missing ground at all (the fitted floor tilted
+    7-13 degrees): the slope go's tilt case stood in for the classifier's stop on 7 of them
+    with the hole 0.0-0.1 m ahead, the cells remembered 0.53-0.70 m ahead (where the hole was
+    seen), beyond the stop distance the hold reached. Two rules, each refusing them: the hold
+    reaches the drop latch's 0.9 m (without the second rule: the hold, by cells past 0.5 m, is
+    what refuses); and missing ground with nothing seen as floor before it is remembered from
+    the robot's own floor's nearest visible ground on (``MemoryParams.unseen_near_m``): the
+    remembered veto from the first frame that saw it. The loop's odometry here is the true
+    pose; the latch clear (it was, arriving: the ridge's missing ground was the ambiguous kind)."""
+    from dataclasses import replace
+
     from perception.camera import Frame
-    from robot.pipeline import VETO_NEGATIVE
+    from robot.pipeline import VETO_NEGATIVE, VETO_REMEMBERED
     from robot.sim.body import Pose2D
     from robot.sim.world import SimWorld
 
     scene = world_scene_for("terrain", 21, pattern_from_config(RobotConfig(spacing=1.2, legs=4)))
     body, rig, pipe = _wheeled_robot_pipeline()
-    pipe.drop_latched = False
-    seen = []
+    _, _, hold_only = _wheeled_robot_pipeline()
+    hold_only.memory.params = replace(hold_only.memory.params, unseen_near_m=0.0)
+    seen = {pipe: [], hold_only: []}
     with SimWorld(scene, rig, rng=21) as w:
         for i, pose in enumerate(_HOLE_21):
-            r = w.render_stereo(w.camera_pose(Pose2D(*pose)))
-            out = pipe.process(Frame(r.left, r.right, i, 0.13 * i, 0.13 * i), fuse=False)
-            live = VETO_NEGATIVE in out.vetoes
-            pipe.remember(out, pose, 0.13 * i)
             hit = w.corridor(0.5, pose=Pose2D(*pose))
-            seen.append((i, hit.kind, hit.distance, live, out.slope_go_held,
-                         round(out.remembered_m, 2), out.traversable, out.why_not))
-    assert all(s[1] == "hole" and s[2] < 0.3 for s in seen), seen   # the hole under the blind zone
-    assert any(s[3] for s in seen[:4]), seen                         # seen and vetoed early
-    assert not any(s[6] for s in seen), seen
-    assert sum(s[4] for s in seen) >= 5, seen                        # the live slope go, held
-    assert any(s[4] and s[5] >= 0.5 for s in seen), seen             # by cells past the old reach
+            r = w.render_stereo(w.camera_pose(Pose2D(*pose)))
+            disp = None
+            for p in (pipe, hold_only):
+                if i == 0:
+                    p.drop_latched = False
+                out = p.process(Frame(r.left, r.right, i, 0.13 * i, 0.13 * i, disparity=disp),
+                                fuse=False)
+                disp = out.disparity   # the same frame's disparity for the second pipeline
+                live = VETO_NEGATIVE in out.vetoes
+                p.remember(out, pose, 0.13 * i)
+                seen[p].append((i, hit.kind, hit.distance, live, out.slope_go_held,
+                                VETO_REMEMBERED in out.vetoes, round(out.remembered_m, 2),
+                                out.traversable, out.why_not))
+    for s in seen.values():
+        assert all(x[1] == "hole" and x[2] < 0.3 for x in s), s   # the hole under the blind zone
+        assert any(x[3] for x in s[:4]), s                         # seen and vetoed early
+        assert not any(x[7] for x in s), s
+    s = seen[hold_only]
+    assert sum(x[4] for x in s) >= 5, s                    # the live slope go, held
+    assert any(x[4] and not x[5] and x[6] >= 0.5 for x in s), s   # by cells past the old reach
+    s = seen[pipe]
+    first = next(k for k, x in enumerate(s) if x[3])
+    assert all(x[5] for x in s[first:]), s                 # remembered from the blind zone on
