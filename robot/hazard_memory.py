@@ -158,7 +158,9 @@ def sighting_of(veto, vetoed: bool, params: MemoryParams = MemoryParams(),
     alone (measured against the robot's floor only: the ground past a crest looks so) is not.
     The floor is vouched for beyond the blind zone up to the nearest missing ground or obstacle.
     With the pixels (``veto.negative_points``) the missing ground is laid where they are (bins
-    of at least ``cell_pixels`` x ``scale``, the map's area over 640x400's), not corridor-wide."""
+    of at least ``cell_pixels`` x ``scale``, the map's area over 640x400's), not corridor-wide;
+    with nothing seen as floor before it, from the robot's floor's nearest visible ground on
+    (``unseen_near_m``)."""
     neg = float(veto.negative_m)
     if math.isnan(neg):
         return Sighting()

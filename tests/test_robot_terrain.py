@@ -149,6 +149,29 @@ def _wheeled_robot_pipeline():
     return body, rig, pipe
 
 
+def _drive_at(robot, scene, seed: int, start: tuple[float, float, float], frames: int,
+              speed=None):
+    """The wheeled ``robot`` (:func:`_wheeled_robot_pipeline`'s) in ``scene`` without its curbs, from
+    ``start`` (settled 0.3 s), a rendered frame through its pipeline every 0.1 s while it drives
+    straight on at ``speed(world)`` m/s (default 0.3): yields ``(i, world, output)``, the frame
+    judged at the world as rendered (before the next 0.1 s)."""
+    from dataclasses import replace
+
+    from perception.camera import Frame
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    body, rig, pipe = robot
+    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=seed,
+                  start=Pose2D(*start)) as w:
+        w.step(0.3, 0.0, 0.0)
+        for i in range(frames):
+            r = w.render_stereo()
+            out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
+            yield i, w, out
+            w.step(0.1, 0.3 if speed is None else speed(w), 0.0)
+
+
 @pytest.mark.slow
 def test_the_far_side_of_the_drop_on_the_pattern_is_measured_from_the_wheeled_robot():
     """``PerceptionOutput.negative_far_m`` from the robot itself (wheeled body, rig on the
@@ -157,27 +180,16 @@ def test_the_far_side_of_the_drop_on_the_pattern_is_measured_from_the_wheeled_ro
     must not end over the drop). Without the floor-pixel count (``extent_seen_share = 0``) one
     frame ended it 5 cm past its near side (0.80 m for 1.56 m)."""
     import math
-    from dataclasses import replace
-
-    from perception.camera import Frame
-    from robot.sim.body import Pose2D
-    from robot.sim.world import SimWorld
 
     cfg = RobotConfig(spacing=1.2, legs=4, speed=0.3)
     scene = world_scene_for("terrain", 21, pattern_from_config(cfg))
     drop = next(h for h in scene.holes if h.kind == "drop")
-    body, rig, pipe = _wheeled_robot_pipeline()
+    robot = _wheeled_robot_pipeline()
     seen = []
-    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
-                  start=Pose2D(drop.x1 + 1.0, -1.2, math.pi)) as w:
-        w.step(0.3, 0.0, 0.0)
-        for i in range(12):
-            r = w.render_stereo()
-            out = pipe.process(Frame(r.left, r.right, i, 0.0, 0.0), fuse=False)
-            camera_x = w.pose().x - rig.mount_x
-            seen.append((round(camera_x - drop.x1, 3), out.negative_clear_m,
-                         out.negative_far_m, camera_x - drop.x0))
-            w.step(0.1, 0.3, 0.0)
+    for _, w, out in _drive_at(robot, scene, 21, (drop.x1 + 1.0, -1.2, math.pi), 12):
+        camera_x = w.pose().x - robot[1].mount_x
+        seen.append((round(camera_x - drop.x1, 3), out.negative_clear_m,
+                     out.negative_far_m, camera_x - drop.x0))
     for near_true, near, far, far_true in seen:
         assert near == pytest.approx(max(near_true, 0.486), abs=0.04), seen
         assert far_true - 0.01 <= far <= far_true + 0.1, seen
@@ -191,7 +203,6 @@ def test_a_drop_under_the_blind_zone_stays_remembered_through_a_turn_in_place():
     simulated wheel odometry (``PerceptionPipeline.remember``) vetoes every frame from the stop
     until the corridor points off it -- also frames on which the live vetoes said go, the edge
     being out of view -- not at the end of the turn away, and again on the way back."""
-    import math
     from dataclasses import replace
 
     from perception.camera import Frame
@@ -244,7 +255,6 @@ def test_the_ground_past_a_ridge_crest_seen_at_an_angle_does_not_set_the_drop_la
     smeared, so it is the ambiguous kind: no negative veto with the drop latch clear, the latch
     stays clear and nothing is remembered. Before, it read sure: a negative veto from yaw
     -0.78 that set the latch (the robot then looped on the ridge)."""
-    import math
     from dataclasses import replace
 
     from perception.camera import Frame
@@ -310,19 +320,17 @@ def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_st
                for s in seen), seen
     scene = world_scene_for("terrain", 23, pattern_from_config(cfg))
     drop = next(h for h in scene.holes if h.kind == "drop")
-    body, rig, pipe = _wheeled_robot_pipeline()
+    robot = _wheeled_robot_pipeline()
+    pipe = robot[2]
     pipe.veto_params = replace(pipe.veto_params, slope_go_crest=True, slope_go_edge_m=0.65)
-    seen = []
-    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=23,
-                  start=Pose2D(drop.x1 + 0.9, -1.2, math.pi)) as w:
-        w.step(0.3, 0.0, 0.0)
-        for i in range(18):
-            r = w.render_stereo()
-            out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
-            hit = w.corridor(0.5)
-            near = math.inf if hit.distance is None else hit.distance
-            seen.append((i, near, out.traversable, out.why_not))
-            w.step(0.1, 0.3 if near > 0.5 else 0.0, 0.0)
+
+    def near(w):
+        hit = w.corridor(0.5)
+        return math.inf if hit.distance is None else hit.distance
+
+    seen = [(i, near(w), out.traversable, out.why_not) for i, w, out in _drive_at(
+        robot, scene, 23, (drop.x1 + 0.9, -1.2, math.pi), 18,
+        speed=lambda w: 0.3 if near(w) > 0.5 else 0.0)]
     assert min(s[1] for s in seen) < 0.5, seen  # it got there
     assert not any(s[2] for s in seen if s[1] < 0.5 + 0.02), seen
 
