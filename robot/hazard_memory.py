@@ -71,8 +71,15 @@ class MemoryParams:
     #: stop distance; a cell's near side is taken at its centre less half a cell and the
     #: odometry's error growth, so missing ground seen at 0.50-0.55 m vetoes from memory)
     reach_m: float = 0.5
-    #: a remembered cell this wide a band (half width) within ``reach_m`` holds the slope go
+    #: a remembered cell this wide a band (half width) within ``hold_reach_m`` holds the slope go
     hold_half_width_m: float = 0.35
+    #: forward from the camera's point, the slope go's hold: the drop latch's reach (the stop
+    #: distance + ``VetoParams.edge_latch_m``), not ``reach_m``. A cell lies where a frame saw
+    #: missing ground, which is not the hazard's near side when that lay under the blind zone:
+    #: seed 21's hole met at its corner was seen 0.82 m ahead with the corner 0.22 m ahead, and
+    #: the next frames (tilt-case slope go, no ground nearer than 0.64-0.79 m) had its cells
+    #: 0.58-0.70 m ahead while the hole was 0.0-0.1 m ahead
+    hold_reach_m: float = 0.9
     cell_m: float = 0.05
     #: missing ground with no far side in view (a drop) is remembered this deep
     default_depth_m: float = 0.6
@@ -104,6 +111,12 @@ class MemoryParams:
     #: missing ground or obstacle, at most ``clear_within_m`` ahead
     clear_margin_m: float = 0.02
     clear_within_m: float = 1.5
+    #: missing ground whose near side is within this of the frame's nearest visible ground,
+    #: that lying farther than this past the robot's own floor's (``VetoResult.blind_m``: a
+    #: floor fitted on a hole's inside or a drop's lower floor), is remembered from the robot's
+    #: floor's nearest visible ground on, corridor-wide: nothing between was seen as floor
+    #: (seed 21's hole met at its corner: seen 0.82 m ahead, no ground nearer, corner 0.22 m)
+    unseen_near_m: float = 0.05
     #: a cell of a frame's missing ground counts with at least this many of its pixels (at
     #: 640x400, scaled with the map's area): speckle is not remembered
     cell_pixels: int = 10
@@ -145,7 +158,9 @@ def sighting_of(veto, vetoed: bool, params: MemoryParams = MemoryParams(),
     alone (measured against the robot's floor only: the ground past a crest looks so) is not.
     The floor is vouched for beyond the blind zone up to the nearest missing ground or obstacle.
     With the pixels (``veto.negative_points``) the missing ground is laid where they are (bins
-    of at least ``cell_pixels`` x ``scale``, the map's area over 640x400's), not corridor-wide."""
+    of at least ``cell_pixels`` x ``scale``, the map's area over 640x400's), not corridor-wide;
+    with nothing seen as floor before it, from the robot's floor's nearest visible ground on
+    (``unseen_near_m``)."""
     neg = float(veto.negative_m)
     if math.isnan(neg):
         return Sighting()
@@ -161,6 +176,7 @@ def sighting_of(veto, vetoed: bool, params: MemoryParams = MemoryParams(),
             far = hazard[1] if math.isfinite(hazard[1]) and hazard[1] > neg else deep
             points = _binned(np.asarray(raw, np.float64), neg, min(far, neg + params.max_depth_m),
                              params, scale)
+        hazard, points = _unseen_before(veto, hazard, points, params)
     clear = None
     lo = float(getattr(veto, "visible_m", math.nan)) + params.clear_margin_m
     obstacle = float(veto.obstacle_m)
@@ -168,6 +184,25 @@ def sighting_of(veto, vetoed: bool, params: MemoryParams = MemoryParams(),
     if math.isfinite(lo) and hi > lo:
         clear = (lo, hi)
     return Sighting(hazard, clear, points)
+
+
+def _unseen_before(veto, hazard: tuple[float, float], points: np.ndarray | None,
+                   params: MemoryParams) -> tuple[tuple[float, float], np.ndarray | None]:
+    """``hazard`` and ``points`` reaching back to the robot's floor's nearest visible ground
+    (``veto.blind_m``) when nothing in front of the missing ground was seen as floor (its near
+    side at the frame's nearest visible ground, which lies past the robot's: ``unseen_near_m``);
+    as they are otherwise."""
+    u = params.unseen_near_m
+    blind = float(getattr(veto, "blind_m", math.nan))
+    seen_from = float(getattr(veto, "visible_m", math.nan))
+    if not (u > 0 and hazard[0] <= seen_from + u and seen_from > blind + u):
+        return hazard, points
+    if points is not None:
+        h, hw = params.cell_m / 2, params.corridor_half_width_m   # as :meth:`_cells_in` samples
+        f, s = np.meshgrid(np.arange(blind, hazard[0], h), np.arange(-hw, hw + 1e-9, h),
+                           indexing="ij")
+        points = np.concatenate([points, np.stack([f.ravel(), s.ravel()], axis=1)])
+    return (blind, hazard[1]), points
 
 
 def _wrap(a: float) -> float:
@@ -399,7 +434,8 @@ class HazardMemory:
         return self.nearest_ahead(pose, now) < self.params.reach_m
 
     def holds_slope_go(self, pose: tuple[float, float, float], now: float) -> bool:
-        """Whether a remembered cell lies within the blind zone's reach of a band
-        ``hold_half_width_m`` wide ahead: the slope go must not stand in for the classifier."""
+        """Whether a remembered cell lies within ``hold_reach_m`` ahead in a band
+        ``hold_half_width_m`` wide: the slope go must not stand in for the classifier (what
+        was remembered may reach back under the blind zone from where it was seen)."""
         p = self.params
-        return self.nearest_ahead(pose, now, p.hold_half_width_m) < p.reach_m
+        return self.nearest_ahead(pose, now, p.hold_half_width_m) < p.hold_reach_m

@@ -42,7 +42,15 @@ from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, t
     slope_hinge_m,
 )
 from .hazard_memory import VETO_REMEMBERED, HazardMemory, MemoryParams, Sighting, sighting_of
-from .missing_ground import deep_beside, missing_depth_m, missing_ground_extent, rounds_off
+from .missing_ground import (  # noqa: F401  (the two clearances: re-exported, their old home)
+    deep_beside,
+    floor_missing_clearance,
+    kth_nearest,
+    missing_depth_m,
+    missing_ground_clearance,
+    missing_ground_extent,
+    rounds_off,
+)
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -229,6 +237,8 @@ class VetoResult:
     #: ``(forward, lateral)`` (m, float32, N x 2) of the corridor's missing-ground and drop-edge
     #: pixels, where the vetoes placed them (None: not measured), for the hazard memory.
     negative_points: np.ndarray | None = None
+    #: ``visible_m`` on the robot's own floor (the mounting's; nan: not given), for the memory.
+    blind_m: float = float("nan")
 
 
 def veto_params_for(camera_info, **overrides) -> VetoParams:
@@ -239,12 +249,6 @@ def veto_params_for(camera_info, **overrides) -> VetoParams:
         overrides.setdefault("mount_height_m", float(mount[0]))
         overrides.setdefault("mount_pitch_deg", float(mount[1]))
     return VetoParams(**overrides)
-
-
-def _kth_nearest(values: np.ndarray, k: int) -> float:
-    if values.size < k:
-        return float("inf")
-    return float(np.partition(values, k - 1)[k - 1])
 
 
 def _points_over(disp: np.ndarray, floor: Floor, select: np.ndarray
@@ -271,46 +275,7 @@ def obstacle_clearance(disp: np.ndarray, frame: GroundFrame | Floor, params: Vet
     fwd, lat, hgt = _points_over(disp, floor, disp > near_fp)
     inside = ((np.abs(lat) <= params.corridor_half_width_m) & (hgt >= params.min_height_m)
               & (hgt <= params.max_height_m) & (fwd > 0))
-    return _kth_nearest(fwd[inside], params.pixels_for(disp.shape))
-
-
-def missing_ground_clearance(disp: np.ndarray, floor_disparity: np.ndarray, frame: GroundFrame,
-                             params: VetoParams, tolerance: float | None = None,
-                             points: list | None = None) -> float:
-    """Forward distance to the nearest missing ground in the corridor.
-
-    ``floor_disparity`` is the floor's disparity per image row (pixels; <= 0 above the
-    horizon or where the row is not checked). Pixels seen more than ``tolerance`` (relative;
-    default ``floor_tolerance``) farther than that floor -- into a hole, over a drop, down
-    stairs -- are placed where their ray meets the floor, i.e. where the floor should have been;
-    the ``min_pixels``-th nearest of those inside the corridor (``inf`` if too few; their
-    ``(forward, lateral)`` are appended to ``points`` if given). Relative,
-    not the band's +-2 px: near the camera a floor fitted on rough ground is a few pixels off,
-    while a hole's bottom is tens of percent farther.
-    """
-    tol = params.floor_tolerance if tolerance is None else tolerance
-    g = np.asarray(floor_disparity, np.float64)
-    lim = np.where(g > 0, g * (1.0 - tol), -np.inf)
-    lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
-    low = (disp > 0) & (disp.astype(np.int32) < lim_fp)
-    rows, cols = np.nonzero(low)
-    pf, pl = frame.plane_points(rows, cols)
-    sel = (np.abs(pl) <= params.corridor_half_width_m) & np.isfinite(pf)
-    if points is not None:
-        points.append((pf[sel], pl[sel]))
-    return _kth_nearest(pf[sel], params.pixels_for(disp.shape))
-
-
-def floor_missing_clearance(disp: np.ndarray, floor: Floor, params: VetoParams,
-                            points: list | None = None) -> tuple[float, float]:
-    """:func:`missing_ground_clearance` over each piece of ``floor`` on the image rows whose
-    central ray meets it: ``(sure_m, ambiguous_m)``, the nearest on a fitted piece and on the
-    robot's own floor (the ``near`` piece of a floor that is not ``sure``)."""
-    best = [float("inf"), float("inf")]
-    for i, frame, g in floor.row_disparities(disp.shape[0]):
-        k = 1 if (i == 0 and not floor.sure) else 0
-        best[k] = min(best[k], missing_ground_clearance(disp, g, frame, params, points=points))
-    return best[0], best[1]
+    return kth_nearest(fwd[inside], params.pixels_for(disp.shape))
 
 
 def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams,
@@ -324,7 +289,7 @@ def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams,
     inside = (np.abs(lat) <= params.corridor_half_width_m) & (hgt < params.min_height_m) & (fwd > 0)
     if points is not None:
         points.append((fwd[inside], lat[inside]))
-    return _kth_nearest(fwd[inside], params.pixels_for(disp.shape))
+    return kth_nearest(fwd[inside], params.pixels_for(disp.shape))
 
 
 def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCalibration | None,
@@ -348,7 +313,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
         vetoes.append(VETO_NO_GROUND)
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
-    obstacle_m = negative_m = edge_m = tilt_deg = far_m = visible_m = float("nan")
+    obstacle_m = negative_m = edge_m = tilt_deg = far_m = visible_m = blind_m = float("nan")
     ambiguous, crest, beside, pts = False, False, True, []
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
@@ -364,6 +329,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                 obstacle_m = min(obstacle_m, obstacle_clearance(disp, Floor(mount), replace(
                     params, max_height_m=mount.height_m + params.mount_height_slack_m)))
             visible_m = nearest_visible_ground_m(floor.near, rows)
+            blind_m = nearest_visible_ground_m(mount, rows) if mount is not None else blind_m
             reach = max(params.stop_distance_m, visible_m + params.negative_margin_m)
             sure_m, ambiguous_m = floor_missing_clearance(disp, floor, params, pts)
             if also_mount and mount is not None:
@@ -394,7 +360,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
                       tilt_deg, slope_go, far_m, visible_m, np.stack(
                           [np.concatenate([p[i] for p in pts]) for i in (0, 1)], axis=1)
-                      if pts else None)
+                      if pts else None, blind_m)
 
 
 @dataclass
@@ -423,7 +389,7 @@ class PerceptionOutput:
     sighting: Sighting | None = None
     #: nearest remembered missing ground in the corridor (m, like negative_clear_m; nan: not asked)
     remembered_m: float = float("nan")
-    slope_go_held: bool = False  # a slope go refused: a drop remembered within the blind zone's reach
+    slope_go_held: bool = False  # a slope go refused: a drop remembered within the latch's reach
 
     @property
     def ground_found(self) -> bool:
@@ -516,8 +482,9 @@ class PerceptionPipeline:
             min_valid_fraction=min_valid_fraction)
         self.drop_latched = True  # fail safe until a frame shows the way ahead whole
         vp = self.veto_params
-        self.memory = HazardMemory(MemoryParams(corridor_half_width_m=vp.corridor_half_width_m,
-                                                reach_m=vp.stop_distance_m))
+        self.memory = HazardMemory(MemoryParams(
+            corridor_half_width_m=vp.corridor_half_width_m, reach_m=vp.stop_distance_m,
+            hold_reach_m=vp.stop_distance_m + vp.edge_latch_m))
 
     def reset(self) -> None:
         self.drop_latched = True
@@ -601,7 +568,7 @@ class PerceptionPipeline:
         odometry re-anchors the memory): follow the pose, lay ``out``'s sighting, and update
         ``out`` in place (the loop's ``last_output`` is the same object): :data:`VETO_REMEMBERED`
         added while remembered missing ground lies in the corridor within the stop distance, no
-        slope go while any lies within the blind zone's reach (``slope_go_held``). Returns ``out``;
+        slope go while any lies within the drop latch's reach (``slope_go_held``). Returns ``out``;
         ``out`` None (no frame this step): the pose only."""
         if odom is None or out is None:
             if odom is not None:

@@ -149,6 +149,29 @@ def _wheeled_robot_pipeline():
     return body, rig, pipe
 
 
+def _drive_at(robot, scene, seed: int, start: tuple[float, float, float], frames: int,
+              speed=None):
+    """The wheeled ``robot`` (:func:`_wheeled_robot_pipeline`'s) in ``scene`` without its curbs, from
+    ``start`` (settled 0.3 s), a rendered frame through its pipeline every 0.1 s while it drives
+    straight on at ``speed(world)`` m/s (default 0.3): yields ``(i, world, output)``, the frame
+    judged at the world as rendered (before the next 0.1 s)."""
+    from dataclasses import replace
+
+    from perception.camera import Frame
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    body, rig, pipe = robot
+    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=seed,
+                  start=Pose2D(*start)) as w:
+        w.step(0.3, 0.0, 0.0)
+        for i in range(frames):
+            r = w.render_stereo()
+            out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
+            yield i, w, out
+            w.step(0.1, 0.3 if speed is None else speed(w), 0.0)
+
+
 @pytest.mark.slow
 def test_the_far_side_of_the_drop_on_the_pattern_is_measured_from_the_wheeled_robot():
     """``PerceptionOutput.negative_far_m`` from the robot itself (wheeled body, rig on the
@@ -157,27 +180,16 @@ def test_the_far_side_of_the_drop_on_the_pattern_is_measured_from_the_wheeled_ro
     must not end over the drop). Without the floor-pixel count (``extent_seen_share = 0``) one
     frame ended it 5 cm past its near side (0.80 m for 1.56 m)."""
     import math
-    from dataclasses import replace
-
-    from perception.camera import Frame
-    from robot.sim.body import Pose2D
-    from robot.sim.world import SimWorld
 
     cfg = RobotConfig(spacing=1.2, legs=4, speed=0.3)
     scene = world_scene_for("terrain", 21, pattern_from_config(cfg))
     drop = next(h for h in scene.holes if h.kind == "drop")
-    body, rig, pipe = _wheeled_robot_pipeline()
+    robot = _wheeled_robot_pipeline()
     seen = []
-    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
-                  start=Pose2D(drop.x1 + 1.0, -1.2, math.pi)) as w:
-        w.step(0.3, 0.0, 0.0)
-        for i in range(12):
-            r = w.render_stereo()
-            out = pipe.process(Frame(r.left, r.right, i, 0.0, 0.0), fuse=False)
-            camera_x = w.pose().x - rig.mount_x
-            seen.append((round(camera_x - drop.x1, 3), out.negative_clear_m,
-                         out.negative_far_m, camera_x - drop.x0))
-            w.step(0.1, 0.3, 0.0)
+    for _, w, out in _drive_at(robot, scene, 21, (drop.x1 + 1.0, -1.2, math.pi), 12):
+        camera_x = w.pose().x - robot[1].mount_x
+        seen.append((round(camera_x - drop.x1, 3), out.negative_clear_m,
+                     out.negative_far_m, camera_x - drop.x0))
     for near_true, near, far, far_true in seen:
         assert near == pytest.approx(max(near_true, 0.486), abs=0.04), seen
         assert far_true - 0.01 <= far <= far_true + 0.1, seen
@@ -191,7 +203,6 @@ def test_a_drop_under_the_blind_zone_stays_remembered_through_a_turn_in_place():
     simulated wheel odometry (``PerceptionPipeline.remember``) vetoes every frame from the stop
     until the corridor points off it -- also frames on which the live vetoes said go, the edge
     being out of view -- not at the end of the turn away, and again on the way back."""
-    import math
     from dataclasses import replace
 
     from perception.camera import Frame
@@ -244,7 +255,6 @@ def test_the_ground_past_a_ridge_crest_seen_at_an_angle_does_not_set_the_drop_la
     smeared, so it is the ambiguous kind: no negative veto with the drop latch clear, the latch
     stays clear and nothing is remembered. Before, it read sure: a negative veto from yaw
     -0.78 that set the latch (the robot then looped on the ridge)."""
-    import math
     from dataclasses import replace
 
     from perception.camera import Frame
@@ -310,19 +320,17 @@ def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_st
                for s in seen), seen
     scene = world_scene_for("terrain", 23, pattern_from_config(cfg))
     drop = next(h for h in scene.holes if h.kind == "drop")
-    body, rig, pipe = _wheeled_robot_pipeline()
+    robot = _wheeled_robot_pipeline()
+    pipe = robot[2]
     pipe.veto_params = replace(pipe.veto_params, slope_go_crest=True, slope_go_edge_m=0.65)
-    seen = []
-    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=23,
-                  start=Pose2D(drop.x1 + 0.9, -1.2, math.pi)) as w:
-        w.step(0.3, 0.0, 0.0)
-        for i in range(18):
-            r = w.render_stereo()
-            out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
-            hit = w.corridor(0.5)
-            near = math.inf if hit.distance is None else hit.distance
-            seen.append((i, near, out.traversable, out.why_not))
-            w.step(0.1, 0.3 if near > 0.5 else 0.0, 0.0)
+
+    def near(w):
+        hit = w.corridor(0.5)
+        return math.inf if hit.distance is None else hit.distance
+
+    seen = [(i, near(w), out.traversable, out.why_not) for i, w, out in _drive_at(
+        robot, scene, 23, (drop.x1 + 0.9, -1.2, math.pi), 18,
+        speed=lambda w: 0.3 if near(w) > 0.5 else 0.0)]
     assert min(s[1] for s in seen) < 0.5, seen  # it got there
     assert not any(s[2] for s in seen if s[1] < 0.5 + 0.02), seen
 
@@ -369,3 +377,68 @@ def test_beside_seed_21s_drop_on_a_ridge_flank_the_slope_go_does_not_stand_in():
     assert all(s[1] == "drop" and s[2] < 0.5 for s in seen), seen  # the drop within the stop
     assert sum(abs(s[3]) >= 5.0 for s in seen) >= 10, seen  # the tilt case's ground
     assert not any(s[5] for s in seen), seen
+
+
+#: Seed 21's hole met at its south-west corner (-1.457, 0.0), heading north-east down a ridge's
+#: flank: 17 consecutive poses (every ~4 cm) of the true path the hole-entering run drove (as
+#: the ridge probe of the last session rendered them, its frames 334-350).
+_HOLE_21 = ((-1.719, -0.425, 1.479), (-1.718, -0.383, 1.219), (-1.693, -0.350, 0.971),
+            (-1.665, -0.321, 0.797), (-1.636, -0.292, 0.797), (-1.607, -0.262, 0.785),
+            (-1.578, -0.233, 0.780), (-1.548, -0.204, 0.768), (-1.517, -0.175, 0.752),
+            (-1.487, -0.146, 0.746), (-1.456, -0.118, 0.740), (-1.425, -0.089, 0.740),
+            (-1.394, -0.061, 0.740), (-1.363, -0.033, 0.780), (-1.333, -0.002, 0.842),
+            (-1.307, 0.030, 0.963), (-1.285, 0.065, 1.021))
+
+
+@pytest.mark.slow
+def test_seed_21s_hole_met_at_its_corner_is_remembered_from_the_blind_zone_on():
+    """The hole's corner goes under the blind zone before any frame sees it (0.22 m ahead of
+    the camera's point when first vetoed); two frames see the hole's far part 0.82 m ahead,
+    with no ground nearer than that (the floor fitted 13 degrees off the robot's: the hole's
+    inside), and veto. The frames after see no missing ground at all (the fitted floor tilted
+    7-13 degrees): the slope go's tilt case stood in for the classifier's stop on 7 of them
+    with the hole 0.0-0.1 m ahead, the cells remembered 0.53-0.70 m ahead (where the hole was
+    seen), beyond the stop distance the hold reached. Two rules, each refusing them: the hold
+    reaches the drop latch's 0.9 m (without the second rule: the hold, by cells past 0.5 m, is
+    what refuses); and missing ground with nothing seen as floor before it is remembered from
+    the robot's own floor's nearest visible ground on (``MemoryParams.unseen_near_m``): the
+    remembered veto from the first frame that saw it. The loop's odometry here is the true
+    pose; the latch clear (it was, arriving: the ridge's missing ground was the ambiguous kind)."""
+    from dataclasses import replace
+
+    from perception.camera import Frame
+    from robot.pipeline import VETO_NEGATIVE, VETO_REMEMBERED
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    scene = world_scene_for("terrain", 21, pattern_from_config(RobotConfig(spacing=1.2, legs=4)))
+    body, rig, pipe = _wheeled_robot_pipeline()
+    _, _, hold_only = _wheeled_robot_pipeline()
+    hold_only.memory.params = replace(hold_only.memory.params, unseen_near_m=0.0)
+    seen = {pipe: [], hold_only: []}
+    with SimWorld(scene, rig, rng=21) as w:
+        for i, pose in enumerate(_HOLE_21):
+            hit = w.corridor(0.5, pose=Pose2D(*pose))
+            r = w.render_stereo(w.camera_pose(Pose2D(*pose)))
+            disp = None
+            for p in (pipe, hold_only):
+                if i == 0:
+                    p.drop_latched = False
+                out = p.process(Frame(r.left, r.right, i, 0.13 * i, 0.13 * i, disparity=disp),
+                                fuse=False)
+                disp = out.disparity   # the same frame's disparity for the second pipeline
+                live = VETO_NEGATIVE in out.vetoes
+                p.remember(out, pose, 0.13 * i)
+                seen[p].append((i, hit.kind, hit.distance, live, out.slope_go_held,
+                                VETO_REMEMBERED in out.vetoes, round(out.remembered_m, 2),
+                                out.traversable, out.why_not))
+    for s in seen.values():
+        assert all(x[1] == "hole" and x[2] < 0.3 for x in s), s   # the hole under the blind zone
+        assert any(x[3] for x in s[:4]), s                         # seen and vetoed early
+        assert not any(x[7] for x in s), s
+    s = seen[hold_only]
+    assert sum(x[4] for x in s) >= 5, s                    # the live slope go, held
+    assert any(x[4] and not x[5] and x[6] >= 0.5 for x in s), s   # by cells past the old reach
+    s = seen[pipe]
+    first = next(k for k, x in enumerate(s) if x[3])
+    assert all(x[5] for x in s[first:]), s                 # remembered from the blind zone on
