@@ -1,6 +1,6 @@
 """Seed 21's stall behind the motion guard (robot/motion_guard.py), from that run's state.
 
-/tmp/s10-final/s21 (main 6eec817) stood STOPPED 140 s beside the real drop: from 27.8 s every
+Seed 21's closed loop on main 6eec817 stood STOPPED 140 s beside the real drop: from 27.8 s every
 turn the decider asked was refused ("ground not known to hold"), it backed off 3 cm at 36.9 s,
 its odometry's heading slid 0.1-0.17 rad off the bypass it had driven in on (the body on the
 ridge's flank), and from then on the back-off too was refused ("off the track it drove"), until
