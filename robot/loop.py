@@ -308,9 +308,12 @@ class RobotLoop:
         link, the record. Each stage runs its checks and sends its messages in the order the
         safety case was written for; the stages only name them."""
         seen = self._perceive(self._read_timeout(read_timeout))
-        status = self._status(seen.now)
+        # The link is judged when its STATUS is read, after perception (real time: a whole
+        # perception later than the frame; a STATUS silence is answered that much sooner).
+        link_now = seen.now if self.poll_status else self.clock()
+        status = self._status(link_now)
         self._watch_failsafe(status, seen.now)
-        healthy, reasons, odom = self._judge_health(status, seen)
+        healthy, reasons, odom = self._judge_health(status, seen, link_now)
         boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
         getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now, boot)
         self.motion_guard.update(odom, with_view_floor(seen.out, self.pipeline))  # whole view
@@ -391,9 +394,10 @@ class RobotLoop:
         finally:
             self._guard_stopped = guard.finish()
 
-    def _judge_health(self, status, seen: _Perceived,
+    def _judge_health(self, status, seen: _Perceived, link_now: float,
                       ) -> tuple[bool, list[str], tuple[float, float, float] | None]:
-        """Health: ``(healthy, reasons, odometry)``. Camera and link health gate everything."""
+        """Health: ``(healthy, reasons, odometry)``. Camera and link health gate everything;
+        the link's on ``link_now``, when its STATUS was read."""
         now = seen.now
         # A missing ground line is not a sensor fault: it is what an obstacle filling the view
         # looks like, so it makes the frame non-traversable (STOP, in :meth:`_decide`) while
@@ -402,7 +406,7 @@ class RobotLoop:
         guard = (f"camera: no frame for {self.cfg.camera_timeout:g} s during perception "
                  "(stall guard sent STOP)" if seen.guard_stop else None)
         reasons = [r for r in (seen.error, guard, self.camera_health.why_not(now),
-                               self.link_health.why_not(now)) if r]
+                               self.link_health.why_not(link_now)) if r]
         if status is None and not any(r.startswith("link") for r in reasons):
             reasons.append("link: no fresh STATUS")
         odom = None

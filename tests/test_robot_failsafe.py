@@ -257,27 +257,52 @@ def test_camera_stall_stops_on_the_wire_within_200ms_and_goes_again(kind, approa
         assert "go" in [r.command for r in loop.records[n:]]
 
 
+
+class _LinkJudgements:
+    """When the loop judged the link (read the STATUS) and ended each step, on the loop's
+    clock: a STATUS silence is answered by the first judgement after ``link_timeout``, and
+    the STOP goes out before that step ends."""
+
+    def __init__(self, loop) -> None:
+        self.loop, self.reads, self.ends = loop, [], []
+        real = loop._status
+
+        def status(now):
+            self.reads.append(now)
+            return real(now)
+        loop._status = status
+
+    def step(self) -> None:
+        self.loop.step()
+        self.ends.append(time.monotonic())
+
+    def bound(self, link_timeout: float) -> tuple[float, float, float]:
+        """``(bound, longest gap between judgements, longest judgement-to-step-end)``."""
+        gap = max(b - a for a, b in zip(self.reads, self.reads[1:]))
+        after = max(e - r for r, e in zip(self.reads, self.ends))
+        return link_timeout + gap + after, gap, after
+
+
 def test_status_stopped_while_the_base_still_receives_stops_within_link_timeout(approach, classifier):
     with _searching_loop(approach, classifier, link_timeout=0.3) as (loop, link, base, camera):
         with base.lock:
             base.core.last_status = math.inf  # the base goes on receiving, but sends no STATUS
-        t_steps = []
+        judged = _LinkJudgements(loop)
         stopped = None
         end = time.monotonic() + 3.0
         while time.monotonic() < end:
-            a = time.monotonic()
-            loop.step()
-            t_steps.append(time.monotonic() - a)
+            judged.step()
             with base.lock:
                 if base.core.state != State.SEARCHING:
                     stopped = base.clock()
                     break
         assert stopped is not None
         last_status = link._status_time  # when the last STATUS reached the host
-        frame = max(t_steps)  # one loop period
-        assert stopped - last_status <= 0.3 + frame, (stopped - last_status, frame)
+        bound, gap, after = judged.bound(0.3)
+        assert stopped - last_status <= bound, (stopped - last_status, gap, after)
         print(f"STATUS silence: STOP at the base {(stopped - last_status) * 1e3:.0f} ms after the "
-              f"last STATUS arrived (link_timeout 300 ms, loop period {frame * 1e3:.0f} ms)")
+              f"last STATUS arrived (link_timeout 300 ms, judgements {gap * 1e3:.0f} ms apart, "
+              f"STOP sent {after * 1e3:.0f} ms after one)")
         assert "link" in loop.records[-1].reason
         with base.lock:
             assert base.core.state != State.FAILSAFE  # the loop kept the deadman fed
@@ -826,23 +851,22 @@ def test_firmware_status_stopped_while_it_still_receives_stops_within_link_timeo
                                   link_timeout=0.3) as (loop, link, wire, camera):
         wire.mute_base = True  # the firmware goes on receiving; its STATUS no longer arrives
         muted = time.monotonic()
-        t_steps = []
+        judged = _LinkJudgements(loop)
         end = time.monotonic() + 3.0
         while time.monotonic() < end and _first_stop_on_the_wire(wire, muted) is None:
-            a = time.monotonic()
-            loop.step()
-            t_steps.append(time.monotonic() - a)
+            judged.step()
         stopped = _first_stop_on_the_wire(wire, muted)
         assert stopped is not None, "no STOP 3 s after STATUS stopped arriving"
         last_status = link._status_time
-        frame = max(t_steps)
-        assert stopped - last_status <= 0.3 + frame, (stopped - last_status, frame)
+        bound, gap, after = judged.bound(0.3)
+        assert stopped - last_status <= bound, (stopped - last_status, gap, after)
         assert "link" in loop.records[-1].reason
         _step_until(loop, lambda: False, 0.3)
         st = wire.statuses[-1]  # what the firmware says on its TX line (the host hears none)
         assert st.state not in (State.SEARCHING, State.DRIVING, State.FAILSAFE), st
         print(f"firmware, STATUS silence: STOP on the wire {(stopped - last_status) * 1e3:.0f} ms "
-              f"after the last STATUS arrived (link_timeout 300 ms, loop period {frame * 1e3:.0f} ms)")
+              f"after the last STATUS arrived (link_timeout 300 ms, judgements {gap * 1e3:.0f} ms "
+              f"apart, STOP sent {after * 1e3:.0f} ms after one)")
 
 
 @pytest.mark.firmware
