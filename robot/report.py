@@ -103,7 +103,8 @@ def write_report(out: Path, summary: dict[str, Any], stages_ms: dict[str, list[f
     for key in ("result", "mission", "camera", "link", "clock", "duration_s", "wall_s",
                 "frames_processed", "fps", "wall_fps", "coverage", "coverage_strict",
                 "coverage_strict_beyond_detours", "pattern_length_m", "driven_length_m", "stops",
-                "detours", "collisions", "falls", "world", "base", "link_errors", "perception_errors", "final_state"):
+                "detours", "collisions", "falls", "odometry_error_max_m", "odometry_error_max_deg",
+                "world", "base", "link_errors", "perception_errors", "final_state"):
         if key in summary:
             lines.append(f"- **{key}**: {_fmt(summary[key])}")
     events = summary.get("failsafe_events") or []

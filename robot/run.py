@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import math
 import os
 import signal
 import sys
@@ -404,6 +405,11 @@ def _sim_info(info: dict[str, Any], harness, cfg: RobotConfig, pts: np.ndarray, 
                 physics_steps=safety["physics_steps"], max_tilt_deg=safety["max_tilt_deg"],
                 collision_log=[{"t": t, "x": x, "y": y, "kind": k} for t, x, y, k in hits][:20],
                 fall_log=[{"t": t, "x": x, "y": y, "what": k} for t, x, y, k in falls][:20])
+    err = safety.get("odometry_error")
+    if err:  # the base's wheel odometry against the truth: what the decisions stood on
+        info.update(odometry_error_max_m=round(err["max_m"], 3),
+                    odometry_error_max_deg=round(math.degrees(err["max_rad"]), 1),
+                    odometry_error_log=err["samples"])
     obstacles = drawn["obstacles"] = obstacle_footprints(harness.scene)
     on_path = [(o["x"], o["y"]) for o in obstacles if o.get("role") == "on-path"]
     info["coverage_strict_beyond_detours"] = _strict_beyond(pts, driven, on_path)

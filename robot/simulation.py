@@ -296,6 +296,9 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
     camera = SimCamera(world, own=False, fps=fps)
     # Collisions and falls are checked by the world after every physics step (world.safety).
     true_path: list[tuple[float, float, float]] = []
+    # How far the base's wheel odometry is off the true pose (it slips, or a wheel spins in the
+    # air): its worst (metres, radians, sim time of each) and one sample per simulated second.
+    odom_err = {"max_m": 0.0, "max_m_t": 0.0, "max_rad": 0.0, "max_rad_t": 0.0, "samples": []}
     step = world.physics_dt
     frame_steps = max(1, round(1.0 / (fps * step)))
     tick_steps = max(1, min(int(tick_steps), frame_steps))
@@ -325,6 +328,7 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
                     p = world.pose()
                     if not true_path or math.hypot(p.x - true_path[-1][0], p.y - true_path[-1][1]) > 0.02:
                         true_path.append((p.x, p.y, world.time))
+                    _odometry_error(odom_err, p, world.odometry(), world.time)
                 n += frame_steps
                 conn_base.send(("time", n * step, odom(), _wheel_travel(world)))  # commands now land at frame time
                 conn_base.recv()
@@ -339,6 +343,7 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
                                           "falls": [e[1:] for e in ev if e[0] == "fall"],
                                           "physics_steps": world.safety.steps,
                                           "max_tilt_deg": world.safety.max_tilt_deg,
+                                          "odometry_error": odom_err,
                                           "pose": (pose.x, pose.y, pose.yaw),
                                           "time": n * step}))
             elif msg[0] == "close":
@@ -411,6 +416,18 @@ class SimHarness:
                 proc.join(10)
                 if proc.is_alive():
                     proc.kill()
+
+
+def _odometry_error(rec: dict, true, odom, t: float) -> None:
+    """Note how far ``odom`` is off ``true`` at sim time ``t`` in ``rec`` (see the caller)."""
+    dist = math.hypot(odom.x - true.x, odom.y - true.y)
+    yaw = abs(math.remainder(odom.yaw - true.yaw, 2 * math.pi))
+    if dist > rec["max_m"]:
+        rec["max_m"], rec["max_m_t"] = dist, t
+    if yaw > rec["max_rad"]:
+        rec["max_rad"], rec["max_rad_t"] = yaw, t
+    if not rec["samples"] or t - rec["samples"][-1][0] >= 1.0:
+        rec["samples"].append((round(t, 3), round(dist, 4), round(yaw, 4)))
 
 
 def _wheel_travel(world: SimWorld) -> tuple[float, float]:
