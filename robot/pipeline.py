@@ -29,6 +29,7 @@ from perception.fusion import FusionResult, TraversabilityFuser
 from perception.ground_frame import GroundFrame, drop_edges, ground_frame
 from perception.stereo import StereoMatcher, StereoParams, preset
 from perception.terrain import DEFAULT_SPEC, FeatureSpec, TerrainAnalyzer, TerrainResult
+from perception.terrain.features import floor_nearest
 
 from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, their old home)
     Floor,
@@ -195,6 +196,7 @@ class VetoParams:
     crest_depth_m: float = 0.12
     crest_margin_m: float = 0.04
     crest_edge_m: float = 0.1
+    tracked_features: bool = False
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
@@ -239,6 +241,10 @@ class VetoResult:
     negative_points: np.ndarray | None = None
     #: ``visible_m`` on the robot's own floor (the mounting's; nan: not given), for the memory.
     blind_m: float = float("nan")
+    #: The floor the vetoes measured against when it is not the mounting's plane alone (a
+    #: fitted slope, from the robot on or beyond where it meets the robot's floor), else None:
+    #: what the model's mount-frame features are measured against (``VetoParams.tracked_features``).
+    tracked: Floor | None = None
 
 
 def veto_params_for(camera_info, **overrides) -> VetoParams:
@@ -314,7 +320,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
     if terrain.valid_fraction < params.min_valid_fraction:
         vetoes.append(VETO_BLIND)
     obstacle_m = negative_m = edge_m = tilt_deg = far_m = visible_m = blind_m = float("nan")
-    ambiguous, crest, beside, pts = False, False, True, []
+    ambiguous, crest, beside, pts, tracked = False, False, True, [], None
     if calibration is not None:
         checked += [VETO_OBSTACLE, VETO_NEGATIVE]
         fitted = ground_frame(terrain.ground, calibration, disp.shape)
@@ -322,6 +328,9 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
         floor, also_mount = choose_floor(fitted, mount, params)
         if fitted is not None and mount is not None:
             tilt_deg = math.degrees(fitted.tilt_from(mount)[0])
+            if floor is not None and not also_mount and (floor.far is not None
+                                                         or floor.near is not mount):
+                tracked = floor  # a fitted slope: the robot's floor does not hold throughout
         if floor is not None:
             rows = disp.shape[0]
             obstacle_m = obstacle_clearance(disp, floor, params)
@@ -360,7 +369,7 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
     return VetoResult(tuple(vetoes), obstacle_m, negative_m, tuple(checked), edge_m, ambiguous,
                       tilt_deg, slope_go, far_m, visible_m, np.stack(
                           [np.concatenate([p[i] for p in pts]) for i in (0, 1)], axis=1)
-                      if pts else None, blind_m)
+                      if pts else None, blind_m, tracked)
 
 
 @dataclass
@@ -511,6 +520,19 @@ class PerceptionPipeline:
             if not math.isnan(veto.negative_m):
                 self.drop_latched = False
 
+    def _model_features(self, disp: np.ndarray, terrain: TerrainResult, veto: VetoResult
+                        ) -> np.ndarray:
+        """The classifier's input: the terrain stage's features, with the mount-frame nearest
+        distances (``FeatureSpec.mount_pose``) measured against the floor the vetoes track
+        (:attr:`VetoResult.tracked`: the robot's floor followed by a fitted slope) when
+        ``VetoParams.tracked_features`` is on and that floor is not the mounting's plane."""
+        block = self.spec.blocks().get("mount_nearest")
+        if not (self.veto_params.tracked_features and veto.tracked is not None and block):
+            return terrain.features
+        feats = np.array(terrain.features, np.float32, copy=True)
+        feats[block[0]:block[1]] = floor_nearest(disp, veto.tracked.pieces(), self.spec)
+        return feats
+
     def process(self, frame: Frame, fuse: bool = True) -> PerceptionOutput:
         """Run the stages on one frame; ``fuse=False`` skips the colour/depth map (the loop
         needs it for steering, not for stop/go)."""
@@ -529,9 +551,9 @@ class PerceptionPipeline:
         terrain = self.terrain.analyze(disp)
         t2 = t()
         times["terrain"] = (t2 - t1) * 1e3
-        pred = self.classifier.predict(terrain.features)
         latched = self.drop_latched
         veto = frame_vetoes(disp, terrain, self.calibration, self.veto_params, drop_latched=latched)
+        pred = self.classifier.predict(self._model_features(disp, terrain, veto))
         self._update_drop_latch(veto)
         t3 = t()
         times["classifier"] = (t3 - t2) * 1e3

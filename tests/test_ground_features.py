@@ -149,3 +149,48 @@ def test_ground3_measures_the_nearest_distances_against_the_mounting_too():
     _, f3 = feats(pits=(Pit(x=(-2, 2), z=(0.3, 6.0), depth=0.5),))
     assert f3[fitted][3:].tolist() == [1.0] * 3
     assert lo + (hi - lo) * f3[mounted][3] < 0.56
+
+
+def test_floor_nearest_one_piece_is_the_mount_block_and_pieces_hold_their_ranges():
+    """``floor_nearest`` (the robot's tracked floor for the model's mount-frame block): one
+    plane over the whole range gives exactly the block ``ground_features`` gives for that
+    plane; with two planes each pixel is judged against the piece its distance falls in."""
+    import math
+
+    from perception.ground_frame import GroundFrame
+    from perception.terrain import GROUND3_SPEC
+    from perception.terrain.features import floor_nearest
+
+    lo, hi = GROUND3_SPEC.nearest_range_m
+    mount = GroundFrame(CAL, 0.40, math.radians(15.0))
+    pit = render_scene(Scene(calibration=CAL, height_m=0.40, pitch_deg=15.0,
+                             pits=(Pit(x=(-0.3, 0.3), z=(0.47, 1.0), depth=0.3),)),
+                       noise_px=0.15, rng=2).disp
+    f3 = TerrainAnalyzer(GROUND3_SPEC, CAL, track=False).analyze(pit).features
+    block = slice(*GROUND3_SPEC.blocks()["mount_nearest"])
+    one = floor_nearest(pit, [(mount, -math.inf, math.inf)], GROUND3_SPEC)
+    assert np.array_equal(one, f3[block])
+    assert lo + (hi - lo) * one[5] < 0.5  # the pit, against the floor it is cut into
+    # A crest seen from the robot's flank: its wheels on a plane tilted 15 degrees up from the
+    # ground ahead, which it meets 0.3 m out (forward on the ground's plane). Against the
+    # wheels' plane alone the ground beyond reads as missing from ~0.41 m (the model's rule
+    # stops below 0.5 m); against the floor tracked as the wheels' plane up to the hinge and
+    # the ground's own plane beyond, nothing is missing.
+    t = math.radians(15.0)
+    wheels = GroundFrame(CAL, (0.40 + 0.3 * math.tan(t)) * math.cos(t), math.radians(15.0) + t)
+    ground_reach = mount.plane_points(np.arange(400), np.full(400, 320))[0]
+    hinge_row = int(np.argmin(np.abs(ground_reach - 0.3)))
+    hinge = float(wheels.plane_points(np.array([hinge_row]), np.array([320]))[0][0])
+    flat = render_scene(Scene(calibration=CAL, height_m=0.40, pitch_deg=15.0), noise_px=0.15,
+                        rng=2).disp
+    alone = floor_nearest(flat, [(wheels, -math.inf, math.inf)], GROUND3_SPEC)
+    assert lo + (hi - lo) * alone[5] < 0.45
+    tracked = floor_nearest(flat, [(wheels, -math.inf, hinge), (mount, hinge, math.inf)],
+                            GROUND3_SPEC)
+    assert tracked.tolist() == [1.0] * 6
+    # A pit nearer than the hinge is judged against the robot's own plane: missing as before
+    # (the floor beyond: falling away 10 degrees from 0.6 m).
+    down = GroundFrame(CAL, (0.40 - 0.6 * math.tan(math.radians(10))) * math.cos(math.radians(10)),
+                       math.radians(5.0))
+    pit2 = floor_nearest(pit, [(mount, -math.inf, 0.6), (down, 0.6, math.inf)], GROUND3_SPEC)
+    assert pit2[3:].tolist() == pytest.approx(one[3:].tolist(), abs=0.05)

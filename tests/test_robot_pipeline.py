@@ -521,3 +521,40 @@ def test_a_drop_under_the_blind_zone_is_no_crest_whatever_its_depth(depth, near)
     for _ in range(3):
         out = _through(pipe, drop)
         assert not out.traversable and not out.slope_go, (depth, near, out.why_not)
+
+
+def test_tracked_features_measure_the_models_mount_block_against_the_tracked_floor():
+    """``VetoParams.tracked_features`` (opt-in): where the vetoes track a fitted slope (here
+    ground falling away 7 degrees from the wheels' plane, as past a crest: camera 8 degrees over
+    it against a 15 degree mounting), the model's mount-frame block is measured against that
+    floor instead of the wheels' plane. Off (the default), the shipped model's rule stops on
+    it (decision -1: the ground below the wheels' plane reads as missing from the first rows);
+    on, the same frame goes. The classifier's input is the terrain stage's features otherwise."""
+    from models.rule import RULE_CAP
+    from models.runtime import TraversabilityClassifier
+    from perception.terrain.features import floor_nearest
+    from robot.config import shipped_model_path
+
+    clf = TraversabilityClassifier.load(shipped_model_path(), expected_spec=DEFAULT_SPEC)
+    disp = render_scene(Scene(calibration=SIM_CAL, height_m=0.40, pitch_deg=8.0), noise_px=0.15,
+                        rng=1).disp
+    outs, seen = {}, {}
+    for on in (False, True):
+        pipe = PerceptionPipeline(SIM_CAL, clf, DEFAULT_SPEC, fuse=False, vetoes=VetoParams(
+            mount_height_m=0.40, mount_pitch_deg=15.0, tracked_features=on))
+        predict = pipe.classifier.predict
+        pipe.classifier = type("Spy", (), {"predict": lambda self, f, p=predict, on=on: (
+            seen.__setitem__(on, np.array(f)), p(f))[1]})()
+        outs[on] = pipe.process(Frame(disp, disp, 0, 0.0, 0.0, disparity=disp), fuse=False)
+    off, on = outs[False], outs[True]
+    assert off.decision == RULE_CAP and not off.traversable and off.why_not == "classifier"
+    assert on.traversable and on.decision > clf.info.decision_threshold and on.vetoes == ()
+    assert np.array_equal(seen[False], off.terrain.features)
+    veto = frame_vetoes(disp, on.terrain, SIM_CAL, VetoParams(mount_height_m=0.40,
+                                                              mount_pitch_deg=15.0))
+    assert veto.tracked is not None and veto.tilt_deg == pytest.approx(-7.0, abs=0.5)
+    block = slice(*DEFAULT_SPEC.blocks()["mount_nearest"])
+    assert np.array_equal(seen[True][block], floor_nearest(disp, veto.tracked.pieces(), DEFAULT_SPEC))
+    keep = np.ones(DEFAULT_SPEC.n_features, bool)
+    keep[block] = False
+    assert np.array_equal(seen[True][keep], off.terrain.features[keep])

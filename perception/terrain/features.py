@@ -452,9 +452,25 @@ def ground_features(disp: np.ndarray, ground: GroundLine, spec: FeatureSpec,
     return np.concatenate([np.sqrt(out / float(disp.size)).ravel(), pose, near]).astype(np.float32)
 
 
+def floor_nearest(disp: np.ndarray, pieces: Any, spec: FeatureSpec) -> np.ndarray:
+    """The ``nearest_px`` distances of :func:`ground_features` (obstacles, then missing floor;
+    scaled by ``nearest_range_m``) measured against a floor made of planes: ``pieces`` is a
+    sequence of ``(GroundFrame, from_m, to_m)``, each plane holding the forward range (along
+    the first plane) it names -- the robot's own floor up to where a slope meets it, the slope
+    beyond. A pixel's row belongs to the piece where the first plane puts its central ray; an
+    obstacle point to the piece its forward distance falls in. One piece over the whole range
+    gives exactly what :func:`ground_features` gives for that frame. The robot measures its
+    model's mount-frame block against the floor it tracks this way (``robot.pipeline``)."""
+    return _frame_counts(disp, list(pieces), spec)[1]
+
+
 def _frame_counts(disp: np.ndarray, frame: Any, spec: FeatureSpec) -> tuple[np.ndarray, np.ndarray]:
     """Obstacle / floor / missing-floor pixel counts per distance bin, (3, bins), and the
-    scaled nearest distances of :func:`ground_features`, measured against ``frame``'s floor."""
+    scaled nearest distances of :func:`ground_features`, measured against ``frame``'s floor
+    (or a list of pieces, see :func:`floor_nearest`). Long because the counts and the
+    nearest distances share one pass over the corridor's pixels, per floor piece."""
+    pieces = frame if isinstance(frame, list) else [(frame, -math.inf, math.inf)]
+    frame = pieces[0][0]
     nb = len(spec.distance_edges_m) + 1
     out = np.zeros((3, nb), np.float64)
     edges = np.asarray(spec.distance_edges_m, np.float32)
@@ -467,25 +483,35 @@ def _frame_counts(disp: np.ndarray, frame: Any, spec: FeatureSpec) -> tuple[np.n
     rows_n, cols_n = disp.shape
     du = np.abs(np.arange(cols_n, dtype=np.float32) - np.float32(c.cx))
     need = du * np.float32(c.baseline * fmt.DPP / float(hw)) - np.float32(c.doffs * fmt.DPP)
-    cp, sp = math.cos(frame.pitch_rad), math.sin(frame.pitch_rad)
-    down = sp + (np.arange(rows_n, dtype=np.float64) - c.cy) / c.f * cp
-    half = np.where(down > 1e-6, float(hw) * c.f * down / frame.height_m, 0.0).astype(np.float32)
+    half = np.zeros(rows_n, np.float32)
+    for fr, _, _ in pieces:
+        cp, sp = math.cos(fr.pitch_rad), math.sin(fr.pitch_rad)
+        down = sp + (np.arange(rows_n, dtype=np.float64) - c.cy) / c.f * cp
+        half = np.maximum(half, np.where(down > 1e-6, float(hw) * c.f * down / fr.height_m,
+                                         0.0).astype(np.float32))
     sel = (disp > 0) & ((disp.astype(np.float32) >= need[None, :]) | (du[None, :] <= half[:, None]))
     rows, cols = np.nonzero(sel)
     d = disp[rows, cols].astype(np.float32) / np.float32(fmt.DPP)
     fwd, lat, hgt = frame.points(rows, cols, d)
+    # Floor / missing floor against the plane's disparity on each pixel's row.
+    g, pf, pl = _plane_of_rows(frame, rows, cols)
+    if len(pieces) > 1:
+        reach = frame.plane_points(rows, np.full(rows.shape, int(round(c.cx))))[0]
+        near_fwd = fwd.copy()
+        for fr, lo_m, hi_m in pieces[1:]:
+            on = (near_fwd >= lo_m) & (near_fwd < hi_m)
+            f2, l2, h2 = fr.points(rows[on], cols[on], d[on])
+            fwd[on], lat[on], hgt[on] = f2, l2, h2
+            r_on = (reach >= lo_m) & (reach < hi_m)
+            g2, pf2, pl2 = _plane_of_rows(fr, rows[r_on], cols[r_on])
+            g[r_on], pf[r_on], pl[r_on] = g2, pf2, pl2
     lo, hi = spec.height_m
     obst = (np.abs(lat) <= hw) & (hgt >= lo) & (hgt <= hi) & (fwd > 0) & (fwd < far)
     if spec.support_tolerance:
         idx = np.flatnonzero(obst)
         obst[idx[~_supported(disp, frame, rows[idx], cols[idx], fwd[idx], spec.support_tolerance)]] = False
     out[0] = np.bincount(np.searchsorted(edges, fwd[obst]), minlength=nb)[:nb]
-    # Floor / missing floor against the plane's disparity on each pixel's row.
-    p = frame.pitch_rad
-    g = (c.baseline / frame.height_m * ((rows - c.cy) * math.cos(p) + c.f * math.sin(p))
-         - c.doffs).astype(np.float32)
     ok = g > 0
-    pf, pl = frame.plane_points(rows, cols)
     in_corr = ok & (np.abs(pl) <= hw) & (pf < far)
     tol = np.float32(spec.floor_tolerance)
     floor = in_corr & (np.abs(d - g) <= tol * g)
@@ -497,6 +523,17 @@ def _frame_counts(disp: np.ndarray, frame: Any, spec: FeatureSpec) -> tuple[np.n
                               + _nearest(pf[missing], spec.nearest_px, hi)) - lo) / (hi - lo), 0, 1)
             if spec.nearest_px else np.zeros(0))
     return out, near
+
+
+def _plane_of_rows(frame: Any, rows: np.ndarray, cols: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The plane's disparity on each pixel's row (float32) and where each pixel's ray meets it."""
+    c = frame.calibration
+    p = frame.pitch_rad
+    g = (c.baseline / frame.height_m * ((rows - c.cy) * math.cos(p) + c.f * math.sin(p))
+         - c.doffs).astype(np.float32)
+    pf, pl = frame.plane_points(rows, cols)
+    return g, pf, pl
 
 
 def _nearest(values: np.ndarray, counts: tuple[int, ...], cap: float) -> list[float]:
