@@ -160,6 +160,11 @@ class VetoParams:
         rounding off past a crest seen at an angle from the ridge's flank (seed 21's corner:
         8-10 cm down at the corridor's uphill edge, 0.5-0.6 m ahead, under a line that agrees
         with the robot's floor) -- or a shallow drop whose edge the matcher smeared.
+    tracked_features : bool
+        Opt-in: measure the model's mount-frame block against the floor the vetoes track
+        (:attr:`VetoResult.tracked`) where that is a fitted slope. Off: on the probe frames it
+        freed 0-3 of 484 classifier-only stops (0 of 165 rule stops at seed 21's stall poses,
+        where no slope is tracked) and let the classifier go on holes 0-0.23 m ahead.
     """
 
     stop_distance_m: float = 0.5
