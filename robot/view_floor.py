@@ -41,6 +41,7 @@ from perception import disparity as fmt
 from perception.ground_frame import GroundFrame, drop_edges, ground_frame
 
 from .floor_pose import Floor, choose_floor, floor_disparity, mount_frame, nearest_visible_ground_m
+from .sector_ground import local_pixels
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,18 @@ class ViewParams:
     #: the floor must be seen in each of this many sub-sectors of a sector (2 degrees wide):
     #: an unseen patch at a sector's edge would pass the share over the whole sector
     sub: int = 3
+    #: measure against a per-sector local ground fit (robot/sector_ground.py) instead of the
+    #: chosen floor plane: the ground followed out from the wheels' plane at most
+    #: ``max_slope_deg`` per metre (the worlds' drivable slopes), ``fit_tol_m`` of noise
+    local_fit: bool = True
+    max_slope_deg: float = 15.0
+    fit_tol_m: float = 0.03
+    #: a range bin follows the ground with at least this many sampled pixels within the slope,
+    #: and this share of the bin's
+    fit_pixels: int = 5
+    fit_share: float = 0.3
+    #: the front caster, behind the camera's point: the wheels' plane holds there
+    contact_m: float = 0.05
 
 
 def _sector(fwd: np.ndarray, lat: np.ndarray, p: ViewParams) -> np.ndarray:
@@ -164,7 +177,13 @@ def view_floor(disp: np.ndarray, ground, calibration, vp, params: ViewParams = V
     if floor is None:
         return None
     lo = nearest_visible_ground_m(floor.near, disp.shape[0]) + p.margin_m
-    rf, rl, seen, blind, hf, hl = _pixels(disp, floor, mount if also_mount else None, vp, p)
+    if p.local_fit and mount is not None:
+        c = mount.calibration
+        near_fp = int(c.f * c.baseline / (2.0 * p.within_m + 0.5) * fmt.DPP)
+        edge = drop_edges(disp, vp.edge_jump, vp.edge_rows, disp > near_fp)
+        rf, rl, seen, blind, hf, hl = local_pixels(disp, mount, edge, vp, p)
+    else:
+        rf, rl, seen, blind, hf, hl = _pixels(disp, floor, mount if also_mount else None, vp, p)
     k, bins = p.sectors, int(math.ceil(p.within_m / p.bin_m))
     ranges = np.minimum(_in_image_m(floor.near, disp.shape, lo, p), p.within_m)
     # nearest hazards per sector (the min_pixels-th, counted at full resolution)
