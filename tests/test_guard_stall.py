@@ -143,3 +143,33 @@ def test_refusals_in_different_places_or_far_apart_in_time_do_not_add_up():
     t = 5.0 * (p.stuck_stops - 1)
     assert (guard.stuck(t) is None) == (t < p.stuck_s)
     assert guard.stuck(max(t, p.stuck_s)) is not None
+
+
+def test_seed_21_at_37_5_s_what_the_turns_lack_no_frame_saw_it_lies_between_its_own_tracks():
+    # Why no measure of the view's floor (the plane's or robot/sector_ground.py's fit) frees
+    # the refused turn: the contacts' sweep toward the cells that is not known to hold (the
+    # rear caster's arc over the bypass's first half metre, driven just after a turn in place
+    # at the corner) lay in no frame's view past its blind zone; all of it lies under the
+    # body's own footprints, 3-6.5 cm off its contacts' tracks (track_tol_m: 3 cm)
+    guard = _guard(SweepMemory())
+    x, y, th = pose = guard.pose
+    p = guard.p
+    xy, reach = guard._hazards(pose, p.near_hazard_m)
+    pts = guard._contacts(x, y, th + np.linspace(0.0, -0.8, 17))
+    d = np.hypot(pts[:, None, 0] - xy[None, :, 0], pts[:, None, 1] - xy[None, :, 1]) - reach
+    centre = (np.hypot(xy[:, 0] - x, xy[:, 1] - y) - reach).min()
+    bad = pts[(d.min(axis=1) < centre) & ~guard._known(pts, xy, reach)]
+    assert len(bad) >= 3
+    for cx, cy, vth, lo, ranges in guard.view:
+        f, left = np.cos(vth) * (bad[:, 0] - cx) + np.sin(vth) * (bad[:, 1] - cy), \
+            -np.sin(vth) * (bad[:, 0] - cx) + np.cos(vth) * (bad[:, 1] - cy)
+        fan = (np.abs(np.arctan2(left, f)) <= p.view_half_rad) & (f >= lo) & \
+            (np.hypot(f, left) <= 1.5)
+        assert not fan.any(), (cx, cy, vth, lo)
+    past = np.vstack([guard._contacts(q[0], q[1], np.array([q[2]])) for q in guard.track.poses])
+    off = np.hypot(bad[:, None, 0] - past[None, :, 0], bad[:, None, 1] - past[None, :, 1]).min(1)
+    assert (off > p.track_tol_m).all() and (off <= 0.065).all(), off
+    under = np.zeros(len(bad), bool)
+    for q in guard.track.poses:
+        under |= guard.track._in_body(bad[:, 0], bad[:, 1], *q, 0.0)
+    assert under.all()
