@@ -112,12 +112,21 @@ def local_pixels(disp: np.ndarray, mount: GroundFrame, edge: np.ndarray, vp, p):
     r3 = np.hypot(f3, l3)
     use = valid & (f3 > 0)
     prof = local_profiles(r3[use], h3[use], k[use], p, vp)
+    # only the pixels that can say something within ``within_m``: a ray that meets its
+    # sector's profile there, or a 3-D point near enough to cut it (as a disc of ``spread_m``,
+    # the nearest within ``spread_m`` of the ``min_pixels``-th: view_floor's cut)
     inside = (k >= 0) & (k < p.sectors)
+    kc = np.clip(k, 0, p.sectors - 1)
+    top = np.maximum(prof.max(axis=1), 0.0)[kc]
+    keep = np.flatnonzero((inside & (drop * p.within_m >= mount.height_m - top)) |
+                          (valid & (r3 <= p.within_m + 2 * p.spread_m)))
+    r3, h3, f3, l3, k, drop, bearing, valid, r, cl = (
+        a[keep] for a in (r3, h3, f3, l3, k, drop, bearing, valid, r, cl))
     meet = np.full(r.shape, np.inf)
     g3 = np.zeros(r.shape)
     nodes = np.r_[0.0, (np.arange(prof.shape[1]) + 0.5) * p.bin_m]
-    order = np.argsort(np.where(inside, k, p.sectors), kind="stable")
-    bounds = np.searchsorted(np.where(inside, k, p.sectors)[order], np.arange(p.sectors + 1))
+    order = np.argsort(k, kind="stable")
+    bounds = np.searchsorted(k[order], np.arange(p.sectors + 1))
     for j in range(p.sectors):
         m = order[bounds[j]:bounds[j + 1]]
         # a ray that stays above the profile's highest point to ``within_m`` never meets it
@@ -131,7 +140,7 @@ def local_pixels(disp: np.ndarray, mount: GroundFrame, edge: np.ndarray, vp, p):
     missing = valid & fin & ((rel < -p.deep_m) | far)
     on_floor = valid & ~missing & (np.abs(rel) <= vp.min_height_m)
     standing = valid & (rel >= vp.min_height_m) & (rel <= vp.max_height_m) & (f3 > 0)
-    dropped = valid & edge[::s, ::s].ravel() & (rel < vp.min_height_m) & (f3 > 0)
+    dropped = valid & edge[r, cl] & (rel < vp.min_height_m) & (f3 > 0)
     mf = np.where(fin, meet, 0.0)
     ray_f, ray_l = mf * np.cos(bearing), -mf * np.sin(bearing)
     haz = standing | dropped
