@@ -8,7 +8,9 @@ out along each sector in ``bin_m`` range bins from the wheels' plane (the mounti
 height 0 up to the blind zone) and follows the median height of the 3-D points in each bin,
 rising or falling at most ``max_slope_deg`` per metre walked (a drivable slope); only points
 within that slope (plus ``fit_tol_m``) of the ground so far take part, so an obstacle's face
-or a drop's lower floor is never followed. Past a bin with no such points (a gap: a hole, or
+or a drop's lower floor is never followed; ground rising unseen through the blind zone may
+be followed from the front caster on, ground falling only from ground seen, but for
+``unseen_fall_m`` through the blind zone (a fall there may be a drop's edge). Past a bin with no such points (a gap: a hole, or
 ground hidden behind a crest) the ground is followed again only at the height it had
 (``fit_tol_m``): the far side of a hole, not a lower floor. :func:`local_pixels` then measures
 each pixel against its sector's profile as :func:`robot.view_floor._pixels` measures it
@@ -67,14 +69,18 @@ def local_profiles(r3: np.ndarray, h3: np.ndarray, k3: np.ndarray, p, vp) -> np.
                 contiguous = contiguous and not fitted   # the blind zone before the first
                 continue
             h = hh[s:e]
-            band = slope * (r - prev_r) + p.fit_tol_m if contiguous else p.fit_tol_m
-            cand = h[np.abs(h - prev_g) <= band]
+            # rising: a slope from the last ground followed (or from the caster through the
+            # blind zone: ground rising unseen stands, it is no missing ground); falling: from
+            # ground followed up to the bin before, else ``unseen_fall_m`` at most
+            rise = slope * (r - prev_r)
+            up = rise if contiguous else 0.0
+            down = rise if contiguous and fitted else \
+                min(rise, p.unseen_fall_m) if contiguous else 0.0
+            cand = h[(h - prev_g <= up + p.fit_tol_m) & (prev_g - h <= down + p.fit_tol_m)]
             if cand.size < max(p.fit_pixels, p.fit_share * (e - s)):
                 contiguous = False
                 continue
-            rise = slope * (r - prev_r)
-            prev_g = float(np.clip(np.median(cand), prev_g - rise, prev_g + rise)) \
-                if contiguous else prev_g
+            prev_g = float(np.clip(np.median(cand), prev_g - down, prev_g + up))
             prev_r, contiguous, fitted = r, True, True
             g[k, i] = prev_g
     return g

@@ -78,6 +78,10 @@ class ViewParams:
     fit_share: float = 0.3
     #: the front caster, behind the camera's point: the wheels' plane holds there
     contact_m: float = 0.05
+    #: the most the fit's ground may fall unseen (through the blind zone, to the first range
+    #: bin it follows): with ``fit_tol_m`` the plane's ``deep_m``; a deeper fall unseen may be
+    #: a drop's edge
+    unseen_fall_m: float = 0.03
 
 
 def _sector(fwd: np.ndarray, lat: np.ndarray, p: ViewParams) -> np.ndarray:

@@ -129,6 +129,21 @@ def test_a_drop_on_the_slope_and_a_hole_are_never_followed(depth):
         assert local[k] <= near + 0.005, (k, local, near)
 
 
+
+@pytest.mark.parametrize("depth", [0.1, 0.15])
+def test_a_drop_whose_edge_lies_in_the_blind_zone_is_not_followed(depth):
+    # the lower floor ``depth`` down from 0.3 m ahead (inside the ~0.5 m blind zone): the
+    # first ground in view lies that far below the wheels' plane, and first seen past the
+    # view's start (the lower floor's nearest visible point lies farther than the plane's):
+    # a fall unseen may be the drop's edge, nothing is vouched (the fit does not follow it,
+    # ``unseen_fall_m``; and the range bins from the view's start on are not seen as floor)
+    cal, vp, disp, line = _cast(lambda f, lat: np.where(f > 0.3, -depth, 0.0))
+    _, plane = view_floor(disp, line, cal, vp, ViewParams(local_fit=False))
+    _, local = view_floor(disp, line, cal, vp)
+    assert (plane == 0).all(), plane   # the premise: missing ground from the view's start
+    assert (local == 0).all(), local
+
+
 #: seed 21's closed loop on main 6eec817 (tests/data/seed21-stall/state.json's track): odometry
 #: poses on the bypass toward the drop and turning in place to face it (rendered +0.02 m in y,
 #: the odometry-to-true offset there, as that state was)
