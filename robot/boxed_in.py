@@ -18,6 +18,17 @@ a detour begun again at that place (less than ``boxed_progress_m`` further along
 goes round the other side (:meth:`side_here`, the clock restarts for it once), and with both
 sides boxed in there the mission is given up. Without a known leg the place cannot be told
 again: a rejoin forgets it, as before.
+
+**A detour that came back without getting on is a failed way too** (:meth:`came_back`), at the
+widest offset or not: one that rejoins the leg less than ``boxed_progress_m`` past where it
+began has not got round on its side, and the base will meet the same view again. Round 1's
+rule counted only the widest offset, and a place with no widest offset had no clock: a way
+that came back short of it could be tried again for ever. (Seed 21 with the stall fix cycled at
+leg 2's start without any memory: s11-stall had no boxed-in place; its three rejoins, 58.5,
+101.5, 188.4 s, each came from the widest offset, 1.12-1.13 m west of leg 2, and the base's
+corner turn was stopped again 0.6 s after each GO, heading -0.73..-0.77, classifier decision
+-1.0.) The place (:attr:`at`, :attr:`leg`) is kept apart from the clock (:attr:`since`): a
+place may be known with no clock running.
 """
 
 from __future__ import annotations
@@ -56,8 +67,23 @@ class BoxedIn:
 
     def _here(self, along: float | None, leg_line: object) -> bool:
         """Still at the place it was boxed in: the same leg, not ``boxed_progress_m`` on."""
-        return self.since is not None and along is not None and leg_line == self.leg and \
+        return self.at is not None and along is not None and leg_line == self.leg and \
             along < self.at + self.params.boxed_progress_m
+
+    def came_back(self, along: float | None, leg_line: object, origin: float | None,
+                  side: float) -> bool:
+        """A detour that went out on ``side`` (+1 left, -1 right) rejoined the leg ``along``
+        from its start, having begun at ``origin`` (both None without a known leg): less than
+        ``boxed_progress_m`` past ``origin``, it did not get round: ``side`` failed at that
+        place (a new detour there goes round the other, both failed: give up). True if so."""
+        if leg_line is None or along is None or origin is None or not side or \
+                along >= origin + self.params.boxed_progress_m:
+            return False
+        if not self._here(origin, leg_line):
+            self.reset()
+            self.at, self.leg = origin, leg_line
+        self.failed.add(1.0 if side > 0 else -1.0)
+        return True
 
     def expired(self, along: float | None, leg_line: object, now: float) -> bool:
         """The clock has run ``boxed_give_up_s``; it stops once the robot is
@@ -73,17 +99,19 @@ class BoxedIn:
     def side_here(self, along: float | None, leg_line: object, side: float,
                   now: float) -> float | None:
         """The side (+1 left, -1 right) a detour begun here goes round: ``side``, unless it
-        was boxed in on that side at this place, then the other (the clock restarts: the
-        other side gets its own ``boxed_give_up_s``); None: both were, give up."""
+        was boxed in on that side at this place (or came back there from it), then the other
+        (a clock running restarts: the other side gets its own ``boxed_give_up_s``); None:
+        both were, give up."""
         if not self._here(along, leg_line):
-            if self.since is not None:
+            if self.at is not None:
                 self.reset()
             return side
         if side not in self.failed:
             return side
         if -side in self.failed:
             return None
-        self.since = self.look = now
+        if self.since is not None:   # boxed in at the widest offset: the other side's clock
+            self.since = self.look = now
         return -side
 
     def check(self, frame: tuple[float, float] | None, along: float | None,
@@ -102,8 +130,10 @@ class BoxedIn:
         side = 1.0 if frame[1] > 0 else -1.0
         if self.since is None:
             self.since = self.look = now
-            self.at, self.leg = along if origin is None else max(along, origin), leg_line
-            self.failed = {side}
+            if not self._here(along, leg_line):   # a new place (else one a detour came back to)
+                self.at, self.leg = along if origin is None else max(along, origin), leg_line
+                self.failed = set()
+            self.failed.add(side)
             return None
         if side not in self.failed:
             self.failed.add(side)   # boxed in on the other side too, at this place

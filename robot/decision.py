@@ -32,6 +32,9 @@ from .sweep import SweepMemory
 
 __all__ = ["DETOUR_MODES", "Command", "DecisionParams", "Inputs", "Mode", "StopGoDecider"]
 
+BOXED_TOO_LONG = "gave up: boxed in at the widest offset"
+BOTH_SIDES = "gave up: no way round either side of this place (boxed in or came back)"
+
 
 @dataclass
 class StopGoDecider:
@@ -67,6 +70,8 @@ class StopGoDecider:
         self.detours = 0
         self.boxed = BoxedIn(self.params)        # the boxed-in clock (robot/boxed_in.py)
         self.side: float | None = None           # the side of the leg a detour keeps to
+        self._far = (0.0, 0.0)                   # ... its farthest offset off the line, side
+        self.gave_up_why = ""                    # why the mission was given up (GAVE_UP)
         self._side_turned: list = [None, 0]      # ... where it last turned back to keep it, times
 
     def detour_stats(self) -> dict[str, object]:
@@ -92,7 +97,7 @@ class StopGoDecider:
             self.mode = Mode.DONE
             return Command("stop", reason="pattern done")
         if self.mode is Mode.GAVE_UP:
-            return Command("stop", reason="gave up: boxed in at the widest offset")
+            return Command("stop", reason=self.gave_up_why)   # the real one, every step
         if not inp.healthy or inp.odometry_xy is None or inp.odometry_heading is None:
             # Unhealthy inputs always stop, and never count as "blocked by an obstacle"; never
             # move on invented data (a detour step or a GO needs to know where the base is).
@@ -128,7 +133,7 @@ class StopGoDecider:
                                                      inp.now)
                 if plan is not None and side != plan[0]:   # boxed in on its side here before
                     if side is None:
-                        return self._end_mission()   # ... and on the other
+                        return self._end_mission(BOTH_SIDES)   # ... and on the other
                     plan = plan_round(inp.negative_extent, p, inp.inside_side, side)
                 if plan is not None:
                     return self._start_planned(inp, *plan)
@@ -177,7 +182,7 @@ class StopGoDecider:
                                                      math.pi / 2))
             target = self._side_here(inp, target) if self.path_heading is None else target
             if target is None:
-                return self._end_mission()   # boxed in round both sides of this place
+                return self._end_mission(BOTH_SIDES)   # boxed in round both sides here
         self.mode = Mode.TURNING
         self.detours += 1
         self.turn_started = inp.now
@@ -246,7 +251,7 @@ class StopGoDecider:
         stuck = guard.stuck(self._last_t) if self._last_t is not None else None
         if stuck is not None:   # refused in one place too long: an honest end, not for ever
             guard.gave_up = stuck
-            self._end_mission()
+            self._end_mission(f"gave up: {stuck}")
             return Command("stop", reason=f"gave up: {stuck}")
         self.held_detour, self._merging, self.planned = None, False, False
         self.blocked_since = self._last_t   # no turn clear, no way back: blocked, STOP
@@ -361,13 +366,15 @@ class StopGoDecider:
         frame = self._leg_frame(inp)
         return None if frame is None else frame[0]
 
-    def _end_mission(self) -> Command:
-        """Boxed in too long: STOP for good, the mission ends."""
+    def _end_mission(self, why: str = BOXED_TOO_LONG) -> Command:
+        """Boxed in too long (or round both sides of a place, or the guard refused every turn
+        in one place: ``why``, said on every step from here): STOP for good, the mission ends."""
         self.held_detour = None
         self._forget_leg()
         self.mode = Mode.GAVE_UP
+        self.gave_up_why = why
         self.stops += 1
-        return Command("stop", reason="gave up: boxed in at the widest offset")
+        return Command("stop", reason=why)
 
     def _planned_wait(self, inp: Inputs) -> Command | None:
         """A detour whose next step is not clear holds still for ``planned_wait_s`` first
@@ -420,7 +427,7 @@ class StopGoDecider:
         self._merging = False
         self.planned = False
         self.boxed.rejoined()
-        self.side, self._side_turned = None, [None, 0]
+        self.side, self._side_turned, self._far = None, [None, 0], (0.0, 0.0)
 
     def _keep_side(self, inp: Inputs, turn: float) -> float:
         """A chained detour turn (the leg still held) keeps to the side the detour went out on:
@@ -453,7 +460,14 @@ class StopGoDecider:
             return -turn
         return -rel   # facing the line whichever way it turns: round to the leg's heading
 
-    def _rejoin(self) -> Command:
+    def _rejoin(self, inp: Inputs) -> Command:
+        """Back on the leg: the base takes over. A detour that rejoined short of
+        ``boxed_progress_m`` past where it began failed on its side (:meth:`BoxedIn.came_back`)."""
+        if inp.leg_line is not None and self.detour_origin is not None:
+            far, side = self._far
+            side = side if far > self.params.rejoin_tolerance_m else (self.side or 0.0)
+            self.boxed.came_back(self._along(inp), inp.leg_line,
+                                 leg_along(inp.leg_line, self.detour_origin), side)
         self.held_detour = None
         self._forget_leg()
         self.mode = Mode.SEARCHING
@@ -497,6 +511,9 @@ class StopGoDecider:
         """Turn out toward the freer side, drive out beside the obstacle, turn back to the leg's
         direction, drive on past it, then give the pattern back to the base."""
         p = self.params
+        frame = self._leg_frame(inp)
+        if frame is not None and abs(frame[1]) > self._far[0]:
+            self._far = (abs(frame[1]), 1.0 if frame[1] > 0 else -1.0)   # out farthest so far
         if self.mode is Mode.TURNING:
             return self._detour_turning(inp, dt)
         if self.mode in (Mode.RETURNING, Mode.MERGING):
@@ -543,12 +560,12 @@ class StopGoDecider:
             if self._merging:
                 if not self._on_leg_line(inp):
                     return Command("drive", p.bypass_speed_mps, 0.0, reason="rejoin the leg")
-                return self._rejoin()   # back on the leg's line: the base takes over
+                return self._rejoin(inp)   # back on the leg's line: the base takes over
             wide = self._beyond(self._leg_frame(inp))
             if self._travelled(inp) < self.out_distance and not wide:
                 return Command("drive", p.bypass_speed_mps, 0.0, reason="bypass")
             if self.path_heading is None or inp.odometry_heading is None:
-                return self._rejoin()   # no heading to find the leg by
+                return self._rejoin(inp)   # no heading to find the leg by
             return self._turn_to(inp, self.path_heading, Mode.RETURNING, "turn back to the leg")
         if not self._passed(inp):
             return Command("drive", p.bypass_speed_mps, 0.0, reason="pass")

@@ -291,9 +291,8 @@ def _drive(loop, pattern, cfg: RobotConfig, link, clock, t0: float, wall0: float
             wall = time.monotonic()
             if loop.done:
                 if loop.decider.mode.value == "gave up":
-                    why = loop.motion_guard.gave_up   # the guard's give-up, else boxed in
-                    result = f"gave up: {why}" if why else \
-                        "gave up: boxed in at the widest offset of a detour"
+                    # the decider's own words: the guard's give-up, boxed in, or both sides
+                    result = loop.decider.gave_up_why or "gave up"
                 break
             if viewer is not None and viewer.stop_requested:
                 # The latched loop keeps sending STOP and reading STATUS; end once the base has

@@ -150,3 +150,96 @@ def test_a_planned_detour_from_a_place_boxed_in_on_its_side_goes_round_the_other
             assert d.mode is Mode.GAVE_UP and cmd.kind == "stop", (d.mode, cmd)
         else:
             assert d.planned and cmd.w_radps * want > 0, (boxed, d.mode, cmd)
+
+
+# -- a detour that came back to its place without getting round is a failed way, widest or not --
+def test_a_detour_that_came_back_short_of_progress_fails_its_side_there():
+    p = DecisionParams()
+    b = BoxedIn(p)
+    # rejoined further on than boxed_progress_m: it got round, nothing counted
+    assert not b.came_back(0.4 + p.boxed_progress_m, LEG, 0.4, 1.0) and b.at is None
+    assert not b.came_back(0.45, None, 0.4, 1.0)        # no known leg: no place to tell
+    assert b.came_back(0.45, LEG, 0.4, 1.0)              # back 5 cm on: +1 failed here
+    assert b.since is None                                # a place with no clock running
+    assert b.side_here(0.5, LEG, 1.0, 10.0) == -1.0      # the other side ...
+    assert b.since is None                                # ... and no clock started by it
+    assert b.side_here(0.4 + p.boxed_progress_m + 0.01, LEG, 1.0, 11.0) == 1.0   # further on
+    assert b.at is None and not b.failed                  # ... a new place
+    b.came_back(0.45, LEG, 0.4, 1.0)
+    b.came_back(0.3, LEG, 0.4, -1.0)                      # round the other side, back again
+    assert b.side_here(0.42, LEG, 1.0, 20.0) is None      # both: give up
+    assert b.side_here(0.42, ((0.0, 0.0), (1.0, 0.0)), 1.0, 20.0) == 1.0   # another leg
+    # boxed in at the widest offset after coming back there: the same place, both sides
+    b = BoxedIn(p)
+    b.came_back(0.45, LEG, 0.4, 1.0)
+    assert b.check((0.1, -p.max_offset_m), 0.35, LEG, 30.0) is None and b.failed == {1.0, -1.0}
+    assert b.at == 0.4 and b.since == 30.0
+
+
+
+# -- seed 21 with the stall fix (s11-stall, /tmp run): the corner at leg 1's end ----------------
+# Turning into leg 2 (heading -pi/2) at (1.19, 0.0) the classifier stopped it facing the ridge's
+# crest (5.2, 59.1, 102.1, 189.0 s, headings -0.73..-0.83); every detour went out west (the
+# freest heading, right of leg 2), was stopped by the crest facing south, out to the widest
+# offset (x 0.08-0.09), back east onto leg 2's line at its start and rejoined (58.5, 101.5,
+# 188.4 s): the same corner, the same turn, the same STOP. The crest read as blocked from every
+# pose south of y -0.6 (CREST); the drop is the world's.
+CREST21 = (-1.5, 2.6, -0.9, -0.6)
+DROP21 = (-0.8, 0.0, -1.65, -0.75)
+
+
+def _corner21(t_end=400.0):
+    from firmware_link.patterns import PatternKind, SearchPattern, waypoints
+    from firmware_link.simbase import PatternExecutor
+
+    pat = SearchPattern(kind=PatternKind.EXPANDING_SQUARE, spacing_m=1.2, legs=4,
+                        speed_mps=0.3, start_heading_rad=0.0)
+    pts = waypoints(pat)
+    d, ex = StopGoDecider(DecisionParams()), PatternExecutor(pat, (0.0, 0.0))
+    ex.leg = 1
+    x, y, th, t, going, v, w = 1.183, 0.0, -0.832, 5.2, False, 0.0, 0.0   # the run at 5.2 s
+    log = []
+    while t < t_end and d.mode is not Mode.GAVE_UP and not ex.done:
+        trav = not _blocked(x, y, th, [CREST21, DROP21])
+        (ax, ay), (bx, by) = pts[ex.leg], pts[ex.leg + 1]
+        cmd = d.step(Inputs(now=t, healthy=True, traversable=trav, odometry_xy=(x, y),
+                            odometry_heading=th, best_heading_rad=None if trav else -0.8,
+                            reason="" if trav else "classifier", leg_line=(pts[ex.leg],
+                            pts[ex.leg + 1]), inside_side=-1.0,
+                            leg_remaining_m=math.hypot(bx - ax, by - ay) - ex.along(x, y)))
+        log.append((t, cmd, d.mode, x, y))
+        going = cmd.kind == "go" or (going and cmd.kind == "none")
+        v, w = (cmd.v_mps, cmd.w_radps) if cmd.kind == "drive" else (0.0, 0.0)
+        for _ in range(5):
+            v, w = ex.command((x, y, th), 1.0, 2.5) if going else (v, w)
+            x, y, th = x + v * 0.02 * math.cos(th), y + v * 0.02 * math.sin(th), _wrap(th + w * 0.02)
+        t += 0.1
+    return d, log
+
+
+def test_seed_21s_corner_west_once_then_east_then_an_honest_give_up_not_the_same_way_again():
+    d, log = _corner21()
+    rejoin = next(i for i, (_, c, _, _, _) in enumerate(log) if c.reason == "rejoin pattern")
+    xs = [x for _, _, _, x, _ in log]
+    assert min(xs[:rejoin]) < 0.15          # out west to the widest offset first, as the run
+    assert min(xs[rejoin:]) > 0.3           # never out west that far again (the run: 3 times)
+    assert max(xs[rejoin:]) > 2.0           # round the east side instead
+    assert d.mode is Mode.GAVE_UP
+    gave = next(i for i, (_, _, m, _, _) in enumerate(log) if m is Mode.GAVE_UP)
+    assert log[gave][0] < 5.2 + 3 * DecisionParams().boxed_give_up_s, log[gave][0]
+    assert not _into(log, DROP21)
+    assert all(c.kind == "stop" and c.reason == d.gave_up_why for _, c, _, _, _ in log[gave:])
+
+
+def test_after_the_guards_give_up_later_steps_name_the_guard_not_boxed_in():
+    # cd4edc2: the give-up's own step said "gave up: every turn refused ...", every step after
+    # it "gave up: boxed in at the widest offset" (step()), though it never was.
+    from robot.motion_guard import GuardParams
+    from test_motion_guard import _turn_beside
+
+    _, reasons, guard = _turn_beside((-1.2, 0.5, -0.5, 0.5), 1.2, True,
+                                     seconds=GuardParams().stuck_s + 25)
+    gave = [i for i, r in enumerate(reasons) if r.startswith("gave up")]
+    assert gave and len(reasons) - gave[0] > 10, len(reasons)
+    assert guard.gave_up and all(guard.gave_up in r for r in reasons[gave[0]:])
+    assert not any("boxed in" in r for r in reasons)
