@@ -76,10 +76,12 @@ class BoxedIn:
         from its start, having begun at ``origin`` (both None without a known leg): less than
         ``boxed_progress_m`` past ``origin``, it did not get round: ``side`` failed at that
         place (a new detour there goes round the other, both failed: give up). True if so."""
-        if leg_line is None or along is None or origin is None or not side or \
-                along >= origin + self.params.boxed_progress_m:
+        if leg_line is None or along is None or origin is None or not side:
             return False
-        if not self._here(origin, leg_line):
+        here = self._here(origin, leg_line)   # begun at a place known: not past it either
+        if along >= max(origin, self.at if here else origin) + self.params.boxed_progress_m:
+            return False
+        if not here:
             self.reset()
             self.at, self.leg = origin, leg_line
         self.failed.add(1.0 if side > 0 else -1.0)
@@ -106,13 +108,11 @@ class BoxedIn:
             if self.at is not None:
                 self.reset()
             return side
-        if side not in self.failed:
-            return side
-        if -side in self.failed:
+        if side in self.failed and -side in self.failed:
             return None
         if self.since is not None:   # boxed in at the widest offset: the other side's clock
-            self.since = self.look = now
-        return -side
+            self.since = self.look = now   # (also when the freest heading chose it anyway)
+        return side if side not in self.failed else -side
 
     def check(self, frame: tuple[float, float] | None, along: float | None,
               leg_line: object, now: float, hold: bool = True,

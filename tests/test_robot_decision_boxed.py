@@ -174,6 +174,24 @@ def test_a_detour_that_came_back_short_of_progress_fails_its_side_there():
     b.came_back(0.45, LEG, 0.4, 1.0)
     assert b.check((0.1, -p.max_offset_m), 0.35, LEG, 30.0) is None and b.failed == {1.0, -1.0}
     assert b.at == 0.4 and b.since == 30.0
+    # begun behind the place it was boxed in at: back short of that place is short too
+    b = BoxedIn(p)
+    b.check((0.1, -p.max_offset_m), 0.5, LEG, 10.0)          # boxed in on -1 at 0.5
+    assert b.came_back(0.3 + p.boxed_progress_m + 0.1, LEG, 0.3, 1.0)   # began 0.3, back 0.65
+    assert b.failed == {1.0, -1.0}
+
+
+def test_the_other_side_gets_its_own_clock_also_when_the_freest_heading_chose_it():
+    # cd4edc2: the clock restarted only when side_here turned the detour round; seed 21's
+    # corner (test below) chose the east by its freest heading after the west was boxed in
+    # at 38.4 s, and the east had 32 s of the 45 before the give-up.
+    p = DecisionParams()
+    b = BoxedIn(p)
+    b.check((0.1, -p.max_offset_m), 0.35, LEG, 10.0)   # boxed in on -1: the clock from 10 s
+    b.rejoined()
+    assert b.side_here(0.36, LEG, 1.0, 30.0) == 1.0
+    assert b.since == 30.0
+    assert not b.expired(0.36, LEG, 30.0 + p.boxed_give_up_s - 1.0)
 
 
 
