@@ -181,6 +181,40 @@ def test_a_detour_that_came_back_short_of_progress_fails_its_side_there():
     assert b.failed == {1.0, -1.0}
 
 
+LEG1 = ((0.0, 0.0), (1.2, 0.0))     # a leg heading +x, its end 1.2 m on
+AHEAD = (1.6, 1.9, -0.3, 0.3)       # classifier STOPs beyond its end, facing the leg's way
+
+
+def test_a_detour_back_at_its_place_short_of_the_widest_offset_goes_round_the_other_side_next():
+    # Stopped 0.2 m before LEG1's end: the leg's end bounds the pass, so the detour (out on +y,
+    # the freest heading) turns back toward the line there, 0.8 m out, and rejoins 0.24 m on
+    # (no widest offset). A base that keeps the leg and turns to its heading is stopped again
+    # there. cd4edc2: out on +y again (nothing counted); now round -y.
+    d = StopGoDecider(DecisionParams())
+    x, y, th, t, base, log = 1.0, 0.0, 0.0, 0.0, False, []
+    while t < 120.0:
+        trav = not _blocked(x, y, th, [AHEAD])
+        cmd = d.step(Inputs(now=t, healthy=True, traversable=trav, odometry_xy=(x, y),
+                            odometry_heading=th, best_heading_rad=None if trav else 1.5,
+                            reason="" if trav else "classifier", leg_line=LEG1,
+                            inside_side=-1.0, leg_remaining_m=1.2 - x))
+        log.append((t, cmd, d.mode, x, y))
+        base = cmd.kind == "go" or (base and cmd.kind == "none")
+        v, w = (cmd.v_mps, cmd.w_radps) if cmd.kind == "drive" else (0.0, 0.0)
+        if base:
+            v, w = (0.3, 0.0) if abs(th) < 0.05 else (0.0, math.copysign(0.6, -th))
+        th = _wrap(th + w * 0.1)
+        x, y, t = x + v * 0.1 * math.cos(th), y + v * 0.1 * math.sin(th), t + 0.1
+    rejoins = [i for i, (_, c, _, _, _) in enumerate(log) if c.reason == "rejoin pattern"]
+    assert len(rejoins) >= 2, rejoins
+    first, second = log[:rejoins[0]], log[rejoins[0]:rejoins[1]]
+    p = DecisionParams()
+    assert 0.3 < max(y for *_, y in first) < p.max_offset_m - p.rejoin_tolerance_m
+    assert log[rejoins[0]][3] < 1.0 + p.boxed_progress_m      # back at its place
+    assert max(y for *_, y in second) < 0.05 < -min(y for *_, y in second)   # round -y
+    assert not _into(log, AHEAD)
+
+
 def test_the_other_side_gets_its_own_clock_also_when_the_freest_heading_chose_it():
     # cd4edc2: the clock restarted only when side_here turned the detour round; seed 21's
     # corner (test below) chose the east by its freest heading after the west was boxed in
