@@ -98,6 +98,14 @@ class BoxedIn:
             return False
         return now - self.since >= self.params.boxed_give_up_s
 
+    def why(self) -> str:
+        """The give-up's reason when the clock ran out: boxed in at the widest offset on one
+        side or both (seed 21, s11-cycle2: it ran out 0.8 m out on the other side, which
+        had not reached its widest offset; "boxed in at the widest offset" said too much)."""
+        both = len(self.failed) > 1
+        return (f"gave up: no way on in {self.params.boxed_give_up_s:.0f} s at a place "
+                f"boxed in at the widest offset ({'both sides' if both else 'one side'})")
+
     def side_here(self, along: float | None, leg_line: object, side: float,
                   now: float) -> float | None:
         """The side (+1 left, -1 right) a detour begun here goes round: ``side``, unless it

@@ -32,7 +32,6 @@ from .sweep import SweepMemory
 
 __all__ = ["DETOUR_MODES", "Command", "DecisionParams", "Inputs", "Mode", "StopGoDecider"]
 
-BOXED_TOO_LONG = "gave up: boxed in at the widest offset"
 BOTH_SIDES = "gave up: no way round either side of this place (boxed in or came back)"
 
 
@@ -116,7 +115,7 @@ class StopGoDecider:
 
         if self.mode in DETOUR_MODES:
             if not inp.traversable and self._boxed_expired(inp):
-                return self._end_mission()   # whatever step the detour is at (a turn, a look)
+                return self._end_mission(self.boxed.why())   # whatever step it is at
             return self._detour(inp, dt)
 
         if not inp.traversable:
@@ -349,7 +348,7 @@ class StopGoDecider:
         if what is None:
             return None
         if what == GIVE_UP:
-            return self._end_mission()
+            return self._end_mission(self.boxed.why())
         if self.mode is Mode.STOPPED:
             return Command("stop", reason="boxed in at the widest offset: holding")
         return Command("drive", 0.0, 0.0, reason="boxed in at the widest offset: holding")
@@ -366,7 +365,7 @@ class StopGoDecider:
         frame = self._leg_frame(inp)
         return None if frame is None else frame[0]
 
-    def _end_mission(self, why: str = BOXED_TOO_LONG) -> Command:
+    def _end_mission(self, why: str) -> Command:
         """Boxed in too long (or round both sides of a place, or the guard refused every turn
         in one place: ``why``, said on every step from here): STOP for good, the mission ends."""
         self.held_detour = None

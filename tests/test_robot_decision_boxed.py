@@ -226,6 +226,11 @@ def test_the_other_side_gets_its_own_clock_also_when_the_freest_heading_chose_it
     assert b.side_here(0.36, LEG, 1.0, 30.0) == 1.0
     assert b.since == 30.0
     assert not b.expired(0.36, LEG, 30.0 + p.boxed_give_up_s - 1.0)
+    # its time out on the other side, not at its widest offset (s11-cycle2's seed 21 at
+    # 107.2 s, 0.8 m out on +1): the reason says one side was boxed in, not "at the widest"
+    assert b.expired(0.36, LEG, 30.0 + p.boxed_give_up_s) and "(one side)" in b.why()
+    assert b.check((0.1, p.max_offset_m), 0.36, LEG, 70.0) is None   # then its widest too
+    assert "(both sides)" in b.why()
 
 
 
