@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robot.decision import Command, DecisionParams, Mode, StopGoDecider
+from robot.decision import DecisionParams, Mode, StopGoDecider
 from robot.hazard_memory import HazardMemory, MemoryParams
 from robot.motion_guard import GuardParams, MotionGuard
 from robot.pipeline import VetoParams
