@@ -250,8 +250,7 @@ class StopGoDecider:
         stuck = guard.stuck(self._last_t) if self._last_t is not None else None
         if stuck is not None:   # refused in one place too long: an honest end, not for ever
             guard.gave_up = stuck
-            self._end_mission(f"gave up: {stuck}")
-            return Command("stop", reason=f"gave up: {stuck}")
+            return self._end_mission(f"gave up: {stuck}")
         self.held_detour, self._merging, self.planned = None, False, False
         self.blocked_since = self._last_t   # no turn clear, no way back: blocked, STOP
         return self._stop(None, cmd.reason)

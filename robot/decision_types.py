@@ -20,7 +20,7 @@ class Mode(enum.Enum):
     PASSING = "passing"      # detour: host drives on, parallel to the leg, past it (DRIVE)
     MERGING = "merging"      # detour: host angles back onto the leg's line (DRIVE)
     DONE = "done"
-    GAVE_UP = "gave up"      # boxed in at the widest offset too long: STOP, the mission ends
+    GAVE_UP = "gave up"      # no way on (boxed in, both sides failed, every turn refused): STOP for good
 
 
 DETOUR_MODES = (Mode.TURNING, Mode.BYPASSING, Mode.RETURNING, Mode.PASSING, Mode.MERGING)

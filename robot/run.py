@@ -408,6 +408,7 @@ def _sim_info(info: dict[str, Any], harness, cfg: RobotConfig, pts: np.ndarray, 
     if err:  # the base's wheel odometry against the truth: what the decisions stood on
         info.update(odometry_error_max_m=round(err["max_m"], 3),
                     odometry_error_max_deg=round(math.degrees(err["max_rad"]), 1),
+                    odometry_error_max_at_s=(err["max_m_t"], err["max_rad_t"]),
                     odometry_error_log=err["samples"])
     obstacles = drawn["obstacles"] = obstacle_footprints(harness.scene)
     on_path = [(o["x"], o["y"]) for o in obstacles if o.get("role") == "on-path"]
