@@ -178,7 +178,8 @@ def test_row_bands_and_threads_change_no_output_bit(motorcycle, threads, band_ro
     left, right, _ = motorcycle
     left, right = left[:150, :400], right[:150, :400]
     for params in (StereoParams(disparity_range=48), StereoParams(disparity_range=48, aggregation="binomial",
-                                                                  correlation_window_size=11)):
+                                                                  correlation_window_size=11),
+                   StereoParams(disparity_range=48, aggregation="triangle")):
         whole = StereoMatcher(params, band_rows=150).match(left, right)
         m = StereoMatcher(params, threads=threads, band_rows=band_rows)
         try:
@@ -488,3 +489,16 @@ def test_bench_cpu_ab_compares_a_base_copy_with_this_package(tmp_path, capsys):
     for text in ("CPU A/B 160x100/16, 3 interleaved rounds", "base one thread", "new  one thread",
                  "CPU estimate", "new / base: busier process"):
         assert text in out, text
+
+
+def test_aggregation_passes_skip_the_halo_rows_nobody_reads():
+    """At a band's cut each pass filters only the rows the later passes and the winner search
+    read (the band's rows widened by the later radii, plus its own radius); at the image's
+    edges every row (each pass replicates its own input's edge there). Exactness of the
+    result: the row-band and process tests above."""
+    m = StereoMatcher(StereoParams())  # passes 5, 3, 3: radii 2, 1, 1, halo 4
+    assert m._passes == [-5, -3, -3]
+    assert m._pass_rows(204, slice(4, 204), False, True) == [(0, 204), (2, 204), (3, 204)]
+    assert m._pass_rows(204, slice(0, 200), True, False) == [(0, 204), (0, 202), (0, 201)]
+    assert m._pass_rows(400, slice(0, 400), True, True) == [(0, 400)] * 3
+    assert m._pass_rows(208, slice(4, 204), False, False) == [(0, 208), (2, 206), (3, 205)]

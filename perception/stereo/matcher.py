@@ -429,40 +429,46 @@ class StereoMatcher(_VolumePath, _FinishStage):
         idx, idx_r = self._idx[a:b], self._idx_r[a:b]
         cm, cp = self._cm[a:b], self._cp[a:b]
         ssum.fill(0)
-        slices[0][9].fill(0)  # the first slice's "last winners" mask
+        slices[0][8].fill(0)  # the first slice's "last winners" mask
         # |L - R| is stretched by 2^k with saturation (which truncates it at 255 >> k), so the
         # integer Gaussian passes keep k fractional bits. (Two saturating adds beat cv2.LUT.)
-        doublings, chain = p.cost_doublings, self._chain
-        for k, rv, adb, border, adx, outs, c, cprev, mcur, mprev, right in slices:
-            cv2.absdiff(le, rv, ad)  # (positional arguments: keywords cost ~0.15 us a call)
+        # The OpenCV functions are bound to locals: the loop makes ~17 calls per disparity, and
+        # their fixed cost (~1 us each) is what every process of a row split pays again.
+        doublings = p.cost_doublings
+        absdiff, add, blur, gauss, compare, vmin, copy_to, npadd = (
+            cv2.absdiff, cv2.add, cv2.blur, cv2.GaussianBlur, cv2.compare, cv2.min, cv2.copyTo, np.add)
+        anchor, repl, lt = (-1, -1), cv2.BORDER_REPLICATE, cv2.CMP_LT
+        for k, rv, adb, border, passes, c, cprev, mcur, mprev, right in slices:
+            absdiff(le, rv, ad)  # (positional arguments: keywords cost ~0.15 us a call)
             if adb is not None:  # left pixels x < d: no partner, BORDER_COST
                 adb.fill(BORDER_COST)
             for _ in range(doublings):
-                cv2.add(ad, ad, ad)
+                add(ad, ad, ad)
             # mean_d SAD(d) = Gauss * (sum_d |L - R_d|): summing raw differences here and
             # aggregating once afterwards saves a wide accumulator per slice. The BORDER_COST
             # columns (which count for nothing in the mean) are taken off once, at the end.
-            np.add(ssum, ad, out=ssum)
+            npadd(ssum, ad, out=ssum)
             if border is not None:
                 border.fill(BORDER_COST)
-            cur = adx
-            for ks, box, which in chain:  # self._aggregate inlined
-                cur = (cv2.blur(cur, ks, outs[which], (-1, -1), cv2.BORDER_REPLICATE) if box else
-                       cv2.GaussianBlur(cur, ks, 0, dst=outs[which], borderType=cv2.BORDER_REPLICATE))
+            for src, ks, dst, box in passes:  # self._aggregate inlined, on the rows each needs
+                if box:
+                    blur(src, ks, dst, anchor, repl)
+                else:
+                    gauss(src, ks, 0, dst, 0, repl)
             # Left-referenced running minimum (strict: ties keep the smaller disparity): the
             # new winners' mask writes k into the index and, one slice later, C(d*+1).
             kfill.fill(k)
-            cv2.compare(c, best, cv2.CMP_LT, mcur)
-            cv2.min(c, best, best)
-            cv2.copyTo(kfill, mcur, idx)
+            compare(c, best, lt, mcur)
+            vmin(c, best, best)
+            copy_to(kfill, mcur, idx)
             if cprev is not None:
-                cv2.copyTo(cprev, mcur, cm)   # cost at d*-1 for new winners
-                cv2.copyTo(c, mprev, cp)      # cost at d*+1 for last slice's winners
+                copy_to(cprev, mcur, cm)   # cost at d*-1 for new winners
+                copy_to(c, mprev, cp)      # cost at d*+1 for last slice's winners
             if right is not None:  # right-referenced: right pixel xr matches left xr + d
                 cs, br, mr, ir, kf = right
-                cv2.compare(cs, br, cv2.CMP_LT, mr)
-                cv2.min(cs, br, br)
-                cv2.copyTo(kf, mr, ir)
+                compare(cs, br, lt, mr)
+                vmin(cs, br, br)
+                copy_to(kf, mr, ir)
         # sum_d SAD(d), aggregated like the costs
         edge = min(ad.shape[1], p.min_disparity + p.disparity_range - 1)
         if edge > 0:
@@ -470,11 +476,29 @@ class StereoMatcher(_VolumePath, _FinishStage):
         t0, t1 = buf.tmp16[0][sl], buf.tmp16[1][sl]
         self._sum[a:b] = self._aggregate(ssum, t0, t1)[inner]
 
+    def _pass_rows(self, hin: int, inner: slice, top_edge: bool, bottom_edge: bool) -> list[tuple[int, int]]:
+        """Rows ``(start, stop)`` of a band of ``hin`` input rows that each aggregation pass
+        computes. At the image's edges all of them (each pass replicates its own input's edge
+        row there). At a cut, pass ``i`` needs its output exact only on ``inner`` widened by the
+        later passes' radii, so it runs on those rows and its own radius more, whose input
+        the pass before made exact: the halo's rows are no longer filtered by passes whose
+        result there nobody reads (exact; 5 of the 12 halo row passes a cut side with 5, 3, 3:
+        ~0.2 M pixel passes a process at 640x400/64)."""
+        radii = [(abs(k) - 1) // 2 for k in self._passes]
+        out, after = [], sum(radii)
+        for r in radii:
+            after -= r  # the radii of the passes after this one
+            s0 = 0 if top_edge else max(0, inner.start - after - r)
+            s1 = hin if bottom_edge else min(hin, inner.stop + after + r)
+            out.append((s0, s1))
+        return out
+
     def _slices(self, lpad: np.ndarray, rpad: np.ndarray, a: int, b: int):
         """``(buffers, left rows, first input row, per-disparity views)`` for the winner search
         of rows ``a:b``: per disparity ``(k, right view, border columns of |L - R| or None,
-        aggregation border or None, pass input, pass outputs, C(d) rows, C(d-1) rows or None,
-        new-winner mask, last winners' mask, right-referenced views or None)``. Cached while
+        aggregation border or None, the passes as (input, ksize, output, box?), C(d) rows,
+        C(d-1) rows or None, new-winner mask, last winners' mask, right-referenced views or
+        None)``. Cached while
         the same buffers come back (the matcher's own, across matches): building the ~15
         views per disparity costs ~2 us each time."""
         halo, rows, cols = self._halo, lpad.shape[0], lpad.shape[1]
@@ -493,6 +517,7 @@ class StereoMatcher(_VolumePath, _FinishStage):
         ad, tmp = buf.ad[sl], buf.tmp[sl]
         best_r, idx_r = self._best_r[a:b], self._idx_r[a:b]
         mask_r, kfill = buf.mask_r[:hb], buf.kfill[:hb]
+        spans = self._pass_rows(hin, inner, top == 0, bottom == rows)
         views = []
         for k in range(n):
             d, cur = dmin + k, 1 - k % 2  # the two aggregation buffers and masks alternate
@@ -506,9 +531,13 @@ class StereoMatcher(_VolumePath, _FinishStage):
             xb_last = 0 if k < 2 else max(0, d - 3 - halo) & ~31
             c, w = agg_cur[inner], cols - d
             right = (c[:, d:], best_r[:, :w], mask_r[:, :w], idx_r[:, :w], kfill[:, :w]) if w > 0 else None
+            outs, src, passes = (agg_cur, tmp), ad, []
+            for (ks, box, which), (s0, s1) in zip(self._chain, spans):
+                passes.append((src[s0:s1, xb:], ks, outs[which][s0:s1, xb:], box))
+                src = outs[which]
             views.append((k, re[:, dmax - d: dmax - d + cols], ad[:, :d] if d > 0 else None,
-                          agg_cur[:, xb_last:xb] if xb > xb_last else None, ad[:, xb:],
-                          (agg_cur[:, xb:], tmp[:, xb:]), c, agg_prev[inner] if k > 0 else None,
+                          agg_cur[:, xb_last:xb] if xb > xb_last else None, tuple(passes),
+                          c, agg_prev[inner] if k > 0 else None,
                           buf.mask[cur][:hb], buf.mask[1 - cur][:hb], right))
         out = (buf, lpad[top:bottom], top, views)
         # Kept for many bands: the processes' split moves by a few rows every other match or
