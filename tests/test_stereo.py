@@ -3,6 +3,8 @@ shifts, and every validation error."""
 
 from __future__ import annotations
 
+import os
+
 import cv2
 import numpy as np
 import pytest
@@ -502,3 +504,16 @@ def test_aggregation_passes_skip_the_halo_rows_nobody_reads():
     assert m._pass_rows(204, slice(0, 200), True, False) == [(0, 204), (0, 202), (0, 201)]
     assert m._pass_rows(400, slice(0, 400), True, True) == [(0, 400)] * 3
     assert m._pass_rows(208, slice(4, 204), False, False) == [(0, 208), (2, 206), (3, 205)]
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="core affinity is Linux-only")
+def test_bench_core_speeds_visit_every_core_and_restore_the_affinity():
+    """The bench's per-core speed line: one CPU-time figure per core this process may use,
+    and the process's own affinity as it was afterwards."""
+    from perception.tools.bench_stereo import _core_speeds
+
+    before = os.sched_getaffinity(0)
+    speeds = _core_speeds()
+    assert os.sched_getaffinity(0) == before
+    assert set(speeds) == before
+    assert all(0.0 < v < 10_000.0 for v in speeds.values())

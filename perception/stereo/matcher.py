@@ -425,8 +425,7 @@ class StereoMatcher(_VolumePath, _FinishStage):
         hb, sl = b - a, slice(0, le.shape[0])
         inner = slice(a - top, a - top + hb)
         ad, ssum, kfill = buf.ad[sl], buf.ssum[sl], buf.kfill[:hb]
-        best, best_r = self._best[a:b], self._best_r[a:b]
-        idx, idx_r = self._idx[a:b], self._idx_r[a:b]
+        best, idx = self._best[a:b], self._idx[a:b]  # (the right-referenced ones: in the views)
         cm, cp = self._cm[a:b], self._cp[a:b]
         ssum.fill(0)
         slices[0][8].fill(0)  # the first slice's "last winners" mask

@@ -133,6 +133,33 @@ def _thread_control(cores: int) -> float:
     return cores * walls[0] / walls[1]
 
 
+def _core_speeds() -> dict[int, float] | None:
+    """CPU ms (thread time: other processes on the core do not count) of the same loop of
+    bare ``cv2.blur`` calls (~5-9 ms) pinned to each core in turn, median of 3; None where
+    affinity cannot be set. On a shared host the cores' speeds differ by up to 1.8x at
+    times (measured here: 4.8 against 8.6 ms), and then so does the processes' CPU time
+    per row, whatever the split does."""
+    if not hasattr(os, "sched_setaffinity"):  # pragma: no cover - not Linux
+        return None
+    img = np.zeros((400, 640), np.uint8)
+    out = np.empty_like(img)
+    mine = os.sched_getaffinity(0)
+    speeds = {}
+    try:
+        for core in sorted(mine):
+            os.sched_setaffinity(0, {core})
+            cpu = []
+            for _ in range(3):
+                t0 = time.thread_time()
+                for _ in range(150):
+                    cv2.blur(img, (5, 5), dst=out, borderType=cv2.BORDER_REPLICATE)
+                cpu.append(time.thread_time() - t0)
+            speeds[core] = 1e3 * sorted(cpu)[1]
+    finally:
+        os.sched_setaffinity(0, mine)
+    return speeds
+
+
 def _busy(cores: int) -> str:
     """A warning when other work holds the cores: thread scaling cannot be judged then (the
     extra threads only take turns with it), the one-thread ratios still can."""
@@ -172,9 +199,11 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     worker_cpu: list[float] = []
     split: list[int] = []  # the rows the calling process matched (the split follows CPU time)
     controls = []  # the machine control, once per round (the load moves during the run)
+    speeds: list = []  # and each core's speed on the same loop
     logs: list[list] = []  # the processes' wall-clock events per match (where the caller waits)
     for _ in range(repeats):
         controls.append(_thread_control(cores))
+        speeds.append(_core_speeds())
         for name, fn in runs.items():
             c0, t0 = time.process_time(), time.perf_counter()
             fn()
@@ -190,6 +219,12 @@ def _speed(size: tuple[int, int, int], repeats: int) -> dict[str, float]:
     med = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
     cpu_med = {k: float(np.median(v)) * 1e3 for k, v in cpu.items()}
     _report(size, repeats, cores, med, cpu_med, controls, worker_cpu, split)
+    if speeds and all(speeds) and all(sp.keys() == speeds[0].keys() for sp in speeds):
+        per = {c: float(np.median([sp[c] for sp in speeds])) for c in speeds[0]}
+        print("    core speeds (CPU ms of the same bare cv2.blur loop pinned to each core, median of "
+              f"{len(speeds)} rounds): " + ", ".join(f"cpu{c} {v:.2f}" for c, v in per.items())
+              + f"; slowest {max(per.values()) / min(per.values()):.2f}x the fastest (the processes' "
+              "CPU per row differs as much)")
     line = _timeline(logs)
     if line:
         print(line)
