@@ -15,7 +15,6 @@ import numpy as np
 from .. import disparity as fmt
 from ..errors import InputError
 from .finish import _FinishBuffers, _FinishStage
-from .pairs import _PairSearch
 from .integer import _confidence
 from .params import AGGREGATIONS, BORDER_COST, StereoParams
 from .procs import ProcessBands, speckle_span
@@ -82,7 +81,7 @@ class _BandBuffers:
         self.kfill = np.empty(shape, u8)  # the current disparity index, everywhere
 
 
-class StereoMatcher(_VolumePath, _FinishStage, _PairSearch):
+class StereoMatcher(_VolumePath, _FinishStage):
     """Reusable matcher: holds the parameters and scratch buffers for one image size.
 
     ``match(left, right)`` returns the fixed-point disparity of the left image (int16, ``DPP``
@@ -106,8 +105,6 @@ class StereoMatcher(_VolumePath, _FinishStage, _PairSearch):
         self.threads = int(threads)
         self.band_rows = band_rows
         self.processes = bool(processes)
-        #: the winner search two disparities a call (:mod:`.pairs`) when the range is even
-        self.pairs = True
         self._procs = None
         self._span_bufs = None
         #: CPU seconds each worker process spent on its bands in the last match (processes=True)
@@ -407,10 +404,6 @@ class StereoMatcher(_VolumePath, _FinishStage, _PairSearch):
         return self._pool
 
     def _band_job(self, lpad: np.ndarray, rpad: np.ndarray, a: int, b: int, out: np.ndarray) -> None:
-        if self.pairs and self.params.disparity_range % 2 == 0:
-            self._match_band_pairs(lpad, rpad, a, b)  # (it sets every winner image of the rows)
-            self._finish(a, b, out[a:b])
-            return
         for buf in (self._best, self._best_r, self._cm, self._cp):
             buf[a:b].fill(255)
         self._idx[a:b].fill(0)
