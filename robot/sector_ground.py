@@ -43,63 +43,119 @@ def _rays(frame: GroundFrame, rows: np.ndarray, cols: np.ndarray):
     return np.arctan2(-rx, fwd), down / horiz
 
 
+#: the sampled pixels' rays of the last few mountings (they do not change from frame to frame)
+_RAYS: dict = {}
+
+
+def _sampled_rays(mount: GroundFrame, shape: tuple[int, int], p):
+    """``(rows, cols, bearing, drop, sector)`` of every ``p.step``-th pixel of an image of
+    ``shape`` seen from ``mount`` (:func:`_rays`; sector -1 or ``p.sectors`` outside the
+    view), read-only, kept per mounting: the same for every frame."""
+    c = mount.calibration
+    key = (c.f, c.cx, c.cy, mount.pitch_rad, tuple(shape), p.step, p.sectors, p.half_rad)
+    got = _RAYS.get(key)
+    if got is None:
+        rr, cc = np.mgrid[0:shape[0]:p.step, 0:shape[1]:p.step]
+        r, cl = rr.ravel(), cc.ravel()
+        bearing, drop = _rays(mount, r, cl)
+        k = np.floor((bearing + p.half_rad) / (2 * p.half_rad) * p.sectors).astype(np.int64)
+        got = (r, cl, bearing, drop, k)
+        for a in got:
+            a.setflags(write=False)
+        if len(_RAYS) >= 4:
+            _RAYS.clear()
+        _RAYS[key] = got
+    return got
+
+
 def local_profiles(r3: np.ndarray, h3: np.ndarray, k3: np.ndarray, p, vp) -> np.ndarray:
     """Ground height (m, above the wheels' plane) at the bin centres ``(i + 0.5) * bin_m``
     of each of ``p.sectors`` sectors (``sectors x bins``), from points at ground range ``r3``,
-    height ``h3`` and sector ``k3`` (the module docstring). Long because the walk is one loop
-    with its rules side by side."""
-    bins = int(math.ceil(p.within_m / p.bin_m))
-    g = np.zeros((p.sectors, bins))
+    height ``h3`` and sector ``k3`` (the module docstring): one step outwards per range bin,
+    all sectors at once. Long because the walk's rules stand side by side."""
+    n, bins = p.sectors, int(math.ceil(p.within_m / p.bin_m))
+    g = np.zeros((n, bins))
     slope = math.tan(math.radians(p.max_slope_deg))
     b3 = np.floor(r3 / p.bin_m).astype(np.int64)
-    ok = (k3 >= 0) & (k3 < p.sectors) & (b3 >= 0) & (b3 < bins)
-    order = np.lexsort((b3[ok], k3[ok]))
-    kk, bb, hh = k3[ok][order], b3[ok][order], h3[ok][order]
-    key = kk * bins + bb
-    starts = np.searchsorted(key, np.arange(p.sectors * bins))
-    ends = np.searchsorted(key, np.arange(p.sectors * bins), side="right")
-    for k in range(p.sectors):
-        # the wheels' plane holds up to the front caster (``contact_m`` behind the camera's point)
-        prev_g, prev_r, contiguous, fitted = 0.0, -p.contact_m, True, False
-        for i in range(bins):
-            r = (i + 0.5) * p.bin_m
-            s, e = starts[k * bins + i], ends[k * bins + i]
-            g[k, i] = prev_g
-            if e - s < p.fit_pixels:
-                contiguous = contiguous and not fitted   # the blind zone before the first
-                continue
-            h = hh[s:e]
-            # rising: a slope from the last ground followed (or from the caster through the
-            # blind zone: ground rising unseen stands, it is no missing ground); falling: from
-            # ground followed up to the bin before, else ``unseen_fall_m`` at most
-            rise = slope * (r - prev_r)
-            up = rise if contiguous else 0.0
-            down = rise if contiguous and fitted else \
-                min(rise, p.unseen_fall_m) if contiguous else 0.0
-            cand = h[(h - prev_g <= up + p.fit_tol_m) & (prev_g - h <= down + p.fit_tol_m)]
-            if cand.size < max(p.fit_pixels, p.fit_share * (e - s)):
-                contiguous = False
-                continue
-            prev_g = float(np.clip(np.median(cand), prev_g - down, prev_g + up))
-            prev_r, contiguous, fitted = r, True, True
-            g[k, i] = prev_g
+    ok = (k3 >= 0) & (k3 < n) & (b3 >= 0) & (b3 < bins)
+    # by bin, then sector, then height: a bin's points of one sector in a row, lowest first
+    # (by height, then a stable radix sort by bin and sector: ~4x quicker than a lexsort)
+    kk, bb, hh = k3[ok], b3[ok], h3[ok]
+    order = np.argsort(hh)
+    key = (bb * n + kk).astype(np.int16 if n * bins < 2 ** 15 else np.int64)
+    order = order[np.argsort(key[order], kind="stable")]
+    kk, bb, hh = kk[order], bb[order], hh[order]
+    bounds = np.searchsorted(bb, np.arange(bins + 1))
+    # the wheels' plane holds up to the front caster (``contact_m`` behind the camera's point)
+    prev_g, prev_r = np.zeros(n), np.full(n, -p.contact_m)
+    contiguous, fitted = np.ones(n, bool), np.zeros(n, bool)
+    for i in range(bins):
+        r = (i + 0.5) * p.bin_m
+        k, h = kk[bounds[i]:bounds[i + 1]], hh[bounds[i]:bounds[i + 1]]
+        g[:, i] = prev_g
+        count = np.bincount(k, minlength=n)
+        sparse = count < p.fit_pixels
+        contiguous &= ~(sparse & fitted)   # the blind zone before the first
+        # rising: a slope from the last ground followed (or from the caster through the
+        # blind zone: ground rising unseen stands, it is no missing ground); falling: from
+        # ground followed up to the bin before, else ``unseen_fall_m`` at most
+        rise = slope * (r - prev_r)
+        up = np.where(contiguous, rise, 0.0)
+        down = np.where(contiguous & fitted, rise,
+                        np.where(contiguous, np.minimum(rise, p.unseen_fall_m), 0.0))
+        pg = prev_g[k]
+        inside = (h - pg <= up[k] + p.fit_tol_m) & (pg - h <= down[k] + p.fit_tol_m)
+        cand = np.flatnonzero(inside)   # each sector's candidates in a row, lowest first
+        got = np.bincount(k[cand], minlength=n)
+        follow = ~sparse & (got >= np.maximum(p.fit_pixels, p.fit_share * count))
+        contiguous &= sparse | follow
+        if not follow.any():
+            continue
+        first = np.searchsorted(k[cand], np.arange(n))
+        lo = h[cand[np.minimum(first + (got - 1) // 2, cand.size - 1)]]
+        hi = h[cand[np.minimum(first + got // 2, cand.size - 1)]]
+        med = (lo + hi) / 2.0   # np.median's: the middle one, or the mean of the middle two
+        prev_g = np.where(follow, np.clip(med, prev_g - down, prev_g + up), prev_g)
+        prev_r = np.where(follow, r, prev_r)
+        fitted |= follow
+        contiguous |= follow
+        g[:, i] = prev_g
     return g
 
 
-def _meet(ray_drop: np.ndarray, height: float, prof: np.ndarray, bin_m: float) -> np.ndarray:
-    """Ground range where rays (drop per metre ``ray_drop``, from ``height``) first meet the
-    profile ``prof`` (heights at the bin centres, 0 at range 0); inf where they never do."""
-    nodes = np.r_[0.0, (np.arange(prof.size) + 0.5) * bin_m]
-    gp = np.r_[0.0, prof]
-    above = height - ray_drop[:, None] * nodes[None, :] - gp[None, :]
-    below = above <= 0
-    first = np.argmax(below, axis=1)
-    hit = below[np.arange(len(first)), first] & (first > 0)
-    a0 = above[np.arange(len(first)), np.maximum(first - 1, 0)]
-    a1 = above[np.arange(len(first)), first]
-    frac = np.where(hit, a0 / np.maximum(a0 - a1, 1e-9), 0.0)
-    r = nodes[np.maximum(first - 1, 0)] + frac * bin_m * np.where(first > 1, 1.0, 0.5)
-    return np.where(hit, r, np.inf)
+#: rays per block in :func:`_meet`: its (rays x range nodes) tables stay in the cache (one
+#: table for every ray of a frame is ~3x slower)
+_BLOCK = 4096
+
+
+def _meet(ray_drop: np.ndarray, k: np.ndarray, height: float, nodes: np.ndarray, gp: np.ndarray,
+          bin_m: float) -> np.ndarray:
+    """Ground range where rays (drop per metre ``ray_drop``, from ``height``) first meet their
+    sectors' profiles (ray ``i``: ``gp[k[i]]``, the heights at ``nodes``, ``bin_m`` apart from
+    the second on, the first 0 at range 0); inf where they never do."""
+    out = np.empty(ray_drop.shape)
+    for s in range(0, ray_drop.size, _BLOCK):
+        drop, g = ray_drop[s:s + _BLOCK], gp[k[s:s + _BLOCK]]
+        above = height - drop[:, None] * nodes[None, :] - g
+        below = above <= 0
+        first = np.argmax(below, axis=1)
+        rows = np.arange(len(first))
+        hit = below[rows, first] & (first > 0)
+        a0 = above[rows, np.maximum(first - 1, 0)]
+        a1 = above[rows, first]
+        frac = np.where(hit, a0 / np.maximum(a0 - a1, 1e-9), 0.0)
+        r = nodes[np.maximum(first - 1, 0)] + frac * bin_m * np.where(first > 1, 1.0, 0.5)
+        out[s:s + _BLOCK] = np.where(hit, r, np.inf)
+    return out
+
+
+def _interp(x: np.ndarray, nodes: np.ndarray, gp: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """``np.interp(x[i], nodes, gp[k[i]])`` for every ``i`` at once (``x`` >= ``nodes[0]``;
+    the last node's value past it), with np.interp's arithmetic."""
+    j = np.minimum(np.searchsorted(nodes, x, side="right") - 1, nodes.size - 2)
+    y0, y1 = gp[k, j], gp[k, j + 1]
+    y = (y1 - y0) / (nodes[j + 1] - nodes[j]) * (x - nodes[j]) + y0
+    return np.where(x >= nodes[-1], gp[k, -1], np.where(x == nodes[j], y0, y))
 
 
 def local_pixels(disp: np.ndarray, mount: GroundFrame, edge: np.ndarray, vp, p):
@@ -107,14 +163,11 @@ def local_pixels(disp: np.ndarray, mount: GroundFrame, edge: np.ndarray, vp, p):
     docstring) instead of a floor plane: ``mount`` the wheels' plane, ``edge`` the drop-edge
     mask (full size). Long because it is one pass over the pixels, measure by measure."""
     s = p.step
-    rr, cc = np.mgrid[0:disp.shape[0]:s, 0:disp.shape[1]:s]
-    r, cl = rr.ravel(), cc.ravel()
+    r, cl, bearing, drop, k = _sampled_rays(mount, disp.shape, p)
     d = disp[::s, ::s].ravel().astype(np.int32)
     valid = d > 0
     dd = np.where(valid, d, 1).astype(np.float32) / np.float32(fmt.DPP)
     f3, l3, h3 = (a.astype(np.float64) for a in mount.points(r, cl, dd))
-    bearing, drop = _rays(mount, r, cl)
-    k = np.floor((bearing + p.half_rad) / (2 * p.half_rad) * p.sectors).astype(np.int64)
     r3 = np.hypot(f3, l3)
     use = valid & (f3 > 0)
     prof = local_profiles(r3[use], h3[use], k[use], p, vp)
@@ -123,23 +176,20 @@ def local_pixels(disp: np.ndarray, mount: GroundFrame, edge: np.ndarray, vp, p):
     # the nearest within ``spread_m`` of the ``min_pixels``-th: view_floor's cut)
     inside = (k >= 0) & (k < p.sectors)
     kc = np.clip(k, 0, p.sectors - 1)
-    top = np.maximum(prof.max(axis=1), 0.0)[kc]
-    keep = np.flatnonzero((inside & (drop * p.within_m >= mount.height_m - top)) |
-                          (valid & (r3 <= p.within_m + 2 * p.spread_m)))
-    r3, h3, f3, l3, k, drop, bearing, valid, r, cl = (
-        a[keep] for a in (r3, h3, f3, l3, k, drop, bearing, valid, r, cl))
-    meet = np.full(r.shape, np.inf)
-    g3 = np.zeros(r.shape)
+    # a ray that stays above its sector's profile's highest point to ``within_m`` never meets it
+    reach = inside & (drop * p.within_m >= mount.height_m - np.maximum(prof.max(axis=1), 0.0)[kc])
+    keep = np.flatnonzero(reach | (valid & (r3 <= p.within_m + 2 * p.spread_m)))
+    r3, h3, f3, l3, kc, inside, reach, drop, bearing, valid, r, cl = (
+        a[keep] for a in (r3, h3, f3, l3, kc, inside, reach, drop, bearing, valid, r, cl))
+    # each ray against its own sector's profile, each point at its own sector's height
+    meets = np.flatnonzero(reach)
     nodes = np.r_[0.0, (np.arange(prof.shape[1]) + 0.5) * p.bin_m]
-    order = np.argsort(k, kind="stable")
-    bounds = np.searchsorted(k[order], np.arange(p.sectors + 1))
-    for j in range(p.sectors):
-        m = order[bounds[j]:bounds[j + 1]]
-        # a ray that stays above the profile's highest point to ``within_m`` never meets it
-        m_meet = m[drop[m] * p.within_m >= mount.height_m - max(0.0, float(prof[j].max()))]
-        meet[m_meet] = _meet(drop[m_meet], mount.height_m, prof[j], p.bin_m)
-        mv = m[valid[m]]
-        g3[mv] = np.interp(r3[mv], nodes, np.r_[0.0, prof[j]])
+    gp = np.c_[np.zeros(p.sectors), prof]
+    meet = np.full(r.shape, np.inf)
+    meet[meets] = _meet(drop[meets], kc[meets], mount.height_m, nodes, gp, p.bin_m)
+    g3 = np.zeros(r.shape)
+    mv = np.flatnonzero(inside & valid)
+    g3[mv] = _interp(r3[mv], nodes, gp, kc[mv])
     rel = h3 - g3
     fin = np.isfinite(meet)
     far = valid & fin & (r3 * (1.0 - vp.floor_tolerance) > meet)
