@@ -29,7 +29,6 @@ from perception.fusion import FusionResult, TraversabilityFuser
 from perception.ground_frame import GroundFrame, drop_edges, ground_frame
 from perception.stereo import StereoMatcher, StereoParams, preset
 from perception.terrain import DEFAULT_SPEC, FeatureSpec, TerrainAnalyzer, TerrainResult
-from perception.terrain.features import floor_nearest
 
 from .floor_pose import (  # noqa: F401  (Floor .. slope_hinge_m: re-exported, their old home)
     Floor,
@@ -52,6 +51,7 @@ from .missing_ground import (  # noqa: F401  (the two clearances: re-exported, t
     missing_ground_extent,
     rounds_off,
 )
+from .model_input import model_features
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -165,6 +165,10 @@ class VetoParams:
         (:attr:`VetoResult.tracked`) where that is a fitted slope. Off: on the probe frames it
         freed 0-3 of 484 classifier-only stops (0 of 165 rule stops at seed 21's stall poses,
         where no slope is tracked) and let the classifier go on holes 0-0.23 m ahead.
+    rule_blind_fall_m : float
+        The model's missing-floor distances (its rule's input) against the per-sector ground
+        (:func:`robot.sector_ground.corridor_missing`; 0: the wheels' plane), the blind zone
+        falling to ground followed up to this (+ ``fit_tol_m``) below the wheels' plane.
     """
 
     stop_distance_m: float = 0.5
@@ -202,6 +206,7 @@ class VetoParams:
     crest_margin_m: float = 0.04
     crest_edge_m: float = 0.1
     tracked_features: bool = False
+    rule_blind_fall_m: float = 0.06
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
@@ -527,16 +532,9 @@ class PerceptionPipeline:
 
     def _model_features(self, disp: np.ndarray, terrain: TerrainResult, veto: VetoResult
                         ) -> np.ndarray:
-        """The classifier's input: the terrain stage's features, with the mount-frame nearest
-        distances (``FeatureSpec.mount_pose``) measured against the floor the vetoes track
-        (:attr:`VetoResult.tracked`: the robot's floor followed by a fitted slope) when
-        ``VetoParams.tracked_features`` is on and that floor is not the mounting's plane."""
-        block = self.spec.blocks().get("mount_nearest")
-        if not (self.veto_params.tracked_features and veto.tracked is not None and block):
-            return terrain.features
-        feats = np.array(terrain.features, np.float32, copy=True)
-        feats[block[0]:block[1]] = floor_nearest(disp, veto.tracked.pieces(), self.spec)
-        return feats
+        """The classifier's input (:func:`robot.model_input.model_features`)."""
+        return model_features(terrain.features, disp, self.spec, self.calibration,
+                              self.veto_params, veto.tracked)
 
     def process(self, frame: Frame, fuse: bool = True) -> PerceptionOutput:
         """Run the stages on one frame; ``fuse=False`` skips the colour/depth map (the loop

@@ -116,6 +116,12 @@ def local_profiles(r3: np.ndarray, h3: np.ndarray, k3: np.ndarray, p, vp) -> np.
         hi = h[cand[np.minimum(first + got // 2, cand.size - 1)]]
         med = (lo + hi) / 2.0   # np.median's: the middle one, or the mean of the middle two
         prev_g = np.where(follow, np.clip(med, prev_g - down, prev_g + up), prev_g)
+        if getattr(p, "blind_fill", False):
+            # the unseen bins before a sector's first followed ground fall to it linearly
+            # from the caster (not left at the wheels' plane: a step there reads as an edge)
+            fill = follow & ~fitted & (prev_g < 0)
+            ramp = (np.arange(i) + 0.5) * p.bin_m + p.contact_m
+            g[fill, :i] = prev_g[fill, None] * ramp[None, :] / (r + p.contact_m)
         prev_r = np.where(follow, r, prev_r)
         fitted |= follow
         contiguous |= follow
@@ -203,3 +209,67 @@ def local_pixels(disp: np.ndarray, mount: GroundFrame, edge: np.ndarray, vp, p):
     m = missing & fin
     return (ray_f[fin], ray_l[fin], on_floor[fin], ~valid[fin],
             np.r_[ray_f[m], f3[haz]], np.r_[ray_l[m], l3[haz]])
+
+
+#: the full-resolution rays of the last few mountings, as ``_RAYS``
+_FULL: dict = {}
+
+
+def _full_rays(mount: GroundFrame, shape: tuple[int, int]):
+    """``(bearing, drop, range per metre of camera depth)`` of every pixel seen from
+    ``mount`` (row-major), read-only, kept per mounting."""
+    c = mount.calibration
+    key = (c.f, c.cx, c.cy, mount.pitch_rad, tuple(shape))
+    got = _FULL.get(key)
+    if got is None:
+        rr, cc = np.mgrid[0:shape[0], 0:shape[1]]
+        r, cl = rr.ravel(), cc.ravel()
+        bearing, drop = _rays(mount, r, cl)
+        ry, rx = (r - c.cy) / c.f, (cl - c.cx) / c.f
+        cp, sp = math.cos(mount.pitch_rad), math.sin(mount.pitch_rad)
+        got = (bearing, drop, np.hypot(cp - ry * sp, rx))
+        for a in got:
+            a.setflags(write=False)
+        if len(_FULL) >= 2:
+            _FULL.clear()
+        _FULL[key] = got
+    return got
+
+
+def corridor_missing(disp: np.ndarray, mount: GroundFrame, spec, p) -> np.ndarray:
+    """The model's mount-frame missing-floor distances (``spec.nearest_px`` pixels, scaled
+    over ``spec.nearest_range_m`` as :mod:`perception.terrain.features` scales them) measured
+    against the sectors' profiles (:func:`local_profiles` with ``p``) instead of the wheels'
+    plane: a corridor pixel is missing floor where its disparity lies ``floor_tolerance``
+    below the disparity of the point where its ray meets its sector's profile, at that
+    point's forward distance. With every profile 0 it is the plane's measure."""
+    s = p.step
+    r, cl, bearing, drop, k = _sampled_rays(mount, disp.shape, p)
+    d = disp[::s, ::s].ravel().astype(np.int32)
+    valid = d > 0
+    dd = np.where(valid, d, 1).astype(np.float32) / np.float32(fmt.DPP)
+    f3, l3, h3 = (a.astype(np.float64) for a in mount.points(r, cl, dd))
+    use = valid & (f3 > 0)
+    prof = local_profiles(np.hypot(f3, l3)[use], h3[use], k[use], p, None)
+    bearing, drop, horiz = _full_rays(mount, disp.shape)
+    k = np.floor((bearing + p.half_rad) / (2 * p.half_rad) * p.sectors).astype(np.int64)
+    kc = np.clip(k, 0, p.sectors - 1)
+    lo, hi = spec.nearest_range_m
+    # only rays that reach their profile's highest point before the farthest distance measured
+    top = np.maximum(prof.max(axis=1), 0.0)[kc]
+    dv = disp.ravel()
+    sel = np.flatnonzero((k == kc) & (dv > 0) & (drop * (hi + 2 * p.bin_m) >= mount.height_m - top))
+    nodes = np.r_[0.0, (np.arange(prof.shape[1]) + 0.5) * p.bin_m]
+    meet = _meet(drop[sel], kc[sel], mount.height_m, nodes, np.c_[np.zeros(p.sectors), prof],
+                 p.bin_m)
+    fin = np.isfinite(meet)
+    sel, meet = sel[fin], meet[fin]
+    c = mount.calibration
+    g = c.f * c.baseline / (meet / horiz[sel]) - c.doffs    # the profile's disparity there
+    seen = dv[sel].astype(np.float64) / fmt.DPP
+    missing = ((np.abs(meet * np.sin(bearing[sel])) <= spec.corridor_m)
+               & (seen < (1 - spec.floor_tolerance) * g))
+    fwd = meet[missing] * np.cos(bearing[sel][missing])
+    near = [min(float(np.partition(fwd, n - 1)[n - 1]), hi) if fwd.size >= n else hi
+            for n in spec.nearest_px]
+    return np.clip((np.array(near) - lo) / (hi - lo), 0, 1).astype(np.float32)

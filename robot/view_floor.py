@@ -82,6 +82,9 @@ class ViewParams:
     #: bin it follows): with ``fit_tol_m`` the plane's ``deep_m``; a deeper fall unseen may be
     #: a drop's edge
     unseen_fall_m: float = 0.03
+    #: the blind zone falls linearly from the caster to a sector's first followed ground
+    #: below the wheels' plane (off: it holds at the plane up to that bin)
+    blind_fill: bool = False
 
 
 def _sector(fwd: np.ndarray, lat: np.ndarray, p: ViewParams) -> np.ndarray:

@@ -528,8 +528,10 @@ def test_tracked_features_measure_the_models_mount_block_against_the_tracked_flo
     ground falling away 7 degrees from the wheels' plane, as past a crest: camera 8 degrees over
     it against a 15 degree mounting), the model's mount-frame block is measured against that
     floor instead of the wheels' plane. Off (the default), the shipped model's rule stops on
-    it (decision -1: the ground below the wheels' plane reads as missing from the first rows);
-    on, the same frame goes. The classifier's input is the terrain stage's features otherwise."""
+    it (decision -1: the ground below the wheels' plane reads as missing from the first rows;
+    measured against the wheels' plane, ``rule_blind_fall_m`` 0, tests/test_model_input.py
+    has the default); on, the same frame goes. The classifier's input is the terrain stage's
+    features otherwise."""
     from models.rule import RULE_CAP
     from models.runtime import TraversabilityClassifier
     from perception.terrain.features import floor_nearest
@@ -541,7 +543,7 @@ def test_tracked_features_measure_the_models_mount_block_against_the_tracked_flo
     outs, seen = {}, {}
     for on in (False, True):
         pipe = PerceptionPipeline(SIM_CAL, clf, DEFAULT_SPEC, fuse=False, vetoes=VetoParams(
-            mount_height_m=0.40, mount_pitch_deg=15.0, tracked_features=on))
+            mount_height_m=0.40, mount_pitch_deg=15.0, tracked_features=on, rule_blind_fall_m=0.0))
         predict = pipe.classifier.predict
         pipe.classifier = type("Spy", (), {"predict": lambda self, f, p=predict, on=on: (
             seen.__setitem__(on, np.array(f)), p(f))[1]})()

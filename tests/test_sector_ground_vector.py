@@ -163,3 +163,26 @@ def test_the_walk_equals_the_per_sector_loop_on_random_points(seed):
     ref = _walk_reference(r3, h3, k3, p)
     assert np.array_equal(got, ref)
     assert np.abs(ref).max() > 0   # the premise: something was followed off the plane
+
+
+def test_blind_fill_ramps_only_the_unseen_bins_before_ground_followed_below_the_plane():
+    rng = np.random.default_rng(7)
+    p = ViewParams(unseen_fall_m=0.06)
+    n = 20000
+    r3 = rng.uniform(0.5, p.within_m, n)            # nothing seen in the blind zone
+    k3 = rng.integers(0, p.sectors, n)
+    falls = k3 < p.sectors // 2                      # half the sectors fall away, half rise
+    h3 = np.where(falls, -0.05 - 0.1 * (r3 - 0.5), 0.1 * (r3 - 0.5)) + rng.normal(0, 0.003, n)
+    plain = sg.local_profiles(r3, h3, k3, p, None)
+    from dataclasses import replace
+    filled = sg.local_profiles(r3, h3, k3, replace(p, blind_fill=True), None)
+    first = int(0.5 / p.bin_m)                       # the first bin with points
+    assert np.array_equal(filled[:, first:], plain[:, first:])
+    assert np.array_equal(filled[p.sectors // 2:], plain[p.sectors // 2:])   # rising: as before
+    assert (plain[:p.sectors // 2, :first] == 0).all()
+    centres = (np.arange(first) + 0.5) * p.bin_m
+    for k in range(p.sectors // 2):
+        g0 = plain[k, first]
+        assert g0 < -0.04                            # the premise: the walk followed the fall
+        want = g0 * (centres + p.contact_m) / ((first + 0.5) * p.bin_m + p.contact_m)
+        assert np.allclose(filled[k, :first], want, rtol=0, atol=1e-12)
