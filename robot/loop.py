@@ -31,6 +31,7 @@ from .health import StreamHealth
 from .mission import inside_side, leg_line, leg_remaining_m
 from .motion_guard import MotionGuard
 from .negative_extent import extent_for_decision
+from .slip_check import SlipCheck
 from .pipeline import PerceptionOutput, PerceptionPipeline
 from .loop_records import FailsafeEvent, StepRecord  # noqa: F401  (re-exported)
 from .stall_guard import StallGuard
@@ -57,6 +58,7 @@ class _Perceived(NamedTuple):
     now: float                      # the loop's clock right after the read
     error: str | None               # why perception could not judge the frame
     guard_stop: bool = False        # the stall guard sent STOP during this step's perception
+    gyro: Any = None                # the frame's gyro samples (None: no frame, or no gyro)
 
 
 class RobotLoop:
@@ -117,6 +119,8 @@ class RobotLoop:
             stall_guard = clock is time.monotonic and wall is time.monotonic and not poll_status
         self.stall_guard = (StallGuard(camera, self._guard_stop, config.camera_timeout)
                             if stall_guard else None)
+        # odometry against the camera's gyro, every step (robot/slip_check.py; off without one)
+        self.slip_check = SlipCheck.for_loop(camera, lockstep=poll_status)
         self.records: list[StepRecord] = []
         self.last_output: PerceptionOutput | None = None
         self._last_cmd: str | None = None
@@ -314,6 +318,9 @@ class RobotLoop:
         status = self._status(link_now)
         self._watch_failsafe(status, seen.now)
         healthy, reasons, odom = self._judge_health(status, seen, link_now)
+        slip = self.slip_check.update(seen.now, odom, seen.gyro, getattr(status, "boot_id", None))
+        if slip and self.decider.mode not in (Mode.GAVE_UP, Mode.DONE):
+            self.decider._end_mission(slip)   # the odometry lost the body: STOP for good
         boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
         getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now, boot)
         self.motion_guard.update(odom, with_view_floor(seen.out, self.pipeline))  # whole view
@@ -378,7 +385,8 @@ class RobotLoop:
             self.last_output = out
         if out is not None and out.fusion is not None and out.fusion.steering is not None:
             self._last_steer = out.fusion.steering
-        return _Perceived(seq, out, read_ms, now, perception_error, guard_stop)
+        return _Perceived(seq, out, read_ms, now, perception_error, guard_stop,
+                          getattr(frame, "gyro", None))
 
     def _process(self, frame, fuse: bool, host_time, read_timeout: float):
         """The pipeline on ``frame``, with the stall guard watching the camera meanwhile: it
@@ -597,5 +605,6 @@ class RobotLoop:
             "perception_errors": self.perception_errors,
             "failsafe_recoveries": self.failsafe_recoveries,
             "failsafe_events": [e.as_dict() for e in self.failsafe_events],
+            "slip_check": self.slip_check.summary(),
             "stages_ms": stages,
         }

@@ -369,6 +369,7 @@ def _mission_info(loop, cfg: RobotConfig, link, result: str, model_path: Path, p
         "final_state": (st.state.name if st is not None and hasattr(st.state, "name") else str(getattr(st, "state", None))),
         "link_health": {k: v for k, v in vars(_health(link)).items()} if hasattr(_health(link), "__dict__") else str(_health(link)),
         "config": cfg.to_dict(),
+        "slip_check": summary["slip_check"],   # odometry against the gyro (robot/slip_check.py)
         "detour_turns": {k: v for k, v in summary.items() if k in (
             "planned_detours", "turns", "turns_sweeping_unseen", "most_unseen_points")},
     }

@@ -153,7 +153,7 @@ class SimProcessCamera(StereoSource):
         # The rig's mounting (height above the wheels' floor, pitch) as sim:// reports it.
         self._info = CameraInfo(url=f"sim://?seed={seed}&world=mission", backend="sim",
                                 calibration=calibration, fps=fps, has_color=True,
-                                extra={"mount": list(mount)} if mount else {})
+                                extra=({"mount": list(mount)} if mount else {}) | {"gyro_up": [0.0, 0.0, 1.0]})
 
     @property
     def camera_info(self) -> CameraInfo:
@@ -185,10 +185,10 @@ class SimProcessCamera(StereoSource):
             raise EndOfStream(f"the simulator process is gone ({type(exc).__name__})") from None
         if kind != "frame":
             raise CameraDisconnected(f"simulator: {payload}")
-        left, right, color, seq, t, pose = payload
+        left, right, color, seq, t, pose, gyro = payload
         self.sim_time = float(t)
         return Frame(left=left, right=right, seq=seq, device_time=t, host_time=now(),
-                     color=color, meta={"pose": pose})
+                     color=color, meta={"pose": pose}, gyro=gyro)
 
 
 class LockstepDrivetrain:
@@ -334,7 +334,7 @@ def _serve_world(conn_host, conn_base, scene: SceneSpec, seed: int, fps: float,
                 conn_base.recv()
                 f = camera.read(timeout=None)
                 conn_host.send(("frame", (f.left, f.right, f.color, f.seq, n * step,
-                                          f.meta.get("pose"))))
+                                          f.meta.get("pose"), f.gyro)))
             elif msg[0] == "state":
                 pose = world.pose()
                 ev = world.safety.events

@@ -35,7 +35,10 @@ class Frame:
     BGR reference image aligned with ``left`` when the camera has one; ``disparity`` is a
     device-computed map already in :mod:`perception.disparity` format (then the host matcher
     may be skipped). ``device_time`` is the camera's clock (s), ``host_time`` the host's
-    monotonic clock at arrival (s).
+    monotonic clock at arrival (s). ``gyro`` holds the camera's gyroscope samples since the
+    previous frame, float64 ``(N, 4)``: time on the camera's clock (s) and the angular rate
+    about the IMU's x, y, z axes (rad/s, :attr:`CameraInfo.extra` ``"gyro_up"`` names the
+    robot's up axis in them); None when the camera has no gyroscope (or the recording none).
     """
 
     left: np.ndarray
@@ -46,6 +49,7 @@ class Frame:
     color: np.ndarray | None = None
     disparity: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    gyro: np.ndarray | None = None
 
     @property
     def size(self) -> tuple[int, int]:

@@ -45,7 +45,9 @@ class SimCamera(StereoSource):
                                 fps=self._fps, has_color=True, has_device_disparity=False,
                                 extra={"world": world.scene.setting,
                                        # the vetoes' floor-below-the-robot check (robot.pipeline)
-                                       "mount": [world.rig.mount_height, world.rig.pitch_deg]})
+                                       "mount": [world.rig.mount_height, world.rig.pitch_deg],
+                                       # the gyro's rates are about the chassis' axes (z up)
+                                       "gyro_up": [0.0, 0.0, 1.0]})
 
     @property
     def camera_info(self) -> CameraInfo:
@@ -67,7 +69,7 @@ class SimCamera(StereoSource):
         self._seq += 1
         pose = self.world.pose()
         return Frame(left=r.left, right=r.right, seq=self._seq, device_time=r.time,
-                     host_time=now(), color=r.color, disparity=None,
+                     host_time=now(), color=r.color, disparity=None, gyro=self.world.take_gyro(),
                      meta={"gt_disparity": r.disparity, "gt_mask": r.mask,
                            "pose": (pose.x, pose.y, pose.yaw)})
 

@@ -26,6 +26,7 @@ from perception.calibration import StereoCalibration
 from . import rig as rigmod
 from .body import BodyConfig, DiffDriveBody, Pose2D, WheeledBody
 from .errors import SceneError, WorldClosedError
+from .gyro import GyroSpec, SimGyro
 from .heightfield import Terrain, grid_axis
 from .meshes import box_mesh, cylinder_mesh, grid_mesh
 from .rig import CameraPose, RigConfig
@@ -177,6 +178,10 @@ class SimWorld:
                 else:
                     self.body = DiffDriveBody(self.client, cfg, start, gz, self.rng)
                 self.kinds[self.body.body] = "robot"
+            # The rig's gyro (robot/sim/gyro.py), its own seeded stream: the others' draws stay.
+            seed = int(rng) if isinstance(rng, (int, np.integer)) else 0
+            self.gyro = (SimGyro(GyroSpec(), np.random.default_rng([seed, 0x67]), self.physics_dt)
+                         if with_body else None)
         except BaseException:
             self.close()
             raise
@@ -337,6 +342,16 @@ class SimWorld:
                 body.settle()
             self.time += self.physics_dt
             self._check_safety(body)
+            if self.gyro is not None:
+                _, orn = p.getBasePositionAndOrientation(body.body, physicsClientId=self.client)
+                R = np.asarray(p.getMatrixFromQuaternion(orn), float).reshape(3, 3)
+                omega = p.getBaseVelocity(body.body, physicsClientId=self.client)[1]
+                self.gyro.sample(self.time, R, omega)
+
+    def take_gyro(self) -> np.ndarray | None:
+        """The rig's gyro samples since the last call (:meth:`SimGyro.take`); None without a robot."""
+        self._check()
+        return self.gyro.take() if self.gyro is not None else None
 
     def _check_safety(self, body: DiffDriveBody | WheeledBody) -> None:
         """Falls and collisions after every physics step, from the simulator's own state."""

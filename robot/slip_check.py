@@ -1,0 +1,157 @@
+"""The slip check: the heading change the base's odometry reports against the camera's gyro.
+
+The hazard memory and the motion guard stand on the base's wheel odometry. A wheel that slips
+(or a body held by the ground while the wheels spin: seed 22 turned its odometry -1.41 rad in
+place while the body turned +0.05) makes every later pose wrong. The camera's gyroscope sees
+the body's real rotation, so over the same interval the two must agree within a bound made of
+the gyro's and the odometry's own errors:
+
+``bound = sigmas * noise_density * sqrt(T) + bias_bound * T + resolution + rough
++ scale * |turned| + 2 * skew_s * |rate|``
+
+- ``noise_density`` and ``bias_bound``: the gyro's white noise and its uncalibrated zero-rate
+  offset (the BMI270's datasheet figures, :mod:`robot.sim.gyro`), ``sigmas`` times the noise;
+- ``resolution``: STATUS carries the heading in whole milliradians (the two readings' rounding);
+- ``rough`` and ``scale``: how far a sound wheel odometry's heading is off the body's on rough
+  ground within a window -- a bump yaws the body by a few hundredths of a radian the wheels do
+  not see, and a turn in place skids by a few per cent of its angle. Not sensor figures:
+  measured on turns and short drives at the terrain worlds' pattern poses (``SlipParams``);
+- ``skew_s``: how far apart in time the two readings may be (0 in lock-step simulation, where
+  STATUS and the frame's last gyro sample are taken at the same simulated instant), times the
+  fastest rate the gyro saw in the interval.
+
+Run in the decision loop itself (no thread), once per step, on the STATUS heading and the
+frame's gyro samples (:attr:`perception.camera.base.Frame.gyro`). A disagreement beyond the
+bound returns the reason, naming both figures; the loop then ends the mission (STOP for good).
+No gyro on the frames (v4l2, old recordings) or no known up axis: the check is off, and says so.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .sim.gyro import BMI270_NOISE_DENSITY, BMI270_ZERO_RATE_OFFSET
+
+
+@dataclass(frozen=True)
+class SlipParams:
+    """Figures of the bound (module docstring); ``window_s`` the interval compared, a gap
+    longer than ``max_gap_s`` between two readings starts the comparison again."""
+
+    window_s: float = 1.0
+    sigmas: float = 5.0
+    noise_density: float = BMI270_NOISE_DENSITY
+    bias_bound: float = BMI270_ZERO_RATE_OFFSET
+    resolution_rad: float = 0.001
+    rough_rad: float = 0.06
+    scale: float = 0.05
+    skew_s: float = 0.0
+    max_gap_s: float = 0.5
+
+    def bound(self, span_s: float, turned_rad: float, rate_radps: float) -> float:
+        """The largest disagreement sound sensors give over ``span_s`` seconds."""
+        return (self.sigmas * self.noise_density * math.sqrt(max(span_s, 0.0))
+                + self.bias_bound * span_s + self.resolution_rad + self.rough_rad
+                + self.scale * abs(turned_rad) + 2.0 * self.skew_s * abs(rate_radps))
+
+
+def _wrap(a: float) -> float:
+    return math.remainder(a, 2.0 * math.pi)
+
+
+class SlipCheck:
+    """Compares the odometry's heading change with the gyro's over the last ``window_s``."""
+
+    def __init__(self, up, params: SlipParams | None = None) -> None:
+        self.params = params or SlipParams()
+        self.up = None if up is None else np.asarray(up, float) / np.linalg.norm(up)
+        self.on = False              # at least one frame carried gyro samples
+        self.gyro_missing = 0        # steps whose frame came without samples after it had some
+        self.steps = 0               # comparisons made
+        self.fired: str | None = None
+        self.fired_at: float | None = None
+        self.worst = (0.0, 0.0, 0.0, 0.0)   # (|disagreement| / bound, at, odometry, gyro)
+        self._g = 0.0                # the gyro's integral about up, rad
+        self._t_last: float | None = None   # the last sample's time
+        self._rate = deque(maxlen=64)       # (t, |rate|) of the recent samples
+        self._hist: deque = deque()         # (t, odometry heading unwrapped, gyro integral)
+        self._boot = None
+
+    @classmethod
+    def for_loop(cls, camera, lockstep: bool) -> SlipCheck:
+        """The check for ``camera`` (its ``gyro_up``); real time allows 0.15 s of skew."""
+        info = getattr(camera, "camera_info", None)
+        up = (getattr(info, "extra", None) or {}).get("gyro_up")
+        return cls(up, SlipParams(skew_s=0.0 if lockstep else 0.15))
+
+    def _integrate(self, samples: np.ndarray) -> None:
+        if samples.size == 0:
+            return
+        t = samples[:, 0]
+        rate = samples[:, 1:4] @ self.up
+        prev = self._t_last if self._t_last is not None else t[0] - (
+            float(np.median(np.diff(t))) if t.size > 1 else 0.0)
+        dt = np.diff(np.concatenate(([prev], t)))
+        self._g += float(np.sum(rate * np.clip(dt, 0.0, self.params.max_gap_s)))
+        self._t_last = float(t[-1])
+        self._rate.append((float(t[-1]), float(np.max(np.abs(rate)))))
+
+    def update(self, now: float, odom, gyro, boot=None) -> str | None:
+        """One step: ``odom`` ``(x, y, heading)`` from STATUS (None: none fresh), ``gyro`` the
+        frame's samples (None: no frame, or a camera without a gyro), ``boot`` the base's boot
+        id (a new one restarts its odometry). Returns the reason once it has fired, else None."""
+        if self.fired is not None:
+            return self.fired
+        if gyro is None:
+            if self.on:
+                self.gyro_missing += 1
+            return None
+        self.on = True
+        if self.up is None:
+            return None
+        self._integrate(np.asarray(gyro, np.float64).reshape(-1, 4))
+        if odom is None:
+            return None
+        h = float(odom[2])
+        hist = self._hist
+        if boot != self._boot or (hist and now - hist[-1][0] > self.params.max_gap_s):
+            hist.clear()
+            self._boot = boot
+        unwrapped = h if not hist else hist[-1][1] + _wrap(h - hist[-1][3])
+        hist.append((now, unwrapped, self._g, h))
+        while len(hist) > 2 and now - hist[1][0] >= self.params.window_s:
+            hist.popleft()
+        return self._compare(now)
+
+    def _compare(self, now: float) -> str | None:
+        t0, h0, g0, _ = self._hist[0]
+        _, h1, g1, _ = self._hist[-1]
+        if now <= t0:
+            return None
+        self.steps += 1
+        odom_turn, gyro_turn = h1 - h0, g1 - g0
+        rate = max((r for t, r in self._rate if t >= t0 - 0.1), default=0.0)
+        bound = self.params.bound(now - t0, max(abs(odom_turn), abs(gyro_turn)), rate)
+        ratio = abs(odom_turn - gyro_turn) / bound
+        if ratio > self.worst[0]:
+            self.worst = (ratio, now, odom_turn, gyro_turn)
+        if ratio <= 1.0:
+            return None
+        self.fired_at = now
+        self.fired = (f"slip: the odometry turned {odom_turn:+.3f} rad in {now - t0:.2f} s, "
+                      f"the gyro {gyro_turn:+.3f} rad (bound {bound:.3f} rad)")
+        return self.fired
+
+    def summary(self) -> dict:
+        """For the run's report: on or off (and why), the worst disagreement against its bound."""
+        state = "on" if self.on and self.up is not None else (
+            "off: no gyro axis known" if self.on else "off: no gyro on the frames")
+        ratio, at, odom_turn, gyro_turn = self.worst
+        return {"state": state, "comparisons": self.steps, "gyro_missing_steps": self.gyro_missing,
+                "worst_ratio": round(ratio, 3), "worst_at_s": round(at, 3),
+                "worst_odometry_rad": round(odom_turn, 4), "worst_gyro_rad": round(gyro_turn, 4),
+                "fired": self.fired, "fired_at_s": self.fired_at}
