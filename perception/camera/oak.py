@@ -1,7 +1,7 @@
 """``oak://``: a Luxonis OAK (OAK-D, OAK-D Lite/Pro/S2) through depthai 3.x.
 
 Form: ``oak://[DEVICE_ID_OR_NAME][?resolution=400p&fps=30&disparity=host|device&subpixel_bits=3
-&stall=3]``.
+&stall=3&imu=200&imu_up=X,Y,Z]``.
 
 The pipeline runs the two mono cameras (``CAM_B`` left, ``CAM_C`` right) into the on-device
 StereoDepth node, which rectifies both; ``rectifiedLeft``/``rectifiedRight`` (and with
@@ -14,11 +14,19 @@ Conversions live in plain functions (:func:`imgframe_to_u8`, :func:`disparity_to
 :func:`frame_from_group`) and the reading loop in :class:`OakStereo`, which takes any depthai
 ``MessageQueue``: tests feed it host-built ``dai.ImgFrame``/``dai.MessageGroup`` objects through a
 real host-side queue, with no device and no ``dai.Pipeline`` (which blocks ~11 s without one).
+
+The gyroscope: on a device with an IMU (BMI270 or BNO08x) an IMU node sends ``GYROSCOPE_RAW`` at
+``imu`` Hz (default 200; 0 = off) in batches of :data:`IMU_BATCH` to a second host queue, read
+beside the frames; each Frame gets the samples up to its own device time
+(:func:`gyro_from_imu`, :attr:`Frame.gyro`). The robot's up axis in the IMU's axes depends on
+how the board and the camera are mounted: ``imu_up`` names it (without it the loop's slip
+check stays off).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from datetime import timedelta
 from typing import Any
 from urllib.parse import SplitResult
@@ -29,10 +37,13 @@ from .. import disparity as fmt
 from ..calibration import StereoCalibration
 from ..errors import CameraDisconnected, CameraError, CameraNotFound, FrameError
 from .base import CameraInfo, Frame, StereoSource, UrlOptions, now, url_path, url_string
+from .oak_imu import add_imu, gyro_from_imu, split_gyro
 
-__all__ = ["RESOLUTIONS", "OakStereo", "disparity_to_fixed", "frame_from_group", "imgframe_to_u8", "open_oak"]
+__all__ = ["RESOLUTIONS", "OakStereo", "add_imu", "disparity_to_fixed", "frame_from_group",
+           "gyro_from_imu", "imgframe_to_u8", "open_oak"]
 
-FORM = "oak://[DEVICE_ID_OR_NAME][?resolution=400p|480p|720p|800p&fps=30&disparity=host|device&subpixel_bits=3]"
+FORM = ("oak://[DEVICE_ID_OR_NAME][?resolution=400p|480p|720p|800p&fps=30&disparity=host|device"
+        "&subpixel_bits=3&imu=200&imu_up=X,Y,Z]")
 RESOLUTIONS = {"400p": (640, 400), "480p": (640, 480), "720p": (1280, 720), "800p": (1280, 800)}
 STREAMS = ("left", "right", "disparity")
 
@@ -133,12 +144,14 @@ class OakStereo(StereoSource):
     calibration : rectified geometry at the output size
     pipeline, device : kept alive while reading, stopped on close (None for a host-fed queue)
     stall_s : no frame for this long while reading -> CameraDisconnected
+    imu_queue : depthai.MessageQueue of ``dai.IMUData`` (the gyro), or None without one
     """
 
     def __init__(
         self, queue: Any, calibration: StereoCalibration | None, *, subpixel_bits: int = 3,
         device_disparity: bool = False, pipeline: Any = None, device: Any = None,
         stall_s: float = 3.0, url: str = "oak://", extra: dict[str, Any] | None = None,
+        imu_queue: Any = None,
     ) -> None:
         super().__init__()
         self._queue = queue
@@ -149,6 +162,8 @@ class OakStereo(StereoSource):
         self.stall_s = stall_s
         self.timeouts = 0
         self._last_arrival = time.monotonic()
+        self._imu_queue = imu_queue
+        self._gyro = np.zeros((0, 4))   # samples read, not yet handed to a frame
         self._info = CameraInfo(
             url=url, backend="oak", calibration=calibration, has_device_disparity=device_disparity,
             extra=dict(extra or {}),
@@ -175,8 +190,13 @@ class OakStereo(StereoSource):
                 raise CameraDisconnected(f"{self._info.url}: no frame for {self.stall_s:g} s (stalled)")
             return None
         self._last_arrival = time.monotonic()
-        return frame_from_group(msg, subpixel_bits=self.subpixel_bits, calibration=self.calibration,
-                                host_time=self._last_arrival)
+        frame = frame_from_group(msg, subpixel_bits=self.subpixel_bits,
+                                 calibration=self.calibration, host_time=self._last_arrival)
+        if self._imu_queue is None:
+            return frame
+        new = [gyro_from_imu(m) for m in self._imu_queue.tryGetAll()]
+        mine, self._gyro = split_gyro(np.concatenate([self._gyro, *new]), frame.device_time)
+        return replace(frame, gyro=mine)
 
     def _close_internal(self) -> None:
         for obj, method in ((self._pipeline, "stop"), (self._device, "close")):
@@ -191,7 +211,7 @@ class OakStereo(StereoSource):
 
 
 def _build_pipeline(dai: Any, device: Any, size: tuple[int, int], fps: float, device_disparity: bool,
-                    subpixel_bits: int) -> tuple[Any, Any]:
+                    subpixel_bits: int, imu_hz: int = 0) -> tuple[Any, Any, Any]:
     """The on-device graph (depthai 3.x); needs a device, so never called in tests."""
     pipeline = dai.Pipeline(device)
     mono = {}
@@ -213,14 +233,15 @@ def _build_pipeline(dai: Any, device: Any, size: tuple[int, int], fps: float, de
     if device_disparity:
         stereo.disparity.link(sync.inputs["disparity"])
     queue = sync.out.createOutputQueue(maxSize=4, blocking=False)
-    return pipeline, queue
+    return pipeline, queue, (add_imu(dai, pipeline, imu_hz) if imu_hz > 0 else None)
 
 
 def open_oak(parts: SplitResult) -> StereoSource:
     """Factory for ``oak://`` (see the module docstring)."""
     from ..calibration_io import from_depthai
 
-    opts = UrlOptions(parts, ("resolution", "fps", "disparity", "subpixel_bits", "stall"), FORM)
+    opts = UrlOptions(parts, ("resolution", "fps", "disparity", "subpixel_bits", "stall", "imu",
+                              "imu_up"), FORM)
     res = opts.str("resolution", "400p", choices=tuple(RESOLUTIONS)) or "400p"
     fps = opts.float("fps", 30.0, minimum=1.0) or 30.0
     device_disparity = opts.str("disparity", "host", choices=("host", "device")) == "device"
@@ -228,6 +249,10 @@ def open_oak(parts: SplitResult) -> StereoSource:
     if bits not in (0, 3, 4, 5):
         raise CameraError(f"subpixel_bits must be 0 (off), 3, 4 or 5; expected {FORM}")
     stall = opts.float("stall", 3.0, minimum=0.1) or 3.0
+    imu_hz = opts.int("imu", 200, minimum=0) or 0
+    if 0 < imu_hz < 100:
+        raise CameraError(f"imu must be 0 (off) or at least 100 Hz, got {imu_hz}; expected {FORM}")
+    imu_up = _axis(opts.str("imu_up", ""), FORM)
     dai = _dai()
     wanted = url_path(parts).strip("/")
     # enumerate first: an absent device then fails in ~0.5 s instead of dai.Pipeline()'s ~11 s
@@ -242,12 +267,29 @@ def open_oak(parts: SplitResult) -> StereoSource:
         device = dai.Device(dai.DeviceInfo(wanted)) if wanted else dai.Device()
         size = RESOLUTIONS[res]
         calibration = from_depthai(device.readCalibration(), *size, source=f"oak://{device.getDeviceId()}")
-        pipeline, queue = _build_pipeline(dai, device, size, fps, device_disparity, bits)
+        if str(getattr(device, "getConnectedIMU", lambda: "NONE")()).upper() in ("", "NONE"):
+            imu_hz = 0   # e.g. the Kickstarter OAK-D Lite has none
+        pipeline, queue, imu_queue = _build_pipeline(dai, device, size, fps, device_disparity, bits,
+                                                     imu_hz)
         pipeline.start()
     except RuntimeError as exc:
         raise CameraError(f"cannot start OAK pipeline: {exc}") from exc
     return OakStereo(
         queue, calibration, subpixel_bits=bits, device_disparity=device_disparity,
-        pipeline=pipeline, device=device, stall_s=stall, url=url_string(parts),
-        extra={"device_id": device.getDeviceId(), "resolution": res, "fps": fps},
+        pipeline=pipeline, device=device, stall_s=stall, url=url_string(parts), imu_queue=imu_queue,
+        extra={"device_id": device.getDeviceId(), "resolution": res, "fps": fps,
+               "imu_hz": imu_hz, "gyro_up": imu_up if imu_queue is not None else None},
     )
+
+
+def _axis(text: str, form: str) -> list[float] | None:
+    """``X,Y,Z`` as a unit vector (None for empty)."""
+    if not text:
+        return None
+    try:
+        v = np.array([float(x) for x in text.split(",")], float)
+    except ValueError:
+        v = np.zeros(0)
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) == 0:
+        raise CameraError(f"imu_up must be three numbers X,Y,Z (not all 0), got {text!r}; expected {form}")
+    return (v / np.linalg.norm(v)).tolist()
