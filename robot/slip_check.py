@@ -74,7 +74,8 @@ class SlipCheck:
         self.steps = 0               # comparisons made
         self.fired: str | None = None
         self.fired_at: float | None = None
-        self.worst = (0.0, 0.0, 0.0, 0.0)   # (|disagreement| / bound, at, odometry, gyro)
+        # the worst comparison that did not fire: (|disagreement| / bound, at, odometry, gyro)
+        self.worst = (0.0, 0.0, 0.0, 0.0)
         self._g = 0.0                # the gyro's integral about up, rad
         self._t_last: float | None = None   # the last sample's time
         self._rate = deque(maxlen=64)       # (t, |rate|) of the recent samples
@@ -137,9 +138,9 @@ class SlipCheck:
         rate = max((r for t, r in self._rate if t >= t0 - 0.1), default=0.0)
         bound = self.params.bound(now - t0, max(abs(odom_turn), abs(gyro_turn)), rate)
         ratio = abs(odom_turn - gyro_turn) / bound
-        if ratio > self.worst[0]:
-            self.worst = (ratio, now, odom_turn, gyro_turn)
         if ratio <= 1.0:
+            if ratio > self.worst[0]:
+                self.worst = (ratio, now, odom_turn, gyro_turn)
             return None
         self.fired_at = now
         self.fired = (f"slip: the odometry turned {odom_turn:+.3f} rad in {now - t0:.2f} s, "
@@ -147,7 +148,8 @@ class SlipCheck:
         return self.fired
 
     def summary(self) -> dict:
-        """For the run's report: on or off (and why), the worst disagreement against its bound."""
+        """For the run's report: on or off (and why), the worst disagreement against its bound
+        that did not fire, and the one that did."""
         state = "on" if self.on and self.up is not None else (
             "off: no gyro axis known" if self.on else "off: no gyro on the frames")
         ratio, at, odom_turn, gyro_turn = self.worst

@@ -43,7 +43,7 @@ def test_agreeing_turns_with_the_gyro_noise_and_worst_bias_never_fire() -> None:
         chk = SlipCheck([0, 0, 1])
         rate = lambda t: -0.6 if (t % 8.0) < 4.0 else 0.6   # noqa: E731 - turns both ways
         assert _drive(chk, rate, rate, 30.0, seed, bias=bias) is None
-        assert chk.steps > 250 and chk.worst[0] < 1.0
+        assert chk.steps > 250 and 0.0 < chk.worst[0] < 1.0
 
 
 def test_a_turn_the_gyro_does_not_see_fires_and_names_both_figures() -> None:
@@ -107,6 +107,23 @@ def test_the_sim_gyro_sees_the_body_turn_with_its_datasheet_errors() -> None:
     assert abs(integral - turned) <= 2.0 * abs(bias[2]) + 5e-3   # bias x 2 s plus noise
     with SimWorld(SceneSpec(), RigConfig(width=32, height=20), robot=BodyConfig(), rng=4) as w2:
         assert not np.allclose(w2.gyro.bias, bias)   # seeded per world
+
+
+def test_sim_camera_frames_carry_the_samples_since_the_last_frame() -> None:
+    from robot.sim.body import BodyConfig
+    from robot.sim.camera import SimCamera
+    from robot.sim.rig import RigConfig
+    from robot.sim.scene import SceneSpec
+    from robot.sim.world import SimWorld
+
+    world = SimWorld(SceneSpec(), RigConfig(width=32, height=20), robot=BodyConfig(), rng=1)
+    with SimCamera(world, fps=10.0, advance=True) as cam:
+        assert cam.camera_info.extra["gyro_up"] == [0.0, 0.0, 1.0]
+        f1, f2 = cam.read(), cam.read()
+    assert f1.gyro.shape == f2.gyro.shape == (24, 4)      # 240 Hz over a 0.1 s frame period
+    assert f1.gyro[-1, 0] == pytest.approx(f1.device_time) and f2.gyro[0, 0] > f1.device_time
+    with SimCamera(SimWorld(SceneSpec(), RigConfig(width=32, height=20))) as still:
+        assert still.read().gyro is None                  # no robot, no gyro
 
 
 # -- seed 22's spot through the real loop and base -----------------------------------------------
@@ -207,7 +224,6 @@ def _turned(a: float, b: float) -> float:
     return math.remainder(b - a, 2 * math.pi)
 
 
-@pytest.mark.slow
 def test_seed_22s_spot_turned_by_the_base_stops_the_loop_for_good() -> None:
     # Without the check the base turns on: its odometry leaves the body by over a radian.
     recs, _, true_yaw = _spot_run(False, 40)
@@ -222,8 +238,8 @@ def test_seed_22s_spot_turned_by_the_base_stops_the_loop_for_good() -> None:
     stop = next(r for r in recs if r.mode == "gave up")
     assert stop.command == "stop" and stop.reason.startswith("slip: the odometry turned -")
     assert "the gyro" in stop.reason and "bound" in stop.reason
-    # measured 0.3 s after the GO (a 0.08 rad disagreement); allowed 1 s
-    assert stop.t - go.t <= 1.0, stop.t - go.t
+    # measured 0.3 s after the GO (a 0.08 rad disagreement; lock-step: the same on any host)
+    assert stop.t - go.t <= 0.5, stop.t - go.t
     lost = _turned(go.odom[2], stop.odom[2]) - _turned(true_yaw[round(go.t, 3)],
                                                       true_yaw[round(stop.t, 3)])
     assert -0.3 < lost < -0.05, lost          # caught while the error is still small
