@@ -247,3 +247,33 @@ def test_seed_22s_spot_turned_by_the_base_stops_the_loop_for_good() -> None:
     assert all(r.mode == "gave up" and r.command in ("stop", "none") for r in later)
     assert len(later) > 20 and {r.reason for r in later} == {stop.reason}
     assert summary["slip_check"]["state"] == "on" and summary["slip_check"]["fired"] == stop.reason
+
+
+def test_a_recording_replays_the_gyro_samples_and_the_up_axis_exactly(tmp_path) -> None:
+    pytest.importorskip("mcap")
+    from perception.camera import open_camera
+    from perception.camera.mcap_io import record
+    from robot.sim.body import BodyConfig
+    from robot.sim.camera import SimCamera
+    from robot.sim.rig import RigConfig
+    from robot.sim.scene import SceneSpec
+    from robot.sim.world import SimWorld
+
+    path = tmp_path / "gyro.mcap"
+    world = SimWorld(SceneSpec(), RigConfig(width=32, height=20), robot=BodyConfig(), rng=2)
+    world.body.command(0.0, 0.5)
+    kept = []
+
+    class Keep(SimCamera):
+        def _read_internal(self, timeout):
+            f = super()._read_internal(timeout)
+            kept.append(f.gyro.copy())
+            return f
+
+    with Keep(world, fps=10.0, advance=True) as cam:
+        assert record(cam, path, frames=3) == 3
+    with open_camera(f"replay://{path}") as rep:
+        assert rep.camera_info.extra["gyro_up"] == [0.0, 0.0, 1.0]
+        got = [rep.read(timeout=5).gyro for _ in range(3)]
+    assert all(np.array_equal(a, b) for a, b in zip(kept, got, strict=True))
+    assert got[2][:, 3].mean() > 0.3          # the turn is in it

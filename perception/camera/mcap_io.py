@@ -63,6 +63,7 @@ _FRAME_SCHEMA = {
         "host_time": {"type": "number"}, "capture_time": {"type": "number"},
         "parts": {"type": "array", "items": {"type": "string"}},
         "meta": {"type": "object"}, "meta_dropped": {"type": "array", "items": {"type": "string"}},
+        "gyro": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
     },
 }
 
@@ -257,11 +258,14 @@ class McapRecorder:
     chunk_size : bytes per MCAP chunk; a recording cut short keeps its complete chunks
     session : an open :class:`McapSession` to add the camera channels to (the whole-run
         recording); it is then closed by its owner, not by :meth:`close`
+    gyro_up : the robot's up axis in the gyro's axes (``CameraInfo.extra["gyro_up"]``), stored
+        as metadata; each frame's gyro samples go into its frame record (exact: JSON floats)
     """
 
     def __init__(
         self, path: str | Path | None, calibration: StereoCalibration | None, *, camera_url: str = "",
         png_level: int = 1, chunk_size: int = 1 << 20, session: McapSession | None = None,
+        gyro_up: list[float] | None = None,
     ) -> None:
         _need_mcap()
         self._own = session is None
@@ -281,6 +285,7 @@ class McapRecorder:
             "camera_url": camera_url,
             "calibration": json.dumps(calibration.to_dict()) if calibration else "",
             "calibration_source": calibration.source if calibration else "",
+            "gyro_up": json.dumps(gyro_up) if gyro_up is not None else "",
         })
         self.frames_written = 0
         self._closed = False
@@ -336,6 +341,8 @@ class McapRecorder:
                 "parts": list(parts), "meta": meta}
         if dropped:
             info["meta_dropped"] = dropped
+        if frame.gyro is not None:
+            info["gyro"] = np.asarray(frame.gyro, np.float64).reshape(-1, 4).tolist()
         encoded = {part: fut.result() for part, fut in futures.items()}
         self.session.log_json(FRAME_TOPIC, _FRAME_SCHEMA, info, t_ns)
         stamp = timestamp(t_epoch)
@@ -376,7 +383,8 @@ def record(source: StereoSource, path: str | Path, *, frames: int | None = None,
 
     t_end = None if duration_s is None else time.monotonic() + duration_s
     info = source.camera_info
-    with McapRecorder(path, info.calibration, camera_url=info.url) as rec:
+    with McapRecorder(path, info.calibration, camera_url=info.url,
+                      gyro_up=(info.extra or {}).get("gyro_up")) as rec:
         misses = 0
         while frames is None or rec.frames_written < frames:
             if t_end is not None and time.monotonic() >= t_end:
@@ -434,7 +442,8 @@ class McapReplay(StereoSource):
         self.calibration = calibration
         self._info = CameraInfo(
             url=url or f"replay://{path}", backend="replay-mcap", calibration=calibration,
-            extra={"recorded_from": meta.get("camera_url", ""), "format_version": meta.get("format_version")},
+            extra={"recorded_from": meta.get("camera_url", ""), "format_version": meta.get("format_version"),
+                   "gyro_up": json.loads(meta["gyro_up"]) if meta.get("gyro_up") else None},
         )
         self._file: BinaryIO | None = None
         self._it: Any = None
@@ -560,6 +569,8 @@ class McapReplay(StereoSource):
             raise FrameError(f"{self.path}: frame {seq} is {images['left'].shape[1]}x"
                              f"{images['left'].shape[0]}, calibration {self.calibration.size}")
         disp = images.get("disparity")
+        gyro = None if "gyro" not in info else \
+            np.asarray(info["gyro"], np.float64).reshape(-1, 4) + [time_offset, 0.0, 0.0, 0.0]
         calib = self.calibration
         if calib is not None and calib.maps is not None:
             # raw frames recorded with calib=none, rectified now with the calibration given
@@ -571,6 +582,7 @@ class McapReplay(StereoSource):
             device_time=float(info["device_time"]) + time_offset, host_time=now(),
             color=images.get("color"), disparity=None if disp is None else disp.view(np.int16),
             meta={**info.get("meta", {}), "recorded_host_time": info["host_time"], "loop": pass_},
+            gyro=gyro,
         )
 
     @property
