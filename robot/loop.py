@@ -59,6 +59,7 @@ class _Perceived(NamedTuple):
     error: str | None               # why perception could not judge the frame
     guard_stop: bool = False        # the stall guard sent STOP during this step's perception
     gyro: Any = None                # the frame's gyro samples (None: no frame, or no gyro)
+    frame_time: Any = None          # (its arrival on the loop's clock, its device time)
 
 
 class RobotLoop:
@@ -127,6 +128,7 @@ class RobotLoop:
         self._last_send = -math.inf      # loop clock, for STOP repeats
         self._last_tx_wall = -math.inf   # wall clock, for the deadman
         self._status_seen = None
+        self._status_stamp: float | None = None   # when the newest STATUS reached the host
         self._guard_stopped: float | None = None
         self.link_errors = 0
         self.perception_errors = 0
@@ -288,7 +290,7 @@ class RobotLoop:
             log.debug("status: %s", exc)
             status = None
         if status is not None and status is not self._status_seen:
-            self._status_seen = status
+            self._status_seen, self._status_stamp = status, stamp
             self.link_health.update(stamp, valid=True)
         if status is None or not self.link_health.alive(now):
             return None
@@ -318,7 +320,8 @@ class RobotLoop:
         status = self._status(link_now)
         self._watch_failsafe(status, seen.now)
         healthy, reasons, odom = self._judge_health(status, seen, link_now)
-        slip = self.slip_check.update(seen.now, odom, seen.gyro, getattr(status, "boot_id", None))
+        slip = self.slip_check.update(seen.now, odom, seen.gyro, getattr(status, "boot_id", None),
+                                      self._status_stamp, seen.frame_time)
         if slip and self.decider.mode not in (Mode.GAVE_UP, Mode.DONE):
             self.decider._end_mission(slip)   # the odometry lost the body: STOP for good
         boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
@@ -386,7 +389,8 @@ class RobotLoop:
         if out is not None and out.fusion is not None and out.fusion.steering is not None:
             self._last_steer = out.fusion.steering
         return _Perceived(seq, out, read_ms, now, perception_error, guard_stop,
-                          getattr(frame, "gyro", None))
+                          getattr(frame, "gyro", None),
+                          None if frame is None else (stamp, float(frame.device_time)))
 
     def _process(self, frame, fuse: bool, host_time, read_timeout: float):
         """The pipeline on ``frame``, with the stall guard watching the camera meanwhile: it

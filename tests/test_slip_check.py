@@ -57,10 +57,38 @@ def test_a_turn_the_gyro_does_not_see_fires_and_names_both_figures() -> None:
 
 def test_the_bound_is_the_sum_its_docstring_names() -> None:
     p = SlipParams()
-    b = p.bound(1.0, 0.5, 0.6)
+    b = p.bound(1.0, 0.5)
     assert b == pytest.approx(p.sigmas * p.noise_density + p.bias_bound + p.resolution_rad
                               + p.rough_rad + p.scale * 0.5)
-    assert SlipParams(skew_s=0.15).bound(1.0, 0.5, 0.6) == pytest.approx(b + 2 * 0.15 * 0.6)
+    assert p.bound(1.0, 0.5, 0.09) == pytest.approx(b + 0.09)
+
+
+def _real_time(check: SlipCheck, odom_rate, gyro_rate, seconds: float, status_lag: float):
+    """Real time: the camera's clock 1000 s off the loop's, frames arriving 30 ms after their
+    capture, STATUS (its own odometry, whole mrad) read ``status_lag`` after the capture."""
+    rng = np.random.default_rng(1)
+    h, out = 0.0, None
+    for k in range(int(round(seconds * 10))):
+        t0, t1 = k / 10, (k + 1) / 10
+        g = _samples(t0, t1, 0.0, rng)
+        g[:, 3] = [gyro_rate(t) for t in g[:, 0]] + g[:, 3]
+        g[:, 0] += 1000.0
+        t_status = t1 + status_lag
+        h = sum(odom_rate(t) for t in np.arange(1, int(round(t_status * 240)) + 1) / 240) / 240
+        out = check.update(t1 + 0.03, (0.0, 0.0, round(math.remainder(h, 2 * math.pi), 3)), g,
+                           odom_time=t_status, frame_time=(t1 + 0.03, t1 + 1000.0)) or out
+    return out
+
+
+def test_real_time_streams_are_compared_on_one_clock() -> None:
+    turns = lambda t: -0.6 if (t % 4.0) < 2.0 else 0.6   # noqa: E731 - a turn change every 2 s
+    for lag in (0.0, 0.1, 0.25):   # STATUS newer than the frame's last gyro sample by up to 0.25 s
+        chk = SlipCheck([0, 0, 1], SlipParams(skew_s=0.05))
+        assert _real_time(chk, turns, turns, 12.0, lag) is None, (lag, chk.worst)
+        assert chk.steps > 100
+    chk = SlipCheck([0, 0, 1], SlipParams(skew_s=0.05))
+    why = _real_time(chk, lambda t: -0.6 if t > 2.0 else 0.0, lambda t: 0.0, 4.0, 0.1)
+    assert why is not None and 2.0 < chk.fired_at < 2.6
 
 
 def test_no_gyro_turns_the_check_off_and_says_so() -> None:
