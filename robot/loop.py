@@ -320,11 +320,11 @@ class RobotLoop:
         status = self._status(link_now)
         self._watch_failsafe(status, seen.now)
         healthy, reasons, odom = self._judge_health(status, seen, link_now)
-        slip = self.slip_check.update(seen.now, odom, seen.gyro, getattr(status, "boot_id", None),
-                                      self._status_stamp, seen.frame_time)
+        boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
+        slip = self.slip_check.update(seen.now, odom, seen.gyro, boot, self._status_stamp,
+                                      seen.frame_time)
         if slip and self.decider.mode not in (Mode.GAVE_UP, Mode.DONE):
             self.decider._end_mission(slip)   # the odometry lost the body: STOP for good
-        boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
         getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now, boot)
         self.motion_guard.update(odom, with_view_floor(seen.out, self.pipeline))  # whole view
         cmd, reason = self._decide(seen, status, healthy, reasons, odom)
