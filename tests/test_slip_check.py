@@ -9,6 +9,7 @@ the loop must STOP for good, the reason naming both figures, within a bound meas
 from __future__ import annotations
 
 import math
+import re
 import time
 from types import SimpleNamespace
 
@@ -50,7 +51,8 @@ def test_a_turn_the_gyro_does_not_see_fires_and_names_both_figures() -> None:
     chk = SlipCheck([0, 0, 1])
     why = _drive(chk, lambda t: -0.6 if t > 1.0 else 0.0, lambda t: 0.0, 3.0)
     assert why is not None and why.startswith("slip:")
-    assert "odometry turned -" in why and "gyro +0.0" in why or "gyro -0.0" in why
+    assert re.fullmatch(r"slip: the odometry turned -0\.\d{3} rad in [\d.]+ s, "
+                        r"the gyro [+-]0\.0\d\d rad \(bound 0\.\d{3} rad\)", why), why
     assert 1.0 < chk.fired_at <= 1.3    # 0.6 rad/s unseen: over the bound within 0.3 s
     assert chk.summary()["fired"] == why and chk.update(9.0, (0, 0, 0), None) == why  # latched
 
