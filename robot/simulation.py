@@ -185,10 +185,10 @@ class SimProcessCamera(StereoSource):
             raise EndOfStream(f"the simulator process is gone ({type(exc).__name__})") from None
         if kind != "frame":
             raise CameraDisconnected(f"simulator: {payload}")
-        left, right, color, seq, t, pose, gyro = payload
+        left, right, color, seq, t, pose, *gyro = payload   # (a world without a gyro: 6)
         self.sim_time = float(t)
         return Frame(left=left, right=right, seq=seq, device_time=t, host_time=now(),
-                     color=color, meta={"pose": pose}, gyro=gyro)
+                     color=color, meta={"pose": pose}, gyro=gyro[0] if gyro else None)
 
 
 class LockstepDrivetrain:
