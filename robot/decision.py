@@ -364,6 +364,11 @@ class StopGoDecider:
         frame = self._leg_frame(inp)
         return None if frame is None else frame[0]
 
+    def end_mission(self, why: str) -> Command:
+        """STOP for good for a reason found outside the decider (the loop's slip check): the
+        same one give-up path as the decider's own, ``why`` the run's result."""
+        return self._end_mission(why)
+
     def _end_mission(self, why: str) -> Command:
         """Boxed in too long (or round both sides of a place, or the guard refused every turn
         in one place: ``why``, said on every step from here): STOP for good, the mission ends."""

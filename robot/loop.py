@@ -324,7 +324,7 @@ class RobotLoop:
         slip = self.slip_check.update(seen.now, odom, seen.gyro, boot, self._status_stamp,
                                       seen.frame_time)
         if slip and self.decider.mode not in (Mode.GAVE_UP, Mode.DONE):
-            self.decider._end_mission(slip)   # the odometry lost the body: STOP for good
+            self.decider.end_mission(slip)   # the odometry lost the body: STOP for good
         getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now, boot)
         self.motion_guard.update(odom, with_view_floor(seen.out, self.pipeline))  # whole view
         cmd, reason = self._decide(seen, status, healthy, reasons, odom)

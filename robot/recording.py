@@ -219,10 +219,12 @@ class RunRecorder:
     """
 
     def __init__(self, path: str | Path, *, calibration, camera_url: str,
-                 run_meta: dict[str, Any]) -> None:
+                 run_meta: dict[str, Any], gyro_up: list[float] | None = None) -> None:
         self.path = Path(path)
         self.session = McapSession(self.path)
-        self.camera = McapRecorder(None, calibration, camera_url=camera_url, session=self.session)
+        # (gyro_up: without it a replay of this run has the frames' gyro but no slip check)
+        self.camera = McapRecorder(None, calibration, camera_url=camera_url, session=self.session,
+                                   gyro_up=gyro_up)
         self.calibration = calibration
         meta, _ok = json_values(run_meta)
         self.session.write_metadata("stereotrav.run", {

@@ -166,3 +166,14 @@ def test_replay_check_of_a_damaged_recording_says_where_and_exits_non_zero(recor
     cap = capsys.readouterr()
     assert f"damaged at byte {len(data) // 2} of {len(data) // 2}" in cap.err
     assert "identical:" in cap.out and "up to the damage" in cap.out
+
+
+def test_the_run_recording_replays_the_frames_gyro_with_its_up_axis(recorded) -> None:
+    # Without the up axis a replay of the run keeps the samples but runs with the slip check off.
+    from perception.camera import open_camera
+
+    path, _out = recorded
+    with open_camera(f"replay://{path}") as rep:
+        assert rep.camera_info.extra["gyro_up"] == [0.0, 0.0, 1.0]
+        frames = [rep.read(timeout=5) for _ in range(5)]
+    assert all(f.gyro is not None and f.gyro.shape[1] == 4 and len(f.gyro) > 0 for f in frames)
