@@ -444,6 +444,14 @@ class Link:
         ttl = max(1, min(65535, round(ttl_s * 1000)))
         return self.command(P.Drive(v, w, ttl))
 
+    def set_heading(self, heading_rad: float) -> P.Ack:
+        """Set the base's odometry heading (wrapped to -pi..pi, whole mrad); the base accepts it
+        only while stopped (else NOT_STOPPED: :class:`CommandRefused`). ACK ``value`` = mrad."""
+        if not math.isfinite(heading_rad):
+            raise LinkError(f"set_heading({heading_rad}): must be finite")
+        h = round(math.remainder(heading_rad, 2 * math.pi) * 1000)
+        return self.command(P.SetHeading(max(-3142, min(3142, h))))
+
     def set_param(self, param: P.Param | int, value: int) -> int:
         return self.command(P.SetParam(int(param), int(value))).value
 

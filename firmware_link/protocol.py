@@ -121,6 +121,7 @@ class MsgType(enum.IntEnum):
     SET_PARAM = 0x08
     GET_PARAM = 0x09
     GET_STATUS = 0x0A
+    SET_HEADING = 0x0B
     ACK = 0x80
     STATUS = 0x81
     BOOT = 0x82
@@ -147,6 +148,7 @@ class Result(enum.IntEnum):
     UNKNOWN_TYPE = 5
     UNKNOWN_PARAM = 6
     BAD_VERSION = 7
+    NOT_STOPPED = 8
 
 
 class Fault(enum.IntFlag):
@@ -283,6 +285,15 @@ class GetParam(Message):
 
 
 @dataclass(frozen=True)
+class SetHeading(Message):
+    """Set the odometry's heading (only while the motors are stopped; the position is kept)."""
+
+    TYPE: ClassVar[MsgType] = MsgType.SET_HEADING
+    FMT: ClassVar[str] = "<h"
+    heading_mrad: int
+
+
+@dataclass(frozen=True)
 class Ack(Message):
     """Reply to every host frame. ``value``: boot id for HELLO, the value for GET/SET_PARAM."""
 
@@ -354,11 +365,12 @@ MESSAGE_TYPES: dict[int, type[Message]] = {
     cls.TYPE: cls
     for cls in (
         Hello, Heartbeat, Arm, Stop, Go, Search, Drive, SetParam, GetParam, GetStatus,
-        Ack, Status, Boot,
+        SetHeading, Ack, Status, Boot,
     )
 }
 AnyMessage = Union[
-    Hello, Heartbeat, Arm, Stop, Go, Search, Drive, SetParam, GetParam, GetStatus, Ack, Status, Boot
+    Hello, Heartbeat, Arm, Stop, Go, Search, Drive, SetParam, GetParam, GetStatus, SetHeading,
+    Ack, Status, Boot,
 ]
 
 

@@ -35,6 +35,7 @@ K_HEADING = 5.0  # rad/s per rad of heading error
 K_DIST = 4.0  # 1/s: m/s per m to the waypoint (slows down on arrival)
 DEDUP_DEPTH = 4  # frames remembered for duplicate detection
 EPS = 1e-6  # s
+HEADING_MAX_MRAD = 3142  # SET_HEADING's range: -pi..pi in whole mrad
 
 
 def _wrap(a: float) -> float:
@@ -130,6 +131,11 @@ class BaseCore:
         self.tx_seq = 0
         self.battery_mv = battery_mv
         self.executor: PatternExecutor | None = None
+        # SET_HEADING: the odometry frame the base reports = this rigid transform of the
+        # drivetrain's (rotation, then offset), so a drivetrain that integrates its own pose
+        # (the simulated world's wheel odometry) needs no setter
+        self._odom_rot = 0.0
+        self._odom_off = (0.0, 0.0)
         self.v_cmd = 0.0
         self.w_cmd = 0.0
         self._v_target = 0.0
@@ -157,8 +163,23 @@ class BaseCore:
         """The BOOT announcement sent once at start."""
         return [self._frame(P.Boot(P.PROTOCOL_VERSION, self.boot_id, self.state, self.reset_cause))]
 
-    def status(self, now: float) -> P.Status:
+    def odometry(self) -> tuple[float, float, float]:
+        """The base's odometry pose: the drivetrain's, in the frame SET_HEADING last set."""
         x, y, th = self.drivetrain.pose()
+        c, s = math.cos(self._odom_rot), math.sin(self._odom_rot)
+        return (c * x - s * y + self._odom_off[0], s * x + c * y + self._odom_off[1],
+                _wrap(th + self._odom_rot))
+
+    def _set_heading(self, heading: float) -> None:
+        """Rotate the odometry frame about the base's position so its heading is ``heading``."""
+        x, y, th = self.odometry()
+        xd, yd, _ = self.drivetrain.pose()
+        self._odom_rot = _wrap(self._odom_rot + _wrap(heading - th))
+        c, s = math.cos(self._odom_rot), math.sin(self._odom_rot)
+        self._odom_off = (x - (c * xd - s * yd), y - (s * xd + c * yd))
+
+    def status(self, now: float) -> P.Status:
+        x, y, th = self.odometry()
         ex = self.executor
         leg, legs, along = (0, 0, 0.0)
         if ex is not None:
@@ -275,11 +296,18 @@ class BaseCore:
             except PatternError:
                 return P.Result.BAD_VALUE, 0
             self._halt()
-            x, y, _ = self.drivetrain.pose()
+            x, y, _ = self.odometry()
             self.executor = PatternExecutor(pattern, (x, y))
             self.faults &= ~(P.Fault.PATTERN_DONE | P.Fault.TTL_EXPIRED)
             self.state = S.PAUSED
             return P.Result.OK, self.executor.legs
+        if isinstance(msg, P.SetHeading):
+            if self.state in (S.DRIVING, S.SEARCHING):
+                return P.Result.NOT_STOPPED, 0
+            if abs(msg.heading_mrad) > HEADING_MAX_MRAD:
+                return P.Result.BAD_VALUE, 0
+            self._set_heading(msg.heading_mrad / 1000)
+            return P.Result.OK, msg.heading_mrad
         if isinstance(msg, P.Go):
             if not self._pattern_pending():
                 return P.Result.NO_PATTERN, 0
@@ -312,7 +340,7 @@ class BaseCore:
             vmax = self.params[P.Param.MAX_SPEED_MM_S] / 1000
             wmax = self.params[P.Param.MAX_ANGULAR_MRAD_S] / 1000
             self._v_target, self._w_target = self.executor.command(
-                self.drivetrain.pose(), vmax, wmax
+                self.odometry(), vmax, wmax
             )
             if self.executor.done:
                 self._halt()

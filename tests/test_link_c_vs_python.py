@@ -59,6 +59,7 @@ _cmd = st.one_of(
               st.integers(-3200, 3200), st.sampled_from([0, 20000]), st.sampled_from([0, 9000])),
     st.builds(P.SetParam, st.integers(0, 8), st.sampled_from([-1, 60, 150, 400, 1200, 9999])),
     st.builds(P.GetParam, st.integers(0, 8)),
+    st.builds(P.SetHeading, st.sampled_from([-32768, -3143, -3142, -1571, 0, 785, 3142, 3143])),
 )
 # (gap before the command in ms, command, repeat it as a retry?)
 _script = st.lists(st.tuples(st.integers(0, 600), _cmd, st.booleans()), min_size=1, max_size=12)

@@ -316,3 +316,41 @@ def test_status_rate_and_reboot_detection(target, link):
     assert st.state == P.State.FAILSAFE and st.faults & P.Fault.BOOT
     assert st.boot_id != first.boot_id and link.health.boot_id == st.boot_id
     assert link.arm().ok
+
+
+def test_set_heading_only_while_stopped_keeps_the_position_and_steers_the_pattern(link):
+    with pytest.raises(CommandRefused) as info:
+        link.set_heading(1.0)
+    assert info.value.ack.result == P.Result.NOT_ARMED
+    link.set_param(P.Param.MAX_ANGULAR_MRAD_S, 3000)
+    link.set_param(P.Param.MAX_ACCEL_MM_S2, 5000)
+    link.arm()
+    link.drive(0.3, 0.0, 0.3)
+    time.sleep(0.5)   # driven ~0.1 m along +x, then the TTL stopped it
+    before = link.request_status()
+    assert before.state == P.State.IDLE and before.x_mm > 30
+    ack = link.set_heading(math.pi / 2)
+    assert ack.ok and ack.value == 1571 and ack.state == P.State.IDLE
+    after = link.request_status()
+    assert after.heading_mrad == 1571
+    assert (after.x_mm, after.y_mm) == (before.x_mm, before.y_mm)   # position kept
+    bad = link.command(P.SetHeading(3143), check=False)
+    assert bad.result == P.Result.BAD_VALUE and link.request_status().heading_mrad == 1571
+    link.drive(0.0, 0.5, 1.0)
+    time.sleep(0.3)
+    moving = link.command(P.SetHeading(0), check=False)
+    assert moving.result == P.Result.NOT_STOPPED and moving.state == P.State.DRIVING
+    link.stop()
+    time.sleep(0.1)
+    h = link.request_status().heading_mrad
+    assert h > 1571   # it turned on from the set heading, not from 0
+    # The pattern follower steers on the heading set: told it faces -y while the pattern's
+    # first leg is +x, it turns left (CCW) on the spot before it drives.
+    link.search(SearchPattern(PatternKind.EXPANDING_SQUARE, 0.3, 1, 0.3, 0.0))
+    assert link.set_heading(-math.pi / 2).state == P.State.PAUSED
+    link.go()
+    track = collect(link, lambda s: s.v_mm_s > 0, 5)
+    turning = [s for s in track if s.w_mrad_s != 0 and s.v_mm_s == 0]
+    assert turning and all(s.w_mrad_s > 0 for s in turning)
+    assert abs(track[-1].heading_mrad) <= 200   # facing the leg (+x) when it drives
+    link.stop()

@@ -8,6 +8,7 @@ static const int32_t PARAM_MIN[N_PARAMS + 1] = {0, 50, 0, 0, 100, 50, 50, 50};
 static const int32_t PARAM_MAX[N_PARAMS + 1] = {0, 5000, 3000, 6000, 10000, 100, 5000, 2000};
 
 #define ARRIVE_MM 20
+#define HEADING_MAX_MRAD 3142 /* SET_HEADING's range: -pi..pi in whole mrad */
 #define TURN_IN_PLACE (150L * ANG_PER_MRAD) /* 0.15 rad */
 
 static int32_t clamp32(int32_t v, int32_t lim) { return v > lim ? lim : (v < -lim ? -lim : v); }
@@ -45,14 +46,17 @@ static int32_t along_mm(const base_t *b) {
     return (int32_t)((px * lx + py * ly) / b->seg_mm);
 }
 
+static int16_t heading_mrad(const base_t *b) {
+    int32_t h = ang_wrap(b->heading);
+    return (int16_t)(h >= 0 ? (h + ANG_PER_MRAD / 2) / ANG_PER_MRAD : -((-h + ANG_PER_MRAD / 2) / ANG_PER_MRAD));
+}
+
 static void send_status(base_t *b, uint32_t now) {
     uint8_t p[36];
     p[0] = b->state; p[1] = b->faults;
     wr_u16(p + 2, b->rx_frames); wr_u16(p + 4, b->crc_errors);
     wr_u32(p + 6, (uint32_t)x_mm(b)); wr_u32(p + 10, (uint32_t)y_mm(b));
-    int32_t h = ang_wrap(b->heading);
-    int32_t hm = h >= 0 ? (h + ANG_PER_MRAD / 2) / ANG_PER_MRAD : -((-h + ANG_PER_MRAD / 2) / ANG_PER_MRAD);
-    wr_u16(p + 14, (uint16_t)(int16_t)hm);
+    wr_u16(p + 14, (uint16_t)heading_mrad(b));
     wr_u16(p + 16, (uint16_t)b->v_cmd); wr_u16(p + 18, (uint16_t)b->w_cmd);
     p[20] = b->have_pattern ? b->leg : 0;
     p[21] = b->have_pattern ? b->pat.n_legs : 0;
@@ -81,14 +85,14 @@ void base_init(base_t *b, uint32_t boot_id, uint8_t reset_cause, uint32_t now) {
 void base_note_rx_overflow(base_t *b) { b->faults |= F_RX_OVERFLOW; }
 
 /* payload sizes of host messages, index = type */
-static const int8_t PAYLOAD_LEN[11] = {-1, 1, 0, 0, 0, 0, 16, 6, 5, 1, 0};
+static const int8_t PAYLOAD_LEN[12] = {-1, 1, 0, 0, 0, 0, 16, 6, 5, 1, 0, 2};
 
 static uint8_t execute(base_t *b, const uint8_t *body, uint8_t len, uint32_t now, int32_t *value) {
     uint8_t type = body[0];
     const uint8_t *pl = body + 2;
     uint8_t n = (uint8_t)(len - 2);
     *value = 0;
-    if (type == 0 || type > T_GET_STATUS) return R_UNKNOWN_TYPE;
+    if (type == 0 || type > T_SET_HEADING) return R_UNKNOWN_TYPE;
     if (PAYLOAD_LEN[type] != n) return R_BAD_LENGTH;
     switch (type) {
     case T_HELLO:
@@ -148,6 +152,14 @@ static uint8_t execute(base_t *b, const uint8_t *body, uint8_t len, uint32_t now
         b->faults &= (uint8_t)~(F_PATTERN_DONE | F_TTL_EXPIRED);
         b->state = ST_PAUSED;
         *value = p.n_legs;
+        return R_OK;
+    }
+    if (type == T_SET_HEADING) { /* the odometry's heading, only while stopped; x, y kept */
+        int16_t h = rd_i16(pl);
+        if (b->state == ST_DRIVING || b->state == ST_SEARCHING) return R_NOT_STOPPED;
+        if (h > HEADING_MAX_MRAD || h < -HEADING_MAX_MRAD) return R_BAD_VALUE;
+        b->heading = ang_wrap((int32_t)h * ANG_PER_MRAD);
+        *value = h;
         return R_OK;
     }
     /* T_GO */

@@ -41,6 +41,8 @@ def protocol_vectors() -> dict:
         ("set_param_negative", P.SetParam(0x7F, -1), 11),
         ("get_param", P.GetParam(int(P.Param.MAX_SPEED_MM_S)), 12),
         ("get_status", P.GetStatus(), 13),
+        ("set_heading", P.SetHeading(-1571), 14),
+        ("set_heading_max", P.SetHeading(3142), 15),
         ("ack_ok", P.Ack(3, P.MsgType.STOP, P.Result.OK, P.State.IDLE, 0), 0),
         ("ack_not_armed", P.Ack(8, P.MsgType.DRIVE, P.Result.NOT_ARMED, P.State.FAILSAFE, 0), 1),
         ("ack_hello", P.Ack(0, P.MsgType.HELLO, P.Result.OK, P.State.FAILSAFE, -559038737), 2),
