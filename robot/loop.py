@@ -32,6 +32,7 @@ from .mission import inside_side, leg_line, leg_remaining_m
 from .motion_guard import MotionGuard
 from .negative_extent import extent_for_decision
 from .slip_check import SlipCheck
+from .slip_recovery import SlipRecovery
 from .pipeline import PerceptionOutput, PerceptionPipeline
 from .loop_records import FailsafeEvent, StepRecord  # noqa: F401  (re-exported)
 from .stall_guard import StallGuard
@@ -120,8 +121,8 @@ class RobotLoop:
             stall_guard = clock is time.monotonic and wall is time.monotonic and not poll_status
         self.stall_guard = (StallGuard(camera, self._guard_stop, config.camera_timeout)
                             if stall_guard else None)
-        # odometry against the camera's gyro, every step (robot/slip_check.py; off without one)
-        self.slip_check = SlipCheck.for_loop(camera, lockstep=poll_status)
+        self.slip_check = SlipCheck.for_loop(camera, lockstep=poll_status)   # odometry vs gyro
+        self.recovery = SlipRecovery(self.slip_check)   # (robot/slip_check.py, slip_recovery.py)
         self.records: list[StepRecord] = []
         self.last_output: PerceptionOutput | None = None
         self._last_cmd: str | None = None
@@ -323,8 +324,13 @@ class RobotLoop:
         boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
         slip = self.slip_check.update(seen.now, odom, seen.gyro, boot, self._status_stamp,
                                       seen.frame_time)
-        if slip and self.decider.mode not in (Mode.GAVE_UP, Mode.DONE):
-            self.decider.end_mission(slip)   # the odometry lost the body: STOP for good
+        end, why = self.recovery.update(   # the heading set from the gyro, or the honest end
+            slip, self.decider.mode in (Mode.GAVE_UP, Mode.DONE), seen.now, odom, status,
+            self._status_stamp, self.link, getattr(self.pipeline, "memory", None), self.motion_guard)
+        if end:
+            self.decider.end_mission(end)   # the odometry lost the body: STOP for good
+        if why:   # recovering (robot/slip_recovery.py): STOP; a GO only on the decider's path
+            healthy, reasons = False, [*reasons, why]
         getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now, boot)
         self.motion_guard.update(odom, with_view_floor(seen.out, self.pipeline))  # whole view
         cmd, reason = self._decide(seen, status, healthy, reasons, odom)
@@ -609,6 +615,6 @@ class RobotLoop:
             "perception_errors": self.perception_errors,
             "failsafe_recoveries": self.failsafe_recoveries,
             "failsafe_events": [e.as_dict() for e in self.failsafe_events],
-            "slip_check": self.slip_check.summary(),
+            "slip_check": self.slip_check.summary(), "slip_recovery": self.recovery.summary(),
             "stages_ms": stages,
         }

@@ -87,6 +87,7 @@ class SlipCheck:
         # (loop time, odometry heading unwrapped, gyro integral then, heading, rate allowance)
         self._hist: deque = deque()
         self._boot = None
+        self.restarts = 0            # headings set after a slip (restart)
 
     @classmethod
     def for_loop(cls, camera, lockstep: bool) -> SlipCheck:
@@ -127,18 +128,18 @@ class SlipCheck:
         no frame, or a camera without a gyro) and ``frame_time`` the frame's ``(arrival on the
         loop clock, device time)``, ``boot`` the base's boot id (a new one restarts its
         odometry). Returns the reason once it has fired, else None."""
-        if self.fired is not None:
-            return self.fired
         if gyro is None:
             if self.on:
                 self.gyro_missing += 1
-            return None
+            return self.fired
         self.on = True
         if self.up is None:
             return None
         self._integrate(np.asarray(gyro, np.float64).reshape(-1, 4))
         if frame_time is not None:
             self._lag.append(float(frame_time[0]) - float(frame_time[1]))
+        if self.fired is not None:
+            return self.fired                # the gyro integrates on (heading_at), no window
         t_odom = now if odom_time is None else float(odom_time)
         g = None if odom is None else self._gyro_at(t_odom)
         if g is None:
@@ -174,6 +175,27 @@ class SlipCheck:
                       f"the gyro {gyro_turn:+.3f} rad (bound {bound:.3f} rad)")
         return self.fired
 
+    def heading_at(self, t_loop: float) -> float | None:
+        """After firing: the heading the gyro says at loop time ``t_loop`` -- the odometry's at
+        the start of the window that fired plus the gyro's integral since (None: the samples do
+        not cover ``t_loop`` yet, or there is no window)."""
+        if not self._hist or not self._gcum:
+            return None
+        t_dev = t_loop - (min(self._lag) if self._lag else 0.0)
+        if t_dev > self._gcum[-1][0] + 1e-9:
+            return None
+        g = self._gyro_at(t_loop)
+        if g is None:
+            return None
+        _, h0, g0, _, _ = self._hist[0]
+        return _wrap(h0 + g[0] - g0)
+
+    def restart(self) -> None:
+        """The base's heading was set (robot/slip_recovery.py): compare afresh from it."""
+        self._hist.clear()
+        self.fired = self.fired_at = None
+        self.restarts += 1
+
     def summary(self) -> dict:
         """For the run's report: on or off (and why), the worst disagreement against its bound
         that did not fire, and the one that did."""
@@ -183,4 +205,4 @@ class SlipCheck:
         return {"state": state, "comparisons": self.steps, "gyro_missing_steps": self.gyro_missing,
                 "worst_ratio": round(ratio, 3), "worst_at_s": round(at, 3),
                 "worst_odometry_rad": round(odom_turn, 4), "worst_gyro_rad": round(gyro_turn, 4),
-                "fired": self.fired, "fired_at_s": self.fired_at}
+                "fired": self.fired, "fired_at_s": self.fired_at, "restarts": self.restarts}

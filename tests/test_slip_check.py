@@ -206,14 +206,16 @@ class _ClearPipeline:
                                corridor_clear_m=math.nan, timings_ms={}, why_not="", vetoes=())
 
 
-def _spot_run(check: bool, steps: int):
+def _spot_run(check: bool, steps: int, recoveries: int = 3):
     """Seed 22's spot, the base turning in place to face a leg south; ``check`` off leaves the
-    loop without a gyro axis. Returns (records, loop summary, true yaw per frame)."""
+    loop without a gyro axis, ``recoveries`` the slip recovery's bound (0: the honest end at
+    once). Returns (records, loop summary, true yaw per frame)."""
     from firmware_link import open_link
     from firmware_link.patterns import PatternKind, SearchPattern
     from firmware_link.protocol import Param
     from robot.config import RobotConfig
     from robot.loop import RobotLoop
+    from robot.slip_recovery import RecoveryParams
     from robot.mission import pattern_from_config
     from robot.sim.body import BodyConfig, Pose2D
     from robot.sim.rig import RigConfig
@@ -238,7 +240,8 @@ def _spot_run(check: bool, steps: int):
         loop = RobotLoop(camera, link, _ClearPipeline(), RobotConfig(),
                          clock=lambda: camera.n * world.physics_dt, poll_status=True)
         if not check:
-            loop.slip_check = SlipCheck(None)
+            loop.slip_check = loop.recovery.check = SlipCheck(None)
+        loop.recovery.p = RecoveryParams(max_recoveries=recoveries)
         # one leg heading south: the base turns in place -1.43 rad to face it
         loop.start(SearchPattern(PatternKind.PARALLEL_TRACK, 1.2, legs=1, speed_mps=0.3,
                                  start_heading_rad=-1.5, area_m=(2.0, 1.2)))
@@ -254,7 +257,7 @@ def _turned(a: float, b: float) -> float:
     return math.remainder(b - a, 2 * math.pi)
 
 
-def test_seed_22s_spot_turned_by_the_base_stops_the_loop_for_good() -> None:
+def test_seed_22s_spot_without_recovery_stops_the_loop_for_good() -> None:
     # Without the check the base turns on: its odometry leaves the body by over a radian.
     recs, _, true_yaw = _spot_run(False, 40)
     go = next(r for r in recs if r.command == "go")
@@ -262,8 +265,9 @@ def test_seed_22s_spot_turned_by_the_base_stops_the_loop_for_good() -> None:
     lost = _turned(go.odom[2], last.odom[2]) - _turned(true_yaw[round(go.t, 3)],
                                                       true_yaw[round(last.t, 3)])
     assert lost < -1.0, lost
-    # With it: STOP for good, the reason naming both figures, soon after the GO.
-    recs, summary, true_yaw = _spot_run(True, 40)
+    # With it and no recovery allowed: STOP for good, the reason naming both figures, soon
+    # after the GO.
+    recs, summary, true_yaw = _spot_run(True, 40, recoveries=0)
     go = next(r for r in recs if r.command == "go")
     stop = next(r for r in recs if r.mode == "gave up")
     assert stop.command == "stop" and stop.reason.startswith("slip: the odometry turned -")
@@ -276,7 +280,10 @@ def test_seed_22s_spot_turned_by_the_base_stops_the_loop_for_good() -> None:
     later = recs[recs.index(stop):]
     assert all(r.mode == "gave up" and r.command in ("stop", "none") for r in later)
     assert len(later) > 20 and {r.reason for r in later} == {stop.reason}
-    assert summary["slip_check"]["state"] == "on" and summary["slip_check"]["fired"] == stop.reason
+    fired = summary["slip_check"]["fired"]
+    assert summary["slip_check"]["state"] == "on" and stop.reason == (
+        f"{fired}; 0 recoveries already (at most 0)")
+    assert summary["slip_recovery"]["recoveries"] == []
 
 
 def test_a_recording_replays_the_gyro_samples_and_the_up_axis_exactly(tmp_path) -> None:

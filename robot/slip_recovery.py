@@ -1,0 +1,150 @@
+"""After the slip check fires: give the base the heading the gyro says, then let the decider resume.
+
+The slip check (:mod:`robot.slip_check`) finds the odometry's heading no longer follows the body
+(seed 22: the wheels turned the odometry in place while the ground held the body). Ending the
+mission there is safe but gives the rest of the area up. Instead, in the decision loop itself:
+
+1. While recovering, the loop's health says so (a reason), so the decider STOPs, as for any
+   unhealthy input, and no GO or DRIVE can go out; a detour in progress is held, as it is for a
+   camera dropout.
+2. Once a STATUS newer than the slip shows the base stopped (not DRIVING or SEARCHING, both
+   commanded velocities zero) and the gyro's samples cover that STATUS's time, the heading is
+   the odometry's at the start of the check's window plus the gyro's integral since, and goes to
+   the base with SET_HEADING (PROTOCOL.md), which the base accepts only while stopped. Its
+   position is kept: a turn in place that slipped moved the odometry's heading, not its x, y.
+3. The check starts its window again from the new heading; the reason is dropped and the
+   decider resumes only on its usual path: fresh frames, the classifier and the vetoes, the
+   resume streak for a GO (a held detour goes on from where it was, its turn measured on the
+   corrected heading).
+
+What the heading jump does to what stands on the odometry: the hazard memory keeps its cells in
+the odometry frame, and SET_HEADING rotates the robot in that frame about its own position. Cells
+seen before the slip's window are where they were in the world again (the odometry was right
+then); cells seen during the window were placed with the wrong heading, off in *bearing* by up to
+the correction about the robot's position, at their own range (a rotation about the robot keeps
+every cell's distance to it). A cell far enough away is seen again by the camera before the robot
+reaches it; near ones are what only the memory knows. So: with any remembered cell that may lie
+within ``refuse_near_m`` of the robot the recovery refuses, and the mission ends honestly as
+before. The motion guard's record of floor seen (what lets a turn or a reverse pass near memory)
+is dropped whole: some of it was placed with the wrong heading, and without it the guard only
+refuses more. (The memory itself treats a correction above its ``jump_rad`` as an odometry jump
+and re-anchors, keeping each cell in both places: more, never less, stays remembered.)
+
+Bounded: a slip within ``retry_m`` (odometry) of the last one, or more than ``max_recoveries``
+in a mission, ends the mission as before, the reason saying so; so does a base that refuses the
+heading or a recovery that cannot finish within ``timeout_s`` (no stopped STATUS, no gyro).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+log = logging.getLogger(__name__)
+
+MOVING_STATES = (2, 3)   # the protocol's DRIVING, SEARCHING
+
+
+@dataclass(frozen=True)
+class RecoveryParams:
+    """``retry_m``: a slip this near the last one is the same place slipping again;
+    ``refuse_near_m``: remembered missing ground this near forbids the heading jump (the
+    camera sees the ground from about half a metre ahead: nearer, only the memory knows it)."""
+
+    retry_m: float = 0.5
+    max_recoveries: int = 3
+    refuse_near_m: float = 1.0
+    timeout_s: float = 5.0
+
+
+class SlipRecovery:
+    """The loop's slip recovery (the module docstring); one per mission."""
+
+    def __init__(self, slip_check, params: RecoveryParams | None = None) -> None:
+        self.check = slip_check
+        self.p = params or RecoveryParams()
+        self.pending: dict | None = None     # the slip being recovered from
+        #: every recovery: slip reason, where (odometry x, y), when, heading sent (rad), delta
+        self.done: list[dict] = []
+
+    def update(self, slip: str | None, ended: bool, now: float, odom, status, status_time,
+               link, memory=None, motion_guard=None) -> tuple[str | None, str | None]:
+        """One loop step after the check: ``(reason the mission ends for, health reason while
+        recovering)``; ``ended``: the mission has ended already (nothing to do)."""
+        if ended:
+            return None, None
+        end = self.on_slip(slip, odom, now, memory) if slip else None
+        end = end or self.step(now, status, status_time, link, motion_guard)
+        return end, self.why_not()
+
+    def on_slip(self, reason: str, odom, now: float, memory=None) -> str | None:
+        """The check fired at loop time ``now``: None (recovery begins) or the reason the
+        mission ends for instead."""
+        if self.pending is not None:
+            return None
+        xy = None if odom is None else (float(odom[0]), float(odom[1]))
+        last = self.done[-1]["xy"] if self.done else None
+        if len(self.done) >= self.p.max_recoveries:
+            return f"{reason}; {len(self.done)} recoveries already (at most {self.p.max_recoveries})"
+        if last is not None and xy is not None and math.dist(xy, last) < self.p.retry_m:
+            return (f"{reason}; again {math.dist(xy, last):.2f} m from the last slip "
+                    f"(a recovery needs {self.p.retry_m:g} m between)")
+        near = self._memory_near(memory, odom)
+        if near:
+            return f"{reason}; not recovered: {near}"
+        self.pending = {"reason": reason, "xy": xy, "at": now}
+        log.warning("slip: recovering the heading (%s)", reason)
+        return None
+
+    def _memory_near(self, memory, odom) -> str | None:
+        if memory is None or odom is None or not len(memory):
+            return None
+        xy, _ = memory.cells_near(tuple(odom), self.p.refuse_near_m)
+        if len(xy):
+            return (f"{len(xy)} remembered missing-ground cell(s) may lie within "
+                    f"{self.p.refuse_near_m:g} m (a heading jump moves them relative to the robot)")
+        return None
+
+    def why_not(self) -> str | None:
+        """The health reason while recovering (the decider STOPs on it), else None."""
+        return None if self.pending is None else "slip: recovering the heading"
+
+    def step(self, now: float, status, status_time: float | None, link, motion_guard=None
+             ) -> str | None:
+        """One step while recovering: sends SET_HEADING once the base is seen stopped and the
+        gyro covers that STATUS. Returns the reason the mission ends for, or None."""
+        pend = self.pending
+        if pend is None:
+            return None
+        if now - pend["at"] > self.p.timeout_s:
+            self.pending = None
+            return f"{pend['reason']}; not recovered within {self.p.timeout_s:g} s"
+        if status is None or status_time is None or status_time <= pend["at"]:
+            return None                      # only a STATUS newer than the slip
+        if int(status.state) in MOVING_STATES or status.v_mm_s or status.w_mrad_s:
+            return None                      # not stopped yet
+        heading = self.check.heading_at(status_time)
+        if heading is None:
+            return None                      # the gyro has not covered that STATUS yet
+        old = status.heading_mrad / 1000.0
+        try:
+            ack = link.set_heading(heading)
+        except Exception as exc:  # noqa: BLE001 - refused or lost: the honest end
+            self.pending = None
+            return f"{pend['reason']}; the base did not take the heading ({exc})"
+        delta = math.remainder(ack.value / 1000.0 - old, 2 * math.pi)
+        self.check.restart()
+        if motion_guard is not None:
+            motion_guard.floor.clear()
+            motion_guard.view.clear()
+        self.done.append({**pend, "heading_rad": round(ack.value / 1000.0, 3),
+                          "delta_rad": round(delta, 3), "set_at": now})
+        self.pending = None
+        log.warning("slip: heading set to %.3f rad (%+.3f)", ack.value / 1000.0, delta)
+        return None
+
+    def summary(self) -> dict:
+        return {"recoveries": self.done, "pending": self.pending is not None,
+                "params": {"retry_m": self.p.retry_m, "max_recoveries": self.p.max_recoveries,
+                           "refuse_near_m": self.p.refuse_near_m}}

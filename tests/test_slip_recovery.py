@@ -1,0 +1,155 @@
+"""The slip recovery (robot/slip_recovery.py): the heading from the gyro, sent only on fresh data
+from a stopped base, then the decider's usual path; bounded, and refused near remembered holes.
+
+The loop-level test drives seed 22's spot (tests/test_slip_check.py's harness: the real loop,
+the real simulated base on a pty, lock-step): the base's turn in place slips, the loop STOPs,
+sets the gyro's heading, and resumes only after fresh clear frames; the turn then completes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from robot.slip_recovery import RecoveryParams, SlipRecovery
+
+
+class _Check:
+    def __init__(self, heading=None) -> None:
+        self.heading, self.restarted = heading, 0
+
+    def heading_at(self, t):
+        return self.heading
+
+    def restart(self) -> None:
+        self.restarted += 1
+
+
+class _Link:
+    def __init__(self, refuse: Exception | None = None) -> None:
+        self.sent: list[float] = []
+        self.refuse = refuse
+
+    def set_heading(self, h: float):
+        if self.refuse is not None:
+            raise self.refuse
+        self.sent.append(h)
+        return SimpleNamespace(value=round(h * 1000), ok=True)
+
+
+def _status(state=4, v=0, w=0, heading=-0.25):
+    return SimpleNamespace(state=state, v_mm_s=v, w_mrad_s=w, heading_mrad=round(heading * 1000))
+
+
+def test_the_heading_goes_out_only_from_a_stopped_base_on_a_newer_status_and_covered_gyro():
+    chk, link = _Check(None), _Link()
+    guard = SimpleNamespace(floor=deque([1, 2]), view=deque([3]))
+    rec = SlipRecovery(chk)
+    assert rec.update("slip: x", False, 10.0, (1.0, 2.0, -0.25), None, None, link) == (
+        None, "slip: recovering the heading")
+    # the STATUS the slip was judged on (not newer), a moving base, a gyro not there yet
+    for status, t in ((_status(), 10.0), (_status(state=2), 10.1), (_status(w=-600), 10.1),
+                      (_status(), 10.1)):
+        assert rec.update(None, False, 10.1, None, status, t, link, None, guard) == (
+            None, "slip: recovering the heading")
+    assert link.sent == [] and chk.restarted == 0
+    chk.heading = -0.13
+    assert rec.update(None, False, 10.2, None, _status(), 10.15, link, None, guard) == (None, None)
+    assert link.sent == [-0.13] and chk.restarted == 1
+    assert not guard.floor and not guard.view          # floor seen with the wrong heading: gone
+    assert rec.done[0]["delta_rad"] == pytest.approx(0.12) and rec.done[0]["xy"] == (1.0, 2.0)
+    assert rec.update(None, False, 10.3, None, _status(), 10.25, link) == (None, None)
+    assert link.sent == [-0.13]                         # once
+
+
+def test_a_slip_again_near_the_last_or_too_many_ends_the_mission():
+    rec = SlipRecovery(_Check(0.0), RecoveryParams(retry_m=0.5, max_recoveries=2))
+    rec.done = [{"xy": (1.0, 1.0)}]
+    end = rec.on_slip("slip: y", (1.3, 1.2, 0.0), 5.0)
+    assert end == "slip: y; again 0.36 m from the last slip (a recovery needs 0.5 m between)"
+    assert rec.on_slip("slip: y", (1.6, 1.0, 0.0), 5.0) is None and rec.pending
+    rec.pending, rec.done = None, [{"xy": (0.0, 0.0)}, {"xy": (5.0, 0.0)}]
+    assert rec.on_slip("slip: z", (9.0, 0.0, 0.0), 6.0) == (
+        "slip: z; 2 recoveries already (at most 2)")
+
+
+def test_remembered_missing_ground_near_the_robot_refuses_the_heading_jump():
+    from robot.hazard_memory import HazardMemory
+
+    mem = HazardMemory()
+    mem.advance((0.0, 0.0, 0.0), 0.0)
+    mem._cells[(4, 0)] = (0.0, 0.0, 0.0, 0.0)     # a cell ~0.45 m ahead
+    rec = SlipRecovery(_Check(0.0))
+    end = rec.on_slip("slip: w", (0.0, 0.0, 0.0), 1.0, mem)
+    assert end is not None and end.startswith("slip: w; not recovered: 1 remembered")
+    far = HazardMemory()
+    far.advance((0.0, 0.0, 0.0), 0.0)
+    far._cells[(40, 40)] = (0.0, 0.0, 0.0, 0.0)   # ~5.7 m away: the camera sees it again first
+    assert rec.on_slip("slip: w", (0.0, 0.0, 0.0), 1.0, far) is None
+
+
+def test_a_base_that_refuses_the_heading_or_a_recovery_that_cannot_finish_ends_it():
+    rec = SlipRecovery(_Check(0.1))
+    rec.on_slip("slip: r", (0.0, 0.0, 0.0), 1.0)
+    end, why = rec.update(None, False, 1.2, None, _status(), 1.1, _Link(RuntimeError("NOT_STOPPED")))
+    assert end == "slip: r; the base did not take the heading (NOT_STOPPED)" and why is None
+    rec = SlipRecovery(_Check(None), RecoveryParams(timeout_s=2.0))
+    rec.on_slip("slip: s", (0.0, 0.0, 0.0), 1.0)
+    assert rec.update(None, False, 2.9, None, _status(), 2.8, _Link()) == (
+        None, "slip: recovering the heading")
+    assert rec.update(None, False, 3.1, None, _status(), 3.0, _Link())[0] == (
+        "slip: s; not recovered within 2 s")
+
+
+def test_the_check_gives_the_window_start_plus_the_gyro_integral_and_restarts():
+    from robot.slip_check import SlipCheck
+
+    chk = SlipCheck([0, 0, 1])
+    dt = 1 / 240
+    h, why = 0.0, None
+    for k in range(30):                       # the odometry turns -0.6 rad/s, the gyro -0.1
+        t0, t1 = k / 10, (k + 1) / 10
+        t = np.arange(t0 + dt, t1 + 1e-9, dt)
+        g = np.column_stack([t, 0 * t, 0 * t, np.full_like(t, -0.1)])
+        h += -0.6 * 0.1
+        why = chk.update(t1, (0.0, 0.0, round(h, 3)), g) or why
+        if why:
+            break
+    assert why is not None
+    t0, h0 = chk._hist[0][0], chk._hist[0][1]
+    assert chk.heading_at(t1) == pytest.approx(h0 - 0.1 * (t1 - t0), abs=2e-3)
+    assert chk.heading_at(t1 + 0.5) is None   # the gyro has not covered it yet
+    chk.restart()
+    assert chk.fired is None and not chk._hist and chk.restarts == 1
+
+
+def test_seed_22s_spot_recovers_the_heading_and_resumes_only_on_fresh_clear_frames():
+    from test_slip_check import _spot_run
+
+    recs, summary, true_yaw = _spot_run(True, 80)
+    err = {r.t: math.remainder(r.odom[2] - true_yaw[round(r.t, 3)], 2 * math.pi)
+           for r in recs if r.odom is not None}
+    slip = next(r for r in recs if r.reason == "slip: recovering the heading")
+    assert slip.command == "stop" and slip.mode == "stopped"
+    assert abs(err[slip.t]) > 0.05                              # the odometry had lost the body
+    done = summary["slip_recovery"]["recoveries"]
+    assert len(done) == 1 and done[0]["reason"].startswith("slip: the odometry turned -")
+    after = [r for r in recs if r.t > done[0]["set_at"]]
+    assert abs(err[after[0].t]) <= 0.03                        # the gyro's heading, to 3 cm/m
+    # no GO from the slip until the decider's resume streak on fresh frames after the heading
+    i = recs.index(slip)
+    go = next(r for r in recs[i:] if r.command == "go")
+    assert go.t > done[0]["set_at"] and go.reason == "clear"
+    between = recs[i:recs.index(go)]
+    assert all(r.command == "stop" for r in between)
+    assert [r.reason for r in between[-2:]] == ["clear 1/3", "clear 2/3"]
+    # the turn then went through (the body turned), and the odometry stayed with it
+    assert recs[-1].mode == "done"
+    turned = math.remainder(true_yaw[round(recs[-1].t, 3)] - true_yaw[round(go.t, 3)], 2 * math.pi)
+    assert turned < -2.0, turned
+    assert abs(err[recs[-1].t]) <= 0.15
+    assert summary["slip_check"]["restarts"] == 1 and summary["slip_check"]["fired"] is None
