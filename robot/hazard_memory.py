@@ -414,19 +414,24 @@ class HazardMemory:
         # does (its ``margin_m`` is for the sides, where the corridor's width is a guess)
         return float(np.min(fx[inside] - (err - p.margin_m)[inside]))
 
-    def cells_near(self, pose: tuple[float, float, float], radius_m: float
-                   ) -> tuple[np.ndarray, np.ndarray]:
+    def cells_near(self, pose: tuple[float, float, float], radius_m: float,
+                   seen_within_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Remembered cells that may lie within ``radius_m`` of the odometry point of ``pose``:
         ``(centres (M x 2, odometry frame), reach (M,))``, a cell's reach being its error
         bound plus its half diagonal (the missing ground it stands for lies within that of its
         centre). What a turn in place or a reverse would sweep is judged on these
-        (:mod:`robot.motion_guard`); unlike :meth:`nearest_ahead`, every side counts."""
+        (:mod:`robot.motion_guard`); unlike :meth:`nearest_ahead`, every side counts. With
+        ``seen_within_s``: only cells last seen at most that long ago on the memory's moving
+        clock (which runs no faster than the loop's: every cell seen within that much loop
+        time is among them, and some older ones)."""
         self._expire()
         keys, xy, meta = self._arrays()
         if not keys:
             return np.zeros((0, 2)), np.zeros(0)
         reach = self._bounds(xy, meta, pose) + self.params.cell_m * math.sqrt(0.5)
         near = np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1]) <= radius_m + reach
+        if seen_within_s is not None:
+            near &= meta[:, 0] >= self.moving_s - seen_within_s
         return xy[near], reach[near]
 
     def blocks(self, pose: tuple[float, float, float], now: float) -> bool:

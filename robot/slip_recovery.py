@@ -23,9 +23,12 @@ seen before the slip's window are where they were in the world again (the odomet
 then); cells seen during the window were placed with the wrong heading, off in *bearing* by up to
 the correction about the robot's position, at their own range (a rotation about the robot keeps
 every cell's distance to it). A cell far enough away is seen again by the camera before the robot
-reaches it; near ones are what only the memory knows. So: with any remembered cell that may lie
-within ``refuse_near_m`` of the robot the recovery refuses, and the mission ends honestly as
-before. The motion guard's record of floor seen (what lets a turn or a reverse pass near memory)
+reaches it; near ones are what only the memory knows. So: with a remembered cell that may lie
+within ``refuse_near_m`` of the robot *and was seen since the check's window began* (the slip
+can have begun anywhere in it; ``margin_s`` more, and checked again just before the heading is
+sent, counting the time since the slip) the recovery refuses, and the mission ends honestly as
+before. (Seed 22, 47.4 s: the hole just bypassed lay within 1 m, its 20 cells all seen before
+the window, where the odometry agreed with the gyro: refusing on any cell ended that mission.) The motion guard's record of floor seen (what lets a turn or a reverse pass near memory)
 is dropped whole: some of it was placed with the wrong heading, and without it the guard only
 refuses more. (The memory itself treats a correction above its ``jump_rad`` as an odometry jump
 and re-anchors, keeping each cell in both places: more, never less, stays remembered.)
@@ -49,13 +52,15 @@ MOVING_STATES = (2, 3)   # the protocol's DRIVING, SEARCHING
 @dataclass(frozen=True)
 class RecoveryParams:
     """``retry_m``: a slip this near the last one is the same place slipping again;
-    ``refuse_near_m``: remembered missing ground this near forbids the heading jump (the
-    camera sees the ground from about half a metre ahead: nearer, only the memory knows it)."""
+    ``refuse_near_m``: remembered missing ground this near, seen since the check's window
+    began (``margin_s`` more), forbids the heading jump (the camera sees the ground from about
+    half a metre ahead: nearer, only the memory knows it)."""
 
     retry_m: float = 0.5
     max_recoveries: int = 3
     refuse_near_m: float = 1.0
     timeout_s: float = 5.0
+    margin_s: float = 0.5
 
 
 class SlipRecovery:
@@ -75,7 +80,7 @@ class SlipRecovery:
         if ended:
             return None, None
         end = self.on_slip(slip, odom, now, memory) if slip else None
-        end = end or self.step(now, status, status_time, link, motion_guard)
+        end = end or self.step(now, status, status_time, link, motion_guard, memory)
         return end, self.why_not()
 
     def on_slip(self, reason: str, odom, now: float, memory=None) -> str | None:
@@ -90,28 +95,32 @@ class SlipRecovery:
         if last is not None and xy is not None and math.dist(xy, last) < self.p.retry_m:
             return (f"{reason}; again {math.dist(xy, last):.2f} m from the last slip "
                     f"(a recovery needs {self.p.retry_m:g} m between)")
-        near = self._memory_near(memory, odom)
+        near = self._memory_near(memory, odom, 0.0)
         if near:
             return f"{reason}; not recovered: {near}"
         self.pending = {"reason": reason, "xy": xy, "at": now}
         log.warning("slip: recovering the heading (%s)", reason)
         return None
 
-    def _memory_near(self, memory, odom) -> str | None:
+    def _memory_near(self, memory, odom, since_slip_s: float) -> str | None:
+        """Why the jump is refused: cells near, seen since the check's window began (the slip
+        fired ``since_slip_s`` ago); None: none."""
         if memory is None or odom is None or not len(memory):
             return None
-        xy, _ = memory.cells_near(tuple(odom), self.p.refuse_near_m)
+        within = self.check.params.window_s + self.p.margin_s + max(0.0, since_slip_s)
+        xy, _ = memory.cells_near(tuple(odom), self.p.refuse_near_m, seen_within_s=within)
         if len(xy):
-            return (f"{len(xy)} remembered missing-ground cell(s) may lie within "
-                    f"{self.p.refuse_near_m:g} m (a heading jump moves them relative to the robot)")
+            return (f"{len(xy)} remembered missing-ground cell(s) seen in the slip's window may "
+                    f"lie within {self.p.refuse_near_m:g} m (a heading jump moves them relative "
+                    f"to the robot)")
         return None
 
     def why_not(self) -> str | None:
         """The health reason while recovering (the decider STOPs on it), else None."""
         return None if self.pending is None else "slip: recovering the heading"
 
-    def step(self, now: float, status, status_time: float | None, link, motion_guard=None
-             ) -> str | None:
+    def step(self, now: float, status, status_time: float | None, link, motion_guard=None,
+             memory=None) -> str | None:
         """One step while recovering: sends SET_HEADING once the base is seen stopped and the
         gyro covers that STATUS. Returns the reason the mission ends for, or None."""
         pend = self.pending
@@ -127,6 +136,11 @@ class SlipRecovery:
         heading = self.check.heading_at(status_time)
         if heading is None:
             return None                      # the gyro has not covered that STATUS yet
+        near = self._memory_near(memory, (status.x_mm / 1000.0, status.y_mm / 1000.0),
+                                 now - pend["at"])
+        if near:                             # (seen while the base was stopping)
+            self.pending = None
+            return f"{pend['reason']}; not recovered: {near}"
         old = status.heading_mrad / 1000.0
         try:
             ack = link.set_heading(heading)
@@ -147,4 +161,4 @@ class SlipRecovery:
     def summary(self) -> dict:
         return {"recoveries": self.done, "pending": self.pending is not None,
                 "params": {"retry_m": self.p.retry_m, "max_recoveries": self.p.max_recoveries,
-                           "refuse_near_m": self.p.refuse_near_m}}
+                           "refuse_near_m": self.p.refuse_near_m, "margin_s": self.p.margin_s}}

@@ -20,7 +20,9 @@ from robot.slip_recovery import RecoveryParams, SlipRecovery
 
 class _Check:
     def __init__(self, heading=None) -> None:
-        self.heading, self.restarted = heading, 0
+        from robot.slip_check import SlipParams
+
+        self.heading, self.restarted, self.params = heading, 0, SlipParams()
 
     def heading_at(self, t):
         return self.heading
@@ -42,7 +44,8 @@ class _Link:
 
 
 def _status(state=4, v=0, w=0, heading=-0.25):
-    return SimpleNamespace(state=state, v_mm_s=v, w_mrad_s=w, heading_mrad=round(heading * 1000))
+    return SimpleNamespace(state=state, v_mm_s=v, w_mrad_s=w, heading_mrad=round(heading * 1000),
+                           x_mm=0, y_mm=0)
 
 
 def test_the_heading_goes_out_only_from_a_stopped_base_on_a_newer_status_and_covered_gyro():
@@ -77,19 +80,40 @@ def test_a_slip_again_near_the_last_or_too_many_ends_the_mission():
         "slip: z; 2 recoveries already (at most 2)")
 
 
-def test_remembered_missing_ground_near_the_robot_refuses_the_heading_jump():
+def test_missing_ground_seen_near_the_robot_in_the_slips_window_refuses_the_heading_jump():
+    from robot.hazard_memory import HazardMemory
+
+    def memory(cell, seen_ago_s):
+        mem = HazardMemory()
+        mem.advance((0.0, 0.0, 0.0), 0.0)
+        mem.moving_s = 10.0
+        mem._cells[cell] = (10.0 - seen_ago_s, 0.0, 0.0, 0.0)
+        return mem
+
+    rec = SlipRecovery(_Check(0.0))
+    # a cell ~0.45 m ahead seen 1.2 s ago (the 1-s window + 0.5 s): placed maybe with the slip
+    end = rec.on_slip("slip: w", (0.0, 0.0, 0.0), 1.0, memory((4, 0), 1.2))
+    assert end is not None and end.startswith("slip: w; not recovered: 1 remembered")
+    # the same cell seen 3 s ago, when the odometry agreed with the gyro: back in place after it
+    assert SlipRecovery(_Check(0.0)).on_slip("slip: w", (0.0, 0.0, 0.0), 1.0,
+                                             memory((4, 0), 3.0)) is None
+    # ~5.7 m away: the camera sees it again first
+    assert SlipRecovery(_Check(0.0)).on_slip("slip: w", (0.0, 0.0, 0.0), 1.0,
+                                             memory((40, 40), 0.0)) is None
+
+
+def test_missing_ground_seen_while_the_base_stops_refuses_the_jump_before_it_is_sent():
     from robot.hazard_memory import HazardMemory
 
     mem = HazardMemory()
     mem.advance((0.0, 0.0, 0.0), 0.0)
-    mem._cells[(4, 0)] = (0.0, 0.0, 0.0, 0.0)     # a cell ~0.45 m ahead
-    rec = SlipRecovery(_Check(0.0))
-    end = rec.on_slip("slip: w", (0.0, 0.0, 0.0), 1.0, mem)
-    assert end is not None and end.startswith("slip: w; not recovered: 1 remembered")
-    far = HazardMemory()
-    far.advance((0.0, 0.0, 0.0), 0.0)
-    far._cells[(40, 40)] = (0.0, 0.0, 0.0, 0.0)   # ~5.7 m away: the camera sees it again first
-    assert rec.on_slip("slip: w", (0.0, 0.0, 0.0), 1.0, far) is None
+    mem.moving_s = 10.0
+    rec, link = SlipRecovery(_Check(0.1)), _Link()
+    assert rec.on_slip("slip: v", (0.0, 0.0, 0.0), 1.0, mem) is None
+    mem._cells[(4, 0)] = (10.0, 0.0, 0.0, 0.0)    # seen after the slip fired
+    end, why = rec.update(None, False, 1.3, (0.0, 0.0, 0.0), _status(), 1.2, link, mem)
+    assert end is not None and end.startswith("slip: v; not recovered: 1 remembered")
+    assert link.sent == [] and why is None
 
 
 def test_a_base_that_refuses_the_heading_or_a_recovery_that_cannot_finish_ends_it():
