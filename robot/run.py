@@ -371,6 +371,7 @@ def _mission_info(loop, cfg: RobotConfig, link, result: str, model_path: Path, p
         "link_health": {k: v for k, v in vars(_health(link)).items()} if hasattr(_health(link), "__dict__") else str(_health(link)),
         "config": cfg.to_dict(),
         "slip_check": summary["slip_check"],   # odometry against the gyro (robot/slip_check.py)
+        "slip_recovery": summary["slip_recovery"],   # headings set from the gyro (robot/slip_recovery.py)
         "detour_turns": {k: v for k, v in summary.items() if k in (
             "planned_detours", "turns", "turns_sweeping_unseen", "most_unseen_points")},
     }

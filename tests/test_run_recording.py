@@ -172,7 +172,11 @@ def test_the_run_recording_replays_the_frames_gyro_with_its_up_axis(recorded) ->
     # Without the up axis a replay of the run keeps the samples but runs with the slip check off.
     from perception.camera import open_camera
 
-    path, _out = recorded
+    path, out = recorded
+    if not os.environ.get("STEREOTRAV_CHECK_RECORDING"):   # (a flat run: the check never fires)
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["slip_check"]["state"] == "on" and summary["slip_check"]["fired"] is None
+        assert summary["slip_recovery"]["recoveries"] == []
     with open_camera(f"replay://{path}") as rep:
         assert rep.camera_info.extra["gyro_up"] == [0.0, 0.0, 1.0]
         frames = [rep.read(timeout=5) for _ in range(5)]
