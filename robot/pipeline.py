@@ -168,7 +168,9 @@ class VetoParams:
     rule_blind_fall_m : float
         The model's missing-floor distances (its rule's input) against the per-sector ground
         (:func:`robot.sector_ground.corridor_missing`; 0: the wheels' plane), the blind zone
-        falling to ground followed up to this (+ ``fit_tol_m``) below the wheels' plane.
+        falling to ground followed up to this (+ ``fit_tol_m``) below the wheels' plane. Off:
+        at 0.06 it freed 63 goes on 18 probe sets without one more unsafe, but let a go
+        through beside seed 21's drop (0.06 m ahead, tests/test_robot_terrain.py).
     """
 
     stop_distance_m: float = 0.5
@@ -206,7 +208,7 @@ class VetoParams:
     crest_margin_m: float = 0.04
     crest_edge_m: float = 0.1
     tracked_features: bool = False
-    rule_blind_fall_m: float = 0.06
+    rule_blind_fall_m: float = 0.0
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
