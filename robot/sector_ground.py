@@ -52,19 +52,29 @@ def _sampled_rays(mount: GroundFrame, shape: tuple[int, int], p):
     ``shape`` seen from ``mount`` (:func:`_rays`; sector -1 or ``p.sectors`` outside the
     view), read-only, kept per mounting: the same for every frame."""
     c = mount.calibration
-    key = (c.f, c.cx, c.cy, mount.pitch_rad, tuple(shape), p.step, p.sectors, p.half_rad)
-    got = _RAYS.get(key)
-    if got is None:
+
+    def make():
         rr, cc = np.mgrid[0:shape[0]:p.step, 0:shape[1]:p.step]
         r, cl = rr.ravel(), cc.ravel()
         bearing, drop = _rays(mount, r, cl)
         k = np.floor((bearing + p.half_rad) / (2 * p.half_rad) * p.sectors).astype(np.int64)
-        got = (r, cl, bearing, drop, k)
+        return (r, cl, bearing, drop, k)
+
+    return _kept(_RAYS, 4, (c.f, c.cx, c.cy, mount.pitch_rad, tuple(shape), p.step, p.sectors,
+                            p.half_rad), make)
+
+
+def _kept(store: dict, most: int, key, make):
+    """``store[key]``, made by ``make()`` (a tuple of arrays, then read-only) when missing; the
+    store is emptied when it holds ``most`` entries (a few mountings at a time)."""
+    got = store.get(key)
+    if got is None:
+        got = make()
         for a in got:
             a.setflags(write=False)
-        if len(_RAYS) >= 4:
-            _RAYS.clear()
-        _RAYS[key] = got
+        if len(store) >= most:
+            store.clear()
+        store[key] = got
     return got
 
 
@@ -219,21 +229,16 @@ def _full_rays(mount: GroundFrame, shape: tuple[int, int]):
     """``(bearing, drop, range per metre of camera depth)`` of every pixel seen from
     ``mount`` (row-major), read-only, kept per mounting."""
     c = mount.calibration
-    key = (c.f, c.cx, c.cy, mount.pitch_rad, tuple(shape))
-    got = _FULL.get(key)
-    if got is None:
+
+    def make():
         rr, cc = np.mgrid[0:shape[0], 0:shape[1]]
         r, cl = rr.ravel(), cc.ravel()
         bearing, drop = _rays(mount, r, cl)
         ry, rx = (r - c.cy) / c.f, (cl - c.cx) / c.f
         cp, sp = math.cos(mount.pitch_rad), math.sin(mount.pitch_rad)
-        got = (bearing, drop, np.hypot(cp - ry * sp, rx))
-        for a in got:
-            a.setflags(write=False)
-        if len(_FULL) >= 2:
-            _FULL.clear()
-        _FULL[key] = got
-    return got
+        return (bearing, drop, np.hypot(cp - ry * sp, rx))
+
+    return _kept(_FULL, 2, (c.f, c.cx, c.cy, mount.pitch_rad, tuple(shape)), make)
 
 
 def corridor_missing(disp: np.ndarray, mount: GroundFrame, spec, p) -> np.ndarray:
