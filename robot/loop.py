@@ -31,8 +31,7 @@ from .health import StreamHealth
 from .mission import inside_side, leg_line, leg_remaining_m
 from .motion_guard import MotionGuard
 from .negative_extent import extent_for_decision
-from .slip_check import SlipCheck
-from .slip_recovery import SlipRecovery
+from .loop_slip import LoopSlip
 from .pipeline import PerceptionOutput, PerceptionPipeline
 from .loop_records import FailsafeEvent, StepRecord  # noqa: F401  (re-exported)
 from .stall_guard import StallGuard
@@ -121,8 +120,9 @@ class RobotLoop:
             stall_guard = clock is time.monotonic and wall is time.monotonic and not poll_status
         self.stall_guard = (StallGuard(camera, self._guard_stop, config.camera_timeout)
                             if stall_guard else None)
-        self.slip_check = SlipCheck.for_loop(camera, lockstep=poll_status)   # odometry vs gyro
-        self.recovery = SlipRecovery(self.slip_check)   # (robot/slip_check.py, slip_recovery.py)
+        slip = LoopSlip(camera, lockstep=poll_status)   # odometry vs gyro (robot/loop_slip.py)
+        self.slip_check, self.recovery = slip.check, slip.recovery
+        self._slip = slip
         self.records: list[StepRecord] = []
         self.last_output: PerceptionOutput | None = None
         self._last_cmd: str | None = None
@@ -322,11 +322,8 @@ class RobotLoop:
         self._watch_failsafe(status, seen.now)
         healthy, reasons, odom = self._judge_health(status, seen, link_now)
         boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
-        slip = self.slip_check.update(seen.now, odom, seen.gyro, boot, self._status_stamp,
-                                      seen.frame_time)
-        end, why = self.recovery.update(   # the heading set from the gyro, or the honest end
-            slip, self.decider.mode in (Mode.GAVE_UP, Mode.DONE), seen.now, odom, status,
-            self._status_stamp, self.link, getattr(self.pipeline, "memory", None), self.motion_guard)
+        end, why = self._slip.update(   # the heading set from the gyro, or the honest end
+            self, seen, odom, status, boot, self.decider.mode in (Mode.GAVE_UP, Mode.DONE))
         if end:
             self.decider.end_mission(end)   # the odometry lost the body: STOP for good
         if why:   # recovering (robot/slip_recovery.py): STOP; a GO only on the decider's path

@@ -1,0 +1,34 @@
+"""The decision loop's slip stage: the odometry-against-gyro check and the heading recovery
+after it, wired as one call per step (:class:`LoopSlip`).
+
+:mod:`robot.slip_check` says when the odometry's heading no longer follows the body;
+:mod:`robot.slip_recovery` sets the base's heading from the gyro, or ends the mission honestly.
+This module only joins the two for :class:`robot.loop.RobotLoop` (moved out of ``robot/loop.py``
+unchanged, to keep that module within the house's line limit): the loop gets back the reason the
+mission ends for (the decider ends it) and the health reason while recovering (the decider STOPs
+on it, so a GO comes only on the decider's usual path afterwards).
+"""
+
+from __future__ import annotations
+
+from .slip_check import SlipCheck
+from .slip_recovery import SlipRecovery
+
+
+class LoopSlip:
+    """The slip check and its recovery for one mission; ``check`` and ``recovery`` are the
+    loop's ``slip_check`` and ``recovery`` (tests swap them)."""
+
+    def __init__(self, camera, lockstep: bool) -> None:
+        self.check = SlipCheck.for_loop(camera, lockstep=lockstep)   # odometry vs gyro
+        self.recovery = SlipRecovery(self.check)
+
+    def update(self, loop, seen, odom, status, boot, ended: bool) -> tuple[str | None, str | None]:
+        """One step, after health: ``(reason the mission ends for, health reason while
+        recovering)``. ``loop`` is the :class:`robot.loop.RobotLoop` (its link, memory, motion
+        guard and newest STATUS's arrival time)."""
+        slip = loop.slip_check.update(seen.now, odom, seen.gyro, boot, loop._status_stamp,
+                                      seen.frame_time)
+        return loop.recovery.update(   # the heading set from the gyro, or the honest end
+            slip, ended, seen.now, odom, status, loop._status_stamp, loop.link,
+            getattr(loop.pipeline, "memory", None), loop.motion_guard)
