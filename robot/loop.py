@@ -331,6 +331,7 @@ class RobotLoop:
         getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now, boot)
         self.motion_guard.update(odom, with_view_floor(seen.out, self.pipeline))  # whole view
         cmd, reason = self._decide(seen, status, healthy, reasons, odom)
+        cmd = self._slip.command(self, cmd, odom, seen.now, DRIVE_TTL_S, reasons)   # a nudge?
         cmd = self.motion_guard.check(cmd, DRIVE_TTL_S, leg_line(status, self._pattern))
         if cmd.kind == "stop" and self.decider.mode is Mode.SEARCHING:   # a GO refused
             self.decider.mode, self.decider.good_streak = Mode.STOPPED, 0

@@ -6,7 +6,8 @@ after it, wired as one call per step (:class:`LoopSlip`).
 This module only joins the two for :class:`robot.loop.RobotLoop` (moved out of ``robot/loop.py``
 unchanged, to keep that module within the house's line limit): the loop gets back the reason the
 mission ends for (the decider ends it) and the health reason while recovering (the decider STOPs
-on it, so a GO comes only on the decider's usual path afterwards).
+on it, so a GO comes only on the decider's usual path afterwards), and, after a heading was set,
+the command of the recovery's nudge in place of the decider's STOP (:meth:`LoopSlip.command`).
 """
 
 from __future__ import annotations
@@ -32,3 +33,13 @@ class LoopSlip:
         return loop.recovery.update(   # the heading set from the gyro, or the honest end
             slip, ended, seen.now, odom, status, loop._status_stamp, loop.link,
             getattr(loop.pipeline, "memory", None), loop.motion_guard)
+
+    def command(self, loop, cmd, odom, now: float, ttl_s: float, reasons: list[str]):
+        """The command for this step: the decider's ``cmd``, or while the recovery nudges the
+        robot back along its track, the nudge's (a reverse the motion guard let through, or
+        STOP); ``reasons`` the step's health reasons (any but the nudge's own ends it: when in
+        doubt, STOP); the loop's own last-line check still follows."""
+        own = loop.recovery.why_not()
+        doubt = "; ".join(r for r in reasons if r != own) or None
+        return loop.recovery.command(cmd, odom, now, loop.motion_guard, ttl_s, ended=loop.done,
+                                     doubt=doubt)

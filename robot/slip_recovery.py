@@ -36,6 +36,23 @@ and re-anchors, keeping each cell in both places: more, never less, stays rememb
 Bounded: a slip within ``retry_m`` (odometry) of the last one, or more than ``max_recoveries``
 in a mission, ends the mission as before, the reason saying so; so does a base that refuses the
 heading or a recovery that cannot finish within ``timeout_s`` (no stopped STATUS, no gyro).
+
+The nudge, between 2. and 3.: a spot where the body cannot turn in place (seed 22 at about (1.50, 0.24): the
+robot stands on a ridge's crest with its casters high-centred, the driven wheels carry about a
+quarter of its weight, spin, and the body slides down the slope instead of turning) slips again
+on the retried turn, at the same spot. So after the heading is set, before the decider's path
+resumes, the loop backs the robot ``nudge_m`` straight back along the track it drove in on, at
+``nudge_speed_mps``: ground its wheels and casters stood on, which held. The motion guard
+(:mod:`robot.motion_guard`) judges the whole nudge once when it is planned
+(:meth:`~robot.motion_guard.MotionGuard.back_refused`: on the body's own footprints, no contact
+onto remembered or seen missing ground) and every reverse command as it goes out (its
+``check``, as for the decider's own backing off); refused, there is no nudge (STOP, and the
+retry is the decider's as before). The reverse waits for a STATUS with the heading just set (the
+guard judges the track on it). It ends, with STOP, at ``nudge_m`` by odometry, on no odometry,
+or after ``nudge_timeout_s``; then the decider resumes on its usual path. While it runs the
+loop's health carries its reason, so the decider STOPs and holds a detour; the reverse is the
+loop's command, from the decision loop only. One nudge per recovery, and the bounds above are
+unchanged: a retry that slips again within ``retry_m`` ends the mission honestly.
 """
 
 from __future__ import annotations
@@ -61,6 +78,15 @@ class RecoveryParams:
     refuse_near_m: float = 1.0
     timeout_s: float = 5.0
     margin_s: float = 0.5
+    #: the nudge (0: none): 0.10 m moves every contact off the patch it stood on by more than a
+    #: wheel's contact patch plus the slide a slip leaves unmeasured (2-6 cm measured on seed
+    #: 22's spot), well inside the guard's ``max_back_m`` and the track a pass drives in on
+    #: (seed 22's spot: 0.05 m back freed the turn at 2 of 3 nearby starts, 0.10 m at 3 of 3);
+    #: at the guard's backing-off speed; the timeout is twice the nudge's time at that speed
+    #: plus the base's ramp
+    nudge_m: float = 0.10
+    nudge_speed_mps: float = 0.08
+    nudge_timeout_s: float = 4.0
 
 
 class SlipRecovery:
@@ -70,6 +96,7 @@ class SlipRecovery:
         self.check = slip_check
         self.p = params or RecoveryParams()
         self.pending: dict | None = None     # the slip being recovered from
+        self.nudging: dict | None = None     # the nudge after the heading was set
         #: every recovery: slip reason, where (odometry x, y), when, heading sent (rad), delta
         self.done: list[dict] = []
 
@@ -117,7 +144,11 @@ class SlipRecovery:
 
     def why_not(self) -> str | None:
         """The health reason while recovering (the decider STOPs on it), else None."""
-        return None if self.pending is None else "slip: recovering the heading"
+        if self.pending is not None:
+            return "slip: recovering the heading"
+        if self.nudging is not None:
+            return f"slip: backing off {self.p.nudge_m:g} m along the track before the retry"
+        return None
 
     def step(self, now: float, status, status_time: float | None, link, motion_guard=None,
              memory=None) -> str | None:
@@ -156,9 +187,57 @@ class SlipRecovery:
                           "delta_rad": round(delta, 3), "set_at": now})
         self.pending = None
         log.warning("slip: heading set to %.3f rad (%+.3f)", ack.value / 1000.0, delta)
+        self._plan_nudge(now, (status.x_mm / 1000.0, status.y_mm / 1000.0, ack.value / 1000.0),
+                         motion_guard)
         return None
+
+    def _plan_nudge(self, now: float, pose, motion_guard) -> None:
+        """After the heading is set at ``pose``: the nudge if the guard lets the whole of it
+        follow the track driven (the module docstring), else none (said in the record)."""
+        if self.p.nudge_m <= 0:
+            return
+        why = ("no motion guard" if motion_guard is None else
+               motion_guard.back_refused(pose, self.p.nudge_m))
+        self.done[-1]["nudge"] = f"refused: {why}" if why else "planned"
+        if why is None:
+            self.nudging = {"heading": pose[2], "at": now, "from": None}
+
+    def command(self, cmd, odom, now: float, motion_guard, ttl_s: float, ended: bool = False,
+                doubt: str | None = None):
+        """The loop's command this step: ``cmd`` (the decider's) unless nudging, then the
+        reverse (judged by the guard's ``check``) or, waiting for the new heading or at the
+        nudge's end, STOP. ``doubt``: any other reason the loop's health gives this step (a
+        stale camera or link, FAILSAFE, a frame perception could not judge): the nudge ends."""
+        n = self.nudging
+        if n is None:
+            return cmd
+        stop = type(cmd)("stop", reason=self.why_not() or "")
+        end = None
+        if ended or odom is None or doubt:
+            end = "mission ended" if ended else f"stopped: {doubt}" if doubt else "no odometry"
+        elif now - n["at"] > self.p.nudge_timeout_s:
+            end = f"not done within {self.p.nudge_timeout_s:g} s"
+        elif n["from"] is None:
+            if abs(math.remainder(float(odom[2]) - n["heading"], 2 * math.pi)) > 0.01:
+                return stop                  # no STATUS with the heading set yet
+            n["from"] = (float(odom[0]), float(odom[1]))
+        if end is None:
+            back = math.dist((float(odom[0]), float(odom[1])), n["from"])
+            if back >= self.p.nudge_m:
+                end = f"done, {back:.3f} m"
+            else:
+                checked = motion_guard.check(
+                    type(cmd)("drive", -self.p.nudge_speed_mps, 0.0, reason=self.why_not()), ttl_s)
+                if checked.kind == "drive":
+                    return checked
+                end = f"refused: {checked.reason}"
+        self.nudging = None
+        self.done[-1]["nudge"] = end
+        log.warning("slip: nudge %s", end)
+        return stop
 
     def summary(self) -> dict:
         return {"recoveries": self.done, "pending": self.pending is not None,
                 "params": {"retry_m": self.p.retry_m, "max_recoveries": self.p.max_recoveries,
-                           "refuse_near_m": self.p.refuse_near_m, "margin_s": self.p.margin_s}}
+                           "refuse_near_m": self.p.refuse_near_m, "margin_s": self.p.margin_s,
+                           "nudge_m": self.p.nudge_m}}

@@ -172,6 +172,7 @@ class _LockstepCamera:
         self.camera_info = CameraInfo(url="sim://", backend="sim", calibration=None,
                                       extra={"gyro_up": [0.0, 0.0, 1.0]})
         self.true_yaw: list[tuple[float, float]] = []
+        self.true_xy: list[tuple[float, float, float]] = []   # (t, x, y) per frame
 
     def _odom(self):
         o = self.world.odometry()
@@ -189,7 +190,9 @@ class _LockstepCamera:
         self.drive._pose = self._odom()
         self.base.set_time(self.n * dt)
         self.seq += 1
-        self.true_yaw.append((self.n * dt, w.pose().yaw))
+        pose = w.pose()
+        self.true_yaw.append((self.n * dt, pose.yaw))
+        self.true_xy.append((self.n * dt, pose.x, pose.y))
         img = np.zeros((8, 8), np.uint8)
         return Frame(left=img, right=img, seq=self.seq, device_time=self.n * dt,
                      host_time=time.monotonic(), gyro=w.take_gyro())
@@ -206,10 +209,13 @@ class _ClearPipeline:
                                corridor_clear_m=math.nan, timings_ms={}, why_not="", vetoes=())
 
 
-def _spot_run(check: bool, steps: int, recoveries: int = 3):
+def _spot_run(check: bool, steps: int, recoveries: int = 3, start=(1.502, 0.248, -0.069),
+              pattern=None, params=None, camera_out=None):
     """Seed 22's spot, the base turning in place to face a leg south; ``check`` off leaves the
     loop without a gyro axis, ``recoveries`` the slip recovery's bound (0: the honest end at
-    once). Returns (records, loop summary, true yaw per frame)."""
+    once); ``start``, ``pattern`` and ``params`` (RecoveryParams) replace the defaults;
+    ``camera_out`` (a list) gets the camera (its true poses). Returns (records, loop summary,
+    true yaw per frame)."""
     from firmware_link import open_link
     from firmware_link.patterns import PatternKind, SearchPattern
     from firmware_link.protocol import Param
@@ -226,7 +232,7 @@ def _spot_run(check: bool, steps: int, recoveries: int = 3):
         RobotConfig(spacing=1.2, legs=4, speed=0.3)))
     body = BodyConfig()
     world = SimWorld(scene, RigConfig(width=32, height=20).with_(mount_x=body.length / 2),
-                     robot=body, start=Pose2D(1.502, 0.248, -0.069), rng=22)
+                     robot=body, start=Pose2D(*start), rng=22)
     drive = LockstepDrivetrain()
     base = _lockstep_base_class().on_pty(drivetrain=drive)
     base.start()
@@ -241,10 +247,13 @@ def _spot_run(check: bool, steps: int, recoveries: int = 3):
                          clock=lambda: camera.n * world.physics_dt, poll_status=True)
         if not check:
             loop.slip_check = loop.recovery.check = SlipCheck(None)
-        loop.recovery.p = RecoveryParams(max_recoveries=recoveries)
+        loop.recovery.p = params or RecoveryParams(max_recoveries=recoveries)
         # one leg heading south: the base turns in place -1.43 rad to face it
-        loop.start(SearchPattern(PatternKind.PARALLEL_TRACK, 1.2, legs=1, speed_mps=0.3,
-                                 start_heading_rad=-1.5, area_m=(2.0, 1.2)))
+        loop.start(pattern or SearchPattern(PatternKind.PARALLEL_TRACK, 1.2, legs=1,
+                                            speed_mps=0.3, start_heading_rad=-1.5,
+                                            area_m=(2.0, 1.2)))
+        if camera_out is not None:
+            camera_out.append(camera)
         records = [loop.step() for _ in range(steps)]
         return records, loop.summary(), {round(t, 3): y for t, y in camera.true_yaw}
     finally:

@@ -50,7 +50,8 @@ def _status(state=4, v=0, w=0, heading=-0.25):
 
 def test_the_heading_goes_out_only_from_a_stopped_base_on_a_newer_status_and_covered_gyro():
     chk, link = _Check(None), _Link()
-    guard = SimpleNamespace(floor=deque([1, 2]), view=deque([3]))
+    guard = SimpleNamespace(floor=deque([1, 2]), view=deque([3]),   # (no track: no nudge)
+                            back_refused=lambda pose, dist: "no known track behind")
     rec = SlipRecovery(chk)
     assert rec.update("slip: x", False, 10.0, (1.0, 2.0, -0.25), None, None, link) == (
         None, "slip: recovering the heading")
@@ -177,3 +178,131 @@ def test_seed_22s_spot_recovers_the_heading_and_resumes_only_on_fresh_clear_fram
     assert turned < -2.0, turned
     assert abs(err[recs[-1].t]) <= 0.15
     assert summary["slip_check"]["restarts"] == 1 and summary["slip_check"]["fired"] is None
+
+
+# -- the nudge: back along the track driven before the retried turn --------------------------------
+
+class _Guard:
+    """A motion guard's two calls: ``back`` what back_refused says, ``stop_after`` reverse
+    commands let through before check refuses."""
+
+    def __init__(self, back=None, stop_after=99) -> None:
+        self.back, self.left, self.asked = back, stop_after, []
+        self.floor, self.view = deque(), deque()
+
+    def back_refused(self, pose, dist):
+        self.asked.append((pose, dist))
+        return self.back
+
+    def check(self, cmd, ttl_s=0.3, leg=None):
+        self.left -= 1
+        return cmd if self.left >= 0 else type(cmd)("stop", reason="motion guard: off the track")
+
+
+def _recovered(guard, params=None):
+    """A recovery that has just set the heading -0.25 rad at (0, 0) with ``guard``."""
+    from robot.decision_types import Command
+
+    rec = SlipRecovery(_Check(-0.25), params)
+    rec.update("slip: x", False, 10.0, (0.0, 0.0, -0.4), None, None, _Link())
+    assert rec.update(None, False, 10.1, None, _status(heading=-0.4), 10.1, _Link(), None,
+                      guard) == (None, rec.why_not())
+    return rec, Command
+
+
+def test_the_nudge_is_planned_only_on_a_track_the_guard_lets_it_follow():
+    rec, _ = _recovered(_Guard(back="off the track it drove"))
+    assert rec.nudging is None and rec.why_not() is None
+    assert rec.done[-1]["nudge"] == "refused: off the track it drove"
+    guard = _Guard()
+    rec, _ = _recovered(guard)
+    assert guard.asked == [((0.0, 0.0, -0.25), 0.10)]      # the heading just set, the whole way
+    assert rec.why_not() == "slip: backing off 0.1 m along the track before the retry"
+    rec, _ = _recovered(_Guard(), RecoveryParams(nudge_m=0.0))
+    assert rec.nudging is None and "nudge" not in rec.done[-1]
+
+
+def test_the_nudge_waits_for_the_new_heading_reverses_straight_and_stops_at_its_length():
+    guard = _Guard()
+    rec, Command = _recovered(guard)
+    decided = Command("stop", reason=rec.why_not())
+    # a STATUS still with the old heading: STOP, nothing judged yet
+    assert rec.command(decided, (0.0, 0.0, -0.4), 10.2, guard, 0.3).kind == "stop"
+    assert guard.left == 99
+    cmds = [rec.command(decided, (-0.03 * k * math.cos(-0.25), -0.03 * k * math.sin(-0.25), -0.25),
+                        10.3 + 0.1 * k, guard, 0.3) for k in range(5)]
+    assert [(c.kind, c.v_mps, c.w_radps) for c in cmds[:4]] == [("drive", -0.08, 0.0)] * 4
+    assert cmds[4].kind == "stop" and rec.nudging is None and rec.why_not() is None
+    assert rec.done[-1]["nudge"] == "done, 0.120 m"
+    # not nudging: the decider's command as it is
+    assert rec.command(Command("go"), (0.0, 0.0, -0.25), 11.0, guard, 0.3).kind == "go"
+
+
+@pytest.mark.parametrize("case", ["refused", "no odometry", "timeout", "ended", "doubt"])
+def test_the_nudge_ends_with_stop_when_refused_or_in_doubt(case):
+    guard = _Guard(stop_after=1 if case == "refused" else 99)
+    rec, Command = _recovered(guard)
+    decided = Command("stop")
+    assert rec.command(decided, (0.0, 0.0, -0.25), 10.2, guard, 0.3).kind == "drive"
+    odom, now, ended = (-0.01, 0.0, -0.25), 10.3, False
+    if case == "no odometry":
+        odom = None
+    elif case == "timeout":
+        now = 10.1 + 4.01
+    elif case == "ended":
+        ended = True
+    doubt = "camera: stale" if case == "doubt" else None
+    cmd = rec.command(decided, odom, now, guard, 0.3, ended=ended, doubt=doubt)
+    assert cmd.kind == "stop" and rec.nudging is None
+    want = {"refused": "refused: motion guard: off the track", "no odometry": "no odometry",
+            "timeout": "not done within 4 s", "ended": "mission ended",
+            "doubt": "stopped: camera: stale"}[case]
+    assert rec.done[-1]["nudge"] == want
+
+
+def _drive_in(nudge_m: float):
+    """Seed 22's spot driven into as the mission does (a pass east along the track, then the
+    turn in place to the next leg, south), through the real loop and simulated base."""
+    from firmware_link.patterns import PatternKind, SearchPattern
+    from test_slip_check import _spot_run
+
+    cams: list = []
+    # the pattern's second leg (0.3 m east) ends at the spot (true (1.50, 0.23)); its third
+    # leg needs the turn in place there
+    recs, summary, true_yaw = _spot_run(
+        True, 110, start=(1.0834, 0.4087, -0.069),
+        pattern=SearchPattern(PatternKind.PARALLEL_TRACK, 0.3, legs=3, speed_mps=0.3,
+                              start_heading_rad=-0.069, area_m=(0.6, 1.2)),
+        params=RecoveryParams(nudge_m=nudge_m), camera_out=cams)
+    return recs, summary, true_yaw, {round(t, 3): (x, y) for t, x, y in cams[0].true_xy}
+
+
+def test_seed_22s_spot_driven_into_without_the_nudge_slips_again_and_ends():
+    recs, summary, _, _ = _drive_in(0.0)
+    done = summary["slip_recovery"]["recoveries"]
+    assert len(done) == 1 and "nudge" not in done[0]
+    assert recs[-1].mode == "gave up" and "from the last slip" in recs[-1].reason
+
+
+def test_seed_22s_spot_driven_into_nudges_back_along_its_track_and_the_turn_then_goes_through():
+    recs, summary, true_yaw, true_xy = _drive_in(0.10)
+    done = summary["slip_recovery"]["recoveries"]
+    assert len(done) == 1 and done[0]["nudge"].startswith("done, 0.1")
+    nudge = [r for r in recs if r.reason.startswith("slip: backing off")]
+    moving = [r for r in nudge if r.command == "drive"]
+    # only straight reverse at the guard's speed, and only after the heading was set
+    assert moving and all((r.v, r.w) == (-0.08, 0.0) for r in moving)
+    assert all(r.command in ("drive", "stop") for r in nudge)
+    assert moving[0].t > done[0]["set_at"]
+    # the body went back along the track it drove in on (east, heading ~-0.07): west, by the
+    # true pose, about the nudge's length
+    a, b = true_xy[round(moving[0].t, 3)], true_xy[round(nudge[-1].t, 3)]
+    assert 0.07 <= a[0] - b[0] <= 0.13 and abs(a[1] - b[1]) <= 0.02, (a, b)
+    # no GO, no turn while nudging; after it, the decider's streak, then the turn goes through
+    i = recs.index(nudge[-1])
+    go = next(r for r in recs[i:] if r.command == "go")
+    assert [r.reason for r in recs[i + 1:recs.index(go)]][-2:] == ["clear 1/3", "clear 2/3"]
+    assert recs[-1].mode == "done", recs[-1].reason
+    turned = math.remainder(true_yaw[round(recs[-1].t, 3)] - true_yaw[round(go.t, 3)], 2 * math.pi)
+    assert turned < -1.0, turned
+    assert summary["slip_check"]["fired"] is None
