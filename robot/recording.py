@@ -219,12 +219,14 @@ class RunRecorder:
     """
 
     def __init__(self, path: str | Path, *, calibration, camera_url: str,
-                 run_meta: dict[str, Any], gyro_up: list[float] | None = None) -> None:
+                 run_meta: dict[str, Any], gyro_up: list[float] | None = None,
+                 mount: list[float] | None = None) -> None:
         self.path = Path(path)
         self.session = McapSession(self.path)
-        # (gyro_up: without it a replay of this run has the frames' gyro but no slip check)
+        # (without gyro_up a replay of this run has the frames' gyro but no slip check; without
+        # the mount it runs with the mount vetoes off, so its decisions differ from the run's)
         self.camera = McapRecorder(None, calibration, camera_url=camera_url, session=self.session,
-                                   gyro_up=gyro_up)
+                                   gyro_up=gyro_up, mount=mount)
         self.calibration = calibration
         meta, _ok = json_values(run_meta)
         self.session.write_metadata("stereotrav.run", {

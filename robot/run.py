@@ -254,7 +254,8 @@ def _build_loop(cfg: RobotConfig, camera, link, calib, pipeline, harness,
 
         recorder = RunRecorder(record, calibration=calib, camera_url=camera.camera_info.url,
                                run_meta={**run_meta, "loop": loop_kw},
-                               gyro_up=(camera.camera_info.extra or {}).get("gyro_up"))
+                               gyro_up=(camera.camera_info.extra or {}).get("gyro_up"),
+                               mount=(camera.camera_info.extra or {}).get("mount"))
         loop_camera, loop_link, loop_clock, loop_wall = recorder.wrap(camera, link, loop_clock,
                                                                       loop_wall)
     hooks = [h for h in (samples.on_step, recorder.on_step if recorder else None,

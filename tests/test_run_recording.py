@@ -181,3 +181,22 @@ def test_the_run_recording_replays_the_frames_gyro_with_its_up_axis(recorded) ->
         assert rep.camera_info.extra["gyro_up"] == [0.0, 0.0, 1.0]
         frames = [rep.read(timeout=5) for _ in range(5)]
     assert all(f.gyro is not None and f.gyro.shape[1] == 4 and len(f.gyro) > 0 for f in frames)
+
+
+def test_a_terrain_run_replays_to_identical_commands_with_its_mounting(tmp_path, capsys) -> None:
+    # The terrain worlds' decisions stand on the mount vetoes: a recording that lost the rig's
+    # mounting (or a replay that built its vetoes without it) diverged at step 0 ("clear 1/3"
+    # recorded, "obstacle ahead" replayed on seed 23).
+    from perception.camera import open_camera
+
+    mcap_path, out = tmp_path / "t.mcap", tmp_path / "report"
+    assert main(["run", "--world", "terrain", "--seed", "23", "--duration", "3", "--quiet",
+                 "--out", str(out), "--record", str(mcap_path)]) == 0
+    with open_camera(f"replay://{mcap_path}") as rep:
+        mount = rep.camera_info.extra["mount"]
+    assert len(mount) == 2 and 0.1 < mount[0] < 2.0 and 0.0 < mount[1] < 60.0, mount
+    rows = list(csv.DictReader(open(out / "decisions.csv")))
+    assert len(rows) > 5
+    assert main(["replay-check", str(mcap_path)]) == 0
+    text = capsys.readouterr().out
+    assert f"identical: {len(rows)} steps" in text, text

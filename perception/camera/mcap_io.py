@@ -260,12 +260,14 @@ class McapRecorder:
         recording); it is then closed by its owner, not by :meth:`close`
     gyro_up : the robot's up axis in the gyro's axes (``CameraInfo.extra["gyro_up"]``), stored
         as metadata; each frame's gyro samples go into its frame record (exact: JSON floats)
+    mount : the camera's mounting ``[height_m, pitch_deg]`` (``CameraInfo.extra["mount"]``),
+        stored as metadata: a replay without it runs with the mount vetoes off
     """
 
     def __init__(
         self, path: str | Path | None, calibration: StereoCalibration | None, *, camera_url: str = "",
         png_level: int = 1, chunk_size: int = 1 << 20, session: McapSession | None = None,
-        gyro_up: list[float] | None = None,
+        gyro_up: list[float] | None = None, mount: list[float] | None = None,
     ) -> None:
         _need_mcap()
         self._own = session is None
@@ -286,6 +288,7 @@ class McapRecorder:
             "calibration": json.dumps(calibration.to_dict()) if calibration else "",
             "calibration_source": calibration.source if calibration else "",
             "gyro_up": json.dumps(gyro_up) if gyro_up is not None else "",
+            "mount": json.dumps([float(v) for v in mount]) if mount is not None else "",
         })
         self.frames_written = 0
         self._closed = False
@@ -384,7 +387,8 @@ def record(source: StereoSource, path: str | Path, *, frames: int | None = None,
     t_end = None if duration_s is None else time.monotonic() + duration_s
     info = source.camera_info
     with McapRecorder(path, info.calibration, camera_url=info.url,
-                      gyro_up=(info.extra or {}).get("gyro_up")) as rec:
+                      gyro_up=(info.extra or {}).get("gyro_up"),
+                      mount=(info.extra or {}).get("mount")) as rec:
         misses = 0
         while frames is None or rec.frames_written < frames:
             if t_end is not None and time.monotonic() >= t_end:
@@ -443,7 +447,9 @@ class McapReplay(StereoSource):
         self._info = CameraInfo(
             url=url or f"replay://{path}", backend="replay-mcap", calibration=calibration,
             extra={"recorded_from": meta.get("camera_url", ""), "format_version": meta.get("format_version"),
-                   "gyro_up": json.loads(meta["gyro_up"]) if meta.get("gyro_up") else None},
+                   "gyro_up": json.loads(meta["gyro_up"]) if meta.get("gyro_up") else None}
+            # recordings made before the mount was stored have none: the mount vetoes stay off
+            | ({"mount": json.loads(meta["mount"])} if meta.get("mount") else {}),
         )
         self._file: BinaryIO | None = None
         self._it: Any = None

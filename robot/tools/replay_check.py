@@ -294,7 +294,7 @@ def replay_check(path: str | Path, *, overrides: dict[str, str] | None = None,
     from ..config import RobotConfig
     from ..loop import RobotLoop
     from ..mission import pattern_from_config
-    from ..pipeline import PerceptionPipeline
+    from ..pipeline import PerceptionPipeline, veto_params_for
 
     path = Path(path)
     run = load_run(path)
@@ -312,6 +312,14 @@ def replay_check(path: str | Path, *, overrides: dict[str, str] | None = None,
     if stereo:
         stereo_params = replace(StereoParams(min_disparity=spec.min_disparity,
                                              disparity_range=spec.disparity_range), **stereo)
+    # built as `run` builds it: the run's matcher and the camera's mounting (the recording keeps
+    # it), unless --set says otherwise
+    # (the pipeline takes these three from `vetoes` when it is given, so they go into it)
+    kwargs.setdefault("matcher", cfg.matcher)
+    if "vetoes" not in kwargs:
+        kwargs["vetoes"] = veto_params_for(source.camera_info, **{
+            k: kwargs.pop(k) for k in ("stop_distance_m", "corridor_half_width_m",
+                                       "min_valid_fraction") if k in kwargs})
     pipeline = PerceptionPipeline(calib, classifier, spec, stereo_params, **kwargs)
     tapes = _Tapes(run.steps)
     camera = ReplayCamera(tapes, source)
