@@ -448,8 +448,7 @@ class McapReplay(StereoSource):
             url=url or f"replay://{path}", backend="replay-mcap", calibration=calibration,
             extra={"recorded_from": meta.get("camera_url", ""), "format_version": meta.get("format_version"),
                    "gyro_up": json.loads(meta["gyro_up"]) if meta.get("gyro_up") else None}
-            # recordings made before the mount was stored have none: the mount vetoes stay off
-            | ({"mount": json.loads(meta["mount"])} if meta.get("mount") else {}),
+            | ({"mount": json.loads(meta["mount"])} if meta.get("mount") else {}),  # (older: none)
         )
         self._file: BinaryIO | None = None
         self._it: Any = None

@@ -278,6 +278,26 @@ def _pipeline_kwargs(overrides: dict[str, str]):
     return kwargs, stereo
 
 
+def _pipeline_for(camera_info, classifier, spec, cfg, overrides: dict[str, str]):
+    """The replay's pipeline, built as ``run`` builds it (the run's matcher, the camera's
+    mounting, which the recording keeps) with the ``--set`` overrides on top."""
+    from perception.stereo import StereoParams
+
+    from ..pipeline import PerceptionPipeline, veto_params_for
+
+    kwargs, stereo = _pipeline_kwargs(overrides)
+    stereo_params = None
+    if stereo:
+        stereo_params = replace(StereoParams(min_disparity=spec.min_disparity,
+                                             disparity_range=spec.disparity_range), **stereo)
+    kwargs.setdefault("matcher", cfg.matcher)
+    if "vetoes" not in kwargs:  # the pipeline takes these three from `vetoes` when it is given
+        kwargs["vetoes"] = veto_params_for(camera_info, **{
+            k: kwargs.pop(k) for k in ("stop_distance_m", "corridor_half_width_m",
+                                       "min_valid_fraction") if k in kwargs})
+    return PerceptionPipeline(camera_info.calibration, classifier, spec, stereo_params, **kwargs)
+
+
 def _key(rec: dict[str, Any]) -> tuple:
     return (rec["seq"], rec["healthy"], rec["traversable"], rec["ground"], rec["command"],
             round(rec["v"], 3), round(rec["w"], 3), rec["mode"])
@@ -288,13 +308,11 @@ def replay_check(path: str | Path, *, overrides: dict[str, str] | None = None,
     """Replay ``path`` and compare; see the module docstring."""
     from models.runtime import TraversabilityClassifier
     from perception.camera.mcap_io import McapReplay
-    from perception.stereo import StereoParams
     from perception.terrain import DEFAULT_SPEC
 
     from ..config import RobotConfig
     from ..loop import RobotLoop
     from ..mission import pattern_from_config
-    from ..pipeline import PerceptionPipeline, veto_params_for
 
     path = Path(path)
     run = load_run(path)
@@ -305,22 +323,13 @@ def replay_check(path: str | Path, *, overrides: dict[str, str] | None = None,
         raise ReplayError(f"model {model_path} of the recording not found (give --model)")
     spec = DEFAULT_SPEC
     classifier = TraversabilityClassifier.load(model_path, expected_spec=spec)
-    kwargs, stereo = _pipeline_kwargs(overrides or {})
+    _pipeline_kwargs(overrides or {})  # a bad --set is refused before the file is opened
     source = McapReplay(path, prefetch=2)
-    calib = source.camera_info.calibration
-    stereo_params = None
-    if stereo:
-        stereo_params = replace(StereoParams(min_disparity=spec.min_disparity,
-                                             disparity_range=spec.disparity_range), **stereo)
-    # built as `run` builds it: the run's matcher and the camera's mounting (the recording keeps
-    # it), unless --set says otherwise
-    # (the pipeline takes these three from `vetoes` when it is given, so they go into it)
-    kwargs.setdefault("matcher", cfg.matcher)
-    if "vetoes" not in kwargs:
-        kwargs["vetoes"] = veto_params_for(source.camera_info, **{
-            k: kwargs.pop(k) for k in ("stop_distance_m", "corridor_half_width_m",
-                                       "min_valid_fraction") if k in kwargs})
-    pipeline = PerceptionPipeline(calib, classifier, spec, stereo_params, **kwargs)
+    try:
+        pipeline = _pipeline_for(source.camera_info, classifier, spec, cfg, overrides or {})
+    except BaseException:
+        source.close()
+        raise
     tapes = _Tapes(run.steps)
     camera = ReplayCamera(tapes, source)
     loop_kw = dict(run.meta.get("loop") or {})
