@@ -104,7 +104,7 @@ def _pipeline(path: Path):
     info = cam.camera_info
     mount = {}
     if "mount" not in (info.extra or {}) and str((info.extra or {}).get("recorded_from", "")).startswith("sim://"):
-        # The recording does not keep the mounting the simulator's camera reported: its rig's.
+        # A sim recording made before recordings kept the camera's mounting: the default rig's.
         from ..sim.rig import RigConfig
         rig = RigConfig()
         mount = dict(mount_height_m=rig.mount_height, mount_pitch_deg=rig.pitch_deg)
