@@ -18,14 +18,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from perception import disparity as fmt
 from perception.calibration import StereoCalibration
 from perception.camera import Frame
-from perception.fusion import FusionResult, TraversabilityFuser
+from perception.fusion import TraversabilityFuser
 from perception.ground_frame import GroundFrame, drop_edges, ground_frame
 from perception.stereo import StereoMatcher, StereoParams, preset
 from perception.terrain import DEFAULT_SPEC, FeatureSpec, TerrainAnalyzer, TerrainResult
@@ -52,6 +52,7 @@ from .missing_ground import (  # noqa: F401  (the two clearances: re-exported, t
     rounds_off,
 )
 from .model_input import model_features
+from .perception_output import PerceptionOutput  # noqa: F401  (re-exported, its old home)
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -382,46 +383,6 @@ def frame_vetoes(disp: np.ndarray, terrain: TerrainResult, calibration: StereoCa
                       tilt_deg, slope_go, far_m, visible_m, np.stack(
                           [np.concatenate([p[i] for p in pts]) for i in (0, 1)], axis=1)
                       if pts else None, blind_m, tracked)
-
-
-@dataclass
-class PerceptionOutput:
-    """What the loop decides on for one frame."""
-
-    disparity: np.ndarray
-    terrain: TerrainResult
-    traversable: bool
-    decision: float
-    label: str
-    fusion: FusionResult | None
-    disparity_source: str
-    image: np.ndarray | None = None  # the reference image the maps refer to (colour or grey)
-    timings_ms: dict[str, float] = field(default_factory=dict)
-    classifier_traversable: bool = False
-    corridor_clear_m: float = float("nan")  # nearest obstacle in the corridor, along the ground (m)
-    vetoes: tuple[str, ...] = ()  # names from VETOES that overruled (or would overrule) a go
-    negative_clear_m: float = float("nan")  # nearest missing ground in the corridor (m)
-    #: where that missing ground ends, floor seen again (m; inf: no far side seen, a drop;
-    #: nan: none nearer than 2 m): :attr:`VetoResult.negative_far_m`
-    negative_far_m: float = float("nan")
-    vetoes_checked: tuple[str, ...] = ()
-    slope_go: bool = False  # the geometry's go stood in for the classifier's stop (a slope)
-    #: this frame's missing ground and seen floor, for the memory (:meth:`PerceptionPipeline.remember`)
-    sighting: Sighting | None = None
-    #: nearest remembered missing ground in the corridor (m, like negative_clear_m; nan: not asked)
-    remembered_m: float = float("nan")
-    slope_go_held: bool = False  # a slope go refused: a drop remembered within the latch's reach
-
-    @property
-    def ground_found(self) -> bool:
-        return bool(self.terrain.ground)
-
-    @property
-    def why_not(self) -> str:
-        """What said stop (``classifier``, veto names; ``slope-go``: see :attr:`slope_go`)."""
-        return " ".join((["classifier"] if not self.classifier_traversable else [])
-                        + list(self.vetoes) + (["slope-go"] if self.slope_go else [])
-                        + (["slope-go-held"] if self.slope_go_held else []))
 
 
 def make_host_matcher(name: str, spec: FeatureSpec) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
