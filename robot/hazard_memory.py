@@ -44,6 +44,16 @@ grown bound passes ``max_margin_m`` (it cannot be placed) is forgotten. A FAILSA
 reboot keeps the odometry (the base does not reset it on ARM): nothing to re-anchor, and the
 time it is held does not age the cells (above).
 
+**Floor seen** is kept beside the missing ground (:meth:`HazardMemory.floor_seen`): cells a
+frame saw whole as floor (its corridor's ``clear`` stretch, and its whole view's floor per
+bearing sector, :meth:`HazardMemory.observe_view`), no farther than ``floor_within_m``, with
+the moving time seen. It is what tells a crest from a hole once either lies under the blind
+zone (one frame shows them alike): the crest's ground was seen as floor on the way to it, a
+hole's never was. It only ever frees (the classifier's rule, ``VetoParams.rule_seen_fall_m``),
+so it forgets at the first doubt: after ``floor_keep_s`` of moving, once a cell's error bound
+passes ``floor_max_margin_m``, where missing ground is seen, and wholly on an odometry restart
+or jump and when the heading is set after a slip (:meth:`HazardMemory.forget_floor`).
+
 Distances of a :class:`Sighting` are along the ground from the point below the camera, as the
 vetoes measure them (``negative_clear_m``); the camera's point is ``camera_ahead_m`` ahead of
 the odometry point (the sim rig sits at the chassis' front, half its 0.40 m length).
@@ -120,6 +130,15 @@ class MemoryParams:
     #: a cell of a frame's missing ground counts with at least this many of its pixels (at
     #: 640x400, scaled with the map's area): speckle is not remembered
     cell_pixels: int = 10
+    #: the floor-seen record (:meth:`HazardMemory.floor_seen`): a cell a frame's ``clear``
+    #: stretch covered whole, seen no farther than ``floor_within_m`` ahead (where a pixel of
+    #: disparity error moves the ground less than a few centimetres), is floor seen for
+    #: ``floor_keep_s`` of moving and while its error bound stays under ``floor_max_margin_m``
+    #: (one cell); missing ground seen there later, an odometry jump or reboot, or a heading
+    #: set (:meth:`HazardMemory.forget_floor`) removes it
+    floor_within_m: float = 1.2
+    floor_keep_s: float = 10.0
+    floor_max_margin_m: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -221,6 +240,8 @@ class HazardMemory:
     def reset(self) -> None:
         # cell (ix, iy) -> (moving time seen, path driven then, heading turned then, added bound)
         self._cells: dict[tuple[int, int], tuple[float, float, float, float]] = {}
+        #: floor seen: cell -> (moving time seen, path driven then, heading turned then)
+        self._floor: dict[tuple[int, int], tuple[float, float, float]] = {}
         self._pose: tuple[float, float, float] | None = None
         self._boot: int | None = None
         self._speed = self._turn_rate = 0.0  # m/s and rad/s over the last step not a jump
@@ -251,6 +272,7 @@ class HazardMemory:
             dt = max(0.0, now - self._t)
             if rebooted or step > p.jump_m or turn > p.jump_rad:
                 coast = min(dt, p.coast_s)
+                self._floor.clear()      # floor seen is never carried across a restart
                 self._reanchor(self._pose, pose, keep=not rebooted, step=(step, turn),
                                coast=(self._speed * coast, self._turn_rate * coast))
                 self.restarts += 1
@@ -365,10 +387,16 @@ class HazardMemory:
         """Lay one frame's :class:`Sighting`, judged at ``pose``: erase the cells it saw clear,
         then remember (or refresh) those of its missing ground."""
         p = self.params
-        if seen.clear is not None and self._cells:
+        if seen.clear is not None:
             # whole cells only: a cell straddling the stretch's end may hold the hazard's start
-            for k in self._cells_in(pose, seen.clear[0], seen.clear[1], p.cell_m * 0.71):
+            whole = self._cells_in(pose, seen.clear[0], seen.clear[1], p.cell_m * 0.71)
+            for k in whole:
                 self._cells.pop(k, None)
+            far = min(seen.clear[1], p.floor_within_m)
+            if far > seen.clear[0]:
+                floor = (self.moving_s, self.path_m, self.turned_rad)
+                for k in self._cells_in(pose, seen.clear[0], far, p.cell_m * 0.71):
+                    self._floor[k] = floor
         if seen.hazard is None:
             return
         stamp = (self.moving_s, self.path_m, self.turned_rad, 0.0)
@@ -380,6 +408,7 @@ class HazardMemory:
             cells = self._cells_in(pose, near, min(far, near + p.max_depth_m))
         for k in cells:
             self._cells[k] = stamp
+            self._floor.pop(k, None)
 
     def _cells_at(self, pose, points: np.ndarray) -> set[tuple[int, int]]:
         """Cells covered by the ``cell_m`` bins centred on ``points`` (forward from the camera's
@@ -444,3 +473,58 @@ class HazardMemory:
         was remembered may reach back under the blind zone from where it was seen)."""
         p = self.params
         return self.nearest_ahead(pose, now, p.hold_half_width_m) < p.hold_reach_m
+
+    # -- floor seen --------------------------------------------------------------------------
+    def forget_floor(self) -> None:
+        """Drop the floor-seen record (the odometry's heading was set: part of it may be off)."""
+        self._floor.clear()
+
+    def observe_view(self, pose: tuple[float, float, float], lo: float, ranges, half_rad: float,
+                     now: float | None = None) -> None:
+        """Lay one frame's floor across its whole view (:func:`robot.view_floor.view_floor`'s
+        ``(lo, ranges)``: floor from ``lo`` m ahead of the camera's point out to ``ranges[k]``
+        m from it along each of K bearing sectors across ``half_rad`` either side, right to
+        left), judged at ``pose``, into the floor-seen record: whole cells only (their centre
+        and four points near their corners all inside), no farther than ``floor_within_m``,
+        none that holds remembered missing ground."""
+        p = self.params
+        ranges = np.minimum(np.asarray(ranges, np.float64), p.floor_within_m)
+        if ranges.size == 0 or not float(ranges.max()) > lo:
+            return
+        c, sn, h = math.cos(pose[2]), math.sin(pose[2]), p.cell_m
+        cx, cy = pose[0] + p.camera_ahead_m * c, pose[1] + p.camera_ahead_m * sn
+        n = int(math.ceil(float(ranges.max()) / h)) + 1
+        ix, iy = np.meshgrid(np.arange(-n, n + 1) + int(math.floor(cx / h)),
+                             np.arange(-n, n + 1) + int(math.floor(cy / h)), indexing="ij")
+        ix, iy = ix.ravel(), iy.ravel()
+        q = 0.45 * h
+        offs = np.array([[0.0, 0.0], [q, q], [q, -q], [-q, q], [-q, -q]])
+        sx = (ix[:, None] + 0.5) * h + offs[None, :, 0]
+        sy = (iy[:, None] + 0.5) * h + offs[None, :, 1]
+        fwd, lat = self._local(pose, sx, sy)
+        k = np.floor((np.arctan2(-lat, fwd) + half_rad) / (2 * half_rad) * ranges.size)
+        k = k.astype(np.int64)
+        inside = (k >= 0) & (k < ranges.size) & (fwd >= lo)
+        ok = inside & (np.hypot(fwd, lat) <= ranges[np.clip(k, 0, ranges.size - 1)])
+        floor = (self.moving_s, self.path_m, self.turned_rad)
+        for a, b in zip(ix[ok.all(axis=1)].tolist(), iy[ok.all(axis=1)].tolist()):
+            if (a, b) not in self._cells:
+                self._floor[(a, b)] = floor
+
+    def floor_seen(self, pose: tuple[float, float, float], near_m: float, far_m: float) -> bool:
+        """Whether every cell of the corridor ``near_m..far_m`` ahead of the camera's point at
+        ``pose`` was seen as floor (``MemoryParams.floor_within_m``: from farther away than
+        the blind zone, recently, placed within one cell) and holds no remembered missing
+        ground. A hole under the blind zone never was (its pixels read as missing ground, or
+        were hidden by its near rim), so it is never vouched for."""
+        p = self.params
+        if self._floor:
+            keys = list(self._floor)
+            meta = np.asarray([(*self._floor[k], 0.0) for k in keys], np.float64)
+            xy = (np.asarray(keys, np.float64) + 0.5) * p.cell_m
+            old = ((self.moving_s - meta[:, 0] > p.floor_keep_s)
+                   | (self._bounds(xy, meta, pose) > p.floor_max_margin_m))
+            for i in np.flatnonzero(old):
+                del self._floor[keys[i]]
+        need = self._cells_in(pose, near_m, far_m)
+        return bool(need) and all(k in self._floor and k not in self._cells for k in need)

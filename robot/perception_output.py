@@ -41,6 +41,11 @@ class PerceptionOutput:
     #: nearest remembered missing ground in the corridor (m, like negative_clear_m; nan: not asked)
     remembered_m: float = float("nan")
     slope_go_held: bool = False  # a slope go refused: a drop remembered within the latch's reach
+    #: the classifier's go with its rule's blind zone falling (``VetoParams.rule_seen_fall_m``),
+    #: not yet taken: :meth:`robot.pipeline.PerceptionPipeline.remember` takes it where the
+    #: memory saw the blind zone as floor, and says so in ``floor_seen_go``
+    fall_go: bool = False
+    floor_seen_go: bool = False
 
     @property
     def ground_found(self) -> bool:
@@ -51,4 +56,5 @@ class PerceptionOutput:
         """What said stop (``classifier``, veto names; ``slope-go``: see :attr:`slope_go`)."""
         return " ".join((["classifier"] if not self.classifier_traversable else [])
                         + list(self.vetoes) + (["slope-go"] if self.slope_go else [])
-                        + (["slope-go-held"] if self.slope_go_held else []))
+                        + (["slope-go-held"] if self.slope_go_held else [])
+                        + (["floor-seen-go"] if self.floor_seen_go else []))

@@ -53,6 +53,7 @@ from .missing_ground import (  # noqa: F401  (the two clearances: re-exported, t
 )
 from .model_input import model_features
 from .perception_output import PerceptionOutput  # noqa: F401  (re-exported, its old home)
+from .view_floor import ViewParams, with_view_floor
 
 #: Veto names, in the order they are checked (``PerceptionOutput.vetoes``).
 VETO_NO_GROUND = "no-ground"
@@ -172,6 +173,13 @@ class VetoParams:
         falling to ground followed up to this (+ ``fit_tol_m``) below the wheels' plane. Off:
         at 0.06 it freed 63 goes on 18 probe sets without one more unsafe, but let a go
         through beside seed 21's drop (0.06 m ahead, tests/test_robot_terrain.py).
+    rule_seen_fall_m : float
+        The same measure (this fall) taken only where the hazard memory saw the corridor from
+        the camera's point to ``stop_distance_m`` + a cell as floor from farther away (in
+        earlier frames' corridors or whole views, robot/view_floor.py;
+        :meth:`robot.hazard_memory.HazardMemory.floor_seen`), never with the drop latch set:
+        the classifier's go on it is taken in :meth:`PerceptionPipeline.remember`. A crest's
+        blind zone was driven towards and seen as floor; a hole under it never was. 0: off.
     """
 
     stop_distance_m: float = 0.5
@@ -210,6 +218,7 @@ class VetoParams:
     crest_edge_m: float = 0.1
     tracked_features: bool = False
     rule_blind_fall_m: float = 0.0
+    rule_seen_fall_m: float = 0.0
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):
@@ -499,6 +508,17 @@ class PerceptionPipeline:
         return model_features(terrain.features, disp, self.spec, self.calibration,
                               self.veto_params, veto.tracked)
 
+    def _fall_go(self, disp: np.ndarray, terrain: TerrainResult) -> bool:
+        """The classifier's go with its missing-floor distances measured with the blind zone
+        falling ``VetoParams.rule_seen_fall_m`` (False when that is 0): taken only where the
+        memory saw the blind zone as floor (:meth:`remember`)."""
+        vp = self.veto_params
+        if not vp.rule_seen_fall_m > 0:
+            return False
+        fall = replace(vp, rule_blind_fall_m=vp.rule_seen_fall_m, tracked_features=False)
+        feats = model_features(terrain.features, disp, self.spec, self.calibration, fall, None)
+        return bool(self.classifier.predict(feats).traversable)
+
     def process(self, frame: Frame, fuse: bool = True) -> PerceptionOutput:
         """Run the stages on one frame; ``fuse=False`` skips the colour/depth map (the loop
         needs it for steering, not for stop/go)."""
@@ -521,6 +541,8 @@ class PerceptionPipeline:
         veto = frame_vetoes(disp, terrain, self.calibration, self.veto_params, drop_latched=latched)
         pred = self.classifier.predict(self._model_features(disp, terrain, veto))
         self._update_drop_latch(veto)
+        fall_go = (not pred.traversable and not (latched or self.drop_latched)
+                   and self._fall_go(disp, terrain))
         t3 = t()
         times["classifier"] = (t3 - t2) * 1e3
         fusion = None
@@ -544,6 +566,7 @@ class PerceptionPipeline:
                                 corridor_clear_m=veto.obstacle_m, vetoes=veto.vetoes,
                                 negative_clear_m=veto.negative_m, vetoes_checked=veto.checked,
                                 slope_go=slope_go, negative_far_m=veto.negative_far_m,
+                                fall_go=fall_go,
                                 sighting=sighting_of(veto, VETO_NEGATIVE in veto.vetoes,
                                                      self.memory.params,
                                                      disp.shape[0] * disp.shape[1] / 256000))
@@ -565,7 +588,14 @@ class PerceptionPipeline:
         self.memory.advance(odom, now, boot)
         if out.sighting is not None:
             self.memory.observe(odom, now, out.sighting)
+        if self.veto_params.rule_seen_fall_m > 0:    # the floor across the whole view too
+            view = getattr(with_view_floor(out, self), "view_floor", None)
+            if view is not None:
+                self.memory.observe_view(odom, float(view[0]), view[1], ViewParams().half_rad)
         out.remembered_m = ahead = self.memory.nearest_ahead(odom, now)
+        if out.fall_go and not out.classifier_traversable and self.memory.floor_seen(
+                odom, 0.0, self.veto_params.stop_distance_m + self.memory.params.cell_m):
+            out.classifier_traversable = out.floor_seen_go = True
         if ahead < self.memory.params.reach_m and VETO_REMEMBERED not in out.vetoes:
             out.vetoes = out.vetoes + (VETO_REMEMBERED,)
         out.slope_go_held = out.slope_go and self.memory.holds_slope_go(odom, now)

@@ -152,6 +152,8 @@ class SlipRecovery:
         if motion_guard is not None:
             motion_guard.floor.clear()
             motion_guard.view.clear()
+        if memory is not None and hasattr(memory, "forget_floor"):
+            memory.forget_floor()        # the floor-seen record: part of it placed off too
         self.done.append({**pend, "heading_rad": round(ack.value / 1000.0, 3),
                           "delta_rad": round(delta, 3), "set_at": now})
         self.pending = None

@@ -238,6 +238,9 @@ def with_view_floor(out, pipeline, params: ViewParams = ViewParams()):
     its cost in ``timings_ms["view_floor"]``. Returns ``out``."""
     if out is None:
         return out
+    timings = getattr(out, "timings_ms", None)
+    if isinstance(timings, dict) and "view_floor" in timings:
+        return out   # already measured for this output (the memory's floor-seen record)
     t0 = time.perf_counter()
     cal, vp = getattr(pipeline, "calibration", None), getattr(pipeline, "veto_params", None)
     terrain = getattr(out, "terrain", None)
@@ -249,7 +252,6 @@ def with_view_floor(out, pipeline, params: ViewParams = ViewParams()):
         out.view_floor = seen
     except AttributeError:   # an output that takes no new field (frozen): as above
         return out
-    timings = getattr(out, "timings_ms", None)
     if isinstance(timings, dict):
         timings["view_floor"] = (time.perf_counter() - t0) * 1e3
     return out
