@@ -218,7 +218,7 @@ class VetoParams:
     crest_edge_m: float = 0.1
     tracked_features: bool = False
     rule_blind_fall_m: float = 0.0
-    rule_seen_fall_m: float = 0.0
+    rule_seen_fall_m: float = 0.06
 
     def __post_init__(self) -> None:
         if (self.mount_height_m is None) != (self.mount_pitch_deg is None):

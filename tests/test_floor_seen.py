@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from models.rule import RULE_CAP
@@ -45,14 +46,17 @@ def _frame(disp, i):
     return Frame(disp, disp, i, 0.0, 0.0, disparity=disp)
 
 
-def _approach(clf, hole: bool, fall: float = FALL_M, steps: int = 15, keep_s: float | None = None):
+def _approach(clf, hole: bool, fall: float | None = None, steps: int = 15,
+              keep_s: float | None = None):
     """Drive along +x in 0.05 m steps to ``END_X`` over level floor (with ``hole``: a hole
     0.25 m deep at ``HOLE_X``, seen as it comes nearer), then judge the crest's frame there.
-    ``keep_s``: the memory's ``keep_s`` for missing ground (tiny: it forgets the hole)."""
+    ``fall``: ``VetoParams.rule_seen_fall_m`` (None: the default, the robot's); ``keep_s``: the
+    memory's ``keep_s`` for missing ground (tiny: it forgets the hole)."""
     # the slope go off (it stands in for the classifier on a 7-degree fall seen from off it,
     # whatever the memory says of the blind zone): what goes here is the classifier's go
-    pipe = PerceptionPipeline(SIM_CAL, clf, DEFAULT_SPEC, fuse=False, vetoes=VetoParams(
-        mount_height_m=0.40, mount_pitch_deg=15.0, rule_seen_fall_m=fall, slope_go_min_deg=90.0))
+    vp = VetoParams(mount_height_m=0.40, mount_pitch_deg=15.0, slope_go_min_deg=90.0)
+    pipe = PerceptionPipeline(SIM_CAL, clf, DEFAULT_SPEC, fuse=False, vetoes=vp if fall is None
+                              else replace(vp, rule_seen_fall_m=fall))
     if keep_s is not None:
         pipe.memory = HazardMemory(replace(pipe.memory.params, keep_s=keep_s))
     xs = [END_X - 0.05 * (steps - k) for k in range(steps)]
@@ -69,6 +73,7 @@ def _approach(clf, hole: bool, fall: float = FALL_M, steps: int = 15, keep_s: fl
 
 
 def test_a_crest_approached_over_floor_seen_goes(clf):
+    assert VetoParams().rule_seen_fall_m == FALL_M   # on: the robot's default
     pipe, out = _approach(clf, hole=False)
     assert out.decision == RULE_CAP                 # the premise: the plane's rule stops it
     assert out.fall_go and out.floor_seen_go and out.classifier_traversable
@@ -180,3 +185,45 @@ def test_the_whole_views_floor_vouches_beside_the_track_but_not_past_missing_gro
     mem.observe_view((0.0, 0.0, 0.0), 0.5, [1.2] * 6 + [0.6] * 6, half)
     _drive(mem, pose)
     assert not mem.floor_seen(pose, 0.0, 0.4)
+
+
+@pytest.mark.slow
+def test_terrain_seed_21s_flank_drop_driven_at_in_sequence_the_floor_seen_fall_never_goes():
+    """Seed 21's 14 poses before its old fall into the drop (tests/test_robot_terrain.py
+    ``_FALL_21``: down a ridge's flank, the drop's corner at the corridor's side under the blind
+    zone, 0.0-0.06 m ahead), now in sequence through the memory (true poses as odometry) after
+    1 m of approach straight back along the first heading: the fall measured per sector freed
+    the classifier on frame 0 judged alone (why ``rule_blind_fall_m`` is off); the approach
+    saw the drop's corner as missing ground or not at all, never as floor, so no frame with
+    the drop within the stop distance goes."""
+    import math
+
+    from test_robot_terrain import _FALL_21, _wheeled_robot_pipeline
+
+    from robot.mission import pattern_from_config
+    from robot.config import RobotConfig
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+    from robot.simulation import world_scene_for
+
+    scene = world_scene_for("terrain", 21, pattern_from_config(RobotConfig(spacing=1.2, legs=4)))
+    body, rig, pipe = _wheeled_robot_pipeline()
+    assert pipe.veto_params.rule_seen_fall_m == FALL_M     # the robot's default
+    x0, y0, h0 = _FALL_21[0]
+    back = [(x0 - d * math.cos(h0), y0 - d * math.sin(h0), h0) for d in np.arange(1.0, 0, -0.04)]
+    seen = []
+    with SimWorld(scene, rig, rng=21) as w:
+        pipe.drop_latched = False   # the loop had it clear: the drop was never edged
+        for i, (x, y, yaw) in enumerate(back + list(_FALL_21)):
+            pose = Pose2D(x, y, yaw)
+            r = w.render_stereo(w.camera_pose(pose))
+            out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
+            pipe.remember(out, (x, y, yaw), 0.1 * i)
+            hit = w.corridor(0.5, pose=pose)
+            seen.append((i, hit.kind, hit.distance, out.fall_go, out.floor_seen_go,
+                         out.traversable, out.why_not))
+    near = [s for s in seen if s[2] is not None and s[2] < 0.5 + 0.02]
+    assert len(near) >= len(_FALL_21), seen                 # the drop within the stop distance
+    assert not any(s[4] for s in near), near                # the fall never taken near it
+    # (a go with it 0.504 m ahead, frame 14, is the plane's classifier's: the gate's off the same)
+    assert not any(s[5] for s in near if s[2] < 0.5), near  # no go with it nearer than 0.5 m
