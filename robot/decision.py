@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from .boxed_in import GIVE_UP, BoxedIn
 from .decision_params import DecisionParams
 from .decision_types import DETOUR_MODES, Command, Inputs, Mode, _wrap
-from .detour_plan import aligned, leg_along, leg_origin, plan_round
+from .detour_plan import aligned, leg_along, leg_origin, memory_lane, plan_round
 from .sweep import SweepMemory
 
 __all__ = ["DETOUR_MODES", "Command", "DecisionParams", "Inputs", "Mode", "StopGoDecider"]
@@ -64,6 +64,8 @@ class StopGoDecider:
         self._faced_at = 0.0                     # ... and when it first faced it
         self.sweep = SweepMemory()
         self.motion_guard = None   # robot/motion_guard.MotionGuard, set by the loop: asked per turn
+        self.memory = None   # the hazard memory (None: the motion guard's); lane steps taken:
+        self.lane_steps = 0
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
         self.detours = 0
@@ -421,6 +423,28 @@ class StopGoDecider:
         self.out_distance = self.params.out_step_m
         return cmd
 
+    def _lane_step(self, inp: Inputs) -> Command | None:
+        """Facing the leg's way beside what it goes round, stopped by remembered cells alone
+        (nothing standing within ``out_stop_m``, no hole measured this frame): out to the
+        lane the memory leaves clear (:func:`robot.detour_plan.memory_lane`), not a blind step
+        (seed 23, 64-67 s). None: as before (nothing remembered blocks, or no such lane)."""
+        mem = self.memory if self.memory is not None else getattr(self.motion_guard, "memory", None)
+        frame, p, pose = self._leg_frame(inp), self.params, (*inp.odometry_xy, inp.odometry_heading)
+        if mem is None or frame is None or self._thing_ahead(inp) or \
+                inp.negative_extent is not None or not mem.blocks(pose, inp.now):
+            return None
+        side = self._out_side(inp)
+        end = frame[0] + max(p.pass_distance_m, (self.pass_until or frame[0]) - frame[0])
+        o = memory_lane(mem, pose, frame, (self.detour_origin, self.path_heading), side, end, p)
+        if o is None or o <= side * frame[1]:
+            return None   # none, or this lane is clear of them (the memory judged a skew)
+        self.lane_steps += 1
+        cmd = self._turn_to(inp, self.path_heading + side * p.min_turn_rad, Mode.TURNING,
+                            f"out to the lane the memory leaves clear ({o:.2f} m)")
+        self.out_angle, self.out_distance = side * p.min_turn_rad, \
+            (o - side * frame[1]) / math.sin(p.min_turn_rad)
+        return cmd
+
     def _forget_leg(self) -> None:
         """The detour is over: the next one starts from where the robot is."""
         self.path_heading = None
@@ -529,6 +553,10 @@ class StopGoDecider:
                 if not inp.traversable and self.mode is Mode.MERGING and \
                         self.path_heading is not None:
                     return self._pass_on(inp)
+                lane = self._lane_step(inp) if not inp.traversable and \
+                    self.mode is Mode.RETURNING else None
+                if lane is not None:
+                    return lane
                 if not inp.traversable and self.planned and self.mode is Mode.RETURNING:
                     if self._thing_ahead(inp):
                         return self._give_up(inp, "planned detour: an obstacle beside the hole")
@@ -549,6 +577,9 @@ class StopGoDecider:
             return wait
         if not inp.traversable and self._merging and self.path_heading is not None:
             return self._pass_on(inp)
+        lane = self._lane_step(inp) if not inp.traversable and self.mode is Mode.PASSING else None
+        if lane is not None:
+            return lane
         if not inp.traversable and self.planned and self.mode is Mode.PASSING and \
                 not self._thing_ahead(inp):
             return self._out_further(inp)   # the hole reaches further out than measured

@@ -3,13 +3,16 @@ is planned in (used by :mod:`robot.decision`).
 
 Pure: from what the loop measured of a negative obstacle ahead (its near and far edge, how far
 it reaches to each side) and the decider's parameters, the side to go round, how far out, at
-what angle and where the pass along the leg ends. The state machine that drives it, and every
-check that the way is clear, stay in the decider.
+what angle and where the pass along the leg ends; and, stopped beside it by remembered cells
+alone, the offset of the lane the hazard memory leaves clear (:func:`memory_lane`). The state
+machine that drives it, and every check that the way is clear, stay in the decider.
 """
 
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 
 def plan_round(ext, p, inside_side: float | None,
@@ -88,3 +91,60 @@ def leg_along(leg_line, xy: tuple[float, float]) -> float:
     if n < 1e-6:
         return 0.0
     return ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n
+
+
+def lane_offset(cells, reach, frame, side: float, at: float, along: tuple[float, float],
+                half_width: float, max_offset: float, grow_per_m: float = 0.0,
+                cap: float = math.inf, step: float = 0.01) -> float | None:
+    """The least offset off the leg's line (m, on ``side``: +1 left, -1 right) from ``at`` on
+    whose lane clears every remembered cell by its bound: the corridor the memory judges
+    (``half_width`` to each side of the lane) along the leg from ``along[0]`` to ``along[1]``
+    (from the detour's origin) holds no cell centre within its ``reach`` (error bound + half
+    size) grown by ``grow_per_m`` x the ``d`` m out to it, at most ``cap``. ``cells``: M x 2
+    centres in the odometry frame; ``frame``: ``(origin, heading)`` of the leg's frame. None
+    when none at most ``max_offset`` does (then the lane is unknown: nothing is chosen). A
+    choice only of where to look and go: every motion there is still judged as always."""
+    (ox, oy), h = frame
+    if not len(cells):
+        return None
+    c, s = math.cos(h), math.sin(h)
+    dx, dy = cells[:, 0] - ox, cells[:, 1] - oy
+    a, left = c * dx + s * dy, -s * dx + c * dy
+    near = (a + reach >= along[0]) & (a - reach <= along[1])
+    if not near.any():
+        return None
+    a, left, reach = a[near], left[near], reach[near]
+    o = at
+    while o <= max_offset + 1e-9:
+        r = np.minimum(reach + grow_per_m * (o - at), cap)
+        if not (abs(left - side * o) <= half_width + r).any():
+            return o
+        o += step
+    return None
+
+
+def memory_lane(mem, pose, frame: tuple[float, float], leg, side: float, end: float,
+                p) -> float | None:
+    """The offset (m off the leg's line, on ``side``) of the lane a detour standing at
+    ``frame`` (``(along, left)`` in the leg's frame ``leg`` = ``(origin, heading)``), facing
+    the leg's heading, steps out to at ``p.min_turn_rad`` to the leg and back: the least
+    beyond where it is whose lane, from here to ``end`` along the leg plus the memory's reach
+    ahead (its ``camera_ahead_m`` + ``reach_m``), clears every cell of
+    ``mem`` (:class:`robot.hazard_memory.HazardMemory`) by its bound as the memory will have
+    it there: grown by its heading error over the step's two turns x the cell's distance
+    (that distance grown by the step's drive) and its drift over that drive (the bound the
+    memory's own veto will judge the lane with), at most the largest it keeps a cell with
+    (``max_margin_m``: past it the memory drops the cell; the lane still keeps clear of it,
+    where it was). None: no such lane within ``p.max_offset_m``."""
+    mp = mem.params
+    ahead = mp.camera_ahead_m + mp.reach_m
+    xy, reach = mem.cells_near(pose, end - frame[0] + ahead + p.max_offset_m)
+    if not len(xy):
+        return None
+    turn = getattr(mp, "heading_error_per_rad", 0.0) * 2 * p.min_turn_rad
+    r = np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1])
+    per_m = (turn + getattr(mp, "drift_per_m", 0.0)) / math.sin(p.min_turn_rad)
+    cap = getattr(mp, "max_margin_m", math.inf) + mp.cell_m * math.sqrt(0.5)
+    return lane_offset(xy, np.minimum(reach + turn * r, cap), leg, side, side * frame[1],
+                       (frame[0], end + ahead), mp.corridor_half_width_m, p.max_offset_m,
+                       per_m, cap)
