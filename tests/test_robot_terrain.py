@@ -43,6 +43,13 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
     "not run: a known failure that runs each seed to its wall limit (run_seed.py, 900 s wall). "
+    "Session 13 (main fea3f71: gyro slip check + heading recovery + nudge, floor-seen gate, the "
+    "detour's lane step from the memory): seed 21 gave up boxed in at 107 s, 21.4 / 24.8 % strict "
+    "/ loose (the round-1 tree); seed 22 ended at a second slip on a ridge crest at 106 s, 24.1 / "
+    "27.6 % (the nudge freed the first; the crest holds a body whose casters carry 30 N at any "
+    "compression -- a sim artefact: branch s13-caster's sprung casters give 46.9 % at the wall "
+    "limit, not merged); seed 23 gave up boxed in at 136 s, 45.5 / 50.3 % (the memory leaves no "
+    "lane between the drop and the hole); all 0 falls / 0 collisions / nothing entered. "
     "Session 10, all merged (8411cf0: the motion guard on turns in place, slope-go refused beside "
     "a deep drop, chained detours keep their side; 1500 s wall, two runs beside the suite, load "
     "2-9): seed 21 time limit, 21.4 % strict / 24.8 % loose at 186 s simulated, 0 falls / 0 "
