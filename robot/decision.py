@@ -64,8 +64,8 @@ class StopGoDecider:
         self._faced_at = 0.0                     # ... and when it first faced it
         self.sweep = SweepMemory()
         self.motion_guard = None   # robot/motion_guard.MotionGuard, set by the loop: asked per turn
-        self.memory = None   # the hazard memory (None: the motion guard's); lane steps taken:
-        self.lane_steps = 0
+        self.memory = None   # the hazard memory for lane steps (None: the motion guard's)
+        self.lane_steps = 0   # lane steps taken (robot/detour_plan.memory_lane)
         self.turn_checks: list[tuple[float, int]] = []  # (turn angle, sweep points not seen)
         self.stops = 0
         self.detours = 0

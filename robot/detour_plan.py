@@ -93,7 +93,7 @@ def leg_along(leg_line, xy: tuple[float, float]) -> float:
     return ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / n
 
 
-def lane_offset(cells, reach, frame, side: float, at: float, along: tuple[float, float],
+def lane_offset(cells, reach, leg, side: float, at: float, along: tuple[float, float],
                 half_width: float, max_offset: float, grow_per_m: float = 0.0,
                 cap: float = math.inf, step: float = 0.01) -> float | None:
     """The least offset off the leg's line (m, on ``side``: +1 left, -1 right) from ``at`` on
@@ -101,10 +101,10 @@ def lane_offset(cells, reach, frame, side: float, at: float, along: tuple[float,
     (``half_width`` to each side of the lane) along the leg from ``along[0]`` to ``along[1]``
     (from the detour's origin) holds no cell centre within its ``reach`` (error bound + half
     size) grown by ``grow_per_m`` x the ``d`` m out to it, at most ``cap``. ``cells``: M x 2
-    centres in the odometry frame; ``frame``: ``(origin, heading)`` of the leg's frame. None
+    centres in the odometry frame; ``leg``: ``(origin, heading)`` of the leg's frame. None
     when none at most ``max_offset`` does (then the lane is unknown: nothing is chosen). A
     choice only of where to look and go: every motion there is still judged as always."""
-    (ox, oy), h = frame
+    (ox, oy), h = leg
     if not len(cells):
         return None
     c, s = math.cos(h), math.sin(h)
