@@ -164,8 +164,19 @@ class WheeledBody:
     #: Centre of mass in the chassis frame (PyBullet reports the base's pose there): 1.5 cm behind
     #: the axle, so most of the weight stays on the wheels up and down a 15 degree slope.
     _COM = (-0.015, 0.0, 0.0)
-    #: Most a caster carries before its spring gives (the robot weighs about 78 N).
-    CASTER_FORCE_N = 30.0
+    #: Caster suspension: a preloaded spring on a 4 cm stroke, with a damper and seal friction.
+    #: The preload (more than the rear caster's 7.8 N static share on flat ground: 78 N x
+    #: 0.015 / 0.15) keeps it on its stop at rest and under full acceleration, so the robot
+    #: stands level on its wheels; the rate gives 1 cm (a quarter of the stroke) under the
+    #: largest static load on the design grade (15 deg, rear caster uphill, 18.8 N). A caster
+    #: on a crest can so never lift the wheels off: past the preload it gives 1.7 mm per N.
+    CASTER_PRELOAD_N = 13.0
+    CASTER_RATE_N_PER_M = 600.0
+    #: About 0.75 of critical for half the robot's mass on one caster (2 sqrt(600 x 4) = 98).
+    CASTER_DAMPING_NS_PER_M = 73.0
+    CASTER_FRICTION_N = 2.0
+    CASTER_STROKE_M = 0.04
+    CASTERS = (2, 3)
 
     def __init__(self, client: int, cfg: BodyConfig, start: Pose2D, ground_z: float,
                  rng: np.random.Generator | None = None,
@@ -244,7 +255,8 @@ class WheeledBody:
             linkInertialFrameOrientations=[[0, 0, 0, 1]] * 4,
             linkParentIndices=[0, 0, 0, 0],
             # Casters on sprung prismatic joints: rigid ones would hold the wheels off the ground
-            # in every dip (the robot high-centres on its casters where a slope begins).
+            # in every dip (the robot high-centres on its casters where a slope begins), and a
+            # spring without preload would let the robot rock on them at rest.
             linkJointTypes=[p.JOINT_REVOLUTE, p.JOINT_REVOLUTE, p.JOINT_PRISMATIC, p.JOINT_PRISMATIC],
             # The axis is in the joint (= child link) frame, turned by wheel_orn.
             linkJointAxis=[[0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 0, 1]],
@@ -259,16 +271,35 @@ class WheeledBody:
                              spinningFriction=0.0, physicsClientId=client)
             p.setJointMotorControl2(self.body, j, p.VELOCITY_CONTROL, targetVelocity=0.0,
                                     force=c.wheel_torque, physicsClientId=client)
-        for j in (2, 3):  # ball casters: roll freely (modelled as frictionless), sprung
+        for j in self.CASTERS:  # ball casters: roll freely (modelled as frictionless), sprung
+            # (joint position = compression: 0 on the stop, the caster fully out)
             p.changeDynamics(self.body, j, lateralFriction=0.0, rollingFriction=0.0,
-                             spinningFriction=0.0, jointLowerLimit=-0.01, jointUpperLimit=0.04,
-                             physicsClientId=client)
-            # A force-limited position motor is the spring: up to CASTER_FORCE_N the caster
-            # holds its place, beyond that it gives way and the wheels keep their load.
-            p.setJointMotorControl2(self.body, j, p.POSITION_CONTROL, targetPosition=0.0,
-                                    force=self.CASTER_FORCE_N, positionGain=0.2,
-                                    physicsClientId=client)
+                             spinningFriction=0.0, jointLowerLimit=0.0,
+                             jointUpperLimit=self.CASTER_STROKE_M, physicsClientId=client)
+        self._caster_springs()
         p.changeDynamics(self.body, -1, lateralFriction=0.3, physicsClientId=client)
+
+    def _caster_springs(self) -> None:
+        """This physics step's caster forces: the spring (preload + rate x compression) as a
+        force pair between the caster and the chassis along the chassis' up axis, the damper
+        and the friction as a velocity motor holding the joint still with at most
+        ``friction + damping x |speed|``. (An explicit damping force would be unstable: 73 N
+        s/m on a 50 g caster at 240 Hz is six times what an explicit step can take; the motor
+        is solved with the contacts and can only take speed away.)"""
+        client = self.client
+        up = self.rotation()[:, 2]
+        for j, (x, v, _, _) in zip(self.CASTERS, p.getJointStates(
+                self.body, list(self.CASTERS), physicsClientId=client)):
+            force = (self.CASTER_PRELOAD_N + self.CASTER_RATE_N_PER_M * max(x, 0.0)) * up
+            at = p.getLinkState(self.body, j, physicsClientId=client)[0]
+            p.applyExternalForce(self.body, j, (-force).tolist(), at, p.WORLD_FRAME,
+                                 physicsClientId=client)
+            p.applyExternalForce(self.body, -1, force.tolist(), at, p.WORLD_FRAME,
+                                 physicsClientId=client)
+            p.setJointMotorControl2(self.body, j, p.VELOCITY_CONTROL, targetVelocity=0.0,
+                                    force=self.CASTER_FRICTION_N
+                                    + self.CASTER_DAMPING_NS_PER_M * abs(v),
+                                    physicsClientId=client)
 
     def _joint_angles(self) -> tuple[float, float]:
         s = p.getJointStates(self.body, [self.LEFT, self.RIGHT], physicsClientId=self.client)
@@ -299,6 +330,7 @@ class WheeledBody:
             p.setJointMotorControl2(self.body, j, p.VELOCITY_CONTROL,
                                     targetVelocity=self._sign * vw / c.wheel_radius,
                                     force=c.wheel_torque, physicsClientId=self.client)
+        self._caster_springs()
 
     def after_step(self) -> None:
         """Integrate odometry from the change of the wheel joint angles."""
