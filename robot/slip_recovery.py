@@ -37,18 +37,21 @@ Bounded: a slip within ``retry_m`` (odometry) of the last one, or more than ``ma
 in a mission, ends the mission as before, the reason saying so; so does a base that refuses the
 heading or a recovery that cannot finish within ``timeout_s`` (no stopped STATUS, no gyro).
 
-The nudge, between 2. and 3.: a spot where the body cannot turn in place (seed 22 at about (1.50, 0.24): the
-robot stands on a ridge's crest with its casters high-centred, the driven wheels carry about a
-quarter of its weight, spin, and the body slides down the slope instead of turning) slips again
-on the retried turn, at the same spot. So after the heading is set, before the decider's path
-resumes, the loop backs the robot ``nudge_m`` straight back along the track it drove in on, at
-``nudge_speed_mps``: ground its wheels and casters stood on, which held. The motion guard
+The nudge, between 2. and 3.: where the body cannot turn in place (a post or a rock beside a
+corner, out of the camera's view: the chassis meets it a few degrees into the turn, the wheels
+spin and the body stays), the retried turn would slip again at the same spot. So after the
+heading is set, before the decider's path resumes, the loop turns the robot back onto the
+heading it arrived with (the ground the body has just swept, now measured by the gyro) and backs
+it ``nudge_m`` straight back along the track it drove in on, at ``nudge_speed_mps``: ground its
+wheels and casters stood on, which held. The motion guard
 (:mod:`robot.motion_guard`) judges the whole nudge once when it is planned
-(:meth:`~robot.motion_guard.MotionGuard.back_refused`: on the body's own footprints, no contact
-onto remembered or seen missing ground) and every reverse command as it goes out (its
-``check``, as for the decider's own backing off); refused, there is no nudge (STOP, and the
-retry is the decider's as before). The reverse waits for a STATUS with the heading just set (the
-guard judges the track on it). It ends, with STOP, at ``nudge_m`` by odometry, on no odometry,
+(:meth:`~robot.motion_guard.MotionGuard.back_refused`, from the arrival heading: on the body's
+own footprints, no contact onto remembered or seen missing ground) and every turn and reverse
+command as it goes out (its ``check``, as for the decider's own turns and backing off); refused,
+there is no nudge (STOP, and the retry is the decider's as before). The nudge waits for a STATUS
+with the heading just set (the guard judges the track on it). The turn back is at most
+``align_max_rad``: a body that turned further before it stopped is not where a short turn puts
+it back. It ends, with STOP, at ``nudge_m`` by odometry, on no odometry,
 or after ``nudge_timeout_s``; then the decider resumes on its usual path. While it runs the
 loop's health carries its reason, so the decider STOPs and holds a detour; the reverse is the
 loop's command, from the decision loop only. One nudge per recovery, and the bounds above are
@@ -78,15 +81,21 @@ class RecoveryParams:
     refuse_near_m: float = 1.0
     timeout_s: float = 5.0
     margin_s: float = 0.5
-    #: the nudge (0: none): 0.10 m moves every contact off the patch it stood on by more than a
-    #: wheel's contact patch plus the slide a slip leaves unmeasured (2-6 cm measured on seed
-    #: 22's spot), well inside the guard's ``max_back_m`` and the track a pass drives in on
-    #: (seed 22's spot: 0.05 m back freed the turn at 2 of 3 nearby starts, 0.10 m at 3 of 3);
-    #: at the guard's backing-off speed; the timeout is twice the nudge's time at that speed
-    #: plus the base's ramp
+    #: the nudge (0: none): 0.10 m takes the body's corner off an obstacle it met a few
+    #: degrees into the turn (a post 2 cm off its side beside the front corner, the loop
+    #: tests' spot: 0.05 m back freed the retried turn at 1 of 3 post positions 2 cm apart,
+    #: 0.10 m at 3 of 3), well inside the guard's ``max_back_m`` and the track a pass drives in
+    #: on; at the guard's backing-off speed; the timeout covers the turn back (at most 0.6 rad
+    #: at 0.3 rad/s) and twice the reverse's time at that speed, plus the base's ramps
     nudge_m: float = 0.10
     nudge_speed_mps: float = 0.08
-    nudge_timeout_s: float = 4.0
+    nudge_timeout_s: float = 5.0
+    #: the turn back onto the arrival heading before the reverse: done within ``align_tol_rad``
+    #: (the guard's track heading tolerance is 0.1 rad); slowly (the chassis may still touch
+    #: what stopped it); none beyond ``align_max_rad``
+    align_tol_rad: float = 0.02
+    align_rate_rad_s: float = 0.3
+    align_max_rad: float = 0.6
 
 
 class SlipRecovery:
@@ -147,6 +156,8 @@ class SlipRecovery:
         if self.pending is not None:
             return "slip: recovering the heading"
         if self.nudging is not None:
+            if self.nudging["align"] is not None:
+                return "slip: turning back onto the heading it arrived with before backing off"
             return f"slip: backing off {self.p.nudge_m:g} m along the track before the retry"
         return None
 
@@ -198,11 +209,35 @@ class SlipRecovery:
         follow the track driven (the module docstring), else none (said in the record)."""
         if self.p.nudge_m <= 0:
             return
+        align = self._arrival_heading(pose, motion_guard)
+        if align is not None and not (self.p.align_tol_rad
+                                      < abs(math.remainder(pose[2] - align, 2 * math.pi))
+                                      <= self.p.align_max_rad):
+            align = None
+        back_from = pose if align is None else (pose[0], pose[1], align)
         why = ("no motion guard" if motion_guard is None else
-               motion_guard.back_refused(pose, self.p.nudge_m))
+               motion_guard.back_refused(back_from, self.p.nudge_m))
         self.done[-1]["nudge"] = f"refused: {why}" if why else "planned"
+        if align is not None:
+            self.done[-1]["turn_back_rad"] = round(math.remainder(align - pose[2], 2 * math.pi), 3)
         if why is None:
-            self.nudging = {"heading": pose[2], "at": now, "from": None}
+            self.nudging = {"heading": pose[2], "align": align, "at": now, "set": False,
+                            "from": None}
+
+    @staticmethod
+    def _arrival_heading(pose, motion_guard) -> float | None:
+        """The heading of the first footprint of the guard's track at this spot (the last run
+        of footprints within its track tolerance of ``pose``): the one the robot arrived
+        with, before the turn that slipped. None without a track."""
+        track = getattr(motion_guard, "track", None)
+        if track is None or not track.poses:
+            return None
+        tol, heading = motion_guard.p.track_tol_m, None
+        for x, y, th in reversed(track.poses):
+            if math.hypot(x - pose[0], y - pose[1]) > tol:
+                break
+            heading = th
+        return heading
 
     def command(self, cmd, odom, now: float, motion_guard, ttl_s: float, ended: bool = False,
                 doubt: str | None = None):
@@ -220,9 +255,22 @@ class SlipRecovery:
         elif now - n["at"] > self.p.nudge_timeout_s:
             end = f"not done within {self.p.nudge_timeout_s:g} s"
         elif n["from"] is None:
-            if abs(math.remainder(float(odom[2]) - n["heading"], 2 * math.pi)) > 0.01:
-                return stop                  # no STATUS with the heading set yet
-            n["from"] = (float(odom[0]), float(odom[1]))
+            if not n["set"]:
+                if abs(math.remainder(float(odom[2]) - n["heading"], 2 * math.pi)) > 0.01:
+                    return stop              # no STATUS with the heading set yet
+                n["set"] = True
+            err = (0.0 if n["align"] is None
+                   else math.remainder(float(odom[2]) - n["align"], 2 * math.pi))
+            if abs(err) > self.p.align_tol_rad:
+                checked = motion_guard.check(type(cmd)(
+                    "drive", 0.0, -math.copysign(self.p.align_rate_rad_s, err),
+                    reason=self.why_not()), ttl_s)
+                if checked.kind == "drive":
+                    return checked
+                end = f"refused: {checked.reason}"
+            else:
+                n["align"] = None
+                n["from"] = (float(odom[0]), float(odom[1]))
         if end is None:
             back = math.dist((float(odom[0]), float(odom[1])), n["from"])
             if back >= self.p.nudge_m:

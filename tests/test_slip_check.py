@@ -156,7 +156,7 @@ def test_sim_camera_frames_carry_the_samples_since_the_last_frame() -> None:
         assert still.read().gyro is None                  # no robot, no gyro
 
 
-# -- seed 22's spot through the real loop and base -----------------------------------------------
+# -- a turn in place blocked by a post, through the real loop and base -----------------------------
 
 class _LockstepCamera:
     """The world in this process, stepped as robot.simulation's world process does: one frame
@@ -209,27 +209,36 @@ class _ClearPipeline:
                                corridor_clear_m=math.nan, timings_ms={}, why_not="", vetoes=())
 
 
-def _spot_run(check: bool, steps: int, recoveries: int = 3, start=(1.502, 0.248, -0.069),
-              pattern=None, params=None, camera_out=None):
-    """Seed 22's spot, the base turning in place to face a leg south; ``check`` off leaves the
-    loop without a gyro axis, ``recoveries`` the slip recovery's bound (0: the honest end at
-    once); ``start``, ``pattern`` and ``params`` (RecoveryParams) replace the defaults;
-    ``camera_out`` (a list) gets the camera (its true poses). Returns (records, loop summary,
-    true yaw per frame)."""
+def _post_scene(post):
+    """Flat grass with one post (6 cm across, 0.5 m tall) at ``post``."""
+    from robot.sim.scene import ObstacleSpec, SceneSpec
+
+    return SceneSpec(setting="outdoor", ground="grass", obstacles=(
+        ObstacleSpec("cylinder", post[0], post[1], 0.0, (0.06, 0.06, 0.5), texture="metal"),))
+
+
+def _spot_run(check: bool, steps: int, recoveries: int = 3, start=(0.0, 0.0, 0.0),
+              pattern=None, params=None, camera_out=None, post=(0.15, -0.22)):
+    """A spot where the body cannot turn in place: a post 2 cm off its right side, beside
+    the front corner, which the chassis meets a few degrees into a right turn (the wheels
+    then spin: the slip the gyro sees). The base turns in place to face a leg south;
+    ``check`` off leaves the loop without a gyro axis, ``recoveries`` the slip recovery's
+    bound (0: the honest end at once); ``start``, ``pattern``, ``params`` (RecoveryParams)
+    and ``post`` replace the defaults; ``camera_out`` (a list) gets the camera (its true
+    poses and the world's safety record). Returns (records, loop summary, true yaw per
+    frame)."""
     from firmware_link import open_link
     from firmware_link.patterns import PatternKind, SearchPattern
     from firmware_link.protocol import Param
     from robot.config import RobotConfig
     from robot.loop import RobotLoop
     from robot.slip_recovery import RecoveryParams
-    from robot.mission import pattern_from_config
     from robot.sim.body import BodyConfig, Pose2D
     from robot.sim.rig import RigConfig
     from robot.sim.world import SimWorld
-    from robot.simulation import LockstepDrivetrain, _lockstep_base_class, world_scene_for
+    from robot.simulation import LockstepDrivetrain, _lockstep_base_class
 
-    scene = world_scene_for("terrain", 22, pattern_from_config(
-        RobotConfig(spacing=1.2, legs=4, speed=0.3)))
+    scene = _post_scene(post)
     body = BodyConfig()
     world = SimWorld(scene, RigConfig(width=32, height=20).with_(mount_x=body.length / 2),
                      robot=body, start=Pose2D(*start), rng=22)
@@ -242,13 +251,13 @@ def _spot_run(check: bool, steps: int, recoveries: int = 3, start=(1.502, 0.248,
     try:
         for _ in range(5):          # settle on the ground, as a mission's first frames do
             camera.read()
-        link.set_param(Param.MAX_ANGULAR_MRAD_S, 600)   # the turn rate of last session's event
+        link.set_param(Param.MAX_ANGULAR_MRAD_S, 600)   # a brisk turn in place
         loop = RobotLoop(camera, link, _ClearPipeline(), RobotConfig(),
                          clock=lambda: camera.n * world.physics_dt, poll_status=True)
         if not check:
             loop.slip_check = loop.recovery.check = SlipCheck(None)
         loop.recovery.p = params or RecoveryParams(max_recoveries=recoveries)
-        # one leg heading south: the base turns in place -1.43 rad to face it
+        # one leg heading south-west: the base turns in place -2.3 rad to face it
         loop.start(pattern or SearchPattern(PatternKind.PARALLEL_TRACK, 1.2, legs=1,
                                             speed_mps=0.3, start_heading_rad=-1.5,
                                             area_m=(2.0, 1.2)))
@@ -266,14 +275,17 @@ def _turned(a: float, b: float) -> float:
     return math.remainder(b - a, 2 * math.pi)
 
 
-def test_seed_22s_spot_without_recovery_stops_the_loop_for_good() -> None:
-    # Without the check the base turns on: its odometry leaves the body by over a radian.
-    recs, _, true_yaw = _spot_run(False, 40)
+def test_a_turn_blocked_by_a_post_without_recovery_stops_the_loop_for_good() -> None:
+    # Without the check the base turns on: its odometry leaves the body by over a radian
+    # (measured -1.9) while the chassis presses against the post.
+    cams: list = []
+    recs, _, true_yaw = _spot_run(False, 40, camera_out=cams)
     go = next(r for r in recs if r.command == "go")
     last = recs[-1]
     lost = _turned(go.odom[2], last.odom[2]) - _turned(true_yaw[round(go.t, 3)],
                                                       true_yaw[round(last.t, 3)])
     assert lost < -1.0, lost
+    assert [e[4] for e in cams[0].world.safety.events if e[0] == "collision"] == ["cylinder"]
     # With it and no recovery allowed: STOP for good, the reason naming both figures, soon
     # after the GO.
     recs, summary, true_yaw = _spot_run(True, 40, recoveries=0)
@@ -281,8 +293,9 @@ def test_seed_22s_spot_without_recovery_stops_the_loop_for_good() -> None:
     stop = next(r for r in recs if r.mode == "gave up")
     assert stop.command == "stop" and stop.reason.startswith("slip: the odometry turned -")
     assert "the gyro" in stop.reason and "bound" in stop.reason
-    # measured 0.3 s after the GO (a 0.08 rad disagreement; lock-step: the same on any host)
-    assert stop.t - go.t <= 0.5, stop.t - go.t
+    # measured 0.5 s after the GO: 0.2 s of free turn to the post, then 0.3 s to a 0.08 rad
+    # disagreement (lock-step: the same on any host)
+    assert stop.t - go.t <= 0.55, stop.t - go.t
     lost = _turned(go.odom[2], stop.odom[2]) - _turned(true_yaw[round(go.t, 3)],
                                                       true_yaw[round(stop.t, 3)])
     assert -0.3 < lost < -0.05, lost          # caught while the error is still small

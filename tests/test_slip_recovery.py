@@ -1,9 +1,11 @@
 """The slip recovery (robot/slip_recovery.py): the heading from the gyro, sent only on fresh data
 from a stopped base, then the decider's usual path; bounded, and refused near remembered holes.
 
-The loop-level test drives seed 22's spot (tests/test_slip_check.py's harness: the real loop,
-the real simulated base on a pty, lock-step): the base's turn in place slips, the loop STOPs,
-sets the gyro's heading, and resumes only after fresh clear frames; the turn then completes.
+The loop-level tests drive into a spot where a post beside the front corner blocks the turn in
+place (tests/test_slip_check.py's harness: the real loop, the real simulated base on a pty,
+lock-step): the turn slips, the loop STOPs, sets the gyro's heading, and resumes only after
+fresh clear frames; without the nudge the retried turn slips again and the mission ends; with
+it the robot turns back, backs off along its track, and the turn then goes through.
 """
 
 from __future__ import annotations
@@ -152,9 +154,10 @@ def test_the_check_gives_the_window_start_plus_the_gyro_integral_and_restarts():
     assert chk.fired is None and not chk._hist and chk.restarts == 1
 
 
-def test_seed_22s_spot_recovers_the_heading_and_resumes_only_on_fresh_clear_frames():
+def test_a_blocked_turn_recovers_the_heading_and_resumes_only_on_fresh_clear_frames():
     from test_slip_check import _spot_run
 
+    # (no track driven here, so no nudge: the retried turn meets the post again)
     recs, summary, true_yaw = _spot_run(True, 80)
     err = {r.t: math.remainder(r.odom[2] - true_yaw[round(r.t, 3)], 2 * math.pi)
            for r in recs if r.odom is not None}
@@ -163,6 +166,7 @@ def test_seed_22s_spot_recovers_the_heading_and_resumes_only_on_fresh_clear_fram
     assert abs(err[slip.t]) > 0.05                              # the odometry had lost the body
     done = summary["slip_recovery"]["recoveries"]
     assert len(done) == 1 and done[0]["reason"].startswith("slip: the odometry turned -")
+    assert done[0]["nudge"] == "refused: off the track it drove"   # (it drove none here)
     after = [r for r in recs if r.t > done[0]["set_at"]]
     assert abs(err[after[0].t]) <= 0.03                        # the gyro's heading, to 3 cm/m
     # no GO from the slip until the decider's resume streak on fresh frames after the heading
@@ -172,12 +176,10 @@ def test_seed_22s_spot_recovers_the_heading_and_resumes_only_on_fresh_clear_fram
     between = recs[i:recs.index(go)]
     assert all(r.command == "stop" for r in between)
     assert [r.reason for r in between[-2:]] == ["clear 1/3", "clear 2/3"]
-    # the turn then went through (the body turned), and the odometry stayed with it
-    assert recs[-1].mode == "done"
-    turned = math.remainder(true_yaw[round(recs[-1].t, 3)] - true_yaw[round(go.t, 3)], 2 * math.pi)
-    assert turned < -2.0, turned
+    # the retried turn slips again on the spot: the honest end, the odometry still with the body
+    assert recs[-1].mode == "gave up" and "again 0.00 m from the last slip" in recs[-1].reason
     assert abs(err[recs[-1].t]) <= 0.15
-    assert summary["slip_check"]["restarts"] == 1 and summary["slip_check"]["fired"] is None
+    assert summary["slip_check"]["restarts"] == 1
 
 
 # -- the nudge: back along the track driven before the retried turn --------------------------------
@@ -238,6 +240,37 @@ def test_the_nudge_waits_for_the_new_heading_reverses_straight_and_stops_at_its_
     assert rec.command(Command("go"), (0.0, 0.0, -0.25), 11.0, guard, 0.3).kind == "go"
 
 
+def test_after_a_turn_that_slipped_the_nudge_first_turns_back_to_the_arrival_heading():
+    from robot.motion_guard import GuardParams
+
+    # the track: east along y = 0 to (0, 0), then footprints of the turn there (odometry
+    # headings that ran ahead of the body)
+    guard = _Guard()
+    guard.p = GuardParams()
+    guard.track = SimpleNamespace(poses=[(-0.3, 0.0, 0.0), (-0.1, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                         (0.0, 0.0, -0.2), (0.0, 0.0, -0.4)])
+    rec, Command = _recovered(guard)
+    assert rec.done[-1]["turn_back_rad"] == 0.25
+    assert guard.asked == [((0.0, 0.0, 0.0), 0.10)]    # the reverse judged from east
+    assert rec.why_not().startswith("slip: turning back")
+    decided = Command("stop", reason=rec.why_not())
+    cmds = [rec.command(decided, (0.0, 0.0, th), 10.2 + 0.1 * k, guard, 0.3)
+            for k, th in enumerate((-0.25, -0.15, -0.05, -0.01))]
+    assert [(c.kind, c.v_mps, c.w_radps) for c in cmds] == [("drive", 0.0, 0.3)] * 3 + [
+        ("drive", -0.08, 0.0)]                          # then straight back, from where it is
+    assert rec.why_not().startswith("slip: backing off")
+    # a body that turned further than align_max_rad before it stopped: no turn back; a turn
+    # back the guard refuses ends the nudge with STOP
+    guard.asked.clear()
+    guard.track.poses[3:] = [(0.0, 0.0, -0.5), (0.0, 0.0, -0.7)]
+    rec, _ = _recovered(guard, RecoveryParams(align_max_rad=0.2))
+    assert "turn_back_rad" not in rec.done[-1] and guard.asked == [((0.0, 0.0, -0.25), 0.10)]
+    guard.left = 0
+    rec, Command = _recovered(guard)
+    assert rec.command(Command("stop"), (0.0, 0.0, -0.25), 10.2, guard, 0.3).kind == "stop"
+    assert rec.nudging is None and rec.done[-1]["nudge"] == "refused: motion guard: off the track"
+
+
 @pytest.mark.parametrize("case", ["refused", "no odometry", "timeout", "ended", "doubt"])
 def test_the_nudge_ends_with_stop_when_refused_or_in_doubt(case):
     guard = _Guard(stop_after=1 if case == "refused" else 99)
@@ -248,54 +281,62 @@ def test_the_nudge_ends_with_stop_when_refused_or_in_doubt(case):
     if case == "no odometry":
         odom = None
     elif case == "timeout":
-        now = 10.1 + 4.01
+        now = 10.1 + RecoveryParams().nudge_timeout_s + 0.01
     elif case == "ended":
         ended = True
     doubt = "camera: stale" if case == "doubt" else None
     cmd = rec.command(decided, odom, now, guard, 0.3, ended=ended, doubt=doubt)
     assert cmd.kind == "stop" and rec.nudging is None
     want = {"refused": "refused: motion guard: off the track", "no odometry": "no odometry",
-            "timeout": "not done within 4 s", "ended": "mission ended",
+            "timeout": f"not done within {RecoveryParams().nudge_timeout_s:g} s",
+            "ended": "mission ended",
             "doubt": "stopped: camera: stale"}[case]
     assert rec.done[-1]["nudge"] == want
 
 
 def _drive_in(nudge_m: float):
-    """Seed 22's spot driven into as the mission does (a pass east along the track, then the
-    turn in place to the next leg, south), through the real loop and simulated base."""
+    """The blocked spot driven into as a mission does (a pass east along a leg, then the turn
+    in place to the next leg, south, with a post 2 cm off the right side beside the front
+    corner), through the real loop and simulated base."""
     from firmware_link.patterns import PatternKind, SearchPattern
     from test_slip_check import _spot_run
 
     cams: list = []
-    # the pattern's second leg (0.3 m east) ends at the spot (true (1.50, 0.23)); its third
-    # leg needs the turn in place there
+    # the pattern's second leg (0.3 m east) ends at (0.8, -0.5); its third leg (1 m south)
+    # needs the turn in place there
     recs, summary, true_yaw = _spot_run(
-        True, 110, start=(1.0834, 0.4087, -0.069),
-        pattern=SearchPattern(PatternKind.PARALLEL_TRACK, 0.3, legs=3, speed_mps=0.3,
-                              start_heading_rad=-0.069, area_m=(0.6, 1.2)),
+        True, 160, post=(0.95, -0.72),
+        pattern=SearchPattern(PatternKind.PARALLEL_TRACK, 1.0, legs=3, speed_mps=0.3,
+                              start_heading_rad=0.0, area_m=(1.3, 2.0)),
         params=RecoveryParams(nudge_m=nudge_m), camera_out=cams)
-    return recs, summary, true_yaw, {round(t, 3): (x, y) for t, x, y in cams[0].true_xy}
+    return recs, summary, true_yaw, {round(t, 3): (x, y) for t, x, y in cams[0].true_xy}, cams[0]
 
 
-def test_seed_22s_spot_driven_into_without_the_nudge_slips_again_and_ends():
-    recs, summary, _, _ = _drive_in(0.0)
+def test_a_blocked_turn_driven_into_without_the_nudge_slips_again_and_ends():
+    recs, summary, _, _, _ = _drive_in(0.0)
     done = summary["slip_recovery"]["recoveries"]
     assert len(done) == 1 and "nudge" not in done[0]
     assert recs[-1].mode == "gave up" and "from the last slip" in recs[-1].reason
 
 
-def test_seed_22s_spot_driven_into_nudges_back_along_its_track_and_the_turn_then_goes_through():
-    recs, summary, true_yaw, true_xy = _drive_in(0.10)
+def test_a_blocked_turn_driven_into_turns_back_nudges_along_its_track_and_then_goes_through():
+    recs, summary, true_yaw, true_xy, cam = _drive_in(0.10)
     done = summary["slip_recovery"]["recoveries"]
     assert len(done) == 1 and done[0]["nudge"].startswith("done, 0.1")
+    # the turn back: in place, toward the heading it arrived with (east), by the gyro's measure
+    back = [r for r in recs if r.reason.startswith("slip: turning back")]
+    turning = [r for r in back if r.command == "drive"]
+    assert turning and all((r.v, r.w) == (0.0, 0.3) for r in turning)
+    assert 0.05 <= done[0]["turn_back_rad"] <= 0.2, done[0]
     nudge = [r for r in recs if r.reason.startswith("slip: backing off")]
     moving = [r for r in nudge if r.command == "drive"]
-    # only straight reverse at the guard's speed, and only after the heading was set
+    # then only straight reverse at the guard's speed, and only after the heading was set
     assert moving and all((r.v, r.w) == (-0.08, 0.0) for r in moving)
     assert all(r.command in ("drive", "stop") for r in nudge)
-    assert moving[0].t > done[0]["set_at"]
-    # the body went back along the track it drove in on (east, heading ~-0.07): west, by the
-    # true pose, about the nudge's length
+    assert turning[0].t > done[0]["set_at"] and moving[0].t > turning[-1].t
+    assert abs(true_yaw[round(moving[0].t, 3)]) <= 0.03      # east again, by the true pose
+    # the body went back along the track it drove in on (east): west, by the true pose, about
+    # the nudge's length
     a, b = true_xy[round(moving[0].t, 3)], true_xy[round(nudge[-1].t, 3)]
     assert 0.07 <= a[0] - b[0] <= 0.13 and abs(a[1] - b[1]) <= 0.02, (a, b)
     # no GO, no turn while nudging; after it, the decider's streak, then the turn goes through
@@ -306,3 +347,6 @@ def test_seed_22s_spot_driven_into_nudges_back_along_its_track_and_the_turn_then
     turned = math.remainder(true_yaw[round(recs[-1].t, 3)] - true_yaw[round(go.t, 3)], 2 * math.pi)
     assert turned < -1.0, turned
     assert summary["slip_check"]["fired"] is None
+    # one collision: the chassis meeting the post, the slip's cause (none after the nudge)
+    hits = [e for e in cam.world.safety.events if e[0] == "collision"]
+    assert len(hits) == 1 and hits[0][1] < done[0]["set_at"]
