@@ -1,7 +1,7 @@
 """After the slip check fires: give the base the heading the gyro says, then let the decider resume.
 
 The slip check (:mod:`robot.slip_check`) finds the odometry's heading no longer follows the body
-(seed 22: the wheels turned the odometry in place while the ground held the body). Ending the
+(the wheels turned the odometry in place while something held the body). Ending the
 mission there is safe but gives the rest of the area up. Instead, in the decision loop itself:
 
 1. While recovering, the loop's health says so (a reason), so the decider STOPs, as for any
