@@ -179,3 +179,65 @@ def test_obstacle_course_puts_an_obstacle_ahead_and_is_the_robot_default():
         assert cam.read().left.shape == (60, 96)
     finally:
         cam.close()
+
+
+def _contact_loads(w) -> dict[int, float]:
+    """Normal force (N) on each link of the robot from the ground, summed over contacts."""
+    import pybullet as p
+
+    loads: dict[int, float] = {}
+    for c in p.getContactPoints(w.body.body, physicsClientId=w.client):
+        loads[c[3]] = loads.get(c[3], 0.0) + c[9]
+    return loads
+
+
+def test_the_wheeled_robot_stands_on_its_wheels_and_a_caster_gives_only_past_its_preload():
+    import pybullet as p
+
+    from robot.sim.body import WheeledBody as B
+
+    cfg = BodyConfig()
+    with SimWorld(SceneSpec(), TINY, robot=cfg) as w:
+        w.step(1.0, 0.0, 0.0)
+        loads = _contact_loads(w)
+        weight = cfg.mass * 9.81
+        # level, nearly all the weight on the wheels (traction), the rear caster on its stop
+        assert abs(math.degrees(w.body.roll_pitch()[1])) < 0.1
+        assert loads.get(0, 0) + loads.get(1, 0) >= 0.9 * weight, loads
+        assert loads.get(3, 0) < B.CASTER_PRELOAD_N
+        # pressed down over the rear caster: it carries more than its preload and compresses
+        # by the spring's rate, within its seal friction
+        rear = w.body.CASTERS[1]
+        for _ in range(240):
+            at = p.getLinkState(w.body.body, rear, physicsClientId=w.client)[0]
+            p.applyExternalForce(w.body.body, -1, [0, 0, -40.0], at, p.WORLD_FRAME,
+                                 physicsClientId=w.client)
+            w.step(1 / 240, 0.0, 0.0)
+        f = _contact_loads(w)[rear]
+        x = p.getJointState(w.body.body, rear, physicsClientId=w.client)[0]
+        assert f > B.CASTER_PRELOAD_N + 10
+        want = (f - B.CASTER_PRELOAD_N) / B.CASTER_RATE_N_PER_M
+        slack = (B.CASTER_FRICTION_N + 1.0) / B.CASTER_RATE_N_PER_M
+        assert want - slack <= x <= want + slack, (f, x, want)
+
+
+def test_on_seed_22s_ridge_the_robot_turns_in_place_where_a_stiff_caster_held_it():
+    # The spot where casters that pushed 30 N at any compression carried the robot and its
+    # wheels spun (the body turned +0.02 rad of a commanded -1.44 here): now it turns with
+    # its odometry.
+    from robot.config import RobotConfig
+    from robot.mission import pattern_from_config
+    from robot.sim.body import Pose2D
+    from robot.simulation import world_scene_for
+
+    scene = world_scene_for("terrain", 22, pattern_from_config(
+        RobotConfig(spacing=1.2, legs=4, speed=0.3)))
+    with SimWorld(scene, TINY, robot=BodyConfig(), start=Pose2D(1.502, 0.248, -0.069)) as w:
+        w.step(0.5, 0.0, 0.0)
+        y0, o0 = w.pose().yaw, w.odometry().yaw
+        w.step(2.4, 0.0, -0.6)
+        w.step(0.5, 0.0, 0.0)
+        turned = math.remainder(w.pose().yaw - y0, 2 * math.pi)
+        odom = math.remainder(w.odometry().yaw - o0, 2 * math.pi)
+        assert turned < -1.2 and abs(turned - odom) < 0.1, (turned, odom)
+        assert w.safety.count("fall") == 0
