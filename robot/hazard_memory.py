@@ -147,8 +147,9 @@ class Sighting:
 
     ``hazard``: missing ground from its near side to its far side (``inf``: no far side in
     view), None if the frame saw none worth remembering. ``points``: where in the corridor it
-    lies (``(forward, lateral)`` centres of ``cell_m`` bins holding enough of its pixels, M x 2;
-    None: the whole corridor's width from ``hazard``'s near to its far side). ``clear``: a
+    lies (``(forward, lateral)`` of its pixels in ``cell_m`` bins holding enough of them,
+    rounded to :data:`POINT_M`, M x 2; None: the whole corridor's width from ``hazard``'s near
+    to its far side). ``clear``: a
     stretch the camera saw as floor, None if none (no ground line, a blind map, missing ground
     at its first row)."""
 
@@ -157,16 +158,27 @@ class Sighting:
     points: np.ndarray | None = None
 
 
+#: A sighting's points are rounded to this (m) to bound their number (tens of thousands of
+#: pixels at 640x400); half of it is all a point moves, either way.
+POINT_M = 0.01
+
+
 def _binned(points: np.ndarray, near: float, far: float, params: MemoryParams, scale: float
             ) -> np.ndarray:
-    """Centres of the ``cell_m`` bins (forward, lateral) holding at least ``cell_pixels`` (x
-    ``scale``) of ``points`` between ``near`` and ``far``."""
+    """The ``points`` between ``near`` and ``far`` in the ``cell_m`` bins (forward, lateral)
+    holding at least ``cell_pixels`` (x ``scale``) of them, rounded to :data:`POINT_M` (each
+    once). The points themselves, not their bins' centres: the memory lays them into its own
+    cells (:meth:`HazardMemory._cells_at`), and a bin's centre sampled there laid cells up to
+    a cell short of the bin's nearest pixel (seed 23's drop: cells 5-10 cm short of the rim
+    where the live veto measured 1.3 cm), the bin's rounding on top of the memory's."""
     c = params.cell_m
     pts = points[(points[:, 0] >= near) & (points[:, 0] <= far)]
     if pts.size == 0:
         return np.zeros((0, 2))
-    bins, counts = np.unique(np.floor(pts / c).astype(np.int64), axis=0, return_counts=True)
-    return (bins[counts >= max(2, round(params.cell_pixels * scale))] + 0.5) * c
+    _, inverse, counts = np.unique(np.floor(pts / c).astype(np.int64), axis=0,
+                                   return_inverse=True, return_counts=True)
+    dense = counts[np.ravel(inverse)] >= max(2, round(params.cell_pixels * scale))
+    return np.unique(np.round(pts[dense] / POINT_M), axis=0) * POINT_M
 
 
 def sighting_of(veto, vetoed: bool, params: MemoryParams = MemoryParams(),
@@ -411,14 +423,12 @@ class HazardMemory:
             self._floor.pop(k, None)
 
     def _cells_at(self, pose, points: np.ndarray) -> set[tuple[int, int]]:
-        """Cells covered by the ``cell_m`` bins centred on ``points`` (forward from the camera's
-        point, lateral) at ``pose``: each bin sampled at its centre and four inner points."""
-        p = self.params
+        """Cells holding ``points`` (forward from the camera's point, lateral: a
+        :class:`Sighting`'s) at ``pose``: only where missing ground was measured, so a cell's
+        near side lies within one cell short of it (the grid's rounding, the safe way)."""
         if len(points) == 0:
             return set()
-        q = p.cell_m / 4
-        offs = np.array([[0, 0], [q, q], [q, -q], [-q, q], [-q, -q]], np.float64)
-        pts = (np.asarray(points, np.float64)[:, None, :] + offs[None]).reshape(-1, 2)
+        pts = np.asarray(points, np.float64)
         return self._keys(pose, pts[:, 0], pts[:, 1])
 
     # -- queries -----------------------------------------------------------------------------
