@@ -192,7 +192,10 @@ def local_pixels(disp: np.ndarray, mount: GroundFrame, edge: np.ndarray, vp, p):
     # only the pixels that can say something within ``within_m``: a ray that meets its
     # sector's profile there, or a 3-D point near enough to cut it (as a disc of ``spread_m``,
     # the nearest within ``spread_m`` of the ``min_pixels``-th: view_floor's cut)
-    inside = (k >= 0) & (k < p.sectors)
+    # the rays one sector beyond the outer ones meet the outer sector's profile: the view's
+    # sectors are about the rig's centre, 3.75 cm right of this camera, so its right-hand
+    # sector's near part is seen by rays beyond the camera's own right-hand sector
+    inside = (k >= -1) & (k <= p.sectors)
     kc = np.clip(k, 0, p.sectors - 1)
     # a ray that stays above its sector's profile's highest point to ``within_m`` never meets it
     reach = inside & (drop * p.within_m >= mount.height_m - np.maximum(prof.max(axis=1), 0.0)[kc])
