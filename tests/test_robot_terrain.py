@@ -42,14 +42,14 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
-    "not run: a known failure that runs each seed to its wall limit (run_seed.py, 900 s wall). "
-    "Session 13 (main fea3f71: gyro slip check + heading recovery + nudge, floor-seen gate, the "
-    "detour's lane step from the memory): seed 21 gave up boxed in at 107 s, 21.4 / 24.8 % strict "
-    "/ loose; seed 22 ended at a second slip 0.10 m from the first (47.4 / 49.2 s), 31.0 / 40.0 % "
-    "(the nudge did not free that spot; such spots hold a body whose casters carry 30 N at any "
-    "compression -- a sim artefact: branch s13-caster's sprung casters give 46.9 % at the wall "
-    "limit, not merged); seed 23 gave up boxed in at 136 s, 45.5 / 50.3 % (the memory leaves no "
-    "lane between the drop and the hole); all 0 falls / 0 collisions / nothing entered. "
+    "not run: a known failure that runs each seed to its wall limit (a closed loop per seed, "
+    "2100 s wall). Session 14 (sprung casters, the turn back before the nudge, the memory's "
+    "points laid in the cells that hold them; before the rig-centred lateral fix; three runs "
+    "side by side, load 3-8): seed 21 gave up boxed in at 96 s, 22.1 / 25.5 % strict / loose; "
+    "seed 22 gave up boxed in at 220 s, 63.4 / 82.8 % (the slip check never fired: the spot "
+    "where stiff casters held the body turns now); seed 23 gave up at 190 s, every turn refused "
+    "by the motion guard, 45.5 / 49.7 %; all 0 falls / 0 collisions / nothing entered. "
+    "Session 13 (main fea3f71): seeds 21-23 at 21.4 / 31.0 / 45.5 % strict. "
     "Session 10, all merged (8411cf0: the motion guard on turns in place, slope-go refused beside "
     "a deep drop, chained detours keep their side; 1500 s wall, two runs beside the suite, load "
     "2-9): seed 21 time limit, 21.4 % strict / 24.8 % loose at 186 s simulated, 0 falls / 0 "
