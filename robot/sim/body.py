@@ -165,11 +165,12 @@ class WheeledBody:
     #: the axle, so most of the weight stays on the wheels up and down a 15 degree slope.
     _COM = (-0.015, 0.0, 0.0)
     #: Caster suspension: a preloaded spring on a 4 cm stroke, with a damper and seal friction.
-    #: The preload (more than the rear caster's 7.8 N static share on flat ground: 78 N x
-    #: 0.015 / 0.15) keeps it on its stop at rest and under full acceleration, so the robot
-    #: stands level on its wheels; the rate gives 1 cm (a quarter of the stroke) under the
-    #: largest static load on the design grade (15 deg, rear caster uphill, 18.8 N). A caster
-    #: on a crest can so never lift the wheels off: past the preload it gives 1.7 mm per N.
+    #: The preload (more than the rear caster's static share on flat ground: at most 78 N x
+    #: 0.015 / 0.15 = 7.8 N, 3.0 N measured, the wheels' links moving the whole robot's centre
+    #: of mass nearer the axle) keeps it on its stop at rest and under full acceleration, so the
+    #: robot stands level on its wheels; the rate gives 1 cm (a quarter of the stroke) under the
+    #: largest static load on the design grade (15 deg, rear caster uphill, 18.8 N). Past the
+    #: preload a caster on a crest gives way (1.7 mm per N) instead of carrying the robot.
     CASTER_PRELOAD_N = 13.0
     CASTER_RATE_N_PER_M = 600.0
     #: About 0.75 of critical for half the robot's mass on one caster (2 sqrt(600 x 4) = 98).
