@@ -9,7 +9,16 @@ disparity into that frame, with the camera's height and pitch taken from the fit
 features measure what the label measures. Roll is ignored (the ground line has none).
 
 Frame: ``forward`` along the ground ahead of the point below the camera, ``lateral`` to the
-right, ``height`` above the ground plane (negative below it), metres.
+right of the rig's centre, ``height`` above the ground plane (negative below it), metres.
+
+The rig's centre is midway between the two cameras. The disparity map is the left camera's
+(left-referenced matcher, the OAK's ``RECTIFIED_LEFT`` alignment, the simulator's left eye), so a
+column's ray starts at the left camera, half a baseline left of the centre; a rig mounted centred
+(the simulator's, an OAK-D on the robot's centre line) puts that centre on the robot's centre
+line, which every consumer (the corridor, the hazard memory's cells, the motion guard) takes as
+lateral 0. Measured from the left camera's axis instead, every lateral figure sat half a baseline
+(3.75 cm at 7.5 cm) to the right of the truth. The inverse projections (a lateral back to a
+column) add :attr:`GroundFrame.camera_lateral_m` back the same way.
 """
 
 from __future__ import annotations
@@ -37,14 +46,22 @@ class GroundFrame:
     height_m: float
     pitch_rad: float
 
+    @property
+    def camera_lateral_m(self) -> float:
+        """Lateral (m, + = right) of the reference (left) camera's optical axis from the rig's
+        centre: ``-baseline / 2``. A column's lateral is its offset from that axis plus this;
+        a lateral minus this is the offset a column projects from."""
+        return -0.5 * float(self.calibration.baseline)
+
     def points(self, rows: np.ndarray, cols: np.ndarray, disp_px: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(forward, lateral, height)`` in metres of pixels ``(rows, cols)`` with disparity
-        ``disp_px`` (pixels, float; must be > 0 after ``doffs``)."""
+        ``disp_px`` (pixels, float; must be > 0 after ``doffs``); lateral from the rig's centre."""
         c = self.calibration
         z = c.f * c.baseline / (np.asarray(disp_px, np.float32) + np.float32(c.doffs))
         y_down = (rows.astype(np.float32) - np.float32(c.cy)) * z / np.float32(c.f)
-        lateral = (cols.astype(np.float32) - np.float32(c.cx)) * z / np.float32(c.f)
+        lateral = ((cols.astype(np.float32) - np.float32(c.cx)) * z / np.float32(c.f)
+                   + np.float32(self.camera_lateral_m))
         cp, sp = np.float32(math.cos(self.pitch_rad)), np.float32(math.sin(self.pitch_rad))
         forward = z * cp - y_down * sp
         down = z * sp + y_down * cp
@@ -63,7 +80,7 @@ class GroundFrame:
         with np.errstate(divide="ignore", invalid="ignore"):
             t = np.where(down > 1e-6, np.float32(self.height_m) / down, np.inf)
             forward = np.where(np.isfinite(t), t * (cp - ry * sp), np.inf)
-            lateral = np.where(np.isfinite(t), t * rx, np.inf)
+            lateral = np.where(np.isfinite(t), t * rx + np.float32(self.camera_lateral_m), np.inf)
         return forward.astype(np.float32), lateral.astype(np.float32)
 
     def tilt_from(self, other: GroundFrame) -> tuple[float, float]:

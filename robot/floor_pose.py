@@ -161,7 +161,7 @@ def corridor_clearance(disp: np.ndarray, obstacle: np.ndarray, calib: StereoCali
     along the ground instead (:func:`obstacle_clearance`).
 
     Obstacle pixels (the terrain stage's mask, with a disparity) are back-projected with the
-    calibration; those within ``half_width_m`` of the optical axis count, and the distance is
+    calibration; those within ``half_width_m`` of the rig's centre count, and the distance is
     the ``min_pixels``-th nearest, so a few speckles never stop the robot but a real surface
     does. ``inf`` when fewer than ``min_pixels`` pixels are in the corridor within
     ``max_range_m``; ``nan`` without a calibration.
@@ -175,7 +175,8 @@ def corridor_clearance(disp: np.ndarray, obstacle: np.ndarray, calib: StereoCali
         return float("inf")
     d = disp[rows, cols].astype(np.float32) / fmt.DPP + calib.doffs
     z = calib.f * calib.baseline / d
-    lateral = np.abs(cols - calib.cx) * z / calib.f
+    # from the rig's centre, half a baseline right of the (left) reference camera's axis
+    lateral = np.abs((cols - calib.cx) * z / calib.f - 0.5 * calib.baseline)
     zc = z[(lateral <= half_width_m) & (z <= max_range_m)]
     if zc.size < min_pixels:
         return float("inf")

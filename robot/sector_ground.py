@@ -184,13 +184,18 @@ def local_pixels(disp: np.ndarray, mount: GroundFrame, edge: np.ndarray, vp, p):
     valid = d > 0
     dd = np.where(valid, d, 1).astype(np.float32) / np.float32(fmt.DPP)
     f3, l3, h3 = (a.astype(np.float64) for a in mount.points(r, cl, dd))
-    r3 = np.hypot(f3, l3)
+    # the sectors are the left camera's (the rays' bearings start there), the points rig-centred
+    cam = mount.camera_lateral_m
+    r3 = np.hypot(f3, l3 - cam)
     use = valid & (f3 > 0)
     prof = local_profiles(r3[use], h3[use], k[use], p, vp)
     # only the pixels that can say something within ``within_m``: a ray that meets its
     # sector's profile there, or a 3-D point near enough to cut it (as a disc of ``spread_m``,
     # the nearest within ``spread_m`` of the ``min_pixels``-th: view_floor's cut)
-    inside = (k >= 0) & (k < p.sectors)
+    # the rays one sector beyond the outer ones meet the outer sector's profile: the view's
+    # sectors are about the rig's centre, 3.75 cm right of this camera, so its right-hand
+    # sector's near part is seen by rays beyond the camera's own right-hand sector
+    inside = (k >= -1) & (k <= p.sectors)
     kc = np.clip(k, 0, p.sectors - 1)
     # a ray that stays above its sector's profile's highest point to ``within_m`` never meets it
     reach = inside & (drop * p.within_m >= mount.height_m - np.maximum(prof.max(axis=1), 0.0)[kc])
@@ -214,7 +219,7 @@ def local_pixels(disp: np.ndarray, mount: GroundFrame, edge: np.ndarray, vp, p):
     standing = valid & (rel >= vp.min_height_m) & (rel <= vp.max_height_m) & (f3 > 0)
     dropped = valid & edge[r, cl] & (rel < vp.min_height_m) & (f3 > 0)
     mf = np.where(fin, meet, 0.0)
-    ray_f, ray_l = mf * np.cos(bearing), -mf * np.sin(bearing)
+    ray_f, ray_l = mf * np.cos(bearing), cam - mf * np.sin(bearing)
     haz = standing | dropped
     m = missing & fin
     return (ray_f[fin], ray_l[fin], on_floor[fin], ~valid[fin],
@@ -255,7 +260,8 @@ def corridor_missing(disp: np.ndarray, mount: GroundFrame, spec, p) -> np.ndarra
     dd = np.where(valid, d, 1).astype(np.float32) / np.float32(fmt.DPP)
     f3, l3, h3 = (a.astype(np.float64) for a in mount.points(r, cl, dd))
     use = valid & (f3 > 0)
-    prof = local_profiles(np.hypot(f3, l3)[use], h3[use], k[use], p, None)
+    cam = mount.camera_lateral_m    # as in local_pixels: sectors about the left camera
+    prof = local_profiles(np.hypot(f3, l3 - cam)[use], h3[use], k[use], p, None)
     bearing, drop, horiz = _full_rays(mount, disp.shape)
     k = np.floor((bearing + p.half_rad) / (2 * p.half_rad) * p.sectors).astype(np.int64)
     kc = np.clip(k, 0, p.sectors - 1)
@@ -272,7 +278,7 @@ def corridor_missing(disp: np.ndarray, mount: GroundFrame, spec, p) -> np.ndarra
     c = mount.calibration
     g = c.f * c.baseline / (meet / horiz[sel]) - c.doffs    # the profile's disparity there
     seen = dv[sel].astype(np.float64) / fmt.DPP
-    missing = ((np.abs(meet * np.sin(bearing[sel])) <= spec.corridor_m)
+    missing = ((np.abs(cam - meet * np.sin(bearing[sel])) <= spec.corridor_m)
                & (seen < (1 - spec.floor_tolerance) * g))
     fwd = meet[missing] * np.cos(bearing[sel][missing])
     near = [min(float(np.partition(fwd, n - 1)[n - 1]), hi) if fwd.size >= n else hi

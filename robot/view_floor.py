@@ -120,7 +120,8 @@ def _in_image_m(frame: GroundFrame, shape: tuple[int, int], lo: float, p: ViewPa
         z = fwd * cp + frame.height_m * sp
         y = -fwd * sp + frame.height_m * cp
         with np.errstate(divide="ignore", invalid="ignore"):
-            u, v = c.cx + c.f * lat / z, c.cy + c.f * y / z
+            # lat is rig-centred: the column is the left camera's, half a baseline left of it
+            u, v = c.cx + c.f * (lat - frame.camera_lateral_m) / z, c.cy + c.f * y / z
         inside = (z > 0) & (u >= 0) & (u <= cols - 1) & (v >= 0) & (v <= rows - 1)
         bad = ~(inside | (fwd < lo)).all(axis=1)
         if bad.any():

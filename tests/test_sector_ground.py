@@ -45,7 +45,8 @@ def _cast(height_at, line_pitch_deg=None):
     prev = None
     dz = 0.01
     for z in np.arange(0.2, 4.0, dz):   # camera depth
-        above = mount.height_m - z * down_dir - height_at(z * fwd_dir, z * rx)
+        above = mount.height_m - z * down_dir - height_at(z * fwd_dir,
+                                                          z * rx + mount.camera_lateral_m)
         if prev is not None:
             new = np.isinf(hit) & (above <= 0) & (prev > 0)
             hit[new] = z - dz * above[new] / (above[new] - prev[new])

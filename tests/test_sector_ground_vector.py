@@ -71,11 +71,13 @@ def _pixels_reference(disp, mount, edge, vp, p):
     f3, l3, h3 = (a.astype(np.float64) for a in mount.points(r, cl, dd))
     bearing, drop = sg._rays(mount, r, cl)
     k = np.floor((bearing + p.half_rad) / (2 * p.half_rad) * p.sectors).astype(np.int64)
-    r3 = np.hypot(f3, l3)
+    cam = mount.camera_lateral_m   # the sectors about the left camera, the points rig-centred
+    r3 = np.hypot(f3, l3 - cam)
     use = valid & (f3 > 0)
     prof = _walk_reference(r3[use], h3[use], k[use], p)
-    inside = (k >= 0) & (k < p.sectors)
+    inside = (k >= -1) & (k <= p.sectors)   # one sector beyond the outer ones: their profile
     top = np.maximum(prof.max(axis=1), 0.0)[np.clip(k, 0, p.sectors - 1)]
+    k = np.where(inside, np.clip(k, 0, p.sectors - 1), -9)
     keep = np.flatnonzero((inside & (drop * p.within_m >= mount.height_m - top)) |
                           (valid & (r3 <= p.within_m + 2 * p.spread_m)))
     r3, h3, f3, l3, k, drop, bearing, valid, r, cl = (
@@ -96,7 +98,7 @@ def _pixels_reference(disp, mount, edge, vp, p):
     standing = valid & (rel >= vp.min_height_m) & (rel <= vp.max_height_m) & (f3 > 0)
     dropped = valid & edge[r, cl] & (rel < vp.min_height_m) & (f3 > 0)
     mf = np.where(fin, meet, 0.0)
-    ray_f, ray_l = mf * np.cos(bearing), -mf * np.sin(bearing)
+    ray_f, ray_l = mf * np.cos(bearing), cam - mf * np.sin(bearing)
     haz, m = standing | dropped, missing & fin
     return (ray_f[fin], ray_l[fin], on_floor[fin], ~valid[fin],
             np.r_[ray_f[m], f3[haz]], np.r_[ray_l[m], l3[haz]])

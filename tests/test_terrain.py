@@ -446,8 +446,9 @@ def test_corridor_disparity_keeps_exactly_the_pixels_within_the_half_width():
     disp[:, :5] = fmt.INVALID
     out = corridor_disparity(disp, 0.25, calib)
     kept = np.flatnonzero(out[0] != fmt.INVALID)
-    # |u - cx| * B / d <= 0.25  <=>  |u - 100| <= 0.25 * 20 / 0.1 = 50
-    assert kept.min() == 50 and kept.max() == 150
+    # from the rig's centre, B / 2 = 0.05 m right of the left camera's axis (10 px at 2 m):
+    # |(u - cx) * B / d - B / 2| <= 0.25  <=>  -40 <= u - 100 <= 60
+    assert kept.min() == 60 and kept.max() == 160
     assert (out[:, :5] == fmt.INVALID).all()
     near = np.full((100, 200), 80 * fmt.DPP, np.int16)   # 4x nearer: the corridor spans 4x the pixels
     assert (corridor_disparity(near, 0.25, calib) != fmt.INVALID).all()

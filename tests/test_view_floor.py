@@ -155,5 +155,7 @@ def test_rendered_beside_a_hole_its_sectors_end_before_its_near_edge(ahead, righ
             rows[-1] += (c0, round(rb, 3))
             assert (ranges[far][:-1] == p.within_m).all(), rows
             if far[-1]:   # the columns partly matched at that border are partly not seen
-                assert rb - 0.15 <= ranges[-1] <= rb + 0.01, rows
+                # (from the rig's centre, 3.75 cm right of the left camera, they may lie
+                # beyond the leftmost sector within the view's range: then it is all seen)
+                assert min(rb, p.within_m) - 0.15 <= ranges[-1] <= rb + 0.01, rows
             w.step(0.1, 0.3, 0.0)

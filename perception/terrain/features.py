@@ -90,8 +90,8 @@ class FeatureSpec:
         without a disparity is reported (a surface nearer than the search range is blind).
     corridor_m : float or None
         Count only pixels inside a driving corridor of this half-width (metres) around the
-        optical axis: a pixel at column ``u`` with disparity ``d`` is ``|u - cx| * B / d``
-        metres to the side. Whole-image sums cannot tell an obstacle beside the robot's path
+        rig's centre: a pixel at column ``u`` with disparity ``d`` is ``(u - cx) * B / d - B / 2``
+        metres to its right (the map is the left camera's). Whole-image sums cannot tell an obstacle beside the robot's path
         from one on it; the paper's label is about the path. Needs a calibration at run time.
     """
 
@@ -313,17 +313,19 @@ def corridor_disparity(disp: np.ndarray, half_width_m: float,
                        calibration: StereoCalibration) -> np.ndarray:
     """``disp`` with every pixel outside the driving corridor set to INVALID.
 
-    A pixel at column ``u`` with disparity ``d`` lies ``|u - cx| * B / (d + doffs)`` metres to the
-    side of the optical axis; it is kept when that is at most ``half_width_m``.
+    A pixel at column ``u`` with disparity ``d`` lies ``(u - cx) * B / D - B / 2`` metres to the
+    right of the rig's centre (``D = d + doffs``; the map is the left camera's, half a baseline
+    left of the centre: :mod:`perception.ground_frame`); it is kept when that is at most
+    ``half_width_m`` either way.
     """
     disp = _check_disparity(disp, "disp")
     rows, cols = disp.shape
     calib = calibration if calibration.size == (cols, rows) else calibration.scaled(cols, rows)
-    # |u - cx| * B * DPP <= half_width * (d16 + doffs * DPP), per column in fixed-point units
-    need = (np.abs(np.arange(cols, dtype=np.float32) - np.float32(calib.cx))
-            * np.float32(calib.baseline * fmt.DPP / half_width_m)
-            - np.float32(calib.doffs * fmt.DPP))
-    keep = (disp.astype(np.float32) >= need[None, :]) & (disp != fmt.INVALID)
+    # |(u - cx) * DPP - D16 / 2| * B <= half_width * D16, with D16 = d16 + doffs * DPP
+    d16 = disp.astype(np.float32) + np.float32(calib.doffs * fmt.DPP)
+    du = (np.arange(cols, dtype=np.float32) - np.float32(calib.cx)) * np.float32(fmt.DPP)
+    keep = ((np.abs(du[None, :] - 0.5 * d16) * np.float32(calib.baseline)
+             <= np.float32(half_width_m) * d16) & (disp != fmt.INVALID))
     return np.where(keep, disp, np.int16(fmt.INVALID)).astype(fmt.DTYPE)
 
 
@@ -481,13 +483,16 @@ def _frame_counts(disp: np.ndarray, frame: Any, spec: FeatureSpec) -> tuple[np.n
     # are per column / per row bounds, so the rest of the map is never converted.
     c = frame.calibration
     rows_n, cols_n = disp.shape
+    # The corridor is about the rig's centre (GroundFrame's lateral), half a baseline right of
+    # the columns' axis: the bounds take the wider side, hw + B/2, and the exact test follows.
     du = np.abs(np.arange(cols_n, dtype=np.float32) - np.float32(c.cx))
-    need = du * np.float32(c.baseline * fmt.DPP / float(hw)) - np.float32(c.doffs * fmt.DPP)
+    wide = float(hw) + 0.5 * c.baseline
+    need = du * np.float32(c.baseline * fmt.DPP / wide) - np.float32(c.doffs * fmt.DPP)
     half = np.zeros(rows_n, np.float32)
     for fr, _, _ in pieces:
         cp, sp = math.cos(fr.pitch_rad), math.sin(fr.pitch_rad)
         down = sp + (np.arange(rows_n, dtype=np.float64) - c.cy) / c.f * cp
-        half = np.maximum(half, np.where(down > 1e-6, float(hw) * c.f * down / fr.height_m,
+        half = np.maximum(half, np.where(down > 1e-6, wide * c.f * down / fr.height_m,
                                          0.0).astype(np.float32))
     sel = (disp > 0) & ((disp.astype(np.float32) >= need[None, :]) | (du[None, :] <= half[:, None]))
     rows, cols = np.nonzero(sel)

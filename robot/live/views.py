@@ -49,7 +49,8 @@ def ground_grid(disp: np.ndarray, classes: np.ndarray, calib, *, cell_m: float =
     ok &= dd > 0
     with np.errstate(divide="ignore", invalid="ignore"):
         z = calib.f * calib.baseline / dd
-        x_right = (u - calib.cx) * z / calib.f
+        # from the rig's centre, half a baseline right of the left camera the map is from
+        x_right = (u - calib.cx) * z / calib.f - 0.5 * calib.baseline
     nx = int(round(ahead_m / cell_m))
     ny = int(round(2 * half_width_m / cell_m))
     ix = np.floor(z / cell_m)
