@@ -108,7 +108,7 @@ def _missing_points(disp: np.ndarray, floor: Floor, others: tuple, params
         lim_fp = np.clip(np.floor(lim * fmt.DPP), -32768, 32767).astype(np.int32)[:, None]
         r, cols = np.nonzero((disp > 0) & (disp.astype(np.int32) < lim_fp))
         pf, pl = frame.plane_points(r, cols)
-        sel = (np.abs(pl) <= params.corridor_half_width_m) & np.isfinite(pf)
+        sel = (np.abs(pl) <= params.negative_half_width_m) & np.isfinite(pf)
         r, cols = r[sel], cols[sel]
         d = disp[r, cols].astype(np.float32) / np.float32(fmt.DPP)
         deepest = -frame.points(r, cols, d)[2]
@@ -140,19 +140,24 @@ def missing_depth_m(disp: np.ndarray, floor: Floor, others: tuple, params) -> fl
 def _shallow_strips(disp: np.ndarray, floor: Floor, mount, params, strips: int
                     ) -> tuple[bool, float]:
     """Whether the nearest missing ground is shallow in each of ``strips`` lateral strips of
-    the corridor (the median depth of a strip's nearest missing pixels, a ``strips``-th of
-    ``min_pixels``, :func:`missing_depth_m`'s depth, below ``crest_depth_m``; a strip with
-    fewer pixels counts as shallow), and that median over the corridor's ``min_pixels``
-    nearest (``nan``: too few, and ``False``)."""
+    the corridor and in its two side margins (``negative_side_margin_m``): the median depth of
+    a strip's nearest missing pixels, a ``strips``-th of ``min_pixels``, :func:`missing_depth_m`'s
+    depth, below ``crest_depth_m`` (a strip with fewer pixels counts as shallow); and that
+    median over the ``min_pixels`` nearest of all (``nan``: too few, and ``False``)."""
     placed, lateral, depth = _missing_points(disp, floor, (mount,), params)
     k = params.pixels_for(disp.shape)
     if placed.size < k:
         return False, float("nan")
     overall = float(np.median(depth[np.argpartition(placed, k - 1)[:k]]))
-    w = 2.0 * params.corridor_half_width_m / strips
-    strip = np.clip(((lateral + params.corridor_half_width_m) / w).astype(np.int64), 0, strips - 1)
+    # the corridor's strips, and one more each side for the side margin: a hole overlapping
+    # the corridor by less than the matcher's erosion of its wall shows pixels only there
+    hw = params.corridor_half_width_m
+    inner = np.linspace(-hw, hw, strips + 1)[1:-1]
+    strip = np.searchsorted(inner, lateral)
+    if params.negative_side_margin_m > 0:
+        strip = np.where(lateral < -hw, -1, np.where(lateral > hw, strips, strip))
     ks = max(4, k // strips)
-    for i in range(strips):
+    for i in range(-1, strips + 1):
         mine = strip == i
         if np.count_nonzero(mine) >= ks:
             p, dd = placed[mine], depth[mine]
@@ -224,7 +229,7 @@ def missing_ground_clearance(disp: np.ndarray, floor_disparity: np.ndarray, fram
     low = (disp > 0) & (disp.astype(np.int32) < lim_fp)
     rows, cols = np.nonzero(low)
     pf, pl = frame.plane_points(rows, cols)
-    sel = (np.abs(pl) <= params.corridor_half_width_m) & np.isfinite(pf)
+    sel = (np.abs(pl) <= params.negative_half_width_m) & np.isfinite(pf)
     if points is not None:
         points.append((pf[sel], pl[sel]))
     return kth_nearest(pf[sel], params.pixels_for(disp.shape))

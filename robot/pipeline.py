@@ -78,6 +78,10 @@ class VetoParams:
         set a 2 cm margin caught 7 of the 16 blocked scenes no veto saw, for 4 of 200 clear ones.
     corridor_half_width_m : float
         Half the width of the driving corridor (the robot's half-width plus a margin).
+    negative_side_margin_m : float
+        Missing ground (and drop edges) is looked for this much wider on each side: the
+        matcher erodes a hole's side walls, its outermost missing pixels 1.8-4.6 cm inside them
+        (both walls of two holes met head-on, 0.65-0.43 m ahead; tests/test_lateral_centre.py).
     min_valid_fraction : float
         Fewer pixels with a disparity: the camera is blind (covered, no texture, or a surface
         nearer than the search range fills the view).
@@ -185,6 +189,7 @@ class VetoParams:
     stop_distance_m: float = 0.5
     obstacle_margin_m: float = 0.02
     corridor_half_width_m: float = 0.25
+    negative_side_margin_m: float = 0.04
     min_valid_fraction: float = 0.05
     min_height_m: float = 0.06
     max_height_m: float = 0.30
@@ -225,6 +230,10 @@ class VetoParams:
             raise ValueError("VetoParams: give both mount_height_m and mount_pitch_deg, or neither")
         if self.mount_height_m is not None and not self.mount_height_m > 0:
             raise ValueError(f"VetoParams: mount_height_m must be > 0, got {self.mount_height_m!r}")
+
+    @property
+    def negative_half_width_m(self) -> float:
+        return self.corridor_half_width_m + self.negative_side_margin_m
 
     def pixels_for(self, shape: tuple[int, int]) -> int:
         return max(4, int(round(self.min_pixels * shape[0] * shape[1] / (640 * 400))))
@@ -314,7 +323,7 @@ def edge_clearance(disp: np.ndarray, floor: Floor, params: VetoParams,
     near_fp = int(c.f * c.baseline / (2.0 * params.stop_distance_m + 0.5) * fmt.DPP)
     edges = drop_edges(disp, params.edge_jump, params.edge_rows, disp > near_fp)
     fwd, lat, hgt = _points_over(disp, floor, edges)
-    inside = (np.abs(lat) <= params.corridor_half_width_m) & (hgt < params.min_height_m) & (fwd > 0)
+    inside = (np.abs(lat) <= params.negative_half_width_m) & (hgt < params.min_height_m) & (fwd > 0)
     if points is not None:
         points.append((fwd[inside], lat[inside]))
     return kth_nearest(fwd[inside], params.pixels_for(disp.shape))
