@@ -128,3 +128,43 @@ def test_the_remembered_cells_and_the_live_points_lie_on_both_side_edges_of_a_ho
     assert all(left >= -cell / 2 and right <= cell / 2 for left, right, _ in seen), seen
     assert abs(seen[-1][0]) <= cell / 2 and abs(seen[-1][1]) <= cell / 2, seen
     assert abs(float(np.median([m for _, _, m in seen]))) <= 0.015, seen
+
+
+@pytest.mark.parametrize("side", [1, -1], ids=["left", "right"])
+def test_a_hole_overlapping_the_corridors_side_by_a_few_centimetres_stops_the_robot(side):
+    """A hole 0.46 m ahead of the camera's point (under the blind zone's edge: only its far part
+    is seen) overlapping the +-0.25 m corridor by 1, 2 or 3 cm on either side. The walls' missing
+    pixels end a few centimetres inside them (the top of the wall lies within the floor
+    tolerance), so looked for only in the corridor all 3 on the left and 2 on the right went
+    (this tree, margin 0); with the side margin (``negative_side_margin_m``, 4 cm) every
+    one is a negative-obstacle veto and a STOP."""
+    from dataclasses import replace
+
+    from perception.camera import Frame
+    from robot.pipeline import VETO_NEGATIVE
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    from test_robot_terrain import _wheeled_robot_pipeline
+
+    body, rig, pipe = _wheeled_robot_pipeline()
+    base = pipe.veto_params
+    x0 = body.length / 2 + 0.46
+    seen = []
+    for overlap in (0.01, 0.02, 0.03):
+        inner = base.corridor_half_width_m - overlap       # the hole's inner edge, lateral
+        y0, y1 = (inner, 0.8) if side > 0 else (-0.8, -inner)   # y to the left
+        scene = SceneSpec(holes=(HoleSpec(x0, x0 + 0.6, y0, y1, 0.3),))
+        with SimWorld(scene, rig, robot=body, rng=1, start=Pose2D(0.0, 0.0, 0.0)) as w:
+            w.step(0.3, 0.0, 0.0)
+            r = w.render_stereo()
+            hit = w.corridor(2 * base.corridor_half_width_m)
+            assert hit.kind == "hole" and hit.distance < base.stop_distance_m, hit
+            for margin in (0.0, base.negative_side_margin_m):
+                pipe.veto_params = replace(base, negative_side_margin_m=margin)
+                pipe.reset()
+                out = pipe.process(Frame(r.left, r.right, 0, 0.0, 0.0), fuse=False)
+                seen.append((overlap, margin, VETO_NEGATIVE in out.vetoes, out.traversable))
+    with_margin = [s for s in seen if s[1] > 0]
+    assert all(s[2] and not s[3] for s in with_margin), seen
+    assert sum(s[3] for s in seen if s[1] == 0) >= 2, seen  # why the margin is there

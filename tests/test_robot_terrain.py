@@ -298,7 +298,10 @@ def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_st
     stops, the fitted floor is tilted under 5 degrees (no slope go before) and the vetoes rate
     that missing ground ambiguous. With ``VetoParams.slope_go_crest`` (opt-in: seed 21's
     closed loop with it fell into its drop, see ARCHITECTURE.md) the geometry's go stands in
-    on every frame. Then, the
+    on every frame -- at (1.21, -0.59) only within the corridor proper: the ridge falls away
+    to the right, 12.2 cm down in the negative checks' right side margin
+    (``negative_side_margin_m``, 0.25-0.29 m), past ``crest_depth_m``, and that refuses it (on
+    these frames the corridor's fifths lie 7.2-10.3 cm down). Then, the
     safety half: driving at seed 23's drop (cut into its ridge) along leg 3, no frame whose
     corridor holds the drop nearer than the stop distance is a go."""
     import math
@@ -310,10 +313,14 @@ def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_st
 
     cfg = RobotConfig(spacing=1.2, legs=4)
     scene = world_scene_for("terrain", 21, pattern_from_config(cfg))
-    seen = []
-    for start in ((1.21, -0.59, -0.63), (2.32, -0.60, 0.34)):
+    seen, refused = [], []
+    for start, margin in (((1.21, -0.59, -0.63), 0.0), ((1.21, -0.59, -0.63), None),
+                          ((2.32, -0.60, 0.34), None)):
         body, rig, pipe = _wheeled_robot_pipeline()
         pipe.veto_params = replace(pipe.veto_params, slope_go_crest=True, slope_go_edge_m=0.65)
+        if margin is not None:
+            pipe.veto_params = replace(pipe.veto_params, negative_side_margin_m=margin)
+        got = seen if margin is not None or start[0] > 2.0 else refused
         with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
                       start=Pose2D(*start)) as w:
             w.step(0.3, 0.0, 0.0)
@@ -321,10 +328,11 @@ def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_st
             for i in range(3):
                 r = w.render_stereo()
                 out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
-                seen.append((start, out.classifier_traversable, out.why_not,
-                             round(out.negative_clear_m, 2), w.corridor(0.5).distance))
+                got.append((start, out.classifier_traversable, out.why_not,
+                            round(out.negative_clear_m, 2), w.corridor(0.5).distance))
     assert all(not s[1] and s[2] == "classifier slope-go" and s[3] < 0.6 and s[4] is None
                for s in seen), seen
+    assert len(refused) == 3 and all(s[2] == "classifier" for s in refused), refused
     scene = world_scene_for("terrain", 23, pattern_from_config(cfg))
     drop = next(h for h in scene.holes if h.kind == "drop")
     robot = _wheeled_robot_pipeline()
