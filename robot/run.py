@@ -403,6 +403,8 @@ def _sim_info(info: dict[str, Any], harness, cfg: RobotConfig, pts: np.ndarray, 
     info["true_path"] = [[round(float(x), 3), round(float(y), 3)] for x, y in true_path]
     safety = harness.safety()
     hits, falls = safety["collisions"], safety["falls"]
+    # the harness's camera, not the config's URL (whose world and seed the run did not use)
+    info["camera"] = f"sim://?seed={seed}&world={world}"
     info.update(coverage=cov.share, driven_length_m=cov.driven_length_m, seed=seed,
                 collisions=len(hits), falls=len(falls), world=world, base=base,
                 physics_steps=safety["physics_steps"], max_tilt_deg=safety["max_tilt_deg"],

@@ -688,6 +688,7 @@ def test_same_seed_same_decisions_on_an_idle_and_a_loaded_machine(tmp_path):
     assert {r[5] for r in first} >= {"stop", "go"}  # it decided something
     assert first == second
     assert not s1["failsafe_events"] and not s2["failsafe_events"]
+    assert s1["camera"] == "sim://?seed=3&world=flat"  # what ran, not the config's default URL
     csv1 = [line.split(",", 2)[::2] for line in (tmp_path / "idle" / "decisions.csv").read_text().splitlines()]
     csv2 = [line.split(",", 2)[::2] for line in (tmp_path / "loaded" / "decisions.csv").read_text().splitlines()]
     assert csv1[0] == ["t", "seq,healthy,traversable,ground,decision,command,v,w,mode,reason,why_not,odom_x,odom_y,odom_heading"]
