@@ -80,10 +80,11 @@ class VetoParams:
         Half the width of the driving corridor (the robot's half-width plus a margin).
     negative_side_margin_m : float
         Missing ground (and drop edges) is looked for this much wider on each side: a hole's
-        missing pixels end inside its side walls (the top of a wall lies within
-        ``floor_tolerance``; the matcher): per image row, medians 1-13 cm for 3 holes seen from 3
-        distances. Without it a hole overlapping the corridor by 1-3 cm 0.46 m ahead went on 5
-        of 6 frames (tests/test_lateral_centre.py); the cost: one 2 cm outside it stops too.
+        missing pixels end inside its side walls (likely: the top of a wall lies within
+        ``floor_tolerance``, and the matcher), per image row medians 1-13 cm for 3 holes seen
+        from 3 distances. Without it a hole overlapping the corridor by 1-3 cm 0.46 m ahead
+        went on 5 of 6 frames (tests/test_lateral_centre.py); the cost: one 2 cm outside the
+        corridor on the right stops too.
     min_valid_fraction : float
         Fewer pixels with a disparity: the camera is blind (covered, no texture, or a surface
         nearer than the search range fills the view).
