@@ -150,7 +150,7 @@ def _shallow_strips(disp: np.ndarray, floor: Floor, mount, params, strips: int
         return False, float("nan")
     overall = float(np.median(depth[np.argpartition(placed, k - 1)[:k]]))
     # the corridor's strips, and one more each side for the side margin: a hole overlapping
-    # the corridor by less than the matcher's erosion of its wall shows pixels only there
+    # the corridor by less than its walls' erosion shows pixels only there
     hw = params.corridor_half_width_m
     inner = np.linspace(-hw, hw, strips + 1)[1:-1]
     strip = np.searchsorted(inner, lateral)
@@ -217,7 +217,8 @@ def missing_ground_clearance(disp: np.ndarray, floor_disparity: np.ndarray, fram
     horizon or where the row is not checked). Pixels seen more than ``tolerance`` (relative;
     default ``floor_tolerance``) farther than that floor -- into a hole, over a drop, down
     stairs -- are placed where their ray meets the floor, i.e. where the floor should have been;
-    the ``min_pixels``-th nearest of those inside the corridor (``inf`` if too few; their
+    the ``min_pixels``-th nearest of those inside the corridor widened by
+    ``negative_side_margin_m`` each side (``inf`` if too few; their
     ``(forward, lateral)`` are appended to ``points`` if given). Relative,
     not the band's +-2 px: near the camera a floor fitted on rough ground is a few pixels off,
     while a hole's bottom is tens of percent farther.
