@@ -285,9 +285,10 @@ class _LinkJudgements:
 
 def test_status_stopped_while_the_base_still_receives_stops_within_link_timeout(approach, classifier):
     with _searching_loop(approach, classifier, link_timeout=0.3) as (loop, link, base, camera):
+        judged = _LinkJudgements(loop)
+        judged.step()  # one before the silence: on a busy machine the first after it may stop
         with base.lock:
             base.core.last_status = math.inf  # the base goes on receiving, but sends no STATUS
-        judged = _LinkJudgements(loop)
         stopped = None
         end = time.monotonic() + 3.0
         while time.monotonic() < end:
@@ -850,9 +851,12 @@ def test_firmware_status_stopped_while_it_still_receives_stops_within_link_timeo
         approach, classifier, tmp_path):
     with _firmware_searching_loop(approach, classifier, tmp_path,
                                   link_timeout=0.3) as (loop, link, wire, camera):
+        judged = _LinkJudgements(loop)
+        # a judgement before the silence: on a busy machine the first one after it may already
+        # answer it, and the gap between judgements needs two (CI-like run: max() of nothing)
+        judged.step()
         wire.mute_base = True  # the firmware goes on receiving; its STATUS no longer arrives
         muted = time.monotonic()
-        judged = _LinkJudgements(loop)
         end = time.monotonic() + 3.0
         while time.monotonic() < end and _first_stop_on_the_wire(wire, muted) is None:
             judged.step()
