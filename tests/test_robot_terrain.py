@@ -43,7 +43,12 @@ def test_outdoor_worlds_put_slopes_rough_ground_a_hole_and_a_drop_on_the_pattern
 @pytest.mark.slow
 @pytest.mark.xfail(run=False, reason=(
     "not run: a known failure that runs each seed to its wall limit (a closed loop per seed, "
-    "2100 s wall). Session 14 (sprung casters, the turn back before the nudge, the memory's "
+    "2100 s wall). Session 15 (the rig-centred lateral fix with the 4 cm side margin, 2400 s "
+    "wall, three side by side): seed 21 gave up boxed in at 96 s, 22.1 / 25.5 % strict / loose "
+    "(the same with the crest go on: a 15 deg down-slope from the ridge top read as deep "
+    "missing ground); seed 22 boxed in at 239 s, 64.8 / 75.9 %; seed 23 boxed in between its "
+    "drop and its hole at 125 s, 46.2 / 50.3 %; all 0 / 0 / nothing entered. "
+    "Session 14 (sprung casters, the turn back before the nudge, the memory's "
     "points laid in the cells that hold them; before the rig-centred lateral fix; three runs "
     "side by side, load 3-8): seed 21 gave up boxed in at 96 s, 22.1 / 25.5 % strict / loose; "
     "seed 22 gave up boxed in at 220 s, 63.4 / 82.8 % (the slip check never fired: the spot "
