@@ -153,9 +153,8 @@ def _shallow_strips(disp: np.ndarray, floor: Floor, mount, params, strips: int
     # the corridor by less than its walls' erosion shows pixels only there
     hw = params.corridor_half_width_m
     inner = np.linspace(-hw, hw, strips + 1)[1:-1]
-    strip = np.searchsorted(inner, lateral)
-    if params.negative_side_margin_m > 0:
-        strip = np.where(lateral < -hw, -1, np.where(lateral > hw, strips, strip))
+    strip = np.where(lateral < -hw, -1,
+                     np.where(lateral > hw, strips, np.searchsorted(inner, lateral)))
     ks = max(4, k // strips)
     for i in range(-1, strips + 1):
         mine = strip == i

@@ -134,7 +134,7 @@ def test_the_remembered_cells_and_the_live_points_lie_on_both_side_edges_of_a_ho
 def test_a_hole_overlapping_the_corridors_side_by_a_few_centimetres_stops_the_robot(side):
     """A hole 0.46 m ahead of the camera's point (under the blind zone's edge: only its far part
     is seen) overlapping the +-0.25 m corridor by 1, 2 or 3 cm on either side. The walls' missing
-    pixels end a few centimetres inside them (the top of the wall lies within the floor
+    pixels end a few centimetres inside them (likely: the top of the wall lies within the floor
     tolerance), so looked for only in the corridor all 3 on the left and 2 on the right went
     (this tree, margin 0); with the side margin (``negative_side_margin_m``, 4 cm) every
     one is a negative-obstacle veto and a STOP."""

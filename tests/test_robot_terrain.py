@@ -319,13 +319,14 @@ def test_on_seed_21s_ridge_top_the_classifier_stop_gives_way_and_a_drop_still_st
     cfg = RobotConfig(spacing=1.2, legs=4)
     scene = world_scene_for("terrain", 21, pattern_from_config(cfg))
     seen, refused = [], []
-    for start, margin in (((1.21, -0.59, -0.63), 0.0), ((1.21, -0.59, -0.63), None),
-                          ((2.32, -0.60, 0.34), None)):
+    # (pose, side margin: None = the default, where its frames go)
+    for start, margin, got in (((1.21, -0.59, -0.63), 0.0, seen),
+                               ((1.21, -0.59, -0.63), None, refused),
+                               ((2.32, -0.60, 0.34), None, seen)):
         body, rig, pipe = _wheeled_robot_pipeline()
         pipe.veto_params = replace(pipe.veto_params, slope_go_crest=True, slope_go_edge_m=0.65)
         if margin is not None:
             pipe.veto_params = replace(pipe.veto_params, negative_side_margin_m=margin)
-        got = seen if margin is not None or start[0] > 2.0 else refused
         with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=21,
                       start=Pose2D(*start)) as w:
             w.step(0.3, 0.0, 0.0)
