@@ -53,7 +53,8 @@ class PerceptionOutput:
 
     @property
     def why_not(self) -> str:
-        """What said stop (``classifier``, veto names; ``slope-go``: see :attr:`slope_go`)."""
+        """What said stop (``classifier``, veto names) and what stood in for the classifier's
+        stop (``slope-go``: see :attr:`slope_go`; ``floor-seen-go``: :attr:`floor_seen_go`)."""
         return " ".join((["classifier"] if not self.classifier_traversable else [])
                         + list(self.vetoes) + (["slope-go"] if self.slope_go else [])
                         + (["slope-go-held"] if self.slope_go_held else [])

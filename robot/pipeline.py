@@ -607,10 +607,11 @@ class PerceptionPipeline:
         out.remembered_m = ahead = self.memory.nearest_ahead(odom, now)
         if out.fall_go and not out.classifier_traversable and self.memory.floor_seen(
                 odom, 0.0, self.veto_params.stop_distance_m + self.memory.params.cell_m):
-            out.classifier_traversable = out.floor_seen_go = True
+            out.floor_seen_go = True  # beside the classifier's own verdict, as slope_go is
         if ahead < self.memory.params.reach_m and VETO_REMEMBERED not in out.vetoes:
             out.vetoes = out.vetoes + (VETO_REMEMBERED,)
         out.slope_go_held = out.slope_go and self.memory.holds_slope_go(odom, now)
         out.slope_go = out.slope_go and not out.slope_go_held
-        out.traversable = (out.classifier_traversable or out.slope_go) and not out.vetoes
+        out.traversable = ((out.classifier_traversable or out.slope_go or out.floor_seen_go)
+                           and not out.vetoes)
         return out

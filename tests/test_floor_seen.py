@@ -76,9 +76,10 @@ def test_a_crest_approached_over_floor_seen_goes(clf):
     assert VetoParams().rule_seen_fall_m == FALL_M   # on: the robot's default
     pipe, out = _approach(clf, hole=False)
     assert out.decision == RULE_CAP                 # the premise: the plane's rule stops it
-    assert out.fall_go and out.floor_seen_go and out.classifier_traversable
-    assert out.traversable and not out.vetoes
-    assert "floor-seen-go" in out.why_not and "classifier" not in out.why_not
+    assert out.fall_go and out.floor_seen_go and out.traversable and not out.vetoes
+    # the classifier's own verdict is kept: the go is the memory's, and says so
+    assert not out.classifier_traversable
+    assert out.why_not.split() == ["classifier", "floor-seen-go"]
 
 
 def test_the_same_frame_after_seeing_a_hole_there_stops(clf):
