@@ -120,9 +120,8 @@ class RobotLoop:
             stall_guard = clock is time.monotonic and wall is time.monotonic and not poll_status
         self.stall_guard = (StallGuard(camera, self._guard_stop, config.camera_timeout)
                             if stall_guard else None)
-        slip = LoopSlip(camera, lockstep=poll_status)   # odometry vs gyro (robot/loop_slip.py)
-        self.slip_check, self.recovery = slip.check, slip.recovery
-        self._slip = slip
+        #: the slip check and its recovery (``slip.check``, ``slip.recovery``: tests swap them)
+        self.slip = LoopSlip(camera, lockstep=poll_status)   # odometry vs gyro (robot/loop_slip.py)
         self.records: list[StepRecord] = []
         self.last_output: PerceptionOutput | None = None
         self._last_cmd: str | None = None
@@ -322,7 +321,7 @@ class RobotLoop:
         self._watch_failsafe(status, seen.now)
         healthy, reasons, odom = self._judge_health(status, seen, link_now)
         boot = getattr(status, "boot_id", None)  # the memory re-anchors on a new boot's odometry
-        end, why = self._slip.update(   # the heading set from the gyro, or the honest end
+        end, why = self.slip.update(   # the heading set from the gyro, or the honest end
             self, seen, odom, status, boot, self.decider.mode in (Mode.GAVE_UP, Mode.DONE))
         if end:
             self.decider.end_mission(end)   # the odometry lost the body: STOP for good
@@ -331,7 +330,7 @@ class RobotLoop:
         getattr(self.pipeline, "remember", lambda *_: None)(seen.out, odom, seen.now, boot)
         self.motion_guard.update(odom, with_view_floor(seen.out, self.pipeline))  # whole view
         cmd, reason = self._decide(seen, status, healthy, reasons, odom)
-        cmd = self._slip.command(self, cmd, odom, seen.now, DRIVE_TTL_S, reasons)   # a nudge?
+        cmd = self.slip.command(self, cmd, odom, seen.now, DRIVE_TTL_S, reasons)   # a nudge?
         cmd = self.motion_guard.check(cmd, DRIVE_TTL_S, leg_line(status, self._pattern))
         if cmd.kind == "stop" and self.decider.mode is Mode.SEARCHING:   # a GO refused
             self.decider.mode, self.decider.good_streak = Mode.STOPPED, 0
@@ -613,6 +612,6 @@ class RobotLoop:
             "perception_errors": self.perception_errors,
             "failsafe_recoveries": self.failsafe_recoveries,
             "failsafe_events": [e.as_dict() for e in self.failsafe_events],
-            "slip_check": self.slip_check.summary(), "slip_recovery": self.recovery.summary(),
+            "slip_check": self.slip.check.summary(), "slip_recovery": self.slip.recovery.summary(),
             "stages_ms": stages,
         }

@@ -17,8 +17,8 @@ from .slip_recovery import SlipRecovery
 
 
 class LoopSlip:
-    """The slip check and its recovery for one mission; ``check`` and ``recovery`` are the
-    loop's ``slip_check`` and ``recovery`` (tests swap them)."""
+    """The slip check and its recovery for one mission (the loop's ``slip``; tests swap its
+    ``check`` and ``recovery``)."""
 
     def __init__(self, camera, lockstep: bool) -> None:
         self.check = SlipCheck.for_loop(camera, lockstep=lockstep)   # odometry vs gyro
@@ -28,9 +28,9 @@ class LoopSlip:
         """One step, after health: ``(reason the mission ends for, health reason while
         recovering)``. ``loop`` is the :class:`robot.loop.RobotLoop` (its link, memory, motion
         guard and newest STATUS's arrival time)."""
-        slip = loop.slip_check.update(seen.now, odom, seen.gyro, boot, loop._status_stamp,
-                                      seen.frame_time)
-        return loop.recovery.update(   # the heading set from the gyro, or the honest end
+        slip = self.check.update(seen.now, odom, seen.gyro, boot, loop._status_stamp,
+                                 seen.frame_time)
+        return self.recovery.update(   # the heading set from the gyro, or the honest end
             slip, ended, seen.now, odom, status, loop._status_stamp, loop.link,
             getattr(loop.pipeline, "memory", None), loop.motion_guard)
 
@@ -39,7 +39,7 @@ class LoopSlip:
         robot back along its track, the nudge's (a reverse the motion guard let through, or
         STOP); ``reasons`` the step's health reasons (any but the nudge's own ends it: when in
         doubt, STOP); the loop's own last-line check still follows."""
-        own = loop.recovery.why_not()
+        own = self.recovery.why_not()
         doubt = "; ".join(r for r in reasons if r != own) or None
-        return loop.recovery.command(cmd, odom, now, loop.motion_guard, ttl_s, ended=loop.done,
+        return self.recovery.command(cmd, odom, now, loop.motion_guard, ttl_s, ended=loop.done,
                                      doubt=doubt)

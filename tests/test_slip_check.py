@@ -255,8 +255,8 @@ def _spot_run(check: bool, steps: int, recoveries: int = 3, start=(0.0, 0.0, 0.0
         loop = RobotLoop(camera, link, _ClearPipeline(), RobotConfig(),
                          clock=lambda: camera.n * world.physics_dt, poll_status=True)
         if not check:
-            loop.slip_check = loop.recovery.check = SlipCheck(None)
-        loop.recovery.p = params or RecoveryParams(max_recoveries=recoveries)
+            loop.slip.check = loop.slip.recovery.check = SlipCheck(None)
+        loop.slip.recovery.p = params or RecoveryParams(max_recoveries=recoveries)
         # one leg heading south-west: the base turns in place -2.3 rad to face it
         loop.start(pattern or SearchPattern(PatternKind.PARALLEL_TRACK, 1.2, legs=1,
                                             speed_mps=0.3, start_heading_rad=-1.5,
