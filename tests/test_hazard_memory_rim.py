@@ -123,3 +123,53 @@ def test_the_remembered_near_side_lies_within_a_cell_and_the_vetos_margin_of_the
     assert len(seen) >= 5, seen                                    # remembered from ~0.65 m on
     assert all(0.0 <= rim - near <= n for rim, near, _ in seen), (n, seen)
     assert all(out <= n - MemoryParams().cell_m / 2 for _, _, out in seen), (n, seen)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "from the ridge's flank the frames facing north-west see the crest beside the rim as "
+    "missing ground (here a cell 24 cm north of the rim from heading 2.86 on; in seed 23's "
+    "closed loop one frame's 67 points 14-19 cm outside it, its veto on them alone): "
+    "likely measured against the robot's plane, which extended up the flank lies above the "
+    "crest (not shown). "
+    "Those cells pushed the loop's lane 1.06 m out, into leg 3's hole"))
+def test_turning_in_place_beside_seed_23s_drop_on_the_ridge_lays_no_cell_beyond_the_rim():
+    """Seed 23's closed loop, 50.9-53.5 s: stopped before the drop on leg 2 (true pose (0.69,
+    -1.20)), it turned in place to face the leg's way (west) and back to north-west. Here the
+    same turn on the true pose: every remembered cell's centre must lie within the rim's
+    bound (``N - cell_m / 2``, as above) of the drop; missing ground elsewhere is the crest."""
+    from dataclasses import replace
+
+    from perception.camera import Frame
+    from robot.hazard_memory import MemoryParams
+    from robot.pipeline import VetoParams
+    from robot.sim.body import Pose2D
+    from robot.sim.world import SimWorld
+
+    scene = world_scene_for("terrain", 23, pattern_from_config(RobotConfig(spacing=1.2, legs=4)))
+    h = _drop(scene)
+    n = MemoryParams().cell_m + VetoParams().negative_margin_m
+    body, rig, pipe = _wheeled_robot_pipeline()
+    worst = []
+    with SimWorld(replace(scene, obstacles=()), rig, robot=body, rng=23,
+                  start=Pose2D(0.69, -1.20, 2.45)) as w:
+        w.step(0.3, 0.0, 0.0)
+        for i, rate in enumerate([0.6] * 11 + [-0.6] * 11):   # 2.45 -> ~3.1 -> ~2.45 rad
+            r = w.render_stereo()
+            out = pipe.process(Frame(r.left, r.right, i, 0.1 * i, 0.1 * i), fuse=False)
+            p = w.pose()
+            pipe.remember(out, (p.x, p.y, p.yaw), 0.1 * i)
+            keys, xy, _ = pipe.memory._arrays()
+            if keys:
+                o = _outside(h, xy[:, 0], xy[:, 1])
+                k = int(np.argmax(o))
+                cell = tuple(round(float(v), 3) for v in xy[k])
+                worst.append((round(p.yaw, 2), round(float(o[k]), 3), cell))
+            w.step(0.1, 0.0, rate)
+        assert w.safety.count("fall") == 0
+    assert worst, "the drop beside the stop was never remembered"
+    bound = n - MemoryParams().cell_m / 2
+    beyond = [w for w in worst if w[1] > bound]
+    assert not beyond, (f"{len(beyond)} of {len(worst)} frames hold a cell more than {bound} m "
+                        f"outside the rim: first at heading {beyond[0][0]} ({beyond[0][1]} m, the "
+                        f"cell at {beyond[0][2]}), at most {max(w[1] for w in beyond)} m")
