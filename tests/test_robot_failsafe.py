@@ -400,8 +400,9 @@ def test_base_reboot_is_detected_stopped_and_the_mission_resent_per_policy(rearm
             _step_until(loop, lambda: False, 1.0)
             assert fresh.state == State.FAILSAFE and fresh.executor is None
             assert loop.failsafe_latched
-        else:
-            assert _step_until(loop, lambda: fresh.state == State.SEARCHING, 5.0)
+        else:   # (re-armed once healthy for rearm_after_s: a few frames; a loaded host's
+            # frames took over 5 s beside two busy processes and a second test worker)
+            assert _step_until(loop, lambda: fresh.state == State.SEARCHING, 20.0)
             with base.lock:
                 types = [t for _, t, _ in fresh.journal]
             assert P.MsgType.SEARCH in types and types.index(P.MsgType.ARM) < types.index(P.MsgType.SEARCH)
@@ -424,7 +425,11 @@ def _short_mission(camera, link, classifier) -> RobotLoop:
 
 def test_bit_errors_on_the_link_during_a_whole_mission(approach, classifier):
     """1e-3 bit errors both ways (about one frame in ten corrupted): the mission completes."""
-    link = open_link("loop://?ber=1e-3&seed=3")
+    # As in the firmware twin below: the host sends the base only ~10 bytes a step, and a loaded
+    # host's mission takes fewer steps (21 beside two busy processes and a second test worker,
+    # about 200 bytes). Seed 3 flipped its first host-to-base byte at 214, so that run had none
+    # to prove; seed 5 flips bytes 27, 30, 55 and 209 that way, 36, 79 and 176 the other.
+    link = open_link("loop://?ber=1e-3&seed=5")
     camera = ClearView(approach)
     try:
         loop = _short_mission(camera, link, classifier)
