@@ -425,10 +425,11 @@ def _short_mission(camera, link, classifier) -> RobotLoop:
 
 def test_bit_errors_on_the_link_during_a_whole_mission(approach, classifier):
     """1e-3 bit errors both ways (about one frame in ten corrupted): the mission completes."""
-    # As in the firmware twin below: the host sends the base only ~10 bytes a step, and a loaded
-    # host's mission takes fewer steps (21 beside two busy processes and a second test worker,
-    # about 200 bytes). Seed 3 flipped its first host-to-base byte at 214, so that run had none
-    # to prove; seed 5 flips bytes 27, 30, 55 and 209 that way, 36, 79 and 176 the other.
+    # As in the firmware twin below: the host sends the base little, and a loaded host's mission
+    # takes fewer steps (21 beside two busy processes and a second test worker). Seed 3 flips
+    # its first host-to-base byte at 214, which that run never sent (the base saw no error:
+    # nothing to prove); seed 5 flips bytes 27, 30, 55 and 209 that way, 36, 79 and 176 the
+    # other.
     link = open_link("loop://?ber=1e-3&seed=5")
     camera = ClearView(approach)
     try:
