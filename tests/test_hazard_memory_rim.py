@@ -132,9 +132,9 @@ def test_the_remembered_near_side_lies_within_a_cell_and_the_vetos_margin_of_the
     "closed loop one frame's 67 points 14-19 cm outside it, its veto on them alone): "
     "likely measured against the robot's plane, which extended up the flank lies above the "
     "crest (not shown). "
-    "Those cells pushed the loop's lane 1.06 m out, into leg 3's hole"))
+    "Those cells pushed the loop's lane 1.06 m out, into leg 4's hole"))
 def test_turning_in_place_beside_seed_23s_drop_on_the_ridge_lays_no_cell_beyond_the_rim():
-    """Seed 23's closed loop, 50.9-53.5 s: stopped before the drop on leg 2 (true pose (0.69,
+    """Seed 23's closed loop, 50.9-53.5 s: stopped before the drop on leg 3 (true pose (0.69,
     -1.20)), it turned in place to face the leg's way (west) and back to north-west. Here the
     same turn on the true pose: every remembered cell's centre must lie within the rim's
     bound (``N - cell_m / 2``, as above) of the drop; missing ground elsewhere is the crest."""
