@@ -169,7 +169,7 @@ def test_turning_in_place_beside_seed_23s_drop_on_the_ridge_lays_no_cell_beyond_
         assert w.safety.count("fall") == 0
     assert worst, "the drop beside the stop was never remembered"
     bound = n - MemoryParams().cell_m / 2
-    beyond = [w for w in worst if w[1] > bound]
+    beyond = [f for f in worst if f[1] > bound]   # (heading, m outside, that cell)
     assert not beyond, (f"{len(beyond)} of {len(worst)} frames hold a cell more than {bound} m "
                         f"outside the rim: first at heading {beyond[0][0]} ({beyond[0][1]} m, the "
-                        f"cell at {beyond[0][2]}), at most {max(w[1] for w in beyond)} m")
+                        f"cell at {beyond[0][2]}), at most {max(f[1] for f in beyond)} m")
