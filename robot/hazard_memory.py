@@ -526,15 +526,34 @@ class HazardMemory:
         ``pose`` was seen as floor (``MemoryParams.floor_within_m``: from farther away than
         the blind zone, recently, placed within one cell) and holds no remembered missing
         ground. A hole under the blind zone never was (its pixels read as missing ground, or
-        were hidden by its near rim), so it is never vouched for."""
+        were hidden by its near rim), so it is never vouched for. Forgets the record's cells
+        that are too old or too uncertain at ``pose``."""
         p = self.params
         if self._floor:
             keys = list(self._floor)
             meta = np.asarray([(*self._floor[k], 0.0) for k in keys], np.float64)
             xy = (np.asarray(keys, np.float64) + 0.5) * p.cell_m
-            old = ((self.moving_s - meta[:, 0] > p.floor_keep_s)
-                   | (self._bounds(xy, meta, pose) > p.floor_max_margin_m))
-            for i in np.flatnonzero(old):
+            for i in np.flatnonzero(self._floor_stale(xy, meta, pose)):
                 del self._floor[keys[i]]
-        need = self._cells_in(pose, near_m, far_m)
-        return bool(need) and all(k in self._floor and k not in self._cells for k in need)
+        return self.floor_share(pose, near_m, far_m) == 1.0
+
+    def floor_share(self, pose: tuple[float, float, float], near_m: float, far_m: float) -> float:
+        """The share of the corridor's cells (as :meth:`floor_seen` counts them) that the
+        floor-seen record vouches for at ``pose``, 0 when the stretch holds no cell; 1.0 is
+        :meth:`floor_seen`'s yes. Changes nothing (tools ask it on every frame: where a stop
+        stood on ground the robot never saw, e.g. just after a turn in place)."""
+        need = list(self._cells_in(pose, near_m, far_m))
+        if not need:
+            return 0.0
+        held = [k for k in need if k in self._floor and k not in self._cells]
+        if not held:
+            return 0.0
+        meta = np.asarray([(*self._floor[k], 0.0) for k in held], np.float64)
+        xy = (np.asarray(held, np.float64) + 0.5) * self.params.cell_m
+        return int(np.count_nonzero(~self._floor_stale(xy, meta, pose))) / len(need)
+
+    def _floor_stale(self, xy: np.ndarray, meta: np.ndarray, pose) -> np.ndarray:
+        """Which floor-seen cells (centres ``xy``, stamps ``meta``) no longer vouch at ``pose``."""
+        p = self.params
+        return ((self.moving_s - meta[:, 0] > p.floor_keep_s)
+                | (self._bounds(xy, meta, pose) > p.floor_max_margin_m))

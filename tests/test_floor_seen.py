@@ -125,6 +125,30 @@ def test_floor_seen_needs_every_cell_of_the_blind_zone():
     assert not mem.floor_seen((0.6, 0.0, math.pi / 2), 0.0, 0.55)
 
 
+def test_the_floor_share_is_what_floor_seen_counts_and_asking_it_changes_nothing():
+    mem = HazardMemory()
+    _seen_floor(mem)
+    assert mem.floor_share((0.6, 0.0, 0.0), 0.0, 0.55) == 1.0
+    # the stretch's end past what was seen (ground from x = 1.5 to 2.05; seen to 2.0)
+    part = mem.floor_share((1.3, 0.0, 0.0), 0.0, 0.55)
+    assert 0.6 < part < 1.0
+    # turned in place to face ground beside the track: only its nearest row of cells lies
+    # inside the old corridor's width (0.25 m; the camera's point is 0.2 m out)
+    assert 0.0 < mem.floor_share((0.6, 0.0, math.pi / 2), 0.0, 0.55) < 0.1
+    # a stretch with no cell in it
+    assert mem.floor_share((0.6, 0.0, 0.0), 0.3, 0.2) == 0.0
+    # turned back and forth for floor_keep_s: stale, so share 0, but only floor_seen forgets
+    t = 1.0
+    for k in range(int(mem.params.floor_keep_s / 0.5) + 2):
+        t += 0.5
+        mem.advance((0.6, 0.0, 0.01 * (k % 2)), t)
+    held = len(mem._floor)
+    assert mem.floor_share((0.6, 0.0, 0.0), 0.0, 0.55) == 0.0
+    assert len(mem._floor) == held > 0
+    assert not mem.floor_seen((0.6, 0.0, 0.0), 0.0, 0.55)
+    assert len(mem._floor) < held
+
+
 def test_missing_ground_seen_later_takes_its_cells_out():
     mem = HazardMemory()
     _seen_floor(mem)

@@ -7,6 +7,7 @@ frame the run stopped on."""
 from __future__ import annotations
 
 import csv
+import math
 from collections import Counter
 from pathlib import Path
 from types import SimpleNamespace
@@ -14,7 +15,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from robot.tools.stop_causes import main, replay, stop_parts, tabulate, truth_bucket
+from robot.tools.stop_causes import (classifier_stops, main, replay, stop_parts, tabulate,
+                                     truth_bucket, turned_since)
 
 RULE = {"kind": "missing_floor_mount", "feature_index": 2, "min_value": 0.5, "distance_m": 0.5,
         "cap": -1.0}
@@ -63,6 +65,33 @@ def test_truth_buckets_and_the_table() -> None:
     assert tabulate(recs) == Counter({("svm", "<1"): 2, ("remembered", "<0.5"): 1})
 
 
+def test_the_turn_is_measured_from_the_last_pose_the_turn_from_distance_away() -> None:
+    # driven 1 m along +x in 0.1 m steps, then turned in place to +y in three steps
+    track = [(0.1 * i, 0.0, 0.0) for i in range(11)]
+    turn = [(1.0, 0.0, a) for a in (0.5, 1.0, math.pi / 2)]
+    assert turned_since(track) == 0.0
+    assert turned_since(track + turn) == pytest.approx(90.0)
+    # then driven 0.5 m along +y: the last pose 0.3 m back was already facing +y
+    on = [(1.0, 0.1 * i, math.pi / 2) for i in range(1, 6)]
+    assert turned_since(track + turn + on) == pytest.approx(0.0)
+    # a turn across the +-pi seam is its short way round
+    seam = turned_since([(0.0, 0.0, 3.1), (0.0, 0.0, -3.1)])
+    assert seam == pytest.approx(math.degrees(2 * math.pi - 6.2))
+    # never 0.3 m from the start: from the start's heading
+    assert turned_since([(0.0, 0.0, 0.0), (0.1, 0.0, 1.0)]) == pytest.approx(math.degrees(1.0))
+    assert turned_since([]) == 0.0
+
+
+def test_only_the_classifiers_own_stops_are_split_by_turn_and_vouched_floor() -> None:
+    def rec(parts, turned, vouched, traversable=False):
+        return dict(traversable=traversable, parts=parts, turned_deg=turned, vouched=vouched)
+    recs = [rec(["svm"], 90.0, 0.0), rec(["rule", "svm"], 60.0, 0.4), rec(["rule"], 45.0, 1.0),
+            rec(["svm"], 10.0, 0.0), rec(["svm", "negative-obstacle"], 90.0, 0.0),
+            rec([], 90.0, 0.0, traversable=True), rec(["remembered"], 90.0, 0.0)]
+    assert classifier_stops(recs) == Counter({(True, "none"): 1, (True, "part"): 1,
+                                              (True, "all"): 1, (False, "none"): 1})
+
+
 @pytest.mark.slow
 def test_the_replay_of_a_recorded_terrain_run_agrees_with_it_and_names_every_stop(tmp_path, capsys) -> None:
     from robot.cli import main as cli
@@ -76,5 +105,6 @@ def test_the_replay_of_a_recorded_terrain_run_agrees_with_it_and_names_every_sto
     assert all(r["traversable"] == r["logged_traversable"] for r in recs)
     assert all(r["parts"] for r in recs if not r["traversable"])
     assert all(r["truth"] in ("clear", "<1", "<0.5") for r in recs)
+    assert all(0.0 <= r["vouched"] <= 1.0 and 0.0 <= r["turned_deg"] <= 180.0 for r in recs)
     assert main([str(mcap), str(out), "--world", "terrain", "--seed", "23"]) == 0
     assert f"the replay agrees with the run on {len(recs)}" in capsys.readouterr().out

@@ -15,6 +15,15 @@ on says which parts said stop:
   the pipeline has not named it already as its ``remembered-negative`` veto),
 - ``slope-go-held``: a slope go the memory refused.
 
+Each record also says what the robot knew of the ground it would drive onto: ``vouched``, the
+share of the corridor's cells from the camera's point to the stop distance plus a cell (the
+floor-seen go's stretch) that the memory's floor-seen record held
+(:meth:`robot.hazard_memory.HazardMemory.floor_seen`: seen as floor from beyond the blind
+zone), and ``turned_deg``, how far the logged heading had turned since the robot was last
+``TURN_FROM_M`` away from where it stands (a turn in place faces ground no frame saw from
+nearer than the turn's own blind zone). The printout counts the stops that only the classifier
+made (``svm``, ``rule``) by those two.
+
 With ``--world``/``--seed`` (a simulated run) each frame also gets the world's truth at the
 logged odometry pose (the odometry is off the true pose by what ``summary.json``'s
 ``odometry_error_max_m`` says): the nearest obstacle or hole in a corridor the memory's width
@@ -35,7 +44,12 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-__all__ = ["stop_parts", "truth_bucket", "tabulate", "main"]
+__all__ = ["stop_parts", "truth_bucket", "tabulate", "turned_since", "classifier_stops", "main"]
+
+#: ``turned_deg`` is measured from the last logged pose this far (m) from the robot's
+TURN_FROM_M = 0.3
+#: a stop at least this far (deg) into a turn since then counts as one after a turn in place
+TURN_IN_PLACE_DEG = 45.0
 
 
 class _Capture:
@@ -88,6 +102,34 @@ def tabulate(records: list[dict[str, Any]]) -> Counter:
     """Counts of (parts, truth bucket) over the stopped records."""
     return Counter((" ".join(r["parts"]) or "-", r.get("truth", "?")) for r in records
                    if not r["traversable"])
+
+
+def turned_since(history: list[tuple[float, float, float]], far_m: float = TURN_FROM_M) -> float:
+    """How far (deg, unsigned) the heading of ``history``'s last pose ``(x, y, heading)`` has
+    turned from that of the latest earlier pose at least ``far_m`` from it (from the first
+    pose when none is that far: the robot has not moved off its start)."""
+    if not history:
+        return 0.0
+    x, y, h = history[-1]
+    then = history[0][2]
+    for px, py, ph in reversed(history[:-1]):
+        if math.hypot(px - x, py - y) >= far_m:
+            then = ph
+            break
+    return abs(math.degrees((h - then + math.pi) % (2 * math.pi) - math.pi))
+
+
+def classifier_stops(records: list[dict[str, Any]], turn_deg: float = TURN_IN_PLACE_DEG) -> Counter:
+    """Counts of the stops only the classifier made (parts within ``svm``, ``rule``) by
+    ``(after a turn in place?, vouched)``: ``vouched`` ``none`` (0), ``part`` or ``all`` (1.0)."""
+    out: Counter = Counter()
+    for r in records:
+        if r["traversable"] or not r["parts"] or not set(r["parts"]) <= {"svm", "rule"}:
+            continue
+        v = float(r["vouched"])
+        share = "none" if v <= 0 else ("all" if v >= 1 else "part")
+        out[(float(r["turned_deg"]) >= turn_deg, share)] += 1
+    return out
 
 
 def _pipeline(path: Path):
@@ -145,7 +187,9 @@ def replay(path: Path, report: Path, start_t: float = 0.0, world: str | None = N
     threshold = clf.info.decision_threshold
     sim = _world(world, seed, summary.get("config") or {})
     stop_m = pipe.veto_params.stop_distance_m
+    cell = pipe.memory.params.cell_m
     records: list[dict[str, Any]] = []
+    history: list[tuple[float, float, float]] = []
     try:
         while True:
             try:
@@ -159,6 +203,7 @@ def replay(path: Path, report: Path, start_t: float = 0.0, world: str | None = N
             t = float(row["t"])
             odom = (float(row["odom_x"]), float(row["odom_y"]), float(row["odom_heading"]))
             pipe.remember(out, odom, t)
+            history.append(odom)
             if t < start_t:
                 continue
             rec: dict[str, Any] = {
@@ -167,7 +212,9 @@ def replay(path: Path, report: Path, start_t: float = 0.0, world: str | None = N
                 "decision": round(float(out.decision), 3),
                 "parts": stop_parts(out, threshold, rule, pipe.classifier.features, stop_m),
                 "obstacle_m": float(out.corridor_clear_m), "negative_m": float(out.negative_clear_m),
-                "remembered_m": float(out.remembered_m)}
+                "remembered_m": float(out.remembered_m),
+                "vouched": round(pipe.memory.floor_share(odom, 0.0, stop_m + cell), 3),
+                "turned_deg": round(turned_since(history), 1)}
             if sim is not None:
                 hit = sim.corridor(0.5, pose=Pose2D(*odom))
                 rec.update(truth_m=hit.distance, truth_kind=hit.kind, truth=truth_bucket(hit.distance))
@@ -193,6 +240,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(recs)} frames from t={a.start:g} s; the replay agrees with the run on {agree}")
     for (parts, truth), n in sorted(tabulate(recs).items(), key=lambda kv: -kv[1]):
         print(f"{n:5d}  stopped by {parts:40s} truth {truth}")
+    split = classifier_stops(recs)
+    if split:
+        for turned in (True, False):
+            by = {v: split[(turned, v)] for v in ("none", "part", "all")}
+            if sum(by.values()):
+                what = (f"after turning {TURN_IN_PLACE_DEG:g} deg or more in place" if turned
+                        else "otherwise")
+                print(f"{sum(by.values()):5d}  stopped by the classifier alone {what}; the "
+                      f"corridor vouched for as floor: none {by['none']}, part {by['part']}, "
+                      f"all {by['all']}")
     if a.json:
         a.json.write_text(json.dumps(recs, default=float))
     return 0
