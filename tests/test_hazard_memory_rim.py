@@ -130,8 +130,12 @@ def test_the_remembered_near_side_lies_within_a_cell_and_the_vetos_margin_of_the
     "from the ridge's flank the frames facing north-west see the crest beside the rim as "
     "missing ground (here a cell 24 cm north of the rim from heading 2.86 on; in seed 23's "
     "closed loop one frame's 67 points 14-19 cm outside it, its veto on them alone): "
-    "likely measured against the robot's plane, which extended up the flank lies above the "
-    "crest (not shown). "
+    "measured against the robot's plane, which extended up the flank lies above the crest: "
+    "the laid cells' pixels see ground 7-15 cm below it (median per cell), or pass over the "
+    "crest to the field beyond. Laid only where the per-sector local fit "
+    "(robot/sector_ground.py) "
+    "also calls the pixel missing, the worst cell was 14.1 cm out; with that fit also taking "
+    "up ground past a gap at a drivable slope, 9.1 cm on 5 frames (scratch probes, not built). "
     "Those cells pushed the loop's lane 1.06 m out, into leg 4's hole"))
 def test_turning_in_place_beside_seed_23s_drop_on_the_ridge_lays_no_cell_beyond_the_rim():
     """Seed 23's closed loop, 50.9-53.5 s: stopped before the drop on leg 3 (true pose (0.69,
