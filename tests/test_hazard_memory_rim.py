@@ -136,7 +136,8 @@ def test_the_remembered_near_side_lies_within_a_cell_and_the_vetos_margin_of_the
     "(robot/sector_ground.py) "
     "also calls the pixel missing, the worst cell was 14.1 cm out; with that fit also taking "
     "up ground past a gap at a drivable slope, 9.1 cm on 5 frames (scratch probes, not built). "
-    "Those cells pushed the loop's lane 1.06 m out, into leg 4's hole"))
+    "Those cells widen the loop's lane (logged 0.97 m off the leg; 0.86 m with both changes), "
+    "though its box in leg 4's hole's lane came after a later classifier stop on the crest"))
 def test_turning_in_place_beside_seed_23s_drop_on_the_ridge_lays_no_cell_beyond_the_rim():
     """Seed 23's closed loop, 50.9-53.5 s: stopped before the drop on leg 3 (true pose (0.69,
     -1.20)), it turned in place to face the leg's way (west) and back to north-west. Here the

@@ -20,9 +20,11 @@ share of the corridor's cells from the camera's point to the stop distance plus 
 floor-seen go's stretch) that the memory's floor-seen record held
 (:meth:`robot.hazard_memory.HazardMemory.floor_seen`: seen as floor from beyond the blind
 zone), and ``turned_deg``, how far the logged heading had turned since the robot was last
-``TURN_FROM_M`` away from where it stands (a turn in place faces ground no frame saw from
-nearer than the turn's own blind zone). The printout counts the stops that only the classifier
-made (``svm``, ``rule``) by those two.
+``TURN_FROM_M`` away from where it stands (after a turn in place only the approach can have
+seen the corridor's first half metre). The printout counts the stops that only the classifier
+made (``svm``, ``rule``) by those two. Stops also make turns (the detour turns after one), so
+a stop after a turn was not necessarily made by it: seed 23's ridge crest stops the classifier
+head-on too.
 
 With ``--world``/``--seed`` (a simulated run) each frame also gets the world's truth at the
 logged odometry pose (the odometry is off the true pose by what ``summary.json``'s
