@@ -48,7 +48,8 @@ from typing import Any
 
 __all__ = ["stop_parts", "truth_bucket", "tabulate", "turned_since", "classifier_stops", "main"]
 
-#: ``turned_deg`` is measured from the last logged pose this far (m) from the robot's
+#: ``turned_deg`` is measured from the last logged pose at least this far (m) from where the
+#: robot stands
 TURN_FROM_M = 0.3
 #: a stop at least this far (deg) into a turn since then counts as one after a turn in place
 TURN_IN_PLACE_DEG = 45.0
